@@ -1,0 +1,145 @@
+//! `handeye fk`: forward kinematics of a robot file, printed as JSON.
+
+use super::{CliError, CliResult};
+use crate::robot::{ChainId, JointKind, Robot};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Arguments of `handeye fk`.
+#[derive(clap::Args, Debug)]
+#[command(
+    allow_negative_numbers = true,
+    after_help = "Two forms:\n  \
+--chain arm|head --joints v1,...,vn   prints {\"chain\", \"set\", \"pose\"}: the chain's last DH frame in its own \
+base frame (A_1...A_n only: no mount, no camera), a 4x4 row-major matrix in metres.\n  \
+--arm v1,...,vn --head h1,...,hm      prints {\"fixture_in_eye_m\": [x, y, z]}: the fixture centre in the \
+camera's optical frame (OpenCV: x right, y down, z forward).\n\n\
+Joint values are radians (metres for prismatic joints); --deg reads revolute values in degrees.\n\n\
+Examples:\n  handeye fk --robot robots/robonaut_unit_a.json --chain arm --joints 0,0,0,0,0,0,0\n  \
+handeye fk --robot robots/robonaut_unit_a.json --set full_ds1 --arm 10,-80,0,-60,0,0,0 --head 0,0,0 --deg"
+)]
+pub struct FkArgs {
+    /// Robot file (JSON, e.g. robots/robonaut_unit_a.json).
+    #[arg(long)]
+    robot: PathBuf,
+    /// Parameter set of the robot file (default: the file's `default_set`).
+    #[arg(long)]
+    set: Option<String>,
+    /// Which chain `--joints` is for.
+    #[arg(long, value_enum, requires = "joints", conflicts_with_all = ["arm", "head"])]
+    chain: Option<ChainArg>,
+    /// Joint values of `--chain`, comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        requires = "chain",
+        allow_hyphen_values = true
+    )]
+    joints: Option<Vec<f64>>,
+    /// Arm joint values, comma-separated (with --head: the fixture in the eye frame).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        requires = "head",
+        allow_hyphen_values = true
+    )]
+    arm: Option<Vec<f64>>,
+    /// Head joint values, comma-separated (an empty value for a head without joints: --head '').
+    #[arg(long, value_delimiter = ',', requires = "arm", num_args = 0..=1, default_missing_value = "", allow_hyphen_values = true)]
+    head: Option<Vec<String>>,
+    /// Read revolute joint values in degrees.
+    #[arg(long)]
+    deg: bool,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum ChainArg {
+    Arm,
+    Head,
+}
+
+/// Converts CLI joint values to SI, checking they are finite.
+fn joint_values(
+    robot: &Robot,
+    chain: ChainId,
+    values: &[f64],
+    deg: bool,
+) -> Result<Vec<f64>, CliError> {
+    let joints = robot.rig.joints(chain);
+    if values.len() != joints.len() {
+        return Err(CliError(format!(
+            "the {chain} of {} has {} joints ({}) but {} values were given",
+            robot.origin,
+            joints.len(),
+            joints
+                .iter()
+                .map(|j| j.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+            values.len()
+        )));
+    }
+    values
+        .iter()
+        .zip(joints)
+        .enumerate()
+        .map(|(i, (&v, j))| {
+            if !v.is_finite() {
+                return Err(CliError(format!(
+                    "{chain} joint {} ({}) is {v}: joint values must be finite numbers",
+                    i + 1,
+                    j.name
+                )));
+            }
+            Ok(if deg && j.kind == JointKind::Revolute {
+                v.to_radians()
+            } else {
+                v
+            })
+        })
+        .collect()
+}
+
+/// Runs `handeye fk`.
+pub fn run(args: FkArgs) -> CliResult {
+    let robot = Robot::load(&args.robot)?;
+    let set_name = args
+        .set
+        .clone()
+        .unwrap_or_else(|| robot.default_set.clone());
+    let params = robot.params(Some(&set_name))?;
+    let out = match (args.chain, &args.joints, &args.arm, &args.head) {
+        (Some(c), Some(values), None, None) => {
+            let chain = match c {
+                ChainArg::Arm => ChainId::Arm,
+                ChainArg::Head => ChainId::Head,
+            };
+            let q = joint_values(&robot, chain, values, args.deg)?;
+            let pose = robot.rig.chain_pose(params, chain, &q)?;
+            serde_json::json!({"chain": chain.as_str(), "set": set_name, "pose": pose.to_rows()})
+        }
+        (None, None, Some(arm), Some(head)) => {
+            let head: Vec<f64> = head
+                .iter()
+                .filter(|s| !s.trim().is_empty())
+                .map(|s| {
+                    s.trim().parse::<f64>().map_err(|_| {
+                        CliError(format!("--head: `{s}` is not a number"))
+                    })
+                })
+                .collect::<Result<_, _>>()?;
+            let qa = joint_values(&robot, ChainId::Arm, arm, args.deg)?;
+            let qh = joint_values(&robot, ChainId::Head, &head, args.deg)?;
+            let p = robot.rig.fixture_in_eye(params, &qa, &qh)?;
+            serde_json::json!({"fixture_in_eye_m": [p.x, p.y, p.z]})
+        }
+        _ => {
+            return Err(CliError(
+                "give either --chain arm|head with --joints, or --arm with --head (see handeye fk --help)"
+                    .into(),
+            ))
+        }
+    };
+    println!("{}", serde_json::to_string_pretty(&out)?);
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,118 @@
+//! The command-line interface. `src/main.rs` only calls [`main`]; every subcommand is a function here
+//! over the library, so the CLI can be tested in-process.
+//!
+//! Exit codes: 0 success, 1 a check failed (a suite expectation), 2 bad input or a run that could not
+//! be carried out (the message on stderr says which file or field and how to fix it).
+
+mod fk;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// An error the CLI reports on stderr before exiting with code 2.
+#[derive(Debug)]
+pub struct CliError(pub String);
+
+impl<E: std::fmt::Display> From<E> for CliError {
+    fn from(e: E) -> Self {
+        CliError(e.to_string())
+    }
+}
+
+/// Result of a subcommand: the exit code on success, a message on failure.
+pub type CliResult = Result<ExitCode, CliError>;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "handeye",
+    version,
+    about = "Hand-eye calibration of robot arms against their own stereo eyes",
+    long_about = "Hand-eye calibration of robot arms against their own stereo eyes, after Nickels, \
+Huber & DiCicco, \"Hand-Eye Calibration Using Active Vision\" (NASA Robonaut, JPL modular \
+manipulator), with a simulation-backed test harness.\n\nUnits: metres and radians unless a flag \
+or a file says otherwise (robot files declare their own units).",
+    after_help = "Examples:\n  handeye suite\n  handeye fk --robot robots/robonaut_unit_a.json --chain arm --joints 0,0,0,0,0,0,0\n  \
+handeye fk --robot robots/robonaut_unit_a.json --set full_ds1 --arm 10,-80,0,-60,0,0,0 --head 0,0,0 --deg"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Run the bundled scenario suites (the main job) and check their expectations.
+    Suite(SuiteArgs),
+    /// Forward kinematics of a robot file: a chain's pose, or the fixture as the eye sees it.
+    Fk(fk::FkArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct SuiteArgs {
+    /// Scenario files or directories (default: scenarios/).
+    paths: Vec<std::path::PathBuf>,
+}
+
+/// Parses `std::env::args`, runs the subcommand, prints errors, returns the exit code.
+pub fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::SUCCESS
+            };
+        }
+    };
+    let result = match cli.command {
+        Command::Suite(a) => suite(a),
+        Command::Fk(a) => fk::run(a),
+    };
+    match result {
+        Ok(code) => code,
+        Err(CliError(msg)) => {
+            eprintln!("error: {msg}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn suite(args: SuiteArgs) -> CliResult {
+    let paths = if args.paths.is_empty() {
+        vec![std::path::PathBuf::from("scenarios")]
+    } else {
+        args.paths
+    };
+    let mut found = Vec::new();
+    for p in &paths {
+        if p.is_dir() {
+            let entries = std::fs::read_dir(p)
+                .map_err(|e| CliError(format!("cannot list {}: {e}", p.display())))?;
+            for e in entries.flatten() {
+                if e.path().extension().is_some_and(|x| x == "json") {
+                    found.push(e.path());
+                }
+            }
+        } else if p.is_file() {
+            found.push(p.clone());
+        } else {
+            return Err(CliError(format!(
+                "{} does not exist: give scenario files or directories",
+                p.display()
+            )));
+        }
+    }
+    eprintln!(
+        "handeye suite: no scenarios yet: the scenario runner is not built (issue: scenario suites); \
+         {} scenario file(s) found in {}; nothing was run.",
+        found.len(),
+        paths
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    Ok(ExitCode::SUCCESS)
+}

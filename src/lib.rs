@@ -1,0 +1,13 @@
+//! # handeye
+//!
+//! Hand-eye calibration of a robot arm against its own stereo eyes, after Nickels, Huber and
+//! DiCicco, "Hand-Eye Calibration Using Active Vision" (NASA Robonaut, JPL modular manipulator),
+//! and a simulation-backed harness that tests it.
+//!
+//! Data flows one way: scenario -> world -> depth maps -> detections -> dataset -> calibration ->
+//! evaluation -> report. Inside, every quantity is `f64` in SI units (metres, radians); files say
+//! which units they use.
+#![warn(missing_docs)]
+
+pub mod cli;
+pub mod robot;

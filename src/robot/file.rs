@@ -1,0 +1,848 @@
+//! Robot files: the rig, its named parameter sets, and the calibration hints (ties, exclusions), as JSON.
+//!
+//! Units are explicit: the file's `units` says which length (`m`, `cm`, `mm`) and angle (`rad`, `deg`)
+//! unit every number in it uses; inside the program everything is metres and radians.
+//! See `robots/robonaut_unit_a.json` for a complete, commented example.
+
+use super::camera::{Intrinsics, Stereo};
+use super::model::{
+    ChainId, DhField, Joint, JointKind, MountId, ParamKind, ParamRole, Params, Rig,
+};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// A length unit a file may use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LengthUnit {
+    /// Metres.
+    #[serde(rename = "m")]
+    M,
+    /// Centimetres (the paper's tables).
+    #[serde(rename = "cm")]
+    Cm,
+    /// Millimetres.
+    #[serde(rename = "mm")]
+    Mm,
+}
+
+impl LengthUnit {
+    /// Metres per unit.
+    pub fn to_si(self) -> f64 {
+        match self {
+            LengthUnit::M => 1.0,
+            LengthUnit::Cm => 0.01,
+            LengthUnit::Mm => 0.001,
+        }
+    }
+}
+
+/// An angle unit a file may use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum AngleUnit {
+    /// Radians.
+    #[serde(rename = "rad")]
+    Rad,
+    /// Degrees (the paper's tables).
+    #[serde(rename = "deg")]
+    Deg,
+}
+
+impl AngleUnit {
+    /// Radians per unit.
+    pub fn to_si(self) -> f64 {
+        match self {
+            AngleUnit::Rad => 1.0,
+            AngleUnit::Deg => std::f64::consts::PI / 180.0,
+        }
+    }
+}
+
+/// The units every number of a file is written in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Units {
+    /// Unit of lengths (DH `d` and `a`, mount and fixture positions, prismatic limits).
+    pub length: LengthUnit,
+    /// Unit of angles (DH `theta` and `alpha`, mount rpy, revolute limits).
+    pub angle: AngleUnit,
+}
+
+impl Units {
+    /// SI per file unit for a parameter kind.
+    pub fn scale(&self, kind: ParamKind) -> f64 {
+        match kind {
+            ParamKind::Length => self.length.to_si(),
+            ParamKind::Angle => self.angle.to_si(),
+        }
+    }
+}
+
+/// How a tied parameter follows its root.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TieRelation {
+    /// `param = to`.
+    Equal,
+    /// `param = -to`.
+    Opposite,
+}
+
+impl TieRelation {
+    /// +1 or -1.
+    pub fn sign(self) -> f64 {
+        match self {
+            TieRelation::Equal => 1.0,
+            TieRelation::Opposite => -1.0,
+        }
+    }
+}
+
+/// A symmetric pair the full calibration keeps tied: `param = sign * to`, one search dimension.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tie {
+    /// The dependent slot.
+    pub param: usize,
+    /// The root slot it follows.
+    pub to: usize,
+    /// Equal or opposite.
+    pub relation: TieRelation,
+}
+
+/// A named parameter set of a robot.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParamSet {
+    /// The values, SI.
+    pub params: Params,
+    /// Where the numbers come from (e.g. "Table 3").
+    pub source: Option<String>,
+}
+
+/// A loaded, validated robot file.
+#[derive(Clone, Debug)]
+pub struct Robot {
+    /// The rig structure.
+    pub rig: Rig,
+    /// Free text about the robot.
+    pub description: Option<String>,
+    /// The units the file was written in (used again when writing it back).
+    pub units: Units,
+    /// Fixture (ball) radius, m.
+    pub fixture_radius: f64,
+    /// The stereo head, if the file describes one (robots whose vision already gives 3-D points
+    /// need none).
+    pub stereo: Option<Stereo>,
+    /// The named parameter sets.
+    pub sets: BTreeMap<String, ParamSet>,
+    /// The set used when none is named.
+    pub default_set: String,
+    /// Symmetric ties for full calibration.
+    pub ties: Vec<Tie>,
+    /// Slots full calibration leaves alone although the usual rule would free them.
+    pub full_exclude: Vec<usize>,
+    /// Notes kept from the file (rationales), written back unchanged.
+    raw_notes: RawNotes,
+    /// The file's top-level mounts, camera and fixture (DH slots zero).
+    nominal: Params,
+    /// Where it was loaded from, for messages.
+    pub origin: String,
+}
+
+/// A robot file that could not be read or is invalid.
+#[derive(Debug, thiserror::Error)]
+pub enum RobotFileError {
+    /// The file could not be read.
+    #[error("cannot read robot file {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The file is not valid JSON for a robot, or a field has the wrong type or an unknown name.
+    #[error("{origin}: field `{field}`: {message}")]
+    Parse {
+        /// The file.
+        origin: String,
+        /// The field path, e.g. `arm.joints[2].limits`.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The file parses but its content is inconsistent.
+    #[error("{origin}: field `{field}`: {message}")]
+    Invalid {
+        /// The file.
+        origin: String,
+        /// The field path.
+        field: String,
+        /// What is wrong and how to fix it.
+        message: String,
+    },
+    /// A parameter set was asked for that the file does not define.
+    #[error("{origin}: no parameter set `{name}`; the file defines: {available}")]
+    UnknownSet {
+        /// The file.
+        origin: String,
+        /// The name asked for.
+        name: String,
+        /// The names it has.
+        available: String,
+    },
+}
+
+// ---------------------------------------------------------------------------------------------
+// The on-disk form.
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRobot {
+    name: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    description: Option<String>,
+    units: Units,
+    arm: RawArm,
+    head: RawHead,
+    fixture: RawFixture,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    stereo: Option<RawStereo>,
+    default_set: String,
+    parameter_sets: BTreeMap<String, RawSet>,
+    #[serde(default)]
+    calibration: RawCalibration,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawArm {
+    joints: Vec<RawJoint>,
+    mount: RawMount,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawHead {
+    joints: Vec<RawJoint>,
+    mount: RawMount,
+    camera: RawMount,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawJoint {
+    name: String,
+    #[serde(rename = "type")]
+    kind: JointKind,
+    limits: [f64; 2],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    note: Option<String>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMount {
+    xyz: [f64; 3],
+    rpy: [f64; 3],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    rationale: Option<String>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFixture {
+    point: [f64; 3],
+    radius: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    rationale: Option<String>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawStereo {
+    width: u32,
+    height: u32,
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+    baseline: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    rationale: Option<String>,
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRows {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    theta: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    d: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    alpha: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    a: Option<Vec<f64>>,
+}
+
+impl RawRows {
+    fn row(&self, f: DhField) -> Option<&Vec<f64>> {
+        match f {
+            DhField::Theta => self.theta.as_ref(),
+            DhField::D => self.d.as_ref(),
+            DhField::Alpha => self.alpha.as_ref(),
+            DhField::A => self.a.as_ref(),
+        }
+    }
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSet {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    base: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    source: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    arm: Option<RawRows>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    head: Option<RawRows>,
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    values: BTreeMap<String, f64>,
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCalibration {
+    #[serde(default)]
+    ties: Vec<RawTie>,
+    #[serde(default)]
+    full_exclude: Vec<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    rationale: Option<String>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTie {
+    param: String,
+    to: String,
+    relation: TieRelation,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    note: Option<String>,
+}
+
+/// The free text of a file that has no meaning to the program but must survive a rewrite.
+#[derive(Clone, Debug, Default)]
+struct RawNotes {
+    joint_notes: BTreeMap<String, String>,
+    mount_rationale: BTreeMap<&'static str, String>,
+    fixture_rationale: Option<String>,
+    stereo_rationale: Option<String>,
+    calibration_rationale: Option<String>,
+    tie_notes: Vec<Option<String>>,
+}
+
+// ---------------------------------------------------------------------------------------------
+
+struct Ctx<'a> {
+    origin: &'a str,
+}
+
+impl Ctx<'_> {
+    fn invalid(&self, field: impl Into<String>, message: impl Into<String>) -> RobotFileError {
+        RobotFileError::Invalid {
+            origin: self.origin.to_string(),
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    fn finite(&self, field: impl Fn() -> String, v: f64) -> Result<f64, RobotFileError> {
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            Err(self.invalid(field(), format!("{v} is not a finite number")))
+        }
+    }
+}
+
+impl Robot {
+    /// Loads and validates a robot file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Robot, RobotFileError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| RobotFileError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Robot::from_json(&text, &path.display().to_string())
+    }
+
+    /// Parses and validates a robot file's text; `origin` names it in messages.
+    pub fn from_json(text: &str, origin: &str) -> Result<Robot, RobotFileError> {
+        let de = &mut serde_json::Deserializer::from_str(text);
+        let raw: RawRobot = serde_path_to_error::deserialize(de).map_err(|e| {
+            let field = e.path().to_string();
+            RobotFileError::Parse {
+                origin: origin.to_string(),
+                field: if field == "." {
+                    "(top level)".into()
+                } else {
+                    field
+                },
+                message: e.into_inner().to_string(),
+            }
+        })?;
+        Robot::from_raw(raw, origin)
+    }
+
+    fn from_raw(raw: RawRobot, origin: &str) -> Result<Robot, RobotFileError> {
+        let cx = Ctx { origin };
+        let units = raw.units;
+        let (ls, as_) = (units.length.to_si(), units.angle.to_si());
+
+        let joints = |chain: ChainId, list: &[RawJoint]| -> Result<Vec<Joint>, RobotFileError> {
+            let mut out = Vec::new();
+            for (i, j) in list.iter().enumerate() {
+                let field = |what: &str| format!("{}.joints[{i}].{what}", chain.as_str());
+                let scale = match j.kind {
+                    JointKind::Revolute => as_,
+                    JointKind::Prismatic => ls,
+                };
+                let lo = cx.finite(|| field("limits"), j.limits[0])?;
+                let hi = cx.finite(|| field("limits"), j.limits[1])?;
+                if lo > hi {
+                    return Err(cx.invalid(
+                        field("limits"),
+                        format!("lower limit {lo} is above upper limit {hi}; write [lower, upper]"),
+                    ));
+                }
+                out.push(Joint {
+                    name: j.name.clone(),
+                    kind: j.kind,
+                    lower: lo * scale,
+                    upper: hi * scale,
+                });
+            }
+            Ok(out)
+        };
+        let arm = joints(ChainId::Arm, &raw.arm.joints)?;
+        let head = joints(ChainId::Head, &raw.head.joints)?;
+        if arm.is_empty() {
+            return Err(cx.invalid("arm.joints", "the arm needs at least one joint"));
+        }
+        let rig = Rig::new(raw.name.clone(), arm, head).map_err(|m| cx.invalid("joints", m))?;
+
+        // The nominal values every set starts from: mounts, camera, fixture (DH rows come from the sets).
+        let mut nominal = rig.zero_params();
+        for (mount, m, field) in [
+            (MountId::ArmMount, &raw.arm.mount, "arm.mount"),
+            (MountId::HeadMount, &raw.head.mount, "head.mount"),
+            (MountId::Camera, &raw.head.camera, "head.camera"),
+        ] {
+            let o = rig.mount_offset(mount);
+            for k in 0..3 {
+                nominal.0[o + k] = cx.finite(|| format!("{field}.xyz"), m.xyz[k])? * ls;
+                nominal.0[o + 3 + k] = cx.finite(|| format!("{field}.rpy"), m.rpy[k])? * as_;
+            }
+        }
+        let fo = rig.fixture_offset();
+        for k in 0..3 {
+            nominal.0[fo + k] = cx.finite(|| "fixture.point".into(), raw.fixture.point[k])? * ls;
+        }
+        let radius = cx.finite(|| "fixture.radius".into(), raw.fixture.radius)? * ls;
+        if radius <= 0.0 {
+            return Err(cx.invalid(
+                "fixture.radius",
+                format!(
+                    "the ball radius must be positive, got {}",
+                    raw.fixture.radius
+                ),
+            ));
+        }
+
+        let stereo = match &raw.stereo {
+            None => None,
+            Some(st) => {
+                let stereo = Stereo {
+                    intrinsics: Intrinsics {
+                        width: st.width,
+                        height: st.height,
+                        fx: st.fx,
+                        fy: st.fy,
+                        cx: st.cx,
+                        cy: st.cy,
+                    },
+                    baseline: st.baseline * ls,
+                };
+                stereo.validate().map_err(|m| cx.invalid("stereo", m))?;
+                Some(stereo)
+            }
+        };
+
+        let sets = resolve_sets(&cx, &rig, &units, &nominal, &raw.parameter_sets)?;
+        if !sets.contains_key(&raw.default_set) {
+            return Err(cx.invalid(
+                "default_set",
+                format!(
+                    "`{}` is not one of the parameter sets ({})",
+                    raw.default_set,
+                    sets.keys().cloned().collect::<Vec<_>>().join(", ")
+                ),
+            ));
+        }
+
+        let index = |field: String, name: &str| -> Result<usize, RobotFileError> {
+            rig.param_index(name).ok_or_else(|| {
+                cx.invalid(
+                    field,
+                    format!(
+                        "`{name}` is not a parameter of this robot (names look like arm.theta1, \
+                         head.d2, arm_mount.yaw, camera.x, fixture.z)"
+                    ),
+                )
+            })
+        };
+        let mut ties = Vec::new();
+        for (i, t) in raw.calibration.ties.iter().enumerate() {
+            let param = index(format!("calibration.ties[{i}].param"), &t.param)?;
+            let to = index(format!("calibration.ties[{i}].to"), &t.to)?;
+            if param == to {
+                return Err(cx.invalid(
+                    format!("calibration.ties[{i}]"),
+                    format!("`{}` is tied to itself", t.param),
+                ));
+            }
+            if rig.layout()[param].kind != rig.layout()[to].kind {
+                return Err(cx.invalid(
+                    format!("calibration.ties[{i}]"),
+                    format!(
+                        "`{}` and `{}` are not both lengths or both angles",
+                        t.param, t.to
+                    ),
+                ));
+            }
+            ties.push(Tie {
+                param,
+                to,
+                relation: t.relation,
+            });
+        }
+        for (i, t) in ties.iter().enumerate() {
+            if ties.iter().any(|o| o.param == t.to) {
+                return Err(cx.invalid(
+                    format!("calibration.ties[{i}].to"),
+                    format!(
+                        "`{}` is itself tied to another parameter; tie `{}` to the root instead",
+                        rig.layout()[t.to].name,
+                        rig.layout()[t.param].name
+                    ),
+                ));
+            }
+            if ties[..i].iter().any(|o| o.param == t.param) {
+                return Err(cx.invalid(
+                    format!("calibration.ties[{i}].param"),
+                    format!("`{}` is tied twice", rig.layout()[t.param].name),
+                ));
+            }
+        }
+        let mut full_exclude = Vec::new();
+        for (i, name) in raw.calibration.full_exclude.iter().enumerate() {
+            full_exclude.push(index(format!("calibration.full_exclude[{i}]"), name)?);
+        }
+
+        let mut notes = RawNotes::default();
+        for j in raw.arm.joints.iter().chain(raw.head.joints.iter()) {
+            if let Some(n) = &j.note {
+                notes.joint_notes.insert(j.name.clone(), n.clone());
+            }
+        }
+        for (k, m) in [
+            ("arm", &raw.arm.mount),
+            ("head", &raw.head.mount),
+            ("camera", &raw.head.camera),
+        ] {
+            if let Some(r) = &m.rationale {
+                notes.mount_rationale.insert(k, r.clone());
+            }
+        }
+        notes.fixture_rationale = raw.fixture.rationale.clone();
+        notes.calibration_rationale = raw.calibration.rationale.clone();
+        notes.stereo_rationale = raw.stereo.as_ref().and_then(|s| s.rationale.clone());
+        notes.tie_notes = raw
+            .calibration
+            .ties
+            .iter()
+            .map(|t| t.note.clone())
+            .collect();
+
+        Ok(Robot {
+            rig,
+            description: raw.description,
+            units,
+            fixture_radius: radius,
+            stereo,
+            sets,
+            default_set: raw.default_set,
+            ties,
+            full_exclude,
+            raw_notes: notes,
+            nominal,
+            origin: origin.to_string(),
+        })
+    }
+
+    /// A parameter set by name (`None`: the file's default set).
+    pub fn set(&self, name: Option<&str>) -> Result<&ParamSet, RobotFileError> {
+        let name = name.unwrap_or(&self.default_set);
+        self.sets
+            .get(name)
+            .ok_or_else(|| RobotFileError::UnknownSet {
+                origin: self.origin.clone(),
+                name: name.to_string(),
+                available: self.sets.keys().cloned().collect::<Vec<_>>().join(", "),
+            })
+    }
+
+    /// The parameters of a set by name (`None`: the default set).
+    pub fn params(&self, name: Option<&str>) -> Result<&Params, RobotFileError> {
+        self.set(name).map(|s| &s.params)
+    }
+
+    /// The file's top-level mounts, camera and fixture (DH slots zero): what a set without `values`
+    /// overrides has.
+    pub fn nominal(&self) -> &Params {
+        &self.nominal
+    }
+
+    /// Writes the robot back as a robot file in its own units: every set fully resolved
+    /// (all DH rows, plus `values` for mount, camera and fixture slots that differ from the top level).
+    pub fn to_json(&self) -> String {
+        let rig = &self.rig;
+        let units = self.units;
+        let scale = |i: usize| units.scale(rig.layout()[i].kind);
+        let nominal = self.nominal();
+        let raw_joint = |j: &Joint| {
+            let s = match j.kind {
+                JointKind::Revolute => units.angle.to_si(),
+                JointKind::Prismatic => units.length.to_si(),
+            };
+            RawJoint {
+                name: j.name.clone(),
+                kind: j.kind,
+                limits: [j.lower / s, j.upper / s],
+                note: self.raw_notes.joint_notes.get(&j.name).cloned(),
+            }
+        };
+        let raw_mount = |m: MountId, key: &str| {
+            let (xyz, rpy) = nominal.mount(rig, m);
+            RawMount {
+                xyz: xyz.map(|v| v / units.length.to_si()),
+                rpy: rpy.map(|v| v / units.angle.to_si()),
+                rationale: self.raw_notes.mount_rationale.get(key).cloned(),
+            }
+        };
+        let fixture = nominal.fixture(rig);
+        let mut sets = BTreeMap::new();
+        for (name, set) in &self.sets {
+            let rows = |chain: ChainId| {
+                let n = rig.joints(chain).len();
+                let row = |f: DhField| {
+                    Some(
+                        (0..n)
+                            .map(|l| {
+                                let i = rig.dh_index(chain, l, f);
+                                set.params.0[i] / scale(i)
+                            })
+                            .collect(),
+                    )
+                };
+                RawRows {
+                    theta: row(DhField::Theta),
+                    d: row(DhField::D),
+                    alpha: row(DhField::Alpha),
+                    a: row(DhField::A),
+                }
+            };
+            let mut values = BTreeMap::new();
+            for (i, info) in rig.layout().iter().enumerate() {
+                if !matches!(info.role, ParamRole::Dh { .. }) && set.params.0[i] != nominal.0[i] {
+                    values.insert(info.name.clone(), set.params.0[i] / scale(i));
+                }
+            }
+            sets.insert(
+                name.clone(),
+                RawSet {
+                    base: None,
+                    source: set.source.clone(),
+                    arm: Some(rows(ChainId::Arm)),
+                    head: Some(rows(ChainId::Head)),
+                    values,
+                },
+            );
+        }
+        let names = |i: usize| rig.layout()[i].name.clone();
+        let raw = RawRobot {
+            name: rig.name().to_string(),
+            description: self.description.clone(),
+            units,
+            arm: RawArm {
+                joints: rig.joints(ChainId::Arm).iter().map(raw_joint).collect(),
+                mount: raw_mount(MountId::ArmMount, "arm"),
+            },
+            head: RawHead {
+                joints: rig.joints(ChainId::Head).iter().map(raw_joint).collect(),
+                mount: raw_mount(MountId::HeadMount, "head"),
+                camera: raw_mount(MountId::Camera, "camera"),
+            },
+            fixture: RawFixture {
+                point: [fixture.x, fixture.y, fixture.z].map(|v| v / units.length.to_si()),
+                radius: self.fixture_radius / units.length.to_si(),
+                rationale: self.raw_notes.fixture_rationale.clone(),
+            },
+            stereo: self.stereo.map(|st| RawStereo {
+                width: st.intrinsics.width,
+                height: st.intrinsics.height,
+                fx: st.intrinsics.fx,
+                fy: st.intrinsics.fy,
+                cx: st.intrinsics.cx,
+                cy: st.intrinsics.cy,
+                baseline: st.baseline / units.length.to_si(),
+                rationale: self.raw_notes.stereo_rationale.clone(),
+            }),
+            default_set: self.default_set.clone(),
+            parameter_sets: sets,
+            calibration: RawCalibration {
+                ties: self
+                    .ties
+                    .iter()
+                    .enumerate()
+                    .map(|(k, t)| RawTie {
+                        param: names(t.param),
+                        to: names(t.to),
+                        relation: t.relation,
+                        note: self.raw_notes.tie_notes.get(k).cloned().flatten(),
+                    })
+                    .collect(),
+                full_exclude: self.full_exclude.iter().map(|&i| names(i)).collect(),
+                rationale: self.raw_notes.calibration_rationale.clone(),
+            },
+        };
+        let mut s = serde_json::to_string_pretty(&raw).expect("a robot always serialises");
+        s.push('\n');
+        s
+    }
+
+    /// A value of a slot converted to the file's units (cm / deg for the paper's robots).
+    pub fn to_file_units(&self, slot: usize, si: f64) -> f64 {
+        si / self.units.scale(self.rig.layout()[slot].kind)
+    }
+}
+
+/// Resolves every set (with `base` inheritance) into full SI parameter vectors.
+fn resolve_sets(
+    cx: &Ctx,
+    rig: &Rig,
+    units: &Units,
+    nominal: &Params,
+    raw: &BTreeMap<String, RawSet>,
+) -> Result<BTreeMap<String, ParamSet>, RobotFileError> {
+    if raw.is_empty() {
+        return Err(cx.invalid(
+            "parameter_sets",
+            "the file defines no parameter set; add at least one with full arm and head rows",
+        ));
+    }
+    let mut done: BTreeMap<String, ParamSet> = BTreeMap::new();
+    // Resolve in dependency order; a set whose base is unresolved waits. Each pass resolves at least
+    // one set or stops with a cycle / unknown base error.
+    while done.len() < raw.len() {
+        let mut progressed = false;
+        for (name, set) in raw {
+            if done.contains_key(name) {
+                continue;
+            }
+            let field = format!("parameter_sets.{name}");
+            let (mut params, complete) = match &set.base {
+                None => (nominal.clone(), false),
+                Some(b) if b == name => {
+                    return Err(cx.invalid(format!("{field}.base"), "a set cannot be its own base"))
+                }
+                Some(b) => match done.get(b) {
+                    Some(base) => (base.params.clone(), true),
+                    None if raw.contains_key(b) => continue,
+                    None => {
+                        return Err(cx.invalid(
+                            format!("{field}.base"),
+                            format!(
+                                "no parameter set `{b}` to start from (the file defines: {})",
+                                raw.keys().cloned().collect::<Vec<_>>().join(", ")
+                            ),
+                        ))
+                    }
+                },
+            };
+            for (chain, rows) in [(ChainId::Arm, &set.arm), (ChainId::Head, &set.head)] {
+                let n = rig.joints(chain).len();
+                for f in DhField::ALL {
+                    let row = rows.as_ref().and_then(|r| r.row(f));
+                    let rf = format!("{field}.{}.{}", chain.as_str(), f.as_str());
+                    match row {
+                        Some(row) => {
+                            if row.len() != n {
+                                return Err(cx.invalid(
+                                    rf,
+                                    format!(
+                                        "has {} values but the {} has {n} joints",
+                                        row.len(),
+                                        chain.as_str()
+                                    ),
+                                ));
+                            }
+                            for (l, v) in row.iter().enumerate() {
+                                let v = cx.finite(|| format!("{rf}[{l}]"), *v)?;
+                                params.0[rig.dh_index(chain, l, f)] = v * units.scale(f.kind());
+                            }
+                        }
+                        None if !complete && n > 0 => {
+                            return Err(cx.invalid(
+                                rf,
+                                "missing: a set without `base` must give every DH row \
+                                 (theta, d, alpha, a) of both chains",
+                            ))
+                        }
+                        None => {}
+                    }
+                }
+            }
+            for (pname, v) in &set.values {
+                let i = rig.param_index(pname).ok_or_else(|| {
+                    cx.invalid(
+                        format!("{field}.values.{pname}"),
+                        format!("`{pname}` is not a parameter of this robot"),
+                    )
+                })?;
+                let v = cx.finite(|| format!("{field}.values.{pname}"), *v)?;
+                params.0[i] = v * units.scale(rig.layout()[i].kind);
+            }
+            done.insert(
+                name.clone(),
+                ParamSet {
+                    params,
+                    source: set.source.clone(),
+                },
+            );
+            progressed = true;
+        }
+        if !progressed {
+            let stuck: Vec<_> = raw
+                .keys()
+                .filter(|k| !done.contains_key(*k))
+                .cloned()
+                .collect();
+            return Err(cx.invalid(
+                format!("parameter_sets.{}.base", stuck[0]),
+                format!("the `base` links form a cycle: {}", stuck.join(" -> ")),
+            ));
+        }
+    }
+    Ok(done)
+}
