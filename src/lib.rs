@@ -9,5 +9,7 @@
 //! which units they use.
 #![warn(missing_docs)]
 
+pub mod calib;
 pub mod cli;
 pub mod robot;
+pub mod sim;

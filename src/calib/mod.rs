@@ -1,0 +1,713 @@
+//! The calibration engine: daily and full calibration of a rig from observations of the fixture.
+//!
+//! The pieces follow argmin's split: [`FreeSet`] (which parameters move, over a start set that is
+//! never edited), [`Problem`] (residuals and exact Jacobian), the solvers in [`solve`], and the
+//! executor [`calibrate`] that checks the data, analyses identifiability, solves, and reports.
+//!
+//! ```
+//! use handeye::calib::{calibrate, CalibOptions, Mode, Observation, Selection};
+//! use handeye::robot::Robot;
+//! let robot = Robot::load(concat!(env!("CARGO_MANIFEST_DIR"), "/robots/robonaut_unit_a.json")).unwrap();
+//! let truth = robot.params(Some("daily_ds2")).unwrap();
+//! let start = robot.params(Some("full_ds1")).unwrap();
+//! // Noise-free observations of the day-2 robot at a few poses.
+//! let obs: Vec<Observation> = (0..12)
+//!     .map(|i| {
+//!         let t = i as f64 / 12.0;
+//!         let q_arm = vec![-0.6 + 0.5 * t, 1.2 + 0.6 * t, 0.3 - t, -1.2 + t, 0.5 - t, 0.3 - 0.5 * t, -0.3 + 0.6 * t];
+//!         let q_head = vec![-0.3 + 0.6 * t, -0.2 + 0.3 * t, 0.0];
+//!         let measured = robot.rig.fixture_in_eye(truth, &q_arm, &q_head).unwrap();
+//!         Observation { id: format!("p{i}"), q_arm, q_head, measured, covariance: None }
+//!     })
+//!     .collect();
+//! let opts = CalibOptions { selection: Selection::Mode { mode: Mode::Daily, extras: Default::default() }, ..Default::default() };
+//! let cal = calibrate(&robot, start, "full_ds1", &obs, &opts, None).unwrap();
+//! assert!(cal.train.before.mean > 0.01);       // Table 3 vs Table 4: centimetres apart
+//! assert!(cal.train.after.mean < 1e-6);        // daily calibration recovers the offsets
+//! ```
+
+pub mod free;
+pub mod identify;
+pub mod problem;
+pub mod solve;
+
+pub use free::{Extras, FreeSet, Mode, SelectionError};
+pub use identify::{Identifiability, Uncertainty};
+pub use problem::{Loss, Observation, Prior, Problem, Weighting};
+pub use solve::{NmObjective, SolveReport, SolverKind, SolverOptions};
+
+use crate::robot::{ParamKind, Params, Robot};
+
+/// Which parameters a calibration frees.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Selection {
+    /// A mode (daily / full) with optional extras.
+    Mode {
+        /// Daily or full.
+        mode: Mode,
+        /// Fixture, camera mount, names to add or remove.
+        #[serde(default)]
+        extras: Extras,
+    },
+    /// Exactly these parameters.
+    Names(Vec<String>),
+}
+
+impl Selection {
+    /// A short name for reports: `daily`, `full` or `custom`.
+    pub fn label(&self) -> &'static str {
+        match self {
+            Selection::Mode { mode, .. } => mode.as_str(),
+            Selection::Names(_) => "custom",
+        }
+    }
+}
+
+/// Gaussian prior widths, SI, centred on the start values.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PriorSpec {
+    /// Standard deviation of lengths, m.
+    pub length_sigma: f64,
+    /// Standard deviation of angles, rad.
+    pub angle_sigma: f64,
+}
+
+/// What to do with directions the data cannot identify.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum Unidentifiable {
+    /// Fix one variable per null direction at its start value (the default).
+    Fix,
+    /// Keep them free with a prior of these widths toward the start values.
+    Regularize {
+        /// m.
+        length_sigma: f64,
+        /// rad.
+        angle_sigma: f64,
+    },
+    /// Leave them (LM's damping keeps them near the start; their standard deviations are infinite).
+    Keep,
+}
+
+/// Everything a calibration needs besides the data.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CalibOptions {
+    /// Which parameters move.
+    pub selection: Selection,
+    /// Solver settings.
+    pub solver: SolverOptions,
+    /// Measurement weighting.
+    pub weighting: Weighting,
+    /// Robust loss (LM, and NM with the least-squares objective).
+    pub loss: Loss,
+    /// Optional prior toward the start values.
+    pub prior: Option<PriorSpec>,
+    /// Handling of unidentifiable directions.
+    pub unidentifiable: Unidentifiable,
+}
+
+impl Default for CalibOptions {
+    fn default() -> Self {
+        CalibOptions {
+            selection: Selection::Mode {
+                mode: Mode::Daily,
+                extras: Extras::default(),
+            },
+            solver: SolverOptions::default(),
+            weighting: Weighting::Covariance {
+                fallback_sigma: 0.002,
+            },
+            loss: Loss::L2,
+            prior: None,
+            unidentifiable: Unidentifiable::Fix,
+        }
+    }
+}
+
+/// A calibration that could not be run.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibError {
+    /// The parameter selection is invalid.
+    #[error("parameter selection: {0}")]
+    Selection(#[from] SelectionError),
+    /// No usable observation.
+    #[error("no usable pose: {skipped} of {total} were skipped ({first_reason})")]
+    NoObservations {
+        /// Poses given.
+        total: usize,
+        /// Poses skipped.
+        skipped: usize,
+        /// Why the first was skipped.
+        first_reason: String,
+    },
+    /// Too few poses for the number of free parameters.
+    #[error(
+        "{poses} usable poses give {rows} equations for {free} free parameters ({mode}); use at \
+         least {need} poses, fewer parameters, or a prior (--prior) to calibrate from so few"
+    )]
+    TooFewPoses {
+        /// Usable poses.
+        poses: usize,
+        /// Equations (3 per pose).
+        rows: usize,
+        /// Free variables.
+        free: usize,
+        /// Mode label.
+        mode: String,
+        /// Poses needed.
+        need: usize,
+    },
+    /// An option is out of range.
+    #[error("{0}")]
+    Option(String),
+}
+
+/// Summary statistics of per-pose distances, m.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ErrorStats {
+    /// Poses.
+    pub n: usize,
+    /// Mean distance.
+    pub mean: f64,
+    /// Root mean square distance.
+    pub rms: f64,
+    /// Median distance.
+    pub median: f64,
+    /// Largest distance.
+    pub max: f64,
+}
+
+impl ErrorStats {
+    /// Statistics of a list of distances (NaN entries are an error of the caller and propagate).
+    pub fn of(d: &[f64]) -> ErrorStats {
+        if d.is_empty() {
+            return ErrorStats::default();
+        }
+        let n = d.len();
+        let mut s = d.to_vec();
+        s.sort_by(f64::total_cmp);
+        let median = if n % 2 == 1 {
+            s[n / 2]
+        } else {
+            0.5 * (s[n / 2 - 1] + s[n / 2])
+        };
+        ErrorStats {
+            n,
+            mean: d.iter().sum::<f64>() / n as f64,
+            rms: (d.iter().map(|v| v * v).sum::<f64>() / n as f64).sqrt(),
+            median,
+            max: s[n - 1],
+        }
+    }
+}
+
+/// A pose left out, and why.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Skipped {
+    /// Pose id.
+    pub id: String,
+    /// Why.
+    pub reason: String,
+}
+
+/// One pose's distance before and after calibration.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PoseResidual {
+    /// Pose id.
+    pub id: String,
+    /// Distance with the start parameters, m.
+    pub before_m: f64,
+    /// Distance with the calibrated parameters, m.
+    pub after_m: f64,
+    /// Whitened residual norm after calibration (standard deviations).
+    pub whitened_after: f64,
+}
+
+/// Residuals on a set of poses.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Residuals {
+    /// With the start parameters.
+    pub before: ErrorStats,
+    /// With the calibrated parameters.
+    pub after: ErrorStats,
+    /// Per pose.
+    pub per_pose: Vec<PoseResidual>,
+}
+
+/// A free variable's outcome.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FreeValue {
+    /// Root parameter name.
+    pub name: String,
+    /// Tied parameters that follow it (`-arm.a2` for an opposite tie).
+    pub followers: Vec<String>,
+    /// Start value, SI.
+    pub start: f64,
+    /// Calibrated value, SI.
+    pub value: f64,
+    /// Standard deviation, SI (infinite if unidentifiable).
+    pub std: f64,
+}
+
+/// The outcome of [`calibrate`].
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Calibration {
+    /// File format tag.
+    pub format: &'static str,
+    /// The robot's name.
+    pub robot: String,
+    /// `daily`, `full` or `custom`.
+    pub mode: String,
+    /// `lm` or `nelder-mead`.
+    pub solver: String,
+    /// Name of the start set (or result file).
+    pub start_set: String,
+    /// The calibrated full parameter vector, SI, by name (what `--start` / `--params` read back).
+    pub params: NamedParams,
+    /// Free variables: start, value, standard deviation.
+    pub free: Vec<FreeValue>,
+    /// Variables fixed because the data cannot identify them.
+    pub fixed_unidentifiable: Vec<String>,
+    /// Variables kept free under a regularising prior because the data cannot identify them.
+    pub regularized: Vec<String>,
+    /// Identifiability at the start point.
+    pub identifiability: Identifiability,
+    /// Uncertainty at the solution.
+    pub uncertainty: Uncertainty,
+    /// Residuals on the training poses.
+    pub train: Residuals,
+    /// Poses left out, and why.
+    pub skipped: Vec<Skipped>,
+    /// Units of every value in this file.
+    pub units: &'static str,
+    /// Solver's stop reason.
+    pub termination: String,
+    /// Whether the solver converged.
+    pub converged: bool,
+    /// Whether the solve diverged (the start values were returned).
+    pub diverged: bool,
+    /// Solver iterations.
+    pub iterations: usize,
+    /// Objective evaluations.
+    pub evaluations: usize,
+    /// Wall time of the solve (not of the analysis), s.
+    pub wall_time_s: f64,
+    /// Things the user should know (prior-dominated result, fixed directions, ...).
+    pub warnings: Vec<String>,
+}
+
+/// A full parameter vector with the rig's slot names; serialises as a name -> value map in layout
+/// order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NamedParams {
+    /// Slot names, layout order.
+    pub names: Vec<String>,
+    /// Values, SI.
+    pub values: Params,
+}
+
+impl serde::Serialize for NamedParams {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut m = s.serialize_map(Some(self.names.len()))?;
+        for (n, v) in self.names.iter().zip(self.values.as_slice()) {
+            m.serialize_entry(n, v)?;
+        }
+        m.end()
+    }
+}
+
+impl Calibration {
+    /// The result as pretty JSON (layout order kept), the file `--out` writes.
+    pub fn to_json_string(&self) -> String {
+        let mut s = serde_json::to_string_pretty(self).expect("a calibration serialises");
+        s.push('\n');
+        s
+    }
+}
+
+/// A result file that cannot be read as parameters.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {message}")]
+pub struct ResultFileError {
+    /// The file.
+    pub path: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+/// Reads the `params` map of a calibration result (JSON) as a full parameter vector for `robot`.
+pub fn load_params(robot: &Robot, path: &std::path::Path) -> Result<Params, ResultFileError> {
+    let err = |m: String| ResultFileError {
+        path: path.display().to_string(),
+        message: m,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| err(format!("not valid JSON: {e}")))?;
+    if let Some(name) = v.get("robot").and_then(|n| n.as_str()) {
+        if name != robot.rig.name() {
+            return Err(err(format!(
+                "this result is for robot `{name}`, not `{}`",
+                robot.rig.name()
+            )));
+        }
+    }
+    let map = v
+        .get("params")
+        .and_then(|p| p.as_object())
+        .ok_or_else(|| err("field `params`: missing or not an object of name -> value".into()))?;
+    let mut p = robot.rig.zero_params();
+    for (k, info) in robot.rig.layout().iter().enumerate() {
+        let x = map
+            .get(&info.name)
+            .ok_or_else(|| err(format!("field `params.{}`: missing", info.name)))?
+            .as_f64()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| err(format!("field `params.{}`: not a finite number", info.name)))?;
+        p.0[k] = x;
+    }
+    if let Some(extra) = map.keys().find(|k| robot.rig.param_index(k).is_none()) {
+        return Err(err(format!(
+            "field `params.{extra}`: not a parameter of robot `{}`",
+            robot.rig.name()
+        )));
+    }
+    Ok(p)
+}
+
+/// Measurements farther than this from the camera (m) are rejected as implausible.
+pub const MAX_PLAUSIBLE_RANGE: f64 = 100.0;
+
+/// Whether a solver's end point may replace the start: finite, and not worse than the start by more
+/// than rounding. Anything else is a divergence and the start values are kept.
+pub fn accept_solution(start_cost: f64, end_cost: f64, x: &[f64]) -> bool {
+    x.iter().all(|v| v.is_finite())
+        && end_cost.is_finite()
+        && (end_cost <= start_cost * (1.0 + 1e-12) || !start_cost.is_finite())
+}
+
+/// Splits observations into usable ones and skipped ones with a reason each (never silently).
+pub fn check_observations(robot: &Robot, obs: &[Observation]) -> (Vec<Observation>, Vec<Skipped>) {
+    use crate::robot::ChainId;
+    let mut good = Vec::new();
+    let mut skipped = Vec::new();
+    let p = robot.rig.zero_params();
+    for o in obs {
+        let reason = if let Err(e) = robot.rig.check(&p, ChainId::Arm, &o.q_arm) {
+            Some(e.to_string())
+        } else if let Err(e) = robot.rig.check(&p, ChainId::Head, &o.q_head) {
+            Some(e.to_string())
+        } else if !o.measured.iter().all(|v| v.is_finite()) {
+            Some("the measured position is not finite (no detection)".to_string())
+        } else if o.measured.norm() > MAX_PLAUSIBLE_RANGE {
+            Some(format!(
+                "the measured position is {:.3e} m from the camera: not a plausible detection",
+                o.measured.norm()
+            ))
+        } else if let Some(c) = o.covariance {
+            if !c.iter().all(|v| v.is_finite()) || c.cholesky().is_none() {
+                Some("the measurement covariance is not positive definite".to_string())
+            } else {
+                None
+            }
+        } else {
+            None
+        };
+        match reason {
+            Some(r) => skipped.push(Skipped {
+                id: o.id.clone(),
+                reason: r,
+            }),
+            None => good.push(o.clone()),
+        }
+    }
+    (good, skipped)
+}
+
+/// Per-pose distances between prediction and measurement with `params`, m.
+pub fn distances(robot: &Robot, params: &Params, obs: &[Observation]) -> Vec<f64> {
+    obs.iter()
+        .map(|o| {
+            robot
+                .rig
+                .fixture_in_eye(params, &o.q_arm, &o.q_head)
+                .map(|p| (p - o.measured).norm())
+                .unwrap_or(f64::NAN)
+        })
+        .collect()
+}
+
+/// Held-out evaluation: statistics of the distances of `params` on `obs` (unusable poses skipped
+/// and returned).
+pub fn evaluate(robot: &Robot, params: &Params, obs: &[Observation]) -> (ErrorStats, Vec<Skipped>) {
+    let (good, skipped) = check_observations(robot, obs);
+    (ErrorStats::of(&distances(robot, params, &good)), skipped)
+}
+
+fn prior_sigma(kind: ParamKind, length: f64, angle: f64) -> f64 {
+    match kind {
+        ParamKind::Length => length,
+        ParamKind::Angle => angle,
+    }
+}
+
+/// Calibrates `robot` from `obs`, starting at `start` (named `start_name` in the report).
+///
+/// `observer`, if given, is called after each solver iteration (for progress display).
+pub fn calibrate(
+    robot: &Robot,
+    start: &Params,
+    start_name: &str,
+    obs: &[Observation],
+    opts: &CalibOptions,
+    observer: Option<solve::Observer>,
+) -> Result<Calibration, CalibError> {
+    let rig = &robot.rig;
+    if start.len() != rig.n_params() {
+        return Err(CalibError::Option(format!(
+            "the start parameters have {} values; robot {} needs {}",
+            start.len(),
+            rig.name(),
+            rig.n_params()
+        )));
+    }
+    if let Some(p) = &opts.prior {
+        if !(p.length_sigma > 0.0 && p.angle_sigma > 0.0) {
+            return Err(CalibError::Option(
+                "prior widths must be positive (length_sigma in m, angle_sigma in rad)".into(),
+            ));
+        }
+    }
+    let (good, skipped) = check_observations(robot, obs);
+    if good.is_empty() {
+        return Err(CalibError::NoObservations {
+            total: obs.len(),
+            skipped: skipped.len(),
+            first_reason: skipped
+                .first()
+                .map(|s| format!("{}: {}", s.id, s.reason))
+                .unwrap_or_else(|| "no poses given".into()),
+        });
+    }
+    let mut free = match &opts.selection {
+        Selection::Mode { mode, extras } => FreeSet::for_mode(robot, start, *mode, extras)?,
+        Selection::Names(names) => FreeSet::from_names(robot, names)?,
+    };
+    let mut warnings = Vec::new();
+    let regularizing = matches!(opts.unidentifiable, Unidentifiable::Regularize { .. });
+    let rows = 3 * good.len();
+    if rows < free.len() {
+        if opts.prior.is_none() && !regularizing {
+            return Err(CalibError::TooFewPoses {
+                poses: good.len(),
+                rows,
+                free: free.len(),
+                mode: opts.selection.label().to_string(),
+                need: free.len().div_ceil(3),
+            });
+        }
+        warnings.push(format!(
+            "{} poses give {rows} equations for {} free parameters: the result is dominated by \
+             the prior",
+            good.len(),
+            free.len()
+        ));
+    }
+
+    // Identifiability at the start, on the plain measurement rows.
+    let mut buf = rig.jacobian_buffer();
+    let x_start_all = free.values(start);
+    let analysis_problem = Problem::new(
+        rig,
+        start.clone(),
+        free.clone(),
+        &good,
+        opts.weighting,
+        Loss::L2,
+        None,
+    );
+    let (_, j0) = analysis_problem.residuals_and_jacobian(&x_start_all, &mut buf);
+    let identifiability = identify::analyse(robot, &free, &j0);
+    let mut fixed_unidentifiable = Vec::new();
+    let mut regularized = Vec::new();
+    let mut reg_sigma: Vec<f64> = vec![f64::INFINITY; free.len()];
+    if !identifiability.null_directions.is_empty() {
+        let to_fix = identify::variables_to_fix(&j0);
+        // A prior already constrains every direction: it regularises instead of fixing.
+        let handling = match (opts.prior, opts.unidentifiable) {
+            (Some(p), Unidentifiable::Fix) => Unidentifiable::Regularize {
+                length_sigma: p.length_sigma,
+                angle_sigma: p.angle_sigma,
+            },
+            (_, h) => h,
+        };
+        match handling {
+            Unidentifiable::Fix => {
+                fixed_unidentifiable = to_fix.iter().map(|&i| free.describe(robot, i)).collect();
+                warnings.push(format!(
+                    "the data cannot identify {} direction(s) ({}); fixed at their start values: {}",
+                    identifiability.null_directions.len(),
+                    identifiability
+                        .null_directions
+                        .iter()
+                        .map(|d| d.description.clone())
+                        .collect::<Vec<_>>()
+                        .join("; "),
+                    fixed_unidentifiable.join(", ")
+                ));
+                free = free.without(&to_fix);
+                reg_sigma = vec![f64::INFINITY; free.len()];
+            }
+            Unidentifiable::Regularize {
+                length_sigma,
+                angle_sigma,
+            } => {
+                for &i in &to_fix {
+                    reg_sigma[i] = prior_sigma(free.params[i].kind, length_sigma, angle_sigma);
+                    regularized.push(free.describe(robot, i));
+                }
+                warnings.push(format!(
+                    "the data cannot identify {} direction(s); regularised toward the start values: {}",
+                    identifiability.null_directions.len(),
+                    regularized.join(", ")
+                ));
+            }
+            Unidentifiable::Keep => warnings.push(format!(
+                "the data cannot identify {} direction(s) ({}); kept free (infinite standard deviation)",
+                identifiability.null_directions.len(),
+                identifiability
+                    .null_directions
+                    .iter()
+                    .map(|d| d.description.clone())
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            )),
+        }
+    }
+    if free.is_empty() {
+        return Err(CalibError::Selection(SelectionError::Empty));
+    }
+    let x0 = free.values(start);
+    let prior = {
+        let mut sigma = reg_sigma;
+        if let Some(p) = &opts.prior {
+            for (s, fp) in sigma.iter_mut().zip(&free.params) {
+                let ps = prior_sigma(fp.kind, p.length_sigma, p.angle_sigma);
+                *s = s.min(ps);
+            }
+        }
+        sigma.iter().any(|s| s.is_finite()).then(|| Prior {
+            center: x0.clone(),
+            sigma,
+        })
+    };
+    let problem = Problem::new(
+        rig,
+        start.clone(),
+        free.clone(),
+        &good,
+        opts.weighting,
+        opts.loss,
+        prior,
+    );
+
+    let t0 = std::time::Instant::now();
+    let report = match opts.solver.solver {
+        SolverKind::Lm => solve::solve_lm(&problem, &x0, buf.clone(), &opts.solver, observer),
+        SolverKind::NelderMead => solve::solve_nm(&problem, &x0, &opts.solver, observer),
+    };
+    let wall_time_s = t0.elapsed().as_secs_f64();
+
+    // A diverged solve returns the start values, never garbage.
+    let objective = |x: &[f64]| match (opts.solver.solver, opts.solver.nm_objective) {
+        (SolverKind::NelderMead, NmObjective::PaperDistance) => problem.paper_cost(x),
+        _ => problem.cost(x),
+    };
+    let (c0, c1) = (objective(&x0), objective(&report.x));
+    let diverged = !accept_solution(c0, c1, &report.x);
+    let x = if diverged {
+        warnings.push(format!(
+            "the solver diverged ({}; objective {c0:e} -> {c1:e}): the start values are returned",
+            report.termination
+        ));
+        x0.clone()
+    } else {
+        report.x.clone()
+    };
+    let params = problem.params(&x);
+
+    let (r, j) = problem.residuals_and_jacobian(&x, &mut buf);
+    let uncertainty = identify::uncertainty(
+        robot,
+        &free,
+        &j,
+        problem.n_measurement_rows(),
+        r.norm_squared(),
+    );
+    let before = distances(robot, start, &good);
+    let after = distances(robot, &params, &good);
+    let plain = problem.with_loss(Loss::L2);
+    let white = plain.residuals(&x);
+    let per_pose = good
+        .iter()
+        .enumerate()
+        .map(|(i, o)| PoseResidual {
+            id: o.id.clone(),
+            before_m: before[i],
+            after_m: after[i],
+            whitened_after: white.fixed_rows::<3>(3 * i).norm(),
+        })
+        .collect();
+    let names = |fp: &free::FreeParam| -> Vec<String> {
+        fp.followers
+            .iter()
+            .map(|&(f, s)| format!("{}{}", if s < 0.0 { "-" } else { "" }, rig.layout()[f].name))
+            .collect()
+    };
+    let free_values = free
+        .params
+        .iter()
+        .enumerate()
+        .map(|(k, fp)| FreeValue {
+            name: fp.name.clone(),
+            followers: names(fp),
+            start: x0[k],
+            value: x[k],
+            std: uncertainty.std[k],
+        })
+        .collect();
+    Ok(Calibration {
+        format: "handeye-calibration/1",
+        robot: rig.name().to_string(),
+        mode: opts.selection.label().to_string(),
+        solver: opts.solver.solver.as_str().to_string(),
+        start_set: start_name.to_string(),
+        params: NamedParams {
+            names: rig.layout().iter().map(|i| i.name.clone()).collect(),
+            values: params,
+        },
+        free: free_values,
+        fixed_unidentifiable,
+        regularized,
+        identifiability,
+        uncertainty,
+        train: Residuals {
+            before: ErrorStats::of(&before),
+            after: ErrorStats::of(&after),
+            per_pose,
+        },
+        skipped,
+        units: "SI: metres and radians",
+        termination: report.termination,
+        converged: report.converged,
+        diverged,
+        iterations: report.iterations,
+        evaluations: report.evaluations,
+        wall_time_s,
+        warnings,
+    })
+}

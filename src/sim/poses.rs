@@ -1,0 +1,201 @@
+//! Calibration poses: joint readings sampled within limits, the neck servoed to look at the fixture
+//! where the robot's model predicts it (active vision), kept only if the real ball is seen.
+
+use super::rng;
+use crate::robot::{ChainId, Params, Robot, Stereo};
+use rand::RngExt;
+
+/// How poses are generated and which are kept.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PoseOptions {
+    /// Random error of the neck servo (rad, per head joint, uniform in +-jitter): the ball is near,
+    /// not at, the image centre.
+    pub aim_jitter: f64,
+    /// Nearest depth of the ball's centre the stereo head measures, m.
+    pub min_range: f64,
+    /// Farthest depth of the ball's centre the stereo head measures, m.
+    pub max_range: f64,
+    /// Pixels the ball's silhouette must keep from every image edge, in both cameras.
+    pub margin_px: f64,
+    /// Attempts per pose before giving up.
+    pub max_attempts: usize,
+}
+
+impl Default for PoseOptions {
+    fn default() -> Self {
+        PoseOptions {
+            aim_jitter: 2f64.to_radians(),
+            min_range: 0.3,
+            max_range: 1.5,
+            margin_px: 4.0,
+            max_attempts: 200,
+        }
+    }
+}
+
+/// Joint readings of one pose, as the robot reports them.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Pose {
+    /// Arm readings, rad (m for prismatic joints).
+    pub q_arm: Vec<f64>,
+    /// Head readings.
+    pub q_head: Vec<f64>,
+}
+
+/// Why no pose could be generated.
+#[derive(Debug, thiserror::Error)]
+pub enum PoseError {
+    /// No attempt put the ball in view.
+    #[error(
+        "pose {index}: none of {attempts} random arm poses put the ball fully inside both images \
+         within {min_range}-{max_range} m (last rejection: {last}); check the robot's camera, mounts \
+         and joint limits, or the scenario's range and margin"
+    )]
+    NeverInView {
+        /// Pose index.
+        index: usize,
+        /// Attempts made.
+        attempts: usize,
+        /// Range limits, m.
+        min_range: f64,
+        /// Range limits, m.
+        max_range: f64,
+        /// Reason of the last rejection.
+        last: String,
+    },
+    /// The robot has no stereo head.
+    #[error("the robot file has no `stereo` section: poses need the camera to check the ball is in view")]
+    NoCamera,
+}
+
+/// Why a candidate pose was rejected (also used for reports).
+pub fn rejection(
+    robot: &Robot,
+    stereo: &Stereo,
+    truth: &Params,
+    pose: &Pose,
+    opts: &PoseOptions,
+) -> Option<String> {
+    let ball = match robot.rig.fixture_in_eye(truth, &pose.q_arm, &pose.q_head) {
+        Ok(b) => b,
+        Err(e) => return Some(e.to_string()),
+    };
+    if ball.z < opts.min_range || ball.z > opts.max_range {
+        return Some(format!(
+            "ball at depth {:.3} m is outside the stereo range",
+            ball.z
+        ));
+    }
+    let k = &stereo.intrinsics;
+    if !k.sphere_inside(&ball, robot.fixture_radius, opts.margin_px) {
+        return Some("ball not fully inside the left image".into());
+    }
+    if !k.sphere_inside(
+        &stereo.to_right(&ball),
+        robot.fixture_radius,
+        opts.margin_px,
+    ) {
+        return Some("ball not fully inside the right image".into());
+    }
+    None
+}
+
+/// Generates pose `index` of a set: readings drawn from stream (`seed`, `stream`, `index`) so each
+/// pose is independent of the others and of thread count. `model` is what the robot believes (it
+/// aims the neck with it), `truth` what the world is (it decides what the camera sees). `accept` may
+/// reject further (collisions, occlusion); it returns a reason to reject.
+#[allow(clippy::too_many_arguments)]
+pub fn generate_pose(
+    robot: &Robot,
+    model: &Params,
+    truth: &Params,
+    opts: &PoseOptions,
+    seed: u64,
+    stream: &str,
+    index: usize,
+    accept: &mut dyn FnMut(&Pose) -> Option<String>,
+) -> Result<Pose, PoseError> {
+    let stereo = robot.stereo.as_ref().ok_or(PoseError::NoCamera)?;
+    let rig = &robot.rig;
+    let mut r = rng::stream(seed, stream, index as u64);
+    let mut last = String::from("none tried");
+    for _ in 0..opts.max_attempts.max(1) {
+        let q_arm: Vec<f64> = rig
+            .joints(ChainId::Arm)
+            .iter()
+            .map(|j| {
+                if j.upper > j.lower {
+                    r.random_range(j.lower..=j.upper)
+                } else {
+                    j.lower
+                }
+            })
+            .collect();
+        let heads = rig.joints(ChainId::Head);
+        let q_head = if heads.is_empty() {
+            Vec::new()
+        } else {
+            let target = match rig.fixture_in_body(model, &q_arm) {
+                Ok(t) => t,
+                Err(e) => {
+                    last = e.to_string();
+                    continue;
+                }
+            };
+            let start: Vec<f64> = heads
+                .iter()
+                .map(|j| 0.0f64.clamp(j.lower, j.upper))
+                .collect();
+            let (mut q, _) = match rig.aim_head(model, &target, &start) {
+                Ok(a) => a,
+                Err(e) => {
+                    last = e.to_string();
+                    continue;
+                }
+            };
+            for (v, j) in q.iter_mut().zip(heads) {
+                if j.upper > j.lower {
+                    let jitter = if opts.aim_jitter > 0.0 {
+                        r.random_range(-opts.aim_jitter..=opts.aim_jitter)
+                    } else {
+                        0.0
+                    };
+                    *v = (*v + jitter).clamp(j.lower, j.upper);
+                }
+            }
+            q
+        };
+        let pose = Pose { q_arm, q_head };
+        if let Some(why) = rejection(robot, stereo, truth, &pose, opts) {
+            last = why;
+            continue;
+        }
+        if let Some(why) = accept(&pose) {
+            last = why;
+            continue;
+        }
+        return Ok(pose);
+    }
+    Err(PoseError::NeverInView {
+        index,
+        attempts: opts.max_attempts.max(1),
+        min_range: opts.min_range,
+        max_range: opts.max_range,
+        last,
+    })
+}
+
+/// `n` poses (see [`generate_pose`]) with no further acceptance test.
+pub fn generate_poses(
+    robot: &Robot,
+    model: &Params,
+    truth: &Params,
+    opts: &PoseOptions,
+    seed: u64,
+    stream: &str,
+    n: usize,
+) -> Result<Vec<Pose>, PoseError> {
+    (0..n)
+        .map(|i| generate_pose(robot, model, truth, opts, seed, stream, i, &mut |_| None))
+        .collect()
+}
