@@ -36,6 +36,22 @@ fn bench(c: &mut Criterion) {
             })
         },
     );
+    // The path a calibration takes: parameters and pose prepared once, evaluated many times.
+    let prep = rig.prepare(&p).unwrap();
+    let pose = rig.prepare_pose(&qa, &qh).unwrap();
+    g.bench_function("prepared fixture_in_eye_at", |b| {
+        b.iter(|| prep.fixture_in_eye_at(black_box(&pose)))
+    });
+    g.bench_function(
+        format!(
+            "prepared fixture_in_eye_jacobian_at ({} params + 10 joints)",
+            rig.n_params()
+        ),
+        |b| b.iter(|| prep.fixture_in_eye_jacobian_at(black_box(&pose), &mut jac)),
+    );
+    g.bench_function("prepare (per parameter vector)", |b| {
+        b.iter(|| rig.prepare(black_box(&p)).unwrap())
+    });
     g.finish();
 }
 

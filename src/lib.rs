@@ -11,5 +11,7 @@
 
 pub mod calib;
 pub mod cli;
+pub mod io;
+pub mod report;
 pub mod robot;
 pub mod sim;

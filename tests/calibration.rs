@@ -79,11 +79,11 @@ fn accuracy_run(
         // Parameters in a null direction are not identifiable one by one (after fixing arm.d4,
         // arm.d3 carries the sum of both): only the others are compared with the truth.
         let in_null = |name: &str| {
-            cal.identifiability.null_directions.iter().any(|d| {
-                d.components
-                    .iter()
-                    .any(|c| c.0.split(' ').next() == Some(name))
-            })
+            let first = |s: &str| s.split(' ').next() == Some(name);
+            cal.identifiability
+                .null_directions
+                .iter()
+                .any(|d| first(&d.parameter) || d.acts_as.iter().any(|c| first(&c.0)))
         };
         let identifiable: Vec<_> = cal.free.iter().filter(|f| !in_null(&f.name)).collect();
         let mut w = 0;
@@ -269,9 +269,12 @@ fn robonaut_daily_identifiability_finds_the_coaxial_neck_joints() {
     .unwrap();
     let dirs = &cal.identifiability.null_directions;
     assert_eq!(dirs.len(), 1, "{dirs:?}");
-    let names: Vec<&str> = dirs[0].components.iter().map(|c| c.0.as_str()).collect();
-    assert_eq!(names.len(), 2);
-    assert!(names.contains(&"head.theta2") && names.contains(&"head.theta3"));
+    // Exactly coaxial: the roll offset acts as the pitch offset, one for one.
+    assert_eq!(dirs[0].parameter, "head.theta3");
+    assert_eq!(dirs[0].acts_as.len(), 1);
+    assert_eq!(dirs[0].acts_as[0].0, "head.theta2");
+    assert!((dirs[0].acts_as[0].1 - 1.0).abs() < 1e-6, "{:?}", dirs[0]);
+    assert_eq!(cal.fixed_unidentifiable, ["head.theta3"]);
     assert_eq!(cal.free.len(), 9);
 }
 

@@ -234,3 +234,27 @@ fn suite_says_plainly_it_has_no_scenarios_yet() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("no scenarios yet"), "{err}");
 }
+
+#[test]
+fn a_closed_stdout_is_not_a_panic() {
+    // `handeye fk ... | head -0`: the reader is gone before anything is written.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = Command::new(env!("CARGO_BIN_EXE_handeye"))
+        .args([
+            "fk",
+            "--robot",
+            &robot_path("robonaut_unit_a.json"),
+            "--chain",
+            "arm",
+            "--joints",
+            "0,0,0,0,0,0,0",
+        ])
+        .stdout(writer)
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(out.status.code(), Some(0), "{err}");
+}

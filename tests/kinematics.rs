@@ -410,3 +410,36 @@ fn bad_joint_input_is_an_error_not_a_panic() {
     assert_eq!(jac.params.ncols(), rig.n_params());
     let _: &Matrix3xX<f64> = &jac.arm;
 }
+
+#[test]
+fn masked_jacobian_columns_equal_the_full_ones() {
+    let robot = load("robonaut_unit_a.json");
+    let rig = &robot.rig;
+    let mut rng = StdRng::seed_from_u64(21);
+    let mut full = rig.jacobian_buffer();
+    let mut part = rig.jacobian_buffer();
+    for _ in 0..50 {
+        let p = perturbed(&robot, "full_ds1", &mut rng);
+        let pose = rig
+            .prepare_pose(
+                &random_q(rig, ChainId::Arm, &mut rng),
+                &random_q(rig, ChainId::Head, &mut rng),
+            )
+            .unwrap();
+        let wanted: Vec<bool> = (0..rig.n_params()).map(|_| rng.random_bool(0.4)).collect();
+        let mask = rig.step_mask(&wanted);
+        let prep = rig.prepare(&p).unwrap();
+        let a = prep.fixture_in_eye_jacobian_at(&pose, &mut full);
+        part.params.fill(f64::NAN);
+        let b = prep.fixture_in_eye_jacobian_masked(&pose, &mask, &mut part);
+        assert_eq!(a, b);
+        for (k, &w) in wanted.iter().enumerate() {
+            if w {
+                let d = (full.params.column(k) - part.params.column(k)).norm();
+                assert!(d < 1e-14, "{}: {d}", rig.layout()[k].name);
+            } else {
+                assert!(part.params[(0, k)].is_nan(), "unwanted column written");
+            }
+        }
+    }
+}

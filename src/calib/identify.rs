@@ -6,18 +6,19 @@ use super::free::FreeSet;
 use crate::robot::Robot;
 use nalgebra::DMatrix;
 
-/// Relative singular value below which a direction counts as unidentifiable.
+/// Relative singular value below which a direction counts as unidentifiable in the covariance.
 pub const NULL_TOLERANCE: f64 = 1e-7;
 
-/// A direction in parameter space the measurements do not constrain.
+/// A parameter the measurements cannot tell apart from a combination of others.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct NullDirection {
-    /// Its singular value relative to the largest (column-equilibrated Jacobian).
-    pub relative_sigma: f64,
-    /// The variables taking part (|component| >= 0.1 of the unit direction, in equilibrated
-    /// coordinates), largest first.
-    pub components: Vec<(String, f64)>,
-    /// The direction written out, e.g. `+0.71 arm.d3 -0.71 arm.d4`.
+    /// The dependent parameter (the one `Fix` freezes).
+    pub parameter: String,
+    /// Its Jacobian column as a combination of earlier free parameters' columns, physical units:
+    /// changing `parameter` by 1 moves every prediction exactly as changing each of these by its
+    /// coefficient does. Terms below 5 % (in column-equilibrated units) are left out.
+    pub acts_as: Vec<(String, f64)>,
+    /// Readable: `arm.d4 acts as +1.000 arm.d3`.
     pub description: String,
 }
 
@@ -28,14 +29,17 @@ pub struct Identifiability {
     pub n_params: usize,
     /// Measurement rows (3 per pose).
     pub n_rows: usize,
-    /// Numerical rank of the column-equilibrated Jacobian.
+    /// Numerical rank: the free variables that each add a direction the data can see.
     pub rank: usize,
     /// Largest over smallest singular value of the column-equilibrated Jacobian.
     pub condition_number: f64,
     /// Singular values of the column-equilibrated Jacobian, largest first.
     pub singular_values: Vec<f64>,
-    /// The directions the data cannot see.
+    /// The parameters the data cannot tell apart from others.
     pub null_directions: Vec<NullDirection>,
+    /// Indices (into the free set) of the dependent parameters, in order: what `Fix` freezes.
+    #[serde(skip)]
+    pub dependent: Vec<usize>,
 }
 
 /// Singular values (descending) and right singular vectors (columns) of `j`.
@@ -45,8 +49,13 @@ fn svd_sorted(j: &DMatrix<f64>) -> (Vec<f64>, DMatrix<f64>) {
     if !j.iter().all(|v| v.is_finite()) || j.nrows() == 0 {
         return (vec![0.0; n], DMatrix::identity(n, n));
     }
-    // The Gram matrix is n x n and n is small; SVD of J itself keeps the accuracy.
-    let svd = j.clone().svd(false, true);
+    // A tall matrix: its singular values and right vectors are those of the n x n factor R of
+    // J = Q R, which is much cheaper to decompose than J itself (and as accurate).
+    let svd = if j.nrows() > n {
+        j.clone().qr().r().svd(false, true)
+    } else {
+        j.clone().svd(false, true)
+    };
     let vt = svd.v_t.expect("requested V^T");
     let mut idx: Vec<usize> = (0..svd.singular_values.len()).collect();
     idx.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
@@ -75,49 +84,115 @@ fn svd_sorted(j: &DMatrix<f64>) -> (Vec<f64>, DMatrix<f64>) {
     (sv, v)
 }
 
+/// A dependent column and its coefficients on the kept columns.
+type Dependency = (usize, Vec<(usize, f64)>);
+
+/// Relative size below which a column's part independent of the earlier columns counts as zero.
+const DEPENDENT_TOLERANCE: f64 = 1e-6;
+
+/// Walks the columns in order (the free set's layout order: arm DH link by link, head DH, mounts,
+/// fixture), keeping each column that adds a new direction. Returns the kept indices and, for each
+/// dependent column, its coefficients on the kept ones (column-equilibrated units).
+fn dependent_columns(jn: &DMatrix<f64>) -> (Vec<usize>, Vec<Dependency>) {
+    let n = jn.ncols();
+    let mut basis: Vec<nalgebra::DVector<f64>> = Vec::new();
+    let mut kept: Vec<usize> = Vec::new();
+    let mut deps = Vec::new();
+    if !jn.iter().all(|v| v.is_finite()) {
+        return ((0..n).collect(), deps);
+    }
+    for c in 0..n {
+        let col = jn.column(c).into_owned();
+        let mut r = col.clone();
+        // Gram-Schmidt twice keeps the orthogonality at machine precision.
+        for _ in 0..2 {
+            for q in &basis {
+                let d = q.dot(&r);
+                r.axpy(-d, q, 1.0);
+            }
+        }
+        let norm = r.norm();
+        if norm > DEPENDENT_TOLERANCE && col.norm() > 0.0 {
+            basis.push(r / norm);
+            kept.push(c);
+        } else {
+            // Coefficients of the column on the kept columns: least squares on their span.
+            let k = jn.select_columns(&kept);
+            // The kept columns are independent (each added a direction): QR least squares.
+            let coef = if kept.is_empty() {
+                nalgebra::DVector::zeros(0)
+            } else {
+                let m = kept.len();
+                let qr = k.qr();
+                let mut qtc = col.clone();
+                qr.q_tr_mul(&mut qtc);
+                qr.r()
+                    .solve_upper_triangular(&qtc.rows(0, m).into_owned())
+                    .unwrap_or_else(|| nalgebra::DVector::zeros(kept.len()))
+            };
+            deps.push((c, kept.iter().copied().zip(coef.iter().copied()).collect()));
+        }
+    }
+    (kept, deps)
+}
+
 /// Analyses the measurement rows `j` (residual rows x free variables) of a problem.
 pub fn analyse(robot: &Robot, free: &FreeSet, j: &DMatrix<f64>) -> Identifiability {
     let n = j.ncols();
     let mut jn = j.clone();
-    for c in 0..n {
-        let norm = jn.column(c).norm();
-        if norm > 0.0 {
-            jn.column_mut(c).scale_mut(1.0 / norm);
+    let mut norms = vec![0.0; n];
+    for (c, norm) in norms.iter_mut().enumerate() {
+        *norm = jn.column(c).norm();
+        if *norm > 0.0 {
+            jn.column_mut(c).scale_mut(1.0 / *norm);
         }
     }
-    let (sv, v) = svd_sorted(&jn);
+    let (sv, _) = svd_sorted(&jn);
     let smax = sv.first().copied().unwrap_or(0.0);
-    let rank = sv.iter().filter(|&&s| s > NULL_TOLERANCE * smax).count();
     let smin = sv.last().copied().unwrap_or(0.0);
-    let mut null_directions = Vec::new();
-    for (c, &s) in sv.iter().enumerate() {
-        if s > NULL_TOLERANCE * smax {
-            continue;
-        }
-        let mut comps: Vec<(String, f64)> = (0..n)
-            .filter(|&r| v[(r, c)].abs() >= 0.1)
-            .map(|r| (free.describe(robot, r), v[(r, c)]))
-            .collect();
-        comps.sort_by(|a, b| b.1.abs().total_cmp(&a.1.abs()));
-        // Sign convention: the largest component positive.
-        if comps.first().is_some_and(|c| c.1 < 0.0) {
-            comps.iter_mut().for_each(|c| c.1 = -c.1);
-        }
-        let description = comps
-            .iter()
-            .map(|(name, w)| format!("{w:+.2} {name}"))
-            .collect::<Vec<_>>()
-            .join(" ");
-        null_directions.push(NullDirection {
-            relative_sigma: if smax > 0.0 { s / smax } else { 0.0 },
-            components: comps,
-            description,
-        });
-    }
+    let (kept, deps) = dependent_columns(&jn);
+    let dependent: Vec<usize> = deps.iter().map(|(c, _)| *c).collect();
+    let null_directions = deps
+        .into_iter()
+        .map(|(c, coef)| {
+            let mut terms: Vec<(String, f64, f64)> = coef
+                .into_iter()
+                .filter(|(_, a)| a.abs() >= 0.05)
+                .map(|(k, a)| {
+                    // Physical coefficient: J_c = sum a_k (|J_c| / |J_k|) J_k.
+                    let b = if norms[k] > 0.0 {
+                        a * norms[c] / norms[k]
+                    } else {
+                        0.0
+                    };
+                    (free.describe(robot, k), b, a.abs())
+                })
+                .collect();
+            terms.sort_by(|x, y| y.2.total_cmp(&x.2));
+            let parameter = free.describe(robot, c);
+            let description = if terms.is_empty() {
+                format!("{parameter} does not move the predictions at all")
+            } else {
+                format!(
+                    "{parameter} acts as {}",
+                    terms
+                        .iter()
+                        .map(|(nm, b, _)| format!("{b:+.3} {nm}"))
+                        .collect::<Vec<_>>()
+                        .join(" ")
+                )
+            };
+            NullDirection {
+                parameter,
+                acts_as: terms.into_iter().map(|(nm, b, _)| (nm, b)).collect(),
+                description,
+            }
+        })
+        .collect();
     Identifiability {
         n_params: n,
         n_rows: j.nrows(),
-        rank,
+        rank: kept.len(),
         condition_number: if smin > 0.0 {
             smax / smin
         } else {
@@ -125,45 +200,7 @@ pub fn analyse(robot: &Robot, free: &FreeSet, j: &DMatrix<f64>) -> Identifiabili
         },
         singular_values: sv,
         null_directions,
-    }
-}
-
-/// Variables to fix so the rest are identifiable: for each null direction, the variable with the
-/// largest component not already chosen. Returns indices into the free set.
-pub fn variables_to_fix(j: &DMatrix<f64>) -> Vec<usize> {
-    let n = j.ncols();
-    let mut jn = j.clone();
-    for c in 0..n {
-        let norm = jn.column(c).norm();
-        if norm > 0.0 {
-            jn.column_mut(c).scale_mut(1.0 / norm);
-        }
-    }
-    let mut fixed: Vec<usize> = Vec::new();
-    // Remove one variable at a time and re-analyse: directions change as columns go.
-    loop {
-        let keep: Vec<usize> = (0..n).filter(|c| !fixed.contains(c)).collect();
-        if keep.is_empty() {
-            return fixed;
-        }
-        let sub = jn.select_columns(&keep);
-        let (sv, v) = svd_sorted(&sub);
-        let smax = sv.first().copied().unwrap_or(0.0);
-        let Some(c) = sv
-            .iter()
-            .position(|&s| s <= NULL_TOLERANCE * smax || smax == 0.0)
-        else {
-            return fixed;
-        };
-        // The largest component; ties broken toward the later variable (a joint further down the
-        // chain, or the fixture) so the earlier, better-known link keeps its value.
-        let mut best = 0;
-        for r in 0..keep.len() {
-            if v[(r, c)].abs() >= v[(best, c)].abs() - 1e-9 {
-                best = r;
-            }
-        }
-        fixed.push(keep[best]);
+        dependent,
     }
 }
 
@@ -244,9 +281,13 @@ pub fn uncertainty(
     correlations.sort_by(|x, y| y.2.abs().total_cmp(&x.2.abs()));
     correlations.truncate(8);
     // Observability on the measurement rows alone: what the poses show, without the prior.
-    let jm = j.rows(0, measurement_rows.min(j.nrows())).into_owned();
-    let (svm, _) = svd_sorted(&jm);
-    let m = jm.nrows().max(1) as f64;
+    let rows = measurement_rows.min(j.nrows());
+    let svm = if rows == j.nrows() {
+        sv.clone()
+    } else {
+        svd_sorted(&j.rows(0, rows).into_owned()).0
+    };
+    let m = rows.max(1) as f64;
     let smin_m = svm.last().copied().unwrap_or(0.0);
     let smax_m = svm.first().copied().unwrap_or(0.0);
     let geo = if svm.iter().all(|&s| s > 0.0) {

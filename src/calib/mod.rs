@@ -28,6 +28,7 @@
 
 pub mod free;
 pub mod identify;
+pub mod lm;
 pub mod problem;
 pub mod solve;
 
@@ -530,13 +531,14 @@ pub fn calibrate(
         Loss::L2,
         None,
     );
-    let (_, j0) = analysis_problem.residuals_and_jacobian(&x_start_all, &mut buf);
-    let identifiability = identify::analyse(robot, &free, &j0);
+    let lin0 = analysis_problem.linearize(&x_start_all, &mut buf);
+    let j0 = &lin0.jacobian;
+    let identifiability = identify::analyse(robot, &free, j0);
     let mut fixed_unidentifiable = Vec::new();
     let mut regularized = Vec::new();
     let mut reg_sigma: Vec<f64> = vec![f64::INFINITY; free.len()];
     if !identifiability.null_directions.is_empty() {
-        let to_fix = identify::variables_to_fix(&j0);
+        let to_fix = identifiability.dependent.clone();
         // A prior already constrains every direction: it regularises instead of fixing.
         let handling = match (opts.prior, opts.unidentifiable) {
             (Some(p), Unidentifiable::Fix) => Unidentifiable::Regularize {
@@ -622,36 +624,45 @@ pub fn calibrate(
     };
     let wall_time_s = t0.elapsed().as_secs_f64();
 
-    // A diverged solve returns the start values, never garbage.
-    let objective = |x: &[f64]| match (opts.solver.solver, opts.solver.nm_objective) {
-        (SolverKind::NelderMead, NmObjective::PaperDistance) => problem.paper_cost(x),
-        _ => problem.cost(x),
+    // A diverged solve returns the start values, never garbage. The start's errors are known from
+    // the analysis; the end point is linearised once for everything below.
+    let paper = matches!(
+        (opts.solver.solver, opts.solver.nm_objective),
+        (SolverKind::NelderMead, NmObjective::PaperDistance)
+    );
+    let objective = |x: &[f64], errors: &[nalgebra::Vector3<f64>]| {
+        if paper {
+            errors.iter().map(|e| e.norm()).sum::<f64>()
+        } else {
+            0.5 * problem.residuals_from_errors(x, errors).norm_squared()
+        }
     };
-    let (c0, c1) = (objective(&x0), objective(&report.x));
+    let c0 = objective(&x0, &lin0.errors);
+    let mut lin = problem.linearize(&report.x, &mut buf);
+    let c1 = objective(&report.x, &lin.errors);
     let diverged = !accept_solution(c0, c1, &report.x);
     let x = if diverged {
         warnings.push(format!(
             "the solver diverged ({}; objective {c0:e} -> {c1:e}): the start values are returned",
             report.termination
         ));
+        lin = problem.linearize(&x0, &mut buf);
         x0.clone()
     } else {
         report.x.clone()
     };
     let params = problem.params(&x);
 
-    let (r, j) = problem.residuals_and_jacobian(&x, &mut buf);
     let uncertainty = identify::uncertainty(
         robot,
         &free,
-        &j,
+        &lin.jacobian,
         problem.n_measurement_rows(),
-        r.norm_squared(),
+        lin.residuals.norm_squared(),
     );
-    let before = distances(robot, start, &good);
-    let after = distances(robot, &params, &good);
-    let plain = problem.with_loss(Loss::L2);
-    let white = plain.residuals(&x);
+    let before: Vec<f64> = lin0.errors.iter().map(|e| e.norm()).collect();
+    let after: Vec<f64> = lin.errors.iter().map(|e| e.norm()).collect();
+    let white = problem.whitened_norms(&lin.errors);
     let per_pose = good
         .iter()
         .enumerate()
@@ -659,7 +670,7 @@ pub fn calibrate(
             id: o.id.clone(),
             before_m: before[i],
             after_m: after[i],
-            whitened_after: white.fixed_rows::<3>(3 * i).norm(),
+            whitened_after: white[i],
         })
         .collect();
     let names = |fp: &free::FreeParam| -> Vec<String> {

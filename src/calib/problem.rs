@@ -9,7 +9,7 @@
 //! `(x_k - c_k) / sigma_k`.
 
 use super::free::FreeSet;
-use crate::robot::{FixtureJacobian, Params, Rig};
+use crate::robot::{FixtureJacobian, Params, PreparedPose, Rig, StepMask};
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
 /// One calibration measurement: the joint readings and where vision saw the fixture.
@@ -117,6 +117,10 @@ pub struct Problem<'a> {
     base: Params,
     free: FreeSet,
     obs: &'a [Observation],
+    /// Each observation's readings, checked and with their trigonometry done (None: invalid).
+    poses: Vec<Option<PreparedPose>>,
+    /// The Jacobian columns the free variables need.
+    mask: StepMask,
     whiten: Vec<Matrix3<f64>>,
     loss: Loss,
     prior: Option<Prior>,
@@ -146,11 +150,25 @@ impl<'a> Problem<'a> {
                     .unwrap_or_else(|| iso(fallback_sigma)),
             })
             .collect();
+        let poses = obs
+            .iter()
+            .map(|o| rig.prepare_pose(&o.q_arm, &o.q_head).ok())
+            .collect();
+        let mut wanted = vec![false; rig.n_params()];
+        for p in &free.params {
+            wanted[p.root] = true;
+            for &(f, _) in &p.followers {
+                wanted[f] = true;
+            }
+        }
+        let mask = rig.step_mask(&wanted);
         Problem {
             rig,
             base,
             free,
             obs,
+            poses,
+            mask,
             whiten,
             loss,
             prior,
@@ -182,19 +200,6 @@ impl<'a> Problem<'a> {
         self.prior.as_ref()
     }
 
-    /// A copy of the problem with another loss (used to analyse and to report the plain fit).
-    pub fn with_loss(&self, loss: Loss) -> Problem<'a> {
-        Problem {
-            rig: self.rig,
-            base: self.base.clone(),
-            free: self.free.clone(),
-            obs: self.obs,
-            whiten: self.whiten.clone(),
-            loss,
-            prior: self.prior.clone(),
-        }
-    }
-
     /// Number of prior rows.
     fn n_prior(&self) -> usize {
         self.prior
@@ -221,13 +226,16 @@ impl<'a> Problem<'a> {
     /// Per observation, the prediction error `P_pred - P_meas` (eye frame, m, not whitened).
     pub fn errors(&self, x: &[f64]) -> Vec<Vector3<f64>> {
         let p = self.params(x);
+        let nan = Vector3::repeat(f64::NAN);
+        let Ok(prep) = self.rig.prepare(&p) else {
+            return vec![nan; self.obs.len()];
+        };
         self.obs
             .iter()
-            .map(|o| {
-                self.rig
-                    .fixture_in_eye(&p, &o.q_arm, &o.q_head)
-                    .map(|pred| pred - o.measured)
-                    .unwrap_or_else(|_| Vector3::repeat(f64::NAN))
+            .zip(&self.poses)
+            .map(|(o, pose)| match pose {
+                Some(pose) => prep.fixture_in_eye_at(pose) - o.measured,
+                None => nan,
             })
             .collect()
     }
@@ -239,8 +247,13 @@ impl<'a> Problem<'a> {
 
     /// The residual vector at `x`.
     pub fn residuals(&self, x: &[f64]) -> DVector<f64> {
+        self.residuals_from_errors(x, &self.errors(x))
+    }
+
+    /// The residual vector at `x` from the prediction errors there.
+    pub fn residuals_from_errors(&self, x: &[f64], errors: &[Vector3<f64>]) -> DVector<f64> {
         let mut r = DVector::zeros(self.n_residuals());
-        for (i, e) in self.errors(x).iter().enumerate() {
+        for (i, e) in errors.iter().enumerate() {
             let w = self.whiten[i] * e;
             let (g, _) = self.loss.g(w.norm_squared());
             r.fixed_rows_mut::<3>(3 * i).copy_from(&(w * g));
@@ -252,6 +265,15 @@ impl<'a> Problem<'a> {
     /// Half the sum of squared residuals: what least squares minimises.
     pub fn cost(&self, x: &[f64]) -> f64 {
         0.5 * self.residuals(x).norm_squared()
+    }
+
+    /// Per pose, the norm of the whitened error (standard deviations), before any robust loss.
+    pub fn whitened_norms(&self, errors: &[Vector3<f64>]) -> Vec<f64> {
+        errors
+            .iter()
+            .zip(&self.whiten)
+            .map(|(e, w)| (w * e).norm())
+            .collect()
     }
 
     fn prior_rows(&self, x: &[f64], r: &mut DVector<f64>, mut jac: Option<&mut DMatrix<f64>>) {
@@ -270,42 +292,57 @@ impl<'a> Problem<'a> {
         }
     }
 
-    /// The residual vector and its Jacobian (rows x free variables) at `x`.
-    pub fn residuals_and_jacobian(
-        &self,
-        x: &[f64],
-        buf: &mut FixtureJacobian,
-    ) -> (DVector<f64>, DMatrix<f64>) {
+    /// The prediction errors, the residual vector and its Jacobian (rows x free variables) at `x`.
+    pub fn linearize(&self, x: &[f64], buf: &mut FixtureJacobian) -> Linearization {
         let n = self.free.len();
         let mut r = DVector::zeros(self.n_residuals());
         let mut j = DMatrix::zeros(self.n_residuals(), n);
+        let mut errors = vec![Vector3::repeat(f64::NAN); self.obs.len()];
         let mut block = DMatrix::zeros(3, n);
         let p = self.params(x);
-        for (i, o) in self.obs.iter().enumerate() {
-            let pred = match self
-                .rig
-                .fixture_in_eye_jacobian(&p, &o.q_arm, &o.q_head, buf)
-            {
-                Ok(v) => v,
-                Err(_) => {
-                    r.fixed_rows_mut::<3>(3 * i).fill(f64::NAN);
-                    continue;
-                }
+        let Ok(prep) = self.rig.prepare(&p) else {
+            r.fill(f64::NAN);
+            return Linearization {
+                errors,
+                residuals: r,
+                jacobian: j,
             };
+        };
+        for (i, (o, pose)) in self.obs.iter().zip(&self.poses).enumerate() {
+            let Some(pose) = pose else {
+                r.fixed_rows_mut::<3>(3 * i).fill(f64::NAN);
+                continue;
+            };
+            let pred = prep.fixture_in_eye_jacobian_masked(pose, &self.mask, buf);
+            errors[i] = pred - o.measured;
             self.free.gather(&buf.params, &mut block, 0);
             let w = self.whiten[i];
-            let e = w * (pred - o.measured);
+            let e = w * errors[i];
             let (g, dg) = self.loss.g(e.norm_squared());
             r.fixed_rows_mut::<3>(3 * i).copy_from(&(e * g));
-            let wj = w * &block;
-            if dg == 0.0 {
-                j.view_mut((3 * i, 0), (3, n)).copy_from(&(wj * g));
+            let m = if dg == 0.0 {
+                w * g
             } else {
-                let m = Matrix3::identity() * g + e * e.transpose() * (2.0 * dg);
-                j.view_mut((3 * i, 0), (3, n)).copy_from(&(m * wj));
-            }
+                (Matrix3::identity() * g + e * e.transpose() * (2.0 * dg)) * w
+            };
+            j.view_mut((3 * i, 0), (3, n)).gemm(1.0, &m, &block, 0.0);
         }
         self.prior_rows(x, &mut r, Some(&mut j));
-        (r, j)
+        Linearization {
+            errors,
+            residuals: r,
+            jacobian: j,
+        }
     }
+}
+
+/// The problem linearised at a point.
+#[derive(Clone, Debug)]
+pub struct Linearization {
+    /// Per pose, `P_pred - P_meas` (m).
+    pub errors: Vec<Vector3<f64>>,
+    /// The residual vector.
+    pub residuals: DVector<f64>,
+    /// Its Jacobian with respect to the free variables.
+    pub jacobian: DMatrix<f64>,
 }

@@ -6,16 +6,14 @@ use crate::robot::{FixtureJacobian, ParamKind};
 use crate::sim::rng;
 use argmin::core::{CostFunction, Executor, State};
 use argmin::solver::neldermead::NelderMead;
-use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
-use nalgebra::{DMatrix, DVector, Dyn, Owned};
 use rand::RngExt;
-use std::cell::{Cell, RefCell};
+use std::cell::Cell;
 
 /// Which solver.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum SolverKind {
-    /// Levenberg-Marquardt (MINPACK-style, QR-based, exact Jacobian).
+    /// Levenberg-Marquardt (QR-based, exact Jacobian).
     Lm,
     /// Nelder-Mead simplex (the paper's solver).
     NelderMead,
@@ -47,8 +45,8 @@ pub enum NmObjective {
 pub struct SolverOptions {
     /// Which solver.
     pub solver: SolverKind,
-    /// LM: maximum function evaluations as a multiple of (free variables + 1); NM: maximum
-    /// iterations per run as a multiple of the free variables.
+    /// LM: maximum iterations; NM: maximum iterations per run as a multiple of five times the free
+    /// variables.
     pub patience: usize,
     /// Nelder-Mead: what it minimises.
     pub nm_objective: NmObjective,
@@ -98,77 +96,25 @@ pub struct SolveReport {
 /// Called after every iteration with the iteration count and the current objective value.
 pub type Observer<'o> = &'o dyn Fn(usize, f64);
 
-struct LmTarget<'p, 'a> {
-    problem: &'p Problem<'a>,
-    x: DVector<f64>,
-    buf: RefCell<FixtureJacobian>,
-    jacobians: Cell<usize>,
-    residual_evals: Cell<usize>,
-    observer: Option<Observer<'p>>,
-}
-
-impl LeastSquaresProblem<f64, Dyn, Dyn> for LmTarget<'_, '_> {
-    type ResidualStorage = Owned<f64, Dyn>;
-    type JacobianStorage = Owned<f64, Dyn, Dyn>;
-    type ParameterStorage = Owned<f64, Dyn>;
-
-    fn set_params(&mut self, x: &DVector<f64>) {
-        self.x.copy_from(x);
-    }
-
-    fn params(&self) -> DVector<f64> {
-        self.x.clone()
-    }
-
-    fn residuals(&self) -> Option<DVector<f64>> {
-        self.residual_evals.set(self.residual_evals.get() + 1);
-        let r = self.problem.residuals(self.x.as_slice());
-        // Entries can be finite while their sum of squares overflows: both count as a failure.
-        r.norm_squared().is_finite().then_some(r)
-    }
-
-    fn jacobian(&self) -> Option<DMatrix<f64>> {
-        let k = self.jacobians.get() + 1;
-        self.jacobians.set(k);
-        let (r, j) = self
-            .problem
-            .residuals_and_jacobian(self.x.as_slice(), &mut self.buf.borrow_mut());
-        if let Some(obs) = self.observer {
-            obs(k, 0.5 * r.norm_squared());
-        }
-        j.iter().all(|v| v.is_finite()).then_some(j)
-    }
-}
-
-/// Levenberg-Marquardt from `x0`.
+/// Levenberg-Marquardt from `x0` (see [`super::lm`]).
 pub fn solve_lm(
     problem: &Problem,
     x0: &[f64],
-    buf: FixtureJacobian,
+    mut buf: FixtureJacobian,
     opts: &SolverOptions,
     observer: Option<Observer>,
 ) -> SolveReport {
-    let target = LmTarget {
-        problem,
-        x: DVector::from_column_slice(x0),
-        buf: RefCell::new(buf),
-        jacobians: Cell::new(0),
-        residual_evals: Cell::new(0),
-        observer,
+    let mut lin = |x: &[f64]| {
+        let l = problem.linearize(x, &mut buf);
+        (l.residuals, l.jacobian)
     };
-    let lm = LevenbergMarquardt::new()
-        .with_ftol(1e-12)
-        .with_xtol(1e-12)
-        .with_gtol(1e-12)
-        .with_patience(opts.patience.max(1));
-    let (target, report) = lm.minimize(target);
-    let converged = report.termination.was_successful();
+    let rep = super::lm::minimize(x0, opts.patience.max(1), &mut lin, observer);
     SolveReport {
-        x: target.x.as_slice().to_vec(),
-        termination: format!("{:?}", report.termination),
-        converged,
-        iterations: target.jacobians.get(),
-        evaluations: target.residual_evals.get(),
+        x: rep.x,
+        termination: rep.termination,
+        converged: rep.converged,
+        iterations: rep.iterations,
+        evaluations: rep.evaluations,
     }
 }
 

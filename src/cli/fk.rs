@@ -1,6 +1,6 @@
 //! `handeye fk`: forward kinematics of a robot file, printed as JSON.
 
-use super::{CliError, CliResult};
+use super::{emit_json, CliError, CliResult};
 use crate::robot::{ChainId, JointKind, Robot};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -140,6 +140,6 @@ pub fn run(args: FkArgs) -> CliResult {
             ))
         }
     };
-    println!("{}", serde_json::to_string_pretty(&out)?);
+    emit_json(&out)?;
     Ok(ExitCode::SUCCESS)
 }

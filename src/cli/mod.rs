@@ -4,6 +4,8 @@
 //! Exit codes: 0 success, 1 a check failed (a suite expectation), 2 bad input or a run that could not
 //! be carried out (the message on stderr says which file or field and how to fix it).
 
+mod calibrate;
+mod data;
 mod fk;
 
 use clap::{Parser, Subcommand};
@@ -21,6 +23,23 @@ impl<E: std::fmt::Display> From<E> for CliError {
 
 /// Result of a subcommand: the exit code on success, a message on failure.
 pub type CliResult = Result<ExitCode, CliError>;
+
+/// Writes a command's result to stdout. A reader that went away (`handeye ... | head`) ends the
+/// output quietly instead of panicking as `println!` would.
+pub fn emit(text: &str) -> Result<(), CliError> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|_| out.flush()) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        Err(e) => Err(CliError(format!("cannot write to stdout: {e}"))),
+    }
+}
+
+/// [`emit`] for JSON, pretty-printed with a final newline.
+pub fn emit_json(v: &serde_json::Value) -> Result<(), CliError> {
+    emit(&(serde_json::to_string_pretty(v)? + "\n"))
+}
 
 #[derive(Parser, Debug)]
 #[command(
@@ -45,6 +64,10 @@ enum Command {
     Suite(SuiteArgs),
     /// Forward kinematics of a robot file: a chain's pose, or the fixture as the eye sees it.
     Fk(fk::FkArgs),
+    /// Calibrate a robot from a dataset or CSV log (daily: joint offsets; full: every DH parameter).
+    Calibrate(calibrate::CalibrateArgs),
+    /// Mean, RMS and max distance between predicted and measured fixture on a dataset.
+    Evaluate(calibrate::EvaluateArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -69,6 +92,8 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         Command::Suite(a) => suite(a),
         Command::Fk(a) => fk::run(a),
+        Command::Calibrate(a) => calibrate::run(a),
+        Command::Evaluate(a) => calibrate::run_evaluate(a),
     };
     match result {
         Ok(code) => code,

@@ -15,13 +15,7 @@ impl Rig {
     ) -> Result<(Vector3<f64>, Matrix3xX<f64>), KinematicsError> {
         self.check(params, ChainId::Head, q_head)?;
         let n = q_head.len();
-        let mut axes = vec![(Vector3::zeros(), Vector3::zeros()); self.head_steps.len()];
-        let cam = super::kinematics::run_recording(
-            &self.head_steps,
-            params.as_slice(),
-            q_head,
-            &mut axes,
-        );
+        let (cam, axes) = super::kinematics::camera_with_axes(self, params, q_head);
         let rt = cam.rot.transpose();
         let mut jac = Matrix3xX::zeros(n);
         for (step, (u, o)) in self.head_steps.iter().zip(axes.iter()) {

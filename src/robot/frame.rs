@@ -82,31 +82,41 @@ impl Frame {
     #[inline]
     pub fn apply(&mut self, e: Elementary, v: f64) {
         match e {
-            Elementary::Trans(axis) => {
-                let c = self.rot.column(axis.index()).into_owned();
-                self.pos += c * v;
-            }
+            Elementary::Trans(axis) => self.translate(axis, v),
             Elementary::Rot(axis) => {
                 let (s, c) = v.sin_cos();
-                self.rotate_columns(axis, c, s);
+                self.rotate_cs(axis, c, s);
             }
         }
     }
 
-    /// `self = self * Rot(axis)` given the cosine and sine of the angle.
+    /// `self = self * Rot(axis, v)` given `cos v` and `sin v`.
     #[inline]
-    fn rotate_columns(&mut self, axis: Axis, c: f64, s: f64) {
+    pub fn rotate_cs(&mut self, axis: Axis, c: f64, s: f64) {
         // Rot(axis, v) maps the two other axes (i, j), taken in cyclic order, to
-        // i' = c i + s j and j' = -s i + c j.
+        // i' = c i + s j and j' = -s i + c j. The matrix is stored column-major.
         let (i, j) = match axis {
-            Axis::X => (1, 2),
-            Axis::Y => (2, 0),
-            Axis::Z => (0, 1),
+            Axis::X => (3, 6),
+            Axis::Y => (6, 0),
+            Axis::Z => (0, 3),
         };
-        let ci = self.rot.column(i).into_owned();
-        let cj = self.rot.column(j).into_owned();
-        self.rot.set_column(i, &(ci * c + cj * s));
-        self.rot.set_column(j, &(cj * c - ci * s));
+        let m = self.rot.as_mut_slice();
+        for k in 0..3 {
+            let (a, b) = (m[i + k], m[j + k]);
+            m[i + k] = a * c + b * s;
+            m[j + k] = b * c - a * s;
+        }
+    }
+
+    /// `self = self * Trans(axis, v)`.
+    #[inline]
+    pub fn translate(&mut self, axis: Axis, v: f64) {
+        let o = 3 * axis.index();
+        let m = self.rot.as_slice();
+        let d = [m[o] * v, m[o + 1] * v, m[o + 2] * v];
+        self.pos.x += d[0];
+        self.pos.y += d[1];
+        self.pos.z += d[2];
     }
 
     /// The elementary screw as a frame of its own.

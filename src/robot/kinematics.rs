@@ -12,6 +12,9 @@ use super::frame::{Elementary, Frame};
 use super::model::{ChainId, Params, Rig, Step};
 use nalgebra::{Matrix3xX, Vector3};
 
+/// A screw's world axis (unit vector) and a point on it.
+pub(crate) type ScrewAxis = (Vector3<f64>, Vector3<f64>);
+
 /// Invalid input to a kinematic evaluation.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum KinematicsError {
@@ -59,8 +62,8 @@ pub struct FixtureJacobian {
     pub arm: Matrix3xX<f64>,
     /// `d p_eye / d q_head`: 3 x head joints.
     pub head: Matrix3xX<f64>,
-    arm_axes: Vec<(Vector3<f64>, Vector3<f64>)>,
-    head_axes: Vec<(Vector3<f64>, Vector3<f64>)>,
+    arm_axes: Vec<ScrewAxis>,
+    head_axes: Vec<ScrewAxis>,
 }
 
 impl Rig {
@@ -84,6 +87,11 @@ impl Rig {
                 got: params.len(),
             });
         }
+        self.check_joints(chain, q)
+    }
+
+    /// Checks joint readings against a chain: count and finiteness.
+    pub fn check_joints(&self, chain: ChainId, q: &[f64]) -> Result<(), KinematicsError> {
         let joints = self.joints(chain);
         if q.len() != joints.len() {
             return Err(KinematicsError::JointCount {
@@ -101,6 +109,26 @@ impl Rig {
             });
         }
         Ok(())
+    }
+
+    /// Prepares a parameter vector for many evaluations: every run of pose-independent screws
+    /// (mounts, camera, the `Tx(a) Rx(alpha) Tz(d)` of each link) is multiplied out once, and the
+    /// joint offsets' sines and cosines are computed once; per pose only the joints remain. The value
+    /// borrows `params` and cannot drift from it.
+    pub fn prepare<'a>(&'a self, params: &'a Params) -> Result<Prepared<'a>, KinematicsError> {
+        if params.len() != self.n_params() {
+            return Err(KinematicsError::ParamCount {
+                rig: self.name().to_string(),
+                expected: self.n_params(),
+                got: params.len(),
+            });
+        }
+        Ok(Prepared {
+            rig: self,
+            params,
+            arm: Program::compile(&self.arm_steps, params),
+            head: Program::compile(&self.head_steps, params),
+        })
     }
 
     /// The chain's last DH frame in the chain's own base frame: the product `A_1 ... A_n` alone
@@ -125,25 +153,18 @@ impl Rig {
         chain: ChainId,
         q: &[f64],
     ) -> Result<Frame, KinematicsError> {
-        self.check(params, chain, q)?;
-        let steps = match chain {
-            ChainId::Arm => &self.arm_steps[6..],
-            ChainId::Head => &self.head_steps[6..self.head_steps.len() - 6],
-        };
-        Ok(run(steps, params.as_slice(), q))
+        self.prepare(params)?.chain_pose(chain, q)
     }
 
     /// The hand frame (last arm DH frame) in the body frame: arm mount, then `A_1 ... A_n`.
     pub fn hand_pose(&self, params: &Params, q_arm: &[f64]) -> Result<Frame, KinematicsError> {
-        self.check(params, ChainId::Arm, q_arm)?;
-        Ok(run(&self.arm_steps, params.as_slice(), q_arm))
+        self.prepare(params)?.hand_pose(q_arm)
     }
 
     /// The camera's optical frame (OpenCV: x right, y down, z forward) in the body frame: head mount,
     /// the head's `A_1 ... A_n`, then the camera transform.
     pub fn camera_pose(&self, params: &Params, q_head: &[f64]) -> Result<Frame, KinematicsError> {
-        self.check(params, ChainId::Head, q_head)?;
-        Ok(run(&self.head_steps, params.as_slice(), q_head))
+        self.prepare(params)?.camera_pose(q_head)
     }
 
     /// The fixture centre in the body frame.
@@ -152,9 +173,7 @@ impl Rig {
         params: &Params,
         q_arm: &[f64],
     ) -> Result<Vector3<f64>, KinematicsError> {
-        Ok(self
-            .hand_pose(params, q_arm)?
-            .transform_point(&params.fixture(self)))
+        self.prepare(params)?.fixture_in_body(q_arm)
     }
 
     /// The paper's prediction of the fixture in the eye (camera) frame,
@@ -165,9 +184,7 @@ impl Rig {
         q_arm: &[f64],
         q_head: &[f64],
     ) -> Result<Vector3<f64>, KinematicsError> {
-        let p_body = self.fixture_in_body(params, q_arm)?;
-        let cam = self.camera_pose(params, q_head)?;
-        Ok(cam.inverse_transform_point(&p_body))
+        self.prepare(params)?.fixture_in_eye(q_arm, q_head)
     }
 
     /// The prediction of [`Rig::fixture_in_eye`] and, in `jac`, its exact derivatives with respect
@@ -192,80 +209,440 @@ impl Rig {
         q_head: &[f64],
         jac: &mut FixtureJacobian,
     ) -> Result<Vector3<f64>, KinematicsError> {
-        self.check(params, ChainId::Arm, q_arm)?;
-        self.check(params, ChainId::Head, q_head)?;
-        if jac.params.ncols() != self.n_params()
-            || jac.arm_axes.len() != self.arm_steps.len()
-            || jac.head_axes.len() != self.head_steps.len()
-        {
-            *jac = self.jacobian_buffer();
+        self.prepare(params)?
+            .fixture_in_eye_jacobian(q_arm, q_head, jac)
+    }
+}
+
+/// Which Jacobian columns a caller needs (a calibration needs only its free parameters'), by step.
+/// Build once with [`Rig::step_mask`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepMask {
+    arm: Vec<bool>,
+    head: Vec<bool>,
+    fixture: [bool; 3],
+}
+
+impl Rig {
+    /// The steps whose parameter slot is wanted (`wanted[slot]`, length `n_params`).
+    pub fn step_mask(&self, wanted: &[bool]) -> StepMask {
+        let get = |k: usize| wanted.get(k).copied().unwrap_or(false);
+        let f0 = self.fixture_offset();
+        StepMask {
+            arm: self.arm_steps.iter().map(|s| get(s.param)).collect(),
+            head: self.head_steps.iter().map(|s| get(s.param)).collect(),
+            fixture: [get(f0), get(f0 + 1), get(f0 + 2)],
         }
-        let v = params.as_slice();
-        let hand = run_recording(&self.arm_steps, v, q_arm, &mut jac.arm_axes);
-        let cam = run_recording(&self.head_steps, v, q_head, &mut jac.head_axes);
-        let fixture = params.fixture(self);
+    }
+
+    /// Checks joint readings against the model and prepares them (see [`PreparedPose`]).
+    pub fn prepare_pose(
+        &self,
+        q_arm: &[f64],
+        q_head: &[f64],
+    ) -> Result<PreparedPose, KinematicsError> {
+        self.check_joints(ChainId::Arm, q_arm)?;
+        self.check_joints(ChainId::Head, q_head)?;
+        Ok(PreparedPose {
+            q_arm: q_arm.to_vec(),
+            q_head: q_head.to_vec(),
+            cs_arm: reading_trig(q_arm),
+            cs_head: reading_trig(q_head),
+        })
+    }
+}
+
+/// Joint readings checked against a rig, with the cosine and sine of each reading computed once:
+/// a calibration evaluates the same poses under thousands of parameter vectors.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PreparedPose {
+    q_arm: Vec<f64>,
+    q_head: Vec<f64>,
+    cs_arm: Vec<(f64, f64)>,
+    cs_head: Vec<(f64, f64)>,
+}
+
+impl PreparedPose {
+    /// The arm readings.
+    pub fn q_arm(&self) -> &[f64] {
+        &self.q_arm
+    }
+
+    /// The head readings.
+    pub fn q_head(&self) -> &[f64] {
+        &self.q_head
+    }
+}
+
+/// A chain program with its pose-independent runs multiplied out.
+#[derive(Clone, Debug)]
+struct Program {
+    ops: Vec<Op>,
+    /// Per step: cosine and sine of the rotation parameter (of the offset, for a joint).
+    cs: Vec<(f64, f64)>,
+    /// Per step inside a fused run: its axis and point in the frame where the run starts.
+    local: Vec<ScrewAxis>,
+}
+
+#[derive(Clone, Debug)]
+enum Op {
+    /// Steps `first..end`, none driven by a joint, as one transform.
+    Fused {
+        frame: Frame,
+        first: usize,
+        end: usize,
+    },
+    /// A joint-driven step.
+    Joint(usize),
+}
+
+impl Program {
+    fn compile(steps: &[Step], params: &Params) -> Program {
+        let cs = step_trig(steps, params);
+        let mut local = vec![(Vector3::zeros(), Vector3::zeros()); steps.len()];
+        let mut ops = Vec::new();
+        let mut k = 0;
+        while k < steps.len() {
+            if steps[k].joint.is_some() {
+                ops.push(Op::Joint(k));
+                k += 1;
+                continue;
+            }
+            let first = k;
+            let mut f = Frame::identity();
+            while k < steps.len() && steps[k].joint.is_none() {
+                let st = &steps[k];
+                let axis = elem_axis(st.elem);
+                local[k] = (f.rot.column(axis.index()).into_owned(), f.pos);
+                match st.elem {
+                    Elementary::Rot(a) => f.rotate_cs(a, cs[k].0, cs[k].1),
+                    Elementary::Trans(a) => f.translate(a, params.0[st.param]),
+                }
+                k += 1;
+            }
+            ops.push(Op::Fused {
+                frame: f,
+                first,
+                end: k,
+            });
+        }
+        Program { ops, cs, local }
+    }
+}
+
+fn elem_axis(e: Elementary) -> super::frame::Axis {
+    match e {
+        Elementary::Trans(a) | Elementary::Rot(a) => a,
+    }
+}
+
+/// `f = f * E(step)` for a joint-driven step: rotation by angle addition of the prepared offset
+/// trig and the reading's, or translation by offset plus reading.
+#[inline(always)]
+fn apply_joint(
+    f: &mut Frame,
+    st: &Step,
+    cs: (f64, f64),
+    params: &[f64],
+    q: &[f64],
+    q_cs: &[(f64, f64)],
+) {
+    let j = st.joint.unwrap_or(0);
+    match st.elem {
+        Elementary::Rot(axis) => {
+            let (cq, sq) = q_cs[j];
+            f.rotate_cs(axis, cs.0 * cq - cs.1 * sq, cs.1 * cq + cs.0 * sq)
+        }
+        Elementary::Trans(axis) => f.translate(axis, params[st.param] + q[j]),
+    }
+}
+
+/// Runs a program at given readings; with `record`, stores the world axis and point of every step
+/// the mask wants.
+fn run_program(
+    prog: &Program,
+    steps: &[Step],
+    params: &[f64],
+    q: &[f64],
+    q_cs: &[(f64, f64)],
+    mut record: Option<(&[bool], &mut [ScrewAxis])>,
+) -> Frame {
+    let mut f = Frame::identity();
+    for op in &prog.ops {
+        match *op {
+            Op::Fused {
+                ref frame,
+                first,
+                end,
+            } => {
+                if let Some((want, axes)) = record.as_mut() {
+                    for i in first..end {
+                        if want[i] {
+                            let (a, p) = &prog.local[i];
+                            axes[i] = (f.rot * a, f.rot * p + f.pos);
+                        }
+                    }
+                }
+                f = f.compose(frame);
+            }
+            Op::Joint(k) => {
+                let st = &steps[k];
+                if let Some((want, axes)) = record.as_mut() {
+                    if want[k] {
+                        axes[k] = (f.rot.column(elem_axis(st.elem).index()).into_owned(), f.pos);
+                    }
+                }
+                apply_joint(&mut f, st, prog.cs[k], params, q, q_cs);
+            }
+        }
+    }
+    f
+}
+
+/// A parameter vector ready for many evaluations (see [`Rig::prepare`]): immutable, derived from
+/// the parameters it borrows.
+#[derive(Clone, Debug)]
+pub struct Prepared<'a> {
+    rig: &'a Rig,
+    params: &'a Params,
+    arm: Program,
+    head: Program,
+}
+
+impl Prepared<'_> {
+    /// The parameters this was prepared from.
+    pub fn params(&self) -> &Params {
+        self.params
+    }
+
+    /// See [`Rig::chain_pose`].
+    pub fn chain_pose(&self, chain: ChainId, q: &[f64]) -> Result<Frame, KinematicsError> {
+        self.rig.check_joints(chain, q)?;
+        let q_cs = reading_trig(q);
+        // Only the DH links: no mount in front, no camera behind. A rare call: step by step.
+        let steps = match chain {
+            ChainId::Arm => &self.rig.arm_steps[6..],
+            ChainId::Head => &self.rig.head_steps[6..self.rig.head_steps.len() - 6],
+        };
+        let v = self.params.as_slice();
+        let mut f = Frame::identity();
+        for st in steps {
+            if st.joint.is_some() {
+                let (s, c) = v[st.param].sin_cos();
+                apply_joint(&mut f, st, (c, s), v, q, &q_cs);
+            } else {
+                f.apply(st.elem, v[st.param]);
+            }
+        }
+        Ok(f)
+    }
+
+    fn hand_at(&self, q: &[f64], q_cs: &[(f64, f64)]) -> Frame {
+        run_program(
+            &self.arm,
+            &self.rig.arm_steps,
+            self.params.as_slice(),
+            q,
+            q_cs,
+            None,
+        )
+    }
+
+    fn camera_at(&self, q: &[f64], q_cs: &[(f64, f64)]) -> Frame {
+        run_program(
+            &self.head,
+            &self.rig.head_steps,
+            self.params.as_slice(),
+            q,
+            q_cs,
+            None,
+        )
+    }
+
+    /// See [`Rig::hand_pose`].
+    pub fn hand_pose(&self, q_arm: &[f64]) -> Result<Frame, KinematicsError> {
+        self.rig.check_joints(ChainId::Arm, q_arm)?;
+        Ok(self.hand_at(q_arm, &reading_trig(q_arm)))
+    }
+
+    /// See [`Rig::camera_pose`].
+    pub fn camera_pose(&self, q_head: &[f64]) -> Result<Frame, KinematicsError> {
+        self.rig.check_joints(ChainId::Head, q_head)?;
+        Ok(self.camera_at(q_head, &reading_trig(q_head)))
+    }
+
+    /// See [`Rig::fixture_in_body`].
+    pub fn fixture_in_body(&self, q_arm: &[f64]) -> Result<Vector3<f64>, KinematicsError> {
+        Ok(self
+            .hand_pose(q_arm)?
+            .transform_point(&self.params.fixture(self.rig)))
+    }
+
+    /// See [`Rig::fixture_in_eye`].
+    pub fn fixture_in_eye(
+        &self,
+        q_arm: &[f64],
+        q_head: &[f64],
+    ) -> Result<Vector3<f64>, KinematicsError> {
+        Ok(self.fixture_in_eye_at(&self.rig.prepare_pose(q_arm, q_head)?))
+    }
+
+    /// The fixture in the eye frame at a prepared pose (no checks, no trigonometry left to do).
+    pub fn fixture_in_eye_at(&self, pose: &PreparedPose) -> Vector3<f64> {
+        let hand = self.hand_at(&pose.q_arm, &pose.cs_arm);
+        let cam = self.camera_at(&pose.q_head, &pose.cs_head);
+        cam.inverse_transform_point(&hand.transform_point(&self.params.fixture(self.rig)))
+    }
+
+    /// See [`Rig::fixture_in_eye_jacobian`].
+    pub fn fixture_in_eye_jacobian(
+        &self,
+        q_arm: &[f64],
+        q_head: &[f64],
+        jac: &mut FixtureJacobian,
+    ) -> Result<Vector3<f64>, KinematicsError> {
+        Ok(self.fixture_in_eye_jacobian_at(&self.rig.prepare_pose(q_arm, q_head)?, jac))
+    }
+
+    /// The fixture in the eye frame and its full Jacobian (every slot, every joint) at a prepared pose.
+    pub fn fixture_in_eye_jacobian_at(
+        &self,
+        pose: &PreparedPose,
+        jac: &mut FixtureJacobian,
+    ) -> Vector3<f64> {
+        let all = StepMask {
+            arm: vec![true; self.rig.arm_steps.len()],
+            head: vec![true; self.rig.head_steps.len()],
+            fixture: [true; 3],
+        };
+        self.jacobian_impl(pose, &all, true, jac)
+    }
+
+    /// The fixture in the eye frame and the Jacobian columns `mask` wants (the other columns of
+    /// `jac.params` and the joint columns are left as they were).
+    pub fn fixture_in_eye_jacobian_masked(
+        &self,
+        pose: &PreparedPose,
+        mask: &StepMask,
+        jac: &mut FixtureJacobian,
+    ) -> Vector3<f64> {
+        self.jacobian_impl(pose, mask, false, jac)
+    }
+
+    fn jacobian_impl(
+        &self,
+        pose: &PreparedPose,
+        mask: &StepMask,
+        joints: bool,
+        jac: &mut FixtureJacobian,
+    ) -> Vector3<f64> {
+        let rig = self.rig;
+        if jac.params.ncols() != rig.n_params()
+            || jac.arm_axes.len() != rig.arm_steps.len()
+            || jac.head_axes.len() != rig.head_steps.len()
+        {
+            *jac = rig.jacobian_buffer();
+        }
+        let v = self.params.as_slice();
+        let hand = run_program(
+            &self.arm,
+            &rig.arm_steps,
+            v,
+            &pose.q_arm,
+            &pose.cs_arm,
+            Some((&mask.arm, &mut jac.arm_axes)),
+        );
+        let cam = run_program(
+            &self.head,
+            &rig.head_steps,
+            v,
+            &pose.q_head,
+            &pose.cs_head,
+            Some((&mask.head, &mut jac.head_axes)),
+        );
+        let fixture = self.params.fixture(rig);
         let p_body = hand.transform_point(&fixture);
         let rt = cam.rot.transpose();
         let p_eye = rt * (p_body - cam.pos);
 
         // Arm screws move the fixture; head screws move the camera, i.e. the fixture by the opposite.
-        for (sign, steps, axes, jq) in [
-            (1.0, &self.arm_steps, &jac.arm_axes, &mut jac.arm),
-            (-1.0, &self.head_steps, &jac.head_axes, &mut jac.head),
+        for (sign, steps, want, axes, jq) in [
+            (1.0, &rig.arm_steps, &mask.arm, &jac.arm_axes, &mut jac.arm),
+            (
+                -1.0,
+                &rig.head_steps,
+                &mask.head,
+                &jac.head_axes,
+                &mut jac.head,
+            ),
         ] {
-            for (step, (u, o)) in steps.iter().zip(axes.iter()) {
+            for ((step, (u, o)), &w) in steps.iter().zip(axes.iter()).zip(want.iter()) {
+                if !w {
+                    continue;
+                }
                 let d_body = match step.elem {
                     Elementary::Trans(_) => *u,
                     Elementary::Rot(_) => u.cross(&(p_body - o)),
                 };
                 let col = (rt * d_body) * sign;
                 jac.params.set_column(step.param, &col);
-                if let Some(j) = step.joint {
+                if let (true, Some(j)) = (joints, step.joint) {
                     jq.set_column(j, &col);
                 }
             }
         }
         let d_fixture = rt * hand.rot;
-        let f0 = self.fixture_offset();
+        let f0 = rig.fixture_offset();
         for k in 0..3 {
-            jac.params.set_column(f0 + k, &d_fixture.column(k));
+            if mask.fixture[k] {
+                jac.params.set_column(f0 + k, &d_fixture.column(k));
+            }
         }
-        Ok(p_eye)
+        p_eye
     }
 }
 
-/// The value a step applies: its parameter plus, where a joint drives it, the joint reading.
-#[inline]
-fn step_value(step: &Step, params: &[f64], q: &[f64]) -> f64 {
-    match step.joint {
-        Some(j) => params[step.param] + q[j],
-        None => params[step.param],
-    }
+/// Cosine and sine of every rotation parameter of a program (for a joint-driven rotation, of its
+/// offset theta; the reading is added by angle addition), (1, 0) for translations.
+pub(crate) fn step_trig(steps: &[Step], params: &Params) -> Vec<(f64, f64)> {
+    steps
+        .iter()
+        .map(|st| match st.elem {
+            Elementary::Rot(_) => {
+                let (s, c) = params.0[st.param].sin_cos();
+                (c, s)
+            }
+            Elementary::Trans(_) => (1.0, 0.0),
+        })
+        .collect()
 }
 
-/// Runs a chain program from the identity.
-fn run(steps: &[Step], params: &[f64], q: &[f64]) -> Frame {
-    let mut f = Frame::identity();
-    for s in steps {
-        f.apply(s.elem, step_value(s, params, q));
-    }
-    f
+/// Cosine and sine of each reading.
+fn reading_trig(q: &[f64]) -> Vec<(f64, f64)> {
+    q.iter()
+        .map(|v| {
+            let (s, c) = v.sin_cos();
+            (c, s)
+        })
+        .collect()
 }
 
-/// Runs a chain program and records, per step, the world axis and point it acts about.
-pub(crate) fn run_recording(
-    steps: &[Step],
-    params: &[f64],
-    q: &[f64],
-    axes: &mut [(Vector3<f64>, Vector3<f64>)],
-) -> Frame {
-    let mut f = Frame::identity();
-    for (s, slot) in steps.iter().zip(axes.iter_mut()) {
-        let axis = match s.elem {
-            Elementary::Trans(a) | Elementary::Rot(a) => a.index(),
-        };
-        *slot = (f.rot.column(axis).into_owned(), f.pos);
-        f.apply(s.elem, step_value(s, params, q));
-    }
-    f
+/// The head camera's pose and, per head step, the world axis and point it acts about (for aiming).
+pub(crate) fn camera_with_axes(
+    rig: &Rig,
+    params: &Params,
+    q_head: &[f64],
+) -> (Frame, Vec<ScrewAxis>) {
+    let prog = Program::compile(&rig.head_steps, params);
+    let mut axes = vec![(Vector3::zeros(), Vector3::zeros()); rig.head_steps.len()];
+    let want = vec![true; rig.head_steps.len()];
+    let cam = run_program(
+        &prog,
+        &rig.head_steps,
+        params.as_slice(),
+        q_head,
+        &reading_trig(q_head),
+        Some((&want, &mut axes)),
+    );
+    (cam, axes)
 }

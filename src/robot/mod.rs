@@ -15,7 +15,7 @@ mod model;
 pub use camera::{Intrinsics, Stereo};
 pub use file::{AngleUnit, LengthUnit, ParamSet, Robot, RobotFileError, Tie, TieRelation, Units};
 pub use frame::{Axis, Elementary, Frame};
-pub use kinematics::{FixtureJacobian, KinematicsError};
+pub use kinematics::{FixtureJacobian, KinematicsError, Prepared, PreparedPose, StepMask};
 pub use model::{
     ChainId, DhField, Joint, JointKind, MountId, ParamInfo, ParamKind, ParamRole, Params, Rig,
     MOUNT_FIELDS,

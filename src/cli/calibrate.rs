@@ -1,0 +1,285 @@
+//! `handeye calibrate` and `handeye evaluate`.
+
+use super::data::{load_observations, select_ids, start_params};
+use super::{emit, emit_json, CliError, CliResult};
+use crate::calib::{
+    calibrate, evaluate, CalibOptions, Extras, Loss, Mode, NmObjective, PriorSpec, Selection,
+    SolverKind, Unidentifiable, Weighting,
+};
+use crate::io::{write_atomic, write_json};
+use crate::report::{calibration_markdown, paper_table_json, std_by_slot};
+use crate::robot::Robot;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum ModeArg {
+    Daily,
+    Full,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum SolverArg {
+    Lm,
+    NelderMead,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum UnidArg {
+    Fix,
+    Regularize,
+    Keep,
+}
+
+/// Arguments of `handeye calibrate`.
+#[derive(clap::Args, Debug)]
+#[command(
+    after_help = "DATA is a dataset directory (dataset.json with detections.json, see README) or a \
+CSV joint log (id, one column per joint, x, y, z in metres).\n\n\
+Examples:\n  \
+handeye calibrate --robot robots/robonaut_unit_a.json --data out/ds1 --mode full --start as_designed --out full.json\n  \
+handeye calibrate --robot robots/robonaut_unit_a.json --data out/ds2 --mode daily --start full.json --out daily.json\n  \
+handeye calibrate --robot my_arm.json --data log.csv --deg --mode full --prior 5,0.5"
+)]
+pub struct CalibrateArgs {
+    /// Robot file.
+    #[arg(long)]
+    robot: PathBuf,
+    /// Dataset directory or CSV log.
+    #[arg(long)]
+    data: PathBuf,
+    /// Daily (joint offsets) or full (every non-trivial DH parameter, ties kept).
+    #[arg(long, value_enum, conflicts_with = "params")]
+    mode: Option<ModeArg>,
+    /// Instead of a mode: exactly these parameters (comma-separated names, e.g. arm.theta1,arm.d3).
+    #[arg(long, value_delimiter = ',')]
+    params: Option<Vec<String>>,
+    /// Start from a parameter set of the robot file, or from a result file (RESULT.json).
+    #[arg(long)]
+    start: Option<String>,
+    /// Solver: Levenberg-Marquardt (fast, default) or the paper's Nelder-Mead.
+    #[arg(long, value_enum, default_value = "lm")]
+    solver: SolverArg,
+    /// Use only these poses for training (comma-separated ids).
+    #[arg(long)]
+    train: Option<String>,
+    /// Also free the fixture point in the hand.
+    #[arg(long)]
+    fixture: bool,
+    /// Also free the 6-DOF camera mount (the head mount of a head without joints).
+    #[arg(long)]
+    camera_mount: bool,
+    /// Robust loss: l2, huber:K or cauchy:K (K in standard deviations).
+    #[arg(long, default_value = "l2")]
+    loss: String,
+    /// Gaussian prior toward the start values: LENGTH_MM,ANGLE_DEG (e.g. 5,0.5).
+    #[arg(long)]
+    prior: Option<String>,
+    /// Measurement standard deviation where the data gives no covariance, mm.
+    #[arg(long, default_value_t = 2.0)]
+    sigma_mm: f64,
+    /// What to do with directions the data cannot identify.
+    #[arg(long, value_enum, default_value = "fix")]
+    unidentifiable: UnidArg,
+    /// Nelder-Mead: random restarts after the first run.
+    #[arg(long, default_value_t = 3)]
+    restarts: usize,
+    /// Seed of the restarts.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// CSV joint columns are in degrees.
+    #[arg(long)]
+    deg: bool,
+    /// Write the result (JSON; a Markdown report goes beside it with the extension .md).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print the result JSON on stdout instead of the summary.
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_loss(s: &str) -> Result<Loss, CliError> {
+    let bad = || {
+        CliError(format!(
+            "--loss `{s}`: use l2, huber:K or cauchy:K with K > 0"
+        ))
+    };
+    let (name, k) = match s.split_once(':') {
+        Some((n, k)) => (n, Some(k.parse::<f64>().map_err(|_| bad())?)),
+        None => (s, None),
+    };
+    match (name, k) {
+        ("l2", None) => Ok(Loss::L2),
+        ("huber", Some(k)) if k > 0.0 => Ok(Loss::Huber { k }),
+        ("cauchy", Some(k)) if k > 0.0 => Ok(Loss::Cauchy { k }),
+        _ => Err(bad()),
+    }
+}
+
+fn parse_prior(s: &str) -> Result<PriorSpec, CliError> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| {
+            CliError(format!(
+                "--prior `{s}`: give LENGTH_MM,ANGLE_DEG, e.g. 5,0.5"
+            ))
+        })?;
+    match v[..] {
+        [l, a] if l > 0.0 && a > 0.0 && l.is_finite() && a.is_finite() => Ok(PriorSpec {
+            length_sigma: l / 1000.0,
+            angle_sigma: a.to_radians(),
+        }),
+        _ => Err(CliError(format!(
+            "--prior `{s}`: give two positive numbers LENGTH_MM,ANGLE_DEG, e.g. 5,0.5"
+        ))),
+    }
+}
+
+/// Runs `handeye calibrate`.
+pub fn run(args: CalibrateArgs) -> CliResult {
+    let robot = Robot::load(&args.robot)?;
+    let (start, start_name) = start_params(&robot, args.start.as_deref())?;
+    let (mut obs, skipped_load) = load_observations(&robot, &args.data, args.deg)?;
+    if let Some(ids) = &args.train {
+        obs = select_ids(obs, ids)?;
+    }
+    let selection = match (&args.mode, &args.params) {
+        (Some(m), None) => Selection::Mode {
+            mode: match m {
+                ModeArg::Daily => Mode::Daily,
+                ModeArg::Full => Mode::Full,
+            },
+            extras: Extras {
+                fixture: args.fixture,
+                camera_mount: args.camera_mount,
+                ..Default::default()
+            },
+        },
+        (None, Some(names)) => Selection::Names(names.clone()),
+        _ => return Err(CliError("give --mode daily|full or --params NAMES".into())),
+    };
+    if !(args.sigma_mm.is_finite() && args.sigma_mm > 0.0) {
+        return Err(CliError("--sigma-mm must be a positive number".into()));
+    }
+    let mut opts = CalibOptions {
+        selection,
+        weighting: Weighting::Covariance {
+            fallback_sigma: args.sigma_mm / 1000.0,
+        },
+        loss: parse_loss(&args.loss)?,
+        prior: args.prior.as_deref().map(parse_prior).transpose()?,
+        unidentifiable: match args.unidentifiable {
+            UnidArg::Fix => Unidentifiable::Fix,
+            UnidArg::Regularize => Unidentifiable::Regularize {
+                length_sigma: 0.01,
+                angle_sigma: 1f64.to_radians(),
+            },
+            UnidArg::Keep => Unidentifiable::Keep,
+        },
+        ..Default::default()
+    };
+    opts.solver.solver = match args.solver {
+        SolverArg::Lm => SolverKind::Lm,
+        SolverArg::NelderMead => SolverKind::NelderMead,
+    };
+    opts.solver.nm_objective = NmObjective::PaperDistance;
+    opts.solver.nm_restarts = args.restarts;
+    opts.solver.seed = args.seed;
+    let mut cal = calibrate(&robot, &start, &start_name, &obs, &opts, None)?;
+    let mut all_skipped = skipped_load;
+    all_skipped.append(&mut cal.skipped);
+    cal.skipped = all_skipped;
+
+    let stds = std_by_slot(&robot, &cal);
+    let mut json: serde_json::Value = serde_json::from_str(&cal.to_json_string())?;
+    json["paper_table"] = paper_table_json(&robot, &cal.params.values, Some(&stds));
+    let md = calibration_markdown(&robot, &cal);
+    if let Some(out) = &args.out {
+        write_json(out, &json)?;
+        write_atomic(&out.with_extension("md"), md.as_bytes())?;
+    }
+    if args.json {
+        emit_json(&json)?;
+    } else {
+        emit(&md)?;
+    }
+    for s in &cal.skipped {
+        eprintln!("skipped pose {}: {}", s.id, s.reason);
+    }
+    for w in &cal.warnings {
+        eprintln!("warning: {w}");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Arguments of `handeye evaluate`.
+#[derive(clap::Args, Debug)]
+#[command(after_help = "Examples:\n  \
+handeye evaluate --robot robots/robonaut_unit_a.json --set full_ds1 --data out/ds2\n  \
+handeye evaluate --robot robots/robonaut_unit_a.json --params daily.json --data out/ds2b --json")]
+pub struct EvaluateArgs {
+    /// Robot file.
+    #[arg(long)]
+    robot: PathBuf,
+    /// Parameter set of the robot file.
+    #[arg(long, conflicts_with = "params")]
+    set: Option<String>,
+    /// A calibration result (JSON) to evaluate.
+    #[arg(long)]
+    params: Option<PathBuf>,
+    /// Dataset directory or CSV log.
+    #[arg(long)]
+    data: PathBuf,
+    /// CSV joint columns are in degrees.
+    #[arg(long)]
+    deg: bool,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `handeye evaluate`.
+pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
+    let robot = Robot::load(&args.robot)?;
+    let params = match (&args.set, &args.params) {
+        (_, Some(p)) => crate::calib::load_params(&robot, p)?,
+        (s, None) => robot.params(s.as_deref())?.clone(),
+    };
+    let (obs, mut skipped) = load_observations(&robot, &args.data, args.deg)?;
+    let (stats, mut more) = evaluate(&robot, &params, &obs);
+    skipped.append(&mut more);
+    if stats.n == 0 {
+        return Err(CliError(format!(
+            "{}: no usable pose to evaluate ({} skipped)",
+            args.data.display(),
+            skipped.len()
+        )));
+    }
+    for s in &skipped {
+        eprintln!("skipped pose {}: {}", s.id, s.reason);
+    }
+    if args.json {
+        let v = serde_json::json!({
+            "mean_error_mm": stats.mean * 1000.0,
+            "rms_error_mm": stats.rms * 1000.0,
+            "max_error_mm": stats.max * 1000.0,
+            "median_error_mm": stats.median * 1000.0,
+            "poses": stats.n,
+            "skipped": skipped.len(),
+        });
+        emit_json(&v)?;
+    } else {
+        emit(&format!(
+            "{} poses: mean {:.2} mm, RMS {:.2} mm, median {:.2} mm, max {:.2} mm ({} skipped)\n",
+            stats.n,
+            stats.mean * 1000.0,
+            stats.rms * 1000.0,
+            stats.median * 1000.0,
+            stats.max * 1000.0,
+            skipped.len()
+        ))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}

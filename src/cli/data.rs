@@ -1,0 +1,76 @@
+//! Loading what the commands calibrate from: a dataset directory (with detections) or a CSV log.
+
+use super::CliError;
+use crate::calib::{Observation, Skipped};
+use crate::io::{read_csv_log, Dataset};
+use crate::robot::{Params, Robot};
+use std::path::Path;
+
+/// Observations of a dataset directory (`dataset.json` + `detections.json`) or a CSV joint log.
+pub fn load_observations(
+    robot: &Robot,
+    path: &Path,
+    deg: bool,
+) -> Result<(Vec<Observation>, Vec<Skipped>), CliError> {
+    if path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
+    {
+        let log = read_csv_log(robot, path, deg)?;
+        return Ok((log.observations, log.skipped));
+    }
+    if deg {
+        return Err(CliError(
+            "--deg applies to CSV logs only; a dataset.json declares its own units".into(),
+        ));
+    }
+    let ds = Dataset::load(path)?;
+    if ds.index.robot != robot.rig.name() {
+        return Err(CliError(format!(
+            "{}: the dataset is for robot `{}`, the robot file is `{}`",
+            path.display(),
+            ds.index.robot,
+            robot.rig.name()
+        )));
+    }
+    match ds.load_detections()? {
+        Some(det) => Ok(ds.observations(&det)),
+        None => Err(CliError(format!(
+            "{}: no detections.json: measure the ball first with `handeye detect {}`",
+            path.display(),
+            path.display()
+        ))),
+    }
+}
+
+/// A parameter set by name, or a calibration result file (`*.json`) read as parameters.
+pub fn start_params(robot: &Robot, start: Option<&str>) -> Result<(Params, String), CliError> {
+    match start {
+        Some(s) if s.ends_with(".json") => {
+            let p = crate::calib::load_params(robot, Path::new(s))?;
+            Ok((p, s.to_string()))
+        }
+        other => {
+            let name = other.unwrap_or(&robot.default_set).to_string();
+            Ok((robot.params(Some(&name))?.clone(), name))
+        }
+    }
+}
+
+/// Keeps the observations whose ids are in `ids` (comma-separated); unknown ids are an error.
+pub fn select_ids(obs: Vec<Observation>, ids: &str) -> Result<Vec<Observation>, CliError> {
+    let want: Vec<&str> = ids
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .collect();
+    if let Some(missing) = want.iter().find(|w| !obs.iter().any(|o| o.id == **w)) {
+        return Err(CliError(format!(
+            "--train: pose `{missing}` is not among the usable poses of the data"
+        )));
+    }
+    Ok(obs
+        .into_iter()
+        .filter(|o| want.contains(&o.id.as_str()))
+        .collect())
+}

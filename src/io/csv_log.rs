@@ -1,0 +1,149 @@
+//! A plain CSV joint log, for robots whose vision already gives 3-D points.
+//!
+//! One row per pose; a header names the columns:
+//!
+//! ```text
+//! id,shoulder_roll,shoulder_pitch,...,neck_roll,x,y,z
+//! p001,-0.52,1.31,...,0,0.112,0.087,0.734
+//! ```
+//!
+//! `id` is the pose id; each arm and head joint has a column named as in the robot file (or
+//! positionally `arm1..armN`, `head1..headM`); `x,y,z` are the measured ball centre in the eye
+//! frame in metres (optional: leave them out, or a row's cells empty, for poses still to be
+//! measured). Joint values are radians (metres for prismatic joints), or degrees when the caller says
+//! so (`--deg`).
+
+use super::IoError;
+use crate::calib::{Observation, Skipped};
+use crate::robot::{ChainId, JointKind, Robot};
+use nalgebra::Vector3;
+use std::path::Path;
+
+/// Rows of a CSV log: observations with a measured position, and the rows without one.
+pub struct CsvLog {
+    /// Rows with joints and a measurement.
+    pub observations: Vec<Observation>,
+    /// Rows that cannot be used, with the reason.
+    pub skipped: Vec<Skipped>,
+    /// Every row's joints (SI), measured or not, in file order.
+    pub poses: Vec<(String, Vec<f64>, Vec<f64>)>,
+}
+
+/// Reads a CSV joint log for `robot`; `deg` reads revolute joint columns in degrees.
+pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoError> {
+    let mut rdr = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .comment(Some(b'#'))
+        .from_path(path)
+        .map_err(|e| IoError::new(path, format!("cannot read: {e}")))?;
+    let header: Vec<String> = rdr
+        .headers()
+        .map_err(|e| IoError::new(path, format!("cannot read the header: {e}")))?
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let find = |names: &[String]| header.iter().position(|h| names.iter().any(|n| n == h));
+    let id_col = find(&["id".into()]).ok_or_else(|| {
+        IoError::field(path, "header".into(), "no `id` column (the pose id)".into())
+    })?;
+    let mut joint_cols = Vec::new();
+    for (chain, prefix) in [(ChainId::Arm, "arm"), (ChainId::Head, "head")] {
+        for (k, j) in robot.rig.joints(chain).iter().enumerate() {
+            let col = find(&[j.name.clone(), format!("{prefix}{}", k + 1)]).ok_or_else(|| {
+                IoError::field(
+                    path,
+                    "header".into(),
+                    format!(
+                        "missing the column of {chain} joint {} (`{}` or `{prefix}{}`); the header is: {}",
+                        k + 1,
+                        j.name,
+                        k + 1,
+                        header.join(",")
+                    ),
+                )
+            })?;
+            let scale = if deg && j.kind == JointKind::Revolute {
+                std::f64::consts::PI / 180.0
+            } else {
+                1.0
+            };
+            joint_cols.push((chain, col, scale));
+        }
+    }
+    let xyz: Vec<Option<usize>> = ["x", "y", "z"]
+        .iter()
+        .map(|a| find(&[a.to_string(), format!("ball_{a}")]))
+        .collect();
+    if xyz.iter().any(|c| c.is_some()) && xyz.iter().any(|c| c.is_none()) {
+        return Err(IoError::field(
+            path,
+            "header".into(),
+            "give all three of x, y, z (the measured ball centre, m) or none".into(),
+        ));
+    }
+    let used: Vec<usize> = std::iter::once(id_col)
+        .chain(joint_cols.iter().map(|c| c.1))
+        .chain(xyz.iter().flatten().copied())
+        .collect();
+    if let Some((i, h)) = header.iter().enumerate().find(|(i, _)| !used.contains(i)) {
+        return Err(IoError::field(
+            path,
+            format!("header column {}", i + 1),
+            format!("unknown column `{h}`: expected id, the joints of the robot, and x, y, z"),
+        ));
+    }
+    let mut log = CsvLog {
+        observations: Vec::new(),
+        skipped: Vec::new(),
+        poses: Vec::new(),
+    };
+    for (r, rec) in rdr.records().enumerate() {
+        let line = r + 2;
+        let rec = rec.map_err(|e| IoError::new(path, format!("line {line}: {e}")))?;
+        let cell = |c: usize| rec.get(c).unwrap_or("").trim().to_string();
+        let num = |c: usize| -> Result<f64, IoError> {
+            let s = cell(c);
+            s.parse::<f64>().map_err(|_| {
+                IoError::field(
+                    path,
+                    format!("line {line}, column `{}`", header[c]),
+                    format!("`{s}` is not a number"),
+                )
+            })
+        };
+        let id = cell(id_col);
+        let (mut qa, mut qh) = (Vec::new(), Vec::new());
+        for &(chain, c, scale) in &joint_cols {
+            let v = num(c)? * scale;
+            match chain {
+                ChainId::Arm => qa.push(v),
+                ChainId::Head => qh.push(v),
+            }
+        }
+        log.poses.push((id.clone(), qa.clone(), qh.clone()));
+        let measured = match (xyz[0], xyz[1], xyz[2]) {
+            (Some(cx), Some(cy), Some(cz)) => {
+                if cell(cx).is_empty() && cell(cy).is_empty() && cell(cz).is_empty() {
+                    None
+                } else {
+                    Some(Vector3::new(num(cx)?, num(cy)?, num(cz)?))
+                }
+            }
+            _ => None,
+        };
+        match measured {
+            Some(m) => log.observations.push(Observation {
+                id,
+                q_arm: qa,
+                q_head: qh,
+                measured: m,
+                covariance: None,
+            }),
+            None => log.skipped.push(Skipped {
+                id,
+                reason: "no measured ball position (x, y, z empty)".into(),
+            }),
+        }
+    }
+    Ok(log)
+}

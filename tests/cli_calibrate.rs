@@ -1,0 +1,403 @@
+//! `handeye calibrate` and `handeye evaluate` on a CSV log and on a dataset directory.
+
+use handeye::calib::Observation;
+use handeye::io::{Dataset, DatasetIndex, DetectionRecord, DetectionsFile, PoseRecord};
+use handeye::robot::{AngleUnit, LengthUnit, Robot, Units};
+use handeye::sim::noise::PointNoise;
+use handeye::sim::point_observations;
+use handeye::sim::poses::{generate_poses, PoseOptions};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const ROBONAUT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/robots/robonaut_unit_a.json");
+
+fn handeye(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_handeye"))
+        .args(args)
+        .output()
+        .expect("runs")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("handeye-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Day-2 observations (truth Table 3 + Table 4 offsets), 0.5 / 2 mm noise.
+fn day2(n: usize, seed: u64) -> (Robot, Vec<Observation>) {
+    let robot = Robot::load(ROBONAUT).unwrap();
+    let model = robot.params(Some("full_ds1")).unwrap().clone();
+    let truth = robot.params(Some("daily_ds2")).unwrap().clone();
+    let poses = generate_poses(
+        &robot,
+        &model,
+        &truth,
+        &PoseOptions::default(),
+        seed,
+        "p",
+        n,
+    )
+    .unwrap();
+    let noise = PointNoise {
+        lateral: 0.0005,
+        along_ray: 0.002,
+    };
+    let obs = point_observations(&robot, &truth, &poses, &noise, seed, "n");
+    (robot, obs)
+}
+
+fn write_csv(robot: &Robot, obs: &[Observation], path: &Path, deg: bool) {
+    let mut s = String::from("id");
+    for c in [handeye::robot::ChainId::Arm, handeye::robot::ChainId::Head] {
+        for j in robot.rig.joints(c) {
+            s.push(',');
+            s.push_str(&j.name);
+        }
+    }
+    s.push_str(",x,y,z\n");
+    let k = if deg {
+        180.0 / std::f64::consts::PI
+    } else {
+        1.0
+    };
+    for o in obs {
+        s.push_str(&o.id);
+        for v in o.q_arm.iter().chain(&o.q_head) {
+            s.push_str(&format!(",{}", v * k));
+        }
+        s.push_str(&format!(
+            ",{},{},{}\n",
+            o.measured.x, o.measured.y, o.measured.z
+        ));
+    }
+    std::fs::write(path, s).unwrap();
+}
+
+fn ok_json(out: &Output) -> Value {
+    assert!(
+        out.status.success(),
+        "exit {:?}: {}",
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("JSON on stdout")
+}
+
+#[test]
+fn daily_calibration_from_a_csv_log_then_evaluation() {
+    let dir = tmp("csv");
+    let (robot, obs) = day2(40, 1);
+    let csv = dir.join("log.csv");
+    write_csv(&robot, &obs, &csv, true);
+    let out = dir.join("daily.json");
+    let v = ok_json(&handeye(&[
+        "calibrate",
+        "--robot",
+        ROBONAUT,
+        "--data",
+        csv.to_str().unwrap(),
+        "--deg",
+        "--mode",
+        "daily",
+        "--start",
+        "full_ds1",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]));
+    assert_eq!(v["mode"], "daily");
+    assert_eq!(v["start_set"], "full_ds1");
+    let before = v["train"]["before"]["mean"].as_f64().unwrap();
+    let after = v["train"]["after"]["mean"].as_f64().unwrap();
+    assert!(before > 0.03 && after < 0.003, "{before} -> {after}");
+    // The paper's layout is there, in the robot file's units (degrees, cm).
+    assert_eq!(v["paper_table"]["units"]["angle"], "deg");
+    assert_eq!(v["paper_table"]["joints"][0], "shoulder_roll");
+    let theta1 = v["paper_table"]["theta"][0].as_f64().unwrap();
+    assert!(
+        (theta1 - (-1.70)).abs() < 0.3,
+        "Table 4 has -1.70 deg: {theta1}"
+    );
+    // Written files: JSON and Markdown; the JSON loads back as parameters.
+    assert!(out.exists() && out.with_extension("md").exists());
+    let md = std::fs::read_to_string(out.with_extension("md")).unwrap();
+    assert!(
+        md.contains("| theta_j (deg) |") && md.contains("Shoulder Roll"),
+        "{md}"
+    );
+    let e = ok_json(&handeye(&[
+        "evaluate",
+        "--robot",
+        ROBONAUT,
+        "--params",
+        out.to_str().unwrap(),
+        "--data",
+        csv.to_str().unwrap(),
+        "--deg",
+        "--json",
+    ]));
+    assert_eq!(e["poses"], 40);
+    assert!((e["mean_error_mm"].as_f64().unwrap() - after * 1000.0).abs() < 1e-6);
+    // Held-out: the same result on new poses of the same day.
+    let (_, test) = day2(30, 2);
+    let csv2 = dir.join("test.csv");
+    write_csv(&robot, &test, &csv2, false);
+    let h = ok_json(&handeye(&[
+        "evaluate",
+        "--robot",
+        ROBONAUT,
+        "--params",
+        out.to_str().unwrap(),
+        "--data",
+        csv2.to_str().unwrap(),
+        "--json",
+    ]));
+    assert!(h["mean_error_mm"].as_f64().unwrap() < 3.0, "{h}");
+    let t3 = ok_json(&handeye(&[
+        "evaluate",
+        "--robot",
+        ROBONAUT,
+        "--set",
+        "full_ds1",
+        "--data",
+        csv2.to_str().unwrap(),
+        "--json",
+    ]));
+    assert!(t3["mean_error_mm"].as_f64().unwrap() > 30.0, "{t3}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn calibration_from_a_dataset_directory_skips_failed_detections() {
+    let dir = tmp("ds");
+    let (robot, obs) = day2(30, 3);
+    let index = DatasetIndex {
+        format: handeye::io::dataset::DATASET_FORMAT.into(),
+        robot: robot.rig.name().into(),
+        description: None,
+        units: Units {
+            length: LengthUnit::M,
+            angle: AngleUnit::Rad,
+        },
+        camera: None,
+        fixture_radius_m: None,
+        poses: obs
+            .iter()
+            .map(|o| PoseRecord {
+                id: o.id.clone(),
+                q_arm: o.q_arm.clone(),
+                q_head: o.q_head.clone(),
+                depth_png: None,
+                depth_tiff: None,
+            })
+            .collect(),
+    };
+    Dataset {
+        dir: dir.clone(),
+        index,
+    }
+    .save()
+    .unwrap();
+    let det = DetectionsFile {
+        format: handeye::io::dataset::DETECTIONS_FORMAT.into(),
+        detector: "test".into(),
+        poses: obs
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| *i != 4)
+            .map(|(i, o)| DetectionRecord {
+                id: o.id.clone(),
+                found: i != 7,
+                center_m: (i != 7).then(|| [o.measured.x, o.measured.y, o.measured.z]),
+                covariance_m2: o.covariance.map(|c| {
+                    [
+                        [c[(0, 0)], c[(0, 1)], c[(0, 2)]],
+                        [c[(1, 0)], c[(1, 1)], c[(1, 2)]],
+                        [c[(2, 0)], c[(2, 1)], c[(2, 2)]],
+                    ]
+                }),
+                inliers: None,
+                rms_m: None,
+                reason: (i == 7).then(|| "region too small".to_string()),
+            })
+            .collect(),
+    };
+    handeye::io::write_json(&dir.join("detections.json"), &det).unwrap();
+    let out = handeye(&[
+        "calibrate",
+        "--robot",
+        ROBONAUT,
+        "--data",
+        dir.to_str().unwrap(),
+        "--mode",
+        "daily",
+        "--start",
+        "full_ds1",
+        "--json",
+    ]);
+    let v = ok_json(&out);
+    let skipped: Vec<&str> = v["skipped"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(skipped, ["0004", "0007"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("region too small") && err.contains("no detection"),
+        "{err}"
+    );
+    assert_eq!(v["train"]["after"]["n"], 28);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+fn assert_fails(out: &Output, expect: &[&str]) {
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.stdout.is_empty());
+    let err = String::from_utf8_lossy(&out.stderr);
+    for e in expect {
+        assert!(err.contains(e), "`{e}` not in: {err}");
+    }
+    assert!(!err.contains("panicked"));
+}
+
+#[test]
+fn bad_calibration_input_is_a_clear_error() {
+    let dir = tmp("bad");
+    let (robot, obs) = day2(3, 4);
+    let csv = dir.join("few.csv");
+    write_csv(&robot, &obs, &csv, false);
+    let c = csv.to_str().unwrap();
+    // Too few poses for the full mode.
+    assert_fails(
+        &handeye(&[
+            "calibrate",
+            "--robot",
+            ROBONAUT,
+            "--data",
+            c,
+            "--mode",
+            "full",
+        ]),
+        &["3 usable poses", "--prior"],
+    );
+    // ... but a prior makes it a (warned) result.
+    let out = handeye(&[
+        "calibrate",
+        "--robot",
+        ROBONAUT,
+        "--data",
+        c,
+        "--mode",
+        "full",
+        "--prior",
+        "5,0.5",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("prior"));
+    // A missing dataset, a missing column, a bad loss, an unknown start set.
+    assert_fails(
+        &handeye(&[
+            "calibrate",
+            "--robot",
+            ROBONAUT,
+            "--data",
+            "/no/such/dir",
+            "--mode",
+            "daily",
+        ]),
+        &["/no/such/dir"],
+    );
+    let text = std::fs::read_to_string(&csv)
+        .unwrap()
+        .replace("elbow_roll,", "");
+    let broken = dir.join("broken.csv");
+    std::fs::write(&broken, text).unwrap();
+    assert_fails(
+        &handeye(&[
+            "calibrate",
+            "--robot",
+            ROBONAUT,
+            "--data",
+            broken.to_str().unwrap(),
+            "--mode",
+            "daily",
+        ]),
+        &["broken.csv", "elbow_roll"],
+    );
+    assert_fails(
+        &handeye(&[
+            "calibrate",
+            "--robot",
+            ROBONAUT,
+            "--data",
+            c,
+            "--mode",
+            "daily",
+            "--loss",
+            "huber",
+        ]),
+        &["--loss"],
+    );
+    assert_fails(
+        &handeye(&[
+            "calibrate",
+            "--robot",
+            ROBONAUT,
+            "--data",
+            c,
+            "--mode",
+            "daily",
+            "--start",
+            "table_9",
+        ]),
+        &["table_9"],
+    );
+    assert_fails(
+        &handeye(&[
+            "calibrate",
+            "--robot",
+            ROBONAUT,
+            "--data",
+            c,
+            "--mode",
+            "daily",
+            "--train",
+            "0000,zz",
+        ]),
+        &["zz"],
+    );
+    let malformed = dir.join("ds");
+    std::fs::create_dir_all(&malformed).unwrap();
+    std::fs::write(
+        malformed.join("dataset.json"),
+        "{\"format\": \"handeye-dataset/1\", \"robot\": 3}",
+    )
+    .unwrap();
+    assert_fails(
+        &handeye(&[
+            "calibrate",
+            "--robot",
+            ROBONAUT,
+            "--data",
+            malformed.to_str().unwrap(),
+            "--mode",
+            "daily",
+        ]),
+        &["dataset.json", "robot"],
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
