@@ -11,6 +11,7 @@
 
 pub mod calib;
 pub mod cli;
+pub mod depth;
 pub mod io;
 pub mod report;
 pub mod robot;

@@ -226,12 +226,11 @@ fn robonaut_zero_pose_is_the_arm_straight_out_to_the_right() {
     assert!((hand.pos - expect).norm() < 1e-12, "{}", hand.pos);
     assert!((hand.rot.column(0) - Vector3::y()).norm() < 1e-12);
     assert!((hand.rot.column(2) - Vector3::z()).norm() < 1e-12);
-    // The ball, 12 cm along the hand's -x, is further out still.
+    // The ball at (-6, 0, -10) cm in the hand frame: 6 cm further out (-x7 = body -y) and 10 cm
+    // below (-z7 = body -z).
     let ball = robot.rig.fixture_in_body(p, &[0.0; 7]).unwrap();
-    assert!(
-        (ball - (expect - Vector3::y() * 0.12)).norm() < 1e-12,
-        "{ball}"
-    );
+    let want = expect - Vector3::y() * 0.06 - Vector3::z() * 0.10;
+    assert!((ball - want).norm() < 1e-12, "{ball}");
 }
 
 /// Central differences of `f` around `x` in coordinate `k`.
@@ -442,4 +441,42 @@ fn masked_jacobian_columns_equal_the_full_ones() {
             }
         }
     }
+}
+
+#[test]
+fn link_frames_end_at_the_hand_and_the_head() {
+    let robot = load("robonaut_unit_a.json");
+    let rig = &robot.rig;
+    let p = robot.params(Some("full_ds1")).unwrap();
+    let qa = [-0.4, 1.3, 0.2, -0.9, 0.3, 0.1, -0.2];
+    let qh = [0.2, -0.1, 0.0];
+    let prep = rig.prepare(p).unwrap();
+    let arm = prep.link_frames(ChainId::Arm, &qa).unwrap();
+    assert_eq!(arm.len(), 8);
+    let hand = rig.hand_pose(p, &qa).unwrap();
+    assert!((arm[7].to_matrix() - hand.to_matrix()).abs().max() < 1e-12);
+    let (xyz, rpy) = p.mount(rig, MountId::ArmMount);
+    assert!((arm[0].to_matrix() - urdf(xyz, rpy)).abs().max() < 1e-12);
+    // The frame after link k is the mount times Craig's product of the first k links.
+    let mut t = urdf(xyz, rpy);
+    for (k, f) in arm.iter().enumerate().skip(1) {
+        let g = |fd| p.dh(rig, ChainId::Arm, k - 1, fd);
+        t *= craig(
+            g(DhField::A),
+            g(DhField::Alpha),
+            g(DhField::D),
+            g(DhField::Theta) + qa[k - 1],
+        );
+        assert!((f.to_matrix() - t).abs().max() < 1e-12, "link {k}");
+    }
+    let head = prep.link_frames(ChainId::Head, &qh).unwrap();
+    assert_eq!(head.len(), 4);
+    let (cxyz, crpy) = p.mount(rig, MountId::Camera);
+    let cam = head[3].to_matrix() * urdf(cxyz, crpy);
+    assert!(
+        (cam - rig.camera_pose(p, &qh).unwrap().to_matrix())
+            .abs()
+            .max()
+            < 1e-12
+    );
 }

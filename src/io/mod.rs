@@ -3,12 +3,14 @@
 pub mod atomic;
 pub mod csv_log;
 pub mod dataset;
+pub mod depth_image;
 
 pub use atomic::write_atomic;
 pub use csv_log::{read_csv_log, CsvLog};
 pub use dataset::{
     CameraRecord, Dataset, DatasetIndex, DetectionRecord, DetectionsFile, PoseRecord,
 };
+pub use depth_image::{read_depth, write_depth};
 
 use std::path::{Path, PathBuf};
 

@@ -437,6 +437,33 @@ impl Prepared<'_> {
         Ok(f)
     }
 
+    /// Every frame of a chain in the body frame: the mount frame, then the frame after each link
+    /// (`[M, M A_1, ..., M A_1 ... A_n]`, n + 1 frames).
+    pub fn link_frames(&self, chain: ChainId, q: &[f64]) -> Result<Vec<Frame>, KinematicsError> {
+        self.rig.check_joints(chain, q)?;
+        let q_cs = reading_trig(q);
+        let n_links = self.rig.joints(chain).len();
+        let steps = match chain {
+            ChainId::Arm => &self.rig.arm_steps[..],
+            ChainId::Head => &self.rig.head_steps[..6 + 4 * n_links],
+        };
+        let v = self.params.as_slice();
+        let mut f = Frame::identity();
+        let mut out = Vec::with_capacity(n_links + 1);
+        for (k, st) in steps.iter().enumerate() {
+            if st.joint.is_some() {
+                let (s, c) = v[st.param].sin_cos();
+                apply_joint(&mut f, st, (c, s), v, q, &q_cs);
+            } else {
+                f.apply(st.elem, v[st.param]);
+            }
+            if k == 5 || (k > 5 && (k - 5) % 4 == 0) {
+                out.push(f);
+            }
+        }
+        Ok(out)
+    }
+
     fn hand_at(&self, q: &[f64], q_cs: &[(f64, f64)]) -> Frame {
         run_program(
             &self.arm,

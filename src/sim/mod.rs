@@ -5,8 +5,15 @@
 
 pub mod noise;
 pub mod poses;
+pub mod render;
 pub mod rng;
+pub mod scene;
+pub mod stereo;
 pub mod truth;
+pub mod unmodeled;
+pub mod world;
+
+pub use world::{PoseConfig, Rejections, SimError, SimFrame, SimPose, World, WorldConfig};
 
 use crate::calib::Observation;
 use crate::robot::{Params, Robot};

@@ -100,6 +100,56 @@ pub fn rejection(
     None
 }
 
+/// One candidate pose: arm readings uniform within the limits, the neck servoed to where `model`
+/// predicts the fixture, plus the servo's jitter. Draws from `r` only.
+pub fn sample_candidate<R: rand::Rng + ?Sized>(
+    robot: &Robot,
+    model: &Params,
+    opts: &PoseOptions,
+    r: &mut R,
+) -> Result<Pose, String> {
+    let rig = &robot.rig;
+    let q_arm: Vec<f64> = rig
+        .joints(ChainId::Arm)
+        .iter()
+        .map(|j| {
+            if j.upper > j.lower {
+                r.random_range(j.lower..=j.upper)
+            } else {
+                j.lower
+            }
+        })
+        .collect();
+    let heads = rig.joints(ChainId::Head);
+    if heads.is_empty() {
+        return Ok(Pose {
+            q_arm,
+            q_head: Vec::new(),
+        });
+    }
+    let target = rig
+        .fixture_in_body(model, &q_arm)
+        .map_err(|e| e.to_string())?;
+    let start: Vec<f64> = heads
+        .iter()
+        .map(|j| 0.0f64.clamp(j.lower, j.upper))
+        .collect();
+    let (mut q, _) = rig
+        .aim_head(model, &target, &start)
+        .map_err(|e| e.to_string())?;
+    for (v, j) in q.iter_mut().zip(heads) {
+        if j.upper > j.lower {
+            let jitter = if opts.aim_jitter > 0.0 {
+                r.random_range(-opts.aim_jitter..=opts.aim_jitter)
+            } else {
+                0.0
+            };
+            *v = (*v + jitter).clamp(j.lower, j.upper);
+        }
+    }
+    Ok(Pose { q_arm, q_head: q })
+}
+
 /// Generates pose `index` of a set: readings drawn from stream (`seed`, `stream`, `index`) so each
 /// pose is independent of the others and of thread count. `model` is what the robot believes (it
 /// aims the neck with it), `truth` what the world is (it decides what the camera sees). `accept` may
@@ -116,56 +166,16 @@ pub fn generate_pose(
     accept: &mut dyn FnMut(&Pose) -> Option<String>,
 ) -> Result<Pose, PoseError> {
     let stereo = robot.stereo.as_ref().ok_or(PoseError::NoCamera)?;
-    let rig = &robot.rig;
     let mut r = rng::stream(seed, stream, index as u64);
     let mut last = String::from("none tried");
     for _ in 0..opts.max_attempts.max(1) {
-        let q_arm: Vec<f64> = rig
-            .joints(ChainId::Arm)
-            .iter()
-            .map(|j| {
-                if j.upper > j.lower {
-                    r.random_range(j.lower..=j.upper)
-                } else {
-                    j.lower
-                }
-            })
-            .collect();
-        let heads = rig.joints(ChainId::Head);
-        let q_head = if heads.is_empty() {
-            Vec::new()
-        } else {
-            let target = match rig.fixture_in_body(model, &q_arm) {
-                Ok(t) => t,
-                Err(e) => {
-                    last = e.to_string();
-                    continue;
-                }
-            };
-            let start: Vec<f64> = heads
-                .iter()
-                .map(|j| 0.0f64.clamp(j.lower, j.upper))
-                .collect();
-            let (mut q, _) = match rig.aim_head(model, &target, &start) {
-                Ok(a) => a,
-                Err(e) => {
-                    last = e.to_string();
-                    continue;
-                }
-            };
-            for (v, j) in q.iter_mut().zip(heads) {
-                if j.upper > j.lower {
-                    let jitter = if opts.aim_jitter > 0.0 {
-                        r.random_range(-opts.aim_jitter..=opts.aim_jitter)
-                    } else {
-                        0.0
-                    };
-                    *v = (*v + jitter).clamp(j.lower, j.upper);
-                }
+        let pose = match sample_candidate(robot, model, opts, &mut r) {
+            Ok(p) => p,
+            Err(e) => {
+                last = e;
+                continue;
             }
-            q
         };
-        let pose = Pose { q_arm, q_head };
         if let Some(why) = rejection(robot, stereo, truth, &pose, opts) {
             last = why;
             continue;

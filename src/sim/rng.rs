@@ -13,6 +13,15 @@ pub fn mix(mut z: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// A 64-bit key of a stream name.
+pub fn stream_key(stream: &str) -> u64 {
+    let mut h = mix(0x51_7EA4);
+    for b in stream.bytes() {
+        h = mix(h ^ b as u64);
+    }
+    h
+}
+
 /// A generator for stream `stream` (a short name such as "poses" or "noise") and item `index`.
 pub fn stream(seed: u64, stream: &str, index: u64) -> StdRng {
     let mut h = mix(seed);

@@ -1,0 +1,586 @@
+//! Depth rendering by ray casting: one ray per pixel of the left camera through the scene's parry
+//! shapes. Each collider is bounded in the image first (its bounding box projected, or for a
+//! capsule the boxes of a chain of spheres covering it) and only the pixels inside test that
+//! collider, in the collider's own frame (`cast_local_ray`). Rows are independent and run in
+//! parallel; the result does not depend on the thread count.
+
+use super::scene::{to_pvec, Scene};
+use crate::robot::{Frame, Intrinsics};
+use nalgebra::{Matrix3, Vector3};
+use parry3d_f64::query::{PointQuery, Ray, RayCast};
+use parry3d_f64::shape::ShapeType;
+use rayon::prelude::*;
+
+/// The ideal depth of a frame: z-depth, the cosine between the surface normal and the viewing ray,
+/// per pixel (NaN / 0 where nothing is hit within range).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrueDepth {
+    /// Columns.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+    /// z-depth, m (NaN = nothing within range).
+    pub z: Vec<f32>,
+    /// |cos| of the angle between the surface normal and the viewing ray.
+    pub cos_incidence: Vec<f32>,
+}
+
+/// A rectangle of pixels `[u0, u1) x [v0, v1)`.
+#[derive(Clone, Copy, Debug)]
+struct Rect {
+    u0: usize,
+    u1: usize,
+    v0: usize,
+    v1: usize,
+}
+
+/// The image rectangle covering the camera-frame points `pts` (the part of a bounded volume in
+/// front of the near plane), or None.
+fn rect_of(pts: &[Vector3<f64>], k: &Intrinsics) -> Option<Rect> {
+    if pts.is_empty() {
+        return None;
+    }
+    let near = 1e-3;
+    let mut us = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut vs = (f64::INFINITY, f64::NEG_INFINITY);
+    for q in pts {
+        let z = q.z.max(near);
+        let (u, v) = (k.fx * q.x / z + k.cx, k.fy * q.y / z + k.cy);
+        us = (us.0.min(u), us.1.max(u));
+        vs = (vs.0.min(v), vs.1.max(v));
+    }
+    let clip = |lo: f64, hi: f64, n: u32| -> (usize, usize) {
+        let a = (lo - 0.5).floor().max(0.0);
+        let b = (hi + 1.5).ceil().min(n as f64);
+        if b <= a {
+            (0, 0)
+        } else {
+            (a as usize, b as usize)
+        }
+    };
+    let (u0, u1) = clip(us.0, us.1, k.width);
+    let (v0, v1) = clip(vs.0, vs.1, k.height);
+    (u1 > u0 && v1 > v0).then_some(Rect { u0, u1, v0, v1 })
+}
+
+/// The part in front of the near plane of the box `[mn, mx]` (body frame), as camera-frame points:
+/// the corners in front and the points where the box's edges cross the plane.
+fn box_points(cam: &Frame, mn: Vector3<f64>, mx: Vector3<f64>) -> Vec<Vector3<f64>> {
+    let near = 1e-3;
+    let corners: Vec<Vector3<f64>> = (0..8)
+        .map(|c| {
+            cam.inverse_transform_point(&Vector3::new(
+                if c & 1 == 0 { mn.x } else { mx.x },
+                if c & 2 == 0 { mn.y } else { mx.y },
+                if c & 4 == 0 { mn.z } else { mx.z },
+            ))
+        })
+        .collect();
+    let mut pts: Vec<Vector3<f64>> = corners.iter().filter(|q| q.z > near).copied().collect();
+    if pts.is_empty() {
+        return pts;
+    }
+    for a in 0..8usize {
+        for bit in [1usize, 2, 4] {
+            let b = a | bit;
+            if b == a {
+                continue;
+            }
+            let (p, q) = (corners[a], corners[b]);
+            if (p.z > near) != (q.z > near) {
+                let t = (near - p.z) / (q.z - p.z);
+                pts.push(p + (q - p) * t);
+            }
+        }
+    }
+    pts
+}
+
+/// The image rectangle of a sphere (centre in the camera frame): its exact silhouette extent along
+/// each image axis (the tangent planes through the camera), or the near-plane box if the sphere
+/// reaches behind the camera.
+fn sphere_rect(
+    c: &Vector3<f64>,
+    r: f64,
+    k: &Intrinsics,
+    cam: &Frame,
+    body_c: &Vector3<f64>,
+) -> Option<Rect> {
+    if c.z - r <= 1e-3 {
+        let e = Vector3::repeat(r);
+        return rect_of(&box_points(cam, body_c - e, body_c + e), k);
+    }
+    let ext = |a: f64| {
+        let disc = (a * a + c.z * c.z - r * r).max(0.0).sqrt();
+        let den = c.z * c.z - r * r;
+        ((a * c.z - r * disc) / den, (a * c.z + r * disc) / den)
+    };
+    let (xl, xh) = ext(c.x);
+    let (yl, yh) = ext(c.y);
+    rect_of(&[Vector3::new(xl, yl, 1.0), Vector3::new(xh, yh, 1.0)], k)
+}
+
+/// Where a collider can appear in the image.
+enum Cover {
+    /// The union of rectangles.
+    Rects(Vec<Rect>),
+    /// A convex polygon (image coordinates) and the rows it spans.
+    Hull(Vec<(f64, f64)>, usize, usize),
+}
+
+/// The convex hull of points (Andrew's monotone chain), counter-clockwise.
+fn convex_hull(mut p: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
+    p.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    p.dedup();
+    if p.len() < 3 {
+        return p;
+    }
+    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| {
+        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
+    };
+    let chain = |pts: &mut dyn Iterator<Item = (f64, f64)>| {
+        let mut c: Vec<(f64, f64)> = Vec::new();
+        for q in pts {
+            while c.len() >= 2 && cross(c[c.len() - 2], c[c.len() - 1], q) <= 0.0 {
+                c.pop();
+            }
+            c.push(q);
+        }
+        c.pop();
+        c
+    };
+    let mut hull = chain(&mut p.iter().copied());
+    hull.extend(chain(&mut p.iter().rev().copied()));
+    hull
+}
+
+/// A capsule's cover: it is the convex hull of its two end spheres, and perspective keeps convex
+/// sets convex in front of the camera, so the convex hull of the spheres' silhouette boxes bounds it.
+fn capsule_cover(
+    a: Vector3<f64>,
+    b: Vector3<f64>,
+    r: f64,
+    cam: &Frame,
+    k: &Intrinsics,
+) -> Option<Cover> {
+    let (ca, cb) = (
+        cam.inverse_transform_point(&a),
+        cam.inverse_transform_point(&b),
+    );
+    if ca.z - r <= 1e-3 || cb.z - r <= 1e-3 {
+        return None;
+    }
+    let ra = sphere_rect(&ca, r, k, cam, &a)?;
+    let rb = sphere_rect(&cb, r, k, cam, &b);
+    let mut pts = Vec::with_capacity(8);
+    for rc in std::iter::once(ra).chain(rb) {
+        for (u, v) in [
+            (rc.u0, rc.v0),
+            (rc.u1, rc.v0),
+            (rc.u0, rc.v1),
+            (rc.u1, rc.v1),
+        ] {
+            pts.push((u as f64, v as f64));
+        }
+    }
+    let v0 = pts.iter().map(|p| p.1).fold(f64::INFINITY, f64::min) as usize;
+    let v1 = pts.iter().map(|p| p.1).fold(0.0, f64::max) as usize;
+    Some(Cover::Hull(convex_hull(pts), v0, v1.min(k.height as usize)))
+}
+
+/// Image regions that together cover a collider.
+fn cover(co: &rapier3d_f64::geometry::Collider, cam: &Frame, k: &Intrinsics) -> Cover {
+    if let Some(c) = co.shape().as_capsule() {
+        let p = co.position();
+        let (a, b) = (p * c.segment.a, p * c.segment.b);
+        let (a, b) = (Vector3::new(a.x, a.y, a.z), Vector3::new(b.x, b.y, b.z));
+        if let Some(h) = capsule_cover(a, b, c.radius, cam, k) {
+            return h;
+        }
+    }
+    Cover::Rects(cover_rects(co, cam, k))
+}
+
+fn cover_rects(co: &rapier3d_f64::geometry::Collider, cam: &Frame, k: &Intrinsics) -> Vec<Rect> {
+    let full = Rect {
+        u0: 0,
+        u1: k.width as usize,
+        v0: 0,
+        v1: k.height as usize,
+    };
+    let aabb = co.compute_aabb();
+    let (mn, mx) = (aabb.mins, aabb.maxs);
+    if !(mn.is_finite() && mx.is_finite()) || (mx - mn).length() > 1e4 {
+        return vec![full];
+    }
+    let p = co.position();
+    let to_cam = |v: parry3d_f64::math::Vector| {
+        let b = Vector3::new(v.x, v.y, v.z);
+        (cam.inverse_transform_point(&b), b)
+    };
+    if let Some(c) = co.shape().as_capsule() {
+        // (Used when an end sphere reaches behind the camera; otherwise see `capsule_cover`.)
+        // Spheres centred on the axis every s <= r, of radius sqrt(r^2 + (s/2)^2), cover the capsule.
+        let (a, b) = (p * c.segment.a, p * c.segment.b);
+        let (a, b) = (Vector3::new(a.x, a.y, a.z), Vector3::new(b.x, b.y, b.z));
+        let r = c.radius;
+        let n = (((b - a).norm() / r).ceil() as usize).max(1);
+        let s = (b - a).norm() / n as f64;
+        let rs = (r * r + s * s / 4.0).sqrt();
+        let mut rects = Vec::with_capacity(n + 1);
+        for i in 0..=n {
+            let centre = a + (b - a) * (i as f64 / n as f64);
+            let cc = cam.inverse_transform_point(&centre);
+            if let Some(rc) = sphere_rect(&cc, rs, k, cam, &centre) {
+                rects.push(rc);
+            }
+        }
+        return rects;
+    }
+    if let Some(ball) = co.shape().as_ball() {
+        let (cc, cb) = to_cam(p.translation);
+        return sphere_rect(&cc, ball.radius, k, cam, &cb)
+            .into_iter()
+            .collect();
+    }
+    let mn = Vector3::new(mn.x, mn.y, mn.z);
+    let mx = Vector3::new(mx.x, mx.y, mx.z);
+    rect_of(&box_points(cam, mn, mx), k).into_iter().collect()
+}
+
+/// Column intervals of a cover on row `v` (pixel centres at integer coordinates).
+fn cover_intervals(cover: &Cover, v: usize, w: usize, out: &mut Vec<(usize, usize)>) {
+    match cover {
+        Cover::Rects(r) => row_intervals(r, v, out),
+        Cover::Hull(poly, v0, v1) => {
+            out.clear();
+            if v < *v0 || v > *v1 || poly.is_empty() {
+                return;
+            }
+            let y = v as f64;
+            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+            let n = poly.len();
+            for i in 0..n {
+                let (p, q) = (poly[i], poly[(i + 1) % n]);
+                if (p.1 <= y && y <= q.1) || (q.1 <= y && y <= p.1) {
+                    let x = if (q.1 - p.1).abs() < 1e-12 {
+                        lo = lo.min(p.0.min(q.0));
+                        hi = hi.max(p.0.max(q.0));
+                        continue;
+                    } else {
+                        p.0 + (y - p.1) * (q.0 - p.0) / (q.1 - p.1)
+                    };
+                    lo = lo.min(x);
+                    hi = hi.max(x);
+                }
+            }
+            if hi >= lo {
+                let a = (lo - 1.0).max(0.0) as usize;
+                let b = ((hi + 2.0).max(0.0) as usize).min(w);
+                if b > a {
+                    out.push((a, b));
+                }
+            }
+        }
+    }
+}
+
+/// Merged column intervals of the rectangles that cross row `v`.
+fn row_intervals(rects: &[Rect], v: usize, out: &mut Vec<(usize, usize)>) {
+    out.clear();
+    out.extend(
+        rects
+            .iter()
+            .filter(|r| r.v0 <= v && v < r.v1)
+            .map(|r| (r.u0, r.u1)),
+    );
+    if out.len() < 2 {
+        return;
+    }
+    out.sort_unstable();
+    let mut merged = 0;
+    for i in 1..out.len() {
+        if out[i].0 <= out[merged].1 {
+            out[merged].1 = out[merged].1.max(out[i].1);
+        } else {
+            merged += 1;
+            out[merged] = out[i];
+        }
+    }
+    out.truncate(merged + 1);
+}
+
+/// One collider's rays along a row: direction `base + u * step` (collider frame) from `origin`.
+struct Span {
+    origin: parry3d_f64::math::Vector,
+    base: Vector3<f64>,
+    step: Vector3<f64>,
+    index: usize,
+    /// The nearest z-depth the shape can have (infinite: unbounded, cast only where nothing was hit).
+    zmin: f64,
+}
+
+impl Span {
+    #[inline]
+    fn cast<S: RayCast + PointQuery>(
+        &self,
+        shape: &S,
+        spans: &[(usize, usize)],
+        best: &mut [f64],
+        who: &mut [usize],
+    ) {
+        for &(u0, u1) in spans {
+            for u in u0..u1 {
+                if best[u] <= self.zmin {
+                    continue;
+                }
+                let d = self.base + self.step * u as f64;
+                let ray = Ray::new(self.origin, to_pvec(&d));
+                // An unbounded shape (a floor) cannot be in front of a hit lying outside it.
+                if self.zmin.is_infinite()
+                    && who[u] != usize::MAX
+                    && !shape.contains_local_point(ray.point_at(best[u]))
+                {
+                    continue;
+                }
+                if let Some(toi) = shape.cast_local_ray(&ray, best[u], true) {
+                    if toi < best[u] {
+                        best[u] = toi;
+                        who[u] = self.index;
+                    }
+                }
+            }
+        }
+    }
+
+    fn cast_dyn(
+        &self,
+        shape: &dyn parry3d_f64::shape::Shape,
+        spans: &[(usize, usize)],
+        best: &mut [f64],
+        who: &mut [usize],
+    ) {
+        for &(u0, u1) in spans {
+            for u in u0..u1 {
+                if best[u] <= self.zmin {
+                    continue;
+                }
+                let d = self.base + self.step * u as f64;
+                let ray = Ray::new(self.origin, to_pvec(&d));
+                // An unbounded shape (a floor) cannot be in front of a hit lying outside it.
+                if self.zmin.is_infinite()
+                    && who[u] != usize::MAX
+                    && !shape.contains_local_point(ray.point_at(best[u]))
+                {
+                    continue;
+                }
+                if let Some(toi) = shape.cast_local_ray(&ray, best[u], true) {
+                    if toi < best[u] {
+                        best[u] = toi;
+                        who[u] = self.index;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Renders the scene from the left camera at `cam` (optical frame in the body frame). Nothing
+/// beyond `max_range` metres of z-depth is returned.
+pub fn render(scene: &Scene, cam: &Frame, k: &Intrinsics, max_range: f64) -> TrueDepth {
+    let mut out = TrueDepth {
+        width: k.width,
+        height: k.height,
+        z: Vec::new(),
+        cos_incidence: Vec::new(),
+    };
+    render_into(scene, cam, k, max_range, &mut out);
+    out
+}
+
+/// [`render`] into an existing buffer (reused from frame to frame).
+pub fn render_into(
+    scene: &Scene,
+    cam: &Frame,
+    k: &Intrinsics,
+    max_range: f64,
+    out: &mut TrueDepth,
+) {
+    let (w, h) = (k.width as usize, k.height as usize);
+    let colliders: Vec<_> = scene.colliders().map(|(c, _)| c).collect();
+    let covers: Vec<Cover> = colliders.iter().map(|co| cover(co, cam, k)).collect();
+    // Cast order: bounded shapes nearest first, each skipping pixels that already hold a hit nearer
+    // than anything of it can be; half-spaces (floors) last and only where nothing was hit: the side
+    // of a floor the camera is on is convex, so a floor never hides an object standing on it.
+    let zmin: Vec<f64> = colliders
+        .iter()
+        .map(|co| {
+            let a = co.compute_aabb();
+            if !(a.mins.is_finite() && a.maxs.is_finite()) || (a.maxs - a.mins).length() > 1e4 {
+                return f64::INFINITY;
+            }
+            // The nearest z-depth over the box's corners bounds the shape's from below.
+            (0..8)
+                .map(|c| {
+                    cam.inverse_transform_point(&Vector3::new(
+                        if c & 1 == 0 { a.mins.x } else { a.maxs.x },
+                        if c & 2 == 0 { a.mins.y } else { a.maxs.y },
+                        if c & 4 == 0 { a.mins.z } else { a.maxs.z },
+                    ))
+                    .z
+                })
+                .fold(f64::INFINITY, f64::min)
+                .max(0.0)
+        })
+        .collect();
+    let mut order: Vec<usize> = (0..colliders.len()).collect();
+    order.sort_by(|&a, &b| zmin[a].total_cmp(&zmin[b]).then(a.cmp(&b)));
+    // Per collider: the camera's rays in the collider's own frame. A pixel's ray direction in the
+    // camera frame is (x', y', 1); in the collider frame it is M (x', y', 1) with M = R_co^T R_cam,
+    // from the origin R_co^T (c - t_co): a per-row base plus x' times M's first column.
+    let local: Vec<(Matrix3<f64>, Vector3<f64>)> = colliders
+        .iter()
+        .map(|co| {
+            let p = co.position();
+            let r = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                p.rotation.w,
+                p.rotation.x,
+                p.rotation.y,
+                p.rotation.z,
+            ))
+            .to_rotation_matrix()
+            .into_inner();
+            let t = Vector3::new(p.translation.x, p.translation.y, p.translation.z);
+            (r.transpose() * cam.rot, r.transpose() * (cam.pos - t))
+        })
+        .collect();
+    out.width = k.width;
+    out.height = k.height;
+    out.z.resize(w * h, f32::NAN);
+    out.cos_incidence.resize(w * h, 0.0);
+    out.z
+        .par_chunks_mut(w)
+        .zip(out.cos_incidence.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(v, (zrow, crow))| {
+            zrow.fill(f32::NAN);
+            crow.fill(0.0);
+            let mut best = vec![max_range; w];
+            let mut who = vec![usize::MAX; w];
+            let mut spans = Vec::new();
+            let yv = (v as f64 - k.cy) / k.fy;
+            for &index in &order {
+                let c = &covers[index];
+                cover_intervals(c, v, w, &mut spans);
+                if spans.is_empty() {
+                    continue;
+                }
+                let shape = colliders[index].shape();
+                let (m, o) = &local[index];
+                let base = m * Vector3::new(0.0, yv, 1.0);
+                let col0 = m.column(0).into_owned() / k.fx;
+                let span = Span {
+                    origin: to_pvec(o),
+                    base: base - col0 * k.cx,
+                    step: col0,
+                    index,
+                    zmin: zmin[index],
+                };
+                // The common shapes by their concrete type (the cast inlines into the loop); others
+                // through the trait object.
+                match shape.shape_type() {
+                    ShapeType::HalfSpace => span.cast(
+                        shape.as_halfspace().expect("half-space"),
+                        &spans,
+                        &mut best,
+                        &mut who,
+                    ),
+                    ShapeType::Capsule => span.cast(
+                        shape.as_capsule().expect("capsule"),
+                        &spans,
+                        &mut best,
+                        &mut who,
+                    ),
+                    ShapeType::Ball => {
+                        span.cast(shape.as_ball().expect("ball"), &spans, &mut best, &mut who)
+                    }
+                    ShapeType::Cuboid => span.cast(
+                        shape.as_cuboid().expect("cuboid"),
+                        &spans,
+                        &mut best,
+                        &mut who,
+                    ),
+                    _ => span.cast_dyn(shape, &spans, &mut best, &mut who),
+                }
+            }
+            // The surface normal of the winning hit only: from the hit point for the simple shapes.
+            for u in 0..w {
+                let i = who[u];
+                if i == usize::MAX {
+                    continue;
+                }
+                let (m, o) = &local[i];
+                let d = m * Vector3::new((u as f64 - k.cx) / k.fx, yv, 1.0);
+                let t = best[u];
+                zrow[u] = t as f32;
+                let shape = colliders[i].shape();
+                let p = o + d * t;
+                let n = if let Some(hs) = shape.as_halfspace() {
+                    Some(Vector3::new(hs.normal.x, hs.normal.y, hs.normal.z))
+                } else if shape.as_ball().is_some() {
+                    Some(p.normalize())
+                } else if let Some(c) = shape.as_capsule() {
+                    let a = Vector3::new(c.segment.a.x, c.segment.a.y, c.segment.a.z);
+                    let b = Vector3::new(c.segment.b.x, c.segment.b.y, c.segment.b.z);
+                    let ab = b - a;
+                    let s = ((p - a).dot(&ab) / ab.norm_squared().max(1e-300)).clamp(0.0, 1.0);
+                    Some((p - (a + ab * s)).normalize())
+                } else {
+                    let ray = Ray::new(to_pvec(o), to_pvec(&d));
+                    shape
+                        .cast_local_ray_and_get_normal(&ray, t * (1.0 + 1e-9) + 1e-12, true)
+                        .map(|hit| Vector3::new(hit.normal.x, hit.normal.y, hit.normal.z))
+                };
+                if let Some(n) = n.filter(|n| n.iter().all(|v| v.is_finite())) {
+                    crow[u] = (n.dot(&d) / d.norm()).abs() as f32;
+                }
+            }
+        });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn convex_hull_of_two_boxes() {
+        let pts = vec![
+            (0.0, 0.0),
+            (2.0, 0.0),
+            (0.0, 2.0),
+            (2.0, 2.0),
+            (5.0, 4.0),
+            (7.0, 4.0),
+            (5.0, 6.0),
+            (7.0, 6.0),
+            (3.0, 3.0), // inside
+        ];
+        let h = convex_hull(pts);
+        assert_eq!(h.len(), 6, "{h:?}");
+        for corner in [
+            (0.0, 0.0),
+            (2.0, 0.0),
+            (7.0, 4.0),
+            (7.0, 6.0),
+            (5.0, 6.0),
+            (0.0, 2.0),
+        ] {
+            assert!(h.contains(&corner), "{corner:?} missing from {h:?}");
+        }
+        // Row intervals follow the hull: at y = 1 it spans [0, 3] (the edge from (2, 0) to (7, 4)
+        // is at x = 3.25 there), padded by a pixel each side.
+        let mut out = Vec::new();
+        cover_intervals(&Cover::Hull(h, 0, 6), 1, 100, &mut out);
+        assert_eq!(out, vec![(0, 5)]);
+    }
+}

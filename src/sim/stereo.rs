@@ -1,0 +1,442 @@
+//! What a block-matching stereo head makes of an ideal depth map, in disparity `d = f B / z`:
+//! occlusion shadows (left pixels the right camera cannot see), foreground fattening at depth
+//! edges, Gaussian disparity noise correlated over the matcher's window, sub-pixel quantisation,
+//! dropouts at grazing angles and at random, speckle outliers, and the disparity search range.
+//! A stereo calibration error (true baseline off by a scale, the right camera turned by a small
+//! yaw) biases the depth the head computes with its nominal calibration.
+//!
+//! Every random number is a function of (seed, frame, pixel) or drawn from a per-row stream, so the
+//! result is the same at any thread count.
+
+use super::render::TrueDepth;
+use super::rng;
+use crate::depth::DepthMap;
+use crate::robot::Stereo;
+use rand::rngs::Xoshiro256PlusPlus;
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, StandardNormal};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// The stereo matcher's behaviour. Defaults: a typical block matcher on good texture
+/// (anchors.md: 0.05-0.1 px disparity noise, 9 px window, 1/16 px steps).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StereoNoise {
+    /// Standard deviation of the disparity noise, px (0 = none).
+    pub disparity_sigma_px: f64,
+    /// Matcher window, px: the noise is correlated over it and the fattening spreads half of it.
+    pub window_px: usize,
+    /// Disparity quantisation step, px (0 = none; 1/16 is common).
+    pub quantization_px: f64,
+    /// Surfaces seen more obliquely than this (angle between normal and viewing ray, deg) give no data.
+    pub grazing_max_deg: f64,
+    /// Fraction of pixels that randomly give no data.
+    pub dropout_rate: f64,
+    /// Fraction of pixels that give a random disparity in the search range.
+    pub speckle_rate: f64,
+    /// Foreground fattening: background pixels within this many pixels of a depth edge take the
+    /// foreground's disparity with a probability falling linearly with distance (0 = none).
+    pub fattening_px: f64,
+    /// Disparity jump that counts as a depth edge, px.
+    pub edge_jump_px: f64,
+    /// The matcher's disparity search range, px: nearer or farther surfaces give no data.
+    pub min_disparity_px: f64,
+    /// See `min_disparity_px`.
+    pub max_disparity_px: f64,
+    /// Mark left pixels the right camera cannot see (occlusion shadow, outside the right image) as
+    /// no data.
+    pub occlusion: bool,
+}
+
+impl Default for StereoNoise {
+    fn default() -> Self {
+        StereoNoise {
+            disparity_sigma_px: 0.08,
+            window_px: 9,
+            quantization_px: 1.0 / 16.0,
+            grazing_max_deg: 80.0,
+            dropout_rate: 0.01,
+            speckle_rate: 0.001,
+            fattening_px: 4.0,
+            edge_jump_px: 2.0,
+            min_disparity_px: 1.0,
+            max_disparity_px: 256.0,
+            occlusion: true,
+        }
+    }
+}
+
+impl StereoNoise {
+    /// An ideal matcher: exact disparity everywhere the right camera sees.
+    pub fn ideal() -> StereoNoise {
+        StereoNoise {
+            disparity_sigma_px: 0.0,
+            quantization_px: 0.0,
+            grazing_max_deg: 90.0,
+            dropout_rate: 0.0,
+            speckle_rate: 0.0,
+            fattening_px: 0.0,
+            ..StereoNoise::default()
+        }
+    }
+
+    /// Checks every value; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let nonneg = |n: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{n} = {v}: must be a non-negative number"))
+            }
+        };
+        nonneg("disparity_sigma_px", self.disparity_sigma_px)?;
+        nonneg("quantization_px", self.quantization_px)?;
+        nonneg("fattening_px", self.fattening_px)?;
+        nonneg("edge_jump_px", self.edge_jump_px)?;
+        for (n, v) in [
+            ("dropout_rate", self.dropout_rate),
+            ("speckle_rate", self.speckle_rate),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(format!("{n} = {v}: must be a fraction in [0, 1]"));
+            }
+        }
+        if !(self.grazing_max_deg > 0.0 && self.grazing_max_deg <= 90.0) {
+            return Err(format!(
+                "grazing_max_deg = {}: must be in (0, 90]",
+                self.grazing_max_deg
+            ));
+        }
+        if self.window_px == 0 || self.window_px.is_multiple_of(2) {
+            return Err(format!(
+                "window_px = {}: must be odd and positive",
+                self.window_px
+            ));
+        }
+        if !(self.min_disparity_px >= 0.0 && self.max_disparity_px > self.min_disparity_px) {
+            return Err(format!(
+                "disparity range [{}, {}] px: need 0 <= min < max",
+                self.min_disparity_px, self.max_disparity_px
+            ));
+        }
+        Ok(())
+    }
+
+    /// The depth noise this matcher gives at depth `z` for a camera with `f B` (px m): the first-order
+    /// `z^2 sigma_d / (f B)`, with the quantisation's `q^2 / 12` added to the disparity variance.
+    pub fn depth_sigma(&self, z: f64, fb: f64) -> f64 {
+        let var_d = self.disparity_sigma_px.powi(2) + self.quantization_px.powi(2) / 12.0;
+        z * z * var_d.sqrt() / fb
+    }
+}
+
+/// Stereo calibration error: how the true stereo pair differs from the calibration the head uses.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StereoCalibrationError {
+    /// True baseline over nominal (1 = exact): depth comes out scaled by its inverse.
+    pub baseline_scale: f64,
+    /// Yaw of the right camera against the calibration, deg: adds `f tan(yaw)` px to every disparity.
+    pub right_yaw_deg: f64,
+}
+
+impl Default for StereoCalibrationError {
+    fn default() -> Self {
+        StereoCalibrationError {
+            baseline_scale: 1.0,
+            right_yaw_deg: 0.0,
+        }
+    }
+}
+
+/// `x.round()` for `x >= 0` without a libm call (baseline x86-64 has no rounding instruction).
+#[inline(always)]
+fn round_pos(x: f32) -> f32 {
+    (x + 0.5) as i32 as f32
+}
+
+/// 64 random bits for (seed, frame, pixel, purpose), without state.
+#[inline(always)]
+fn bits(seed: u64, frame: u64, pixel: usize, purpose: u64) -> u64 {
+    rng::mix(rng::mix(seed ^ frame.rotate_left(17) ^ purpose) ^ pixel as u64)
+}
+
+/// A uniform number in [0, 1) from the low or high 32 bits of a draw.
+#[inline(always)]
+fn unit(b: u64) -> f32 {
+    (b & 0x00FF_FFFF) as f32 / 16_777_216.0
+}
+
+/// Buffers [`corrupt_into`] reuses from frame to frame (a fresh 640x480 f32 buffer costs hundreds
+/// of page faults when first touched).
+#[derive(Default)]
+pub struct Scratch {
+    d: Vec<f32>,
+    hs: Vec<f32>,
+    n: Vec<f32>,
+    edges: Vec<usize>,
+}
+
+/// The depth map the stereo head reports for an ideal frame `truth` (see [`corrupt_into`]).
+pub fn corrupt(
+    truth: &TrueDepth,
+    stereo: &Stereo,
+    noise: &StereoNoise,
+    calib: &StereoCalibrationError,
+    seed: u64,
+    frame: u64,
+) -> DepthMap {
+    let mut out = DepthMap::empty(truth.width, truth.height);
+    corrupt_into(
+        truth,
+        stereo,
+        noise,
+        calib,
+        seed,
+        frame,
+        &mut Scratch::default(),
+        &mut out,
+    );
+    out
+}
+
+/// The depth map the stereo head reports for an ideal frame `truth`, written into `out`, using
+/// `scratch` for the intermediate buffers.
+#[allow(clippy::too_many_arguments)]
+pub fn corrupt_into(
+    truth: &TrueDepth,
+    stereo: &Stereo,
+    noise: &StereoNoise,
+    calib: &StereoCalibrationError,
+    seed: u64,
+    frame: u64,
+    scratch: &mut Scratch,
+    out: &mut DepthMap,
+) {
+    let (w, h) = (truth.width as usize, truth.height as usize);
+    let f = stereo.intrinsics.fx;
+    let fb_true = (f * stereo.baseline * calib.baseline_scale) as f32;
+    let fb_nominal = (f * stereo.baseline) as f32;
+    let yaw_px = (f * calib.right_yaw_deg.to_radians().tan()) as f32;
+    let Scratch { d, hs, n, edges } = scratch;
+    d.resize(w * h, 0.0);
+    hs.resize(w * h, 0.0);
+    n.resize(w * h, 0.0);
+    out.width = truth.width;
+    out.height = truth.height;
+    out.data.resize(w * h, f32::NAN);
+
+    // 1. True disparity, per row; with occlusion, left pixels the right camera cannot see get none:
+    // the row is forward-warped into the right image keeping the nearest (largest) disparity.
+    let occlusion = noise.occlusion;
+    d.par_chunks_mut(w)
+        .zip(truth.z.par_chunks(w))
+        .for_each(|(row, zrow)| {
+            for (du, &z) in row.iter_mut().zip(zrow) {
+                *du = if z > 0.0 { fb_true / z } else { f32::NAN };
+            }
+            if !occlusion {
+                return;
+            }
+            // Right to left: pixel u is hidden from the right camera when a pixel further right
+            // lands at or left of it in the right image (u'' - d'' < u - d, which makes it nearer:
+            // d'' > d + (u'' - u)). The running minimum of u - d decides it in one pass.
+            let mut m = f32::INFINITY;
+            for u in (0..row.len()).rev() {
+                let x = row[u];
+                if x.is_finite() {
+                    let ur = u as f32 - x;
+                    if ur < -0.5 || ur > m + 0.5 {
+                        row[u] = f32::NAN; // outside the right image, or hidden behind something nearer
+                    } else if ur < m {
+                        m = ur;
+                    }
+                }
+            }
+        });
+
+    // 2. Foreground fattening at depth edges: the edge pixels (a 4-neighbour farther by more than
+    // the jump) are found in parallel; each edge's disparity then spreads over its neighbourhood in a
+    // fixed order (few pixels), so the result is deterministic.
+    if noise.fattening_px > 0.0 {
+        let r = noise.fattening_px.ceil() as i64;
+        let jump = noise.edge_jump_px as f32;
+        let src: &[f32] = d;
+        let at = |u: i64, v: i64| -> f32 {
+            if u < 0 || v < 0 || u >= w as i64 || v >= h as i64 {
+                f32::NAN
+            } else {
+                src[v as usize * w + u as usize]
+            }
+        };
+        *edges = (0..h)
+            .into_par_iter()
+            .flat_map_iter(|v| {
+                let row = &src[v * w..(v + 1) * w];
+                let up = (v > 0).then(|| &src[(v - 1) * w..v * w]);
+                let down = (v + 1 < h).then(|| &src[(v + 1) * w..(v + 2) * w]);
+                (0..w).filter_map(move |u| {
+                    let t = row[u] - jump;
+                    // NaN compares false: a missing neighbour is not a farther one.
+                    let edge = (u + 1 < w && row[u + 1] < t)
+                        || (u > 0 && row[u - 1] < t)
+                        || up.is_some_and(|r| r[u] < t)
+                        || down.is_some_and(|r| r[u] < t);
+                    edge.then_some(v * w + u)
+                })
+            })
+            .collect();
+        let mut changes: Vec<(usize, f32)> = Vec::new();
+        for &e in edges.iter() {
+            let (u, v) = ((e % w) as i64, (e / w) as i64);
+            let dp = src[e];
+            for dv in -r..=r {
+                for du in -r..=r {
+                    let dq = at(u + du, v + dv);
+                    if dq.is_nan() || dq >= dp - jump {
+                        continue;
+                    }
+                    let dist = du.abs().max(dv.abs()) as f64;
+                    let p = 1.0 - dist / (noise.fattening_px + 1.0);
+                    let idx = (v + dv) as usize * w + (u + du) as usize;
+                    if (unit(bits(seed, frame, idx, 1)) as f64) < p {
+                        changes.push((idx, dp));
+                    }
+                }
+            }
+        }
+        for (idx, dp) in changes {
+            if d[idx] < dp || !d[idx].is_finite() {
+                d[idx] = dp;
+            }
+        }
+    }
+
+    // 3. Correlated Gaussian disparity noise: white noise averaged over the window (a separable
+    // box filter), rescaled so every pixel keeps the standard deviation sigma_d: the window holds
+    // (columns in it) x (rows in it) samples, whose square roots come from two small tables.
+    let sigma = noise.disparity_sigma_px as f32;
+    let half = (noise.window_px / 2) as i64;
+    if sigma > 0.0 {
+        hs.par_chunks_mut(w).enumerate().for_each(|(v, srow)| {
+            let mut r = Xoshiro256PlusPlus::seed_from_u64(rng::mix(
+                rng::mix(seed ^ 0xD15) ^ frame.wrapping_mul(0x9E37) ^ v as u64,
+            ));
+            let mut white = vec![0f32; w];
+            for x in white.iter_mut() {
+                *x = StandardNormal.sample(&mut r);
+            }
+            let mut acc = 0.0f32;
+            for x in white.iter().take((half as usize).min(w)) {
+                acc += x;
+            }
+            for u in 0..w as i64 {
+                if u + half < w as i64 {
+                    acc += white[(u + half) as usize];
+                }
+                if u - half > 0 {
+                    acc -= white[(u - half - 1) as usize];
+                }
+                srow[u as usize] = acc;
+            }
+        });
+        let inv_sqrt = |len: usize| -> Vec<f32> {
+            (0..len as i64)
+                .map(|i| {
+                    let lo = (i - half).max(0);
+                    let hi = (i + half).min(len as i64 - 1);
+                    1.0 / ((hi - lo + 1) as f32).sqrt()
+                })
+                .collect()
+        };
+        let (cx, cy) = (inv_sqrt(w), inv_sqrt(h));
+        // Vertical running sums, each thread a band of columns over all rows.
+        const BAND: usize = 128;
+        let hs: &[f32] = hs;
+        let bands: Vec<(usize, Vec<f32>)> = (0..w.div_ceil(BAND))
+            .into_par_iter()
+            .map(|b| {
+                let (u0, u1) = (b * BAND, ((b + 1) * BAND).min(w));
+                let bw = u1 - u0;
+                let mut res = vec![0f32; bw * h];
+                let mut acc = [0f32; BAND];
+                let acc = &mut acc[..bw];
+                for v in 0..(half as usize).min(h) {
+                    for (a, x) in acc.iter_mut().zip(&hs[v * w + u0..v * w + u1]) {
+                        *a += x;
+                    }
+                }
+                for v in 0..h as i64 {
+                    if v + half < h as i64 {
+                        let row = (v + half) as usize * w;
+                        for (a, x) in acc.iter_mut().zip(&hs[row + u0..row + u1]) {
+                            *a += x;
+                        }
+                    }
+                    if v - half > 0 {
+                        let row = (v - half - 1) as usize * w;
+                        for (a, x) in acc.iter_mut().zip(&hs[row + u0..row + u1]) {
+                            *a -= x;
+                        }
+                    }
+                    let s_v = cy[v as usize] * sigma;
+                    let o = v as usize * bw;
+                    for (i, a) in acc.iter().enumerate() {
+                        res[o + i] = a * cx[u0 + i] * s_v;
+                    }
+                }
+                (u0, res)
+            })
+            .collect();
+        for (u0, band) in bands {
+            let bw = band.len() / h.max(1);
+            for v in 0..h {
+                n[v * w + u0..v * w + u0 + bw].copy_from_slice(&band[v * bw..(v + 1) * bw]);
+            }
+        }
+    } else {
+        n.fill(0.0);
+    }
+
+    // 4. Noise, calibration error, quantisation, dropouts, speckle, range; back to depth with the
+    // nominal calibration.
+    let q = noise.quantization_px as f32;
+    let cos_max = noise.grazing_max_deg.to_radians().cos() as f32 - 1e-6;
+    let (dmin, dmax) = (noise.min_disparity_px as f32, noise.max_disparity_px as f32);
+    let (p_drop, p_speckle) = (noise.dropout_rate as f32, noise.speckle_rate as f32);
+    let random = p_drop > 0.0 || p_speckle > 0.0;
+    let (d, n): (&[f32], &[f32]) = (d, n);
+    out.data
+        .par_chunks_mut(w)
+        .enumerate()
+        .for_each(|(v, orow)| {
+            // One stream per row, drawn in pixel order: dropout (low bits), speckle (high bits).
+            let mut r = Xoshiro256PlusPlus::seed_from_u64(rng::mix(
+                rng::mix(seed ^ 0xD0D0) ^ frame.wrapping_mul(0x51ED) ^ v as u64,
+            ));
+            for (u, o) in orow.iter_mut().enumerate() {
+                let i = v * w + u;
+                let b = if random { r.next_u64() } else { 0 };
+                let mut di = d[i];
+                *o = f32::NAN;
+                if !di.is_finite() || truth.cos_incidence[i] < cos_max {
+                    continue;
+                }
+                if random && unit(b) < p_drop {
+                    continue;
+                }
+                if random && unit(b >> 32) < p_speckle {
+                    di = dmin + (dmax - dmin) * unit(bits(seed, frame, i, 3));
+                } else {
+                    di += n[i] + yaw_px;
+                }
+                if q > 0.0 && di > 0.0 {
+                    di = round_pos(di / q) * q;
+                }
+                if di >= dmin && di <= dmax && di > 0.0 {
+                    *o = fb_nominal / di;
+                }
+            }
+        });
+}

@@ -1,0 +1,170 @@
+//! Errors a real robot has that the kinematic model does not describe, each a knob with units,
+//! all off by default: joint reading noise and encoder quantisation, joint compliance under
+//! gravity, fixture grasp variation, and stereo calibration error. They set the residual floor a
+//! calibration cannot go below, as on a real robot.
+
+use super::stereo::StereoCalibrationError;
+use crate::robot::{ChainId, Params, Robot};
+use nalgebra::Vector3;
+use rand::Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+/// The unmodeled error budget.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Unmodeled {
+    /// Gaussian noise of each reported joint reading, deg (revolute) or mm (prismatic).
+    pub joint_noise_deg: f64,
+    /// Encoder resolution: readings are reported in steps of this, deg (0 = continuous).
+    pub encoder_step_deg: f64,
+    /// Joint compliance: deflection per gravity torque about the joint axis, deg per N m (arm only).
+    pub compliance_deg_per_nm: f64,
+    /// Mass of the arm's links per metre of link, kg/m (for the gravity torques).
+    pub link_mass_kg_per_m: f64,
+    /// Mass at the hand (hand plus fixture), kg.
+    pub payload_kg: f64,
+    /// Grasp variation: the fixture's offset in the hand moves by this much per pose (Gaussian per
+    /// axis), mm.
+    pub grasp_sigma_mm: f64,
+    /// Stereo calibration error.
+    pub stereo: StereoCalibrationError,
+}
+
+impl Default for Unmodeled {
+    fn default() -> Self {
+        Unmodeled {
+            joint_noise_deg: 0.0,
+            encoder_step_deg: 0.0,
+            compliance_deg_per_nm: 0.0,
+            link_mass_kg_per_m: 4.0,
+            payload_kg: 1.5,
+            grasp_sigma_mm: 0.0,
+            stereo: StereoCalibrationError::default(),
+        }
+    }
+}
+
+impl Unmodeled {
+    /// Checks every value; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        for (n, v) in [
+            ("joint_noise_deg", self.joint_noise_deg),
+            ("encoder_step_deg", self.encoder_step_deg),
+            ("compliance_deg_per_nm", self.compliance_deg_per_nm),
+            ("link_mass_kg_per_m", self.link_mass_kg_per_m),
+            ("payload_kg", self.payload_kg),
+            ("grasp_sigma_mm", self.grasp_sigma_mm),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{n} = {v}: must be a non-negative number"));
+            }
+        }
+        let s = self.stereo;
+        if !(s.baseline_scale.is_finite() && s.baseline_scale > 0.5 && s.baseline_scale < 2.0) {
+            return Err(format!(
+                "stereo.baseline_scale = {}: the true over nominal baseline must be near 1",
+                s.baseline_scale
+            ));
+        }
+        if !(s.right_yaw_deg.is_finite() && s.right_yaw_deg.abs() < 10.0) {
+            return Err(format!(
+                "stereo.right_yaw_deg = {}: must be a small angle (|yaw| < 10 deg)",
+                s.right_yaw_deg
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What one pose's unmodeled errors make of its joint angles and fixture.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PoseTruth {
+    /// Readings the robot reports (quantised, noisy).
+    pub reading_arm: Vec<f64>,
+    /// See `reading_arm`.
+    pub reading_head: Vec<f64>,
+    /// Physical joint angles (encoder angle plus compliance deflection).
+    pub physical_arm: Vec<f64>,
+    /// See `physical_arm`.
+    pub physical_head: Vec<f64>,
+    /// The fixture's offset from its nominal place in the hand frame this pose, m.
+    pub grasp_offset: Vector3<f64>,
+}
+
+fn read<R: Rng + ?Sized>(e: f64, step: f64, noise: &Normal<f64>, r: &mut R) -> f64 {
+    let q = if step > 0.0 {
+        (e / step).round() * step
+    } else {
+        e
+    };
+    q + noise.sample(r)
+}
+
+/// Applies the errors to encoder angles `enc_arm`, `enc_head` (the joints' true angles relative to
+/// their encoders' zeros), with the true parameters `truth`.
+pub fn apply<R: Rng + ?Sized>(
+    u: &Unmodeled,
+    robot: &Robot,
+    truth: &Params,
+    enc_arm: &[f64],
+    enc_head: &[f64],
+    r: &mut R,
+) -> Result<PoseTruth, String> {
+    let noise = Normal::new(0.0, u.joint_noise_deg.to_radians()).map_err(|e| e.to_string())?;
+    let step = u.encoder_step_deg.to_radians();
+    let reading_arm: Vec<f64> = enc_arm.iter().map(|&e| read(e, step, &noise, r)).collect();
+    let reading_head: Vec<f64> = enc_head.iter().map(|&e| read(e, step, &noise, r)).collect();
+    let grasp = Normal::new(0.0, u.grasp_sigma_mm / 1000.0).map_err(|e| e.to_string())?;
+    let grasp_offset = Vector3::new(grasp.sample(r), grasp.sample(r), grasp.sample(r));
+    let mut physical_arm = enc_arm.to_vec();
+    if u.compliance_deg_per_nm > 0.0 {
+        let deflection = gravity_deflection(u, robot, truth, enc_arm)?;
+        for (q, d) in physical_arm.iter_mut().zip(deflection) {
+            *q += d;
+        }
+    }
+    Ok(PoseTruth {
+        reading_arm,
+        reading_head,
+        physical_arm,
+        physical_head: enc_head.to_vec(),
+        grasp_offset,
+    })
+}
+
+/// Per arm joint, the deflection (rad) of a compliant joint under the gravity torque of the links
+/// beyond it (mass per metre at their midpoints) and the payload at the fixture. Gravity is the body
+/// frame's -z.
+pub fn gravity_deflection(
+    u: &Unmodeled,
+    robot: &Robot,
+    truth: &Params,
+    q_arm: &[f64],
+) -> Result<Vec<f64>, String> {
+    let rig = &robot.rig;
+    let prep = rig.prepare(truth).map_err(|e| e.to_string())?;
+    let frames = prep
+        .link_frames(ChainId::Arm, q_arm)
+        .map_err(|e| e.to_string())?;
+    let fixture = prep.fixture_in_body(q_arm).map_err(|e| e.to_string())?;
+    let g = Vector3::new(0.0, 0.0, -9.81);
+    let n = q_arm.len();
+    let c = u.compliance_deg_per_nm.to_radians();
+    let mut out = vec![0.0; n];
+    for (j, o) in out.iter_mut().enumerate() {
+        // Joint j turns frame j+1 about frame j+1's z axis through its origin (MDH).
+        let axis = frames[j + 1].rot.column(2).into_owned();
+        let origin = frames[j + 1].pos;
+        let mut tau = 0.0;
+        for k in (j + 1)..n {
+            let (a, b) = (frames[k].pos, frames[k + 1].pos);
+            let m = u.link_mass_kg_per_m * (b - a).norm();
+            let centre = (a + b) * 0.5;
+            tau += (centre - origin).cross(&(g * m)).dot(&axis);
+        }
+        tau += (fixture - origin).cross(&(g * u.payload_kg)).dot(&axis);
+        *o = c * tau;
+    }
+    Ok(out)
+}

@@ -1,0 +1,476 @@
+//! The world: a true robot in its scene, seen by its stereo head. Generates calibration poses the
+//! way the paper's robot does (active vision, only poses where the ball is seen), applies the
+//! unmodeled errors, and renders the depth maps the stereo head would deliver.
+
+use super::poses::{sample_candidate, PoseOptions};
+use super::render::render;
+use super::rng;
+use super::scene::{Scene, SceneConfig};
+use super::stereo::{corrupt, StereoNoise};
+use super::unmodeled::{apply, Unmodeled};
+use crate::depth::DepthMap;
+use crate::robot::{Params, Robot, Stereo};
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// How calibration poses are chosen.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PoseConfig {
+    /// Neck servo error per head joint (uniform in +-), deg.
+    pub aim_jitter_deg: f64,
+    /// Nearest depth of the ball's centre, m.
+    pub min_range_m: f64,
+    /// Farthest depth of the ball's centre, m.
+    pub max_range_m: f64,
+    /// Pixels the ball's silhouette keeps from the image edges, in both cameras.
+    pub margin_px: f64,
+    /// Attempts per pose before giving up.
+    pub max_attempts: usize,
+    /// Reject poses where links collide with each other or the environment.
+    pub check_collisions: bool,
+    /// Reject poses where something hides the ball from either camera.
+    pub check_occlusion: bool,
+}
+
+impl Default for PoseConfig {
+    fn default() -> Self {
+        PoseConfig {
+            aim_jitter_deg: 2.0,
+            min_range_m: 0.3,
+            max_range_m: 1.5,
+            margin_px: 4.0,
+            max_attempts: 300,
+            check_collisions: true,
+            check_occlusion: true,
+        }
+    }
+}
+
+impl PoseConfig {
+    fn options(&self) -> PoseOptions {
+        PoseOptions {
+            aim_jitter: self.aim_jitter_deg.to_radians(),
+            min_range: self.min_range_m,
+            max_range: self.max_range_m,
+            margin_px: self.margin_px,
+            max_attempts: self.max_attempts,
+        }
+    }
+}
+
+/// Everything about the world besides the robot and its truth: the scene, the stereo matcher, the
+/// unmodeled errors, the pose rules. Every field has a default; a scenario overrides what it needs.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WorldConfig {
+    /// Scene geometry.
+    pub scene: SceneConfig,
+    /// The stereo matcher's noise and artefacts.
+    pub stereo: StereoNoise,
+    /// Errors the model does not describe.
+    pub unmodeled: Unmodeled,
+    /// Pose generation.
+    pub poses: PoseConfig,
+}
+
+impl WorldConfig {
+    /// Checks every part; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        self.scene
+            .validate()
+            .map_err(|m| format!("world.scene.{m}"))?;
+        self.stereo
+            .validate()
+            .map_err(|m| format!("world.stereo.{m}"))?;
+        self.unmodeled
+            .validate()
+            .map_err(|m| format!("world.unmodeled.{m}"))?;
+        let p = &self.poses;
+        if !(p.min_range_m > 0.0 && p.max_range_m > p.min_range_m && p.max_range_m.is_finite()) {
+            return Err(format!(
+                "world.poses: range [{}, {}] m: need 0 < min_range_m < max_range_m",
+                p.min_range_m, p.max_range_m
+            ));
+        }
+        if !(p.aim_jitter_deg.is_finite() && p.aim_jitter_deg >= 0.0) {
+            return Err(format!(
+                "world.poses.aim_jitter_deg = {}: must be >= 0",
+                p.aim_jitter_deg
+            ));
+        }
+        if !(p.margin_px.is_finite() && p.margin_px >= 0.0) {
+            return Err(format!(
+                "world.poses.margin_px = {}: must be >= 0",
+                p.margin_px
+            ));
+        }
+        if p.max_attempts == 0 {
+            return Err("world.poses.max_attempts must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+/// A simulation that cannot be run.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// A configuration value is invalid.
+    #[error("{0}")]
+    Config(String),
+    /// No acceptable pose was found.
+    #[error(
+        "{stream} pose {index}: none of {attempts} random poses was acceptable; rejections: {reasons}. \
+         Check the robot's joint limits, mounts and camera, or loosen world.poses"
+    )]
+    NoPose {
+        /// Dataset / stream name.
+        stream: String,
+        /// Pose index.
+        index: usize,
+        /// Attempts made.
+        attempts: usize,
+        /// Rejection counts by reason.
+        reasons: String,
+    },
+}
+
+/// One simulated pose: what the robot logs and what the world knows.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimPose {
+    /// Pose id.
+    pub id: String,
+    /// Reported arm readings (rad).
+    pub reading_arm: Vec<f64>,
+    /// Reported head readings (rad).
+    pub reading_head: Vec<f64>,
+    /// Physical arm joint angles (rad).
+    pub physical_arm: Vec<f64>,
+    /// Physical head joint angles (rad).
+    pub physical_head: Vec<f64>,
+    /// The fixture's offset in the hand this pose, m.
+    pub grasp_offset: Vector3<f64>,
+    /// The true fixture centre in the left camera's optical frame, m.
+    pub fixture_eye: Vector3<f64>,
+    /// Candidates tried before this one was accepted.
+    pub attempts: usize,
+}
+
+/// A pose and its depth map.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimFrame {
+    /// The pose.
+    pub pose: SimPose,
+    /// The depth map the stereo head delivers (None when rendering was not asked for).
+    pub depth: Option<DepthMap>,
+}
+
+/// Why candidates were rejected, counted.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Rejections(pub BTreeMap<String, usize>);
+
+impl Rejections {
+    fn add(&mut self, why: &str) {
+        // Group by the reason's kind, not its numbers.
+        let key = why.split(':').next().unwrap_or(why);
+        let key = key.split(" at depth").next().unwrap_or(key).to_string();
+        *self.0.entry(key).or_default() += 1;
+    }
+
+    /// Total rejected candidates.
+    pub fn total(&self) -> usize {
+        self.0.values().sum()
+    }
+}
+
+impl std::fmt::Display for Rejections {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let parts: Vec<String> = self.0.iter().map(|(k, v)| format!("{k} ({v})")).collect();
+        f.write_str(&parts.join(", "))
+    }
+}
+
+/// The robot in its world.
+pub struct World<'a> {
+    /// The robot (model structure, camera, fixture).
+    pub robot: &'a Robot,
+    /// The configuration.
+    pub cfg: WorldConfig,
+    stereo: Stereo,
+}
+
+impl<'a> World<'a> {
+    /// A world for `robot`; checks the configuration and that the robot has a stereo head.
+    pub fn new(robot: &'a Robot, cfg: WorldConfig) -> Result<World<'a>, SimError> {
+        cfg.validate().map_err(SimError::Config)?;
+        let stereo = robot.stereo.ok_or_else(|| {
+            SimError::Config(format!(
+                "{}: the robot file has no `stereo` section; the simulation needs its camera",
+                robot.origin
+            ))
+        })?;
+        stereo
+            .validate()
+            .map_err(|m| SimError::Config(format!("{}: stereo: {m}", robot.origin)))?;
+        Ok(World { robot, cfg, stereo })
+    }
+
+    /// The stereo head.
+    pub fn stereo(&self) -> &Stereo {
+        &self.stereo
+    }
+
+    /// `n` poses of the true robot `truth`, the neck aimed with the robot's belief `model`; with
+    /// `render`, each with its depth map. Pose `i` uses its own stream (`seed`, `stream`, `i`).
+    /// `progress` is called after each pose.
+    #[allow(clippy::too_many_arguments)]
+    pub fn generate(
+        &self,
+        truth: &Params,
+        model: &Params,
+        n: usize,
+        seed: u64,
+        stream: &str,
+        render_depth: bool,
+        progress: Option<&dyn Fn(usize)>,
+    ) -> Result<(Vec<SimFrame>, Rejections), SimError> {
+        let mut scene = Scene::new(self.robot, truth, &self.cfg.scene).map_err(SimError::Config)?;
+        let mut rejections = Rejections::default();
+        let mut out = Vec::with_capacity(n);
+        for i in 0..n {
+            let frame = self.one(
+                &mut scene,
+                truth,
+                model,
+                seed,
+                stream,
+                i,
+                render_depth,
+                &mut rejections,
+            )?;
+            out.push(frame);
+            if let Some(p) = progress {
+                p(i + 1);
+            }
+        }
+        Ok((out, rejections))
+    }
+
+    /// The frames of given readings (prerecorded configurations): no sampling, no aiming, no
+    /// rejection; a pose whose ball is not in view is still returned (its depth map shows why).
+    pub fn replay(
+        &self,
+        truth: &Params,
+        poses: &[(String, Vec<f64>, Vec<f64>)],
+        seed: u64,
+        stream: &str,
+        render_depth: bool,
+    ) -> Result<Vec<SimFrame>, SimError> {
+        let mut scene = Scene::new(self.robot, truth, &self.cfg.scene).map_err(SimError::Config)?;
+        let mut out = Vec::new();
+        for (i, (id, qa, qh)) in poses.iter().enumerate() {
+            let mut r = rng::stream(seed, stream, i as u64);
+            let pt = apply(&self.cfg.unmodeled, self.robot, truth, qa, qh, &mut r)
+                .map_err(|e| SimError::Config(format!("pose {id}: {e}")))?;
+            let eye = self
+                .true_fixture_eye(truth, &pt.physical_arm, &pt.physical_head, &pt.grasp_offset)
+                .map_err(|e| SimError::Config(format!("pose {id}: {e}")))?;
+            let pose = SimPose {
+                id: id.clone(),
+                reading_arm: pt.reading_arm,
+                reading_head: pt.reading_head,
+                physical_arm: pt.physical_arm,
+                physical_head: pt.physical_head,
+                grasp_offset: pt.grasp_offset,
+                fixture_eye: eye,
+                attempts: 1,
+            };
+            let depth = if render_depth {
+                scene
+                    .update(
+                        self.robot,
+                        truth,
+                        &pose.physical_arm,
+                        &pose.physical_head,
+                        &pose.grasp_offset,
+                    )
+                    .map_err(SimError::Config)?;
+                Some(self.render(&scene, truth, &pose, seed, stream, i))
+            } else {
+                None
+            };
+            out.push(SimFrame { pose, depth });
+        }
+        Ok(out)
+    }
+
+    fn true_fixture_eye(
+        &self,
+        truth: &Params,
+        q_arm: &[f64],
+        q_head: &[f64],
+        grasp: &Vector3<f64>,
+    ) -> Result<Vector3<f64>, String> {
+        let mut p = truth.clone();
+        let f0 = self.robot.rig.fixture_offset();
+        for k in 0..3 {
+            p.0[f0 + k] += grasp[k];
+        }
+        self.robot
+            .rig
+            .fixture_in_eye(&p, q_arm, q_head)
+            .map_err(|e| e.to_string())
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn one(
+        &self,
+        scene: &mut Scene,
+        truth: &Params,
+        model: &Params,
+        seed: u64,
+        stream: &str,
+        i: usize,
+        render_depth: bool,
+        rejections: &mut Rejections,
+    ) -> Result<SimFrame, SimError> {
+        let robot = self.robot;
+        let opts = self.cfg.poses.options();
+        let k = &self.stereo.intrinsics;
+        let radius = robot.fixture_radius;
+        let mut r = rng::stream(seed, stream, i as u64);
+        let mut local = Rejections::default();
+        for attempt in 1..=opts.max_attempts {
+            let mut reject = |why: String| {
+                local.add(&why);
+                rejections.add(&why);
+            };
+            let cand = match sample_candidate(robot, model, &opts, &mut r) {
+                Ok(c) => c,
+                Err(e) => {
+                    reject(e);
+                    continue;
+                }
+            };
+            let pt = match apply(
+                &self.cfg.unmodeled,
+                robot,
+                truth,
+                &cand.q_arm,
+                &cand.q_head,
+                &mut r,
+            ) {
+                Ok(p) => p,
+                Err(e) => return Err(SimError::Config(e)),
+            };
+            let eye = match self.true_fixture_eye(
+                truth,
+                &pt.physical_arm,
+                &pt.physical_head,
+                &pt.grasp_offset,
+            ) {
+                Ok(e) => e,
+                Err(e) => {
+                    reject(e);
+                    continue;
+                }
+            };
+            if eye.z < opts.min_range || eye.z > opts.max_range {
+                reject(format!(
+                    "ball outside the stereo range: at depth {:.2} m",
+                    eye.z
+                ));
+                continue;
+            }
+            if !k.sphere_inside(&eye, radius, opts.margin_px) {
+                reject("ball not fully inside the left image".into());
+                continue;
+            }
+            if !k.sphere_inside(&self.stereo.to_right(&eye), radius, opts.margin_px) {
+                reject("ball not fully inside the right image".into());
+                continue;
+            }
+            let pc = &self.cfg.poses;
+            if pc.check_collisions || pc.check_occlusion || render_depth {
+                scene
+                    .update(
+                        robot,
+                        truth,
+                        &pt.physical_arm,
+                        &pt.physical_head,
+                        &pt.grasp_offset,
+                    )
+                    .map_err(SimError::Config)?;
+            }
+            if pc.check_collisions {
+                if let Some((a, b)) = scene.collisions().into_iter().next() {
+                    reject(format!("collision: {a} touches {b}"));
+                    continue;
+                }
+            }
+            let cam = robot
+                .rig
+                .camera_pose(truth, &pt.physical_head)
+                .map_err(|e| SimError::Config(e.to_string()))?;
+            if pc.check_occlusion {
+                let ball_body = cam.transform_point(&eye);
+                let right = cam.transform_point(&Vector3::new(self.stereo.baseline, 0.0, 0.0));
+                if let Some(why) = scene
+                    .ball_occluded(&cam.pos, &ball_body, radius)
+                    .or_else(|| scene.ball_occluded(&right, &ball_body, radius))
+                {
+                    reject(format!("occluded: {why}"));
+                    continue;
+                }
+            }
+            let pose = SimPose {
+                id: format!("{i:04}"),
+                reading_arm: pt.reading_arm,
+                reading_head: pt.reading_head,
+                physical_arm: pt.physical_arm,
+                physical_head: pt.physical_head,
+                grasp_offset: pt.grasp_offset,
+                fixture_eye: eye,
+                attempts: attempt,
+            };
+            let depth = render_depth.then(|| self.render(scene, truth, &pose, seed, stream, i));
+            return Ok(SimFrame { pose, depth });
+        }
+        Err(SimError::NoPose {
+            stream: stream.to_string(),
+            index: i,
+            attempts: opts.max_attempts,
+            reasons: local.to_string(),
+        })
+    }
+
+    /// The depth map of a pose the scene is already at.
+    fn render(
+        &self,
+        scene: &Scene,
+        truth: &Params,
+        pose: &SimPose,
+        seed: u64,
+        stream: &str,
+        i: usize,
+    ) -> DepthMap {
+        let cam = self
+            .robot
+            .rig
+            .camera_pose(truth, &pose.physical_head)
+            .expect("checked when the pose was accepted");
+        let max_range = self.stereo.intrinsics.fx * self.stereo.baseline
+            / self.cfg.stereo.min_disparity_px.max(1e-3);
+        let ideal = render(scene, &cam, &self.stereo.intrinsics, max_range.min(100.0));
+        let frame_id = rng::mix(rng::stream_key(stream) ^ rng::mix(i as u64));
+        corrupt(
+            &ideal,
+            &self.stereo,
+            &self.cfg.stereo,
+            &self.cfg.unmodeled.stereo,
+            seed,
+            frame_id,
+        )
+    }
+}
