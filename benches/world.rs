@@ -68,31 +68,50 @@ fn bench(c: &mut Criterion) {
             )
         })
     });
-    g.bench_function("frame (scene update + render + corruption)", |b| {
-        b.iter(|| {
-            scene
-                .update(
-                    &robot,
-                    &truth,
-                    &pose.physical_arm,
-                    &pose.physical_head,
-                    &pose.grasp_offset,
+    // A dataset's frames differ (arm near or far, ball large or small): the frame benchmark cycles
+    // through 20 accepted poses, so its time is the per-frame cost of a dataset.
+    let mut next = 0usize;
+    g.bench_function(
+        "frame, 20 poses in turn (scene update + render + corruption)",
+        |b| {
+            b.iter(|| {
+                let p = &frames[next % 20].pose;
+                next += 1;
+                scene
+                    .update(
+                        &robot,
+                        &truth,
+                        &p.physical_arm,
+                        &p.physical_head,
+                        &p.grasp_offset,
+                    )
+                    .unwrap();
+                let cam = robot.rig.camera_pose(&truth, &p.physical_head).unwrap();
+                render_into(&scene, &cam, &stereo.intrinsics, 10.0, &mut buf);
+                corrupt_into(
+                    &buf,
+                    &stereo,
+                    &cfg.stereo,
+                    &Default::default(),
+                    1,
+                    2,
+                    &mut scratch,
+                    &mut out,
                 )
-                .unwrap();
-            render_into(&scene, &cam, &stereo.intrinsics, 10.0, &mut buf);
-            corrupt_into(
-                &buf,
-                &stereo,
-                &cfg.stereo,
-                &Default::default(),
-                1,
-                2,
-                &mut scratch,
-                &mut out,
-            )
-        })
-    });
+            })
+        },
+    );
     g.sample_size(10);
+    g.bench_function(
+        "dataset: 20 poses with depth maps (per frame: divide by 20)",
+        |b| {
+            b.iter(|| {
+                world
+                    .generate(&truth, &model, 20, 1, "bench", true, None)
+                    .unwrap()
+            })
+        },
+    );
     g.bench_function(
         "67 poses, no rendering (pose search with collision and occlusion checks)",
         |b| {

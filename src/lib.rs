@@ -15,4 +15,5 @@ pub mod depth;
 pub mod io;
 pub mod report;
 pub mod robot;
+pub mod scenario;
 pub mod sim;

@@ -7,6 +7,8 @@
 mod calibrate;
 mod data;
 mod fk;
+mod progress;
+mod simulate;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -68,6 +70,8 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Mean, RMS and max distance between predicted and measured fixture on a dataset.
     Evaluate(calibrate::EvaluateArgs),
+    /// Write a scenario's simulated datasets (joint logs, depth images, truth) to disk.
+    Simulate(simulate::SimulateArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -94,6 +98,7 @@ pub fn main() -> ExitCode {
         Command::Fk(a) => fk::run(a),
         Command::Calibrate(a) => calibrate::run(a),
         Command::Evaluate(a) => calibrate::run_evaluate(a),
+        Command::Simulate(a) => simulate::run(a),
     };
     match result {
         Ok(code) => code,

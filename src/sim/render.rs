@@ -310,25 +310,44 @@ fn row_intervals(rects: &[Rect], v: usize, out: &mut Vec<(usize, usize)>) {
     out.truncate(merged + 1);
 }
 
+/// How a collider's normal follows from a hit point.
+enum NormalRule {
+    /// A plane: one normal everywhere.
+    Constant(Vector3<f64>),
+    /// A ball centred at the origin: the normalised point.
+    Ball,
+    /// A capsule: away from the closest point of its segment (`a`, `b - a`, `1 / |b - a|^2`).
+    Capsule(Vector3<f64>, Vector3<f64>, f64),
+    /// Anything else: ask parry.
+    Parry,
+}
+
 /// One collider's rays along a row: direction `base + u * step` (collider frame) from `origin`.
 struct Span {
     origin: parry3d_f64::math::Vector,
     base: Vector3<f64>,
     step: Vector3<f64>,
     index: usize,
-    /// The nearest z-depth the shape can have (infinite: unbounded, cast only where nothing was hit).
+    /// The nearest z-depth the shape can have (0 when unknown).
     zmin: f64,
+    /// An unbounded shape (a floor): cast last, and only where the current hit lies inside it.
+    unbounded: bool,
 }
 
 impl Span {
+    /// Casts along the spans. For a convex shape the pixels of a row that hit it form one interval,
+    /// so after a hit followed by a miss the rest of the row is skipped; misses are judged without a
+    /// depth limit (a hit behind the current best still counts as the shape being there).
     #[inline]
     fn cast<S: RayCast + PointQuery>(
         &self,
         shape: &S,
+        convex: bool,
         spans: &[(usize, usize)],
         best: &mut [f64],
         who: &mut [usize],
     ) {
+        let mut seen = false;
         for &(u0, u1) in spans {
             for u in u0..u1 {
                 if best[u] <= self.zmin {
@@ -337,17 +356,65 @@ impl Span {
                 let d = self.base + self.step * u as f64;
                 let ray = Ray::new(self.origin, to_pvec(&d));
                 // An unbounded shape (a floor) cannot be in front of a hit lying outside it.
-                if self.zmin.is_infinite()
+                if self.unbounded
                     && who[u] != usize::MAX
                     && !shape.contains_local_point(ray.point_at(best[u]))
                 {
                     continue;
                 }
-                if let Some(toi) = shape.cast_local_ray(&ray, best[u], true) {
-                    if toi < best[u] {
-                        best[u] = toi;
-                        who[u] = self.index;
+                let limit = if convex { f64::MAX } else { best[u] };
+                match shape.cast_local_ray(&ray, limit, true) {
+                    Some(toi) => {
+                        seen = true;
+                        if toi < best[u] {
+                            best[u] = toi;
+                            who[u] = self.index;
+                        }
                     }
+                    None if convex && seen => return,
+                    None => {}
+                }
+            }
+        }
+    }
+
+    /// A half-space `n . x <= 0` (parry's `HalfSpace`, normal `n`), cast last: its ray equation
+    /// `t = -(n . o) / (n . d)` (as parry's) is linear in the pixel along a row, so the row costs one
+    /// division per pixel. Pixels that hit something outside it keep that hit (see `unbounded`).
+    fn cast_halfspace(
+        &self,
+        hs: &parry3d_f64::shape::HalfSpace,
+        spans: &[(usize, usize)],
+        best: &mut [f64],
+        who: &mut [usize],
+    ) {
+        let n = Vector3::new(hs.normal.x, hs.normal.y, hs.normal.z);
+        let o = Vector3::new(self.origin.x, self.origin.y, self.origin.z);
+        let no = n.dot(&o);
+        let (nb, ns) = (n.dot(&self.base), n.dot(&self.step));
+        let inside = no < 0.0; // the camera is inside the solid (n . o < 0): everything is at 0
+        for &(u0, u1) in spans {
+            for u in u0..u1 {
+                if who[u] != usize::MAX {
+                    // Keep an earlier hit unless it lies inside the half-space (below the floor).
+                    let d = self.base + self.step * u as f64;
+                    if n.dot(&(o + d * best[u])) <= 0.0 {
+                        let t = -no / (nb + ns * u as f64);
+                        if t >= 0.0 && t < best[u] {
+                            best[u] = t;
+                            who[u] = self.index;
+                        }
+                    }
+                    continue;
+                }
+                let t = if inside {
+                    0.0
+                } else {
+                    -no / (nb + ns * u as f64)
+                };
+                if t >= 0.0 && t < best[u] {
+                    best[u] = t;
+                    who[u] = self.index;
                 }
             }
         }
@@ -368,7 +435,7 @@ impl Span {
                 let d = self.base + self.step * u as f64;
                 let ray = Ray::new(self.origin, to_pvec(&d));
                 // An unbounded shape (a floor) cannot be in front of a hit lying outside it.
-                if self.zmin.is_infinite()
+                if self.unbounded
                     && who[u] != usize::MAX
                     && !shape.contains_local_point(ray.point_at(best[u]))
                 {
@@ -417,7 +484,7 @@ pub fn render_into(
         .map(|co| {
             let a = co.compute_aabb();
             if !(a.mins.is_finite() && a.maxs.is_finite()) || (a.maxs - a.mins).length() > 1e4 {
-                return f64::INFINITY;
+                return f64::INFINITY; // unbounded: cast last, see `Span::unbounded`
             }
             // The nearest z-depth over the box's corners bounds the shape's from below.
             (0..8)
@@ -431,6 +498,25 @@ pub fn render_into(
                 })
                 .fold(f64::INFINITY, f64::min)
                 .max(0.0)
+        })
+        .collect();
+    // How each collider's surface normal follows from a hit point (collider frame).
+    let normals: Vec<NormalRule> = colliders
+        .iter()
+        .map(|co| {
+            let sh = co.shape();
+            if let Some(hs) = sh.as_halfspace() {
+                NormalRule::Constant(Vector3::new(hs.normal.x, hs.normal.y, hs.normal.z))
+            } else if sh.as_ball().is_some() {
+                NormalRule::Ball
+            } else if let Some(c) = sh.as_capsule() {
+                let a = Vector3::new(c.segment.a.x, c.segment.a.y, c.segment.a.z);
+                let b = Vector3::new(c.segment.b.x, c.segment.b.y, c.segment.b.z);
+                let ab = b - a;
+                NormalRule::Capsule(a, ab, 1.0 / ab.norm_squared().max(1e-300))
+            } else {
+                NormalRule::Parry
+            }
         })
         .collect();
     let mut order: Vec<usize> = (0..colliders.len()).collect();
@@ -452,6 +538,15 @@ pub fn render_into(
             .into_inner();
             let t = Vector3::new(p.translation.x, p.translation.y, p.translation.z);
             (r.transpose() * cam.rot, r.transpose() * (cam.pos - t))
+        })
+        .collect();
+    // Constant normals seen in the camera frame: n_cam = M^T n_local.
+    let cam_normals: Vec<Vector3<f64>> = normals
+        .iter()
+        .zip(&local)
+        .map(|(r, (m, _))| match r {
+            NormalRule::Constant(n) => m.transpose() * n,
+            _ => Vector3::zeros(),
         })
         .collect();
     out.width = k.width;
@@ -479,17 +574,19 @@ pub fn render_into(
                 let (m, o) = &local[index];
                 let base = m * Vector3::new(0.0, yv, 1.0);
                 let col0 = m.column(0).into_owned() / k.fx;
+                let unbounded = zmin[index].is_infinite();
                 let span = Span {
                     origin: to_pvec(o),
                     base: base - col0 * k.cx,
                     step: col0,
                     index,
-                    zmin: zmin[index],
+                    zmin: if unbounded { 0.0 } else { zmin[index] },
+                    unbounded,
                 };
                 // The common shapes by their concrete type (the cast inlines into the loop); others
                 // through the trait object.
                 match shape.shape_type() {
-                    ShapeType::HalfSpace => span.cast(
+                    ShapeType::HalfSpace => span.cast_halfspace(
                         shape.as_halfspace().expect("half-space"),
                         &spans,
                         &mut best,
@@ -497,15 +594,21 @@ pub fn render_into(
                     ),
                     ShapeType::Capsule => span.cast(
                         shape.as_capsule().expect("capsule"),
+                        true,
                         &spans,
                         &mut best,
                         &mut who,
                     ),
-                    ShapeType::Ball => {
-                        span.cast(shape.as_ball().expect("ball"), &spans, &mut best, &mut who)
-                    }
+                    ShapeType::Ball => span.cast(
+                        shape.as_ball().expect("ball"),
+                        true,
+                        &spans,
+                        &mut best,
+                        &mut who,
+                    ),
                     ShapeType::Cuboid => span.cast(
                         shape.as_cuboid().expect("cuboid"),
+                        true,
                         &spans,
                         &mut best,
                         &mut who,
@@ -513,7 +616,7 @@ pub fn render_into(
                     _ => span.cast_dyn(shape, &spans, &mut best, &mut who),
                 }
             }
-            // The surface normal of the winning hit only: from the hit point for the simple shapes.
+            // The surface normal of the winning hit only, by a rule resolved per collider.
             for u in 0..w {
                 let i = who[u];
                 if i == usize::MAX {
@@ -523,23 +626,26 @@ pub fn render_into(
                 let d = m * Vector3::new((u as f64 - k.cx) / k.fx, yv, 1.0);
                 let t = best[u];
                 zrow[u] = t as f32;
-                let shape = colliders[i].shape();
-                let p = o + d * t;
-                let n = if let Some(hs) = shape.as_halfspace() {
-                    Some(Vector3::new(hs.normal.x, hs.normal.y, hs.normal.z))
-                } else if shape.as_ball().is_some() {
-                    Some(p.normalize())
-                } else if let Some(c) = shape.as_capsule() {
-                    let a = Vector3::new(c.segment.a.x, c.segment.a.y, c.segment.a.z);
-                    let b = Vector3::new(c.segment.b.x, c.segment.b.y, c.segment.b.z);
-                    let ab = b - a;
-                    let s = ((p - a).dot(&ab) / ab.norm_squared().max(1e-300)).clamp(0.0, 1.0);
-                    Some((p - (a + ab * s)).normalize())
-                } else {
-                    let ray = Ray::new(to_pvec(o), to_pvec(&d));
-                    shape
-                        .cast_local_ray_and_get_normal(&ray, t * (1.0 + 1e-9) + 1e-12, true)
-                        .map(|hit| Vector3::new(hit.normal.x, hit.normal.y, hit.normal.z))
+                if let NormalRule::Constant(_) = &normals[i] {
+                    let dc = Vector3::new((u as f64 - k.cx) / k.fx, yv, 1.0);
+                    crow[u] = (cam_normals[i].dot(&dc) / dc.norm()).abs() as f32;
+                    continue;
+                }
+                let n = match &normals[i] {
+                    NormalRule::Constant(n) => Some(*n),
+                    NormalRule::Ball => Some((o + d * t).normalize()),
+                    NormalRule::Capsule(a, ab, inv) => {
+                        let p = o + d * t;
+                        let s = ((p - a).dot(ab) * inv).clamp(0.0, 1.0);
+                        Some((p - (a + ab * s)).normalize())
+                    }
+                    NormalRule::Parry => {
+                        let ray = Ray::new(to_pvec(o), to_pvec(&d));
+                        colliders[i]
+                            .shape()
+                            .cast_local_ray_and_get_normal(&ray, t * (1.0 + 1e-9) + 1e-12, true)
+                            .map(|hit| Vector3::new(hit.normal.x, hit.normal.y, hit.normal.z))
+                    }
                 };
                 if let Some(n) = n.filter(|n| n.iter().all(|v| v.is_finite())) {
                     crow[u] = (n.dot(&d) / d.norm()).abs() as f32;

@@ -14,7 +14,7 @@ use rapier3d_f64::pipeline::{PhysicsWorld, QueryFilter};
 use serde::{Deserialize, Serialize};
 
 /// Geometry of the scene around the robot (body frame, metres).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SceneConfig {
     /// Height of the floor (a plane z = floor_z_m), or none.
@@ -45,7 +45,7 @@ impl Default for SceneConfig {
 }
 
 /// An axis-aligned box in the body frame.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct BoxSpec {
     /// Centre, m.
@@ -56,7 +56,7 @@ pub struct BoxSpec {
 
 /// The fixture of the paper's Figure 2 besides the ball: a handle from the hand to the ball and a
 /// hand guard (a disk around the handle).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct FixtureGeometry {
     /// Handle radius, m.
@@ -81,7 +81,7 @@ impl Default for FixtureGeometry {
 }
 
 /// Something in the workspace.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ClutterItem {
     /// A box.

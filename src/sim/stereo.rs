@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 
 /// The stereo matcher's behaviour. Defaults: a typical block matcher on good texture
 /// (anchors.md: 0.05-0.1 px disparity noise, 9 px window, 1/16 px steps).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct StereoNoise {
     /// Standard deviation of the disparity noise, px (0 = none).
@@ -132,7 +132,7 @@ impl StereoNoise {
 }
 
 /// Stereo calibration error: how the true stereo pair differs from the calibration the head uses.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct StereoCalibrationError {
     /// True baseline over nominal (1 = exact): depth comes out scaled by its inverse.
@@ -227,177 +227,186 @@ pub fn corrupt_into(
     out.height = truth.height;
     out.data.resize(w * h, f32::NAN);
 
-    // 1. True disparity, per row; with occlusion, left pixels the right camera cannot see get none:
-    // the row is forward-warped into the right image keeping the nearest (largest) disparity.
-    let occlusion = noise.occlusion;
-    d.par_chunks_mut(w)
-        .zip(truth.z.par_chunks(w))
-        .for_each(|(row, zrow)| {
-            for (du, &z) in row.iter_mut().zip(zrow) {
-                *du = if z > 0.0 { fb_true / z } else { f32::NAN };
-            }
-            if !occlusion {
-                return;
-            }
-            // Right to left: pixel u is hidden from the right camera when a pixel further right
-            // lands at or left of it in the right image (u'' - d'' < u - d, which makes it nearer:
-            // d'' > d + (u'' - u)). The running minimum of u - d decides it in one pass.
-            let mut m = f32::INFINITY;
-            for u in (0..row.len()).rev() {
-                let x = row[u];
-                if x.is_finite() {
-                    let ur = u as f32 - x;
-                    if ur < -0.5 || ur > m + 0.5 {
-                        row[u] = f32::NAN; // outside the right image, or hidden behind something nearer
-                    } else if ur < m {
-                        m = ur;
+    // The noise field does not depend on the disparities: it is drawn while stages 1-2 run.
+    rayon::join(
+        || {
+            // 1. True disparity, per row; with occlusion, left pixels the right camera cannot see get none:
+            // the row is forward-warped into the right image keeping the nearest (largest) disparity.
+            let occlusion = noise.occlusion;
+            d.par_chunks_mut(w)
+                .zip(truth.z.par_chunks(w))
+                .for_each(|(row, zrow)| {
+                    for (du, &z) in row.iter_mut().zip(zrow) {
+                        *du = if z > 0.0 { fb_true / z } else { f32::NAN };
+                    }
+                    if !occlusion {
+                        return;
+                    }
+                    // Right to left: pixel u is hidden from the right camera when a pixel further right
+                    // lands at or left of it in the right image (u'' - d'' < u - d, which makes it nearer:
+                    // d'' > d + (u'' - u)). The running minimum of u - d decides it in one pass.
+                    let mut m = f32::INFINITY;
+                    for u in (0..row.len()).rev() {
+                        let x = row[u];
+                        if x.is_finite() {
+                            let ur = u as f32 - x;
+                            if ur < -0.5 || ur > m + 0.5 {
+                                row[u] = f32::NAN; // outside the right image, or hidden behind something nearer
+                            } else if ur < m {
+                                m = ur;
+                            }
+                        }
+                    }
+                });
+
+            // 2. Foreground fattening at depth edges: the edge pixels (a 4-neighbour farther by more than
+            // the jump) are found in parallel; each edge's disparity then spreads over its neighbourhood in a
+            // fixed order (few pixels), so the result is deterministic.
+            if noise.fattening_px > 0.0 {
+                let r = noise.fattening_px.ceil() as i64;
+                let jump = noise.edge_jump_px as f32;
+                let src: &[f32] = d;
+                let at = |u: i64, v: i64| -> f32 {
+                    if u < 0 || v < 0 || u >= w as i64 || v >= h as i64 {
+                        f32::NAN
+                    } else {
+                        src[v as usize * w + u as usize]
+                    }
+                };
+                *edges = (0..h)
+                    .into_par_iter()
+                    .flat_map_iter(|v| {
+                        let row = &src[v * w..(v + 1) * w];
+                        let up = (v > 0).then(|| &src[(v - 1) * w..v * w]);
+                        let down = (v + 1 < h).then(|| &src[(v + 1) * w..(v + 2) * w]);
+                        (0..w).filter_map(move |u| {
+                            let t = row[u] - jump;
+                            // NaN compares false: a missing neighbour is not a farther one.
+                            let edge = (u + 1 < w && row[u + 1] < t)
+                                || (u > 0 && row[u - 1] < t)
+                                || up.is_some_and(|r| r[u] < t)
+                                || down.is_some_and(|r| r[u] < t);
+                            edge.then_some(v * w + u)
+                        })
+                    })
+                    .collect();
+                // Each edge proposes its disparity to background neighbours (in parallel); a pixel keeps the
+                // largest proposal, which does not depend on the order they are applied in.
+                let changes: Vec<(usize, f32)> = edges
+                    .par_iter()
+                    .flat_map_iter(|&e| {
+                        let (u, v) = ((e % w) as i64, (e / w) as i64);
+                        let dp = src[e];
+                        let at = &at;
+                        (-r..=r).flat_map(move |dv| {
+                            (-r..=r).filter_map(move |du| {
+                                let dq = at(u + du, v + dv);
+                                if dq.is_nan() || dq >= dp - jump {
+                                    return None;
+                                }
+                                let dist = du.abs().max(dv.abs()) as f64;
+                                let p = 1.0 - dist / (noise.fattening_px + 1.0);
+                                let idx = (v + dv) as usize * w + (u + du) as usize;
+                                ((unit(bits(seed, frame, idx, 1)) as f64) < p).then_some((idx, dp))
+                            })
+                        })
+                    })
+                    .collect();
+                for (idx, dp) in changes {
+                    if d[idx] < dp || !d[idx].is_finite() {
+                        d[idx] = dp;
                     }
                 }
             }
-        });
-
-    // 2. Foreground fattening at depth edges: the edge pixels (a 4-neighbour farther by more than
-    // the jump) are found in parallel; each edge's disparity then spreads over its neighbourhood in a
-    // fixed order (few pixels), so the result is deterministic.
-    if noise.fattening_px > 0.0 {
-        let r = noise.fattening_px.ceil() as i64;
-        let jump = noise.edge_jump_px as f32;
-        let src: &[f32] = d;
-        let at = |u: i64, v: i64| -> f32 {
-            if u < 0 || v < 0 || u >= w as i64 || v >= h as i64 {
-                f32::NAN
+        },
+        || {
+            // 3. Correlated Gaussian disparity noise: white noise averaged over the window (a separable
+            // box filter), rescaled so every pixel keeps the standard deviation sigma_d: the window holds
+            // (columns in it) x (rows in it) samples, whose square roots come from two small tables.
+            let sigma = noise.disparity_sigma_px as f32;
+            let half = (noise.window_px / 2) as i64;
+            if sigma > 0.0 {
+                hs.par_chunks_mut(w).enumerate().for_each(|(v, srow)| {
+                    let mut r = Xoshiro256PlusPlus::seed_from_u64(rng::mix(
+                        rng::mix(seed ^ 0xD15) ^ frame.wrapping_mul(0x9E37) ^ v as u64,
+                    ));
+                    let mut white = vec![0f32; w];
+                    for x in white.iter_mut() {
+                        *x = StandardNormal.sample(&mut r);
+                    }
+                    let mut acc = 0.0f32;
+                    for x in white.iter().take((half as usize).min(w)) {
+                        acc += x;
+                    }
+                    for u in 0..w as i64 {
+                        if u + half < w as i64 {
+                            acc += white[(u + half) as usize];
+                        }
+                        if u - half > 0 {
+                            acc -= white[(u - half - 1) as usize];
+                        }
+                        srow[u as usize] = acc;
+                    }
+                });
+                let inv_sqrt = |len: usize| -> Vec<f32> {
+                    (0..len as i64)
+                        .map(|i| {
+                            let lo = (i - half).max(0);
+                            let hi = (i + half).min(len as i64 - 1);
+                            1.0 / ((hi - lo + 1) as f32).sqrt()
+                        })
+                        .collect()
+                };
+                let (cx, cy) = (inv_sqrt(w), inv_sqrt(h));
+                // Vertical running sums, each thread a band of columns over all rows.
+                const BAND: usize = 128;
+                let hs: &[f32] = hs;
+                let bands: Vec<(usize, Vec<f32>)> = (0..w.div_ceil(BAND))
+                    .into_par_iter()
+                    .map(|b| {
+                        let (u0, u1) = (b * BAND, ((b + 1) * BAND).min(w));
+                        let bw = u1 - u0;
+                        let mut res = vec![0f32; bw * h];
+                        let mut acc = [0f32; BAND];
+                        let acc = &mut acc[..bw];
+                        for v in 0..(half as usize).min(h) {
+                            for (a, x) in acc.iter_mut().zip(&hs[v * w + u0..v * w + u1]) {
+                                *a += x;
+                            }
+                        }
+                        for v in 0..h as i64 {
+                            if v + half < h as i64 {
+                                let row = (v + half) as usize * w;
+                                for (a, x) in acc.iter_mut().zip(&hs[row + u0..row + u1]) {
+                                    *a += x;
+                                }
+                            }
+                            if v - half > 0 {
+                                let row = (v - half - 1) as usize * w;
+                                for (a, x) in acc.iter_mut().zip(&hs[row + u0..row + u1]) {
+                                    *a -= x;
+                                }
+                            }
+                            let s_v = cy[v as usize] * sigma;
+                            let o = v as usize * bw;
+                            for (i, a) in acc.iter().enumerate() {
+                                res[o + i] = a * cx[u0 + i] * s_v;
+                            }
+                        }
+                        (u0, res)
+                    })
+                    .collect();
+                for (u0, band) in bands {
+                    let bw = band.len() / h.max(1);
+                    for v in 0..h {
+                        n[v * w + u0..v * w + u0 + bw].copy_from_slice(&band[v * bw..(v + 1) * bw]);
+                    }
+                }
             } else {
-                src[v as usize * w + u as usize]
+                n.fill(0.0);
             }
-        };
-        *edges = (0..h)
-            .into_par_iter()
-            .flat_map_iter(|v| {
-                let row = &src[v * w..(v + 1) * w];
-                let up = (v > 0).then(|| &src[(v - 1) * w..v * w]);
-                let down = (v + 1 < h).then(|| &src[(v + 1) * w..(v + 2) * w]);
-                (0..w).filter_map(move |u| {
-                    let t = row[u] - jump;
-                    // NaN compares false: a missing neighbour is not a farther one.
-                    let edge = (u + 1 < w && row[u + 1] < t)
-                        || (u > 0 && row[u - 1] < t)
-                        || up.is_some_and(|r| r[u] < t)
-                        || down.is_some_and(|r| r[u] < t);
-                    edge.then_some(v * w + u)
-                })
-            })
-            .collect();
-        let mut changes: Vec<(usize, f32)> = Vec::new();
-        for &e in edges.iter() {
-            let (u, v) = ((e % w) as i64, (e / w) as i64);
-            let dp = src[e];
-            for dv in -r..=r {
-                for du in -r..=r {
-                    let dq = at(u + du, v + dv);
-                    if dq.is_nan() || dq >= dp - jump {
-                        continue;
-                    }
-                    let dist = du.abs().max(dv.abs()) as f64;
-                    let p = 1.0 - dist / (noise.fattening_px + 1.0);
-                    let idx = (v + dv) as usize * w + (u + du) as usize;
-                    if (unit(bits(seed, frame, idx, 1)) as f64) < p {
-                        changes.push((idx, dp));
-                    }
-                }
-            }
-        }
-        for (idx, dp) in changes {
-            if d[idx] < dp || !d[idx].is_finite() {
-                d[idx] = dp;
-            }
-        }
-    }
-
-    // 3. Correlated Gaussian disparity noise: white noise averaged over the window (a separable
-    // box filter), rescaled so every pixel keeps the standard deviation sigma_d: the window holds
-    // (columns in it) x (rows in it) samples, whose square roots come from two small tables.
-    let sigma = noise.disparity_sigma_px as f32;
-    let half = (noise.window_px / 2) as i64;
-    if sigma > 0.0 {
-        hs.par_chunks_mut(w).enumerate().for_each(|(v, srow)| {
-            let mut r = Xoshiro256PlusPlus::seed_from_u64(rng::mix(
-                rng::mix(seed ^ 0xD15) ^ frame.wrapping_mul(0x9E37) ^ v as u64,
-            ));
-            let mut white = vec![0f32; w];
-            for x in white.iter_mut() {
-                *x = StandardNormal.sample(&mut r);
-            }
-            let mut acc = 0.0f32;
-            for x in white.iter().take((half as usize).min(w)) {
-                acc += x;
-            }
-            for u in 0..w as i64 {
-                if u + half < w as i64 {
-                    acc += white[(u + half) as usize];
-                }
-                if u - half > 0 {
-                    acc -= white[(u - half - 1) as usize];
-                }
-                srow[u as usize] = acc;
-            }
-        });
-        let inv_sqrt = |len: usize| -> Vec<f32> {
-            (0..len as i64)
-                .map(|i| {
-                    let lo = (i - half).max(0);
-                    let hi = (i + half).min(len as i64 - 1);
-                    1.0 / ((hi - lo + 1) as f32).sqrt()
-                })
-                .collect()
-        };
-        let (cx, cy) = (inv_sqrt(w), inv_sqrt(h));
-        // Vertical running sums, each thread a band of columns over all rows.
-        const BAND: usize = 128;
-        let hs: &[f32] = hs;
-        let bands: Vec<(usize, Vec<f32>)> = (0..w.div_ceil(BAND))
-            .into_par_iter()
-            .map(|b| {
-                let (u0, u1) = (b * BAND, ((b + 1) * BAND).min(w));
-                let bw = u1 - u0;
-                let mut res = vec![0f32; bw * h];
-                let mut acc = [0f32; BAND];
-                let acc = &mut acc[..bw];
-                for v in 0..(half as usize).min(h) {
-                    for (a, x) in acc.iter_mut().zip(&hs[v * w + u0..v * w + u1]) {
-                        *a += x;
-                    }
-                }
-                for v in 0..h as i64 {
-                    if v + half < h as i64 {
-                        let row = (v + half) as usize * w;
-                        for (a, x) in acc.iter_mut().zip(&hs[row + u0..row + u1]) {
-                            *a += x;
-                        }
-                    }
-                    if v - half > 0 {
-                        let row = (v - half - 1) as usize * w;
-                        for (a, x) in acc.iter_mut().zip(&hs[row + u0..row + u1]) {
-                            *a -= x;
-                        }
-                    }
-                    let s_v = cy[v as usize] * sigma;
-                    let o = v as usize * bw;
-                    for (i, a) in acc.iter().enumerate() {
-                        res[o + i] = a * cx[u0 + i] * s_v;
-                    }
-                }
-                (u0, res)
-            })
-            .collect();
-        for (u0, band) in bands {
-            let bw = band.len() / h.max(1);
-            for v in 0..h {
-                n[v * w + u0..v * w + u0 + bw].copy_from_slice(&band[v * bw..(v + 1) * bw]);
-            }
-        }
-    } else {
-        n.fill(0.0);
-    }
+        },
+    );
 
     // 4. Noise, calibration error, quantisation, dropouts, speckle, range; back to depth with the
     // nominal calibration.

@@ -3,19 +3,20 @@
 //! unmodeled errors, and renders the depth maps the stereo head would deliver.
 
 use super::poses::{sample_candidate, PoseOptions};
-use super::render::render;
+use super::render::{render_into, TrueDepth};
 use super::rng;
 use super::scene::{Scene, SceneConfig};
-use super::stereo::{corrupt, StereoNoise};
+use super::stereo::{corrupt_into, Scratch, StereoNoise};
 use super::unmodeled::{apply, Unmodeled};
 use crate::depth::DepthMap;
 use crate::robot::{Params, Robot, Stereo};
 use nalgebra::Vector3;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// How calibration poses are chosen.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PoseConfig {
     /// Neck servo error per head joint (uniform in +-), deg.
@@ -62,7 +63,7 @@ impl PoseConfig {
 
 /// Everything about the world besides the robot and its truth: the scene, the stereo matcher, the
 /// unmodeled errors, the pose rules. Every field has a default; a scenario overrides what it needs.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct WorldConfig {
     /// Scene geometry.
@@ -191,6 +192,26 @@ impl std::fmt::Display for Rejections {
     }
 }
 
+/// Buffers reused from frame to frame.
+struct Buffers {
+    ideal: TrueDepth,
+    scratch: Scratch,
+}
+
+impl Default for Buffers {
+    fn default() -> Self {
+        Buffers {
+            ideal: TrueDepth {
+                width: 0,
+                height: 0,
+                z: Vec::new(),
+                cos_incidence: Vec::new(),
+            },
+            scratch: Scratch::default(),
+        }
+    }
+}
+
 /// The robot in its world.
 pub struct World<'a> {
     /// The robot (model structure, camera, fixture).
@@ -233,26 +254,50 @@ impl<'a> World<'a> {
         seed: u64,
         stream: &str,
         render_depth: bool,
-        progress: Option<&dyn Fn(usize)>,
+        progress: Option<&(dyn Fn(usize) + Sync)>,
     ) -> Result<(Vec<SimFrame>, Rejections), SimError> {
-        let mut scene = Scene::new(self.robot, truth, &self.cfg.scene).map_err(SimError::Config)?;
+        // Every pose has its own random stream, so poses are independent: they run in parallel,
+        // each worker with its own scene and buffers, and the result does not depend on the order.
+        Scene::new(self.robot, truth, &self.cfg.scene).map_err(SimError::Config)?;
+        let done = std::sync::atomic::AtomicUsize::new(0);
+        let results: Vec<Result<(SimFrame, Rejections), SimError>> = (0..n)
+            .into_par_iter()
+            .map_init(
+                || {
+                    let scene = Scene::new(self.robot, truth, &self.cfg.scene)
+                        .expect("the same inputs built a scene just above");
+                    (scene, Buffers::default())
+                },
+                |(scene, bufs), i| {
+                    let mut rej = Rejections::default();
+                    let r = self
+                        .one(
+                            scene,
+                            truth,
+                            model,
+                            seed,
+                            stream,
+                            i,
+                            render_depth,
+                            &mut rej,
+                            bufs,
+                        )
+                        .map(|f| (f, rej));
+                    if let Some(p) = progress {
+                        p(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+                    }
+                    r
+                },
+            )
+            .collect();
         let mut rejections = Rejections::default();
         let mut out = Vec::with_capacity(n);
-        for i in 0..n {
-            let frame = self.one(
-                &mut scene,
-                truth,
-                model,
-                seed,
-                stream,
-                i,
-                render_depth,
-                &mut rejections,
-            )?;
-            out.push(frame);
-            if let Some(p) = progress {
-                p(i + 1);
+        for r in results {
+            let (frame, rej) = r?;
+            for (k, v) in rej.0 {
+                *rejections.0.entry(k).or_default() += v;
             }
+            out.push(frame);
         }
         Ok((out, rejections))
     }
@@ -269,6 +314,7 @@ impl<'a> World<'a> {
     ) -> Result<Vec<SimFrame>, SimError> {
         let mut scene = Scene::new(self.robot, truth, &self.cfg.scene).map_err(SimError::Config)?;
         let mut out = Vec::new();
+        let mut bufs = Buffers::default();
         for (i, (id, qa, qh)) in poses.iter().enumerate() {
             let mut r = rng::stream(seed, stream, i as u64);
             let pt = apply(&self.cfg.unmodeled, self.robot, truth, qa, qh, &mut r)
@@ -296,7 +342,7 @@ impl<'a> World<'a> {
                         &pose.grasp_offset,
                     )
                     .map_err(SimError::Config)?;
-                Some(self.render(&scene, truth, &pose, seed, stream, i))
+                Some(self.render(&scene, truth, &pose, seed, stream, i, &mut bufs))
             } else {
                 None
             };
@@ -334,6 +380,7 @@ impl<'a> World<'a> {
         i: usize,
         render_depth: bool,
         rejections: &mut Rejections,
+        bufs: &mut Buffers,
     ) -> Result<SimFrame, SimError> {
         let robot = self.robot;
         let opts = self.cfg.poses.options();
@@ -434,7 +481,8 @@ impl<'a> World<'a> {
                 fixture_eye: eye,
                 attempts: attempt,
             };
-            let depth = render_depth.then(|| self.render(scene, truth, &pose, seed, stream, i));
+            let depth =
+                render_depth.then(|| self.render(scene, truth, &pose, seed, stream, i, bufs));
             return Ok(SimFrame { pose, depth });
         }
         Err(SimError::NoPose {
@@ -446,6 +494,7 @@ impl<'a> World<'a> {
     }
 
     /// The depth map of a pose the scene is already at.
+    #[allow(clippy::too_many_arguments)]
     fn render(
         &self,
         scene: &Scene,
@@ -454,6 +503,7 @@ impl<'a> World<'a> {
         seed: u64,
         stream: &str,
         i: usize,
+        bufs: &mut Buffers,
     ) -> DepthMap {
         let cam = self
             .robot
@@ -462,15 +512,25 @@ impl<'a> World<'a> {
             .expect("checked when the pose was accepted");
         let max_range = self.stereo.intrinsics.fx * self.stereo.baseline
             / self.cfg.stereo.min_disparity_px.max(1e-3);
-        let ideal = render(scene, &cam, &self.stereo.intrinsics, max_range.min(100.0));
+        render_into(
+            scene,
+            &cam,
+            &self.stereo.intrinsics,
+            max_range.min(100.0),
+            &mut bufs.ideal,
+        );
         let frame_id = rng::mix(rng::stream_key(stream) ^ rng::mix(i as u64));
-        corrupt(
-            &ideal,
+        let mut out = DepthMap::empty(0, 0);
+        corrupt_into(
+            &bufs.ideal,
             &self.stereo,
             &self.cfg.stereo,
             &self.cfg.unmodeled.stereo,
             seed,
             frame_id,
-        )
+            &mut bufs.scratch,
+            &mut out,
+        );
+        out
     }
 }

@@ -1,0 +1,179 @@
+//! Writing simulated datasets in the layout a real robot's logs use (see [`crate::io::dataset`]),
+//! with the truth in a separate file a real dataset lacks.
+
+use super::{Scenario, ScenarioError, SimDataset};
+use crate::io::dataset::{CameraRecord, DatasetIndex, PoseRecord, DATASET_FORMAT};
+use crate::io::{write_depth, write_json, Dataset};
+use crate::robot::{AngleUnit, LengthUnit, Units};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Format tag of `truth.json`.
+pub const TRUTH_FORMAT: &str = "handeye-truth/1";
+
+#[derive(Serialize)]
+struct TruthPose<'a> {
+    id: &'a str,
+    physical_arm_rad: &'a [f64],
+    physical_head_rad: &'a [f64],
+    grasp_offset_m: [f64; 3],
+    fixture_eye_m: [f64; 3],
+}
+
+#[derive(Serialize)]
+struct TruthFile<'a> {
+    format: &'static str,
+    units: &'static str,
+    scenario: &'a str,
+    dataset: &'a str,
+    day: &'a str,
+    aim_with: &'a str,
+    params: BTreeMap<&'a str, f64>,
+    poses: Vec<TruthPose<'a>>,
+}
+
+/// Writes every dataset under `out/NAME/`: `dataset.json`, `depth/ID.png` (mm) and `depth/ID.tiff`
+/// (m) when the frames have depth maps, and `truth.json`. A split's index points at its parent's
+/// depth files. Returns the dataset directories.
+pub fn write_datasets(
+    sc: &Scenario,
+    data: &BTreeMap<String, SimDataset>,
+    out: &Path,
+    progress: &dyn Fn(&str, usize, usize),
+) -> Result<Vec<PathBuf>, ScenarioError> {
+    let io = |e: crate::io::IoError| ScenarioError::Io(e);
+    let mkdir = |p: &Path| {
+        std::fs::create_dir_all(p).map_err(|e| {
+            io(crate::io::IoError::new(
+                p,
+                format!("cannot create the directory: {e}"),
+            ))
+        })
+    };
+    let stereo = sc.robot.stereo.as_ref().map(CameraRecord::from_stereo);
+    // Where each frame's depth files were written first (splits reuse them).
+    let mut written: BTreeMap<*const crate::sim::SimFrame, (String, String)> = BTreeMap::new();
+    let mut dirs = Vec::new();
+    // Parents first: datasets in file order, then splits.
+    let order: Vec<&str> = sc
+        .file
+        .datasets
+        .iter()
+        .map(|d| d.name.as_str())
+        .chain(
+            sc.file
+                .splits
+                .iter()
+                .flat_map(|s| s.into.iter().map(|p| p.name.as_str())),
+        )
+        .collect();
+    for name in order {
+        let ds = &data[name];
+        let dir = out.join(name);
+        mkdir(&dir)?;
+        let mut poses = Vec::with_capacity(ds.frames.len());
+        for (k, f) in ds.frames.iter().enumerate() {
+            let key = std::sync::Arc::as_ptr(f);
+            let (png, tiff) = match (&f.depth, written.get(&key)) {
+                (None, _) => (None, None),
+                (Some(_), Some((p, t))) => (
+                    Some(relative(&dir, &out.join(p))),
+                    Some(relative(&dir, &out.join(t))),
+                ),
+                (Some(depth), None) => {
+                    mkdir(&dir.join("depth"))?;
+                    let p = format!("depth/{}.png", f.pose.id);
+                    let t = format!("depth/{}.tiff", f.pose.id);
+                    write_depth(&dir.join(&p), depth).map_err(io)?;
+                    write_depth(&dir.join(&t), depth).map_err(io)?;
+                    written.insert(key, (format!("{name}/{p}"), format!("{name}/{t}")));
+                    (Some(p), Some(t))
+                }
+            };
+            poses.push(PoseRecord {
+                id: f.pose.id.clone(),
+                q_arm: f.pose.reading_arm.clone(),
+                q_head: f.pose.reading_head.clone(),
+                depth_png: png,
+                depth_tiff: tiff,
+            });
+            progress(name, k + 1, ds.frames.len());
+        }
+        let index = DatasetIndex {
+            format: DATASET_FORMAT.into(),
+            robot: sc.robot.rig.name().into(),
+            description: Some(format!(
+                "Simulated by handeye from scenario `{}`: dataset {name}, {}, the neck aimed with `{}`",
+                sc.file.name, ds.day, ds.aim_with
+            )),
+            units: Units {
+                length: LengthUnit::M,
+                angle: AngleUnit::Rad,
+            },
+            camera: stereo,
+            fixture_radius_m: Some(sc.robot.fixture_radius),
+            poses,
+        };
+        Dataset {
+            dir: dir.clone(),
+            index,
+        }
+        .save()
+        .map_err(io)?;
+        let truth = &sc.days[&ds.day];
+        let tf = TruthFile {
+            format: TRUTH_FORMAT,
+            units: "SI: metres and radians",
+            scenario: &sc.file.name,
+            dataset: name,
+            day: &ds.day,
+            aim_with: &ds.aim_with,
+            params: sc
+                .robot
+                .rig
+                .layout()
+                .iter()
+                .zip(truth.as_slice())
+                .map(|(i, v)| (i.name.as_str(), *v))
+                .collect(),
+            poses: ds
+                .frames
+                .iter()
+                .map(|f| TruthPose {
+                    id: &f.pose.id,
+                    physical_arm_rad: &f.pose.physical_arm,
+                    physical_head_rad: &f.pose.physical_head,
+                    grasp_offset_m: [
+                        f.pose.grasp_offset.x,
+                        f.pose.grasp_offset.y,
+                        f.pose.grasp_offset.z,
+                    ],
+                    fixture_eye_m: [
+                        f.pose.fixture_eye.x,
+                        f.pose.fixture_eye.y,
+                        f.pose.fixture_eye.z,
+                    ],
+                })
+                .collect(),
+        };
+        write_json(&dir.join("truth.json"), &tf).map_err(io)?;
+        dirs.push(dir);
+    }
+    Ok(dirs)
+}
+
+/// `target` relative to `from` (both under the same output directory).
+fn relative(from: &Path, target: &Path) -> String {
+    let f: Vec<_> = from.components().collect();
+    let t: Vec<_> = target.components().collect();
+    let common = f.iter().zip(&t).take_while(|(a, b)| a == b).count();
+    let mut s = PathBuf::new();
+    for _ in common..f.len() {
+        s.push("..");
+    }
+    for c in &t[common..] {
+        s.push(c);
+    }
+    s.to_string_lossy().replace('\\', "/")
+}

@@ -1,0 +1,520 @@
+//! Scenarios: a robot, its truth and days, the world, the datasets it logs, and the experiments
+//! that reproduce the paper's tables. [`Scenario::load`] reads and checks a file (every reference
+//! resolved, every value in range, errors naming the field); the runner and reports build on it.
+
+pub mod export;
+pub mod file;
+
+pub use file::*;
+
+use crate::robot::{DhField, ParamRole, Params, Robot};
+use crate::sim::truth::{perturb, PerturbScope, Perturbation};
+use crate::sim::{rng, SimFrame, World};
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// A scenario that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file cannot be read or parsed.
+    #[error("{0}")]
+    Io(#[from] crate::io::IoError),
+    /// The robot file is unusable.
+    #[error("{path}: robot: {source}")]
+    Robot {
+        /// The scenario file.
+        path: String,
+        /// The robot file's error.
+        source: crate::robot::RobotFileError,
+    },
+    /// A value or reference is invalid.
+    #[error("{path}: field `{field}`: {message}")]
+    Invalid {
+        /// The scenario file.
+        path: String,
+        /// The field.
+        field: String,
+        /// What is wrong and how to fix it.
+        message: String,
+    },
+    /// The simulation failed.
+    #[error("{path}: {source}")]
+    Sim {
+        /// The scenario file.
+        path: String,
+        /// The world's error.
+        source: crate::sim::SimError,
+    },
+}
+
+/// A loaded, checked scenario.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    /// The file as written.
+    pub file: ScenarioFile,
+    /// Where it was read from.
+    pub path: PathBuf,
+    /// The robot.
+    pub robot: Robot,
+    /// The base truth (before the days' offsets).
+    pub base_truth: Params,
+    /// Each day's truth.
+    pub days: BTreeMap<String, Params>,
+}
+
+/// Simulated data of a dataset: its frames (shared with the datasets split from it).
+#[derive(Clone, Debug)]
+pub struct SimDataset {
+    /// The dataset's name.
+    pub name: String,
+    /// The day's truth it was logged with.
+    pub day: String,
+    /// The parameters the robot aimed its neck with.
+    pub aim_with: String,
+    /// The frames.
+    pub frames: Vec<Arc<SimFrame>>,
+}
+
+impl Scenario {
+    /// Reads and checks a scenario file.
+    pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+        let file: ScenarioFile = crate::io::read_json(path)?;
+        Scenario::resolve(file, path)
+    }
+
+    fn invalid(path: &Path, field: impl Into<String>, message: impl Into<String>) -> ScenarioError {
+        ScenarioError::Invalid {
+            path: path.display().to_string(),
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    /// Checks a parsed file (`path` locates the robot file and names errors).
+    pub fn resolve(file: ScenarioFile, path: &Path) -> Result<Scenario, ScenarioError> {
+        let bad = |f: &str, m: String| Scenario::invalid(path, f, m);
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let robot_path = dir.join(&file.robot);
+        let robot = Robot::load(&robot_path).map_err(|source| ScenarioError::Robot {
+            path: path.display().to_string(),
+            source,
+        })?;
+        file.world.validate().map_err(|m| {
+            let (f, rest) = m.split_once(": ").unwrap_or(("world", &m));
+            bad(f, rest.to_string())
+        })?;
+        let set = |f: &str, name: &str| -> Result<Params, ScenarioError> {
+            robot
+                .params(Some(name))
+                .cloned()
+                .map_err(|e| bad(f, e.to_string()))
+        };
+        let mut base_truth = set("truth.set", &file.truth.set)?;
+        if let Some(p) = &file.truth.perturb {
+            for (n, v) in [("length_mm", p.length_mm), ("angle_deg", p.angle_deg)] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(bad(
+                        &format!("truth.perturb.{n}"),
+                        format!("{v}: must be >= 0"),
+                    ));
+                }
+            }
+            let pert = Perturbation {
+                length_sigma: p.length_mm / 1000.0,
+                angle_sigma: p.angle_deg.to_radians(),
+                scope: p.scope,
+            };
+            base_truth = perturb(&robot, &base_truth, &pert, file.seed, "truth");
+        }
+        let mut days = BTreeMap::new();
+        let day_specs = if file.days.is_empty() {
+            vec![DaySpec {
+                name: "day1".into(),
+                offsets_from_set: None,
+                offset_sigma_deg: None,
+            }]
+        } else {
+            file.days.clone()
+        };
+        for (i, d) in day_specs.iter().enumerate() {
+            let f = format!("days[{i}]");
+            if days.contains_key(&d.name) {
+                return Err(bad(
+                    &format!("{f}.name"),
+                    format!("`{}` is used twice", d.name),
+                ));
+            }
+            let mut truth = base_truth.clone();
+            match (&d.offsets_from_set, d.offset_sigma_deg) {
+                (Some(_), Some(_)) => {
+                    return Err(bad(
+                        &f,
+                        "give offsets_from_set or offset_sigma_deg, not both".into(),
+                    ))
+                }
+                (Some(s), None) => {
+                    let from = set(&format!("{f}.offsets_from_set"), s)?;
+                    for (k, info) in robot.rig.layout().iter().enumerate() {
+                        if matches!(
+                            info.role,
+                            ParamRole::Dh {
+                                field: DhField::Theta,
+                                ..
+                            }
+                        ) {
+                            truth.0[k] = from.0[k];
+                        }
+                    }
+                }
+                (None, Some(sigma)) => {
+                    if !(sigma.is_finite() && sigma >= 0.0) {
+                        return Err(bad(
+                            &format!("{f}.offset_sigma_deg"),
+                            format!("{sigma}: must be >= 0"),
+                        ));
+                    }
+                    let pert = Perturbation {
+                        length_sigma: 0.0,
+                        angle_sigma: sigma.to_radians(),
+                        scope: PerturbScope::JointOffsets,
+                    };
+                    truth = perturb(&robot, &truth, &pert, file.seed, &format!("day:{}", d.name));
+                }
+                (None, None) => {}
+            }
+            days.insert(d.name.clone(), truth);
+        }
+        // Datasets and splits: unique names, known days and sets, sizes.
+        let mut names: BTreeMap<String, usize> = BTreeMap::new();
+        for (i, d) in file.datasets.iter().enumerate() {
+            let f = format!("datasets[{i}]");
+            if names.insert(d.name.clone(), d.poses).is_some() {
+                return Err(bad(
+                    &format!("{f}.name"),
+                    format!("`{}` is used twice", d.name),
+                ));
+            }
+            if !days.contains_key(&d.day) {
+                return Err(bad(
+                    &format!("{f}.day"),
+                    format!(
+                        "no day `{}` (the scenario has: {})",
+                        d.day,
+                        days.keys().cloned().collect::<Vec<_>>().join(", ")
+                    ),
+                ));
+            }
+            if d.aim_with != "truth" {
+                set(&format!("{f}.aim_with"), &d.aim_with)?;
+            }
+            if d.prerecorded.is_none() && d.poses == 0 {
+                return Err(bad(
+                    &format!("{f}.poses"),
+                    "must be at least 1 (or give `prerecorded`)".into(),
+                ));
+            }
+            if let Some(p) = &d.prerecorded {
+                if !dir.join(p).exists() {
+                    return Err(bad(
+                        &format!("{f}.prerecorded"),
+                        format!("{} does not exist", dir.join(p).display()),
+                    ));
+                }
+            }
+        }
+        for (i, s) in file.splits.iter().enumerate() {
+            let f = format!("splits[{i}]");
+            let Some(&n) = names.get(&s.of) else {
+                return Err(bad(
+                    &format!("{f}.of"),
+                    format!("no dataset `{}` to split", s.of),
+                ));
+            };
+            let total: usize = s.into.iter().map(|p| p.poses).sum();
+            if n > 0 && total > n {
+                return Err(bad(
+                    &format!("{f}.into"),
+                    format!("the parts hold {total} poses but `{}` has {n}", s.of),
+                ));
+            }
+            for (j, part) in s.into.iter().enumerate() {
+                if part.poses == 0 {
+                    return Err(bad(
+                        &format!("{f}.into[{j}].poses"),
+                        "must be at least 1".into(),
+                    ));
+                }
+                if names.insert(part.name.clone(), part.poses).is_some() {
+                    return Err(bad(
+                        &format!("{f}.into[{j}].name"),
+                        format!("`{}` is used twice", part.name),
+                    ));
+                }
+            }
+        }
+        let dataset = |f: &str, n: &str| -> Result<(), ScenarioError> {
+            if names.contains_key(n) {
+                Ok(())
+            } else {
+                Err(bad(
+                    f,
+                    format!(
+                        "no dataset `{n}` (the scenario has: {})",
+                        names.keys().cloned().collect::<Vec<_>>().join(", ")
+                    ),
+                ))
+            }
+        };
+        let mut calibrated = BTreeSet::new();
+        let mut seen = BTreeSet::new();
+        let check_start =
+            |f: &str, s: &StartSpec, calibrated: &BTreeSet<String>| -> Result<(), ScenarioError> {
+                match (&s.set, &s.result_of) {
+                    (Some(name), None) => set(&format!("{f}.set"), name).map(|_| ()),
+                    (None, Some(e)) if calibrated.contains(e) => Ok(()),
+                    (None, Some(e)) => Err(bad(
+                        &format!("{f}.result_of"),
+                        format!("no earlier experiment `{e}` with a calibration"),
+                    )),
+                    _ => Err(bad(f, "give exactly one of `set` and `result_of`".into())),
+                }
+            };
+        let check_cal = |f: &str, c: &CalibrateSpec| -> Result<(), ScenarioError> {
+            dataset(&format!("{f}.train"), &c.train)?;
+            for (n, v) in [
+                ("prior_mm", c.prior_mm),
+                ("prior_deg", c.prior_deg),
+                ("huber_k", c.huber_k),
+            ] {
+                if let Some(v) = v {
+                    if !(v.is_finite() && v > 0.0) {
+                        return Err(bad(&format!("{f}.{n}"), format!("{v}: must be positive")));
+                    }
+                }
+            }
+            if c.prior_mm.is_some() != c.prior_deg.is_some() {
+                return Err(bad(
+                    f,
+                    "give both prior_mm and prior_deg, or neither".into(),
+                ));
+            }
+            Ok(())
+        };
+        for (i, e) in file.experiments.iter().enumerate() {
+            let f = format!("experiments[{i}]");
+            if !seen.insert(e.name.clone()) {
+                return Err(bad(
+                    &format!("{f}.name"),
+                    format!("`{}` is used twice", e.name),
+                ));
+            }
+            check_start(&format!("{f}.start"), &e.start, &calibrated)?;
+            if let Some(c) = &e.calibrate {
+                check_cal(&format!("{f}.calibrate"), c)?;
+                calibrated.insert(e.name.clone());
+            }
+            if e.rows.is_empty() {
+                return Err(bad(
+                    &format!("{f}.rows"),
+                    "an experiment needs at least one row".into(),
+                ));
+            }
+            for (j, r) in e.rows.iter().enumerate() {
+                let rf = format!("{f}.rows[{j}]");
+                dataset(&format!("{rf}.test"), &r.test)?;
+                if r.evaluate == Evaluate::Result && e.calibrate.is_none() {
+                    return Err(bad(
+                        &format!("{rf}.evaluate"),
+                        "`result` needs a `calibrate` step".into(),
+                    ));
+                }
+                if let Some(p) = r.paper_mm {
+                    if !(p.is_finite() && p > 0.0) {
+                        return Err(bad(
+                            &format!("{rf}.paper_mm"),
+                            format!("{p}: must be positive"),
+                        ));
+                    }
+                }
+                match r.expect {
+                    Some(Expect::Within(b)) if !(b.is_finite() && b > 0.0) => {
+                        return Err(bad(
+                            &format!("{rf}.expect"),
+                            format!("within {b}: must be positive"),
+                        ))
+                    }
+                    Some(Expect::Within(_)) | Some(Expect::AtMost) if r.paper_mm.is_none() => {
+                        return Err(bad(
+                            &format!("{rf}.expect"),
+                            "needs `paper_mm` to compare with".into(),
+                        ))
+                    }
+                    _ => {}
+                }
+            }
+        }
+        if let Some(s) = &file.sweep {
+            check_start("sweep.start", &s.start, &calibrated)?;
+            check_cal("sweep.calibrate", &s.calibrate)?;
+            dataset("sweep.test", &s.test)?;
+            if s.sizes.is_empty() || s.sizes.contains(&0) {
+                return Err(bad(
+                    "sweep.sizes",
+                    "give training-set sizes of at least 1".into(),
+                ));
+            }
+            if s.trials == 0 {
+                return Err(bad("sweep.trials", "must be at least 1".into()));
+            }
+            if !s.paper_mm.is_empty() && s.paper_mm.len() != s.sizes.len() {
+                return Err(bad(
+                    "sweep.paper_mm",
+                    format!(
+                        "has {} values for {} sizes",
+                        s.paper_mm.len(),
+                        s.sizes.len()
+                    ),
+                ));
+            }
+            let pool = names.get(&s.calibrate.train).copied().unwrap_or(0);
+            if let Some(&big) = s.sizes.iter().max() {
+                if pool > 0 && big > pool {
+                    return Err(bad(
+                        "sweep.sizes",
+                        format!(
+                            "size {big} exceeds the {pool} poses of `{}`",
+                            s.calibrate.train
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(Scenario {
+            file,
+            path: path.to_path_buf(),
+            robot,
+            base_truth,
+            days,
+        })
+    }
+
+    /// The directory the scenario file is in.
+    pub fn dir(&self) -> &Path {
+        self.path.parent().unwrap_or(Path::new("."))
+    }
+
+    /// The parameters the robot aims with for a dataset.
+    pub fn aim_params(&self, spec: &DatasetSpec) -> Params {
+        if spec.aim_with == "truth" {
+            self.days[&spec.day].clone()
+        } else {
+            self.robot
+                .params(Some(&spec.aim_with))
+                .expect("checked on load")
+                .clone()
+        }
+    }
+
+    /// Simulates every dataset (and split). With `render`, each frame has its depth map.
+    /// `progress(dataset, done, total)` is called after each pose.
+    pub fn simulate(
+        &self,
+        render: bool,
+        progress: &(dyn Fn(&str, usize, usize) + Sync),
+    ) -> Result<BTreeMap<String, SimDataset>, ScenarioError> {
+        let sim_err = |source| ScenarioError::Sim {
+            path: self.path.display().to_string(),
+            source,
+        };
+        let world = World::new(&self.robot, self.file.world.clone()).map_err(sim_err)?;
+        let mut out = BTreeMap::new();
+        for d in &self.file.datasets {
+            let truth = &self.days[&d.day];
+            let frames = match &d.prerecorded {
+                Some(p) => {
+                    let log = crate::io::read_csv_log(
+                        &self.robot,
+                        &self.dir().join(p),
+                        d.prerecorded_deg,
+                    )?;
+                    world
+                        .replay(truth, &log.poses, self.file.seed, &d.name, render)
+                        .map_err(sim_err)?
+                }
+                None => {
+                    let model = self.aim_params(d);
+                    let total = d.poses;
+                    let name = d.name.clone();
+                    let cb = move |i: usize| progress(&name, i, total);
+                    world
+                        .generate(
+                            truth,
+                            &model,
+                            d.poses,
+                            self.file.seed,
+                            &d.name,
+                            render,
+                            Some(&cb),
+                        )
+                        .map_err(sim_err)?
+                        .0
+                }
+            };
+            out.insert(
+                d.name.clone(),
+                SimDataset {
+                    name: d.name.clone(),
+                    day: d.day.clone(),
+                    aim_with: d.aim_with.clone(),
+                    frames: frames.into_iter().map(Arc::new).collect(),
+                },
+            );
+        }
+        for s in &self.file.splits {
+            let parent = out[&s.of].clone();
+            // A seeded shuffle (Fisher-Yates) of the parent's poses, dealt out to the parts.
+            let mut idx: Vec<usize> = (0..parent.frames.len()).collect();
+            let mut r = rng::stream(self.file.seed, &format!("split:{}", s.of), 0);
+            for i in (1..idx.len()).rev() {
+                let j = rand::RngExt::random_range(&mut r, 0..=i);
+                idx.swap(i, j);
+            }
+            let mut at = 0;
+            for part in &s.into {
+                let take = part.poses.min(idx.len().saturating_sub(at));
+                let mut chosen: Vec<usize> = idx[at..at + take].to_vec();
+                chosen.sort_unstable();
+                at += take;
+                out.insert(
+                    part.name.clone(),
+                    SimDataset {
+                        name: part.name.clone(),
+                        day: parent.day.clone(),
+                        aim_with: parent.aim_with.clone(),
+                        frames: chosen.iter().map(|&i| parent.frames[i].clone()).collect(),
+                    },
+                );
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// Mean distance between where `model` predicts the fixture and where it truly is, over a
+/// dataset's poses (m): the "before" mismatch a robot with that model would show, without sensor
+/// noise. The paper check compares it with Table 1.
+pub fn model_mismatch(robot: &Robot, model: &Params, data: &SimDataset) -> f64 {
+    let d: Vec<f64> = data
+        .frames
+        .iter()
+        .map(|f| {
+            robot
+                .rig
+                .fixture_in_eye(model, &f.pose.reading_arm, &f.pose.reading_head)
+                .map(|p| (p - f.pose.fixture_eye).norm())
+                .unwrap_or(f64::NAN)
+        })
+        .collect();
+    d.iter().sum::<f64>() / d.len().max(1) as f64
+}
