@@ -12,6 +12,7 @@
 pub mod calib;
 pub mod cli;
 pub mod depth;
+pub mod detect;
 pub mod io;
 pub mod report;
 pub mod robot;

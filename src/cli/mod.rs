@@ -6,6 +6,7 @@
 
 mod calibrate;
 mod data;
+mod find_ball;
 mod fk;
 mod progress;
 mod simulate;
@@ -72,6 +73,8 @@ enum Command {
     Evaluate(calibrate::EvaluateArgs),
     /// Write a scenario's simulated datasets (joint logs, depth images, truth) to disk.
     Simulate(simulate::SimulateArgs),
+    /// Find the calibration ball in a depth image (the paper's BallFinder, or the default).
+    FindBall(find_ball::FindBallArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -99,6 +102,7 @@ pub fn main() -> ExitCode {
         Command::Calibrate(a) => calibrate::run(a),
         Command::Evaluate(a) => calibrate::run_evaluate(a),
         Command::Simulate(a) => simulate::run(a),
+        Command::FindBall(a) => find_ball::run(a),
     };
     match result {
         Ok(code) => code,

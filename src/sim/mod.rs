@@ -13,7 +13,9 @@ pub mod truth;
 pub mod unmodeled;
 pub mod world;
 
-pub use world::{PoseConfig, Rejections, SimError, SimFrame, SimPose, World, WorldConfig};
+pub use world::{
+    Distractor, PoseConfig, Rejections, SimError, SimFrame, SimPose, World, WorldConfig,
+};
 
 use crate::calib::Observation;
 use crate::robot::{Params, Robot};

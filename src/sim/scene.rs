@@ -479,6 +479,24 @@ impl Scene {
         Ok(())
     }
 
+    /// Moves clutter item `k` (its index in the scene configuration) so its centre is at `center`
+    /// (body frame); call before [`Scene::update`]'s collision results are needed, or after it for
+    /// rendering only. Returns false if there is no such item.
+    pub fn move_clutter(&mut self, k: usize, center: &Vector3<f64>) -> bool {
+        let Some(it) = self
+            .items
+            .iter_mut()
+            .find(|it| it.kind == ItemKind::Clutter(k))
+        else {
+            return false;
+        };
+        it.local = frame_at(*center);
+        if let Some(co) = self.world.colliders.get_mut(it.handle) {
+            co.set_position(to_pose(&it.local));
+        }
+        true
+    }
+
     /// Item index pairs whose shapes touch now.
     fn touching_pairs(&self) -> Vec<(usize, usize)> {
         let mut out = Vec::new();

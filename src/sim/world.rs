@@ -5,7 +5,11 @@
 use super::poses::{sample_candidate, PoseOptions};
 use super::render::{render_into, TrueDepth};
 use super::rng;
-use super::scene::{Scene, SceneConfig};
+use super::scene::{ClutterItem, Scene, SceneConfig};
+use rand::RngExt;
+
+/// Where the distractor waits while poses are checked: far outside any view.
+const PARKED: [f64; 3] = [1.0e4, 1.0e4, 1.0e4];
 use super::stereo::{corrupt_into, Scratch, StereoNoise};
 use super::unmodeled::{apply, Unmodeled};
 use crate::depth::DepthMap;
@@ -74,6 +78,23 @@ pub struct WorldConfig {
     pub unmodeled: Unmodeled,
     /// Pose generation.
     pub poses: PoseConfig,
+    /// A second ball placed near the fixture in every rendered frame, to test the BallFinder.
+    pub distractor: Option<Distractor>,
+}
+
+/// A distractor ball: each rendered frame puts it at a random distance in
+/// `[min_distance_m, max_distance_m]` from the fixture's true centre, in a random direction
+/// perpendicular to the left camera's view ray (beside the fixture, so it hides nothing). It is
+/// placed after the collision and occlusion checks and only for rendering.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Distractor {
+    /// Its radius, m (another radius than the fixture's, or the finder could not tell them apart).
+    pub radius_m: f64,
+    /// Nearest centre-to-centre distance, m.
+    pub min_distance_m: f64,
+    /// Farthest centre-to-centre distance, m.
+    pub max_distance_m: f64,
 }
 
 impl WorldConfig {
@@ -109,6 +130,24 @@ impl WorldConfig {
         }
         if p.max_attempts == 0 {
             return Err("world.poses.max_attempts must be at least 1".into());
+        }
+        if let Some(d) = &self.distractor {
+            if !(d.radius_m.is_finite() && d.radius_m > 0.0) {
+                return Err(format!(
+                    "world.distractor.radius_m = {}: must be positive",
+                    d.radius_m
+                ));
+            }
+            if !(d.min_distance_m.is_finite()
+                && d.max_distance_m.is_finite()
+                && d.min_distance_m >= 0.0
+                && d.max_distance_m >= d.min_distance_m)
+            {
+                return Err(format!(
+                    "world.distractor: distances [{}, {}] m: need 0 <= min_distance_m <= max_distance_m",
+                    d.min_distance_m, d.max_distance_m
+                ));
+            }
         }
         Ok(())
     }
@@ -154,6 +193,9 @@ pub struct SimPose {
     pub grasp_offset: Vector3<f64>,
     /// The true fixture centre in the left camera's optical frame, m.
     pub fixture_eye: Vector3<f64>,
+    /// The distractor ball's centre in the same frame, m, when the world has one and the pose was
+    /// rendered.
+    pub distractor_eye: Option<Vector3<f64>>,
     /// Candidates tried before this one was accepted.
     pub attempts: usize,
 }
@@ -219,6 +261,8 @@ pub struct World<'a> {
     /// The configuration.
     pub cfg: WorldConfig,
     stereo: Stereo,
+    /// The scene's configuration: the world's, plus the distractor as the last clutter item.
+    scene_cfg: SceneConfig,
 }
 
 impl<'a> World<'a> {
@@ -234,7 +278,19 @@ impl<'a> World<'a> {
         stereo
             .validate()
             .map_err(|m| SimError::Config(format!("{}: stereo: {m}", robot.origin)))?;
-        Ok(World { robot, cfg, stereo })
+        let mut scene_cfg = cfg.scene.clone();
+        if let Some(d) = &cfg.distractor {
+            scene_cfg.clutter.push(ClutterItem::Ball {
+                center_m: PARKED,
+                radius_m: d.radius_m,
+            });
+        }
+        Ok(World {
+            robot,
+            cfg,
+            stereo,
+            scene_cfg,
+        })
     }
 
     /// The stereo head.
@@ -258,13 +314,13 @@ impl<'a> World<'a> {
     ) -> Result<(Vec<SimFrame>, Rejections), SimError> {
         // Every pose has its own random stream, so poses are independent: they run in parallel,
         // each worker with its own scene and buffers, and the result does not depend on the order.
-        Scene::new(self.robot, truth, &self.cfg.scene).map_err(SimError::Config)?;
+        Scene::new(self.robot, truth, &self.scene_cfg).map_err(SimError::Config)?;
         let done = std::sync::atomic::AtomicUsize::new(0);
         let results: Vec<Result<(SimFrame, Rejections), SimError>> = (0..n)
             .into_par_iter()
             .map_init(
                 || {
-                    let scene = Scene::new(self.robot, truth, &self.cfg.scene)
+                    let scene = Scene::new(self.robot, truth, &self.scene_cfg)
                         .expect("the same inputs built a scene just above");
                     (scene, Buffers::default())
                 },
@@ -312,7 +368,7 @@ impl<'a> World<'a> {
         stream: &str,
         render_depth: bool,
     ) -> Result<Vec<SimFrame>, SimError> {
-        let mut scene = Scene::new(self.robot, truth, &self.cfg.scene).map_err(SimError::Config)?;
+        let mut scene = Scene::new(self.robot, truth, &self.scene_cfg).map_err(SimError::Config)?;
         let mut out = Vec::new();
         let mut bufs = Buffers::default();
         for (i, (id, qa, qh)) in poses.iter().enumerate() {
@@ -322,7 +378,7 @@ impl<'a> World<'a> {
             let eye = self
                 .true_fixture_eye(truth, &pt.physical_arm, &pt.physical_head, &pt.grasp_offset)
                 .map_err(|e| SimError::Config(format!("pose {id}: {e}")))?;
-            let pose = SimPose {
+            let mut pose = SimPose {
                 id: id.clone(),
                 reading_arm: pt.reading_arm,
                 reading_head: pt.reading_head,
@@ -330,6 +386,7 @@ impl<'a> World<'a> {
                 physical_head: pt.physical_head,
                 grasp_offset: pt.grasp_offset,
                 fixture_eye: eye,
+                distractor_eye: None,
                 attempts: 1,
             };
             let depth = if render_depth {
@@ -342,6 +399,7 @@ impl<'a> World<'a> {
                         &pose.grasp_offset,
                     )
                     .map_err(SimError::Config)?;
+                self.place_distractor(&mut scene, truth, &mut pose, seed, stream, i)?;
                 Some(self.render(&scene, truth, &pose, seed, stream, i, &mut bufs))
             } else {
                 None
@@ -471,7 +529,7 @@ impl<'a> World<'a> {
                     continue;
                 }
             }
-            let pose = SimPose {
+            let mut pose = SimPose {
                 id: format!("{i:04}"),
                 reading_arm: pt.reading_arm,
                 reading_head: pt.reading_head,
@@ -479,10 +537,15 @@ impl<'a> World<'a> {
                 physical_head: pt.physical_head,
                 grasp_offset: pt.grasp_offset,
                 fixture_eye: eye,
+                distractor_eye: None,
                 attempts: attempt,
             };
-            let depth =
-                render_depth.then(|| self.render(scene, truth, &pose, seed, stream, i, bufs));
+            let depth = if render_depth {
+                self.place_distractor(scene, truth, &mut pose, seed, stream, i)?;
+                Some(self.render(scene, truth, &pose, seed, stream, i, bufs))
+            } else {
+                None
+            };
             return Ok(SimFrame { pose, depth });
         }
         Err(SimError::NoPose {
@@ -491,6 +554,38 @@ impl<'a> World<'a> {
             attempts: opts.max_attempts,
             reasons: local.to_string(),
         })
+    }
+
+    /// Moves the distractor (if any) beside the pose's fixture and records where it is.
+    fn place_distractor(
+        &self,
+        scene: &mut Scene,
+        truth: &Params,
+        pose: &mut SimPose,
+        seed: u64,
+        stream: &str,
+        i: usize,
+    ) -> Result<(), SimError> {
+        let Some(d) = &self.cfg.distractor else {
+            return Ok(());
+        };
+        // Its own stream, so adding a distractor changes nothing else about the world.
+        let mut r = rng::stream(seed, &format!("{stream}/distractor"), i as u64);
+        let view = pose.fixture_eye.normalize();
+        let e1 = view.cross(&Vector3::x()).normalize();
+        let e2 = view.cross(&e1);
+        let phi = r.random_range(0.0..std::f64::consts::TAU);
+        let dist = d.min_distance_m + (d.max_distance_m - d.min_distance_m) * r.random::<f64>();
+        let eye = pose.fixture_eye + (e1 * phi.cos() + e2 * phi.sin()) * dist;
+        let cam = self
+            .robot
+            .rig
+            .camera_pose(truth, &pose.physical_head)
+            .map_err(|e| SimError::Config(e.to_string()))?;
+        let k = self.scene_cfg.clutter.len() - 1;
+        scene.move_clutter(k, &cam.transform_point(&eye));
+        pose.distractor_eye = Some(eye);
+        Ok(())
     }
 
     /// The depth map of a pose the scene is already at.

@@ -1,0 +1,343 @@
+//! The known-radius sphere fit along each pixel's ray.
+//!
+//! A pixel's ray is `a = (x', y', 1)` in the camera frame, so a depth `z` is the point `z a`. The
+//! ball of centre `c` and radius `r` meets the ray first at
+//! `t(c) = (b - sqrt(b^2 - A C)) / A` with `A = a.a`, `b = a.c`, `C = c.c - r^2`; the residual is
+//! `z - t(c)`, which is the stereo head's error itself (it measures depth along the ray), so the fit
+//! has no bias toward the camera, unlike the orthogonal distance `|z a - c| - r`, which tangential
+//! noise pushes outward. `dt/dc = (a - (b a - A c) / sqrt(disc)) / A`. The cosine of the angle
+//! between the ray and the surface normal at the hit is `sqrt(disc) / (r sqrt(A))`: pixels seen more
+//! obliquely than `max_incidence_deg` (the limb: mixed pixels, grazing dropouts) are left out.
+
+use super::{FinderConfig, Quality};
+use crate::depth::DepthMap;
+use crate::robot::Intrinsics;
+use nalgebra::{Matrix3, Vector3};
+
+/// The fitted ball.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Fit {
+    /// Centre, m.
+    pub center: Vector3<f64>,
+    /// Its covariance, m^2 (correlation of the matcher's noise included).
+    pub covariance: Matrix3<f64>,
+    /// Pixels used.
+    pub inliers: usize,
+    /// RMS of the depth residuals of the inliers, m.
+    pub rms: f64,
+    /// Trust.
+    pub quality: Quality,
+    /// How much this looks like the ball: pixels on the fitted sphere (within 3 sigma) minus pixels
+    /// seen through it (more than 3 sigma behind: a ball cannot have them), over the pixels the
+    /// sphere should show. About 1 for a ball in full view, less when occluded, low or negative for
+    /// a ball of another radius or a link's rounded end.
+    pub support: f64,
+    /// The radius a free-radius fit over the same pixels finds, m, and its standard deviation: a
+    /// check that this is the ball and not another round thing (a hand, a link's end, a distractor).
+    pub free_radius: (f64, f64),
+    /// Independent measurements the inliers carry: their count over the correlation area.
+    pub independent: f64,
+}
+
+/// One pixel's ray and depth.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct RayDepth {
+    pub a: Vector3<f64>,
+    pub z: f64,
+    /// In the subsample of even rows and columns.
+    pub sub: bool,
+}
+
+/// The depth along ray `a` of the ball `(c, r)`, its gradient in `c`, and the cosine of incidence;
+/// None if the ray misses the ball.
+#[inline]
+pub(crate) fn ray_sphere(
+    a: &Vector3<f64>,
+    c: &Vector3<f64>,
+    r: f64,
+) -> Option<(f64, Vector3<f64>, f64)> {
+    let aa = a.dot(a);
+    let b = a.dot(c);
+    let cc = c.dot(c) - r * r;
+    let disc = b * b - aa * cc;
+    if disc <= 0.0 || cc <= 0.0 {
+        return None;
+    }
+    let s = disc.sqrt();
+    let t = (b - s) / aa;
+    let grad = (a - (a * b - c * aa) / s) / aa;
+    let cos = s / (r * aa.sqrt());
+    Some((t, grad, cos))
+}
+
+/// The pixels near the ball `(c, r)` (within the silhouette of a slightly larger ball).
+pub(crate) fn gather(map: &DepthMap, k: &Intrinsics, c: &Vector3<f64>, r: f64) -> Vec<RayDepth> {
+    let (u0, u1, v0, v1) = super::region::sphere_bounds(k, c, r * 1.2 + 0.005);
+    let mut out = Vec::new();
+    for v in v0..v1 {
+        for u in u0..u1 {
+            let z = map.data[(v * map.width + u) as usize] as f64;
+            if z.is_finite() && z > 0.0 {
+                out.push(RayDepth {
+                    a: k.ray(u as f64, v as f64),
+                    z,
+                    sub: u % 2 == 0 && v % 2 == 0,
+                });
+            }
+        }
+    }
+    out
+}
+
+/// Refines a centre from `c0`; None if it does not converge, leaves the neighbourhood of `c0`, or
+/// keeps too few pixels.
+pub fn refine(
+    map: &DepthMap,
+    k: &Intrinsics,
+    r: f64,
+    c0: &Vector3<f64>,
+    cfg: &FinderConfig,
+) -> Option<Fit> {
+    refine_on(map, k, r, c0, cfg, false)
+}
+
+/// [`refine`] on every other row and column only: a quarter of the work, to tell the ball from
+/// other candidates. The matcher's noise is correlated over its window, so the subsample carries
+/// nearly all the information: its covariance uses half the correlation length.
+pub fn screen(
+    map: &DepthMap,
+    k: &Intrinsics,
+    r: f64,
+    c0: &Vector3<f64>,
+    cfg: &FinderConfig,
+) -> Option<Fit> {
+    let sub = FinderConfig {
+        noise_correlation_px: (cfg.noise_correlation_px / 2.0).max(1.0),
+        ..cfg.clone()
+    };
+    refine_on(map, k, r, c0, &sub, true)
+}
+
+fn refine_on(
+    map: &DepthMap,
+    k: &Intrinsics,
+    r: f64,
+    c0: &Vector3<f64>,
+    cfg: &FinderConfig,
+    subsample: bool,
+) -> Option<Fit> {
+    let mut rays = gather(map, k, c0, r);
+    if subsample {
+        rays.retain(|rd| rd.sub);
+    }
+    let density = if subsample { 0.25 } else { 1.0 };
+    let cos_min = cfg.max_incidence_deg.to_radians().cos();
+    let mut c = *c0;
+    // Depth noise grows as z^2: weights 1 / (s z^2)^2 with s estimated robustly (or given).
+    let given = cfg.sigma_z_at_1m_m;
+    let mut s = if given > 0.0 { given } else { 0.005 };
+    let mut gate = 0.03_f64.max(r * 0.5);
+    let mut converged = false;
+    // Inliers are reselected for the first iterations; then the set is frozen (a pixel at the gate
+    // or the incidence limit could otherwise flip in and out forever) and Gauss-Newton converges.
+    const RESELECT: usize = 6;
+    let mut chosen: Vec<usize> = Vec::new();
+    let mut rows: Vec<(f64, Vector3<f64>, f64)> = Vec::new(); // (residual, gradient, z^2)
+    let mut frozen: Vec<usize> = Vec::new();
+    for iter in 0..40 {
+        rows.clear();
+        if iter < RESELECT {
+            chosen.clear();
+        } else if frozen.is_empty() {
+            // Freeze the pixels that see the ball within the incidence limit from where the
+            // centre is now (the last selection was made before its step): none of them is near
+            // the limb, so none can slip off the sphere and back, which would make the fit cycle.
+            frozen = chosen
+                .iter()
+                .copied()
+                .filter(|&i| {
+                    ray_sphere(&rays[i].a, &c, r).is_some_and(|(_, _, cos)| cos >= cos_min)
+                })
+                .collect();
+            chosen.clone_from(&frozen);
+        }
+        // While the centre is still moving, every fourth ray (every other row and column: the
+        // matcher's noise is correlated over its window anyway) is enough; the last selection, which
+        // fixes the inliers, looks at all of them.
+        let stride = if iter + 1 < RESELECT { 4 } else { 1 };
+        let mut all = (0..rays.len()).filter(|&i| stride == 1 || rays[i].sub);
+        let candidates: &mut dyn Iterator<Item = usize> = if iter < RESELECT {
+            &mut all
+        } else {
+            &mut frozen.iter().copied()
+        };
+        for i in candidates {
+            let rd = &rays[i];
+            if let Some((t, g, cos)) = ray_sphere(&rd.a, &c, r) {
+                let e = rd.z - t;
+                if iter >= RESELECT || (cos >= cos_min && e.abs() <= gate) {
+                    rows.push((e, g, rd.z * rd.z));
+                    if iter < RESELECT {
+                        chosen.push(i);
+                    }
+                }
+            }
+        }
+        if rows.len() < 10 {
+            return None;
+        }
+        // Robust scale of the normalised residuals (MAD), unless given.
+        if given == 0.0 {
+            let mut nr: Vec<f64> = rows.iter().map(|(e, _, z2)| (e / z2).abs()).collect();
+            let mid = nr.len() / 2;
+            let (_, median, _) = nr.select_nth_unstable_by(mid, f64::total_cmp);
+            s = (1.4826 * *median).max(1e-6);
+        }
+        // Weighted Gauss-Newton step with Cauchy weights. Three unknowns whose information matrix
+        // is well conditioned (the centre is about as well known along the ray as across it), so
+        // the 3x3 normal equations by Cholesky lose nothing measurable and need no n x 3 matrix.
+        let mut jtj = Matrix3::zeros();
+        let mut jtr = Vector3::zeros();
+        for (e, g, z2) in &rows {
+            let sigma = s * z2;
+            let u = e / sigma;
+            let w = 1.0 / (1.0 + (u / cfg.robust_k).powi(2)) / (sigma * sigma);
+            jtj += g * g.transpose() * w;
+            jtr += g * (e * w);
+        }
+        let ch = jtj.cholesky()?;
+        let step = ch.solve(&jtr);
+        // The centre's standard deviation from this information (correlation included): with
+        // few pixels the robust reweighting can keep stepping by a hair; a step far below the
+        // uncertainty is converged.
+        let sd = ch.inverse().trace().max(0.0).sqrt() * cfg.noise_correlation_px;
+        c += step;
+        if !c.iter().all(|v| v.is_finite()) || (c - c0).norm() > r {
+            return None;
+        }
+        // Tighten the gate toward the noise while inliers are still being chosen.
+        if iter + 1 < RESELECT {
+            gate = gate
+                .min((6.0 * s * c.z * c.z).max(0.002))
+                .max(4.0 * s * c.z * c.z);
+        }
+        // 1 um (50 times below the best Cramer-Rao bound of the accuracy table) or 1 % of the sd.
+        if step.norm() < (0.01 * sd).max(1e-6) && iter >= RESELECT {
+            converged = true;
+            break;
+        }
+    }
+    if !converged {
+        return None;
+    }
+    // Covariance at the solution: (J^T W J)^-1 from the final rows, times the noise correlation.
+    let mut rows: Vec<(f64, Vector3<f64>, f64)> = Vec::new();
+    for &i in &chosen {
+        let rd = &rays[i];
+        if let Some((t, g, _)) = ray_sphere(&rd.a, &c, r) {
+            rows.push((rd.z - t, g, rd.z * rd.z));
+        }
+    }
+    if rows.len() < 10 {
+        return None;
+    }
+    let mut f = Matrix3::zeros();
+    let mut ss = 0.0;
+    for (e, g, z2) in &rows {
+        let sigma = s * z2;
+        f += g * g.transpose() / (sigma * sigma);
+        ss += e * e;
+    }
+    let cov = f.try_inverse()? * cfg.noise_correlation_px.powi(2);
+    let rms = (ss / rows.len() as f64).sqrt();
+    // Trust: enough of the visible cap, and residuals like the noise.
+    let expected =
+        super::region::expected_pixels(k, r, c.norm()) * (1.0 - cos_min.powi(2)) * density;
+    let (mut on, mut through) = (0usize, 0usize);
+    for rd in &rays {
+        if let Some((t, _, cos)) = ray_sphere(&rd.a, &c, r) {
+            if cos >= cos_min {
+                let e = (rd.z - t) / (s * rd.z * rd.z);
+                if e.abs() <= 3.0 {
+                    on += 1;
+                } else if e > 3.0 {
+                    through += 1;
+                }
+            }
+        }
+    }
+    let support = (on as f64 - through as f64) / expected.max(1.0);
+    let free_radius = free_radius_fit(&rays, &chosen, &c, r, s, cfg);
+    let quality = if (rows.len() as f64) >= 0.3 * expected && rms <= 3.0 * s * c.z * c.z + 1e-4 {
+        Quality::Good
+    } else {
+        Quality::Weak
+    };
+    Some(Fit {
+        center: c,
+        covariance: cov,
+        inliers: rows.len(),
+        rms,
+        quality,
+        support,
+        free_radius,
+        independent: rows.len() as f64 / cfg.noise_correlation_px.powi(2),
+    })
+}
+
+/// A few robust Gauss-Newton steps over centre and radius from the known-radius solution, on its
+/// pixels: the radius and its standard deviation (noise correlation included); NaN if singular.
+/// `dt/dr = -r / sqrt(disc)`.
+fn free_radius_fit(
+    rays: &[RayDepth],
+    chosen: &[usize],
+    c0: &Vector3<f64>,
+    r0: f64,
+    s: f64,
+    cfg: &FinderConfig,
+) -> (f64, f64) {
+    let (mut c, mut r) = (*c0, r0);
+    let mut info = nalgebra::Matrix4::zeros();
+    for _ in 0..8 {
+        let mut jtj = nalgebra::Matrix4::zeros();
+        let mut jtr = nalgebra::Vector4::zeros();
+        for &i in chosen {
+            let rd = &rays[i];
+            let aa = rd.a.dot(&rd.a);
+            let b = rd.a.dot(&c);
+            let disc = b * b - aa * (c.dot(&c) - r * r);
+            if disc <= 0.0 {
+                continue;
+            }
+            let sq = disc.sqrt();
+            let t = (b - sq) / aa;
+            let g = (rd.a - (rd.a * b - c * aa) / sq) / aa;
+            let jr = nalgebra::Vector4::new(g.x, g.y, g.z, -r / sq);
+            let sigma = s * rd.z * rd.z;
+            let e = rd.z - t;
+            let u = e / sigma;
+            let w = 1.0 / (1.0 + (u / cfg.robust_k).powi(2)) / (sigma * sigma);
+            jtj += jr * jr.transpose() * w;
+            jtr += jr * (e * w);
+        }
+        info = jtj;
+        // Normal equations of a 4x4 problem with a Cholesky factor: well conditioned enough here
+        // (the radius is what it measures), and this is a check, not the estimate.
+        let Some(ch) = jtj.cholesky() else {
+            return (f64::NAN, f64::NAN);
+        };
+        let step = ch.solve(&jtr);
+        c += Vector3::new(step[0], step[1], step[2]);
+        r += step[3];
+        if !(r.is_finite() && r > 0.0) {
+            return (f64::NAN, f64::NAN);
+        }
+        if step.norm() < 1e-8 {
+            break;
+        }
+    }
+    match info.try_inverse() {
+        Some(cov) => (r, (cov[(3, 3)].max(0.0)).sqrt() * cfg.noise_correlation_px),
+        None => (f64::NAN, f64::NAN),
+    }
+}

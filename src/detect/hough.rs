@@ -1,0 +1,296 @@
+//! The Sphere Hough Transform: a Cartesian accumulator of candidate centres (the radius is known).
+//! The paper's voting: each point votes for M centres sampled on a sphere of the radius around it.
+//! The default: each point votes only a few times, along its local surface normal, behind the
+//! surface as the camera sees it; a ball's points then agree on one cell, orders of magnitude fewer
+//! votes than the paper's.
+
+use super::region::Point;
+use super::FinderConfig;
+use crate::depth::DepthMap;
+use crate::robot::Intrinsics;
+use crate::sim::rng::mix;
+use nalgebra::Vector3;
+
+/// Votes in a cube of cells around the seed.
+pub struct Accumulator {
+    origin: Vector3<f64>,
+    cell: f64,
+    n: usize,
+    votes: Vec<f32>,
+}
+
+/// The winning cell.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Peak {
+    /// Cell index (x, y, z).
+    pub cell: [usize; 3],
+    /// Its centre, m.
+    pub cell_center: Vector3<f64>,
+    /// Sub-cell estimate: the vote-weighted centroid of the 3x3x3 neighbourhood, m.
+    pub refined: Vector3<f64>,
+    /// Votes in the cell (see [`super::Detection::votes`]).
+    pub votes: f64,
+    /// Whether a distant second peak has almost as many.
+    pub ambiguous: bool,
+}
+
+impl Accumulator {
+    /// An empty accumulator covering centres within `half` of `seed`.
+    pub fn new(seed: &Vector3<f64>, half: f64, cell: f64) -> Accumulator {
+        let n = ((2.0 * half / cell).ceil() as usize).clamp(1, 400);
+        Accumulator {
+            origin: seed - Vector3::repeat(n as f64 * cell / 2.0),
+            cell,
+            n,
+            votes: vec![0.0; n * n * n],
+        }
+    }
+
+    /// Adds a vote of weight `w` for centre `c` (ignored outside the cube).
+    #[inline]
+    pub fn vote(&mut self, c: &Vector3<f64>, w: f32) {
+        let q = (c - self.origin) / self.cell;
+        if q.x < 0.0 || q.y < 0.0 || q.z < 0.0 {
+            return;
+        }
+        let (x, y, z) = (q.x as usize, q.y as usize, q.z as usize);
+        if x < self.n && y < self.n && z < self.n {
+            self.votes[(z * self.n + y) * self.n + x] += w;
+        }
+    }
+
+    fn center_of(&self, c: [usize; 3]) -> Vector3<f64> {
+        self.origin
+            + Vector3::new(c[0] as f64 + 0.5, c[1] as f64 + 0.5, c[2] as f64 + 0.5) * self.cell
+    }
+
+    /// The most-voted cell (lowest index on ties), refined to sub-cell precision, and whether a cell
+    /// farther than `radius` from it has at least `ratio` of its votes.
+    pub fn peak(&self, radius: f64, ratio: f64) -> Option<Peak> {
+        let n = self.n;
+        let (best, &v) = self
+            .votes
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1).then(b.0.cmp(&a.0)))?;
+        if v <= 0.0 {
+            return None;
+        }
+        let cell = [best % n, (best / n) % n, best / (n * n)];
+        let centre = self.center_of(cell);
+        let refined = self.refine(cell);
+        // A second peak: the best cell farther than the radius (and two cells) from this one.
+        let far = (radius.max(2.0 * self.cell)) / self.cell;
+        let mut second = 0.0f32;
+        for (i, &votes) in self.votes.iter().enumerate() {
+            if votes <= second {
+                continue;
+            }
+            let c = [i % n, (i / n) % n, i / (n * n)];
+            let d2: f64 = (0..3).map(|k| (c[k] as f64 - cell[k] as f64).powi(2)).sum();
+            if d2 > far * far {
+                second = votes;
+            }
+        }
+        Some(Peak {
+            cell,
+            cell_center: centre,
+            refined,
+            votes: v as f64,
+            ambiguous: second as f64 >= ratio * v as f64,
+        })
+    }
+
+    /// Up to `k` candidate centres, strongest first: cells with at least `min_fraction` of the best
+    /// cell's votes, each farther than `separation` from every stronger one (non-maximum
+    /// suppression), each refined to sub-cell precision. For the default finder, which lets the fit
+    /// decide between them (a distractor ball or a link's rounded end can gather as many votes as the
+    /// ball).
+    pub fn candidates(&self, k: usize, min_fraction: f64, separation: f64) -> Vec<Peak> {
+        let best = self.votes.iter().copied().fold(0.0f32, f32::max);
+        if best <= 0.0 {
+            return Vec::new();
+        }
+        let floor = best * min_fraction as f32;
+        let mut cells: Vec<(f32, usize)> = self
+            .votes
+            .iter()
+            .enumerate()
+            .filter(|(_, &v)| v >= floor)
+            .map(|(i, &v)| (v, i))
+            .collect();
+        // Most votes first, lowest index on ties: deterministic.
+        cells.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        let n = self.n;
+        let sep2 = (separation / self.cell).powi(2);
+        let mut out: Vec<Peak> = Vec::new();
+        for (votes, i) in cells {
+            let cell = [i % n, (i / n) % n, i / (n * n)];
+            let far = out.iter().all(|p| {
+                (0..3)
+                    .map(|a| (p.cell[a] as f64 - cell[a] as f64).powi(2))
+                    .sum::<f64>()
+                    > sep2
+            });
+            if far {
+                out.push(Peak {
+                    cell,
+                    cell_center: self.center_of(cell),
+                    refined: self.refine(cell),
+                    votes: votes as f64,
+                    ambiguous: false,
+                });
+                if out.len() == k {
+                    break;
+                }
+            }
+        }
+        out
+    }
+
+    /// The vote-weighted centroid of the 3x3x3 neighbourhood of `cell`.
+    fn refine(&self, cell: [usize; 3]) -> Vector3<f64> {
+        let n = self.n;
+        let (mut sum, mut w) = (Vector3::zeros(), 0.0);
+        for dz in -1i64..=1 {
+            for dy in -1i64..=1 {
+                for dx in -1i64..=1 {
+                    let c = [
+                        cell[0] as i64 + dx,
+                        cell[1] as i64 + dy,
+                        cell[2] as i64 + dz,
+                    ];
+                    if c.iter().any(|&x| x < 0 || x >= n as i64) {
+                        continue;
+                    }
+                    let c = [c[0] as usize, c[1] as usize, c[2] as usize];
+                    let votes = self.votes[(c[2] * n + c[1]) * n + c[0]] as f64;
+                    sum += self.center_of(c) * votes;
+                    w += votes;
+                }
+            }
+        }
+        if w > 0.0 {
+            sum / w
+        } else {
+            self.center_of(cell)
+        }
+    }
+
+    /// The x-y slice of votes at the cell's z (rows = y, columns = x).
+    pub fn slice_at(&self, cell: &[usize; 3]) -> (usize, usize, Vec<f32>) {
+        let n = self.n;
+        let z = cell[2];
+        (n, n, self.votes[z * n * n..(z + 1) * n * n].to_vec())
+    }
+}
+
+/// A deterministic unit vector for (point, sample): uniform on the sphere.
+fn sphere_sample(i: usize, s: usize) -> Vector3<f64> {
+    let h = mix(mix(i as u64) ^ (s as u64).wrapping_mul(0x9E37_79B9));
+    let u1 = (h >> 11) as f64 / (1u64 << 53) as f64;
+    let u2 = (mix(h) >> 11) as f64 / (1u64 << 53) as f64;
+    let z = 2.0 * u1 - 1.0;
+    let phi = std::f64::consts::TAU * u2;
+    let rxy = (1.0 - z * z).max(0.0).sqrt();
+    Vector3::new(rxy * phi.cos(), rxy * phi.sin(), z)
+}
+
+/// The paper's voting: every kept point votes for `paper_votes_per_point` centres sampled on a
+/// sphere of `radius` around it.
+pub fn vote_sphere(
+    pts: &[Point],
+    kept: &[usize],
+    seed: &Vector3<f64>,
+    radius: f64,
+    cfg: &FinderConfig,
+) -> Accumulator {
+    let mut acc = Accumulator::new(seed, cfg.prune_radius_m + radius, cfg.cell_m);
+    for &i in kept {
+        let p = pts[i].p;
+        for s in 0..cfg.paper_votes_per_point {
+            acc.vote(&(p + sphere_sample(i, s) * radius), 1.0);
+        }
+    }
+    acc
+}
+
+/// The surface normal at pixel `(u, v)` from the depth of its neighbours two pixels away, pointing
+/// away from the camera; the viewing ray where neighbours are missing.
+pub fn normal_at(map: &DepthMap, k: &Intrinsics, u: u32, v: u32, p: &Vector3<f64>) -> Vector3<f64> {
+    let view = p.normalize();
+    let get = |du: i64, dv: i64| -> Option<Vector3<f64>> {
+        let (uu, vv) = (u as i64 + du, v as i64 + dv);
+        let z = map.get(uu, vv) as f64;
+        (z.is_finite() && (z - p.z).abs() < 0.05).then(|| k.ray(uu as f64, vv as f64) * z)
+    };
+    let (Some(a), Some(b), Some(c), Some(d)) = (get(2, 0), get(-2, 0), get(0, 2), get(0, -2))
+    else {
+        return view;
+    };
+    let n = (a - b).cross(&(c - d));
+    let len = n.norm();
+    if len < 1e-12 {
+        return view;
+    }
+    let n = n / len;
+    if n.dot(&view) < 0.0 {
+        -n
+    } else {
+        n
+    }
+}
+
+/// The default voting: every kept point votes `directed_votes_per_point` times, along its normal
+/// (away from the camera) and on a cone of `directed_cone_deg` around it. A vote weighs the surface
+/// area the pixel sees (cm^2, shared by its votes): the accumulator then holds how much surface
+/// faces each cell, so a plane seen obliquely or close up (many pixels per cm^2) cannot outvote
+/// the ball, whose whole visible cap faces its centre.
+#[allow(clippy::too_many_arguments)]
+pub fn vote_directed(
+    pts: &[Point],
+    kept: &[usize],
+    map: &DepthMap,
+    k: &Intrinsics,
+    seed: &Vector3<f64>,
+    radius: f64,
+    stride: u32,
+    cfg: &FinderConfig,
+) -> Accumulator {
+    let mut acc = Accumulator::new(seed, cfg.prune_radius_m + radius, cfg.cell_m);
+    let m = cfg.directed_votes_per_point;
+    let cone = cfg.directed_cone_deg.to_radians();
+    let (cc, sc) = (cone.cos(), cone.sin());
+    // The directions on the cone, as (cos, sin) of their angle around the normal.
+    let ring: Vec<(f64, f64)> = (0..m.saturating_sub(1))
+        .map(|s| {
+            let a = std::f64::consts::TAU * s as f64 / (m - 1) as f64;
+            (a.cos() * sc, a.sin() * sc)
+        })
+        .collect();
+    // A grid point stands for stride^2 pixels.
+    let pix_area = 1e4 * (stride * stride) as f64 / (k.fx * k.fy);
+    for &i in kept {
+        let pt = &pts[i];
+        let n = normal_at(map, k, pt.u, pt.v, &pt.p);
+        let cos = (n.dot(&pt.p) / pt.p.norm()).max(0.25);
+        let w = (pt.z * pt.z * pix_area / (cos * m as f64)) as f32;
+        acc.vote(&(pt.p + n * radius), w);
+        if !ring.is_empty() {
+            // An orthonormal pair around the normal.
+            let helper = if n.x.abs() < 0.9 {
+                Vector3::x()
+            } else {
+                Vector3::y()
+            };
+            let e1 = n.cross(&helper).normalize();
+            let e2 = n.cross(&e1);
+            let axis = n * (cc * radius);
+            let (e1, e2) = (e1 * radius, e2 * radius);
+            for &(ca, sa) in &ring {
+                acc.vote(&(pt.p + axis + e1 * ca + e2 * sa), w);
+            }
+        }
+    }
+    acc
+}

@@ -1,0 +1,473 @@
+//! The BallFinder: the paper's Sphere Hough Transform on a depth map, then a known-radius fit along
+//! each pixel's ray.
+//!
+//! Steps (see each module): [`region`] prunes the map to a sphere around the seed (the kinematic
+//! prediction) and keeps connected surfaces of at least a fraction of the ball's expected pixel
+//! count; [`hough`] votes for centres in a Cartesian accumulator (the paper: every point votes for M
+//! random centres on a sphere of the known radius around it; the default votes only along the local
+//! normal, behind the surface); [`fit`] refines the peak by least squares on the depth along each
+//! pixel's ray with a robust loss, and reports the centre's covariance.
+//!
+//! ```
+//! use handeye::depth::DepthMap;
+//! use handeye::detect::{find_ball, FinderConfig};
+//! use handeye::robot::Intrinsics;
+//! use nalgebra::Vector3;
+//! // A 4 cm ball 0.8 m in front of a camera, rendered by hand (no noise).
+//! let k = Intrinsics { width: 160, height: 120, fx: 150.0, fy: 150.0, cx: 79.5, cy: 59.5 };
+//! let c = Vector3::new(0.02, -0.01, 0.8);
+//! let mut map = DepthMap::empty(160, 120);
+//! for v in 0..120 {
+//!     for u in 0..160 {
+//!         let a = k.ray(u as f64, v as f64);
+//!         let (aa, b, cc) = (a.dot(&a), a.dot(&c), c.dot(&c) - 0.04 * 0.04);
+//!         let disc = b * b - aa * cc;
+//!         if disc >= 0.0 {
+//!             map.data[v * 160 + u] = ((b - disc.sqrt()) / aa) as f32;
+//!         }
+//!     }
+//! }
+//! let seed = c + Vector3::new(0.05, 0.03, -0.04); // the kinematic prediction, 7 cm off
+//! let d = find_ball(&map, &k, 0.04, &seed, &FinderConfig::default()).unwrap();
+//! assert!(d.found);
+//! assert!((d.center.unwrap() - c).norm() < 1e-4);
+//! ```
+
+pub mod crb;
+pub mod fit;
+pub mod hough;
+pub mod region;
+
+use crate::depth::DepthMap;
+use crate::robot::Intrinsics;
+use nalgebra::{Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+
+/// The two finders: the paper's, and this project's default.
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum Preset {
+    /// The paper's BallFinder: prune, regions, full-sphere Hough voting, the best cell's centre.
+    Paper,
+    /// Directed voting, a sub-cell peak, then the known-radius ray fit with a robust loss.
+    Default,
+}
+
+/// BallFinder settings. Lengths in metres.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct FinderConfig {
+    /// Which algorithm.
+    #[schemars(with = "String")]
+    pub preset: Preset,
+    /// Points farther than this from the seed are ignored, m (wide enough for 15 cm prediction
+    /// errors plus the ball).
+    pub prune_radius_m: f64,
+    /// Neighbouring pixels whose depths differ by more than this are not connected, m.
+    pub continuity_m: f64,
+    /// A connected region is kept if it has at least this fraction of the ball's expected pixels.
+    pub min_region_fraction: f64,
+    /// Hough accumulator cell size, m.
+    pub cell_m: f64,
+    /// Votes per point: the paper's random centres on the sphere around it.
+    pub paper_votes_per_point: usize,
+    /// Votes per point of the default finder, spread over a small cone around the local normal.
+    pub directed_votes_per_point: usize,
+    /// Half-angle of that cone, deg.
+    pub directed_cone_deg: f64,
+    /// For a ball expected to cover at least 1000 pixels, the default finder prunes, grows regions
+    /// and votes on every `vote_stride`-th row and column (each vote weighs the surface its pixels
+    /// see, so the accumulator is the same up to noise); the fit uses every pixel. The paper's
+    /// finder, and the default on smaller balls, use every pixel throughout.
+    pub vote_stride: u32,
+    /// The default finder fits up to this many Hough candidates (at least `candidate_fraction` of
+    /// the best cell's votes, farther than the radius from each other) and keeps the one that looks
+    /// most like the ball; the paper's finder takes the best cell.
+    pub candidates: usize,
+    /// See `candidates`.
+    pub candidate_fraction: f64,
+    /// A candidate is the ball only if a free-radius fit over its pixels finds the known radius:
+    /// `|r_fit - r| <= 3.5 sqrt(sd^2 + (radius_tolerance r)^2)`, this fraction allowing for the
+    /// stereo head's own scale errors. A link's rounded end seen end-on or the hand differ by a few
+    /// percent with a tiny sd; they would win otherwise.
+    pub radius_tolerance: f64,
+    /// Ambiguous when a second candidate farther than the radius from the winner has at least this
+    /// fraction of its votes (the paper's finder) or of its support (the default: two balls of the
+    /// same radius).
+    pub ambiguity_ratio: f64,
+    /// The fit uses pixels whose surface normal is within this angle of the viewing ray, deg
+    /// (the limb is where mixed pixels and grazing dropouts are).
+    pub max_incidence_deg: f64,
+    /// The robust loss's scale (Cauchy), in standard deviations of the depth noise.
+    pub robust_k: f64,
+    /// The stereo matcher's window, px: its noise is correlated over it, so the centre's covariance
+    /// grows by its square (N pixels carry the information of N / window^2 independent ones).
+    pub noise_correlation_px: f64,
+    /// Depth noise at 1 m, m: `sigma_z(z) = sigma_z_1m z^2` (for weights and the reported
+    /// covariance when too few pixels estimate it); 0 = estimate from the residuals.
+    pub sigma_z_at_1m_m: f64,
+}
+
+impl Default for FinderConfig {
+    fn default() -> Self {
+        FinderConfig {
+            preset: Preset::Default,
+            prune_radius_m: 0.25,
+            continuity_m: 0.02,
+            min_region_fraction: 0.2,
+            cell_m: 0.01,
+            paper_votes_per_point: 150,
+            directed_votes_per_point: 7,
+            directed_cone_deg: 10.0,
+            vote_stride: 2,
+            candidates: 5,
+            candidate_fraction: 0.25,
+            radius_tolerance: 0.015,
+            ambiguity_ratio: 0.8,
+            max_incidence_deg: 70.0,
+            robust_k: 3.0,
+            noise_correlation_px: 1.0,
+            sigma_z_at_1m_m: 0.0,
+        }
+    }
+}
+
+impl FinderConfig {
+    /// The paper's finder with otherwise default settings.
+    pub fn paper() -> FinderConfig {
+        FinderConfig {
+            preset: Preset::Paper,
+            ..FinderConfig::default()
+        }
+    }
+
+    /// Checks every value; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = |n: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{n} = {v}: must be positive"))
+            }
+        };
+        pos("prune_radius_m", self.prune_radius_m)?;
+        pos("continuity_m", self.continuity_m)?;
+        pos("cell_m", self.cell_m)?;
+        pos("robust_k", self.robust_k)?;
+        pos("noise_correlation_px", self.noise_correlation_px)?;
+        pos("radius_tolerance", self.radius_tolerance)?;
+        if !(0.0..=1.0).contains(&self.min_region_fraction) {
+            return Err(format!(
+                "min_region_fraction = {}: must be in [0, 1]",
+                self.min_region_fraction
+            ));
+        }
+        if !(self.ambiguity_ratio > 0.0 && self.ambiguity_ratio <= 1.0) {
+            return Err(format!(
+                "ambiguity_ratio = {}: must be in (0, 1]",
+                self.ambiguity_ratio
+            ));
+        }
+        if !(self.max_incidence_deg > 0.0 && self.max_incidence_deg <= 90.0) {
+            return Err(format!(
+                "max_incidence_deg = {}: must be in (0, 90]",
+                self.max_incidence_deg
+            ));
+        }
+        if !(self.directed_cone_deg >= 0.0 && self.directed_cone_deg < 90.0) {
+            return Err(format!(
+                "directed_cone_deg = {}: must be in [0, 90)",
+                self.directed_cone_deg
+            ));
+        }
+        if self.vote_stride == 0 || self.vote_stride > 8 {
+            return Err(format!(
+                "vote_stride = {}: must be in 1..=8",
+                self.vote_stride
+            ));
+        }
+        if self.candidates == 0 {
+            return Err("candidates must be at least 1".into());
+        }
+        if !(self.candidate_fraction > 0.0 && self.candidate_fraction <= 1.0) {
+            return Err(format!(
+                "candidate_fraction = {}: must be in (0, 1]",
+                self.candidate_fraction
+            ));
+        }
+        if self.paper_votes_per_point == 0 || self.directed_votes_per_point == 0 {
+            return Err("votes per point must be at least 1".into());
+        }
+        if !(self.sigma_z_at_1m_m.is_finite() && self.sigma_z_at_1m_m >= 0.0) {
+            return Err(format!(
+                "sigma_z_at_1m_m = {}: must be >= 0",
+                self.sigma_z_at_1m_m
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// How much to trust a detection.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Quality {
+    /// Many inliers, a residual RMS consistent with the noise.
+    Good,
+    /// Found, but with few inliers or a large residual: use with care.
+    Weak,
+}
+
+/// Why no ball was found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NotFound {
+    /// No depth data within the prune sphere around the seed.
+    NothingNearSeed,
+    /// No connected surface large enough to be the ball.
+    RegionTooSmall,
+    /// No cell gathered votes.
+    NoVotes,
+    /// Two distant peaks of similar strength.
+    AmbiguousPeak,
+    /// The refinement did not converge or left too few inliers.
+    FitDiverged,
+    /// Every candidate's surface is a sphere of another radius (a hand, a link's end, another ball).
+    WrongRadius,
+}
+
+impl NotFound {
+    /// A sentence for reports.
+    pub fn describe(self) -> &'static str {
+        match self {
+            NotFound::NothingNearSeed => "nothing near the seed: no depth data within the prune radius",
+            NotFound::RegionTooSmall => "region too small: no connected surface near the seed has enough pixels to be the ball",
+            NotFound::NoVotes => "no Hough votes",
+            NotFound::AmbiguousPeak => "ambiguous peak: two distant candidate centres with similar votes",
+            NotFound::FitDiverged => "fit diverged: the refinement did not converge or kept too few inliers",
+            NotFound::WrongRadius => "wrong radius: the round surfaces near the seed are spheres of another radius than the ball's",
+        }
+    }
+}
+
+/// A BallFinder result.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Detection {
+    /// Whether a ball was found.
+    pub found: bool,
+    /// Its centre in the camera's optical frame, m.
+    pub center: Option<Vector3<f64>>,
+    /// The centre's covariance, m^2.
+    pub covariance: Option<Matrix3<f64>>,
+    /// Pixels the fit used.
+    pub inliers: usize,
+    /// Votes in the winning cell: points for the paper's finder; for the default, the surface area
+    /// (cm^2) whose normals point there (about the visible cap's area for a ball).
+    pub votes: f64,
+    /// RMS of the fit's depth residuals, m.
+    pub rms: f64,
+    /// Trust.
+    pub quality: Option<Quality>,
+    /// Why not found.
+    pub reason: Option<NotFound>,
+    /// The Hough peak before refinement (the paper's answer).
+    pub peak: Option<Vector3<f64>>,
+    /// The vote slice through the peak (for the paper's Figure 4): (rows, columns, counts) over the
+    /// accumulator's x-y plane at the peak's z.
+    pub slice: Option<(usize, usize, Vec<f32>)>,
+}
+
+impl Detection {
+    fn not_found(reason: NotFound, votes: f64) -> Detection {
+        Detection {
+            found: false,
+            center: None,
+            covariance: None,
+            inliers: 0,
+            votes,
+            rms: f64::NAN,
+            quality: None,
+            reason: Some(reason),
+            peak: None,
+            slice: None,
+        }
+    }
+}
+
+/// Input the finder cannot work with.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FindError {
+    /// Radius not a positive finite length.
+    #[error("the ball radius {0} m must be a positive length")]
+    Radius(f64),
+    /// Map and camera disagree.
+    #[error("{0}")]
+    Size(String),
+    /// The seed is not in front of the camera.
+    #[error(
+        "the seed ({0}, {1}, {2}) m is not in front of the camera (z must be positive and finite)"
+    )]
+    Seed(f64, f64, f64),
+    /// A configuration value is invalid.
+    #[error("finder configuration: {0}")]
+    Config(String),
+    /// Intrinsics are invalid.
+    #[error("camera intrinsics: {0}")]
+    Intrinsics(String),
+}
+
+/// Expected ball pixels from which the default finder screens its candidates on a subsample.
+const SCREEN_MIN_PIXELS: f64 = 1000.0;
+
+/// Finds the ball of radius `radius` (m) in `map`, seeded at `seed` (camera frame, m).
+pub fn find_ball(
+    map: &DepthMap,
+    k: &Intrinsics,
+    radius: f64,
+    seed: &Vector3<f64>,
+    cfg: &FinderConfig,
+) -> Result<Detection, FindError> {
+    if !(radius.is_finite() && radius > 0.0) {
+        return Err(FindError::Radius(radius));
+    }
+    k.validate().map_err(FindError::Intrinsics)?;
+    map.check_size(k).map_err(FindError::Size)?;
+    if map.data.len() != map.width as usize * map.height as usize {
+        return Err(FindError::Size(format!(
+            "the depth map holds {} values for {}x{} pixels",
+            map.data.len(),
+            map.width,
+            map.height
+        )));
+    }
+    if !(seed.iter().all(|v| v.is_finite()) && seed.z > 0.0) {
+        return Err(FindError::Seed(seed.x, seed.y, seed.z));
+    }
+    cfg.validate().map_err(FindError::Config)?;
+
+    // The paper's finder looks at every pixel; the default votes with every `vote_stride`-th row
+    // and column (the fit then uses every pixel near each candidate).
+    let expected = region::expected_pixels(k, radius, seed.norm());
+    let stride = match cfg.preset {
+        Preset::Default if expected >= SCREEN_MIN_PIXELS => cfg.vote_stride,
+        _ => 1,
+    };
+    let pts = region::prune(map, k, seed, cfg.prune_radius_m, stride);
+    if pts.is_empty() {
+        return Ok(Detection::not_found(NotFound::NothingNearSeed, 0.0));
+    }
+    let kept = region::large_regions(
+        &pts,
+        cfg.continuity_m,
+        cfg.min_region_fraction * expected,
+        stride,
+    );
+    if kept.is_empty() {
+        return Ok(Detection::not_found(NotFound::RegionTooSmall, 0.0));
+    }
+    let acc = match cfg.preset {
+        Preset::Paper => hough::vote_sphere(&pts, &kept, seed, radius, cfg),
+        Preset::Default => hough::vote_directed(&pts, &kept, map, k, seed, radius, stride, cfg),
+    };
+    if cfg.preset == Preset::Paper {
+        let Some(peak) = acc.peak(radius, cfg.ambiguity_ratio) else {
+            return Ok(Detection::not_found(NotFound::NoVotes, 0.0));
+        };
+        if peak.ambiguous {
+            return Ok(Detection::not_found(NotFound::AmbiguousPeak, peak.votes));
+        }
+        return Ok(Detection {
+            found: true,
+            center: Some(peak.cell_center),
+            covariance: None,
+            inliers: kept.len(),
+            votes: peak.votes,
+            rms: f64::NAN,
+            quality: Some(Quality::Good),
+            reason: None,
+            peak: Some(peak.cell_center),
+            slice: Some(acc.slice_at(&peak.cell)),
+        });
+    }
+    let cands = acc.candidates(cfg.candidates, cfg.candidate_fraction, radius);
+    if cands.is_empty() {
+        return Ok(Detection::not_found(NotFound::NoVotes, 0.0));
+    }
+    // Fit every candidate; the ball is the one whose sphere the depth map supports best.
+    // A big ball's candidates are screened on a subsample, and the winner gets the full fit
+    // below; a small one's (few pixels: cheap, and a subsample would be too thin) are fitted in full.
+    let subsample = expected >= SCREEN_MIN_PIXELS;
+    let mut fits: Vec<(fit::Fit, &hough::Peak)> = cands
+        .iter()
+        .filter_map(|p| {
+            let f = if subsample {
+                fit::screen(map, k, radius, &p.refined, cfg)
+            } else {
+                fit::refine(map, k, radius, &p.refined, cfg)
+            };
+            f.map(|f| (f, p))
+        })
+        .collect();
+    if fits.is_empty() {
+        let mut d = Detection::not_found(NotFound::FitDiverged, cands[0].votes);
+        d.peak = Some(cands[0].refined);
+        return Ok(d);
+    }
+    // How many standard deviations the free radius is off (0 when it cannot be estimated, or
+    // when the pixels carry fewer than 10 independent measurements: the matcher's correlated noise
+    // then makes the radius's Gaussian error model unreliable).
+    let radius_z = |f: &fit::Fit| {
+        if f.independent < 10.0 {
+            return 0.0;
+        }
+        let (r_hat, sd) = f.free_radius;
+        let z = (r_hat - radius).abs() / sd.hypot(cfg.radius_tolerance * radius);
+        if z.is_finite() {
+            z
+        } else {
+            0.0
+        }
+    };
+    fits.retain(|(f, _)| radius_z(f) <= 3.5);
+    if fits.is_empty() {
+        let mut d = Detection::not_found(NotFound::WrongRadius, cands[0].votes);
+        d.peak = Some(cands[0].refined);
+        return Ok(d);
+    }
+    fits.sort_by(|a, b| b.0.support.total_cmp(&a.0.support));
+    let (best, peak) = &fits[0];
+    // Ambiguous: a distant rival that is as convincing a ball of this radius.
+    let rival = fits[1..].iter().find(|(f, _)| {
+        (f.center - best.center).norm() > radius
+            && f.support >= cfg.ambiguity_ratio * best.support
+            && f.quality == Quality::Good
+            && radius_z(f) <= 2.0
+    });
+    if rival.is_some() {
+        return Ok(Detection::not_found(NotFound::AmbiguousPeak, peak.votes));
+    }
+    let best = if subsample {
+        fit::refine(map, k, radius, &best.center, cfg)
+    } else {
+        Some(best.clone())
+    };
+    let Some(best) = best else {
+        let mut d = Detection::not_found(NotFound::FitDiverged, peak.votes);
+        d.peak = Some(peak.refined);
+        return Ok(d);
+    };
+    Ok(Detection {
+        found: true,
+        center: Some(best.center),
+        covariance: Some(best.covariance),
+        inliers: best.inliers,
+        votes: peak.votes,
+        rms: best.rms,
+        quality: Some(best.quality),
+        reason: None,
+        peak: Some(peak.refined),
+        slice: Some(acc.slice_at(&peak.cell)),
+    })
+}

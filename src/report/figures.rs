@@ -1,0 +1,160 @@
+//! Raster figures (PNG): depth images with balls drawn on them (the paper's Figures 2 and 4).
+
+use crate::depth::DepthMap;
+use crate::io::write_atomic;
+use crate::robot::Intrinsics;
+use nalgebra::Vector3;
+use std::path::Path;
+
+/// An RGB image.
+pub struct Rgb {
+    /// Columns.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+    /// Pixels, row-major, 3 bytes each.
+    pub data: Vec<u8>,
+}
+
+impl Rgb {
+    /// A black image.
+    pub fn new(width: u32, height: u32) -> Rgb {
+        Rgb {
+            width,
+            height,
+            data: vec![0; width as usize * height as usize * 3],
+        }
+    }
+
+    /// Sets a pixel (ignored outside).
+    pub fn put(&mut self, u: i64, v: i64, c: [u8; 3]) {
+        if u < 0 || v < 0 || u >= self.width as i64 || v >= self.height as i64 {
+            return;
+        }
+        let i = (v as usize * self.width as usize + u as usize) * 3;
+        self.data[i..i + 3].copy_from_slice(&c);
+    }
+
+    /// A depth map as grey levels (near bright, far dark); no data is dark blue.
+    pub fn from_depth(map: &DepthMap) -> Rgb {
+        let mut vals: Vec<f32> = map.data.iter().copied().filter(|z| z.is_finite()).collect();
+        vals.sort_by(f32::total_cmp);
+        let (lo, hi) = if vals.is_empty() {
+            (0.0, 1.0)
+        } else {
+            (
+                vals[vals.len() / 100],
+                vals[vals.len() * 99 / 100].max(vals[vals.len() / 100] + 1e-3),
+            )
+        };
+        let mut img = Rgb::new(map.width, map.height);
+        for (i, &z) in map.data.iter().enumerate() {
+            let c = if z.is_finite() {
+                let g = (255.0 * (1.0 - ((z - lo) / (hi - lo)).clamp(0.0, 1.0))) as u8;
+                [g, g, g]
+            } else {
+                [0, 0, 60]
+            };
+            img.data[i * 3..i * 3 + 3].copy_from_slice(&c);
+        }
+        img
+    }
+
+    /// Draws the silhouette outline of a ball (camera frame centre, radius) in colour `c`.
+    pub fn ball(&mut self, k: &Intrinsics, centre: &Vector3<f64>, r: f64, c: [u8; 3]) {
+        if centre.z <= r {
+            return;
+        }
+        // The silhouette is the cone tangent to the ball; sample its rim.
+        let d = centre.norm();
+        let axis = centre / d;
+        let helper = if axis.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
+        let e1 = axis.cross(&helper).normalize();
+        let e2 = axis.cross(&e1);
+        let half = (r / d).asin();
+        for s in 0..720 {
+            let a = s as f64 * std::f64::consts::TAU / 720.0;
+            let dir = axis * half.cos() + (e1 * a.cos() + e2 * a.sin()) * half.sin();
+            if let Some((u, v)) = k.project(&dir) {
+                for (du, dv) in [(0, 0), (1, 0), (0, 1)] {
+                    self.put(u.round() as i64 + du, v.round() as i64 + dv, c);
+                }
+            }
+        }
+        if let Some((u, v)) = k.project(centre) {
+            for t in -4..=4 {
+                self.put(u.round() as i64 + t, v.round() as i64, c);
+                self.put(u.round() as i64, v.round() as i64 + t, c);
+            }
+        }
+    }
+
+    /// Writes the image as PNG, atomically.
+    pub fn write_png(&self, path: &Path) -> Result<(), crate::io::IoError> {
+        let mut out = Vec::new();
+        {
+            let mut enc = png::Encoder::new(&mut out, self.width, self.height);
+            enc.set_color(png::ColorType::Rgb);
+            enc.set_depth(png::BitDepth::Eight);
+            let mut w = enc
+                .write_header()
+                .map_err(|e| crate::io::IoError::new(path, e.to_string()))?;
+            w.write_image_data(&self.data)
+                .map_err(|e| crate::io::IoError::new(path, e.to_string()))?;
+        }
+        write_atomic(path, &out)
+    }
+}
+
+/// The paper's Figure 4: the depth image with the winning ball drawn on it (red; the seed in
+/// blue), beside the Hough vote slice through the winner (heat map, scaled to the image height).
+pub fn ball_debug(
+    map: &DepthMap,
+    k: &Intrinsics,
+    r: f64,
+    seed: &Vector3<f64>,
+    found: Option<&Vector3<f64>>,
+    slice: Option<&(usize, usize, Vec<f32>)>,
+) -> Rgb {
+    let mut left = Rgb::from_depth(map);
+    left.ball(k, seed, r, [60, 120, 255]);
+    if let Some(c) = found {
+        left.ball(k, c, r, [255, 40, 40]);
+    }
+    let side = map.height;
+    let mut img = Rgb::new(map.width + side, map.height);
+    for v in 0..map.height {
+        let src = (v * map.width * 3) as usize;
+        let dst = (v * img.width * 3) as usize;
+        img.data[dst..dst + map.width as usize * 3]
+            .copy_from_slice(&left.data[src..src + map.width as usize * 3]);
+    }
+    if let Some((rows, cols, votes)) = slice {
+        let max = votes
+            .iter()
+            .copied()
+            .fold(0.0f32, f32::max)
+            .max(f32::MIN_POSITIVE) as f64;
+        for v in 0..side {
+            for u in 0..side {
+                let (gy, gx) = (
+                    (v as usize * rows) / side as usize,
+                    (u as usize * cols) / side as usize,
+                );
+                let t = (votes[gy * cols + gx] as f64 / max).sqrt();
+                // Black -> red -> yellow -> white.
+                let c = [
+                    (255.0 * (3.0 * t).min(1.0)) as u8,
+                    (255.0 * (3.0 * t - 1.0).clamp(0.0, 1.0)) as u8,
+                    (255.0 * (3.0 * t - 2.0).clamp(0.0, 1.0)) as u8,
+                ];
+                img.put((map.width + u) as i64, v as i64, c);
+            }
+        }
+    }
+    img
+}
