@@ -357,10 +357,10 @@ fn one_pose_with_the_prior_is_no_worse_than_before() {
     let robot = load("jpl_modular_5dof.json");
     let nominal = robot.params(None).unwrap().clone();
     let mut opts = jpl_full_opts();
-    opts.prior = Some(PriorSpec {
-        length_sigma: JPL_PERT.length_sigma,
-        angle_sigma: JPL_PERT.angle_sigma,
-    });
+    opts.prior = Some(PriorSpec::uniform(
+        JPL_PERT.length_sigma,
+        JPL_PERT.angle_sigma,
+    ));
     let slots = calibrated_slots(&robot, &nominal, &opts);
     for seed in 0..8 {
         let truth = perturb_slots(&robot, &nominal, &slots, &JPL_PERT, seed, "truth");

@@ -73,6 +73,38 @@ pub struct PriorSpec {
     pub length_sigma: f64,
     /// Standard deviation of angles, rad.
     pub angle_sigma: f64,
+    /// Lengths of the mounts, camera frame and fixture point (not DH), m; default `length_sigma`.
+    #[serde(default)]
+    pub mount_length_sigma: Option<f64>,
+    /// Angles of the mounts and camera frame, rad; default `angle_sigma`.
+    #[serde(default)]
+    pub mount_angle_sigma: Option<f64>,
+}
+
+impl PriorSpec {
+    /// The same widths for every parameter.
+    pub fn uniform(length_sigma: f64, angle_sigma: f64) -> PriorSpec {
+        PriorSpec {
+            length_sigma,
+            angle_sigma,
+            mount_length_sigma: None,
+            mount_angle_sigma: None,
+        }
+    }
+
+    /// The width for a free parameter.
+    fn sigma(&self, robot: &Robot, fp: &free::FreeParam) -> f64 {
+        let dh = matches!(
+            robot.rig.layout()[fp.root].role,
+            crate::robot::ParamRole::Dh { .. }
+        );
+        match (fp.kind, dh) {
+            (ParamKind::Length, true) => self.length_sigma,
+            (ParamKind::Angle, true) => self.angle_sigma,
+            (ParamKind::Length, false) => self.mount_length_sigma.unwrap_or(self.length_sigma),
+            (ParamKind::Angle, false) => self.mount_angle_sigma.unwrap_or(self.angle_sigma),
+        }
+    }
 }
 
 /// What to do with directions the data cannot identify.
@@ -477,7 +509,13 @@ pub fn calibrate(
         )));
     }
     if let Some(p) = &opts.prior {
-        if !(p.length_sigma > 0.0 && p.angle_sigma > 0.0) {
+        let all = [
+            p.length_sigma,
+            p.angle_sigma,
+            p.mount_length_sigma.unwrap_or(1.0),
+            p.mount_angle_sigma.unwrap_or(1.0),
+        ];
+        if !all.iter().all(|s| *s > 0.0) {
             return Err(CalibError::Option(
                 "prior widths must be positive (length_sigma in m, angle_sigma in rad)".into(),
             ));
@@ -539,11 +577,12 @@ pub fn calibrate(
     let mut reg_sigma: Vec<f64> = vec![f64::INFINITY; free.len()];
     if !identifiability.null_directions.is_empty() {
         let to_fix = identifiability.dependent.clone();
-        // A prior already constrains every direction: it regularises instead of fixing.
+        // A prior already constrains every direction: it regularises instead of fixing, each
+        // parameter with its own prior width (set below).
         let handling = match (opts.prior, opts.unidentifiable) {
-            (Some(p), Unidentifiable::Fix) => Unidentifiable::Regularize {
-                length_sigma: p.length_sigma,
-                angle_sigma: p.angle_sigma,
+            (Some(_), Unidentifiable::Fix) => Unidentifiable::Regularize {
+                length_sigma: f64::INFINITY,
+                angle_sigma: f64::INFINITY,
             },
             (_, h) => h,
         };
@@ -598,7 +637,7 @@ pub fn calibrate(
         let mut sigma = reg_sigma;
         if let Some(p) = &opts.prior {
             for (s, fp) in sigma.iter_mut().zip(&free.params) {
-                let ps = prior_sigma(fp.kind, p.length_sigma, p.angle_sigma);
+                let ps = p.sigma(robot, fp);
                 *s = s.min(ps);
             }
         }

@@ -127,10 +127,9 @@ fn parse_prior(s: &str) -> Result<PriorSpec, CliError> {
             ))
         })?;
     match v[..] {
-        [l, a] if l > 0.0 && a > 0.0 && l.is_finite() && a.is_finite() => Ok(PriorSpec {
-            length_sigma: l / 1000.0,
-            angle_sigma: a.to_radians(),
-        }),
+        [l, a] if l > 0.0 && a > 0.0 && l.is_finite() && a.is_finite() => {
+            Ok(PriorSpec::uniform(l / 1000.0, a.to_radians()))
+        }
         _ => Err(CliError(format!(
             "--prior `{s}`: give two positive numbers LENGTH_MM,ANGLE_DEG, e.g. 5,0.5"
         ))),

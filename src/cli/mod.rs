@@ -10,6 +10,7 @@ mod find_ball;
 mod fk;
 mod progress;
 mod simulate;
+mod suite;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -64,7 +65,7 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Run the bundled scenario suites (the main job) and check their expectations.
-    Suite(SuiteArgs),
+    Suite(suite::SuiteArgs),
     /// Forward kinematics of a robot file: a chain's pose, or the fixture as the eye sees it.
     Fk(fk::FkArgs),
     /// Calibrate a robot from a dataset or CSV log (daily: joint offsets; full: every DH parameter).
@@ -75,12 +76,6 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Find the calibration ball in a depth image (the paper's BallFinder, or the default).
     FindBall(find_ball::FindBallArgs),
-}
-
-#[derive(clap::Args, Debug)]
-struct SuiteArgs {
-    /// Scenario files or directories (default: scenarios/).
-    paths: Vec<std::path::PathBuf>,
 }
 
 /// Parses `std::env::args`, runs the subcommand, prints errors, returns the exit code.
@@ -97,7 +92,7 @@ pub fn main() -> ExitCode {
         }
     };
     let result = match cli.command {
-        Command::Suite(a) => suite(a),
+        Command::Suite(a) => suite::run_suite(a),
         Command::Fk(a) => fk::run(a),
         Command::Calibrate(a) => calibrate::run(a),
         Command::Evaluate(a) => calibrate::run_evaluate(a),
@@ -111,42 +106,4 @@ pub fn main() -> ExitCode {
             ExitCode::from(2)
         }
     }
-}
-
-fn suite(args: SuiteArgs) -> CliResult {
-    let paths = if args.paths.is_empty() {
-        vec![std::path::PathBuf::from("scenarios")]
-    } else {
-        args.paths
-    };
-    let mut found = Vec::new();
-    for p in &paths {
-        if p.is_dir() {
-            let entries = std::fs::read_dir(p)
-                .map_err(|e| CliError(format!("cannot list {}: {e}", p.display())))?;
-            for e in entries.flatten() {
-                if e.path().extension().is_some_and(|x| x == "json") {
-                    found.push(e.path());
-                }
-            }
-        } else if p.is_file() {
-            found.push(p.clone());
-        } else {
-            return Err(CliError(format!(
-                "{} does not exist: give scenario files or directories",
-                p.display()
-            )));
-        }
-    }
-    eprintln!(
-        "handeye suite: no scenarios yet: the scenario runner is not built (issue: scenario suites); \
-         {} scenario file(s) found in {}; nothing was run.",
-        found.len(),
-        paths
-            .iter()
-            .map(|p| p.display().to_string())
-            .collect::<Vec<_>>()
-            .join(", ")
-    );
-    Ok(ExitCode::SUCCESS)
 }

@@ -35,6 +35,14 @@ pub struct ScenarioFile {
     /// whole pipeline) or `points` (the true position plus stereo-like point noise; fast).
     #[serde(default)]
     pub measurement: Measurement,
+    /// The BallFinder's settings (default: the default finder, told the world's stereo noise and
+    /// matcher window as a robot's finder is told its stereo head's specification).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub finder: Option<crate::detect::FinderConfig>,
+    /// For `measurement: points`: the measurement's standard deviations across and along the view
+    /// ray, mm.
+    #[serde(default = "point_noise")]
+    pub point_noise_mm: [f64; 2],
     /// Datasets the robot logs.
     pub datasets: Vec<DatasetSpec>,
     /// Datasets split at random into parts (the paper's DS2 -> DS2A + DS2B).
@@ -50,6 +58,10 @@ pub struct ScenarioFile {
 
 fn one() -> u64 {
     1
+}
+
+fn point_noise() -> [f64; 2] {
+    [0.5, 2.0]
 }
 
 /// How the fixture is measured.
@@ -71,9 +83,30 @@ pub enum Measurement {
 pub struct TruthSpec {
     /// A parameter set of the robot file.
     pub set: String,
-    /// A seeded perturbation added to it.
+    /// Seeded perturbations added to it: one, or a list applied in turn (e.g. small DH errors
+    /// and larger mount errors).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub perturb: Option<PerturbSpec>,
+    pub perturb: Option<Perturbs>,
+}
+
+/// One perturbation or several.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(untagged)]
+pub enum Perturbs {
+    /// One.
+    One(PerturbSpec),
+    /// Several, applied in order (each its own random stream).
+    Many(Vec<PerturbSpec>),
+}
+
+impl Perturbs {
+    /// As a list.
+    pub fn list(&self) -> Vec<&PerturbSpec> {
+        match self {
+            Perturbs::One(p) => vec![p],
+            Perturbs::Many(v) => v.iter().collect(),
+        }
+    }
 }
 
 /// Gaussian perturbation of a parameter set.
@@ -84,7 +117,7 @@ pub struct PerturbSpec {
     pub length_mm: f64,
     /// Standard deviation of angles, deg.
     pub angle_deg: f64,
-    /// Which slots (`joint_offsets`, `all_dh`, `everything`).
+    /// Which slots (`joint_offsets`, `all_dh`, `everything`, `mounts`, `head_mount`).
     #[serde(default = "all_dh")]
     #[schemars(with = "String")]
     pub scope: PerturbScope,
@@ -206,6 +239,13 @@ pub struct CalibrateSpec {
     /// Gaussian prior toward the start: angle standard deviation, deg.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub prior_deg: Option<f64>,
+    /// The prior's length width for the mounts, camera frame and fixture point (default
+    /// `prior_mm`), mm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior_mount_mm: Option<f64>,
+    /// The prior's angle width for the mounts and camera frame (default `prior_deg`), deg.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior_mount_deg: Option<f64>,
     /// Robust loss: Huber threshold in standard deviations (none: least squares).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub huber_k: Option<f64>,

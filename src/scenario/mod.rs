@@ -4,6 +4,7 @@
 
 pub mod export;
 pub mod file;
+pub mod run;
 
 pub use file::*;
 
@@ -111,7 +112,13 @@ impl Scenario {
                 .map_err(|e| bad(f, e.to_string()))
         };
         let mut base_truth = set("truth.set", &file.truth.set)?;
-        if let Some(p) = &file.truth.perturb {
+        let perturbs = file
+            .truth
+            .perturb
+            .as_ref()
+            .map(|p| p.list())
+            .unwrap_or_default();
+        for (i, p) in perturbs.into_iter().enumerate() {
             for (n, v) in [("length_mm", p.length_mm), ("angle_deg", p.angle_deg)] {
                 if !(v.is_finite() && v >= 0.0) {
                     return Err(bad(
@@ -125,7 +132,13 @@ impl Scenario {
                 angle_sigma: p.angle_deg.to_radians(),
                 scope: p.scope,
             };
-            base_truth = perturb(&robot, &base_truth, &pert, file.seed, "truth");
+            // The first keeps the stream it always had.
+            let stream = if i == 0 {
+                "truth".to_string()
+            } else {
+                format!("truth:{i}")
+            };
+            base_truth = perturb(&robot, &base_truth, &pert, file.seed, &stream);
         }
         let mut days = BTreeMap::new();
         let day_specs = if file.days.is_empty() {
@@ -397,6 +410,41 @@ impl Scenario {
             base_truth,
             days,
         })
+    }
+
+    /// The BallFinder the scenario measures with.
+    pub fn finder_config(&self) -> crate::detect::FinderConfig {
+        if let Some(f) = &self.file.finder {
+            return f.clone();
+        }
+        let noise = &self.file.world.stereo;
+        let fb = self
+            .robot
+            .stereo
+            .map(|s| s.intrinsics.fx * s.baseline)
+            .unwrap_or(1.0);
+        crate::detect::FinderConfig {
+            noise_correlation_px: noise.window_px.max(1) as f64,
+            sigma_z_at_1m_m: noise.depth_sigma(1.0, fb),
+            ..Default::default()
+        }
+    }
+
+    /// The point noise of `measurement: points`.
+    pub fn point_noise(&self) -> crate::sim::noise::PointNoise {
+        crate::sim::noise::PointNoise {
+            lateral: self.file.point_noise_mm[0] / 1000.0,
+            along_ray: self.file.point_noise_mm[1] / 1000.0,
+        }
+    }
+
+    /// The dataset a split part was split from.
+    pub fn split_parent(&self, part: &str) -> Option<&str> {
+        self.file
+            .splits
+            .iter()
+            .find(|s| s.into.iter().any(|p| p.name == part))
+            .map(|s| s.of.as_str())
     }
 
     /// The directory the scenario file is in.

@@ -2,7 +2,7 @@
 //! perturbation, plus per-day encoder offsets.
 
 use super::rng;
-use crate::robot::{DhField, ParamKind, ParamRole, Params, Robot};
+use crate::robot::{DhField, MountId, ParamKind, ParamRole, Params, Robot};
 use rand_distr::{Distribution, Normal};
 
 /// Which slots a perturbation touches.
@@ -15,6 +15,11 @@ pub enum PerturbScope {
     AllDh,
     /// Every DH parameter, the mounts, the camera frame and the fixture point.
     Everything,
+    /// The mounts, the camera frame and the fixture point (no DH parameter): what assembling a
+    /// rig moves most.
+    Mounts,
+    /// The head's mount only: for a fixed stereo head, the camera's registration to the arm.
+    HeadMount,
 }
 
 /// Gaussian perturbation sizes, SI: metres for lengths, radians for angles.
@@ -35,6 +40,10 @@ fn in_scope(role: &ParamRole, scope: PerturbScope) -> bool {
         (PerturbScope::AllDh, ParamRole::Dh { .. }) => true,
         (PerturbScope::AllDh, _) => false,
         (PerturbScope::Everything, _) => true,
+        (PerturbScope::Mounts, ParamRole::Dh { .. }) => false,
+        (PerturbScope::Mounts, _) => true,
+        (PerturbScope::HeadMount, ParamRole::Mount { mount, .. }) => *mount == MountId::HeadMount,
+        (PerturbScope::HeadMount, _) => false,
     }
 }
 
