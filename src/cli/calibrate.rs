@@ -140,7 +140,7 @@ fn parse_prior(s: &str) -> Result<PriorSpec, CliError> {
 pub fn run(args: CalibrateArgs) -> CliResult {
     let robot = Robot::load(&args.robot)?;
     let (start, start_name) = start_params(&robot, args.start.as_deref())?;
-    let (mut obs, skipped_load) = load_observations(&robot, &args.data, args.deg)?;
+    let (mut obs, skipped_load) = load_observations(&robot, &args.data, args.deg, &start)?;
     if let Some(ids) = &args.train {
         obs = select_ids(obs, ids)?;
     }
@@ -246,7 +246,7 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
         (_, Some(p)) => crate::calib::load_params(&robot, p)?,
         (s, None) => robot.params(s.as_deref())?.clone(),
     };
-    let (obs, mut skipped) = load_observations(&robot, &args.data, args.deg)?;
+    let (obs, mut skipped) = load_observations(&robot, &args.data, args.deg, &params)?;
     let (stats, mut more) = evaluate(&robot, &params, &obs);
     skipped.append(&mut more);
     if stats.n == 0 {

@@ -7,10 +7,14 @@ use crate::robot::{Params, Robot};
 use std::path::Path;
 
 /// Observations of a dataset directory (`dataset.json` + `detections.json`) or a CSV joint log.
+///
+/// A dataset without `detections.json` is measured on the fly: the BallFinder on every depth image,
+/// seeded from `seed_params` (what the calibration starts from), as `handeye detect` would.
 pub fn load_observations(
     robot: &Robot,
     path: &Path,
     deg: bool,
+    seed_params: &Params,
 ) -> Result<(Vec<Observation>, Vec<Skipped>), CliError> {
     if path
         .extension()
@@ -35,11 +39,26 @@ pub fn load_observations(
     }
     match ds.load_detections()? {
         Some(det) => Ok(ds.observations(&det)),
-        None => Err(CliError(format!(
-            "{}: no detections.json: measure the ball first with `handeye detect {}`",
-            path.display(),
-            path.display()
-        ))),
+        None => {
+            if ds.index.camera.is_none() {
+                return Err(CliError(format!(
+                    "{}: no detections.json and no camera to detect with: run `handeye detect {}` or add `camera` to dataset.json",
+                    path.display(),
+                    path.display()
+                )));
+            }
+            eprintln!(
+                "{}: no detections.json: running the BallFinder on the depth images (save them with `handeye detect`)",
+                path.display()
+            );
+            let det = crate::detect::dataset::detect_dataset(
+                &ds,
+                robot,
+                seed_params,
+                &crate::detect::FinderConfig::default(),
+            )?;
+            Ok(ds.observations(&det))
+        }
     }
 }
 

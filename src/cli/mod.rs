@@ -6,6 +6,7 @@
 
 mod calibrate;
 mod data;
+mod detect;
 mod find_ball;
 mod fk;
 mod progress;
@@ -66,6 +67,14 @@ struct Cli {
 enum Command {
     /// Run the bundled scenario suites (the main job) and check their expectations.
     Suite(suite::SuiteArgs),
+    /// Run the BallFinder over a dataset's depth images and write detections.json.
+    Detect(detect::DetectArgs),
+    /// Run one scenario and write its report, tables and plots.
+    Run(suite::RunArgs),
+    /// Run a scenario's training-set sweep (Table 6).
+    Sweep(suite::SweepArgs),
+    /// Print the JSON Schema of scenario files.
+    Schema,
     /// Forward kinematics of a robot file: a chain's pose, or the fixture as the eye sees it.
     Fk(fk::FkArgs),
     /// Calibrate a robot from a dataset or CSV log (daily: joint offsets; full: every DH parameter).
@@ -93,6 +102,10 @@ pub fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Suite(a) => suite::run_suite(a),
+        Command::Run(a) => suite::run_one(a),
+        Command::Detect(a) => detect::run(a),
+        Command::Sweep(a) => suite::run_sweep_cmd(a),
+        Command::Schema => suite::schema(),
         Command::Fk(a) => fk::run(a),
         Command::Calibrate(a) => calibrate::run(a),
         Command::Evaluate(a) => calibrate::run_evaluate(a),

@@ -37,6 +37,56 @@ pub struct Fit {
     pub free_radius: (f64, f64),
     /// Independent measurements the inliers carry: their count over the correlation area.
     pub independent: f64,
+    /// The depth noise at 1 m the fit used (given, or estimated from its residuals), m.
+    pub sigma_1m: f64,
+}
+
+/// The support (see [`Fit::support`]) of the ball `(c, r)` among `rays` with depth noise
+/// `s z^2`.
+fn support_of(
+    rays: &[RayDepth],
+    c: &Vector3<f64>,
+    r: f64,
+    s: f64,
+    cos_min: f64,
+    expected: f64,
+) -> f64 {
+    let (mut on, mut through) = (0usize, 0usize);
+    for rd in rays {
+        if let Some((t, _, cos)) = ray_sphere(&rd.a, c, r) {
+            if cos >= cos_min {
+                let e = (rd.z - t) / (s * rd.z * rd.z);
+                if e.abs() <= 3.0 {
+                    on += 1;
+                } else if e > 3.0 {
+                    through += 1;
+                }
+            }
+        }
+    }
+    (on as f64 - through as f64) / expected.max(1.0)
+}
+
+/// The support of a screened fit recomputed with depth noise `s` at 1 m: candidates compared at
+/// one noise level (each fit's own estimate would widen the tolerance of a poor fit).
+pub fn support_with(
+    map: &DepthMap,
+    k: &Intrinsics,
+    r: f64,
+    f: &Fit,
+    s: f64,
+    subsample: bool,
+    cfg: &FinderConfig,
+) -> f64 {
+    let mut rays = gather(map, k, &f.center, r);
+    if subsample {
+        rays.retain(|rd| rd.sub);
+    }
+    let cos_min = cfg.max_incidence_deg.to_radians().cos();
+    let density = if subsample { 0.25 } else { 1.0 };
+    let expected =
+        super::region::expected_pixels(k, r, f.center.norm()) * (1.0 - cos_min.powi(2)) * density;
+    support_of(&rays, &f.center, r, s, cos_min, expected)
 }
 
 /// One pixel's ray and depth.
@@ -253,20 +303,7 @@ fn refine_on(
     // Trust: enough of the visible cap, and residuals like the noise.
     let expected =
         super::region::expected_pixels(k, r, c.norm()) * (1.0 - cos_min.powi(2)) * density;
-    let (mut on, mut through) = (0usize, 0usize);
-    for rd in &rays {
-        if let Some((t, _, cos)) = ray_sphere(&rd.a, &c, r) {
-            if cos >= cos_min {
-                let e = (rd.z - t) / (s * rd.z * rd.z);
-                if e.abs() <= 3.0 {
-                    on += 1;
-                } else if e > 3.0 {
-                    through += 1;
-                }
-            }
-        }
-    }
-    let support = (on as f64 - through as f64) / expected.max(1.0);
+    let support = support_of(&rays, &c, r, s, cos_min, expected);
     let free_radius = free_radius_fit(&rays, &chosen, &c, r, s, cfg);
     let quality = if (rows.len() as f64) >= 0.3 * expected && rms <= 3.0 * s * c.z * c.z + 1e-4 {
         Quality::Good
@@ -282,6 +319,7 @@ fn refine_on(
         support,
         free_radius,
         independent: rows.len() as f64 / cfg.noise_correlation_px.powi(2),
+        sigma_1m: s,
     })
 }
 

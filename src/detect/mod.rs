@@ -34,6 +34,7 @@
 //! ```
 
 pub mod crb;
+pub mod dataset;
 pub mod fit;
 pub mod hough;
 pub mod region;
@@ -414,6 +415,17 @@ pub fn find_ball(
         let mut d = Detection::not_found(NotFound::FitDiverged, cands[0].votes);
         d.peak = Some(cands[0].refined);
         return Ok(d);
+    }
+    // Without a given noise level each fit estimated its own, and a poor fit's is larger, which
+    // widens its own tolerance: compare the candidates at the smallest (the ball's).
+    if cfg.sigma_z_at_1m_m == 0.0 && fits.len() > 1 {
+        let s = fits
+            .iter()
+            .map(|(f, _)| f.sigma_1m)
+            .fold(f64::INFINITY, f64::min);
+        for (f, _) in fits.iter_mut() {
+            f.support = fit::support_with(map, k, radius, f, s, subsample, cfg);
+        }
     }
     // How many standard deviations the free radius is off (0 when it cannot be estimated, or
     // when the pixels carry fewer than 10 independent measurements: the matcher's correlated noise

@@ -9,6 +9,7 @@ pub use atomic::write_atomic;
 pub use csv_log::{read_csv_log, CsvLog};
 pub use dataset::{
     CameraRecord, Dataset, DatasetIndex, DetectionRecord, DetectionsFile, PoseRecord,
+    DETECTIONS_FORMAT,
 };
 pub use depth_image::{read_depth, write_depth};
 

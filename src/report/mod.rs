@@ -1,6 +1,7 @@
 //! Reports: the paper's table layouts, calibration summaries, and (in submodules) plots.
 
 pub mod figures;
+pub mod plots;
 
 use crate::calib::{Calibration, ErrorStats};
 use crate::robot::{AngleUnit, ChainId, DhField, LengthUnit, Params, Robot};

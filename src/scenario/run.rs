@@ -230,11 +230,27 @@ pub fn options(spec: &super::CalibrateSpec) -> CalibOptions {
     opts
 }
 
+/// What a run simulated and measured, kept for reports and pictures.
+pub struct RunData {
+    /// The simulated datasets (frames with depth maps).
+    pub datasets: BTreeMap<String, SimDataset>,
+    /// The measured observations per dataset (poses the BallFinder could not measure left out).
+    pub observations: BTreeMap<String, Vec<Observation>>,
+}
+
 /// Runs a scenario. `progress(stage, done, total)` reports long stages.
 pub fn run(
     sc: &Scenario,
     progress: &(dyn Fn(&str, usize, usize) + Sync),
 ) -> Result<ScenarioReport, ScenarioError> {
+    run_keeping_data(sc, progress).map(|(r, _)| r)
+}
+
+/// [`run`], also returning what was simulated and measured.
+pub fn run_keeping_data(
+    sc: &Scenario,
+    progress: &(dyn Fn(&str, usize, usize) + Sync),
+) -> Result<(ScenarioReport, RunData), ScenarioError> {
     let t0 = std::time::Instant::now();
     let render = sc.file.measurement == Measurement::Depth;
     let data = sc.simulate(render, progress)?;
@@ -393,7 +409,7 @@ pub fn run(
         .into_iter()
         .filter_map(|(k, (_, _, c))| c.map(|c| (k, c)))
         .collect();
-    Ok(ScenarioReport {
+    let report = ScenarioReport {
         name: sc.file.name.clone(),
         path: sc.path.display().to_string(),
         experiments: rows,
@@ -401,7 +417,14 @@ pub fn run(
         sweep,
         calibrations,
         wall_time_s: t0.elapsed().as_secs_f64(),
-    })
+    };
+    Ok((
+        report,
+        RunData {
+            datasets: data,
+            observations: obs,
+        },
+    ))
 }
 
 fn start_of(

@@ -1,0 +1,76 @@
+//! `handeye detect`: the BallFinder over a dataset, writing `detections.json`.
+
+use super::data::start_params;
+use super::{emit, CliError, CliResult};
+use crate::detect::dataset::detect_dataset;
+use crate::detect::{FinderConfig, Preset};
+use crate::io::{write_json, Dataset};
+use crate::robot::Robot;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Arguments of `handeye detect`.
+#[derive(clap::Args, Debug)]
+#[command(
+    after_help = "Seeds the BallFinder at each pose's kinematic prediction with --start (a set of \
+the robot file or a calibration result), runs it on the pose's depth image and writes detections.json \
+(into the dataset directory, or --out DIR). Poses it could not measure are listed with the reason; \
+`handeye calibrate` skips them.\n\nExamples:\n  handeye detect out/robonaut_table1/DS1 --robot robots/robonaut_unit_a.json --start as_designed\n  \
+handeye detect my_log --robot my_arm.json --preset paper --out my_log/paper"
+)]
+pub struct DetectArgs {
+    /// The dataset directory (holding dataset.json).
+    dataset: PathBuf,
+    /// The robot file.
+    #[arg(long)]
+    robot: PathBuf,
+    /// Parameters to predict the ball with: a set name or a calibration result (.json).
+    #[arg(long)]
+    start: Option<String>,
+    /// The paper's finder or the default.
+    #[arg(long, value_enum, default_value = "default")]
+    preset: Preset,
+    /// The stereo matcher's window, px (scales the reported covariance).
+    #[arg(long, default_value_t = 1.0)]
+    matcher_window_px: f64,
+    /// Where to write detections.json (default: the dataset directory).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+/// Runs `handeye detect`.
+pub fn run(args: DetectArgs) -> CliResult {
+    let robot = Robot::load(&args.robot)?;
+    let (params, name) = start_params(&robot, args.start.as_deref())?;
+    let ds = Dataset::load(&args.dataset)?;
+    let cfg = FinderConfig {
+        preset: args.preset,
+        noise_correlation_px: args.matcher_window_px,
+        ..FinderConfig::default()
+    };
+    cfg.validate()
+        .map_err(|m| CliError(format!("finder: {m}")))?;
+    let det = detect_dataset(&ds, &robot, &params, &cfg)?;
+    let dir = args.out.clone().unwrap_or_else(|| ds.dir.clone());
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| CliError(format!("cannot create {}: {e}", dir.display())))?;
+    let file = dir.join("detections.json");
+    write_json(&file, &det)?;
+    let missed: Vec<String> = det
+        .poses
+        .iter()
+        .filter(|p| !p.found)
+        .map(|p| format!("  {}: {}", p.id, p.reason.as_deref().unwrap_or("?")))
+        .collect();
+    let mut text = format!(
+        "{} of {} poses measured (seeded from `{name}`); wrote {}\n",
+        det.poses.len() - missed.len(),
+        det.poses.len(),
+        file.display()
+    );
+    if !missed.is_empty() {
+        text.push_str(&format!("not measured:\n{}\n", missed.join("\n")));
+    }
+    emit(&text)?;
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,162 @@
+//! SVG plots (plotters' SVG backend: text as SVG `<text>`, no system fonts needed): residuals per
+//! pose before and after a calibration (the paper's Figure 3) and the training-set sweep (Table 6's
+//! curve, the paper's points on it).
+
+use crate::calib::PoseResidual;
+use crate::scenario::run::SweepReport;
+use plotters::prelude::*;
+use std::path::Path;
+
+const BLUE_: RGBColor = RGBColor(40, 90, 200);
+const RED_: RGBColor = RGBColor(210, 50, 40);
+const GREY_: RGBColor = RGBColor(120, 120, 120);
+
+fn err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> crate::io::IoError + '_ {
+    move |e| crate::io::IoError::new(path, format!("cannot draw the plot: {e}"))
+}
+
+/// Figure 3: each pose's distance between measured and predicted ball, with the start parameters
+/// and with the calibrated ones, on a log scale (before is centimetres, after millimetres).
+pub fn residuals_svg(
+    path: &Path,
+    title: &str,
+    poses: &[PoseResidual],
+) -> Result<(), crate::io::IoError> {
+    let e = err(path);
+    let mm: Vec<(f64, f64)> = poses
+        .iter()
+        .map(|p| (p.before_m * 1e3, p.after_m * 1e3))
+        .collect();
+    let hi = mm.iter().map(|m| m.0.max(m.1)).fold(1.0, f64::max) * 1.5;
+    let lo = mm.iter().map(|m| m.0.min(m.1)).fold(hi, f64::min).max(0.05) / 1.5;
+    let n = poses.len().max(1) as f64;
+    let mut buf = String::new();
+    {
+        let root = SVGBackend::with_string(&mut buf, (900, 420)).into_drawing_area();
+        root.fill(&WHITE).map_err(&e)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(-0.5..n - 0.5, (lo..hi).log_scale())
+            .map_err(&e)?;
+        chart
+            .configure_mesh()
+            .x_desc("pose (in dataset order)")
+            .y_desc("distance measured - predicted, mm (log)")
+            .draw()
+            .map_err(&e)?;
+        for (which, color, pick) in [
+            ("before (start parameters)", RED_, 0usize),
+            ("after calibration", BLUE_, 1usize),
+        ] {
+            let pts: Vec<(f64, f64)> = mm
+                .iter()
+                .enumerate()
+                .map(|(i, m)| (i as f64, if pick == 0 { m.0 } else { m.1 }.max(lo)))
+                .collect();
+            chart
+                .draw_series(LineSeries::new(pts.clone(), color.stroke_width(1)))
+                .map_err(&e)?;
+            chart
+                .draw_series(pts.iter().map(|&p| Circle::new(p, 3, color.filled())))
+                .map_err(&e)?
+                .label(which)
+                .legend(move |(x, y)| Circle::new((x + 8, y), 4, color.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .draw()
+            .map_err(&e)?;
+        root.present().map_err(&e)?;
+    }
+    crate::io::write_atomic(path, buf.as_bytes())
+}
+
+/// Table 6's curve: mean +- std of the held-out error against the training-set size, the paper's
+/// values as points, the start parameters' baseline as a dashed level.
+pub fn sweep_svg(path: &Path, title: &str, sw: &SweepReport) -> Result<(), crate::io::IoError> {
+    let e = err(path);
+    let max_n = sw.rows.iter().map(|r| r.train_size).max().unwrap_or(1) as f64;
+    let top = sw
+        .rows
+        .iter()
+        .map(|r| (r.mean_error_mm + r.std_mm).max(r.paper_mean_error_mm.unwrap_or(0.0)))
+        .fold(sw.baseline_mean_error_mm, f64::max)
+        * 1.1;
+    let mut buf = String::new();
+    {
+        let root = SVGBackend::with_string(&mut buf, (800, 450)).into_drawing_area();
+        root.fill(&WHITE).map_err(&e)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..max_n + 2.0, 0.0..top)
+            .map_err(&e)?;
+        chart
+            .configure_mesh()
+            .x_desc("training poses")
+            .y_desc("mean error on held-out poses, mm")
+            .draw()
+            .map_err(&e)?;
+        let base = sw.baseline_mean_error_mm;
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(0.0, base), (max_n + 2.0, base)],
+                6,
+                4,
+                GREY_.stroke_width(1),
+            ))
+            .map_err(&e)?
+            .label(format!("start parameters (baseline {base:.1} mm)"))
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], GREY_));
+        let mean: Vec<(f64, f64)> = sw
+            .rows
+            .iter()
+            .map(|r| (r.train_size as f64, r.mean_error_mm))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(mean.clone(), BLUE_.stroke_width(2)))
+            .map_err(&e)?
+            .label("simulated: mean +- std over draws")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLUE_.stroke_width(2)));
+        chart
+            .draw_series(sw.rows.iter().map(|r| {
+                let x = r.train_size as f64;
+                PathElement::new(
+                    vec![
+                        (x, r.mean_error_mm - r.std_mm),
+                        (x, r.mean_error_mm + r.std_mm),
+                    ],
+                    BLUE_.stroke_width(2),
+                )
+            }))
+            .map_err(&e)?;
+        chart
+            .draw_series(mean.iter().map(|&p| Circle::new(p, 4, BLUE_.filled())))
+            .map_err(&e)?;
+        chart
+            .draw_series(sw.rows.iter().filter_map(|r| {
+                r.paper_mean_error_mm
+                    .map(|p| TriangleMarker::new((r.train_size as f64, p), 7, RED_.filled()))
+            }))
+            .map_err(&e)?
+            .label("paper (Table 6)")
+            .legend(|(x, y)| TriangleMarker::new((x + 8, y), 6, RED_.filled()));
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .draw()
+            .map_err(&e)?;
+        root.present().map_err(&e)?;
+    }
+    crate::io::write_atomic(path, buf.as_bytes())
+}
