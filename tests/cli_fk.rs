@@ -1,4 +1,4 @@
-//! `handeye fk` and `handeye suite` as a user runs them: the real binary, its stdout, stderr and exit code.
+//! `handeye fk` as a user runs it: the real binary, its stdout, stderr and exit code.
 
 use handeye::robot::{ChainId, Robot};
 use serde_json::Value;
@@ -225,14 +225,6 @@ fn fk_bad_input_exits_2_with_nothing_on_stdout() {
         &["zero"],
     );
     assert_fails_cleanly(&handeye(&["fk", "--robot", &robonaut]), &["--chain"]);
-}
-
-#[test]
-fn suite_says_plainly_it_has_no_scenarios_yet() {
-    let out = handeye(&["suite"]);
-    assert!(out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("no scenarios yet"), "{err}");
 }
 
 #[test]

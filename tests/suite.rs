@@ -113,6 +113,18 @@ fn the_bundled_suite_reproduces_tables_1_and_6() {
         }
         assert_eq!(r["pass"], true);
     }
+    // The ideal scenario converges to the floor; the distractor does not move Exp. 1.
+    for r in by_name("robonaut_ideal")["experiments"].as_array().unwrap() {
+        assert_eq!(r["pass"], true, "{r}");
+    }
+    let clean = t1[1]["mean_error_mm"].as_f64().unwrap();
+    let cluttered = by_name("robonaut_distractor")["experiments"][1]["mean_error_mm"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        (cluttered - clean).abs() < 0.1 * clean,
+        "{cluttered} vs {clean}"
+    );
     // Table 6: the baseline and every size; error falls from 1 to 50 training poses.
     let t6 = by_name("jpl_table6");
     let rows = t6["sweep"]["rows"].as_array().unwrap();
@@ -128,7 +140,8 @@ fn the_bundled_suite_reproduces_tables_1_and_6() {
     assert!((base - 15.26).abs() <= 0.35 * 15.26, "baseline {base}");
     // JUnit: a test case per row, no failure.
     let xml = std::fs::read_to_string(&junit).unwrap();
-    assert_eq!(xml.matches("<testcase").count(), 7 + 8);
+    // Table 1's 7 rows, Table 6's 8, the paper pipeline's 3, the distractor's 2, the ideal's 6.
+    assert_eq!(xml.matches("<testcase").count(), 7 + 8 + 3 + 2 + 6);
     assert_eq!(xml.matches("<failure").count(), 0);
     assert!(xml.starts_with("<?xml"));
 }

@@ -95,8 +95,8 @@ pub struct FinderConfig {
     /// percent with a tiny sd; they would win otherwise.
     pub radius_tolerance: f64,
     /// Ambiguous when a second candidate farther than the radius from the winner has at least this
-    /// fraction of its votes (the paper's finder) or of its support (the default: two balls of the
-    /// same radius).
+    /// fraction of its support (the default: not found, two balls of the same radius) or of its
+    /// votes (the paper's finder, which still takes the best cell, marked weak).
     pub ambiguity_ratio: f64,
     /// The fit uses pixels whose surface normal is within this angle of the viewing ray, deg
     /// (the limb is where mixed pixels and grazing dropouts are).
@@ -376,9 +376,8 @@ pub fn find_ball(
         let Some(peak) = acc.peak(radius, cfg.ambiguity_ratio) else {
             return Ok(Detection::not_found(NotFound::NoVotes, 0.0));
         };
-        if peak.ambiguous {
-            return Ok(Detection::not_found(NotFound::AmbiguousPeak, peak.votes));
-        }
+        // The paper's BallFinder takes the best cell whatever else voted: a distant rival with
+        // almost as many votes only marks the detection weak.
         return Ok(Detection {
             found: true,
             center: Some(peak.cell_center),
@@ -386,7 +385,11 @@ pub fn find_ball(
             inliers: kept.len(),
             votes: peak.votes,
             rms: f64::NAN,
-            quality: Some(Quality::Good),
+            quality: Some(if peak.ambiguous {
+                Quality::Weak
+            } else {
+                Quality::Good
+            }),
             reason: None,
             peak: Some(peak.cell_center),
             slice: Some(acc.slice_at(&peak.cell)),

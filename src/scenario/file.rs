@@ -263,6 +263,9 @@ pub enum Evaluate {
     Start,
     /// The calibrated parameters.
     Result,
+    /// The test dataset's own truth: the floor no calibration can beat (sensor noise and
+    /// unmodeled errors only).
+    Truth,
 }
 
 /// One table row: a parameter set evaluated on a dataset, with the paper's value and the rule.
@@ -294,6 +297,9 @@ pub enum Expect {
     AtMost,
     /// At most this many mm.
     AtMostMm(f64),
+    /// At most this multiple of the floor: the test dataset's truth evaluated on the same
+    /// measurements (1.1 = within 10 % of the floor).
+    AtMostFloorTimes(f64),
 }
 
 /// A training-set-size sweep (Table 6).

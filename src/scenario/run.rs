@@ -297,8 +297,10 @@ pub fn run_keeping_data(
             None => None,
         };
         for row in &e.rows {
+            let test_truth = &sc.days[&data[&row.test].day];
             let (params, dh_set, train) = match row.evaluate {
                 Evaluate::Start => (start.clone(), start_name.clone(), None),
+                Evaluate::Truth => (test_truth.clone(), "truth".to_string(), None),
                 Evaluate::Result => {
                     let (Some(cal), Some(spec)) = (&cal, &e.calibrate) else {
                         return Err(err(
@@ -326,6 +328,14 @@ pub fn run_keeping_data(
                 }
                 (Some(Expect::AtMostMm(m)), _) => {
                     (Some(format!("at most {m:.1} mm")), mean_mm <= m)
+                }
+                (Some(Expect::AtMostFloorTimes(f)), _) => {
+                    let (floor, _) = evaluate(&sc.robot, test_truth, &obs[&row.test]);
+                    let floor_mm = floor.mean * 1e3;
+                    (
+                        Some(format!("at most {f:.2} x the floor ({floor_mm:.2} mm)")),
+                        mean_mm <= f * floor_mm,
+                    )
                 }
                 (Some(_), None) => {
                     return Err(err(
