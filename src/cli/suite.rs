@@ -311,6 +311,16 @@ pub fn run_one(args: RunArgs) -> CliResult {
             "\n#### The truth ({day}; what the simulation knows)\n\n{}\n",
             paper_table(&sc.robot, truth, None)
         ));
+        if let Some(set) = &e.paper_set {
+            let p = sc
+                .robot
+                .params(Some(set))
+                .map_err(|e| CliError(e.to_string()))?;
+            md.push_str(&format!(
+                "\n#### What the paper's calibration found (`{set}`)\n\n{}\n",
+                paper_table(&sc.robot, p, None)
+            ));
+        }
         // The estimator against the truth: each free variable's error in its own standard deviations.
         let mut z: Vec<(String, f64, f64)> = cal
             .free
@@ -375,6 +385,27 @@ pub fn run_one(args: RunArgs) -> CliResult {
                 img.ball(&k, &o.measured, r_ball, [255, 40, 40]);
                 let png = out.join(format!("overlay_{tag}.png"));
                 img.write_png(&png)?;
+                // Figure 4: the BallFinder's view of the same frame, seeded as the run seeded it.
+                if let Ok(b) = before {
+                    if let Ok(d) =
+                        crate::detect::find_ball(map, &k, r_ball, &b, &sc.finder_config())
+                    {
+                        let votes = out.join(format!("votes_{tag}.png"));
+                        figures::ball_debug(
+                            map,
+                            &k,
+                            r_ball,
+                            &b,
+                            d.center.as_ref(),
+                            d.slice.as_ref(),
+                        )
+                        .write_png(&votes)?;
+                        md.push_str(&format!(
+                            "\n![votes]({}) the paper's Figure 4: the seed (blue), the ball found (red), and the Hough vote slice through the winner.\n",
+                            votes.file_name().unwrap_or_default().to_string_lossy()
+                        ));
+                    }
+                }
                 md.push_str(&format!(
                     "\n![overlay]({}) pose {}: blue = predicted by the start parameters, green = by the calibrated ones, red = detected.\n",
                     png.file_name().unwrap_or_default().to_string_lossy(),

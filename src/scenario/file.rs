@@ -202,6 +202,10 @@ pub struct ExperimentSpec {
     pub calibrate: Option<CalibrateSpec>,
     /// Table rows.
     pub rows: Vec<RowSpec>,
+    /// The robot file's parameter set holding what the paper's calibration found (e.g. `full_ds1`
+    /// for Table 3): the report prints it beside the recovered values.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub paper_set: Option<String>,
 }
 
 /// The start of an experiment.

@@ -316,6 +316,9 @@ impl Scenario {
         };
         for (i, e) in file.experiments.iter().enumerate() {
             let f = format!("experiments[{i}]");
+            if let Some(ps) = &e.paper_set {
+                set(&format!("{f}.paper_set"), ps)?;
+            }
             if !seen.insert(e.name.clone()) {
                 return Err(bad(
                     &format!("{f}.name"),
