@@ -7,6 +7,7 @@
 mod calibrate;
 mod data;
 mod detect;
+mod export;
 mod find_ball;
 mod fk;
 mod progress;
@@ -69,6 +70,8 @@ enum Command {
     Suite(suite::SuiteArgs),
     /// Run the BallFinder over a dataset's depth images and write detections.json.
     Detect(detect::DetectArgs),
+    /// Export parameters: a new set of the robot file, URDF, the paper's table.
+    Export(export::ExportArgs),
     /// Run one scenario and write its report, tables and plots.
     Run(suite::RunArgs),
     /// Run a scenario's training-set sweep (Table 6).
@@ -104,6 +107,7 @@ pub fn main() -> ExitCode {
         Command::Suite(a) => suite::run_suite(a),
         Command::Run(a) => suite::run_one(a),
         Command::Detect(a) => detect::run(a),
+        Command::Export(a) => export::run(a),
         Command::Sweep(a) => suite::run_sweep_cmd(a),
         Command::Schema => suite::schema(),
         Command::Fk(a) => fk::run(a),

@@ -1,0 +1,125 @@
+//! The rig as URDF, for ROS tools (robot_state_publisher, MoveIt, RViz).
+//!
+//! Each modified-DH link `A_j = Trans(x, a) Rot(x, alpha) Trans(z, d) Rot(z, theta + q)` becomes a
+//! joint whose `<origin>` is `Trans(x, a) Rot(x, alpha) Trans(z, d) Rot(z, theta)` and whose axis is
+//! `z` (for a prismatic joint the reading adds to `d`, which commutes with `Rot(z, theta)`, so the
+//! same origin serves). The joint offsets `theta` are **folded into the origins**, not written as
+//! `<calibration rising=...>`: robot_state_publisher, MoveIt and KDL ignore `<calibration>`, so an
+//! offset written there would silently be lost (robot_calibration users meet exactly this).
+//! Mounts, the camera's optical frame and the fixture point are fixed joints. Links are `body`,
+//! `arm_base`, `arm_link1..n`, `head_base`, `head_link1..m`, `camera_optical` (OpenCV axes) and
+//! `fixture` (the ball's centre).
+
+use crate::robot::{ChainId, DhField, Frame, JointKind, MountId, Params, Robot};
+use std::fmt::Write as _;
+
+fn origin(f: &Frame) -> String {
+    let [r, p, y] = f.rpy();
+    format!(
+        "<origin xyz=\"{:.17e} {:.17e} {:.17e}\" rpy=\"{r:.17e} {p:.17e} {y:.17e}\"/>",
+        f.pos.x, f.pos.y, f.pos.z
+    )
+}
+
+fn fixed(s: &mut String, name: &str, parent: &str, child: &str, f: &Frame) {
+    let _ = writeln!(
+        s,
+        "  <joint name=\"{name}\" type=\"fixed\">\n    <parent link=\"{parent}\"/>\n    <child link=\"{child}\"/>\n    {}\n  </joint>",
+        origin(f)
+    );
+}
+
+/// The URDF of `robot` with parameters `params`, named `name`.
+pub fn to_urdf(robot: &Robot, params: &Params, name: &str) -> String {
+    let rig = &robot.rig;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "<?xml version=\"1.0\"?>\n<!-- Written by handeye from robot `{}`. Modified DH with the joint offsets folded into the joint origins (ROS tools ignore <calibration>). Metres and radians. -->\n<robot name=\"{name}\">",
+        rig.name()
+    );
+    let mut links = vec!["body".to_string()];
+    let mount = |m: MountId| {
+        let (xyz, rpy) = params.mount(rig, m);
+        Frame::from_xyz_rpy(xyz, rpy)
+    };
+    for (chain, base, mid, prefix) in [
+        (ChainId::Arm, "arm_base", MountId::ArmMount, "arm"),
+        (ChainId::Head, "head_base", MountId::HeadMount, "head"),
+    ] {
+        links.push(base.into());
+        fixed(
+            &mut s,
+            &format!("{prefix}_mount"),
+            "body",
+            base,
+            &mount(mid),
+        );
+        let mut parent = base.to_string();
+        for (l, j) in rig.joints(chain).iter().enumerate() {
+            let dh = |f| params.dh(rig, chain, l, f);
+            let mut f = Frame::identity();
+            f.apply(
+                crate::robot::Elementary::Trans(crate::robot::Axis::X),
+                dh(DhField::A),
+            );
+            f.apply(
+                crate::robot::Elementary::Rot(crate::robot::Axis::X),
+                dh(DhField::Alpha),
+            );
+            f.apply(
+                crate::robot::Elementary::Trans(crate::robot::Axis::Z),
+                dh(DhField::D),
+            );
+            f.apply(
+                crate::robot::Elementary::Rot(crate::robot::Axis::Z),
+                dh(DhField::Theta),
+            );
+            let child = format!("{prefix}_link{}", l + 1);
+            let kind = match j.kind {
+                JointKind::Revolute => "revolute",
+                JointKind::Prismatic => "prismatic",
+            };
+            let _ = writeln!(
+                s,
+                "  <joint name=\"{}\" type=\"{kind}\">\n    <parent link=\"{parent}\"/>\n    <child link=\"{child}\"/>\n    {}\n    <axis xyz=\"0 0 1\"/>\n    <limit lower=\"{:.17e}\" upper=\"{:.17e}\" effort=\"0\" velocity=\"0\"/>\n  </joint>",
+                xml(&format!("{prefix}_{}", j.name)),
+                origin(&f),
+                j.lower,
+                j.upper
+            );
+            links.push(child.clone());
+            parent = child;
+        }
+        match chain {
+            ChainId::Arm => {
+                let mut f = Frame::identity();
+                f.pos = params.fixture(rig);
+                fixed(&mut s, "fixture_joint", &parent, "fixture", &f);
+                links.push("fixture".into());
+            }
+            ChainId::Head => {
+                fixed(
+                    &mut s,
+                    "camera_joint",
+                    &parent,
+                    "camera_optical",
+                    &mount(MountId::Camera),
+                );
+                links.push("camera_optical".into());
+            }
+        }
+    }
+    for l in &links {
+        let _ = writeln!(s, "  <link name=\"{l}\"/>");
+    }
+    s.push_str("</robot>\n");
+    s
+}
+
+fn xml(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}

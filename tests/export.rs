@@ -1,0 +1,184 @@
+//! Exports checked by reading them back: the URDF with an independent URDF parser (urdf-rs) and an
+//! independent chaining of its origins and axes must give our forward kinematics to 1e-9 m; a
+//! calibration exported as a set of the robot file loads back as the same numbers.
+
+use handeye::robot::{Params, Robot};
+use handeye::sim::truth::{perturb, PerturbScope, Perturbation};
+use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use rand::{RngExt, SeedableRng};
+use std::collections::HashMap;
+use std::process::Command;
+
+fn root(p: &str) -> String {
+    format!("{}/{p}", env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Pose of `link` in `body` by walking the URDF's joints from the root, with joint values by name.
+fn link_pose(robot: &urdf_rs::Robot, link: &str, q: &HashMap<String, f64>) -> Isometry3<f64> {
+    let by_child: HashMap<&str, &urdf_rs::Joint> = robot
+        .joints
+        .iter()
+        .map(|j| (j.child.link.as_str(), j))
+        .collect();
+    let mut chain = Vec::new();
+    let mut at = link;
+    while let Some(j) = by_child.get(at) {
+        chain.push(*j);
+        at = j.parent.link.as_str();
+    }
+    assert_eq!(at, "body", "every link hangs from body");
+    let mut t = Isometry3::identity();
+    for j in chain.iter().rev() {
+        let o = &j.origin;
+        // URDF rpy: fixed-axis roll, pitch, yaw: R = Rz(yaw) Ry(pitch) Rx(roll).
+        let r = Rotation3::from_euler_angles(o.rpy[0], o.rpy[1], o.rpy[2]);
+        let origin = Isometry3::from_parts(
+            Translation3::new(o.xyz[0], o.xyz[1], o.xyz[2]),
+            UnitQuaternion::from_rotation_matrix(&r),
+        );
+        let axis = Vector3::new(j.axis.xyz[0], j.axis.xyz[1], j.axis.xyz[2]);
+        let v = q.get(&j.name).copied().unwrap_or(0.0);
+        let motion = match j.joint_type {
+            urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => Isometry3::from_parts(
+                Translation3::identity(),
+                UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(axis), v),
+            ),
+            urdf_rs::JointType::Prismatic => {
+                Isometry3::from_parts(Translation3::from(axis * v), UnitQuaternion::identity())
+            }
+            _ => Isometry3::identity(),
+        };
+        t = t * origin * motion;
+    }
+    t
+}
+
+fn check(robot_file: &str, seed: u64) {
+    let robot = Robot::load(root(robot_file)).unwrap();
+    let nominal = robot.params(None).unwrap().clone();
+    // Not the file's round numbers: every parameter perturbed.
+    let pert = Perturbation {
+        length_sigma: 0.01,
+        angle_sigma: 2f64.to_radians(),
+        scope: PerturbScope::Everything,
+    };
+    let params: Params = perturb(&robot, &nominal, &pert, seed, "urdf");
+    let text = handeye::io::urdf::to_urdf(&robot, &params, "test");
+    let urdf = urdf_rs::read_from_string(&text).expect("urdf-rs parses what we write");
+    let rig = &robot.rig;
+    let arm = rig.joints(handeye::robot::ChainId::Arm);
+    let head = rig.joints(handeye::robot::ChainId::Head);
+    let mut r = rand::rngs::StdRng::seed_from_u64(seed);
+    let mut worst = 0.0f64;
+    for _ in 0..200 {
+        let qa: Vec<f64> = arm
+            .iter()
+            .map(|j| r.random_range(j.lower..=j.upper.max(j.lower + 1e-9)))
+            .collect();
+        let qh: Vec<f64> = head
+            .iter()
+            .map(|j| r.random_range(j.lower..=j.upper.max(j.lower + 1e-9)))
+            .collect();
+        let mut q = HashMap::new();
+        for (j, v) in arm.iter().zip(&qa) {
+            q.insert(format!("arm_{}", j.name), *v);
+        }
+        for (j, v) in head.iter().zip(&qh) {
+            q.insert(format!("head_{}", j.name), *v);
+        }
+        let cam = link_pose(&urdf, "camera_optical", &q);
+        let fix = link_pose(&urdf, "fixture", &q);
+        // A point, not a vector: the camera's translation applies.
+        let in_eye = cam.inverse_transform_point(&nalgebra::Point3::from(fix.translation.vector));
+        let ours = rig.fixture_in_eye(&params, &qa, &qh).unwrap();
+        worst = worst.max((in_eye.coords - ours).norm());
+    }
+    eprintln!("{robot_file} seed {seed}: largest difference {worst:.1e} m over 200 configurations");
+    assert!(
+        worst < 1e-9,
+        "{robot_file}: URDF and handeye differ by {worst:e} m"
+    );
+}
+
+#[test]
+fn urdf_forward_kinematics_equals_ours() {
+    for seed in 0..3 {
+        check("robots/robonaut_unit_a.json", seed);
+        check("robots/jpl_modular_5dof.json", seed);
+        check("fixtures/panda_mdh.json", seed);
+    }
+}
+
+#[test]
+fn an_exported_set_loads_back_with_the_same_numbers() {
+    let dir = std::env::temp_dir().join(format!("handeye-export-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let robot = Robot::load(root("robots/robonaut_unit_a.json")).unwrap();
+    let nominal = robot.params(Some("full_ds1")).unwrap().clone();
+    let pert = Perturbation {
+        length_sigma: 0.003,
+        angle_sigma: 0.3f64.to_radians(),
+        scope: PerturbScope::Everything,
+    };
+    let params = perturb(&robot, &nominal, &pert, 9, "export");
+    // A result file as `calibrate --out` writes it: parameters by name.
+    let names: serde_json::Map<String, serde_json::Value> = robot
+        .rig
+        .layout()
+        .iter()
+        .zip(params.as_slice())
+        .map(|(info, v)| (info.name.clone(), serde_json::json!(v)))
+        .collect();
+    let result = dir.join("result.json");
+    std::fs::write(&result, serde_json::json!({ "params": names }).to_string()).unwrap();
+    let out = dir.join("robot.json");
+    let urdf = dir.join("robot.urdf");
+    let o = Command::new(env!("CARGO_BIN_EXE_handeye"))
+        .args([
+            "export",
+            "--robot",
+            &root("robots/robonaut_unit_a.json"),
+            "--params",
+            result.to_str().unwrap(),
+        ])
+        .args([
+            "--set-name",
+            "mine",
+            "--robot-out",
+            out.to_str().unwrap(),
+            "--urdf",
+            urdf.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let back = Robot::load(&out).unwrap();
+    let got = back.params(Some("mine")).unwrap();
+    for (i, (a, b)) in got.as_slice().iter().zip(params.as_slice()).enumerate() {
+        assert!(
+            (a - b).abs() <= 1e-12 * (1.0 + b.abs()),
+            "slot {i}: {a} vs {b}"
+        );
+    }
+    // The old sets are all still there, and a name clash is refused.
+    assert!(back.params(Some("as_designed")).is_ok());
+    let o = Command::new(env!("CARGO_BIN_EXE_handeye"))
+        .args([
+            "export",
+            "--robot",
+            out.to_str().unwrap(),
+            "--params",
+            result.to_str().unwrap(),
+        ])
+        .args([
+            "--set-name",
+            "mine",
+            "--robot-out",
+            dir.join("again.json").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("already has a set"));
+    assert!(!dir.join("again.json").exists(), "nothing half-written");
+}
