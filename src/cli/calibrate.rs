@@ -141,6 +141,9 @@ pub fn run(args: CalibrateArgs) -> CliResult {
     let robot = Robot::load(&args.robot)?;
     let (start, start_name) = start_params(&robot, args.start.as_deref())?;
     let (mut obs, skipped_load) = load_observations(&robot, &args.data, args.deg, &start)?;
+    if obs.is_empty() {
+        return Err(no_usable(&args.data, &skipped_load));
+    }
     if let Some(ids) = &args.train {
         obs = select_ids(obs, ids)?;
     }
@@ -250,11 +253,7 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
     let (stats, mut more) = evaluate(&robot, &params, &obs);
     skipped.append(&mut more);
     if stats.n == 0 {
-        return Err(CliError(format!(
-            "{}: no usable pose to evaluate ({} skipped)",
-            args.data.display(),
-            skipped.len()
-        )));
+        return Err(no_usable(&args.data, &skipped));
     }
     for s in &skipped {
         eprintln!("skipped pose {}: {}", s.id, s.reason);
@@ -281,4 +280,22 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
         ))?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The error of a dataset or log none of whose poses can be used, with the reasons.
+fn no_usable(data: &std::path::Path, skipped: &[crate::calib::Skipped]) -> CliError {
+    let mut reasons: Vec<String> = skipped
+        .iter()
+        .take(5)
+        .map(|s| format!("  pose {}: {}", s.id, s.reason))
+        .collect();
+    if skipped.len() > 5 {
+        reasons.push(format!("  ... and {} more", skipped.len() - 5));
+    }
+    CliError(format!(
+        "{}: no usable pose ({} skipped):\n{}",
+        data.display(),
+        skipped.len(),
+        reasons.join("\n")
+    ))
 }
