@@ -401,3 +401,65 @@ fn bad_calibration_input_is_a_clear_error() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `fixtures/panda_log_outliers.csv` is `panda_log.csv` with two poses whose ball was "found" 12 cm
+/// off (a distractor): the fit flags them, leaves them out and repeats, landing where the clean log
+/// does; `--keep-outliers` keeps them and the fit is dragged.
+#[test]
+fn outlier_poses_are_flagged_listed_and_refit_without() {
+    let robot = format!("{}/fixtures/panda_mdh.json", env!("CARGO_MANIFEST_DIR"));
+    let data = |f: &str| format!("{}/fixtures/{f}", env!("CARGO_MANIFEST_DIR"));
+    let run = |file: &str, extra: &[&str]| -> Value {
+        let mut args = vec![
+            "calibrate",
+            "--robot",
+            &robot,
+            "--data",
+            file,
+            "--deg",
+            "--mode",
+            "full",
+            "--camera-mount",
+            "--fixture",
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        let out = handeye(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let clean = run(&data("panda_log.csv"), &[]);
+    assert_eq!(
+        clean["outliers"].as_array().unwrap().len(),
+        0,
+        "a clean log has none"
+    );
+    let dirty = run(&data("panda_log_outliers.csv"), &[]);
+    let ids: Vec<&str> = dirty["outliers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|o| o["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(ids, ["0007", "0023"]);
+    let after = |v: &Value| v["train"]["after"]["mean"].as_f64().unwrap();
+    assert!(
+        (after(&dirty) - after(&clean)).abs() < 0.1 * after(&clean),
+        "{} vs {}",
+        after(&dirty),
+        after(&clean)
+    );
+    assert!(dirty["with_outliers"]["mean"].as_f64().unwrap() > 5.0 * after(&clean));
+    // Listed with the skipped poses too, with the reason.
+    let skipped = dirty["skipped"].as_array().unwrap();
+    assert!(skipped
+        .iter()
+        .any(|s| s["id"] == "0007" && s["reason"].as_str().unwrap().contains("outlier")));
+    let kept = run(&data("panda_log_outliers.csv"), &["--keep-outliers"]);
+    assert_eq!(kept["outliers"].as_array().unwrap().len(), 0);
+    assert!(after(&kept) > 5.0 * after(&clean));
+}

@@ -140,6 +140,10 @@ pub struct CalibOptions {
     pub prior: Option<PriorSpec>,
     /// Handling of unidentifiable directions.
     pub unidentifiable: Unidentifiable,
+    /// Outlier poses (a wrong ball found): after the fit, a pose whose distance exceeds the median
+    /// by more than this many robust standard deviations (1.4826 MAD) is flagged, and the fit is
+    /// repeated without the flagged poses. None: keep every pose.
+    pub outlier_k: Option<f64>,
 }
 
 impl Default for CalibOptions {
@@ -156,6 +160,7 @@ impl Default for CalibOptions {
             loss: Loss::L2,
             prior: None,
             unidentifiable: Unidentifiable::Fix,
+            outlier_k: Some(5.0),
         }
     }
 }
@@ -330,6 +335,21 @@ pub struct Calibration {
     pub wall_time_s: f64,
     /// Things the user should know (prior-dominated result, fixed directions, ...).
     pub warnings: Vec<String>,
+    /// Poses flagged as outliers and left out of this (repeated) fit.
+    pub outliers: Vec<Outlier>,
+    /// The training residuals of the first fit, with the outliers in.
+    pub with_outliers: Option<ErrorStats>,
+}
+
+/// A pose the fit left out.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Outlier {
+    /// Pose id.
+    pub id: String,
+    /// Its distance between measured and predicted ball in the first fit, m.
+    pub distance_m: f64,
+    /// How many robust standard deviations above the median that is.
+    pub robust_z: f64,
 }
 
 /// A full parameter vector with the rig's slot names; serialises as a name -> value map in layout
@@ -492,6 +512,95 @@ fn prior_sigma(kind: ParamKind, length: f64, angle: f64) -> f64 {
 ///
 /// `observer`, if given, is called after each solver iteration (for progress display).
 pub fn calibrate(
+    robot: &Robot,
+    start: &Params,
+    start_name: &str,
+    obs: &[Observation],
+    opts: &CalibOptions,
+    observer: Option<solve::Observer>,
+) -> Result<Calibration, CalibError> {
+    let first = solve_once(robot, start, start_name, obs, opts, observer)?;
+    let Some(k) = opts.outlier_k else {
+        return Ok(first);
+    };
+    let flagged = flag_outliers(&first.train.per_pose, k);
+    // Too few poses to tell, or so many flagged that they are the data, not outliers.
+    if flagged.is_empty() || flagged.len() * 5 > first.train.per_pose.len() {
+        return Ok(first);
+    }
+    let kept: Vec<Observation> = obs
+        .iter()
+        .filter(|o| !flagged.iter().any(|f| f.id == o.id))
+        .cloned()
+        .collect();
+    let mut second =
+        match solve_once(robot, start, start_name, &kept, opts, None) {
+            Ok(c) => c,
+            // Without them the problem may be too small: keep the first fit, still listing them.
+            Err(_) => {
+                let mut c = first;
+                c.warnings.push(format!(
+                "{} outlier pose(s) flagged ({}) but the fit without them is not possible: kept",
+                flagged.len(),
+                flagged.iter().map(|f| f.id.clone()).collect::<Vec<_>>().join(", ")
+            ));
+                c.outliers = flagged;
+                return Ok(c);
+            }
+        };
+    second.warnings.push(format!(
+        "{} outlier pose(s) left out and the fit repeated without them: {} (mean {:.2} mm with them, {:.2} mm without)",
+        flagged.len(),
+        flagged
+            .iter()
+            .map(|f| format!("{} at {:.1} mm, {:.1} robust sd", f.id, f.distance_m * 1e3, f.robust_z))
+            .collect::<Vec<_>>()
+            .join("; "),
+        first.train.after.mean * 1e3,
+        second.train.after.mean * 1e3
+    ));
+    for f in &flagged {
+        second.skipped.push(Skipped {
+            id: f.id.clone(),
+            reason: format!(
+                "outlier: {:.1} mm from the prediction after the first fit ({:.1} robust sd above the median)",
+                f.distance_m * 1e3,
+                f.robust_z
+            ),
+        });
+    }
+    second.outliers = flagged;
+    second.with_outliers = Some(first.train.after);
+    Ok(second)
+}
+
+/// The poses whose whitened residual after the fit (the distance in the measurement's own standard
+/// deviations: a far pose's stereo error is larger, and must not look like an outlier for that)
+/// exceeds the median by more than `k` robust standard deviations (none with fewer than 8 poses).
+pub fn flag_outliers(per_pose: &[PoseResidual], k: f64) -> Vec<Outlier> {
+    if per_pose.len() < 8 {
+        return Vec::new();
+    }
+    let mut d: Vec<f64> = per_pose.iter().map(|p| p.whitened_after).collect();
+    d.sort_by(f64::total_cmp);
+    let med = d[d.len() / 2];
+    let mut dev: Vec<f64> = d.iter().map(|x| (x - med).abs()).collect();
+    dev.sort_by(f64::total_cmp);
+    let scale = (1.4826 * dev[dev.len() / 2]).max(1e-9);
+    per_pose
+        .iter()
+        .filter_map(|p| {
+            let z = (p.whitened_after - med) / scale;
+            (z > k).then(|| Outlier {
+                id: p.id.clone(),
+                distance_m: p.after_m,
+                robust_z: z,
+            })
+        })
+        .collect()
+}
+
+fn solve_once(
     robot: &Robot,
     start: &Params,
     start_name: &str,
@@ -759,5 +868,7 @@ pub fn calibrate(
         evaluations: report.evaluations,
         wall_time_s,
         warnings,
+        outliers: Vec::new(),
+        with_outliers: None,
     })
 }

@@ -45,6 +45,9 @@ pub struct CalibrateArgs {
     /// Robot file.
     #[arg(long)]
     robot: PathBuf,
+    /// Keep every pose: do not flag outliers (a wrong ball found) and refit without them.
+    #[arg(long)]
+    keep_outliers: bool,
     /// Dataset directory or CSV log.
     #[arg(long)]
     data: PathBuf,
@@ -172,6 +175,7 @@ pub fn run(args: CalibrateArgs) -> CliResult {
         },
         loss: parse_loss(&args.loss)?,
         prior: args.prior.as_deref().map(parse_prior).transpose()?,
+        outlier_k: (!args.keep_outliers).then_some(5.0),
         unidentifiable: match args.unidentifiable {
             UnidArg::Fix => Unidentifiable::Fix,
             UnidArg::Regularize => Unidentifiable::Regularize {

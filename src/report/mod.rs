@@ -200,6 +200,23 @@ pub fn calibration_markdown(robot: &Robot, cal: &Calibration) -> String {
     s.push_str("## Residuals on the training poses (mm)\n\n| | poses | mean | RMS | median | max |\n|---|---:|---:|---:|---:|---:|\n");
     s.push_str(&stats_row("before", &cal.train.before));
     s.push_str(&stats_row("after", &cal.train.after));
+    if let Some(w) = &cal.with_outliers {
+        let _ = writeln!(
+            s,
+            "\nOutliers: {} pose(s) flagged after the first fit and left out of this one (mean {:.2} mm with them):\n",
+            cal.outliers.len(),
+            w.mean * 1000.0
+        );
+        for o in &cal.outliers {
+            let _ = writeln!(
+                s,
+                "- {}: {:.1} mm from the prediction, {:.1} robust standard deviations above the median",
+                o.id,
+                o.distance_m * 1000.0,
+                o.robust_z
+            );
+        }
+    }
     if !cal.skipped.is_empty() {
         let _ = writeln!(s, "\nSkipped poses ({}):\n", cal.skipped.len());
         for k in &cal.skipped {
