@@ -463,3 +463,89 @@ fn outlier_poses_are_flagged_listed_and_refit_without() {
     assert_eq!(kept["outliers"].as_array().unwrap().len(), 0);
     assert!(after(&kept) > 5.0 * after(&clean));
 }
+
+/// The README's walkthrough for a CSV log of an arm the suites do not use (a Franka-like Panda
+/// from its DH table), command by command: calibrate, export to a robot-file set and URDF, then
+/// use the exported set.
+#[test]
+fn the_readme_csv_walkthrough_works_end_to_end() {
+    let m = env!("CARGO_MANIFEST_DIR");
+    let dir = std::env::temp_dir().join(format!("handeye-walkthrough-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (result, robot_out, urdf) = (
+        dir.join("panda.json"),
+        dir.join("panda_calibrated.json"),
+        dir.join("panda.urdf"),
+    );
+    let robot = format!("{m}/fixtures/panda_mdh.json");
+    let log = format!("{m}/fixtures/panda_log.csv");
+    let out = handeye(&[
+        "calibrate",
+        "--robot",
+        &robot,
+        "--data",
+        &log,
+        "--deg",
+        "--mode",
+        "full",
+        "--camera-mount",
+        "--fixture",
+        "--out",
+        result.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        report.contains("| before | 40 |") && report.contains("| after | 40 |"),
+        "{report}"
+    );
+    let out = handeye(&[
+        "export",
+        "--robot",
+        &robot,
+        "--params",
+        result.to_str().unwrap(),
+        "--set-name",
+        "calibrated",
+        "--robot-out",
+        robot_out.to_str().unwrap(),
+        "--urdf",
+        urdf.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(std::fs::read_to_string(&urdf).unwrap().contains("<robot"));
+    // The exported set evaluates like the result file on the log.
+    let eval = |args: &[&str]| -> f64 {
+        let mut a = vec!["evaluate", "--data", &log, "--deg", "--json"];
+        a.extend_from_slice(args);
+        let out = handeye(&a);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+        v["mean_error_mm"].as_f64().unwrap()
+    };
+    let by_set = eval(&[
+        "--robot",
+        robot_out.to_str().unwrap(),
+        "--set",
+        "calibrated",
+    ]);
+    let by_file = eval(&["--robot", &robot, "--params", result.to_str().unwrap()]);
+    let nominal = eval(&["--robot", &robot]);
+    assert!((by_set - by_file).abs() < 1e-6, "{by_set} vs {by_file}");
+    assert!(
+        by_set < 0.2 * nominal,
+        "calibrated {by_set} mm vs nominal {nominal} mm"
+    );
+}

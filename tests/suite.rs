@@ -425,6 +425,35 @@ fn a_simulated_dataset_on_disk_is_detected_and_calibrated_like_a_real_one() {
         assert!(d < 0.01, "pose {}: {d} m", f["id"]);
         assert_eq!(f["covariance_m2"].as_array().unwrap().len(), 3);
     }
+    // PLY point clouds for MeshLab: a well-formed header, as many vertices as it says, the
+    // detected centre in red.
+    let ply = dir.join("ply");
+    let out = handeye(
+        &[
+            "detect",
+            pool.to_str().unwrap(),
+            "--robot",
+            robot.to_str().unwrap(),
+            "--ply",
+            ply.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(ply.join("0000.ply")).unwrap();
+    let (head, body) = text.split_once("end_header\n").unwrap();
+    let n: usize = head
+        .lines()
+        .find_map(|l| l.strip_prefix("element vertex "))
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert_eq!(body.lines().count(), n);
+    assert!(n > 1000 && body.lines().any(|l| l.ends_with(" 230 40 40")));
     // A corrupt depth image is listed as not measured, naming the file; the run goes on.
     let first = std::fs::read_dir(pool.join("depth"))
         .unwrap()

@@ -36,6 +36,10 @@ pub struct DetectArgs {
     /// Where to write detections.json (default: the dataset directory).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Also write a PLY point cloud per pose into this directory: the depth map's points, the
+    /// detected centre (red) and the predicted one (blue), for MeshLab or CloudCompare.
+    #[arg(long)]
+    ply: Option<PathBuf>,
 }
 
 /// Runs `handeye detect`.
@@ -72,5 +76,39 @@ pub fn run(args: DetectArgs) -> CliResult {
         text.push_str(&format!("not measured:\n{}\n", missed.join("\n")));
     }
     emit(&text)?;
+    if let Some(dir) = &args.ply {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| CliError(format!("cannot create {}: {e}", dir.display())))?;
+        let k = ds
+            .index
+            .camera
+            .as_ref()
+            .map(|c| c.stereo().intrinsics)
+            .expect("detect_dataset checked it");
+        let mut n = 0;
+        for (p, d) in ds.index.poses.iter().zip(&det.poses) {
+            let Some(rel) = p.depth_png.as_ref().or(p.depth_tiff.as_ref()) else {
+                continue;
+            };
+            let Ok(map) = crate::io::read_depth(&ds.path_of(rel)) else {
+                continue;
+            };
+            let (qa, qh) = ds.joints_si(p);
+            let mut markers = Vec::new();
+            if let Some(c) = d.center_m {
+                markers.push((nalgebra::Vector3::from(c), [230, 40, 40]));
+            }
+            if let Ok(pred) = robot.rig.fixture_in_eye(&params, &qa, &qh) {
+                markers.push((pred, [40, 90, 230]));
+            }
+            let file = dir.join(format!("{}.ply", p.id));
+            crate::io::write_atomic(&file, crate::io::ply::to_ply(&map, &k, &markers).as_bytes())?;
+            n += 1;
+        }
+        emit(&format!(
+            "wrote {n} PLY point clouds to {}\n",
+            dir.display()
+        ))?;
+    }
     Ok(ExitCode::SUCCESS)
 }

@@ -4,6 +4,7 @@ pub mod atomic;
 pub mod csv_log;
 pub mod dataset;
 pub mod depth_image;
+pub mod ply;
 pub mod urdf;
 
 pub use atomic::write_atomic;
