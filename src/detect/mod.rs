@@ -319,6 +319,9 @@ pub enum FindError {
     Intrinsics(String),
 }
 
+/// The Hough accumulator's largest side, cells (200^3 cells of f32: 32 MB).
+const MAX_CELLS_PER_AXIS: f64 = 200.0;
+
 /// Expected ball pixels from which the default finder screens its candidates on a subsample.
 const SCREEN_MIN_PIXELS: f64 = 1000.0;
 
@@ -347,6 +350,18 @@ pub fn find_ball(
         return Err(FindError::Seed(seed.x, seed.y, seed.z));
     }
     cfg.validate().map_err(FindError::Config)?;
+    // The accumulator is a cube of cells around the seed: keep it to a few million cells.
+    let cells = (2.0 * (cfg.prune_radius_m + radius) / cfg.cell_m).ceil();
+    if cells > MAX_CELLS_PER_AXIS {
+        return Err(FindError::Config(format!(
+            "cell_m = {} m is too fine for prune_radius_m = {} m and a {} m ball: the accumulator \
+             would need {cells} cells per axis (at most {MAX_CELLS_PER_AXIS}); use cell_m >= {:.4}",
+            cfg.cell_m,
+            cfg.prune_radius_m,
+            radius,
+            2.0 * (cfg.prune_radius_m + radius) / MAX_CELLS_PER_AXIS
+        )));
+    }
 
     // The paper's finder looks at every pixel; the default votes with every `vote_stride`-th row
     // and column (the fit then uses every pixel near each candidate).
