@@ -574,28 +574,34 @@ pub fn calibrate(
     Ok(second)
 }
 
-/// The poses whose whitened residual after the fit (the distance in the measurement's own standard
-/// deviations: a far pose's stereo error is larger, and must not look like an outlier for that)
-/// exceeds the median by more than `k` robust standard deviations (none with fewer than 8 poses).
+/// The poses that stand out after the fit both in their whitened residual (the distance in the
+/// measurement's own standard deviations, so a far pose's larger stereo error is not held against
+/// it) and in their plain distance (so a very precise near pose with an ordinary unmodeled error
+/// is not either): more than `k` robust standard deviations (1.4826 MAD) above the median in both.
+/// None with fewer than 8 poses (too few to tell).
 pub fn flag_outliers(per_pose: &[PoseResidual], k: f64) -> Vec<Outlier> {
     if per_pose.len() < 8 {
         return Vec::new();
     }
-    let mut d: Vec<f64> = per_pose.iter().map(|p| p.whitened_after).collect();
-    d.sort_by(f64::total_cmp);
-    let med = d[d.len() / 2];
-    let mut dev: Vec<f64> = d.iter().map(|x| (x - med).abs()).collect();
-    dev.sort_by(f64::total_cmp);
-    let scale = (1.4826 * dev[dev.len() / 2]).max(1e-9);
+    let robust_z = |values: Vec<f64>| -> Vec<f64> {
+        let mut d = values.clone();
+        d.sort_by(f64::total_cmp);
+        let med = d[d.len() / 2];
+        let mut dev: Vec<f64> = d.iter().map(|x| (x - med).abs()).collect();
+        dev.sort_by(f64::total_cmp);
+        let scale = (1.4826 * dev[dev.len() / 2]).max(1e-12);
+        values.iter().map(|v| (v - med) / scale).collect()
+    };
+    let zw = robust_z(per_pose.iter().map(|p| p.whitened_after).collect());
+    let zd = robust_z(per_pose.iter().map(|p| p.after_m).collect());
     per_pose
         .iter()
-        .filter_map(|p| {
-            let z = (p.whitened_after - med) / scale;
-            (z > k).then(|| Outlier {
-                id: p.id.clone(),
-                distance_m: p.after_m,
-                robust_z: z,
-            })
+        .zip(zw.iter().zip(&zd))
+        .filter(|(_, (a, b))| **a > k && **b > k)
+        .map(|(p, (a, b))| Outlier {
+            id: p.id.clone(),
+            distance_m: p.after_m,
+            robust_z: a.min(*b),
         })
         .collect()
 }
