@@ -2,7 +2,7 @@
 
 use super::progress::Progress;
 use super::{emit, CliError, CliResult};
-use crate::io::write_atomic;
+use crate::io::{write_atomic, xml_escape};
 use crate::scenario::run::{run, ScenarioReport};
 use crate::scenario::Scenario;
 use std::path::PathBuf;
@@ -83,26 +83,8 @@ pub fn table(r: &ScenarioReport) -> String {
         ));
     }
     if let Some(sw) = &r.sweep {
-        s.push_str(&format!(
-            "\nTable 6 (mm): baseline {:.2} (paper {})\n\n| training poses | draws | mean +- std, mm | min - max | paper, mm | |\n|---|---|---|---|---|---|\n",
-            sw.baseline_mean_error_mm,
-            sw.baseline_paper_mm.map(|p| format!("{p:.2}")).unwrap_or_else(|| "-".into())
-        ));
-        for row in &sw.rows {
-            s.push_str(&format!(
-                "| {} | {} | {:.2} +- {:.2} | {:.2} - {:.2} | {} | {} |\n",
-                row.train_size,
-                row.trials,
-                row.mean_error_mm,
-                row.std_mm,
-                row.min_mm,
-                row.max_mm,
-                row.paper_mean_error_mm
-                    .map(|p| format!("{p:.2}"))
-                    .unwrap_or_else(|| "-".into()),
-                if row.pass { "pass" } else { "**FAIL**" }
-            ));
-        }
+        s.push('\n');
+        s.push_str(&sweep_table("Table 6", sw));
     }
     if !r.detection.is_empty() {
         s.push_str("\nBallFinder: ");
@@ -134,13 +116,6 @@ pub fn table(r: &ScenarioReport) -> String {
         );
     }
     s
-}
-
-fn xml_escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
 }
 
 /// JUnit XML: a test suite per scenario, a test case per row.
@@ -255,6 +230,31 @@ pub struct RunArgs {
     /// No progress output.
     #[arg(long, short)]
     quiet: bool,
+}
+
+/// The sweep as the paper's Table 6: mean +- std per training-set size, in mm.
+pub fn sweep_table(title: &str, sw: &crate::scenario::run::SweepReport) -> String {
+    let mut s = format!(
+        "{title} (mm): baseline {:.2} (paper {})\n\n| training poses | draws | mean +- std, mm | min - max | paper, mm | |\n|---|---|---|---|---|---|\n",
+        sw.baseline_mean_error_mm,
+        sw.baseline_paper_mm.map(|p| format!("{p:.2}")).unwrap_or_else(|| "-".into())
+    );
+    for row in &sw.rows {
+        s.push_str(&format!(
+            "| {} | {} | {:.2} +- {:.2} | {:.2} - {:.2} | {} | {} |\n",
+            row.train_size,
+            row.trials,
+            row.mean_error_mm,
+            row.std_mm,
+            row.min_mm,
+            row.max_mm,
+            row.paper_mean_error_mm
+                .map(|p| format!("{p:.2}"))
+                .unwrap_or_else(|| "-".into()),
+            if row.pass { "pass" } else { "**FAIL**" }
+        ));
+    }
+    s
 }
 
 fn slug(s: &str) -> String {
@@ -547,24 +547,7 @@ pub fn run_sweep_cmd(args: SweepArgs) -> CliResult {
     )
     .map_err(|e| CliError(format!("{}: sweep: {e}", args.scenario.display())))?;
     progress.finish();
-    let mut text = format!(
-        "{}: baseline {:.2} mm{}\n\n| training poses | draws | mean +- std, mm | paper, mm |\n|---|---|---|---|\n",
-        sc.file.name,
-        rep.baseline_mean_error_mm,
-        rep.baseline_paper_mm.map(|p| format!(" (paper {p:.2})")).unwrap_or_default()
-    );
-    for row in &rep.rows {
-        text.push_str(&format!(
-            "| {} | {} | {:.2} +- {:.2} | {} |\n",
-            row.train_size,
-            row.trials,
-            row.mean_error_mm,
-            row.std_mm,
-            row.paper_mean_error_mm
-                .map(|p| format!("{p:.2}"))
-                .unwrap_or_else(|| "-".into())
-        ));
-    }
+    let text = sweep_table(&sc.file.name, &rep);
     emit(&text)?;
     if let Some(p) = &args.json {
         let v = serde_json::json!({

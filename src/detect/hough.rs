@@ -277,14 +277,7 @@ pub fn vote_directed(
         let w = (pt.z * pt.z * pix_area / (cos * m as f64)) as f32;
         acc.vote(&(pt.p + n * radius), w);
         if !ring.is_empty() {
-            // An orthonormal pair around the normal.
-            let helper = if n.x.abs() < 0.9 {
-                Vector3::x()
-            } else {
-                Vector3::y()
-            };
-            let e1 = n.cross(&helper).normalize();
-            let e2 = n.cross(&e1);
+            let (e1, e2) = crate::robot::perpendicular_pair(&n);
             let axis = n * (cc * radius);
             let (e1, e2) = (e1 * radius, e2 * radius);
             for &(ca, sa) in &ring {

@@ -72,3 +72,11 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<(), IoE
     s.push('\n');
     write_atomic(path, s.as_bytes())
 }
+
+/// Text escaped for XML attributes and content (JUnit, URDF).
+pub fn xml_escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}

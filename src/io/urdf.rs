@@ -83,7 +83,7 @@ pub fn to_urdf(robot: &Robot, params: &Params, name: &str) -> String {
             let _ = writeln!(
                 s,
                 "  <joint name=\"{}\" type=\"{kind}\">\n    <parent link=\"{parent}\"/>\n    <child link=\"{child}\"/>\n    {}\n    <axis xyz=\"0 0 1\"/>\n    <limit lower=\"{:.17e}\" upper=\"{:.17e}\" effort=\"0\" velocity=\"0\"/>\n  </joint>",
-                xml(&format!("{prefix}_{}", j.name)),
+                super::xml_escape(&format!("{prefix}_{}", j.name)),
                 origin(&f),
                 j.lower,
                 j.upper
@@ -115,11 +115,4 @@ pub fn to_urdf(robot: &Robot, params: &Params, name: &str) -> String {
     }
     s.push_str("</robot>\n");
     s
-}
-
-fn xml(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
 }

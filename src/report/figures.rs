@@ -68,13 +68,7 @@ impl Rgb {
         // The silhouette is the cone tangent to the ball; sample its rim.
         let d = centre.norm();
         let axis = centre / d;
-        let helper = if axis.x.abs() < 0.9 {
-            Vector3::x()
-        } else {
-            Vector3::y()
-        };
-        let e1 = axis.cross(&helper).normalize();
-        let e2 = axis.cross(&e1);
+        let (e1, e2) = crate::robot::perpendicular_pair(&axis);
         let half = (r / d).asin();
         for s in 0..720 {
             let a = s as f64 * std::f64::consts::TAU / 720.0;

@@ -219,6 +219,19 @@ pub(crate) fn mount_values(xyz: [f64; 3], rpy: [f64; 3]) -> [f64; 6] {
     [xyz[0], xyz[1], xyz[2], rpy[2], rpy[1], rpy[0]]
 }
 
+/// Two unit vectors perpendicular to the unit vector `axis` and to each other, `(e1, e2)` with
+/// `e1 = axis x h / |axis x h|` for a helper axis `h` not near `axis`, and `e2 = axis x e1`.
+pub fn perpendicular_pair(axis: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let helper = if axis.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let e1 = axis.cross(&helper).normalize();
+    let e2 = axis.cross(&e1);
+    (e1, e2)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

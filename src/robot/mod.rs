@@ -14,7 +14,7 @@ mod model;
 
 pub use camera::{Intrinsics, Stereo};
 pub use file::{AngleUnit, LengthUnit, ParamSet, Robot, RobotFileError, Tie, TieRelation, Units};
-pub use frame::{Axis, Elementary, Frame};
+pub use frame::{perpendicular_pair, Axis, Elementary, Frame};
 pub use kinematics::{FixtureJacobian, KinematicsError, Prepared, PreparedPose, StepMask};
 pub use model::{
     ChainId, DhField, Joint, JointKind, MountId, ParamInfo, ParamKind, ParamRole, Params, Rig,
