@@ -368,10 +368,10 @@ pub fn run_one(args: RunArgs) -> CliResult {
                 let k = stereo.intrinsics;
                 let r_ball = sc.robot.fixture_radius;
                 let mut img = figures::Rgb::from_depth(map);
-                let before =
-                    sc.robot
-                        .rig
-                        .fixture_in_eye(&start_params(&sc, e, &r)?, &o.q_arm, &o.q_head);
+                let before = sc
+                    .robot
+                    .rig
+                    .fixture_in_eye(&r.starts[&e.name], &o.q_arm, &o.q_head);
                 let after = sc
                     .robot
                     .rig
@@ -448,27 +448,6 @@ pub fn run_one(args: RunArgs) -> CliResult {
     } else {
         ExitCode::from(1)
     })
-}
-
-/// The start parameters of experiment `e` (a set, or an earlier experiment's result).
-fn start_params(
-    sc: &Scenario,
-    e: &crate::scenario::ExperimentSpec,
-    r: &ScenarioReport,
-) -> Result<crate::robot::Params, CliError> {
-    match (&e.start.set, &e.start.result_of) {
-        (Some(s), _) => sc
-            .robot
-            .params(Some(s))
-            .cloned()
-            .map_err(|e| CliError(e.to_string())),
-        (None, Some(x)) => r
-            .calibrations
-            .get(x)
-            .map(|c| c.params.values.clone())
-            .ok_or_else(|| CliError(format!("no result of `{x}`"))),
-        _ => Err(CliError("experiment without a start".into())),
-    }
 }
 
 /// Arguments of `handeye sweep`.

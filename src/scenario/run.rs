@@ -9,7 +9,7 @@ use super::{Evaluate, Expect, Measurement, Scenario, ScenarioError, SimDataset, 
 use crate::calib::{
     calibrate, evaluate, CalibOptions, Calibration, Loss, Observation, PriorSpec, Selection,
 };
-use crate::detect::{find_ball, FinderConfig, NotFound};
+use crate::detect::{find_ball, FinderConfig};
 use crate::robot::Params;
 use crate::sim::rng;
 use rayon::prelude::*;
@@ -73,6 +73,9 @@ pub struct ScenarioReport {
     /// The calibrations, by experiment name.
     #[serde(skip)]
     pub calibrations: BTreeMap<String, Calibration>,
+    /// Each experiment's start parameters, by experiment name.
+    #[serde(skip)]
+    pub starts: BTreeMap<String, Params>,
     /// Wall time, s.
     pub wall_time_s: f64,
 }
@@ -134,7 +137,8 @@ pub fn measure(
     let stereo = robot.stereo.expect("checked when the world was built");
     let k = stereo.intrinsics;
     let r = robot.fixture_radius;
-    let results: Vec<(Observation, Option<f64>, Option<NotFound>)> = data
+    // (observation, distance from the truth if measured, why not)
+    let results: Vec<(Observation, Option<f64>, Option<String>)> = data
         .frames
         .par_iter()
         .enumerate()
@@ -155,7 +159,7 @@ pub fn measure(
                         .ok()
                         .filter(|s| s.z > 0.0);
                     let Some(seed) = seed else {
-                        return (obs, None, Some(NotFound::NothingNearSeed));
+                        return (obs, None, Some("PredictionBehindCamera".into()));
                     };
                     match find_ball(map, &k, r, &seed, finder) {
                         Ok(d) if d.found => {
@@ -164,8 +168,8 @@ pub fn measure(
                             obs.covariance = d.covariance;
                             (obs, Some((c - p.fixture_eye).norm()), None)
                         }
-                        Ok(d) => (obs, None, d.reason),
-                        Err(_) => (obs, None, Some(NotFound::FitDiverged)),
+                        Ok(d) => (obs, None, d.reason.map(|r| format!("{r:?}"))),
+                        Err(e) => (obs, None, Some(format!("Error: {e}"))),
                     }
                 }
                 _ => {
@@ -193,9 +197,7 @@ pub fn measure(
                 obs.push(o);
             }
             (None, r) => {
-                let key = r
-                    .map(|r| format!("{r:?}"))
-                    .unwrap_or_else(|| "unknown".into());
+                let key = r.unwrap_or_else(|| "unknown".into());
                 *summary.not_found.entry(key).or_default() += 1;
             }
         }
@@ -278,6 +280,7 @@ pub fn run_keeping_data(
         detection.insert(name.clone(), s);
     }
     let mut results: BTreeMap<String, (Params, String, Option<Calibration>)> = BTreeMap::new();
+    let mut starts = BTreeMap::new();
     let mut rows = Vec::new();
     for (ei, e) in sc.file.experiments.iter().enumerate() {
         let (start, start_name) = start_of(sc, &e.start, &results)
@@ -367,6 +370,7 @@ pub fn run_keeping_data(
             ),
             None => (start.clone(), start_name.clone()),
         };
+        starts.insert(e.name.clone(), start.clone());
         results.insert(e.name.clone(), (params, name, cal));
     }
     let sweep = match &sc.file.sweep {
@@ -426,6 +430,7 @@ pub fn run_keeping_data(
         detection,
         sweep,
         calibrations,
+        starts,
         wall_time_s: t0.elapsed().as_secs_f64(),
     };
     Ok((
