@@ -200,6 +200,29 @@ pub struct SimPose {
     pub attempts: usize,
 }
 
+impl SimPose {
+    /// A pose from what the unmodeled errors made of its readings, with the true fixture `eye`
+    /// (no distractor placed yet).
+    fn new(
+        id: String,
+        pt: super::unmodeled::PoseTruth,
+        eye: Vector3<f64>,
+        attempts: usize,
+    ) -> SimPose {
+        SimPose {
+            id,
+            reading_arm: pt.reading_arm,
+            reading_head: pt.reading_head,
+            physical_arm: pt.physical_arm,
+            physical_head: pt.physical_head,
+            grasp_offset: pt.grasp_offset,
+            fixture_eye: eye,
+            distractor_eye: None,
+            attempts,
+        }
+    }
+}
+
 /// A pose and its depth map.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SimFrame {
@@ -378,17 +401,7 @@ impl<'a> World<'a> {
             let eye = self
                 .true_fixture_eye(truth, &pt.physical_arm, &pt.physical_head, &pt.grasp_offset)
                 .map_err(|e| SimError::Config(format!("pose {id}: {e}")))?;
-            let mut pose = SimPose {
-                id: id.clone(),
-                reading_arm: pt.reading_arm,
-                reading_head: pt.reading_head,
-                physical_arm: pt.physical_arm,
-                physical_head: pt.physical_head,
-                grasp_offset: pt.grasp_offset,
-                fixture_eye: eye,
-                distractor_eye: None,
-                attempts: 1,
-            };
+            let mut pose = SimPose::new(id.clone(), pt, eye, 1);
             let depth = if render_depth {
                 scene
                     .update(
@@ -529,17 +542,7 @@ impl<'a> World<'a> {
                     continue;
                 }
             }
-            let mut pose = SimPose {
-                id: format!("{i:04}"),
-                reading_arm: pt.reading_arm,
-                reading_head: pt.reading_head,
-                physical_arm: pt.physical_arm,
-                physical_head: pt.physical_head,
-                grasp_offset: pt.grasp_offset,
-                fixture_eye: eye,
-                distractor_eye: None,
-                attempts: attempt,
-            };
+            let mut pose = SimPose::new(format!("{i:04}"), pt, eye, attempt);
             let depth = if render_depth {
                 self.place_distractor(scene, truth, &mut pose, seed, stream, i)?;
                 Some(self.render(scene, truth, &pose, seed, stream, i, bufs))
