@@ -5,6 +5,7 @@
 
 pub mod noise;
 pub mod poses;
+pub mod raycast;
 pub mod render;
 pub mod rng;
 pub mod scene;

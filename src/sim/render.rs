@@ -4,10 +4,15 @@
 //! collider, in the collider's own frame (`cast_local_ray`). Rows are independent and run in
 //! parallel; the result does not depend on the thread count.
 
+use super::raycast::{CapsuleCast, CylinderCast};
 use super::scene::{to_pvec, Scene};
 use crate::robot::{Frame, Intrinsics};
 use nalgebra::{Matrix3, Vector3};
-use parry3d_f64::query::{PointQuery, Ray, RayCast};
+use parry3d_f64::query::{Ray, RayCast};
+
+fn to_vec(v: parry3d_f64::math::Vector) -> Vector3<f64> {
+    Vector3::new(v.x, v.y, v.z)
+}
 use parry3d_f64::shape::ShapeType;
 use rayon::prelude::*;
 
@@ -318,6 +323,9 @@ enum NormalRule {
     Ball,
     /// A capsule: away from the closest point of its segment (`a`, `b - a`, `1 / |b - a|^2`).
     Capsule(Vector3<f64>, Vector3<f64>, f64),
+    /// A cylinder along local y (half height, radius): a cap's normal or the radial one, whichever
+    /// surface the point lies nearer.
+    Cylinder(f64, f64),
     /// Anything else: ask parry.
     Parry,
 }
@@ -335,17 +343,17 @@ struct Span {
 }
 
 impl Span {
-    /// Casts along the spans. For a convex shape the pixels of a row that hit it form one interval,
-    /// so after a hit followed by a miss the rest of the row is skipped; misses are judged without a
-    /// depth limit (a hit behind the current best still counts as the shape being there).
+    /// Casts along the spans with `hit` (the time of impact of a direction from `origin`, for a
+    /// convex shape). The pixels of a row that hit a convex shape form one interval, so after a hit
+    /// followed by a miss the rest of the row is skipped; misses are judged without a depth limit
+    /// (a hit behind the current best still counts as the shape being there).
     #[inline]
-    fn cast<S: RayCast + PointQuery>(
+    fn cast_convex(
         &self,
-        shape: &S,
-        convex: bool,
         spans: &[(usize, usize)],
         best: &mut [f64],
         who: &mut [usize],
+        hit: impl Fn(&Vector3<f64>) -> Option<f64>,
     ) {
         let mut seen = false;
         for &(u0, u1) in spans {
@@ -353,17 +361,7 @@ impl Span {
                 if best[u] <= self.zmin {
                     continue;
                 }
-                let d = self.base + self.step * u as f64;
-                let ray = Ray::new(self.origin, to_pvec(&d));
-                // An unbounded shape (a floor) cannot be in front of a hit lying outside it.
-                if self.unbounded
-                    && who[u] != usize::MAX
-                    && !shape.contains_local_point(ray.point_at(best[u]))
-                {
-                    continue;
-                }
-                let limit = if convex { f64::MAX } else { best[u] };
-                match shape.cast_local_ray(&ray, limit, true) {
+                match hit(&(self.base + self.step * u as f64)) {
                     Some(toi) => {
                         seen = true;
                         if toi < best[u] {
@@ -371,7 +369,7 @@ impl Span {
                             who[u] = self.index;
                         }
                     }
-                    None if convex && seen => return,
+                    None if seen => return,
                     None => {}
                 }
             }
@@ -514,6 +512,8 @@ pub fn render_into(
                 let b = Vector3::new(c.segment.b.x, c.segment.b.y, c.segment.b.z);
                 let ab = b - a;
                 NormalRule::Capsule(a, ab, 1.0 / ab.norm_squared().max(1e-300))
+            } else if let Some(c) = sh.as_cylinder() {
+                NormalRule::Cylinder(c.half_height, c.radius)
             } else {
                 NormalRule::Parry
             }
@@ -592,27 +592,28 @@ pub fn render_into(
                         &mut best,
                         &mut who,
                     ),
-                    ShapeType::Capsule => span.cast(
-                        shape.as_capsule().expect("capsule"),
-                        true,
-                        &spans,
-                        &mut best,
-                        &mut who,
-                    ),
-                    ShapeType::Ball => span.cast(
-                        shape.as_ball().expect("ball"),
-                        true,
-                        &spans,
-                        &mut best,
-                        &mut who,
-                    ),
-                    ShapeType::Cuboid => span.cast(
-                        shape.as_cuboid().expect("cuboid"),
-                        true,
-                        &spans,
-                        &mut best,
-                        &mut who,
-                    ),
+                    ShapeType::Capsule => {
+                        let c = shape.as_capsule().expect("capsule");
+                        let cast = CapsuleCast::new(*o, to_vec(c.segment.a), to_vec(c.segment.b), c.radius);
+                        span.cast_convex(&spans, &mut best, &mut who, |d| cast.cast(d))
+                    }
+                    ShapeType::Cylinder => {
+                        let c = shape.as_cylinder().expect("cylinder");
+                        let cast = CylinderCast::new(*o, c.half_height, c.radius);
+                        span.cast_convex(&spans, &mut best, &mut who, |d| cast.cast(d))
+                    }
+                    ShapeType::Ball => {
+                        let ball = shape.as_ball().expect("ball");
+                        span.cast_convex(&spans, &mut best, &mut who, |d| {
+                            ball.cast_local_ray(&Ray::new(span.origin, to_pvec(d)), f64::MAX, true)
+                        })
+                    }
+                    ShapeType::Cuboid => {
+                        let cuboid = shape.as_cuboid().expect("cuboid");
+                        span.cast_convex(&spans, &mut best, &mut who, |d| {
+                            cuboid.cast_local_ray(&Ray::new(span.origin, to_pvec(d)), f64::MAX, true)
+                        })
+                    }
                     _ => span.cast_dyn(shape, &spans, &mut best, &mut who),
                 }
             }
@@ -638,6 +639,15 @@ pub fn render_into(
                         let p = o + d * t;
                         let s = ((p - a).dot(ab) * inv).clamp(0.0, 1.0);
                         Some((p - (a + ab * s)).normalize())
+                    }
+                    NormalRule::Cylinder(hh, r) => {
+                        let p = o + d * t;
+                        let radial = (p.x * p.x + p.z * p.z).sqrt();
+                        Some(if (p.y.abs() - hh).abs() < (radial - r).abs() {
+                            Vector3::new(0.0, p.y.signum(), 0.0)
+                        } else {
+                            Vector3::new(p.x, 0.0, p.z) / radial
+                        })
                     }
                     NormalRule::Parry => {
                         let ray = Ray::new(to_pvec(o), to_pvec(&d));
