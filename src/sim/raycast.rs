@@ -223,8 +223,11 @@ mod tests {
             let target = a + (b - a) * r.random_range(-0.3..1.3) + rand_vec(&mut r, 0.12);
             let d = (target - o) * r.random_range(0.2..3.0);
             let ours = CapsuleCast::new(o, a, b, rad).cast(&d);
-            let theirs =
-                Capsule::new(pv(&a), pv(&b), rad).cast_local_ray(&Ray::new(pv(&o), pv(&d)), f64::MAX, true);
+            let theirs = Capsule::new(pv(&a), pv(&b), rad).cast_local_ray(
+                &Ray::new(pv(&o), pv(&d)),
+                f64::MAX,
+                true,
+            );
             n += 1;
             match (ours, theirs) {
                 (Some(x), Some(y)) => {
@@ -242,11 +245,17 @@ mod tests {
                             seg.distance_to_local_point(pv(&p), true)
                         })
                         .fold(f64::INFINITY, f64::min);
-                    assert!((dist - rad).abs() < 1e-4, "ours {x:?}, parry {y:?}, approach {dist} vs r {rad}");
+                    assert!(
+                        (dist - rad).abs() < 1e-4,
+                        "ours {x:?}, parry {y:?}, approach {dist} vs r {rad}"
+                    );
                 }
             }
         }
-        assert!(hits > n / 3 && hits < n, "{hits} of {n} hit: the rays do not test both outcomes");
+        assert!(
+            hits > n / 3 && hits < n,
+            "{hits} of {n} hit: the rays do not test both outcomes"
+        );
     }
 
     #[test]

@@ -594,7 +594,12 @@ pub fn render_into(
                     ),
                     ShapeType::Capsule => {
                         let c = shape.as_capsule().expect("capsule");
-                        let cast = CapsuleCast::new(*o, to_vec(c.segment.a), to_vec(c.segment.b), c.radius);
+                        let cast = CapsuleCast::new(
+                            *o,
+                            to_vec(c.segment.a),
+                            to_vec(c.segment.b),
+                            c.radius,
+                        );
                         span.cast_convex(&spans, &mut best, &mut who, |d| cast.cast(d))
                     }
                     ShapeType::Cylinder => {
@@ -611,7 +616,11 @@ pub fn render_into(
                     ShapeType::Cuboid => {
                         let cuboid = shape.as_cuboid().expect("cuboid");
                         span.cast_convex(&spans, &mut best, &mut who, |d| {
-                            cuboid.cast_local_ray(&Ray::new(span.origin, to_pvec(d)), f64::MAX, true)
+                            cuboid.cast_local_ray(
+                                &Ray::new(span.origin, to_pvec(d)),
+                                f64::MAX,
+                                true,
+                            )
                         })
                     }
                     _ => span.cast_dyn(shape, &spans, &mut best, &mut who),

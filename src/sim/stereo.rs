@@ -273,23 +273,41 @@ pub fn corrupt_into(
                         src[v as usize * w + u as usize]
                     }
                 };
-                *edges = (0..h)
+                // Per row a plain scan (rows in parallel); the order edges are listed in does not
+                // matter below.
+                let edge_rows: Vec<Vec<usize>> = (0..h)
                     .into_par_iter()
-                    .flat_map_iter(|v| {
+                    .map(|v| {
                         let row = &src[v * w..(v + 1) * w];
-                        let up = (v > 0).then(|| &src[(v - 1) * w..v * w]);
-                        let down = (v + 1 < h).then(|| &src[(v + 1) * w..(v + 2) * w]);
-                        (0..w).filter_map(move |u| {
+                        let up = if v > 0 {
+                            &src[(v - 1) * w..v * w]
+                        } else {
+                            &[][..]
+                        };
+                        let down = if v + 1 < h {
+                            &src[(v + 1) * w..(v + 2) * w]
+                        } else {
+                            &[][..]
+                        };
+                        let mut found = Vec::new();
+                        for u in 0..w {
                             let t = row[u] - jump;
                             // NaN compares false: a missing neighbour is not a farther one.
                             let edge = (u + 1 < w && row[u + 1] < t)
                                 || (u > 0 && row[u - 1] < t)
-                                || up.is_some_and(|r| r[u] < t)
-                                || down.is_some_and(|r| r[u] < t);
-                            edge.then_some(v * w + u)
-                        })
+                                || up.get(u).is_some_and(|&x| x < t)
+                                || down.get(u).is_some_and(|&x| x < t);
+                            if edge {
+                                found.push(v * w + u);
+                            }
+                        }
+                        found
                     })
                     .collect();
+                edges.clear();
+                for r in edge_rows {
+                    edges.extend(r);
+                }
                 // Each edge proposes its disparity to background neighbours (in parallel); a pixel keeps the
                 // largest proposal, which does not depend on the order they are applied in.
                 let changes: Vec<(usize, f32)> = edges
@@ -358,50 +376,49 @@ pub fn corrupt_into(
                         .collect()
                 };
                 let (cx, cy) = (inv_sqrt(w), inv_sqrt(h));
-                // Vertical running sums, each thread a band of columns over all rows.
+                // Vertical running sums, each thread a band of columns over all rows, written in
+                // place (every band holds its part of every row).
                 const BAND: usize = 128;
                 let hs: &[f32] = hs;
-                let bands: Vec<(usize, Vec<f32>)> = (0..w.div_ceil(BAND))
-                    .into_par_iter()
-                    .map(|b| {
-                        let (u0, u1) = (b * BAND, ((b + 1) * BAND).min(w));
-                        let bw = u1 - u0;
-                        let mut res = vec![0f32; bw * h];
-                        let mut acc = [0f32; BAND];
-                        let acc = &mut acc[..bw];
-                        for v in 0..(half as usize).min(h) {
-                            for (a, x) in acc.iter_mut().zip(&hs[v * w + u0..v * w + u1]) {
+                let mut bands: Vec<Vec<&mut [f32]>> = (0..w.div_ceil(BAND))
+                    .map(|_| Vec::with_capacity(h))
+                    .collect();
+                for row in n.chunks_mut(w) {
+                    for (band, part) in bands.iter_mut().zip(row.chunks_mut(BAND)) {
+                        band.push(part);
+                    }
+                }
+                bands.into_par_iter().enumerate().for_each(|(b, mut rows)| {
+                    let u0 = b * BAND;
+                    let bw = rows.first().map_or(0, |r| r.len());
+                    let u1 = u0 + bw;
+                    let mut acc = [0f32; BAND];
+                    let acc = &mut acc[..bw];
+                    for v in 0..(half as usize).min(h) {
+                        for (a, x) in acc.iter_mut().zip(&hs[v * w + u0..v * w + u1]) {
+                            *a += x;
+                        }
+                    }
+                    for (v, out) in rows.iter_mut().enumerate() {
+                        let v = v as i64;
+                        if v + half < h as i64 {
+                            let row = (v + half) as usize * w;
+                            for (a, x) in acc.iter_mut().zip(&hs[row + u0..row + u1]) {
                                 *a += x;
                             }
                         }
-                        for v in 0..h as i64 {
-                            if v + half < h as i64 {
-                                let row = (v + half) as usize * w;
-                                for (a, x) in acc.iter_mut().zip(&hs[row + u0..row + u1]) {
-                                    *a += x;
-                                }
-                            }
-                            if v - half > 0 {
-                                let row = (v - half - 1) as usize * w;
-                                for (a, x) in acc.iter_mut().zip(&hs[row + u0..row + u1]) {
-                                    *a -= x;
-                                }
-                            }
-                            let s_v = cy[v as usize] * sigma;
-                            let o = v as usize * bw;
-                            for (i, a) in acc.iter().enumerate() {
-                                res[o + i] = a * cx[u0 + i] * s_v;
+                        if v - half > 0 {
+                            let row = (v - half - 1) as usize * w;
+                            for (a, x) in acc.iter_mut().zip(&hs[row + u0..row + u1]) {
+                                *a -= x;
                             }
                         }
-                        (u0, res)
-                    })
-                    .collect();
-                for (u0, band) in bands {
-                    let bw = band.len() / h.max(1);
-                    for v in 0..h {
-                        n[v * w + u0..v * w + u0 + bw].copy_from_slice(&band[v * bw..(v + 1) * bw]);
+                        let s_v = cy[v as usize] * sigma;
+                        for ((o, a), c) in out.iter_mut().zip(acc.iter()).zip(&cx[u0..u1]) {
+                            *o = a * c * s_v;
+                        }
                     }
-                }
+                });
             } else {
                 n.fill(0.0);
             }
