@@ -53,7 +53,7 @@ fn support_of(
 ) -> f64 {
     let (mut on, mut through) = (0usize, 0usize);
     for rd in rays {
-        if let Some((t, _, cos)) = ray_sphere(&rd.a, c, r) {
+        if let Some((t, _, cos)) = rd.sphere(c, r) {
             if cos >= cos_min {
                 let e = (rd.z - t) / (s * rd.z * rd.z);
                 if e.abs() <= 3.0 {
@@ -78,10 +78,7 @@ pub fn support_with(
     subsample: bool,
     cfg: &FinderConfig,
 ) -> f64 {
-    let mut rays = gather(map, k, &f.center, r);
-    if subsample {
-        rays.retain(|rd| rd.sub);
-    }
+    let rays = gather(map, k, &f.center, r, subsample);
     let cos_min = cfg.max_incidence_deg.to_radians().cos();
     let density = if subsample { 0.25 } else { 1.0 };
     let expected =
@@ -93,9 +90,20 @@ pub fn support_with(
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct RayDepth {
     pub a: Vector3<f64>,
+    /// `a . a` and `1 / |a|`, used by every evaluation of the ray.
+    pub aa: f64,
+    pub inv_len: f64,
     pub z: f64,
     /// In the subsample of even rows and columns.
     pub sub: bool,
+}
+
+impl RayDepth {
+    /// [`ray_sphere`] for this ray.
+    #[inline]
+    fn sphere(&self, c: &Vector3<f64>, r: f64) -> Option<(f64, Vector3<f64>, f64)> {
+        ray_sphere_with(&self.a, self.aa, self.inv_len, c, r)
+    }
 }
 
 /// The depth along ray `a` of the ball `(c, r)`, its gradient in `c`, and the cosine of incidence;
@@ -107,6 +115,18 @@ pub(crate) fn ray_sphere(
     r: f64,
 ) -> Option<(f64, Vector3<f64>, f64)> {
     let aa = a.dot(a);
+    ray_sphere_with(a, aa, 1.0 / aa.sqrt(), c, r)
+}
+
+/// [`ray_sphere`] given `aa = a . a` and `inv_len = 1 / |a|`.
+#[inline]
+fn ray_sphere_with(
+    a: &Vector3<f64>,
+    aa: f64,
+    inv_len: f64,
+    c: &Vector3<f64>,
+    r: f64,
+) -> Option<(f64, Vector3<f64>, f64)> {
     let b = a.dot(c);
     let cc = c.dot(c) - r * r;
     let disc = b * b - aa * cc;
@@ -116,20 +136,39 @@ pub(crate) fn ray_sphere(
     let s = disc.sqrt();
     let t = (b - s) / aa;
     let grad = (a - (a * b - c * aa) / s) / aa;
-    let cos = s / (r * aa.sqrt());
+    let cos = s * inv_len / r;
     Some((t, grad, cos))
 }
 
-/// The pixels near the ball `(c, r)` (within the silhouette of a slightly larger ball).
-pub(crate) fn gather(map: &DepthMap, k: &Intrinsics, c: &Vector3<f64>, r: f64) -> Vec<RayDepth> {
+/// The pixels near the ball `(c, r)` (within the silhouette of a slightly larger ball); with
+/// `sub_only`, only those of the subsample (even rows and columns).
+pub(crate) fn gather(
+    map: &DepthMap,
+    k: &Intrinsics,
+    c: &Vector3<f64>,
+    r: f64,
+    sub_only: bool,
+) -> Vec<RayDepth> {
     let (u0, u1, v0, v1) = super::region::sphere_bounds(k, c, r * 1.2 + 0.005);
-    let mut out = Vec::new();
-    for v in v0..v1 {
-        for u in u0..u1 {
-            let z = map.data[(v * map.width + u) as usize] as f64;
+    let step = if sub_only { 2 } else { 1 };
+    let (u0, v0) = if sub_only {
+        (u0.next_multiple_of(2), v0.next_multiple_of(2))
+    } else {
+        (u0, v0)
+    };
+    let mut out = Vec::with_capacity(((u1 - u0) as usize * (v1 - v0) as usize) / (step * step));
+    for v in (v0..v1).step_by(step) {
+        let y = (v as f64 - k.cy) / k.fy;
+        let row = &map.data[(v * map.width) as usize..((v + 1) * map.width) as usize];
+        for u in (u0..u1).step_by(step) {
+            let z = row[u as usize] as f64;
             if z.is_finite() && z > 0.0 {
+                let a = Vector3::new((u as f64 - k.cx) / k.fx, y, 1.0);
+                let aa = a.dot(&a);
                 out.push(RayDepth {
-                    a: k.ray(u as f64, v as f64),
+                    a,
+                    aa,
+                    inv_len: 1.0 / aa.sqrt(),
                     z,
                     sub: u % 2 == 0 && v % 2 == 0,
                 });
@@ -148,7 +187,19 @@ pub fn refine(
     c0: &Vector3<f64>,
     cfg: &FinderConfig,
 ) -> Option<Fit> {
-    refine_on(map, k, r, c0, cfg, false)
+    refine_on(map, k, r, c0, cfg, false, true)
+}
+
+/// [`refine`] of a candidate already chosen: the centre, covariance, inliers, RMS and quality,
+/// without the checks that tell candidates apart (its `support` and `free_radius` are NaN).
+pub(crate) fn refine_chosen(
+    map: &DepthMap,
+    k: &Intrinsics,
+    r: f64,
+    c0: &Vector3<f64>,
+    cfg: &FinderConfig,
+) -> Option<Fit> {
+    refine_on(map, k, r, c0, cfg, false, false)
 }
 
 /// [`refine`] on every other row and column only: a quarter of the work, to tell the ball from
@@ -165,7 +216,7 @@ pub fn screen(
         noise_correlation_px: (cfg.noise_correlation_px / 2.0).max(1.0),
         ..cfg.clone()
     };
-    refine_on(map, k, r, c0, &sub, true)
+    refine_on(map, k, r, c0, &sub, true, true)
 }
 
 fn refine_on(
@@ -175,11 +226,9 @@ fn refine_on(
     c0: &Vector3<f64>,
     cfg: &FinderConfig,
     subsample: bool,
+    checks: bool,
 ) -> Option<Fit> {
-    let mut rays = gather(map, k, c0, r);
-    if subsample {
-        rays.retain(|rd| rd.sub);
-    }
+    let rays = gather(map, k, c0, r, subsample);
     let density = if subsample { 0.25 } else { 1.0 };
     let cos_min = cfg.max_incidence_deg.to_radians().cos();
     let mut c = *c0;
@@ -206,7 +255,9 @@ fn refine_on(
                 .iter()
                 .copied()
                 .filter(|&i| {
-                    ray_sphere(&rays[i].a, &c, r).is_some_and(|(_, _, cos)| cos >= cos_min)
+                    rays[i]
+                        .sphere(&c, r)
+                        .is_some_and(|(_, _, cos)| cos >= cos_min)
                 })
                 .collect();
             chosen.clone_from(&frozen);
@@ -223,7 +274,7 @@ fn refine_on(
         };
         for i in candidates {
             let rd = &rays[i];
-            if let Some((t, g, cos)) = ray_sphere(&rd.a, &c, r) {
+            if let Some((t, g, cos)) = rd.sphere(&c, r) {
                 let e = rd.z - t;
                 if iter >= RESELECT || (cos >= cos_min && e.abs() <= gate) {
                     rows.push((e, g, rd.z * rd.z));
@@ -284,7 +335,7 @@ fn refine_on(
     let mut rows: Vec<(f64, Vector3<f64>, f64)> = Vec::new();
     for &i in &chosen {
         let rd = &rays[i];
-        if let Some((t, g, _)) = ray_sphere(&rd.a, &c, r) {
+        if let Some((t, g, _)) = rd.sphere(&c, r) {
             rows.push((rd.z - t, g, rd.z * rd.z));
         }
     }
@@ -303,8 +354,14 @@ fn refine_on(
     // Trust: enough of the visible cap, and residuals like the noise.
     let expected =
         super::region::expected_pixels(k, r, c.norm()) * (1.0 - cos_min.powi(2)) * density;
-    let support = support_of(&rays, &c, r, s, cos_min, expected);
-    let free_radius = free_radius_fit(&rays, &chosen, &c, r, s, cfg);
+    let (support, free_radius) = if checks {
+        (
+            support_of(&rays, &c, r, s, cos_min, expected),
+            free_radius_fit(&rays, &chosen, &c, r, s, cfg),
+        )
+    } else {
+        (f64::NAN, (f64::NAN, f64::NAN))
+    };
     let quality = if (rows.len() as f64) >= 0.3 * expected && rms <= 3.0 * s * c.z * c.z + 1e-4 {
         Quality::Good
     } else {
@@ -370,7 +427,10 @@ fn free_radius_fit(
         if !(r.is_finite() && r > 0.0) {
             return (f64::NAN, f64::NAN);
         }
-        if step.norm() < 1e-8 {
+        // Converged when the radius moves by less than a thousandth of its standard deviation
+        // (or 10 nm): the check compares the radius with the known one in standard deviations.
+        let sd_r = ch.inverse()[(3, 3)].max(0.0).sqrt() * cfg.noise_correlation_px;
+        if step[3].abs() < (1e-3 * sd_r).max(1e-8) {
             break;
         }
     }

@@ -11,11 +11,17 @@ use crate::robot::Intrinsics;
 use crate::sim::rng::mix;
 use nalgebra::Vector3;
 
-/// Votes in a cube of cells around the seed.
+/// Votes in a cube of cells around the seed. Only a box of it is stored: the cells that can get
+/// votes (within the radius of the voting points), which is most often a fraction of the cube, so
+/// the finder neither clears nor scans the rest.
 pub struct Accumulator {
+    /// The cube's corner and cell size, m, and cells per side.
     origin: Vector3<f64>,
     cell: f64,
     n: usize,
+    /// The stored box: its first cell (x, y, z) in the cube, and its size in cells.
+    lo: [usize; 3],
+    dims: [usize; 3],
     votes: Vec<f32>,
 }
 
@@ -42,8 +48,50 @@ impl Accumulator {
             origin: seed - Vector3::repeat(n as f64 * cell / 2.0),
             cell,
             n,
+            lo: [0; 3],
+            dims: [n; 3],
             votes: vec![0.0; n * n * n],
         }
+    }
+
+    /// [`Accumulator::new`], storing only the cells within `reach` of some point of `pts` (votes
+    /// elsewhere are ignored, as outside the cube). The cells, their centres and the order of ties
+    /// are those of the whole cube.
+    pub fn around(
+        seed: &Vector3<f64>,
+        half: f64,
+        cell: f64,
+        pts: impl Iterator<Item = Vector3<f64>>,
+        reach: f64,
+    ) -> Accumulator {
+        let mut acc = Accumulator::new(seed, half, cell);
+        let (mut mn, mut mx) = (
+            Vector3::repeat(f64::INFINITY),
+            Vector3::repeat(f64::NEG_INFINITY),
+        );
+        for p in pts {
+            mn = mn.inf(&p);
+            mx = mx.sup(&p);
+        }
+        if !(mn.iter().all(|v| v.is_finite()) && mx.iter().all(|v| v.is_finite())) {
+            acc.dims = [0; 3];
+            acc.votes = Vec::new();
+            return acc;
+        }
+        let n = acc.n as f64;
+        for k in 0..3 {
+            let a = ((mn[k] - reach - acc.origin[k]) / cell)
+                .floor()
+                .clamp(0.0, n);
+            let b = ((mx[k] + reach - acc.origin[k]) / cell)
+                .floor()
+                .clamp(-1.0, n - 1.0)
+                + 1.0;
+            acc.lo[k] = a as usize;
+            acc.dims[k] = (b - a).max(0.0) as usize;
+        }
+        acc.votes = vec![0.0; acc.dims.iter().product()];
+        acc
     }
 
     /// Adds a vote of weight `w` for centre `c` (ignored outside the cube).
@@ -54,8 +102,39 @@ impl Accumulator {
             return;
         }
         let (x, y, z) = (q.x as usize, q.y as usize, q.z as usize);
-        if x < self.n && y < self.n && z < self.n {
-            self.votes[(z * self.n + y) * self.n + x] += w;
+        let [d0, d1, d2] = self.dims;
+        let (x, y, z) = (
+            x.wrapping_sub(self.lo[0]),
+            y.wrapping_sub(self.lo[1]),
+            z.wrapping_sub(self.lo[2]),
+        );
+        if x < d0 && y < d1 && z < d2 {
+            self.votes[(z * d1 + y) * d0 + x] += w;
+        }
+    }
+
+    /// The cube cell of a stored index.
+    fn cell_of(&self, i: usize) -> [usize; 3] {
+        let [d0, d1, _] = self.dims;
+        [
+            self.lo[0] + i % d0,
+            self.lo[1] + (i / d0) % d1,
+            self.lo[2] + i / (d0 * d1),
+        ]
+    }
+
+    /// The votes of a cube cell (0 outside the stored box).
+    fn at(&self, c: [usize; 3]) -> f32 {
+        let [d0, d1, d2] = self.dims;
+        let (x, y, z) = (
+            c[0].wrapping_sub(self.lo[0]),
+            c[1].wrapping_sub(self.lo[1]),
+            c[2].wrapping_sub(self.lo[2]),
+        );
+        if x < d0 && y < d1 && z < d2 {
+            self.votes[(z * d1 + y) * d0 + x]
+        } else {
+            0.0
         }
     }
 
@@ -67,7 +146,6 @@ impl Accumulator {
     /// The most-voted cell (lowest index on ties), refined to sub-cell precision, and whether a cell
     /// farther than `radius` from it has at least `ratio` of its votes.
     pub fn peak(&self, radius: f64, ratio: f64) -> Option<Peak> {
-        let n = self.n;
         let (best, &v) = self
             .votes
             .iter()
@@ -76,7 +154,7 @@ impl Accumulator {
         if v <= 0.0 {
             return None;
         }
-        let cell = [best % n, (best / n) % n, best / (n * n)];
+        let cell = self.cell_of(best);
         let centre = self.center_of(cell);
         let refined = self.refine(cell);
         // A second peak: the best cell farther than the radius (and two cells) from this one.
@@ -86,7 +164,7 @@ impl Accumulator {
             if votes <= second {
                 continue;
             }
-            let c = [i % n, (i / n) % n, i / (n * n)];
+            let c = self.cell_of(i);
             let d2: f64 = (0..3).map(|k| (c[k] as f64 - cell[k] as f64).powi(2)).sum();
             if d2 > far * far {
                 second = votes;
@@ -112,20 +190,19 @@ impl Accumulator {
             return Vec::new();
         }
         let floor = best * min_fraction as f32;
-        let mut cells: Vec<(f32, usize)> = self
+        // Most votes first, lowest index on ties: deterministic. A heap gives them in that order
+        // without sorting every cell above the floor (thousands; a few dozen are looked at).
+        let mut cells: std::collections::BinaryHeap<Ranked> = self
             .votes
             .iter()
             .enumerate()
             .filter(|(_, &v)| v >= floor)
-            .map(|(i, &v)| (v, i))
+            .map(|(i, &v)| Ranked(v, i))
             .collect();
-        // Most votes first, lowest index on ties: deterministic.
-        cells.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-        let n = self.n;
         let sep2 = (separation / self.cell).powi(2);
         let mut out: Vec<Peak> = Vec::new();
-        for (votes, i) in cells {
-            let cell = [i % n, (i / n) % n, i / (n * n)];
+        while let Some(Ranked(votes, i)) = cells.pop() {
+            let cell = self.cell_of(i);
             let far = out.iter().all(|p| {
                 (0..3)
                     .map(|a| (p.cell[a] as f64 - cell[a] as f64).powi(2))
@@ -164,7 +241,7 @@ impl Accumulator {
                         continue;
                     }
                     let c = [c[0] as usize, c[1] as usize, c[2] as usize];
-                    let votes = self.votes[(c[2] * n + c[1]) * n + c[0]] as f64;
+                    let votes = self.at(c) as f64;
                     sum += self.center_of(c) * votes;
                     w += votes;
                 }
@@ -180,8 +257,37 @@ impl Accumulator {
     /// The x-y slice of votes at the cell's z (rows = y, columns = x).
     pub fn slice_at(&self, cell: &[usize; 3]) -> (usize, usize, Vec<f32>) {
         let n = self.n;
-        let z = cell[2];
-        (n, n, self.votes[z * n * n..(z + 1) * n * n].to_vec())
+        let mut out = vec![0.0; n * n];
+        for y in 0..n {
+            for x in 0..n {
+                out[y * n + x] = self.at([x, y, cell[2]]);
+            }
+        }
+        (n, n, out)
+    }
+}
+
+/// A cell's votes and index, ordered by votes and then by the lower index first (a max-heap of
+/// these pops the strongest cell, the lowest index on ties).
+struct Ranked(f32, usize);
+
+impl PartialEq for Ranked {
+    fn eq(&self, other: &Self) -> bool {
+        self.cmp(other).is_eq()
+    }
+}
+
+impl Eq for Ranked {}
+
+impl PartialOrd for Ranked {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for Ranked {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.0.total_cmp(&other.0).then(other.1.cmp(&self.1))
     }
 }
 
@@ -205,7 +311,13 @@ pub fn vote_sphere(
     radius: f64,
     cfg: &FinderConfig,
 ) -> Accumulator {
-    let mut acc = Accumulator::new(seed, cfg.prune_radius_m + radius, cfg.cell_m);
+    let mut acc = Accumulator::around(
+        seed,
+        cfg.prune_radius_m + radius,
+        cfg.cell_m,
+        kept.iter().map(|&i| pts[i].p),
+        radius + cfg.cell_m,
+    );
     for &i in kept {
         let p = pts[i].p;
         for s in 0..cfg.paper_votes_per_point {
@@ -257,7 +369,13 @@ pub fn vote_directed(
     stride: u32,
     cfg: &FinderConfig,
 ) -> Accumulator {
-    let mut acc = Accumulator::new(seed, cfg.prune_radius_m + radius, cfg.cell_m);
+    let mut acc = Accumulator::around(
+        seed,
+        cfg.prune_radius_m + radius,
+        cfg.cell_m,
+        kept.iter().map(|&i| pts[i].p),
+        radius + cfg.cell_m,
+    );
     let m = cfg.directed_votes_per_point;
     let cone = cfg.directed_cone_deg.to_radians();
     let (cc, sc) = (cone.cos(), cone.sin());

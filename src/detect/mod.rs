@@ -479,7 +479,7 @@ pub fn find_ball(
         return Ok(Detection::not_found(NotFound::AmbiguousPeak, peak.votes));
     }
     let best = if subsample {
-        fit::refine(map, k, radius, &best.center, cfg)
+        fit::refine_chosen(map, k, radius, &best.center, cfg)
     } else {
         Some(best.clone())
     };
