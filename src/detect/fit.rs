@@ -94,8 +94,9 @@ pub(crate) struct RayDepth {
     pub aa: f64,
     pub inv_len: f64,
     pub z: f64,
-    /// In the subsample of even rows and columns.
-    pub sub: bool,
+    /// On the coarser grid the fit uses while its centre is still moving: even rows and columns
+    /// of the full map, or every fourth of a subsample's.
+    pub coarse: bool,
 }
 
 impl RayDepth {
@@ -134,10 +135,49 @@ fn ray_sphere_with(
         return None;
     }
     let s = disc.sqrt();
-    let t = (b - s) / aa;
-    let grad = (a - (a * b - c * aa) / s) / aa;
+    let inv_aa = inv_len * inv_len;
+    let t = (b - s) * inv_aa;
+    let grad = (a - (a * b - c * aa) * (1.0 / s)) * inv_aa;
     let cos = s * inv_len / r;
     Some((t, grad, cos))
+}
+
+/// The weighted normal equations `J^T W J`, `J^T W e` of a centre fit, accumulated ray by ray
+/// (the upper triangle only: six sums instead of nine).
+#[derive(Default)]
+struct Normal {
+    jtj: [f64; 6],
+    jtr: [f64; 3],
+}
+
+impl Normal {
+    /// Adds a ray with residual `e`, gradient `g`, depth noise `sigma` and Cauchy scale `k`
+    /// (`ik2 = 1 / k^2`): weight `1 / (sigma^2 (1 + (e / (k sigma))^2))`.
+    #[inline]
+    fn add(&mut self, e: f64, g: &Vector3<f64>, sigma: f64, ik2: f64) {
+        let inv = 1.0 / sigma;
+        let u = e * inv;
+        let w = inv * inv / (1.0 + u * u * ik2);
+        let (wx, wy, wz) = (g.x * w, g.y * w, g.z * w);
+        let m = &mut self.jtj;
+        m[0] += wx * g.x;
+        m[1] += wx * g.y;
+        m[2] += wx * g.z;
+        m[3] += wy * g.y;
+        m[4] += wy * g.z;
+        m[5] += wz * g.z;
+        self.jtr[0] += wx * e;
+        self.jtr[1] += wy * e;
+        self.jtr[2] += wz * e;
+    }
+
+    fn matrices(&self) -> (Matrix3<f64>, Vector3<f64>) {
+        let m = &self.jtj;
+        (
+            Matrix3::new(m[0], m[1], m[2], m[1], m[3], m[4], m[2], m[4], m[5]),
+            Vector3::new(self.jtr[0], self.jtr[1], self.jtr[2]),
+        )
+    }
 }
 
 /// The pixels near the ball `(c, r)` (within the silhouette of a slightly larger ball); with
@@ -150,17 +190,17 @@ pub(crate) fn gather(
     sub_only: bool,
 ) -> Vec<RayDepth> {
     let (u0, u1, v0, v1) = super::region::sphere_bounds(k, c, r * 1.2 + 0.005);
-    let step = if sub_only { 2 } else { 1 };
+    let step: u32 = if sub_only { 2 } else { 1 };
     let (u0, v0) = if sub_only {
         (u0.next_multiple_of(2), v0.next_multiple_of(2))
     } else {
         (u0, v0)
     };
-    let mut out = Vec::with_capacity(((u1 - u0) as usize * (v1 - v0) as usize) / (step * step));
-    for v in (v0..v1).step_by(step) {
+    let mut out = Vec::with_capacity(((u1 - u0) * (v1 - v0) / (step * step)) as usize);
+    for v in (v0..v1).step_by(step as usize) {
         let y = (v as f64 - k.cy) / k.fy;
         let row = &map.data[(v * map.width) as usize..((v + 1) * map.width) as usize];
-        for u in (u0..u1).step_by(step) {
+        for u in (u0..u1).step_by(step as usize) {
             let z = row[u as usize] as f64;
             if z.is_finite() && z > 0.0 {
                 let a = Vector3::new((u as f64 - k.cx) / k.fx, y, 1.0);
@@ -170,7 +210,7 @@ pub(crate) fn gather(
                     aa,
                     inv_len: 1.0 / aa.sqrt(),
                     z,
-                    sub: u % 2 == 0 && v % 2 == 0,
+                    coarse: u % (2 * step) == 0 && v % (2 * step) == 0,
                 });
             }
         }
@@ -262,50 +302,57 @@ fn refine_on(
                 .collect();
             chosen.clone_from(&frozen);
         }
-        // While the centre is still moving, every fourth ray (every other row and column: the
-        // matcher's noise is correlated over its window anyway) is enough; the last selection, which
-        // fixes the inliers, looks at all of them.
-        let stride = if iter + 1 < RESELECT { 4 } else { 1 };
-        let mut all = (0..rays.len()).filter(|&i| stride == 1 || rays[i].sub);
+        // While the centre is still moving, every fourth ray (every other row and column of the
+        // gathered grid: the matcher's noise is correlated over its window anyway) is enough; the
+        // last selection, which fixes the inliers, looks at all of them.
+        let coarse = iter + 1 < RESELECT;
+        let mut all = (0..rays.len()).filter(|&i| !coarse || rays[i].coarse);
         let candidates: &mut dyn Iterator<Item = usize> = if iter < RESELECT {
             &mut all
         } else {
             &mut frozen.iter().copied()
         };
+        // With the noise level given, each ray goes straight into the normal equations; otherwise
+        // they wait for the robust scale of all residuals.
+        let direct = given > 0.0;
+        let ik2 = 1.0 / (cfg.robust_k * cfg.robust_k);
+        let mut normal = Normal::default();
+        let mut count = 0usize;
         for i in candidates {
             let rd = &rays[i];
             if let Some((t, g, cos)) = rd.sphere(&c, r) {
                 let e = rd.z - t;
                 if iter >= RESELECT || (cos >= cos_min && e.abs() <= gate) {
-                    rows.push((e, g, rd.z * rd.z));
+                    count += 1;
+                    let z2 = rd.z * rd.z;
+                    if direct {
+                        normal.add(e, &g, s * z2, ik2);
+                    } else {
+                        rows.push((e, g, z2));
+                    }
                     if iter < RESELECT {
                         chosen.push(i);
                     }
                 }
             }
         }
-        if rows.len() < 10 {
+        if count < 10 {
             return None;
         }
         // Robust scale of the normalised residuals (MAD), unless given.
-        if given == 0.0 {
+        if !direct {
             let mut nr: Vec<f64> = rows.iter().map(|(e, _, z2)| (e / z2).abs()).collect();
             let mid = nr.len() / 2;
             let (_, median, _) = nr.select_nth_unstable_by(mid, f64::total_cmp);
             s = (1.4826 * *median).max(1e-6);
+            for (e, g, z2) in &rows {
+                normal.add(*e, g, s * z2, ik2);
+            }
         }
         // Weighted Gauss-Newton step with Cauchy weights. Three unknowns whose information matrix
         // is well conditioned (the centre is about as well known along the ray as across it), so
         // the 3x3 normal equations by Cholesky lose nothing measurable and need no n x 3 matrix.
-        let mut jtj = Matrix3::zeros();
-        let mut jtr = Vector3::zeros();
-        for (e, g, z2) in &rows {
-            let sigma = s * z2;
-            let u = e / sigma;
-            let w = 1.0 / (1.0 + (u / cfg.robust_k).powi(2)) / (sigma * sigma);
-            jtj += g * g.transpose() * w;
-            jtr += g * (e * w);
-        }
+        let (jtj, jtr) = normal.matrices();
         let ch = jtj.cholesky()?;
         let step = ch.solve(&jtr);
         // The centre's standard deviation from this information (correlation included): with
