@@ -302,6 +302,24 @@ fn sphere_sample(i: usize, s: usize) -> Vector3<f64> {
     Vector3::new(rxy * phi.cos(), rxy * phi.sin(), z)
 }
 
+/// The accumulator for votes at `radius` from the kept points: the cube around the seed the
+/// prune radius allows, stored only where those votes can land.
+fn accumulator_for(
+    pts: &[Point],
+    kept: &[usize],
+    seed: &Vector3<f64>,
+    radius: f64,
+    cfg: &FinderConfig,
+) -> Accumulator {
+    Accumulator::around(
+        seed,
+        cfg.prune_radius_m + radius,
+        cfg.cell_m,
+        kept.iter().map(|&i| pts[i].p),
+        radius + cfg.cell_m,
+    )
+}
+
 /// The paper's voting: every kept point votes for `paper_votes_per_point` centres sampled on a
 /// sphere of `radius` around it.
 pub fn vote_sphere(
@@ -311,13 +329,7 @@ pub fn vote_sphere(
     radius: f64,
     cfg: &FinderConfig,
 ) -> Accumulator {
-    let mut acc = Accumulator::around(
-        seed,
-        cfg.prune_radius_m + radius,
-        cfg.cell_m,
-        kept.iter().map(|&i| pts[i].p),
-        radius + cfg.cell_m,
-    );
+    let mut acc = accumulator_for(pts, kept, seed, radius, cfg);
     for &i in kept {
         let p = pts[i].p;
         for s in 0..cfg.paper_votes_per_point {
@@ -369,13 +381,7 @@ pub fn vote_directed(
     stride: u32,
     cfg: &FinderConfig,
 ) -> Accumulator {
-    let mut acc = Accumulator::around(
-        seed,
-        cfg.prune_radius_m + radius,
-        cfg.cell_m,
-        kept.iter().map(|&i| pts[i].p),
-        radius + cfg.cell_m,
-    );
+    let mut acc = accumulator_for(pts, kept, seed, radius, cfg);
     let m = cfg.directed_votes_per_point;
     let cone = cfg.directed_cone_deg.to_radians();
     let (cc, sc) = (cone.cos(), cone.sin());
@@ -404,4 +410,58 @@ pub fn vote_directed(
         }
     }
     acc
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The stored box changes nothing: the same votes give the same peak, candidates and slice as
+    /// the whole cube.
+    #[test]
+    fn a_box_of_the_cube_answers_as_the_cube() {
+        let seed = Vector3::new(0.01, -0.02, 0.8);
+        let (half, cell, radius) = (0.29, 0.01, 0.04);
+        // Points of two balls and a patch of plane, as surfaces near the seed would give.
+        let mut pts = Vec::new();
+        for i in 0..400 {
+            let d = sphere_sample(i, 0);
+            pts.push(Vector3::new(0.05, 0.0, 0.82) + d * radius);
+            pts.push(Vector3::new(-0.1, 0.05, 0.75) + d * 0.025);
+            pts.push(Vector3::new(
+                -0.2 + (i % 20) as f64 * 0.01,
+                0.1,
+                0.7 + (i / 20) as f64 * 0.005,
+            ));
+        }
+        let mut full = Accumulator::new(&seed, half, cell);
+        let mut part = Accumulator::around(&seed, half, cell, pts.iter().copied(), radius + cell);
+        assert!(
+            part.votes.len() * 4 < full.votes.len(),
+            "the box should be smaller"
+        );
+        for (i, p) in pts.iter().enumerate() {
+            for s in 0..20 {
+                let c = p + sphere_sample(i, s + 1) * radius;
+                full.vote(&c, 1.0 + (s % 3) as f32);
+                part.vote(&c, 1.0 + (s % 3) as f32);
+            }
+        }
+        assert_eq!(
+            full.votes.iter().sum::<f32>(),
+            part.votes.iter().sum::<f32>()
+        );
+        assert_eq!(full.peak(radius, 0.8), part.peak(radius, 0.8));
+        let (a, b) = (
+            full.candidates(5, 0.25, radius),
+            part.candidates(5, 0.25, radius),
+        );
+        assert_eq!(a.len(), 5);
+        assert_eq!(a, b);
+        assert_eq!(full.slice_at(&a[0].cell), part.slice_at(&a[0].cell));
+        // No points: nothing stored, nothing found.
+        let empty = Accumulator::around(&seed, half, cell, std::iter::empty(), radius);
+        assert!(empty.candidates(5, 0.25, radius).is_empty());
+        assert!(empty.peak(radius, 0.8).is_none());
+    }
 }
