@@ -7,24 +7,13 @@ use handeye::sim::noise::PointNoise;
 use handeye::sim::point_observations;
 use handeye::sim::poses::{generate_poses, PoseOptions};
 use serde_json::Value;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
+
+mod common;
+
+use common::{assert_fails, assert_ok, handeye, ok_json, tempdir};
 
 const ROBONAUT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/robots/robonaut_unit_a.json");
-
-fn handeye(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_handeye"))
-        .args(args)
-        .output()
-        .expect("runs")
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("handeye-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 /// Day-2 observations (truth Table 3 + Table 4 offsets), 0.5 / 2 mm noise.
 fn day2(n: usize, seed: u64) -> (Robot, Vec<Observation>) {
@@ -76,19 +65,9 @@ fn write_csv(robot: &Robot, obs: &[Observation], path: &Path, deg: bool) {
     std::fs::write(path, s).unwrap();
 }
 
-fn ok_json(out: &Output) -> Value {
-    assert!(
-        out.status.success(),
-        "exit {:?}: {}",
-        out.status.code(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("JSON on stdout")
-}
-
 #[test]
 fn daily_calibration_from_a_csv_log_then_evaluation() {
-    let dir = tmp("csv");
+    let dir = tempdir("csv");
     let (robot, obs) = day2(40, 1);
     let csv = dir.join("log.csv");
     write_csv(&robot, &obs, &csv, true);
@@ -172,7 +151,7 @@ fn daily_calibration_from_a_csv_log_then_evaluation() {
 
 #[test]
 fn calibration_from_a_dataset_directory_skips_failed_detections() {
-    let dir = tmp("ds");
+    let dir = tempdir("ds");
     let (robot, obs) = day2(30, 3);
     let index = DatasetIndex {
         format: handeye::io::dataset::DATASET_FORMAT.into(),
@@ -255,24 +234,9 @@ fn calibration_from_a_dataset_directory_skips_failed_detections() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-fn assert_fails(out: &Output, expect: &[&str]) {
-    assert_eq!(
-        out.status.code(),
-        Some(2),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(out.stdout.is_empty());
-    let err = String::from_utf8_lossy(&out.stderr);
-    for e in expect {
-        assert!(err.contains(e), "`{e}` not in: {err}");
-    }
-    assert!(!err.contains("panicked"));
-}
-
 #[test]
 fn bad_calibration_input_is_a_clear_error() {
-    let dir = tmp("bad");
+    let dir = tempdir("bad");
     let (robot, obs) = day2(3, 4);
     let csv = dir.join("few.csv");
     write_csv(&robot, &obs, &csv, false);
@@ -302,11 +266,7 @@ fn bad_calibration_input_is_a_clear_error() {
         "--prior",
         "5,0.5",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     assert!(String::from_utf8_lossy(&out.stderr).contains("prior"));
     // A missing dataset, a missing column, a bad loss, an unknown start set.
     assert_fails(
@@ -425,11 +385,7 @@ fn outlier_poses_are_flagged_listed_and_refit_without() {
         ];
         args.extend_from_slice(extra);
         let out = handeye(&args);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(&out);
         serde_json::from_slice(&out.stdout).unwrap()
     };
     let clean = run(&data("panda_log.csv"), &[]);
@@ -470,8 +426,7 @@ fn outlier_poses_are_flagged_listed_and_refit_without() {
 #[test]
 fn the_readme_csv_walkthrough_works_end_to_end() {
     let m = env!("CARGO_MANIFEST_DIR");
-    let dir = std::env::temp_dir().join(format!("handeye-walkthrough-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = tempdir("walkthrough");
     let (result, robot_out, urdf) = (
         dir.join("panda.json"),
         dir.join("panda_calibrated.json"),
@@ -493,11 +448,7 @@ fn the_readme_csv_walkthrough_works_end_to_end() {
         "--out",
         result.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     let report = String::from_utf8_lossy(&out.stdout);
     assert!(
         report.contains("| before | 40 |") && report.contains("| after | 40 |"),
@@ -516,22 +467,14 @@ fn the_readme_csv_walkthrough_works_end_to_end() {
         "--urdf",
         urdf.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     assert!(std::fs::read_to_string(&urdf).unwrap().contains("<robot"));
     // The exported set evaluates like the result file on the log.
     let eval = |args: &[&str]| -> f64 {
         let mut a = vec!["evaluate", "--data", &log, "--deg", "--json"];
         a.extend_from_slice(args);
         let out = handeye(&a);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(&out);
         let v: Value = serde_json::from_slice(&out.stdout).unwrap();
         v["mean_error_mm"].as_f64().unwrap()
     };

@@ -1,43 +1,14 @@
 //! `handeye fk` as a user runs it: the real binary, its stdout, stderr and exit code.
 
 use handeye::robot::{ChainId, Robot};
-use serde_json::Value;
-use std::process::{Command, Output};
+use std::process::Command;
+
+mod common;
+
+use common::{assert_fails, handeye, ok_json};
 
 fn robot_path(name: &str) -> String {
     format!("{}/robots/{name}", env!("CARGO_MANIFEST_DIR"))
-}
-
-fn handeye(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_handeye"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("the binary runs")
-}
-
-fn json_of(out: &Output) -> Value {
-    assert!(
-        out.status.success(),
-        "exit {:?}, stderr: {}",
-        out.status.code(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("stdout is JSON")
-}
-
-fn assert_fails_cleanly(out: &Output, expect_in_stderr: &[&str]) {
-    assert_eq!(out.status.code(), Some(2), "exit code");
-    assert!(
-        out.stdout.is_empty(),
-        "stdout: {}",
-        String::from_utf8_lossy(&out.stdout)
-    );
-    let err = String::from_utf8_lossy(&out.stderr);
-    for e in expect_in_stderr {
-        assert!(err.contains(e), "`{e}` not in stderr: {err}");
-    }
-    assert!(!err.contains("panicked"), "{err}");
 }
 
 #[test]
@@ -55,7 +26,7 @@ fn fk_chain_prints_the_dh_product() {
         "-30,90,10,-45,20,-10,5",
         "--deg",
     ]);
-    let v = json_of(&out);
+    let v = ok_json(&out);
     assert_eq!(v["chain"], "arm");
     assert_eq!(v["set"], "full_ds1");
     let robot = Robot::load(&robonaut).unwrap();
@@ -88,7 +59,7 @@ fn fk_head_chain_at_zero_matches_hand_computation() {
     //   A2 = Tx(-11.96) Rx(90) Rz(-60):   origin (-17.04, -28.575, 0), R = Rx(180) Rz(-60)
     //   A3 = Tz(2.92) Rz(-90):            origin (-17.04, -28.575, -2.92)  (that frame's z = -z)
     //   R = Rx(180) Rz(-150) = [[-cos30, 1/2, 0], [1/2, cos30, 0], [0, 0, -1]].
-    let v = json_of(&handeye(&[
+    let v = ok_json(&handeye(&[
         "fk",
         "--robot",
         &robot_path("robonaut_unit_a.json"),
@@ -120,7 +91,7 @@ fn fk_head_chain_at_zero_matches_hand_computation() {
 #[test]
 fn fk_fixture_in_eye_matches_the_library() {
     let robonaut = robot_path("robonaut_unit_a.json");
-    let v = json_of(&handeye(&[
+    let v = ok_json(&handeye(&[
         "fk",
         "--robot",
         &robonaut,
@@ -148,7 +119,7 @@ fn fk_fixture_in_eye_matches_the_library() {
 
 #[test]
 fn fk_fixed_head_takes_an_empty_head() {
-    let v = json_of(&handeye(&[
+    let v = ok_json(&handeye(&[
         "fk",
         "--robot",
         &robot_path("jpl_modular_5dof.json"),
@@ -162,13 +133,13 @@ fn fk_fixed_head_takes_an_empty_head() {
 #[test]
 fn fk_bad_input_exits_2_with_nothing_on_stdout() {
     let robonaut = robot_path("robonaut_unit_a.json");
-    assert_fails_cleanly(
+    assert_fails(
         &handeye(&[
             "fk", "--robot", &robonaut, "--chain", "arm", "--joints", "0,0,0",
         ]),
         &["7 joints", "shoulder_roll", "3 values"],
     );
-    assert_fails_cleanly(
+    assert_fails(
         &handeye(&[
             "fk",
             "--robot",
@@ -180,7 +151,7 @@ fn fk_bad_input_exits_2_with_nothing_on_stdout() {
         ]),
         &["elbow_roll", "NaN"],
     );
-    assert_fails_cleanly(
+    assert_fails(
         &handeye(&[
             "fk",
             "--robot",
@@ -194,7 +165,7 @@ fn fk_bad_input_exits_2_with_nothing_on_stdout() {
         ]),
         &["table_6", "full_ds1"],
     );
-    assert_fails_cleanly(
+    assert_fails(
         &handeye(&[
             "fk",
             "--robot",
@@ -206,7 +177,7 @@ fn fk_bad_input_exits_2_with_nothing_on_stdout() {
         ]),
         &["/nonexistent.json"],
     );
-    assert_fails_cleanly(
+    assert_fails(
         &handeye(&[
             "fk",
             "--robot",
@@ -218,13 +189,13 @@ fn fk_bad_input_exits_2_with_nothing_on_stdout() {
         ]),
         &["x"],
     );
-    assert_fails_cleanly(
+    assert_fails(
         &handeye(&[
             "fk", "--robot", &robonaut, "--chain", "arm", "--joints", "0,zero,0",
         ]),
         &["zero"],
     );
-    assert_fails_cleanly(&handeye(&["fk", "--robot", &robonaut]), &["--chain"]);
+    assert_fails(&handeye(&["fk", "--robot", &robonaut]), &["--chain"]);
 }
 
 #[test]

@@ -14,11 +14,10 @@ use handeye::sim::stereo::{corrupt, StereoNoise};
 use handeye::sim::{Distractor, World, WorldConfig};
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
-use std::process::{Command, Output};
 
-fn root(p: &str) -> String {
-    format!("{}/{p}", env!("CARGO_MANIFEST_DIR"))
-}
+mod common;
+
+use common::{assert_ok, handeye, root, tempdir};
 
 /// The finder configured with what the world's default stereo matcher does: its depth noise
 /// (disparity noise plus quantisation) and its window, the noise's correlation length.
@@ -396,13 +395,6 @@ fn bad_input_is_an_error_or_a_reason_never_a_panic() {
     assert!(d.found && (d.center.unwrap() - c).norm() < 0.005, "{d:?}");
 }
 
-fn handeye(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_handeye"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
 #[test]
 fn find_ball_on_the_command_line() {
     let (map, k, c) = ball_map();
@@ -426,11 +418,7 @@ fn find_ball_on_the_command_line() {
         "--debug-image",
         debug.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["found"], true);
     let got: Vec<f64> = (0..3).map(|i| v["center_m"][i].as_f64().unwrap()).collect();
@@ -547,11 +535,4 @@ fn find_ball_on_the_command_line() {
         assert!(err.contains(expect), "{err}");
         assert!(!err.contains("panicked"), "{err}");
     }
-}
-
-fn tempdir(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("handeye-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }

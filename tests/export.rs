@@ -7,11 +7,10 @@ use handeye::sim::truth::{perturb, PerturbScope, Perturbation};
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use std::collections::HashMap;
-use std::process::Command;
 
-fn root(p: &str) -> String {
-    format!("{}/{p}", env!("CARGO_MANIFEST_DIR"))
-}
+mod common;
+
+use common::{assert_ok, handeye, root, tempdir};
 
 /// Pose of `link` in `body` by walking the URDF's joints from the root, with joint values by name.
 fn link_pose(robot: &urdf_rs::Robot, link: &str, q: &HashMap<String, f64>) -> Isometry3<f64> {
@@ -111,8 +110,7 @@ fn urdf_forward_kinematics_equals_ours() {
 
 #[test]
 fn an_exported_set_loads_back_with_the_same_numbers() {
-    let dir = std::env::temp_dir().join(format!("handeye-export-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = tempdir("set");
     let robot = Robot::load(root("robots/robonaut_unit_a.json")).unwrap();
     let nominal = robot.params(Some("full_ds1")).unwrap().clone();
     let pert = Perturbation {
@@ -133,25 +131,20 @@ fn an_exported_set_loads_back_with_the_same_numbers() {
     std::fs::write(&result, serde_json::json!({ "params": names }).to_string()).unwrap();
     let out = dir.join("robot.json");
     let urdf = dir.join("robot.urdf");
-    let o = Command::new(env!("CARGO_BIN_EXE_handeye"))
-        .args([
-            "export",
-            "--robot",
-            &root("robots/robonaut_unit_a.json"),
-            "--params",
-            result.to_str().unwrap(),
-        ])
-        .args([
-            "--set-name",
-            "mine",
-            "--robot-out",
-            out.to_str().unwrap(),
-            "--urdf",
-            urdf.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = handeye(&[
+        "export",
+        "--robot",
+        &root("robots/robonaut_unit_a.json"),
+        "--params",
+        result.to_str().unwrap(),
+        "--set-name",
+        "mine",
+        "--robot-out",
+        out.to_str().unwrap(),
+        "--urdf",
+        urdf.to_str().unwrap(),
+    ]);
+    assert_ok(&o);
     let back = Robot::load(&out).unwrap();
     let got = back.params(Some("mine")).unwrap();
     for (i, (a, b)) in got.as_slice().iter().zip(params.as_slice()).enumerate() {
@@ -162,22 +155,17 @@ fn an_exported_set_loads_back_with_the_same_numbers() {
     }
     // The old sets are all still there, and a name clash is refused.
     assert!(back.params(Some("as_designed")).is_ok());
-    let o = Command::new(env!("CARGO_BIN_EXE_handeye"))
-        .args([
-            "export",
-            "--robot",
-            out.to_str().unwrap(),
-            "--params",
-            result.to_str().unwrap(),
-        ])
-        .args([
-            "--set-name",
-            "mine",
-            "--robot-out",
-            dir.join("again.json").to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let o = handeye(&[
+        "export",
+        "--robot",
+        out.to_str().unwrap(),
+        "--params",
+        result.to_str().unwrap(),
+        "--set-name",
+        "mine",
+        "--robot-out",
+        dir.join("again.json").to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("already has a set"));
     assert!(!dir.join("again.json").exists(), "nothing half-written");

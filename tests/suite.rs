@@ -2,29 +2,11 @@
 //! pipeline: depth maps, BallFinder, calibrations), its tables as a snapshot, its JSON and JUnit,
 //! determinism across thread counts, an expectation that must fail, `run`, `sweep` and `schema`.
 
+mod common;
+
+use common::{assert_ok, handeye, handeye_on_threads, root, tempdir};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn root(p: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
-}
-
-fn handeye(args: &[&str], threads: Option<&str>) -> Output {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_handeye"));
-    c.args(args).current_dir(env!("CARGO_MANIFEST_DIR"));
-    if let Some(t) = threads {
-        c.env("RAYON_NUM_THREADS", t);
-    }
-    c.output().expect("the binary runs")
-}
-
-fn tempdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("handeye-suite-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 /// The JSON without wall times (the only thing allowed to differ between runs).
 fn without_times(mut v: Value) -> Value {
@@ -40,17 +22,14 @@ fn without_times(mut v: Value) -> Value {
 fn the_bundled_suite_reproduces_tables_1_and_6() {
     let dir = tempdir("bundled");
     let (json, junit) = (dir.join("suite.json"), dir.join("suite.xml"));
-    let out = handeye(
-        &[
-            "suite",
-            "-q",
-            "--json",
-            json.to_str().unwrap(),
-            "--junit",
-            junit.to_str().unwrap(),
-        ],
-        None,
-    );
+    let out = handeye(&[
+        "suite",
+        "-q",
+        "--json",
+        json.to_str().unwrap(),
+        "--junit",
+        junit.to_str().unwrap(),
+    ]);
     let stdout = String::from_utf8_lossy(&out.stdout).to_string();
     assert!(
         out.status.success(),
@@ -151,7 +130,7 @@ fn the_suite_gives_the_same_numbers_on_one_thread() {
     let dir = tempdir("threads");
     let run = |threads: &str| {
         let f = dir.join(format!("t{threads}.json"));
-        let out = handeye(
+        let out = handeye_on_threads(
             &[
                 "suite",
                 "scenarios/jpl_table6.json",
@@ -159,13 +138,9 @@ fn the_suite_gives_the_same_numbers_on_one_thread() {
                 "--json",
                 f.to_str().unwrap(),
             ],
-            Some(threads),
+            threads,
         );
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(&out);
         without_times(serde_json::from_slice(&std::fs::read(&f).unwrap()).unwrap())
     };
     assert_eq!(run("1"), run("2"));
@@ -176,7 +151,7 @@ fn small_jpl(dir: &Path, tweak: impl FnOnce(&mut Value)) -> PathBuf {
     let mut v: Value =
         serde_json::from_str(&std::fs::read_to_string(root("scenarios/jpl_table6.json")).unwrap())
             .unwrap();
-    v["robot"] = Value::String(root("robots/jpl_modular_5dof.json").display().to_string());
+    v["robot"] = Value::String(root("robots/jpl_modular_5dof.json"));
     v["datasets"][0]["poses"] = 12.into();
     v["datasets"][1]["poses"] = 12.into();
     v["sweep"]["sizes"] = serde_json::json!([1, 10]);
@@ -196,16 +171,13 @@ fn a_failed_expectation_exits_1_and_shows_in_junit() {
         v["sweep"]["paper_mm"] = serde_json::json!([5.26, 0.1])
     });
     let junit = dir.join("j.xml");
-    let out = handeye(
-        &[
-            "suite",
-            p.to_str().unwrap(),
-            "-q",
-            "--junit",
-            junit.to_str().unwrap(),
-        ],
-        None,
-    );
+    let out = handeye(&[
+        "suite",
+        p.to_str().unwrap(),
+        "-q",
+        "--junit",
+        junit.to_str().unwrap(),
+    ]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(
@@ -220,12 +192,8 @@ fn a_failed_expectation_exits_1_and_shows_in_junit() {
     let p = small_jpl(&dir, |v| {
         v["sweep"]["paper_mm"] = serde_json::json!([5.26, 5.0])
     });
-    let out = handeye(&["suite", p.to_str().unwrap(), "-q"], None);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = handeye(&["suite", p.to_str().unwrap(), "-q"]);
+    assert_ok(&out);
 }
 
 #[test]
@@ -247,13 +215,13 @@ fn bad_scenarios_are_errors_naming_the_field() {
         ),
     ] {
         let p = small_jpl(&dir, tweak);
-        let out = handeye(&["suite", p.to_str().unwrap(), "-q"], None);
+        let out = handeye(&["suite", p.to_str().unwrap(), "-q"]);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{err}");
         assert!(err.contains(expect), "{expect}: {err}");
         assert!(!err.contains("panicked"), "{err}");
     }
-    let out = handeye(&["suite", "no/such/dir", "-q"], None);
+    let out = handeye(&["suite", "no/such/dir", "-q"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("no/such/dir"));
 }
@@ -263,21 +231,14 @@ fn run_sweep_and_schema() {
     let dir = tempdir("run");
     let p = small_jpl(&dir, |_| {});
     let out_dir = dir.join("out");
-    let out = handeye(
-        &[
-            "run",
-            p.to_str().unwrap(),
-            "-q",
-            "--out",
-            out_dir.to_str().unwrap(),
-        ],
-        None,
-    );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = handeye(&[
+        "run",
+        p.to_str().unwrap(),
+        "-q",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert_ok(&out);
     for f in ["report.json", "report.md", "table6.svg"] {
         assert!(out_dir.join(f).exists(), "{f}");
     }
@@ -297,25 +258,18 @@ fn run_sweep_and_schema() {
     );
 
     let json = dir.join("sweep.json");
-    let out = handeye(
-        &[
-            "sweep",
-            p.to_str().unwrap(),
-            "-q",
-            "--sizes",
-            "2,4",
-            "--trials",
-            "2",
-            "--json",
-            json.to_str().unwrap(),
-        ],
-        None,
-    );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = handeye(&[
+        "sweep",
+        p.to_str().unwrap(),
+        "-q",
+        "--sizes",
+        "2,4",
+        "--trials",
+        "2",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert_ok(&out);
     let v: Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     assert!(v["baseline_mean_error_mm"].as_f64().unwrap() > 1.0);
     let rows = v["rows"].as_array().unwrap();
@@ -325,14 +279,11 @@ fn run_sweep_and_schema() {
     assert!(rows[0]["std_mm"].as_f64().unwrap() >= 0.0);
     assert_eq!(rows[0]["paper_mean_error_mm"], Value::Null);
     // A size larger than the pool is an error, not a panic.
-    let out = handeye(
-        &["sweep", p.to_str().unwrap(), "-q", "--sizes", "500"],
-        None,
-    );
+    let out = handeye(&["sweep", p.to_str().unwrap(), "-q", "--sizes", "500"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("500"));
 
-    let out = handeye(&["schema"], None);
+    let out = handeye(&["schema"]);
     let s: Value = serde_json::from_slice(&out.stdout).unwrap();
     for k in [
         "robot",
@@ -351,58 +302,32 @@ fn a_simulated_dataset_on_disk_is_detected_and_calibrated_like_a_real_one() {
     let dir = tempdir("disk");
     let p = small_jpl(&dir, |_| {});
     let data = dir.join("data");
-    let out = handeye(
-        &[
-            "simulate",
-            p.to_str().unwrap(),
-            "--out",
-            data.to_str().unwrap(),
-            "-q",
-        ],
-        None,
-    );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = handeye(&[
+        "simulate",
+        p.to_str().unwrap(),
+        "--out",
+        data.to_str().unwrap(),
+        "-q",
+    ]);
+    assert_ok(&out);
     let robot = root("robots/jpl_modular_5dof.json");
     let pool = data.join("pool");
     // Calibrating a dataset without detections.json measures it on the fly, and says so.
-    let out = handeye(
-        &[
-            "calibrate",
-            "--robot",
-            robot.to_str().unwrap(),
-            "--data",
-            pool.to_str().unwrap(),
-            "--mode",
-            "full",
-            "--json",
-        ],
-        None,
-    );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = handeye(&[
+        "calibrate",
+        "--robot",
+        &robot,
+        "--data",
+        pool.to_str().unwrap(),
+        "--mode",
+        "full",
+        "--json",
+    ]);
+    assert_ok(&out);
     assert!(String::from_utf8_lossy(&out.stderr).contains("running the BallFinder"));
     // `handeye detect` writes detections.json with a record per pose.
-    let out = handeye(
-        &[
-            "detect",
-            pool.to_str().unwrap(),
-            "--robot",
-            robot.to_str().unwrap(),
-        ],
-        None,
-    );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = handeye(&["detect", pool.to_str().unwrap(), "--robot", &robot]);
+    assert_ok(&out);
     let det: Value =
         serde_json::from_slice(&std::fs::read(pool.join("detections.json")).unwrap()).unwrap();
     let poses = det["poses"].as_array().unwrap();
@@ -428,22 +353,15 @@ fn a_simulated_dataset_on_disk_is_detected_and_calibrated_like_a_real_one() {
     // PLY point clouds for MeshLab: a well-formed header, as many vertices as it says, the
     // detected centre in red.
     let ply = dir.join("ply");
-    let out = handeye(
-        &[
-            "detect",
-            pool.to_str().unwrap(),
-            "--robot",
-            robot.to_str().unwrap(),
-            "--ply",
-            ply.to_str().unwrap(),
-        ],
-        None,
-    );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = handeye(&[
+        "detect",
+        pool.to_str().unwrap(),
+        "--robot",
+        &robot,
+        "--ply",
+        ply.to_str().unwrap(),
+    ]);
+    assert_ok(&out);
     let text = std::fs::read_to_string(ply.join("0000.ply")).unwrap();
     let (head, body) = text.split_once("end_header\n").unwrap();
     let n: usize = head
@@ -462,15 +380,7 @@ fn a_simulated_dataset_on_disk_is_detected_and_calibrated_like_a_real_one() {
         .find(|p| p.extension().is_some_and(|x| x == "png"))
         .unwrap();
     std::fs::write(&first, b"not a png").unwrap();
-    let out = handeye(
-        &[
-            "detect",
-            pool.to_str().unwrap(),
-            "--robot",
-            robot.to_str().unwrap(),
-        ],
-        None,
-    );
+    let out = handeye(&["detect", pool.to_str().unwrap(), "--robot", &robot]);
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
