@@ -5,14 +5,10 @@
 //! parallel; the result does not depend on the thread count.
 
 use super::raycast::{CapsuleCast, CylinderCast};
-use super::scene::{to_pvec, Scene};
+use super::scene::{from_pvec, to_pvec, Scene};
 use crate::robot::{Frame, Intrinsics};
 use nalgebra::{Matrix3, Vector3};
 use parry3d_f64::query::{Ray, RayCast};
-
-fn to_vec(v: parry3d_f64::math::Vector) -> Vector3<f64> {
-    Vector3::new(v.x, v.y, v.z)
-}
 use parry3d_f64::shape::ShapeType;
 use rayon::prelude::*;
 
@@ -198,7 +194,7 @@ fn cover(co: &rapier3d_f64::geometry::Collider, cam: &Frame, k: &Intrinsics) -> 
     if let Some(c) = co.shape().as_capsule() {
         let p = co.position();
         let (a, b) = (p * c.segment.a, p * c.segment.b);
-        let (a, b) = (Vector3::new(a.x, a.y, a.z), Vector3::new(b.x, b.y, b.z));
+        let (a, b) = (from_pvec(a), from_pvec(b));
         if let Some(h) = capsule_cover(a, b, c.radius, cam, k) {
             return h;
         }
@@ -220,14 +216,14 @@ fn cover_rects(co: &rapier3d_f64::geometry::Collider, cam: &Frame, k: &Intrinsic
     }
     let p = co.position();
     let to_cam = |v: parry3d_f64::math::Vector| {
-        let b = Vector3::new(v.x, v.y, v.z);
+        let b = from_pvec(v);
         (cam.inverse_transform_point(&b), b)
     };
     if let Some(c) = co.shape().as_capsule() {
         // (Used when an end sphere reaches behind the camera; otherwise see `capsule_cover`.)
         // Spheres centred on the axis every s <= r, of radius sqrt(r^2 + (s/2)^2), cover the capsule.
         let (a, b) = (p * c.segment.a, p * c.segment.b);
-        let (a, b) = (Vector3::new(a.x, a.y, a.z), Vector3::new(b.x, b.y, b.z));
+        let (a, b) = (from_pvec(a), from_pvec(b));
         let r = c.radius;
         let n = (((b - a).norm() / r).ceil() as usize).max(1);
         let s = (b - a).norm() / n as f64;
@@ -248,8 +244,8 @@ fn cover_rects(co: &rapier3d_f64::geometry::Collider, cam: &Frame, k: &Intrinsic
             .into_iter()
             .collect();
     }
-    let mn = Vector3::new(mn.x, mn.y, mn.z);
-    let mx = Vector3::new(mx.x, mx.y, mx.z);
+    let mn = from_pvec(mn);
+    let mx = from_pvec(mx);
     rect_of(&box_points(cam, mn, mx), k).into_iter().collect()
 }
 
@@ -386,8 +382,8 @@ impl Span {
         best: &mut [f64],
         who: &mut [usize],
     ) {
-        let n = Vector3::new(hs.normal.x, hs.normal.y, hs.normal.z);
-        let o = Vector3::new(self.origin.x, self.origin.y, self.origin.z);
+        let n = from_pvec(hs.normal);
+        let o = from_pvec(self.origin);
         let no = n.dot(&o);
         let (nb, ns) = (n.dot(&self.base), n.dot(&self.step));
         let inside = no < 0.0; // the camera is inside the solid (n . o < 0): everything is at 0
@@ -504,12 +500,12 @@ pub fn render_into(
         .map(|co| {
             let sh = co.shape();
             if let Some(hs) = sh.as_halfspace() {
-                NormalRule::Constant(Vector3::new(hs.normal.x, hs.normal.y, hs.normal.z))
+                NormalRule::Constant(from_pvec(hs.normal))
             } else if sh.as_ball().is_some() {
                 NormalRule::Ball
             } else if let Some(c) = sh.as_capsule() {
-                let a = Vector3::new(c.segment.a.x, c.segment.a.y, c.segment.a.z);
-                let b = Vector3::new(c.segment.b.x, c.segment.b.y, c.segment.b.z);
+                let a = from_pvec(c.segment.a);
+                let b = from_pvec(c.segment.b);
                 let ab = b - a;
                 NormalRule::Capsule(a, ab, 1.0 / ab.norm_squared().max(1e-300))
             } else if let Some(c) = sh.as_cylinder() {
@@ -536,7 +532,7 @@ pub fn render_into(
             ))
             .to_rotation_matrix()
             .into_inner();
-            let t = Vector3::new(p.translation.x, p.translation.y, p.translation.z);
+            let t = from_pvec(p.translation);
             (r.transpose() * cam.rot, r.transpose() * (cam.pos - t))
         })
         .collect();
@@ -596,8 +592,8 @@ pub fn render_into(
                         let c = shape.as_capsule().expect("capsule");
                         let cast = CapsuleCast::new(
                             *o,
-                            to_vec(c.segment.a),
-                            to_vec(c.segment.b),
+                            from_pvec(c.segment.a),
+                            from_pvec(c.segment.b),
                             c.radius,
                         );
                         span.cast_convex(&spans, &mut best, &mut who, |d| cast.cast(d))
@@ -663,7 +659,7 @@ pub fn render_into(
                         colliders[i]
                             .shape()
                             .cast_local_ray_and_get_normal(&ray, t * (1.0 + 1e-9) + 1e-12, true)
-                            .map(|hit| Vector3::new(hit.normal.x, hit.normal.y, hit.normal.z))
+                            .map(|hit| from_pvec(hit.normal))
                     }
                 };
                 if let Some(n) = n.filter(|n| n.iter().all(|v| v.is_finite())) {

@@ -224,6 +224,11 @@ pub(crate) fn to_pvec(v: &Vector3<f64>) -> PVec {
     PVec::new(v.x, v.y, v.z)
 }
 
+/// [`to_pvec`] back: parry's vector as nalgebra's.
+pub(crate) fn from_pvec(v: PVec) -> Vector3<f64> {
+    Vector3::new(v.x, v.y, v.z)
+}
+
 fn frame_at(p: Vector3<f64>) -> Frame {
     Frame {
         rot: nalgebra::Matrix3::identity(),
