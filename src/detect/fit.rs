@@ -198,12 +198,11 @@ pub(crate) fn gather(
     };
     let mut out = Vec::with_capacity(((u1 - u0) * (v1 - v0) / (step * step)) as usize);
     for v in (v0..v1).step_by(step as usize) {
-        let y = (v as f64 - k.cy) / k.fy;
         let row = &map.data[(v * map.width) as usize..((v + 1) * map.width) as usize];
         for u in (u0..u1).step_by(step as usize) {
             let z = row[u as usize] as f64;
             if z.is_finite() && z > 0.0 {
-                let a = Vector3::new((u as f64 - k.cx) / k.fx, y, 1.0);
+                let a = k.ray(u as f64, v as f64);
                 let aa = a.dot(&a);
                 out.push(RayDepth {
                     a,

@@ -43,14 +43,22 @@ pub struct Peak {
 impl Accumulator {
     /// An empty accumulator covering centres within `half` of `seed`.
     pub fn new(seed: &Vector3<f64>, half: f64, cell: f64) -> Accumulator {
+        let mut acc = Accumulator::unstored(seed, half, cell);
+        acc.dims = [acc.n; 3];
+        acc.votes = vec![0.0; acc.dims.iter().product()];
+        acc
+    }
+
+    /// The cube around `seed` with no cell stored yet.
+    fn unstored(seed: &Vector3<f64>, half: f64, cell: f64) -> Accumulator {
         let n = ((2.0 * half / cell).ceil() as usize).clamp(1, 400);
         Accumulator {
             origin: seed - Vector3::repeat(n as f64 * cell / 2.0),
             cell,
             n,
             lo: [0; 3],
-            dims: [n; 3],
-            votes: vec![0.0; n * n * n],
+            dims: [0; 3],
+            votes: Vec::new(),
         }
     }
 
@@ -64,7 +72,7 @@ impl Accumulator {
         pts: impl Iterator<Item = Vector3<f64>>,
         reach: f64,
     ) -> Accumulator {
-        let mut acc = Accumulator::new(seed, half, cell);
+        let mut acc = Accumulator::unstored(seed, half, cell);
         let (mut mn, mut mx) = (
             Vector3::repeat(f64::INFINITY),
             Vector3::repeat(f64::NEG_INFINITY),
@@ -74,8 +82,6 @@ impl Accumulator {
             mx = mx.sup(&p);
         }
         if !(mn.iter().all(|v| v.is_finite()) && mx.iter().all(|v| v.is_finite())) {
-            acc.dims = [0; 3];
-            acc.votes = Vec::new();
             return acc;
         }
         let n = acc.n as f64;
