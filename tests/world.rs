@@ -471,20 +471,25 @@ fn a_ball_that_never_fits_in_view_is_a_clear_error() {
 fn the_paper_check_the_tables_reproduce_table_1s_before_mismatches() {
     // Table 3 as the day-1 truth, Table 2 as the model, 67 poses: near 13.75 cm; Table 3 + Table 4's
     // offsets as the day-2 truth, Table 3 as the model, 150 poses: near 7.94 cm (within +-35 %).
+    // A check of the paper's tables against each other (in the suite, DS2 is aimed with Exp. 1's
+    // result, not with Table 3).
     let sc = Scenario::load(std::path::Path::new(&root(
         "scenarios/robonaut_table1.json",
     )))
     .unwrap();
-    let data = sc.simulate(false, &|_, _, _| {}).unwrap();
-    for (name, paper_cm) in [("DS1", 13.75), ("DS2", 7.94)] {
+    let world = sc.world().unwrap();
+    for (name, model, paper_cm) in [("DS1", "as_designed", 13.75), ("DS2", "full_ds1", 7.94)] {
         let spec = sc.file.datasets.iter().find(|d| d.name == name).unwrap();
-        let m = model_mismatch(&sc.robot, &sc.aim_params(spec), &data[name]) * 100.0;
+        let params = sc.robot.params(Some(model)).unwrap().clone();
+        let data = sc
+            .capture(&world, spec, &params, false, &|_, _| {})
+            .unwrap();
+        assert_eq!(data.frames.len(), spec.poses);
+        let m = model_mismatch(&sc.robot, &params, &data) * 100.0;
         eprintln!("paper check {name}: {m:.2} cm (paper {paper_cm} cm)");
         assert!(
             (m / paper_cm - 1.0).abs() <= 0.35,
             "{name}: {m:.2} cm vs {paper_cm} cm"
         );
     }
-    assert_eq!(data["DS1"].frames.len(), 67);
-    assert_eq!(data["DS2A"].frames.len() + data["DS2B"].frames.len(), 150);
 }

@@ -88,6 +88,8 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Find the calibration ball in a depth image (the paper's BallFinder, or the default).
     FindBall(find_ball::FindBallArgs),
+    /// Fit one scale of a scenario's world (its error budget, or its truth) to one paper value.
+    FitBudget(suite::FitBudgetArgs),
 }
 
 /// Parses `std::env::args`, runs the subcommand, prints errors, returns the exit code.
@@ -115,6 +117,7 @@ pub fn main() -> ExitCode {
         Command::Evaluate(a) => calibrate::run_evaluate(a),
         Command::Simulate(a) => simulate::run(a),
         Command::FindBall(a) => find_ball::run(a),
+        Command::FitBudget(a) => suite::run_fit_budget(a),
     };
     match result {
         Ok(code) => code,

@@ -1,30 +1,51 @@
-//! `handeye suite`: every scenario, its tables beside the paper's, and the exit code CI reads.
+//! `handeye suite`, `run`, `sweep` and `schema`: scenarios over their world seeds, their tables
+//! beside the paper's values and the truth, and the exit code CI reads.
 
 use super::progress::Progress;
 use super::{emit, CliError, CliResult};
-use crate::io::{write_atomic, xml_escape};
-use crate::scenario::run::{run, ScenarioReport};
-use crate::scenario::Scenario;
+use crate::io::write_atomic;
+use crate::report::suite::{failures, junit, sweep_table, table};
+use crate::scenario::baseline::{path_for, Baseline};
+use crate::scenario::faults::Faults;
+use crate::scenario::run::RunOptions;
+use crate::scenario::summary::ScenarioSummary;
+use crate::scenario::{run_seeds, Scenario};
 use std::path::PathBuf;
 use std::process::ExitCode;
+
+const SEEDS_HELP: &str = "World seeds: N (the scenario's first N, counting on from its first \
+seed), a list 3,5,8, or a range 101-116 (default: the scenario's own `seeds`)";
 
 /// Arguments of `handeye suite`.
 #[derive(clap::Args, Debug)]
 #[command(
-    after_help = "Runs the whole pipeline of every scenario: the simulated robot's depth maps, \
-the BallFinder on each, the calibrations, the evaluations. Prints each scenario's table beside the \
-paper's values; exits 1 if an expectation fails, 2 on bad input.\n\n\
-Examples:\n  handeye suite\n  handeye suite scenarios/robonaut_table1.json --json out/suite.json --junit out/suite.xml"
+    after_help = "Runs the whole pipeline of every scenario on each of its world seeds: the simulated \
+robot's depth maps, the BallFinder on each, the calibrations, the evaluations against the paper and \
+against the truth. Prints each scenario's table (the median over seeds and the spread) and its checks: \
+paper plausibility, theory, and regression against scenarios/baselines/NAME.json. Exits 1 if a check \
+fails, 2 on bad input.\n\n\
+Examples:\n  handeye suite\n  handeye suite scenarios/robonaut_table1.json --seeds 3 --json out/suite.json --junit out/suite.xml\n  \
+handeye suite --seeds 101-116                 # other seeds than the bundled ones: no false alarms\n  \
+handeye suite --update-baseline --seeds 1-32  # rewrite the baselines (review their diff)"
 )]
 pub struct SuiteArgs {
     /// Scenario files or directories (default: scenarios/).
     paths: Vec<PathBuf>,
+    #[arg(long, help = SEEDS_HELP)]
+    seeds: Option<String>,
     /// Write the results as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
-    /// Write JUnit XML (one test case per row) for CI dashboards.
+    /// Write JUnit XML (one test case per check) for CI dashboards.
     #[arg(long)]
     junit: Option<PathBuf>,
+    /// Rewrite each scenario's regression baseline from this run (review the diff like a
+    /// snapshot's); the other checks are still judged.
+    #[arg(long)]
+    update_baseline: bool,
+    /// Seed a defect (testing the suite's sensitivity only): NAME=VALUE, e.g. finder-bias-mm=1.
+    #[arg(long, hide = true)]
+    inject_fault: Vec<String>,
     /// No progress output.
     #[arg(long, short)]
     quiet: bool,
@@ -40,7 +61,7 @@ pub fn scenario_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, CliError> {
             let mut here: Vec<PathBuf> = entries
                 .flatten()
                 .map(|e| e.path())
-                .filter(|p| p.extension().is_some_and(|x| x == "json"))
+                .filter(|p| p.is_file() && p.extension().is_some_and(|x| x == "json"))
                 .collect();
             here.sort();
             found.extend(here);
@@ -59,102 +80,52 @@ pub fn scenario_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, CliError> {
     Ok(found)
 }
 
-/// Table 1's layout: one line per row, simulated beside the paper, in cm as the paper prints.
-pub fn table(r: &ScenarioReport) -> String {
-    let mut s = format!("## {} ({:.1} s)\n\n", r.name, r.wall_time_s);
-    s.push_str(
-        "| Exp. | DH set | Train | Test | poses | mean error, cm | paper, cm | expectation | |\n",
-    );
-    s.push_str("|---|---|---|---|---|---|---|---|---|\n");
-    for row in &r.experiments {
-        s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {:.2} | {} | {} | {} |\n",
-            row.name,
-            row.label,
-            row.train.as_deref().unwrap_or("-"),
-            row.test,
-            row.poses,
-            row.mean_error_mm / 10.0,
-            row.paper_mean_error_mm
-                .map(|p| format!("{:.2}", p / 10.0))
-                .unwrap_or_else(|| "-".into()),
-            row.expectation.as_deref().unwrap_or("-"),
-            if row.pass { "pass" } else { "**FAIL**" }
-        ));
-    }
-    if let Some(sw) = &r.sweep {
-        s.push('\n');
-        s.push_str(&sweep_table("Table 6", sw));
-    }
-    if !r.detection.is_empty() {
-        s.push_str("\nBallFinder: ");
-        let parts: Vec<String> = r
-            .detection
-            .iter()
-            .map(|(n, d)| {
-                let missed = if d.not_found.is_empty() {
-                    String::new()
-                } else {
-                    format!(
-                        "; not found: {}",
-                        d.not_found
-                            .iter()
-                            .map(|(k, v)| format!("{k} {v}"))
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    )
-                };
-                format!(
-                    "{n} {}/{} found, distance from the true centre mean {:.2} mm, max {:.2} mm{missed}",
-                    d.found, d.frames, d.mean_error_mm, d.max_error_mm
-                )
-            })
-            .collect();
-        s.push_str(&parts.join("; "));
-        s.push_str(
-            " (the stereo head's own calibration error, which calibration absorbs, included)\n",
+/// The seeds of `--seeds SPEC` for a scenario (None: the scenario's own).
+pub fn parse_seeds(spec: Option<&str>, sc: &Scenario) -> Result<Vec<u64>, CliError> {
+    let Some(spec) = spec else {
+        return Ok(sc.seeds.clone());
+    };
+    let bad = || {
+        CliError(format!(
+            "--seeds `{spec}`: give a count N, a list 3,5,8 or a range 101-116"
+        ))
+    };
+    let spec = spec.trim();
+    let seeds: Vec<u64> = if spec.contains(',') {
+        spec.split(',')
+            .map(|s| s.trim())
+            .filter(|s| !s.is_empty())
+            .map(|s| s.parse::<u64>().map_err(|_| bad()))
+            .collect::<Result<_, _>>()?
+    } else if let Some((a, b)) = spec.split_once('-') {
+        let (a, b): (u64, u64) = (
+            a.trim().parse().map_err(|_| bad())?,
+            b.trim().parse().map_err(|_| bad())?,
         );
+        if b < a || b - a >= 10_000 {
+            return Err(bad());
+        }
+        (a..=b).collect()
+    } else {
+        let n: u64 = spec.parse().map_err(|_| bad())?;
+        if n == 0 || n > 10_000 {
+            return Err(bad());
+        }
+        let first = sc.seeds.first().copied().unwrap_or(1);
+        (first..first + n).collect()
+    };
+    if seeds.is_empty() {
+        return Err(bad());
     }
-    s
+    Ok(seeds)
 }
 
-/// JUnit XML: a test suite per scenario, a test case per row.
-pub fn junit(reports: &[ScenarioReport]) -> String {
-    let mut s = String::from(
-        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<testsuites name=\"handeye suite\">\n",
-    );
-    for r in reports {
-        let failures = r.experiments.iter().filter(|e| !e.pass).count();
-        s.push_str(&format!(
-            "  <testsuite name=\"{}\" tests=\"{}\" failures=\"{failures}\" time=\"{:.3}\">\n",
-            xml_escape(&r.name),
-            r.experiments.len(),
-            r.wall_time_s
-        ));
-        for e in &r.experiments {
-            let name = format!("{} {} on {}", e.name, e.label, e.test);
-            s.push_str(&format!(
-                "    <testcase classname=\"{}\" name=\"{}\"",
-                xml_escape(&r.name),
-                xml_escape(&name)
-            ));
-            if e.pass {
-                s.push_str("/>\n");
-            } else {
-                s.push_str(&format!(
-                    ">\n      <failure message=\"{}\"/>\n    </testcase>\n",
-                    xml_escape(&format!(
-                        "mean error {:.2} mm; expected {}",
-                        e.mean_error_mm,
-                        e.expectation.as_deref().unwrap_or("-")
-                    ))
-                ));
-            }
-        }
-        s.push_str("  </testsuite>\n");
+fn faults_of(specs: &[String]) -> Result<Faults, CliError> {
+    let mut f = Faults::default();
+    for s in specs {
+        f.add(s).map_err(CliError)?;
     }
-    s.push_str("</testsuites>\n");
-    s
+    Ok(f)
 }
 
 /// Runs `handeye suite`.
@@ -170,35 +141,50 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
         .iter()
         .map(|f| Scenario::load(f).map_err(|e| CliError(e.to_string())))
         .collect::<Result<_, _>>()?;
+    let seeds: Vec<Vec<u64>> = scenarios
+        .iter()
+        .map(|sc| parse_seeds(args.seeds.as_deref(), sc))
+        .collect::<Result<_, _>>()?;
+    let faults = faults_of(&args.inject_fault)?;
+    if faults.any() {
+        eprintln!("warning: defects seeded on purpose: {faults:?}");
+    }
     let progress = Progress::new(args.quiet);
-    let mut reports = Vec::new();
-    for sc in &scenarios {
-        let r = run(sc, &|n, i, t| {
-            progress.update(&format!("{}: {n}", sc.file.name), i, t)
-        })
-        .map_err(|e| CliError(e.to_string()))?;
+    let mut reports: Vec<ScenarioSummary> = Vec::new();
+    for (sc, seeds) in scenarios.iter().zip(&seeds) {
+        let name = sc.file.name.clone();
+        let p = |n: &str, i: usize, t: usize| progress.update(&format!("{name}: {n}"), i, t);
+        let opts = RunOptions {
+            faults: &faults,
+            progress: &p,
+            sweep: None,
+        };
+        let (mut r, _) = run_seeds(sc, seeds, &opts, false).map_err(|e| CliError(e.to_string()))?;
         progress.finish();
+        if args.update_baseline {
+            let path = path_for(&sc.path, &sc.file.name);
+            let cmd = format!(
+                "handeye suite --update-baseline --seeds {}",
+                crate::report::suite::seeds_spec(&r.seeds)
+            );
+            let b = Baseline::from_summary(&r, &cmd);
+            b.save(&path)?;
+            r.checks = crate::scenario::expect::judge(sc, &r, Some(&b));
+            eprintln!("wrote {} ({} metrics)", path.display(), b.metrics.len());
+        }
         emit(&format!("{}\n", table(&r)))?;
         reports.push(r);
     }
     if let Some(p) = &args.json {
         let v = serde_json::json!({ "scenarios": reports });
-        let mut text = serde_json::to_string_pretty(&v).expect("reports serialise");
+        let mut text = serde_json::to_string_pretty(&v)?;
         text.push('\n');
         write_atomic(p, text.as_bytes())?;
     }
     if let Some(p) = &args.junit {
         write_atomic(p, junit(&reports).as_bytes())?;
     }
-    let failed: Vec<String> = reports
-        .iter()
-        .flat_map(|r| {
-            r.experiments
-                .iter()
-                .filter(|e| !e.pass)
-                .map(move |e| format!("{}: {} {} on {}", r.name, e.name, e.label, e.test))
-        })
-        .collect();
+    let failed = failures(&reports);
     if failed.is_empty() {
         emit(&format!("all {} scenario(s) pass\n", reports.len()))?;
         Ok(ExitCode::SUCCESS)
@@ -215,11 +201,12 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
 /// Arguments of `handeye run`.
 #[derive(clap::Args, Debug)]
 #[command(
-    after_help = "Writes DIR/report.json (the rows, the BallFinder's summary, every calibration), \
-DIR/report.md (the tables, each calibration's parameters in the paper's layout with standard deviations \
-beside the truth), DIR/residuals_*.svg (the paper's Figure 3), DIR/overlay_*.png (Figure 2: a training \
-pose's depth image with the ball predicted before (blue) and after (green) calibration and detected (red)), \
-DIR/table6.svg for a sweep.\n\nExample:\n  handeye run scenarios/robonaut_table1.json --out out/robonaut"
+    after_help = "Runs one scenario on its seeds and writes DIR/report.json (the rows over seeds, the \
+BallFinder against the truth, the checks, the first seed's calibrations), DIR/report.md (the tables; for \
+the first seed each calibration's parameters in the paper's layout with standard deviations beside the \
+truth), DIR/residuals_*.svg (the paper's Figure 3), DIR/overlay_*.png (Figure 2: a training pose's depth \
+image with the ball predicted before (blue) and after (green) calibration and detected (red)), \
+DIR/votes_*.png (Figure 4), DIR/table6.svg for a sweep.\n\nExample:\n  handeye run scenarios/robonaut_table1.json --out out/robonaut"
 )]
 pub struct RunArgs {
     /// The scenario file.
@@ -227,56 +214,17 @@ pub struct RunArgs {
     /// Output directory (default: out/<scenario name>).
     #[arg(long)]
     out: Option<PathBuf>,
+    #[arg(long, help = SEEDS_HELP)]
+    seeds: Option<String>,
     /// No progress output.
     #[arg(long, short)]
     quiet: bool,
 }
 
-/// The sweep as the paper's Table 6: mean +- std per training-set size, in mm.
-pub fn sweep_table(title: &str, sw: &crate::scenario::run::SweepReport) -> String {
-    let mut s = format!(
-        "{title} (mm): baseline {:.2} (paper {})\n\n| training poses | draws | mean +- std, mm | min - max | paper, mm | |\n|---|---|---|---|---|---|\n",
-        sw.baseline_mean_error_mm,
-        sw.baseline_paper_mm.map(|p| format!("{p:.2}")).unwrap_or_else(|| "-".into())
-    );
-    for row in &sw.rows {
-        s.push_str(&format!(
-            "| {} | {} | {:.2} +- {:.2} | {:.2} - {:.2} | {} | {} |\n",
-            row.train_size,
-            row.trials,
-            row.mean_error_mm,
-            row.std_mm,
-            row.min_mm,
-            row.max_mm,
-            row.paper_mean_error_mm
-                .map(|p| format!("{p:.2}"))
-                .unwrap_or_else(|| "-".into()),
-            if row.pass { "pass" } else { "**FAIL**" }
-        ));
-    }
-    s
-}
-
-fn slug(s: &str) -> String {
-    s.chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() {
-                c.to_ascii_lowercase()
-            } else {
-                '_'
-            }
-        })
-        .collect::<String>()
-        .split('_')
-        .filter(|p| !p.is_empty())
-        .collect::<Vec<_>>()
-        .join("_")
-}
-
 /// Runs `handeye run`.
 pub fn run_one(args: RunArgs) -> CliResult {
-    use crate::report::{calibration_markdown, figures, paper_table, plots};
     let sc = Scenario::load(&args.scenario).map_err(|e| CliError(e.to_string()))?;
+    let seeds = parse_seeds(args.seeds.as_deref(), &sc)?;
     let out = args
         .out
         .clone()
@@ -284,157 +232,29 @@ pub fn run_one(args: RunArgs) -> CliResult {
     std::fs::create_dir_all(&out)
         .map_err(|e| CliError(format!("cannot create {}: {e}", out.display())))?;
     let progress = Progress::new(args.quiet);
-    let (r, data) =
-        crate::scenario::run::run_keeping_data(&sc, &|n, i, t| progress.update(n, i, t))
-            .map_err(|e| CliError(e.to_string()))?;
+    let p = |n: &str, i: usize, t: usize| progress.update(n, i, t);
+    let opts = RunOptions {
+        faults: &Faults::default(),
+        progress: &p,
+        sweep: None,
+    };
+    let (r, data) = run_seeds(&sc, &seeds, &opts, true).map_err(|e| CliError(e.to_string()))?;
     progress.finish();
-    let mut md = table(&r);
-    for e in &sc.file.experiments {
-        let (Some(cal), Some(spec)) = (r.calibrations.get(&e.name), &e.calibrate) else {
-            continue;
-        };
-        let tag = slug(&e.name);
-        let day = &data.datasets[&spec.train].day;
-        let truth = &sc.days[day];
-        md.push_str(&format!(
-            "\n## {}: {} calibration on {}\n\n",
-            e.name,
-            spec.mode.as_str(),
-            spec.train
-        ));
-        md.push_str(
-            &calibration_markdown(&sc.robot, cal)
-                .replace("\n# ", "\n### ")
-                .replacen("# ", "### ", 1),
-        );
-        md.push_str(&format!(
-            "\n#### The truth ({day}; what the simulation knows)\n\n{}\n",
-            paper_table(&sc.robot, truth, None)
-        ));
-        if let Some(set) = &e.paper_set {
-            let p = sc
-                .robot
-                .params(Some(set))
-                .map_err(|e| CliError(e.to_string()))?;
-            md.push_str(&format!(
-                "\n#### What the paper's calibration found (`{set}`)\n\n{}\n",
-                paper_table(&sc.robot, p, None)
-            ));
-        }
-        // The estimator against the truth: each free variable's error in its own standard deviations.
-        let mut z: Vec<(String, f64, f64)> = cal
-            .free
-            .iter()
-            .filter_map(|f| {
-                let k = sc.robot.rig.param_index(&f.name)?;
-                let err = f.value - truth.0[k];
-                Some((f.name.clone(), err, err / f.std))
-            })
-            .filter(|x| x.2.is_finite())
-            .collect();
-        z.sort_by(|a, b| b.2.abs().total_cmp(&a.2.abs()));
-        let within = z.iter().filter(|x| x.2.abs() <= 3.0).count();
-        md.push_str(&format!(
-            "\nRecovered minus truth: {within} of {} free variables within 3 standard deviations; largest: {}\n",
-            z.len(),
-            z.iter()
-                .take(4)
-                .map(|(n, e, zz)| format!("{n} {e:+.2e} ({zz:+.1} sd)"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        ));
-        let svg = out.join(format!("residuals_{tag}.svg"));
-        plots::residuals_svg(
-            &svg,
-            &format!(
-                "{}: {} calibration on {} (Figure 3)",
-                e.name,
-                spec.mode.as_str(),
-                spec.train
-            ),
-            &cal.train.per_pose,
-        )?;
-        md.push_str(&format!(
-            "\n![residuals]({})\n",
-            svg.file_name().unwrap_or_default().to_string_lossy()
-        ));
-        // Figure 2: the first measured training pose.
-        if let (Some(o), Some(stereo)) = (data.observations[&spec.train].first(), sc.robot.stereo) {
-            let frame = data.datasets[&spec.train]
-                .frames
-                .iter()
-                .find(|f| f.pose.id == o.id);
-            if let Some(map) = frame.and_then(|f| f.depth.as_ref()) {
-                let k = stereo.intrinsics;
-                let r_ball = sc.robot.fixture_radius;
-                let mut img = figures::Rgb::from_depth(map);
-                let before = sc
-                    .robot
-                    .rig
-                    .fixture_in_eye(&r.starts[&e.name], &o.q_arm, &o.q_head);
-                let after = sc
-                    .robot
-                    .rig
-                    .fixture_in_eye(&cal.params.values, &o.q_arm, &o.q_head);
-                if let Ok(b) = before {
-                    img.ball(&k, &b, r_ball, [60, 120, 255]);
-                }
-                if let Ok(a) = after {
-                    img.ball(&k, &a, r_ball, [40, 200, 60]);
-                }
-                img.ball(&k, &o.measured, r_ball, [255, 40, 40]);
-                let png = out.join(format!("overlay_{tag}.png"));
-                img.write_png(&png)?;
-                // Figure 4: the BallFinder's view of the same frame, seeded as the run seeded it.
-                if let Ok(b) = before {
-                    if let Ok(d) =
-                        crate::detect::find_ball(map, &k, r_ball, &b, &sc.finder_config())
-                    {
-                        let votes = out.join(format!("votes_{tag}.png"));
-                        figures::ball_debug(
-                            map,
-                            &k,
-                            r_ball,
-                            &b,
-                            d.center.as_ref(),
-                            d.slice.as_ref(),
-                        )
-                        .write_png(&votes)?;
-                        md.push_str(&format!(
-                            "\n![votes]({}) the paper's Figure 4: the seed (blue), the ball found (red), and the Hough vote slice through the winner.\n",
-                            votes.file_name().unwrap_or_default().to_string_lossy()
-                        ));
-                    }
-                }
-                md.push_str(&format!(
-                    "\n![overlay]({}) pose {}: blue = predicted by the start parameters, green = by the calibrated ones, red = detected.\n",
-                    png.file_name().unwrap_or_default().to_string_lossy(),
-                    o.id
-                ));
-            }
-        }
-    }
-    if let Some(sw) = &r.sweep {
-        let svg = out.join("table6.svg");
-        plots::sweep_svg(
-            &svg,
-            &format!("{}: held-out error against training-set size", r.name),
-            sw,
-        )?;
-        md.push_str("\n![sweep](table6.svg)\n");
-    }
-    let cals: serde_json::Map<String, serde_json::Value> = r
-        .calibrations
+    let first = &r.per_seed[0];
+    let sc0 = sc.for_seed(first.seed)?;
+    let data = data.expect("kept for the first seed");
+    let md = crate::report::scenario::write_report(&sc0, &r, first, &data, &out)?;
+    let cals: serde_json::Map<String, serde_json::Value> = first
+        .experiments
         .iter()
-        .map(|(k, c)| {
-            (
-                k.clone(),
-                serde_json::to_value(c).expect("a calibration serialises"),
-            )
+        .filter_map(|(k, o)| {
+            o.calibration
+                .as_ref()
+                .map(|c| (k.clone(), serde_json::to_value(c).expect("serialises")))
         })
         .collect();
-    let json = serde_json::json!({"scenario": r, "calibrations": cals});
-    let mut text = serde_json::to_string_pretty(&json).expect("serialises");
+    let json = serde_json::json!({"scenario": r, "first_seed": first.seed, "calibrations": cals});
+    let mut text = serde_json::to_string_pretty(&json)?;
     text.push('\n');
     write_atomic(&out.join("report.json"), text.as_bytes())?;
     write_atomic(&out.join("report.md"), md.as_bytes())?;
@@ -453,9 +273,10 @@ pub fn run_one(args: RunArgs) -> CliResult {
 /// Arguments of `handeye sweep`.
 #[derive(clap::Args, Debug)]
 #[command(
-    after_help = "Runs the scenario's training-set sweep (the paper's Table 6): for each size, TRIALS \
-random training sets from the pool, each calibrated and tested on the held-out set.\n\nExamples:\n  \
-handeye sweep scenarios/jpl_table6.json\n  handeye sweep scenarios/jpl_table6.json --sizes 1,2,3,5,8 --trials 50 --json sweep.json"
+    after_help = "Runs the scenario's training-set sweep (the paper's Table 6) on its seeds: for each \
+size, TRIALS random training sets from the pool per seed, each calibrated and tested on the held-out \
+set.\n\nExamples:\n  handeye sweep scenarios/jpl_table6.json\n  \
+handeye sweep scenarios/jpl_table6.json --sizes 1,2,3,5,8 --trials 50 --seeds 4 --json sweep.json"
 )]
 pub struct SweepArgs {
     /// The scenario file (it must have a `sweep`).
@@ -466,7 +287,9 @@ pub struct SweepArgs {
     /// Draws per size (default: the file's).
     #[arg(long)]
     trials: Option<usize>,
-    /// Write `{"baseline_mean_error_mm": b, "rows": [...]}` here.
+    #[arg(long, help = SEEDS_HELP)]
+    seeds: Option<String>,
+    /// Write the sweep over seeds as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
     /// Also write the curve as SVG.
@@ -479,7 +302,7 @@ pub struct SweepArgs {
 
 /// Runs `handeye sweep`.
 pub fn run_sweep_cmd(args: SweepArgs) -> CliResult {
-    let mut sc = Scenario::load(&args.scenario).map_err(|e| CliError(e.to_string()))?;
+    let sc = Scenario::load(&args.scenario).map_err(|e| CliError(e.to_string()))?;
     let Some(spec) = sc.file.sweep.clone() else {
         return Err(CliError(format!(
             "{}: the scenario has no `sweep` section",
@@ -489,70 +312,121 @@ pub fn run_sweep_cmd(args: SweepArgs) -> CliResult {
     if args.trials == Some(0) {
         return Err(CliError("--trials must be at least 1".into()));
     }
-    // Measure once (the experiments too, so a sweep may start from their results), without
-    // running the file's own sweep.
-    sc.file.sweep = None;
-    let progress = Progress::new(args.quiet);
-    let (r, data) =
-        crate::scenario::run::run_keeping_data(&sc, &|n, i, t| progress.update(n, i, t))
-            .map_err(|e| CliError(e.to_string()))?;
-    let (start, start_name) = match (&spec.start.set, &spec.start.result_of) {
-        (Some(s), _) => (
-            sc.robot
-                .params(Some(s))
-                .cloned()
-                .map_err(|e| CliError(e.to_string()))?,
-            s.clone(),
-        ),
-        (None, Some(x)) => (
-            r.calibrations
-                .get(x)
-                .map(|c| c.params.values.clone())
-                .ok_or_else(|| CliError(format!("sweep.start: no result of `{x}`")))?,
-            x.clone(),
-        ),
-        _ => return Err(CliError("sweep.start: give `set` or `result_of`".into())),
-    };
+    let seeds = parse_seeds(args.seeds.as_deref(), &sc)?;
     let sizes = args.sizes.clone().unwrap_or_else(|| spec.sizes.clone());
     let trials = args.trials.unwrap_or(spec.trials);
-    let rep = crate::scenario::run::run_sweep(
-        &sc,
-        &spec,
-        &start,
-        &start_name,
-        &data.observations,
-        Some((&sizes, trials)),
-        &|n, i, t| progress.update(n, i, t),
-    )
-    .map_err(|e| CliError(format!("{}: sweep: {e}", args.scenario.display())))?;
+    let progress = Progress::new(args.quiet);
+    let p = |n: &str, i: usize, t: usize| progress.update(n, i, t);
+    let opts = RunOptions {
+        faults: &Faults::default(),
+        progress: &p,
+        sweep: Some((&sizes, trials)),
+    };
+    let (r, _) = run_seeds(&sc, &seeds, &opts, false)
+        .map_err(|e| CliError(format!("{}: sweep: {e}", args.scenario.display())))?;
     progress.finish();
-    let text = sweep_table(&sc.file.name, &rep);
-    emit(&text)?;
+    let sw = r.sweep.as_ref().expect("the scenario has a sweep");
+    emit(&sweep_table(&sc.file.name, sw))?;
     if let Some(p) = &args.json {
-        let v = serde_json::json!({
-            "baseline_mean_error_mm": rep.baseline_mean_error_mm,
-            "rows": rep.rows,
-        });
-        let mut t = serde_json::to_string_pretty(&v).expect("serialises");
+        let mut t =
+            serde_json::to_string_pretty(&serde_json::json!({"seeds": r.seeds, "sweep": sw}))?;
         t.push('\n');
         write_atomic(p, t.as_bytes())?;
     }
     if let Some(p) = &args.svg {
-        crate::report::plots::sweep_svg(p, &format!("{}: training-set sweep", sc.file.name), &rep)?;
+        crate::report::plots::sweep_svg(p, &format!("{}: training-set sweep", sc.file.name), sw)?;
     }
-    let pass = rep.baseline_pass && rep.rows.iter().all(|r| r.pass);
-    Ok(if pass {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(1)
-    })
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Prints the JSON Schema of scenario files (for editors: `"$schema"` or a settings mapping).
 pub fn schema() -> CliResult {
     let s = schemars::schema_for!(crate::scenario::ScenarioFile);
-    let mut text = serde_json::to_string_pretty(&s).expect("a schema serialises");
+    let mut text = serde_json::to_string_pretty(&s)?;
     text.push('\n');
     emit(&text)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Arguments of `handeye fit-budget`.
+#[derive(clap::Args, Debug)]
+#[command(
+    after_help = "Fits one scale of the world to one number of the paper: the unmodeled-error budget \
+(world.unmodeled.scale) or the truth generator (truth.scale), so that one row's median over seeds is the \
+paper's value. Every other row is then a prediction. Prints each step and the scale to write into the \
+scenario file.\n\nExamples:\n  handeye fit-budget scenarios/robonaut_table1.json --row 'Exp. 1 / Full (Tbl. 3) / DS1' --target-mm 18.5\n  \
+handeye fit-budget scenarios/jpl_table6.json --knob truth --row 'sweep baseline on novel' --target-mm 15.26"
+)]
+pub struct FitBudgetArgs {
+    /// The scenario file.
+    scenario: PathBuf,
+    /// The row: `experiment / label / test`, `sweep: N training poses` or `sweep baseline on TEST`.
+    #[arg(long)]
+    row: String,
+    /// The paper's value of that row, mm.
+    #[arg(long)]
+    target_mm: f64,
+    /// Which scale.
+    #[arg(long, value_enum, default_value = "unmodeled")]
+    knob: crate::scenario::fit::Knob,
+    #[arg(long, help = SEEDS_HELP)]
+    seeds: Option<String>,
+    /// The bracket's low end.
+    #[arg(long, default_value_t = 0.25)]
+    lo: f64,
+    /// The bracket's high end.
+    #[arg(long, default_value_t = 4.0)]
+    hi: f64,
+    /// Bisection steps after the bracket's two ends.
+    #[arg(long, default_value_t = 10)]
+    iterations: usize,
+    /// No progress output.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+/// Runs `handeye fit-budget`.
+pub fn run_fit_budget(args: FitBudgetArgs) -> CliResult {
+    let sc = Scenario::load(&args.scenario).map_err(|e| CliError(e.to_string()))?;
+    let seeds = parse_seeds(args.seeds.as_deref(), &sc)?;
+    if !args.target_mm.is_finite() || args.target_mm <= 0.0 {
+        return Err(CliError("--target-mm must be a positive number".into()));
+    }
+    let progress = Progress::new(args.quiet);
+    let p = |n: &str, i: usize, t: usize| progress.update(n, i, t);
+    let opts = RunOptions {
+        faults: &Faults::default(),
+        progress: &p,
+        sweep: None,
+    };
+    let fit = crate::scenario::fit::fit_scale(
+        &sc,
+        args.knob,
+        &args.row,
+        args.target_mm,
+        &seeds,
+        (args.lo, args.hi),
+        args.iterations,
+        &opts,
+        &|s| {
+            progress.finish();
+            eprintln!("scale {:.4}: {:.3} mm", s.scale, s.value_mm);
+        },
+    )
+    .map_err(|e| CliError(format!("{}: {e}", args.scenario.display())))?;
+    progress.finish();
+    emit(&format!(
+        "{}: `{}` is {:.3} mm (target {:.3}) over {} seeds at {} scale {:.4}\n",
+        sc.file.name,
+        args.row,
+        fit.value_mm,
+        args.target_mm,
+        seeds.len(),
+        match args.knob {
+            crate::scenario::fit::Knob::Unmodeled => "world.unmodeled",
+            crate::scenario::fit::Knob::Truth => "truth",
+        },
+        fit.scale
+    ))?;
     Ok(ExitCode::SUCCESS)
 }

@@ -1,15 +1,16 @@
 //! The BallFinder over a whole dataset: every pose's depth image, seeded from the kinematic
 //! prediction of a parameter set, giving the `detections.json` that calibration reads.
 
-use super::{find_ball, FinderConfig};
+use super::{measure_frame, FinderConfig};
 use crate::io::{read_depth, Dataset, DetectionRecord, DetectionsFile, IoError, DETECTIONS_FORMAT};
 use crate::robot::{Params, Robot};
 use rayon::prelude::*;
 
-/// Runs the finder on every pose of `ds` that has a depth image (PNG preferred, else TIFF), seeded
-/// where `params` predicts the ball. A pose the finder cannot measure, whose image is missing or
-/// unreadable, or whose prediction is behind the camera, gets `found: false` and the reason (the
-/// file named): one bad frame does not stop a run. No camera in the index is an error.
+/// Runs the finder on every pose of `ds` that has a depth image (the lossless TIFF preferred, else
+/// the PNG), seeded where `params` predicts the ball ([`measure_frame`], the step the scenario
+/// runner takes too). A pose the finder cannot measure, whose image is missing or unreadable, or
+/// whose prediction is behind the camera, gets `found: false` and the reason: one bad frame does
+/// not stop a run. No camera in the index is an error.
 pub fn detect_dataset(
     ds: &Dataset,
     robot: &Robot,
@@ -44,7 +45,8 @@ pub fn detect_dataset(
                 rms_m: None,
                 reason: Some(reason),
             };
-            let Some(rel) = p.depth_png.as_ref().or(p.depth_tiff.as_ref()) else {
+            // The lossless TIFF (metres, f32) first: the PNG holds whole millimetres.
+            let Some(rel) = p.depth_tiff.as_ref().or(p.depth_png.as_ref()) else {
                 return not("no depth image in the index".into());
             };
             let map = match read_depth(&ds.path_of(rel)) {
@@ -52,30 +54,23 @@ pub fn detect_dataset(
                 Err(e) => return not(format!("cannot read the depth image: {e}")),
             };
             let (qa, qh) = ds.joints_si(p);
-            let seed = match robot.rig.fixture_in_eye(params, &qa, &qh) {
-                Ok(s) => s,
-                Err(e) => return not(format!("no prediction to seed from: {e}")),
-            };
-            match find_ball(&map, &k, radius, &seed, cfg) {
-                Ok(d) if d.found => {
-                    let c = d.center.expect("found");
-                    DetectionRecord {
-                        id: p.id.clone(),
-                        found: true,
-                        center_m: Some([c.x, c.y, c.z]),
-                        covariance_m2: d
-                            .covariance
-                            .map(|m| [0, 1, 2].map(|r| [0, 1, 2].map(|c| m[(r, c)]))),
-                        inliers: Some(d.inliers),
-                        rms_m: d.rms.is_finite().then_some(d.rms),
-                        reason: None,
-                    }
-                }
-                Ok(d) => not(d
-                    .reason
-                    .map(|r| r.describe().to_string())
-                    .unwrap_or_default()),
-                Err(e) => not(format!("{}: {e}", ds.path_of(rel).display())),
+            let prediction = robot
+                .rig
+                .fixture_in_eye(params, &qa, &qh)
+                .map_err(|e| e.to_string());
+            match measure_frame(&map, &k, radius, prediction, cfg) {
+                Ok(f) => DetectionRecord {
+                    id: p.id.clone(),
+                    found: true,
+                    center_m: Some([f.center.x, f.center.y, f.center.z]),
+                    covariance_m2: f
+                        .covariance
+                        .map(|m| [0, 1, 2].map(|r| [0, 1, 2].map(|c| m[(r, c)]))),
+                    inliers: Some(f.inliers),
+                    rms_m: f.rms.is_finite().then_some(f.rms),
+                    reason: None,
+                },
+                Err(reason) => not(reason),
             }
         })
         .collect();

@@ -297,15 +297,26 @@ impl Ord for Ranked {
     }
 }
 
-/// A deterministic unit vector for (point, sample): uniform on the sphere.
-fn sphere_sample(i: usize, s: usize) -> Vector3<f64> {
-    let h = mix(mix(i as u64) ^ (s as u64).wrapping_mul(0x9E37_79B9));
+/// A deterministic unit vector for index `h`: uniform on the sphere.
+fn unit_vector(h: u64) -> Vector3<f64> {
     let u1 = (h >> 11) as f64 / (1u64 << 53) as f64;
     let u2 = (mix(h) >> 11) as f64 / (1u64 << 53) as f64;
     let z = 2.0 * u1 - 1.0;
     let phi = std::f64::consts::TAU * u2;
     let rxy = (1.0 - z * z).max(0.0).sqrt();
     Vector3::new(rxy * phi.cos(), rxy * phi.sin(), z)
+}
+
+/// Directions the paper's voting draws from: 4096 independent uniform unit vectors, made once.
+const DIRECTIONS: usize = 4096;
+
+fn directions() -> &'static [Vector3<f64>] {
+    static TABLE: std::sync::OnceLock<Vec<Vector3<f64>>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        (0..DIRECTIONS as u64)
+            .map(|k| unit_vector(mix(k ^ 0x5EED_D1E5)))
+            .collect()
+    })
 }
 
 /// The accumulator for votes at `radius` from the kept points: the cube around the seed the
@@ -336,10 +347,14 @@ pub fn vote_sphere(
     cfg: &FinderConfig,
 ) -> Accumulator {
     let mut acc = accumulator_for(pts, kept, seed, radius, cfg);
+    // Each point's random centres: a run of the table's independent directions from a random
+    // start (one hash per point instead of a hash and a sine and cosine per vote).
+    let dirs = directions();
     for &i in kept {
         let p = pts[i].p;
+        let start = mix(i as u64) as usize;
         for s in 0..cfg.paper_votes_per_point {
-            acc.vote(&(p + sphere_sample(i, s) * radius), 1.0);
+            acc.vote(&(p + dirs[(start + s) % DIRECTIONS] * radius), 1.0);
         }
     }
     acc
@@ -431,7 +446,7 @@ mod tests {
         // Points of two balls and a patch of plane, as surfaces near the seed would give.
         let mut pts = Vec::new();
         for i in 0..400 {
-            let d = sphere_sample(i, 0);
+            let d = directions()[i % DIRECTIONS];
             pts.push(Vector3::new(0.05, 0.0, 0.82) + d * radius);
             pts.push(Vector3::new(-0.1, 0.05, 0.75) + d * 0.025);
             pts.push(Vector3::new(
@@ -448,7 +463,7 @@ mod tests {
         );
         for (i, p) in pts.iter().enumerate() {
             for s in 0..20 {
-                let c = p + sphere_sample(i, s + 1) * radius;
+                let c = p + unit_vector(mix(i as u64 * 64 + s as u64)) * radius;
                 full.vote(&c, 1.0 + (s % 3) as f32);
                 part.vote(&c, 1.0 + (s % 3) as f32);
             }

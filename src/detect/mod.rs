@@ -37,7 +37,10 @@ pub mod crb;
 pub mod dataset;
 pub mod fit;
 pub mod hough;
+pub mod measure;
 pub mod region;
+
+pub use measure::{measure_frame, Found};
 
 use crate::depth::DepthMap;
 use crate::robot::Intrinsics;
@@ -136,6 +139,16 @@ impl Default for FinderConfig {
 }
 
 impl FinderConfig {
+    /// The default finder for a stereo camera as its user describes it: the matcher's window
+    /// from the camera's description (1 px when unknown); the depth noise level is estimated from
+    /// each fit's residuals, never given.
+    pub fn for_camera(stereo: &crate::robot::Stereo) -> FinderConfig {
+        FinderConfig {
+            noise_correlation_px: stereo.matcher_window_px.unwrap_or(1.0),
+            ..FinderConfig::default()
+        }
+    }
+
     /// The paper's finder with otherwise default settings.
     pub fn paper() -> FinderConfig {
         FinderConfig {

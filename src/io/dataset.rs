@@ -42,6 +42,9 @@ pub struct CameraRecord {
     pub cy: f64,
     /// Stereo baseline, m.
     pub baseline_m: f64,
+    /// The stereo matcher's window, px, if known (its depth noise is correlated over it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub matcher_window_px: Option<f64>,
 }
 
 impl CameraRecord {
@@ -56,6 +59,7 @@ impl CameraRecord {
             cx: k.cx,
             cy: k.cy,
             baseline_m: s.baseline,
+            matcher_window_px: s.matcher_window_px,
         }
     }
 
@@ -71,6 +75,7 @@ impl CameraRecord {
                 cy: self.cy,
             },
             baseline: self.baseline_m,
+            matcher_window_px: self.matcher_window_px,
         }
     }
 }

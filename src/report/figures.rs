@@ -60,6 +60,47 @@ impl Rgb {
         img
     }
 
+    /// A depth map in a perceptual colour map (viridis: near yellow, far dark blue) scaled to the
+    /// depths within 0.25 m of `around` (the fixture's depth; without it, the 1st-99th percentile),
+    /// with a colour bar of that range along the right edge; no data is black. Returns the image
+    /// and the range (near, far), m.
+    pub fn from_depth_around(map: &DepthMap, around: Option<f64>) -> (Rgb, (f64, f64)) {
+        let (lo, hi) = match around.filter(|z| z.is_finite() && *z > 0.0) {
+            Some(z) => ((z - 0.25).max(0.0), z + 0.25),
+            None => {
+                let mut vals: Vec<f32> =
+                    map.data.iter().copied().filter(|z| z.is_finite()).collect();
+                vals.sort_by(f32::total_cmp);
+                if vals.is_empty() {
+                    (0.0, 1.0)
+                } else {
+                    let lo = vals[vals.len() / 100] as f64;
+                    (lo, (vals[vals.len() * 99 / 100] as f64).max(lo + 1e-3))
+                }
+            }
+        };
+        let mut img = Rgb::new(map.width, map.height);
+        for (i, &z) in map.data.iter().enumerate() {
+            let c = if z.is_finite() {
+                viridis(1.0 - ((z as f64 - lo) / (hi - lo)).clamp(0.0, 1.0))
+            } else {
+                [0, 0, 0]
+            };
+            img.data[i * 3..i * 3 + 3].copy_from_slice(&c);
+        }
+        // The colour bar: near (top) to far (bottom), 12 px wide, framed in white.
+        let (w, h) = (map.width as i64, map.height as i64);
+        for v in 0..h {
+            let t = 1.0 - v as f64 / (h - 1).max(1) as f64;
+            for u in (w - 14)..(w - 2) {
+                img.put(u, v, viridis(t));
+            }
+            img.put(w - 15, v, [255, 255, 255]);
+            img.put(w - 2, v, [255, 255, 255]);
+        }
+        (img, (lo, hi))
+    }
+
     /// Draws the silhouette outline of a ball (camera frame centre, radius) in colour `c`.
     pub fn ball(&mut self, k: &Intrinsics, centre: &Vector3<f64>, r: f64, c: [u8; 3]) {
         if centre.z <= r {
@@ -114,7 +155,7 @@ pub fn ball_debug(
     found: Option<&Vector3<f64>>,
     slice: Option<&(usize, usize, Vec<f32>)>,
 ) -> Rgb {
-    let mut left = Rgb::from_depth(map);
+    let (mut left, _) = Rgb::from_depth_around(map, Some(seed.z));
     left.ball(k, seed, r, [60, 120, 255]);
     if let Some(c) = found {
         left.ball(k, c, r, [255, 40, 40]);
@@ -151,4 +192,25 @@ pub fn ball_debug(
         }
     }
     img
+}
+
+/// The viridis colour map at `t` in [0, 1] (dark blue to yellow), by linear interpolation between
+/// nine of its samples: perceptually uniform, and readable in grey and by the colour-blind.
+pub fn viridis(t: f64) -> [u8; 3] {
+    const C: [[f64; 3]; 9] = [
+        [68.0, 1.0, 84.0],
+        [71.0, 44.0, 122.0],
+        [59.0, 81.0, 139.0],
+        [44.0, 113.0, 142.0],
+        [33.0, 144.0, 141.0],
+        [39.0, 173.0, 129.0],
+        [92.0, 200.0, 99.0],
+        [170.0, 220.0, 50.0],
+        [253.0, 231.0, 37.0],
+    ];
+    let x = t.clamp(0.0, 1.0) * 8.0;
+    let i = (x.floor() as usize).min(7);
+    let f = x - i as f64;
+    let mix = |k: usize| (C[i][k] + (C[i + 1][k] - C[i][k]) * f).round() as u8;
+    [mix(0), mix(1), mix(2)]
 }

@@ -2,6 +2,8 @@
 
 pub mod figures;
 pub mod plots;
+pub mod scenario;
+pub mod suite;
 
 use crate::calib::{Calibration, ErrorStats};
 use crate::robot::{AngleUnit, ChainId, DhField, LengthUnit, Params, Robot};

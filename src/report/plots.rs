@@ -3,7 +3,7 @@
 //! curve, the paper's points on it).
 
 use crate::calib::PoseResidual;
-use crate::scenario::run::SweepReport;
+use crate::scenario::summary::SweepSummary;
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -77,17 +77,20 @@ pub fn residuals_svg(
     crate::io::write_atomic(path, buf.as_bytes())
 }
 
-/// Table 6's curve: mean +- std of the held-out error against the training-set size, the paper's
-/// values as points, the start parameters' baseline as a dashed level.
-pub fn sweep_svg(path: &Path, title: &str, sw: &SweepReport) -> Result<(), crate::io::IoError> {
+/// Table 6's curve over seeds: per training-set size the median over seeds of each seed's mean
+/// held-out error, the seeds' spread as bars, the paper's values as points, the start parameters'
+/// baseline as a dashed level.
+pub fn sweep_svg(path: &Path, title: &str, sw: &SweepSummary) -> Result<(), crate::io::IoError> {
     let e = err(path);
     let max_n = sw.rows.iter().map(|r| r.train_size).max().unwrap_or(1) as f64;
     let top = sw
         .rows
         .iter()
-        .map(|r| (r.mean_error_mm + r.std_mm).max(r.paper_mean_error_mm.unwrap_or(0.0)))
-        .fold(sw.baseline_mean_error_mm, f64::max)
+        .map(|r| r.mean_error_mm.hi.max(r.paper_mm.unwrap_or(0.0)))
+        .fold(sw.baseline_mean_error_mm.hi, f64::max)
+        .max(sw.baseline_paper_mm.unwrap_or(0.0))
         * 1.1;
+    let seeds = sw.baseline_mean_error_mm.n();
     let mut buf = String::new();
     {
         let root = SVGBackend::with_string(&mut buf, (800, 450)).into_drawing_area();
@@ -105,7 +108,7 @@ pub fn sweep_svg(path: &Path, title: &str, sw: &SweepReport) -> Result<(), crate
             .y_desc("mean error on held-out poses, mm")
             .draw()
             .map_err(&e)?;
-        let base = sw.baseline_mean_error_mm;
+        let base = sw.baseline_mean_error_mm.median;
         chart
             .draw_series(DashedLineSeries::new(
                 vec![(0.0, base), (max_n + 2.0, base)],
@@ -119,21 +122,21 @@ pub fn sweep_svg(path: &Path, title: &str, sw: &SweepReport) -> Result<(), crate
         let mean: Vec<(f64, f64)> = sw
             .rows
             .iter()
-            .map(|r| (r.train_size as f64, r.mean_error_mm))
+            .map(|r| (r.train_size as f64, r.mean_error_mm.median))
             .collect();
         chart
             .draw_series(LineSeries::new(mean.clone(), BLUE_.stroke_width(2)))
             .map_err(&e)?
-            .label("simulated: mean +- std over draws")
+            .label(format!(
+                "simulated: median over {seeds} seed(s), bars: {}",
+                crate::scenario::summary::spread_name(seeds)
+            ))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLUE_.stroke_width(2)));
         chart
             .draw_series(sw.rows.iter().map(|r| {
                 let x = r.train_size as f64;
                 PathElement::new(
-                    vec![
-                        (x, r.mean_error_mm - r.std_mm),
-                        (x, r.mean_error_mm + r.std_mm),
-                    ],
+                    vec![(x, r.mean_error_mm.lo), (x, r.mean_error_mm.hi)],
                     BLUE_.stroke_width(2),
                 )
             }))
@@ -141,13 +144,22 @@ pub fn sweep_svg(path: &Path, title: &str, sw: &SweepReport) -> Result<(), crate
         chart
             .draw_series(mean.iter().map(|&p| Circle::new(p, 4, BLUE_.filled())))
             .map_err(&e)?;
+        let mut paper: Vec<(f64, f64)> = sw
+            .rows
+            .iter()
+            .filter_map(|r| r.paper_mm.map(|p| (r.train_size as f64, p)))
+            .collect();
+        if let Some(b) = sw.baseline_paper_mm {
+            paper.push((0.0, b));
+        }
         chart
-            .draw_series(sw.rows.iter().filter_map(|r| {
-                r.paper_mean_error_mm
-                    .map(|p| TriangleMarker::new((r.train_size as f64, p), 7, RED_.filled()))
-            }))
+            .draw_series(
+                paper
+                    .iter()
+                    .map(|&p| TriangleMarker::new(p, 7, RED_.filled())),
+            )
             .map_err(&e)?
-            .label("paper (Table 6)")
+            .label("paper (Table 6; baseline at 0)")
             .legend(|(x, y)| TriangleMarker::new((x + 8, y), 6, RED_.filled()));
         chart
             .configure_series_labels()

@@ -101,6 +101,10 @@ pub struct Stereo {
     pub intrinsics: Intrinsics,
     /// Distance between the optical centres, m.
     pub baseline: f64,
+    /// The stereo matcher's window (block size), px, if known: a setting of the stereo software,
+    /// read from its configuration or datasheet. Its depth noise is correlated over the window,
+    /// which the BallFinder's covariance accounts for.
+    pub matcher_window_px: Option<f64>,
 }
 
 impl Stereo {
@@ -112,6 +116,13 @@ impl Stereo {
                 "baseline = {}: the stereo baseline must be a positive length",
                 self.baseline
             ));
+        }
+        if let Some(w) = self.matcher_window_px {
+            if !(w.is_finite() && w >= 1.0) {
+                return Err(format!(
+                    "matcher_window_px = {w}: the matcher's window must be at least 1 px"
+                ));
+            }
         }
         Ok(())
     }

@@ -267,6 +267,8 @@ struct RawStereo {
     cy: f64,
     baseline: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    matcher_window_px: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     rationale: Option<String>,
 }
 
@@ -472,6 +474,7 @@ impl Robot {
                         cy: st.cy,
                     },
                     baseline: st.baseline * ls,
+                    matcher_window_px: st.matcher_window_px,
                 };
                 stereo.validate().map_err(|m| cx.invalid("stereo", m))?;
                 Some(stereo)
@@ -706,6 +709,7 @@ impl Robot {
                 cx: st.intrinsics.cx,
                 cy: st.intrinsics.cy,
                 baseline: st.baseline / units.length.to_si(),
+                matcher_window_px: st.matcher_window_px,
                 rationale: self.raw_notes.stereo_rationale.clone(),
             }),
             default_set: self.default_set.clone(),

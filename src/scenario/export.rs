@@ -28,7 +28,7 @@ struct TruthFile<'a> {
     scenario: &'a str,
     dataset: &'a str,
     day: &'a str,
-    aim_with: &'a str,
+    aim_with: String,
     params: BTreeMap<&'a str, f64>,
     poses: Vec<TruthPose<'a>>,
 }
@@ -105,7 +105,7 @@ pub fn write_datasets(
             robot: sc.robot.rig.name().into(),
             description: Some(format!(
                 "Simulated by handeye from scenario `{}`: dataset {name}, {}, the neck aimed with `{}`",
-                sc.file.name, ds.day, ds.aim_with
+                sc.file.name, ds.day, ds.aim_with.describe()
             )),
             units: Units {
                 length: LengthUnit::M,
@@ -128,7 +128,7 @@ pub fn write_datasets(
             scenario: &sc.file.name,
             dataset: name,
             day: &ds.day,
-            aim_with: &ds.aim_with,
+            aim_with: ds.aim_with.describe(),
             params: sc
                 .robot
                 .rig

@@ -19,9 +19,14 @@ pub struct ScenarioFile {
     pub description: Option<String>,
     /// The robot file, relative to the scenario file.
     pub robot: PathBuf,
-    /// Seed of every random stream.
-    #[serde(default = "one")]
-    pub seed: u64,
+    /// One world seed (a scenario run on a single draw of the world). Give `seeds` instead to
+    /// run several; not both.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    /// The world seeds the scenario runs on by default: `count` consecutive seeds from `first`,
+    /// each one draw of the world (truth perturbations, poses, noise), and why these.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seeds: Option<SeedSpec>,
     /// The true robot (day 1 before any encoder offsets).
     pub truth: TruthSpec,
     /// Power cycles: each day's truth is the base truth with that day's joint offsets. Default: one
@@ -54,10 +59,51 @@ pub struct ScenarioFile {
     /// A training-set-size sweep (the paper's Table 6).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sweep: Option<SweepSpec>,
+    /// Held-out poses per dataset for the workspace error: poses drawn like the dataset's (same
+    /// day, aimed the same way) but never rendered or measured; the calibrated model's predicted
+    /// ball is compared with where the ball truly is (what only the simulation knows).
+    #[serde(default = "workspace_poses")]
+    pub workspace_poses: usize,
+    /// Theory checks on the whole scenario (see [`TheoryCheck`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub theory: Vec<TheoryCheck>,
 }
 
-fn one() -> u64 {
-    1
+fn workspace_poses() -> usize {
+    200
+}
+
+/// A check that follows from statistics, on the scenario's datasets or calibrations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum TheoryCheck {
+    /// Every dataset's BallFinder is unbiased along the view ray (against the ball as the depth
+    /// map shows it) and its error is at the Cramer-Rao bound: the mean of `e^T CRB^-1 e / 3`
+    /// is at least 1 (no estimator beats the bound).
+    Finder,
+    /// Every calibration's estimate is consistent with the truth in its own covariance:
+    /// `(x - x_true)^T F (x - x_true)` follows a chi-square law with rank(F) degrees of freedom.
+    /// Only meaningful where the truth is in the model class (no unmodeled errors).
+    Nees,
+}
+
+/// The world seeds of a scenario: `first, first + 1, ..., first + count - 1`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SeedSpec {
+    /// The first seed.
+    pub first: u64,
+    /// How many.
+    pub count: usize,
+    /// Why these seeds and this many (a seed is a sample, never chosen for its result).
+    pub why: String,
+}
+
+impl SeedSpec {
+    /// The seeds.
+    pub fn list(&self) -> Vec<u64> {
+        (0..self.count as u64).map(|i| self.first + i).collect()
+    }
 }
 
 fn point_noise() -> [f64; 2] {
@@ -87,6 +133,18 @@ pub struct TruthSpec {
     /// and larger mount errors).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub perturb: Option<Perturbs>,
+    /// One overall scale of every perturbation's standard deviations: the truth generator's size,
+    /// fitted to one number of the paper (`handeye fit-budget --knob truth`).
+    #[serde(default = "unit", skip_serializing_if = "is_unit")]
+    pub scale: f64,
+}
+
+fn unit() -> f64 {
+    1.0
+}
+
+fn is_unit(v: &f64) -> bool {
+    *v == 1.0
 }
 
 /// One perturbation or several.
@@ -152,8 +210,12 @@ pub struct DatasetSpec {
     /// Number of poses (ignored with `prerecorded`).
     #[serde(default)]
     pub poses: usize,
-    /// The parameter set the robot believes in when it aims its neck at the fixture (active vision).
-    pub aim_with: String,
+    /// What the robot believes when it chooses the poses, aims its neck at the fixture (active
+    /// vision) and seeds the BallFinder: a parameter set of the robot file (`"as_designed"`), or
+    /// the result of an earlier experiment (`{"result_of": "Exp. 1"}`: the dataset is then
+    /// captured after that experiment, as the paper's DS2 was captured with Table 3 in use).
+    #[schemars(with = "serde_json::Value")]
+    pub aim_with: AimWith,
     /// A CSV of joint readings (the robot file's joint names or arm1.., head1..; radians, or
     /// degrees with `prerecorded_deg`), relative to the scenario: the paper's "prerecorded set of
     /// configurations", replayed instead of random poses.
@@ -166,6 +228,29 @@ pub struct DatasetSpec {
     /// with, mm (the paper check: `handeye simulate` prints the simulated value beside it).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub paper_mismatch_mm: Option<f64>,
+}
+
+/// What a robot aims with.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum AimWith {
+    /// A parameter set of the robot file.
+    Set(String),
+    /// The calibrated parameters of an earlier experiment.
+    Result {
+        /// The experiment's name.
+        result_of: String,
+    },
+}
+
+impl AimWith {
+    /// For reports: the set's name, or `result of Exp. 1`.
+    pub fn describe(&self) -> String {
+        match self {
+            AimWith::Set(s) => s.clone(),
+            AimWith::Result { result_of } => format!("result of {result_of}"),
+        }
+    }
 }
 
 /// A random split of a dataset.
@@ -253,6 +338,14 @@ pub struct CalibrateSpec {
     /// Robust loss: Huber threshold in standard deviations (none: least squares).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub huber_k: Option<f64>,
+    /// Flag outlier poses (a wrong ball found) after the fit and refit without them (default);
+    /// `false` keeps every pose, as the paper did.
+    #[serde(default = "yes")]
+    pub reject_outliers: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 fn lm() -> SolverKind {
@@ -268,7 +361,7 @@ pub enum Evaluate {
     /// The calibrated parameters.
     Result,
     /// The test dataset's own truth: the floor no calibration can beat (sensor noise and
-    /// unmodeled errors only).
+    /// unmodeled errors only). For reports: never seeds, aims or calibrates anything.
     Truth,
 }
 
@@ -283,27 +376,25 @@ pub struct RowSpec {
     /// The paper's mean error, mm (Table 1 prints cm under a "mm" heading: 13.75 cm = 137.5 mm).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub paper_mm: Option<f64>,
-    /// What the simulation must show.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub expect: Option<Expect>,
+    /// What the simulation must show, each a check with its derivation (see [`Expect`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub expect: Vec<Expect>,
     /// The DH set label for the table, e.g. `As-Designed (Tbl. 2)`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub label: Option<String>,
 }
 
-/// An expectation on a row's mean error.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(rename_all = "snake_case", deny_unknown_fields)]
+/// A check on a row, over the scenario's seeds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
 pub enum Expect {
-    /// Within a relative band of the paper's value (0.35 = +-35 %).
-    Within(f64),
-    /// At most the paper's value.
-    AtMost,
-    /// At most this many mm.
-    AtMostMm(f64),
-    /// At most this multiple of the floor: the test dataset's truth evaluated on the same
-    /// measurements (1.1 = within 10 % of the floor).
-    AtMostFloorTimes(f64),
+    /// Paper plausibility: the paper's value (`paper_mm`) is one draw of the real world, so it
+    /// lies inside the seeds' prediction interval for one more draw.
+    Paper,
+    /// Theory: on held-out data, the calibrated model's whitened RMS error over the truth's on
+    /// the same measurements is at most `sqrt(1 + p / (N - p - 1))` (p free parameters, N = 3 x
+    /// training poses) plus its sampling tolerance. Only where the truth is in the model class.
+    FloorBound,
 }
 
 /// A training-set-size sweep (Table 6).
@@ -326,10 +417,8 @@ pub struct SweepSpec {
     /// The paper's baseline (start parameters on the test set), mm.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub baseline_paper_mm: Option<f64>,
-    /// The baseline's band around the paper's value (0.35 = +-35 %).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub baseline_within: Option<f64>,
-    /// Each size's mean must be at most the paper's.
-    #[serde(default)]
-    pub expect_at_most_paper: bool,
+    /// Checks on the baseline and every size (`paper`: each paper value lies inside the seeds'
+    /// prediction interval).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub expect: Vec<Expect>,
 }

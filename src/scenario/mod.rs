@@ -2,9 +2,15 @@
 //! that reproduce the paper's tables. [`Scenario::load`] reads and checks a file (every reference
 //! resolved, every value in range, errors naming the field); the runner and reports build on it.
 
+pub mod baseline;
+pub mod expect;
 pub mod export;
+pub mod faults;
 pub mod file;
+pub mod fit;
+pub mod metrics;
 pub mod run;
+pub mod summary;
 
 pub use file::*;
 
@@ -14,6 +20,7 @@ use crate::sim::{rng, SimFrame, World};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use summary::ScenarioSummary;
 
 /// A scenario that cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -62,6 +69,10 @@ pub struct Scenario {
     pub base_truth: Params,
     /// Each day's truth.
     pub days: BTreeMap<String, Params>,
+    /// The world seed this scenario is resolved for (one draw of the world).
+    pub seed: u64,
+    /// The seeds the file runs on by default (`seeds`, or the one `seed`).
+    pub seeds: Vec<u64>,
 }
 
 /// Simulated data of a dataset: its frames (shared with the datasets split from it).
@@ -71,8 +82,8 @@ pub struct SimDataset {
     pub name: String,
     /// The day's truth it was logged with.
     pub day: String,
-    /// The parameters the robot aimed its neck with.
-    pub aim_with: String,
+    /// What the robot believed when it chose the poses and aimed its neck.
+    pub aim_with: AimWith,
     /// The frames.
     pub frames: Vec<Arc<SimFrame>>,
 }
@@ -92,15 +103,54 @@ impl Scenario {
         }
     }
 
-    /// Checks a parsed file (`path` locates the robot file and names errors).
+    /// Checks a parsed file (`path` locates the robot file and names errors), resolved for the
+    /// first of its seeds.
     pub fn resolve(file: ScenarioFile, path: &Path) -> Result<Scenario, ScenarioError> {
-        let bad = |f: &str, m: String| Scenario::invalid(path, f, m);
         let dir = path.parent().unwrap_or(Path::new("."));
         let robot_path = dir.join(&file.robot);
         let robot = Robot::load(&robot_path).map_err(|source| ScenarioError::Robot {
             path: path.display().to_string(),
             source,
         })?;
+        let seeds = match (&file.seed, &file.seeds) {
+            (Some(_), Some(_)) => {
+                return Err(Scenario::invalid(
+                    path,
+                    "seeds",
+                    "give `seed` (one world) or `seeds` (several), not both",
+                ))
+            }
+            (Some(s), None) => vec![*s],
+            (None, Some(spec)) if spec.count == 0 => {
+                return Err(Scenario::invalid(path, "seeds.count", "must be at least 1"))
+            }
+            (None, Some(spec)) => spec.list(),
+            (None, None) => vec![1],
+        };
+        Scenario::resolve_for(file, path, robot, seeds[0], seeds)
+    }
+
+    /// The same scenario on another world seed (another draw of the truth perturbations, poses
+    /// and noise).
+    pub fn for_seed(&self, seed: u64) -> Result<Scenario, ScenarioError> {
+        Scenario::resolve_for(
+            self.file.clone(),
+            &self.path,
+            self.robot.clone(),
+            seed,
+            self.seeds.clone(),
+        )
+    }
+
+    fn resolve_for(
+        file: ScenarioFile,
+        path: &Path,
+        robot: Robot,
+        seed: u64,
+        seeds: Vec<u64>,
+    ) -> Result<Scenario, ScenarioError> {
+        let bad = |f: &str, m: String| Scenario::invalid(path, f, m);
+        let dir = path.parent().unwrap_or(Path::new("."));
         file.world.validate().map_err(|m| {
             let (f, rest) = m.split_once(": ").unwrap_or(("world", &m));
             bad(f, rest.to_string())
@@ -118,6 +168,10 @@ impl Scenario {
             .as_ref()
             .map(|p| p.list())
             .unwrap_or_default();
+        let scale = file.truth.scale;
+        if !(scale.is_finite() && scale > 0.0) {
+            return Err(bad("truth.scale", format!("{scale}: must be positive")));
+        }
         for (i, p) in perturbs.into_iter().enumerate() {
             for (n, v) in [("length_mm", p.length_mm), ("angle_deg", p.angle_deg)] {
                 if !(v.is_finite() && v >= 0.0) {
@@ -128,8 +182,8 @@ impl Scenario {
                 }
             }
             let pert = Perturbation {
-                length_sigma: p.length_mm / 1000.0,
-                angle_sigma: p.angle_deg.to_radians(),
+                length_sigma: p.length_mm / 1000.0 * scale,
+                angle_sigma: p.angle_deg.to_radians() * scale,
                 scope: p.scope,
             };
             // The first keeps the stream it always had.
@@ -138,7 +192,7 @@ impl Scenario {
             } else {
                 format!("truth:{i}")
             };
-            base_truth = perturb(&robot, &base_truth, &pert, file.seed, &stream);
+            base_truth = perturb(&robot, &base_truth, &pert, seed, &stream);
         }
         let mut days = BTreeMap::new();
         let day_specs = if file.days.is_empty() {
@@ -192,7 +246,7 @@ impl Scenario {
                         angle_sigma: sigma.to_radians(),
                         scope: PerturbScope::JointOffsets,
                     };
-                    truth = perturb(&robot, &truth, &pert, file.seed, &format!("day:{}", d.name));
+                    truth = perturb(&robot, &truth, &pert, seed, &format!("day:{}", d.name));
                 }
                 (None, None) => {}
             }
@@ -200,6 +254,8 @@ impl Scenario {
         }
         // Datasets and splits: unique names, known days and sets, sizes.
         let mut names: BTreeMap<String, usize> = BTreeMap::new();
+        // Datasets captured only after an experiment (aimed with its result), by its index.
+        let mut captured_after: BTreeMap<String, usize> = BTreeMap::new();
         for (i, d) in file.datasets.iter().enumerate() {
             let f = format!("datasets[{i}]");
             if names.insert(d.name.clone(), d.poses).is_some() {
@@ -218,8 +274,28 @@ impl Scenario {
                     ),
                 ));
             }
-            if d.aim_with != "truth" {
-                set(&format!("{f}.aim_with"), &d.aim_with)?;
+            match &d.aim_with {
+                AimWith::Set(name) => {
+                    set(&format!("{f}.aim_with"), name)?;
+                }
+                AimWith::Result { result_of } => {
+                    let Some(at) = file.experiments.iter().position(|e| e.name == *result_of)
+                    else {
+                        return Err(bad(
+                            &format!("{f}.aim_with.result_of"),
+                            format!("no experiment `{result_of}`"),
+                        ));
+                    };
+                    if file.experiments[at].calibrate.is_none() {
+                        return Err(bad(
+                            &format!("{f}.aim_with.result_of"),
+                            format!(
+                                "experiment `{result_of}` calibrates nothing: it has no result"
+                            ),
+                        ));
+                    }
+                    captured_after.insert(d.name.clone(), at);
+                }
             }
             if d.prerecorded.is_none() && d.poses == 0 {
                 return Err(bad(
@@ -264,8 +340,25 @@ impl Scenario {
                         format!("`{}` is used twice", part.name),
                     ));
                 }
+                if let Some(&at) = captured_after.get(&s.of) {
+                    captured_after.insert(part.name.clone(), at);
+                }
             }
         }
+        // The timeline: an experiment can only use a dataset that has been captured by then.
+        let in_time = |f: &str, n: &str, i: usize| -> Result<(), ScenarioError> {
+            match captured_after.get(n) {
+                Some(&at) if at >= i => Err(bad(
+                    f,
+                    format!(
+                        "`{n}` is aimed with the result of `{}`, so it is captured after that experiment: \
+                         use it in a later experiment",
+                        file.experiments[at].name
+                    ),
+                )),
+                _ => Ok(()),
+            }
+        };
         let dataset = |f: &str, n: &str| -> Result<(), ScenarioError> {
             if names.contains_key(n) {
                 Ok(())
@@ -328,6 +421,7 @@ impl Scenario {
             check_start(&format!("{f}.start"), &e.start, &calibrated)?;
             if let Some(c) = &e.calibrate {
                 check_cal(&format!("{f}.calibrate"), c)?;
+                in_time(&format!("{f}.calibrate.train"), &c.train, i)?;
                 calibrated.insert(e.name.clone());
             }
             if e.rows.is_empty() {
@@ -339,6 +433,7 @@ impl Scenario {
             for (j, r) in e.rows.iter().enumerate() {
                 let rf = format!("{f}.rows[{j}]");
                 dataset(&format!("{rf}.test"), &r.test)?;
+                in_time(&format!("{rf}.test"), &r.test, i)?;
                 if r.evaluate == Evaluate::Result && e.calibrate.is_none() {
                     return Err(bad(
                         &format!("{rf}.evaluate"),
@@ -353,20 +448,36 @@ impl Scenario {
                         ));
                     }
                 }
-                match r.expect {
-                    Some(Expect::Within(b)) if !(b.is_finite() && b > 0.0) => {
-                        return Err(bad(
-                            &format!("{rf}.expect"),
-                            format!("within {b}: must be positive"),
-                        ))
+                for x in &r.expect {
+                    match x {
+                        Expect::Paper if r.paper_mm.is_none() => {
+                            return Err(bad(
+                                &format!("{rf}.expect"),
+                                "`paper` needs `paper_mm` to compare with".into(),
+                            ))
+                        }
+                        Expect::FloorBound if r.evaluate != Evaluate::Result => {
+                            return Err(bad(
+                                &format!("{rf}.expect"),
+                                "`floor_bound` applies to a `result` row".into(),
+                            ))
+                        }
+                        Expect::FloorBound
+                            if e.calibrate.as_ref().is_some_and(|c| {
+                                c.train == r.test
+                                    || split_family(&file, &c.train) == split_family(&file, &r.test)
+                                        && !(is_split_part(&file, &c.train)
+                                            && is_split_part(&file, &r.test))
+                            }) =>
+                        {
+                            return Err(bad(
+                                &format!("{rf}.expect"),
+                                "`floor_bound` needs held-out test data (not the training set)"
+                                    .into(),
+                            ))
+                        }
+                        _ => {}
                     }
-                    Some(Expect::Within(_)) | Some(Expect::AtMost) if r.paper_mm.is_none() => {
-                        return Err(bad(
-                            &format!("{rf}.expect"),
-                            "needs `paper_mm` to compare with".into(),
-                        ))
-                    }
-                    _ => {}
                 }
             }
         }
@@ -382,6 +493,12 @@ impl Scenario {
             }
             if s.trials == 0 {
                 return Err(bad("sweep.trials", "must be at least 1".into()));
+            }
+            if s.expect.contains(&Expect::FloorBound) {
+                return Err(bad(
+                    "sweep.expect",
+                    "`floor_bound` applies to experiment rows, not sweeps".into(),
+                ));
             }
             if !s.paper_mm.is_empty() && s.paper_mm.len() != s.sizes.len() {
                 return Err(bad(
@@ -406,12 +523,17 @@ impl Scenario {
                 }
             }
         }
+        if file.workspace_poses == 0 {
+            return Err(bad("workspace_poses", "must be at least 1".into()));
+        }
         Ok(Scenario {
             file,
             path: path.to_path_buf(),
             robot,
             base_truth,
             days,
+            seed,
+            seeds,
         })
     }
 
@@ -455,101 +577,182 @@ impl Scenario {
         self.path.parent().unwrap_or(Path::new("."))
     }
 
-    /// The parameters the robot aims with for a dataset.
-    pub fn aim_params(&self, spec: &DatasetSpec) -> Params {
-        if spec.aim_with == "truth" {
-            self.days[&spec.day].clone()
-        } else {
-            self.robot
-                .params(Some(&spec.aim_with))
-                .expect("checked on load")
-                .clone()
-        }
+    /// The world of this scenario and seed.
+    pub fn world(&self) -> Result<World<'_>, ScenarioError> {
+        World::new(&self.robot, self.file.world.clone()).map_err(|source| ScenarioError::Sim {
+            path: self.path.display().to_string(),
+            source,
+        })
     }
 
-    /// Simulates every dataset (and split). With `render`, each frame has its depth map.
-    /// `progress(dataset, done, total)` is called after each pose.
-    pub fn simulate(
+    /// Captures a dataset: its poses chosen and the neck aimed with `aim` (what the robot believes),
+    /// the true robot moved there, and, with `render`, each frame's depth map. A prerecorded dataset
+    /// replays its readings. `progress(done, total)` is called after each pose.
+    pub fn capture(
         &self,
+        world: &World,
+        spec: &DatasetSpec,
+        aim: &Params,
         render: bool,
-        progress: &(dyn Fn(&str, usize, usize) + Sync),
-    ) -> Result<BTreeMap<String, SimDataset>, ScenarioError> {
+        progress: &(dyn Fn(usize, usize) + Sync),
+    ) -> Result<SimDataset, ScenarioError> {
         let sim_err = |source| ScenarioError::Sim {
             path: self.path.display().to_string(),
             source,
         };
-        let world = World::new(&self.robot, self.file.world.clone()).map_err(sim_err)?;
-        let mut out = BTreeMap::new();
-        for d in &self.file.datasets {
-            let truth = &self.days[&d.day];
-            let frames = match &d.prerecorded {
-                Some(p) => {
-                    let log = crate::io::read_csv_log(
-                        &self.robot,
-                        &self.dir().join(p),
-                        d.prerecorded_deg,
-                    )?;
-                    world
-                        .replay(truth, &log.poses, self.file.seed, &d.name, render)
-                        .map_err(sim_err)?
-                }
-                None => {
-                    let model = self.aim_params(d);
-                    let total = d.poses;
-                    let name = d.name.clone();
-                    let cb = move |i: usize| progress(&name, i, total);
-                    world
-                        .generate(
-                            truth,
-                            &model,
-                            d.poses,
-                            self.file.seed,
-                            &d.name,
-                            render,
-                            Some(&cb),
-                        )
-                        .map_err(sim_err)?
-                        .0
-                }
-            };
-            out.insert(
-                d.name.clone(),
-                SimDataset {
-                    name: d.name.clone(),
-                    day: d.day.clone(),
-                    aim_with: d.aim_with.clone(),
-                    frames: frames.into_iter().map(Arc::new).collect(),
-                },
-            );
-        }
-        for s in &self.file.splits {
-            let parent = out[&s.of].clone();
-            // A seeded shuffle (Fisher-Yates) of the parent's poses, dealt out to the parts.
-            let mut idx: Vec<usize> = (0..parent.frames.len()).collect();
-            let mut r = rng::stream(self.file.seed, &format!("split:{}", s.of), 0);
-            for i in (1..idx.len()).rev() {
-                let j = rand::RngExt::random_range(&mut r, 0..=i);
-                idx.swap(i, j);
+        let truth = &self.days[&spec.day];
+        let frames = match &spec.prerecorded {
+            Some(p) => {
+                let log = crate::io::read_csv_log(
+                    &self.robot,
+                    &self.dir().join(p),
+                    spec.prerecorded_deg,
+                )?;
+                world
+                    .replay(truth, &log.poses, self.seed, &spec.name, render)
+                    .map_err(sim_err)?
             }
-            let mut at = 0;
-            for part in &s.into {
-                let take = part.poses.min(idx.len().saturating_sub(at));
-                let mut chosen: Vec<usize> = idx[at..at + take].to_vec();
-                chosen.sort_unstable();
-                at += take;
-                out.insert(
-                    part.name.clone(),
-                    SimDataset {
-                        name: part.name.clone(),
-                        day: parent.day.clone(),
-                        aim_with: parent.aim_with.clone(),
-                        frames: chosen.iter().map(|&i| parent.frames[i].clone()).collect(),
-                    },
-                );
+            None => {
+                let total = spec.poses;
+                let cb = move |i: usize| progress(i, total);
+                world
+                    .generate(
+                        truth,
+                        aim,
+                        spec.poses,
+                        self.seed,
+                        &spec.name,
+                        render,
+                        Some(&cb),
+                    )
+                    .map_err(sim_err)?
+                    .0
             }
-        }
-        Ok(out)
+        };
+        Ok(SimDataset {
+            name: spec.name.clone(),
+            day: spec.day.clone(),
+            aim_with: spec.aim_with.clone(),
+            frames: frames.into_iter().map(Arc::new).collect(),
+        })
     }
+
+    /// The held-out workspace poses of a dataset: drawn like its poses (same day and aim), never
+    /// rendered or measured; only the truth knows where their ball is.
+    pub fn workspace_poses(
+        &self,
+        world: &World,
+        spec: &DatasetSpec,
+        aim: &Params,
+    ) -> Result<Vec<crate::sim::SimPose>, ScenarioError> {
+        let truth = &self.days[&spec.day];
+        let (frames, _) = world
+            .generate(
+                truth,
+                aim,
+                self.file.workspace_poses,
+                self.seed,
+                &format!("{}/workspace", spec.name),
+                false,
+                None,
+            )
+            .map_err(|source| ScenarioError::Sim {
+                path: self.path.display().to_string(),
+                source,
+            })?;
+        Ok(frames.into_iter().map(|f| f.pose).collect())
+    }
+
+    /// The parts of a split of `parent`: a seeded shuffle (Fisher-Yates) of its poses, dealt out.
+    pub fn split(&self, spec: &SplitSpec, parent: &SimDataset) -> Vec<SimDataset> {
+        let mut idx: Vec<usize> = (0..parent.frames.len()).collect();
+        let mut r = rng::stream(self.seed, &format!("split:{}", spec.of), 0);
+        for i in (1..idx.len()).rev() {
+            let j = rand::RngExt::random_range(&mut r, 0..=i);
+            idx.swap(i, j);
+        }
+        let mut at = 0;
+        let mut out = Vec::new();
+        for part in &spec.into {
+            let take = part.poses.min(idx.len().saturating_sub(at));
+            let mut chosen: Vec<usize> = idx[at..at + take].to_vec();
+            chosen.sort_unstable();
+            at += take;
+            out.push(SimDataset {
+                name: part.name.clone(),
+                day: parent.day.clone(),
+                aim_with: parent.aim_with.clone(),
+                frames: chosen.iter().map(|&i| parent.frames[i].clone()).collect(),
+            });
+        }
+        out
+    }
+
+    /// The dataset spec a dataset or split part comes from.
+    pub fn dataset_spec(&self, name: &str) -> Option<&DatasetSpec> {
+        let top = self.split_parent(name).unwrap_or(name);
+        self.file.datasets.iter().find(|d| d.name == top)
+    }
+}
+
+/// The dataset a name belongs to: itself, or the dataset it was split from.
+fn split_family<'a>(file: &'a ScenarioFile, name: &'a str) -> &'a str {
+    file.splits
+        .iter()
+        .find(|s| s.into.iter().any(|p| p.name == name))
+        .map(|s| s.of.as_str())
+        .unwrap_or(name)
+}
+
+fn is_split_part(file: &ScenarioFile, name: &str) -> bool {
+    split_family(file, name) != name
+}
+
+/// Runs a scenario on each of `seeds` (one world each, in turn) and summarises them; the checks
+/// are judged against the scenario's baseline. With `keep_first`, also returns what the first
+/// seed captured (for pictures).
+pub fn run_seeds(
+    sc: &Scenario,
+    seeds: &[u64],
+    opts: &run::RunOptions,
+    keep_first: bool,
+) -> Result<(ScenarioSummary, Option<run::RunData>), ScenarioError> {
+    let t0 = std::time::Instant::now();
+    let mut reports = Vec::new();
+    let mut kept = None;
+    for (i, &seed) in seeds.iter().enumerate() {
+        let s = sc.for_seed(seed)?;
+        let tag = if seeds.len() > 1 {
+            format!("seed {seed} ({}/{})", i + 1, seeds.len())
+        } else {
+            format!("seed {seed}")
+        };
+        let progress =
+            |stage: &str, d: usize, t: usize| (opts.progress)(&format!("{tag}: {stage}"), d, t);
+        let o = run::RunOptions {
+            faults: opts.faults,
+            progress: &progress,
+            sweep: opts.sweep,
+        };
+        let (r, data) = run::run_keeping_data(&s, &o)?;
+        if keep_first && i == 0 {
+            kept = Some(data);
+        }
+        reports.push(r);
+    }
+    if reports.is_empty() {
+        return Err(Scenario::invalid(&sc.path, "seeds", "no seed to run"));
+    }
+    let mut summary = summary::summarize(
+        &sc.file.name,
+        &sc.path.display().to_string(),
+        sc.file.seeds.as_ref().map(|s| s.why.clone()),
+        reports,
+        t0.elapsed().as_secs_f64(),
+    );
+    let base = baseline::Baseline::load(&baseline::path_for(&sc.path, &sc.file.name))?;
+    summary.checks = expect::judge(sc, &summary, base.as_ref());
+    Ok((summary, kept))
 }
 
 /// Mean distance between where `model` predicts the fixture and where it truly is, over a

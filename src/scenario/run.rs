@@ -1,45 +1,102 @@
-//! Running a scenario: simulate its datasets, measure every pose (the BallFinder on the rendered
-//! depth map, seeded from the kinematic prediction of the parameters the robot believed), then run
-//! its experiments in order and evaluate their rows against the paper's values.
+//! Running a scenario on one world seed, in the order a robot lives it: datasets are captured
+//! (poses chosen and the neck aimed with what the robot believes, depth maps rendered, the
+//! BallFinder run on each, seeded the same way) as soon as what they are aimed with exists, and
+//! experiments calibrate and evaluate in file order. A dataset aimed with an experiment's result is
+//! captured right after that experiment, as the paper's DS2 was captured days after Exp. 1.
+//!
+//! Nothing the robot does here reads the truth: the truth only moves the simulated robot and
+//! renders what its eyes see. The evaluation beside each row (the floor, the workspace error) and
+//! [`super::metrics`] read it, labelled as such.
 //!
 //! Data flows one way: scenario -> world -> depth maps -> detections -> observations -> calibration
-//! -> evaluation -> [`ScenarioReport`].
+//! -> evaluation -> [`SeedReport`].
 
-use super::{Evaluate, Expect, Measurement, Scenario, ScenarioError, SimDataset, StartSpec};
+use super::faults::Faults;
+use super::metrics::{self, FinderErrors, Nees};
+use super::{
+    AimWith, CalibrateSpec, Evaluate, Measurement, Scenario, ScenarioError, SimDataset, StartSpec,
+};
 use crate::calib::{
     calibrate, evaluate, CalibOptions, Calibration, Loss, Observation, PriorSpec, Selection,
 };
-use crate::detect::{find_ball, FinderConfig};
-use crate::robot::Params;
-use crate::sim::rng;
+use crate::detect::{measure_frame, FinderConfig};
+use crate::robot::{Params, Robot};
+use crate::sim::{rng, SimPose, World};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::collections::BTreeMap;
 
-/// One evaluated table row.
+/// What a row evaluates.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Evaluated {
+    /// The experiment's start parameters: a set of the robot file, or an earlier result.
+    Start {
+        /// The set's name, or `result of Exp. 1`.
+        start: String,
+    },
+    /// A calibration's result.
+    Result {
+        /// `daily`, `full`.
+        mode: String,
+        /// The training dataset.
+        train: String,
+    },
+    /// The test day's truth: the floor (what only the simulation knows).
+    Truth,
+}
+
+impl Evaluated {
+    /// The training set of a result (None otherwise).
+    pub fn train(&self) -> Option<&str> {
+        match self {
+            Evaluated::Result { train, .. } => Some(train),
+            _ => None,
+        }
+    }
+}
+
+/// Held-out error over the floor, whitened, with the theory's expectation.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct FloorRatio {
+    /// sqrt(sum of squared whitened errors of the result / that of the truth), same poses.
+    pub ratio: f64,
+    /// sqrt(1 + p / (N - p - 1)): what a least-squares fit of p parameters from N rows gives on
+    /// new data drawn like its training data, when the model is right.
+    pub expected: f64,
+    /// p: free parameters.
+    pub free: usize,
+    /// N: measurement rows of the training set (3 per pose).
+    pub rows: usize,
+}
+
+/// One evaluated table row on one seed.
 #[derive(Clone, Debug, Serialize)]
 pub struct RowResult {
     /// The experiment's name, e.g. `Exp. 1`.
-    pub name: String,
-    /// What was evaluated: the start set's name for a "before" row, or the calibration's mode
-    /// (`full`, `daily`) for a calibrated one.
-    pub dh_set: String,
-    /// The table's label for the set.
+    pub experiment: String,
+    /// The table's label for the parameters.
     pub label: String,
-    /// The training dataset of the calibration evaluated (None for a start set).
-    pub train: Option<String>,
+    /// What was evaluated.
+    pub evaluated: Evaluated,
     /// The test dataset.
     pub test: String,
-    /// Poses evaluated.
+    /// Poses evaluated (measured ones).
     pub poses: usize,
-    /// Mean distance between measured and predicted ball, mm.
+    /// The paper's metric: mean distance between measured and predicted ball, mm.
     pub mean_error_mm: f64,
+    /// The truth: the same metric for the test day's true parameters on the same measurements,
+    /// mm (sensor noise and unmodeled errors only).
+    pub floor_mm: f64,
+    /// The truth: mean distance between the predicted ball and the true ball on the test
+    /// dataset's held-out workspace poses (never measured), mm. A finder bias cannot hide here.
+    pub workspace_mm: f64,
+    /// The truth: the same for the true parameters (joint noise, compliance and grasp only), mm.
+    pub workspace_floor_mm: f64,
+    /// For a result row on held-out data: its whitened error over the floor's.
+    pub floor_ratio: Option<FloorRatio>,
     /// The paper's value, mm.
-    pub paper_mean_error_mm: Option<f64>,
-    /// The rule, in words.
-    pub expectation: Option<String>,
-    /// Whether the rule holds (true when there is none).
-    pub pass: bool,
+    pub paper_mm: Option<f64>,
 }
 
 /// How the BallFinder did on a dataset's frames.
@@ -51,50 +108,18 @@ pub struct DetectionSummary {
     pub found: usize,
     /// Not found, by reason.
     pub not_found: BTreeMap<String, usize>,
-    /// Mean distance of the found centres from the truth, mm (what the simulation knows).
-    pub mean_error_mm: f64,
-    /// Largest such distance, mm.
-    pub max_error_mm: f64,
+    /// The found centres against the truth (what only the simulation knows).
+    pub errors: Option<FinderErrors>,
 }
 
-/// A scenario's results.
-#[derive(Clone, Debug, Serialize)]
-pub struct ScenarioReport {
-    /// The scenario's name.
-    pub name: String,
-    /// Its file.
-    pub path: String,
-    /// Every row, in file order.
-    pub experiments: Vec<RowResult>,
-    /// Detection per dataset (depth measurement only).
-    pub detection: BTreeMap<String, DetectionSummary>,
-    /// The training-set sweep (Table 6), if the scenario has one.
-    pub sweep: Option<SweepReport>,
-    /// The calibrations, by experiment name.
-    #[serde(skip)]
-    pub calibrations: BTreeMap<String, Calibration>,
-    /// Each experiment's start parameters, by experiment name.
-    #[serde(skip)]
-    pub starts: BTreeMap<String, Params>,
-    /// Wall time, s.
-    pub wall_time_s: f64,
-}
-
-impl ScenarioReport {
-    /// Whether every expectation holds.
-    pub fn pass(&self) -> bool {
-        self.experiments.iter().all(|r| r.pass)
-    }
-}
-
-/// One training-set size of a sweep.
+/// One training-set size of a sweep, on one seed.
 #[derive(Clone, Debug, Serialize)]
 pub struct SweepRow {
     /// Training poses per draw.
     pub train_size: usize,
     /// Draws.
     pub trials: usize,
-    /// Mean over draws of the mean held-out error, mm.
+    /// Mean over draws of the mean held-out error (measured - predicted), mm.
     pub mean_error_mm: f64,
     /// Standard deviation over draws, mm.
     pub std_mm: f64,
@@ -102,21 +127,21 @@ pub struct SweepRow {
     pub min_mm: f64,
     /// See `min_mm`.
     pub max_mm: f64,
+    /// The truth: mean over draws of the workspace error on the test set's held-out poses, mm.
+    pub workspace_mm: f64,
     /// The paper's value, mm.
-    pub paper_mean_error_mm: Option<f64>,
-    /// Whether the expectation holds.
-    pub pass: bool,
+    pub paper_mm: Option<f64>,
 }
 
-/// A sweep's result: the start parameters' error on the test set and one row per size.
+/// A sweep's result on one seed: the start parameters on the test set and one row per size.
 #[derive(Clone, Debug, Serialize)]
 pub struct SweepReport {
     /// The start set's mean error on the test set, mm.
     pub baseline_mean_error_mm: f64,
+    /// The truth: the start set's workspace error on the test set's held-out poses, mm.
+    pub baseline_workspace_mm: f64,
     /// The paper's baseline, mm.
     pub baseline_paper_mm: Option<f64>,
-    /// Whether the baseline is within its band.
-    pub baseline_pass: bool,
     /// The training pool and the test set.
     pub pool: String,
     /// See `pool`.
@@ -125,20 +150,114 @@ pub struct SweepReport {
     pub rows: Vec<SweepRow>,
 }
 
-/// Measures every pose of a dataset: the BallFinder on each depth map (or, for point
-/// measurements, the true centre plus the world's point noise).
+/// An experiment's outcome on one seed.
+#[derive(Clone, Debug, Serialize)]
+pub struct ExperimentOutcome {
+    /// Where it started: a set's name, or `result of ...`.
+    pub start_name: String,
+    /// The start parameters.
+    #[serde(skip)]
+    pub start: Params,
+    /// The calibration, if it has one.
+    #[serde(skip)]
+    pub calibration: Option<Calibration>,
+    /// The truth: the estimate's consistency, where the truth is in the model class.
+    pub nees: Option<Nees>,
+}
+
+impl ExperimentOutcome {
+    /// The parameters the experiment ends with: the result, or the start.
+    pub fn params(&self) -> &Params {
+        self.calibration
+            .as_ref()
+            .map(|c| &c.params.values)
+            .unwrap_or(&self.start)
+    }
+}
+
+/// A scenario's results on one world seed.
+#[derive(Clone, Debug, Serialize)]
+pub struct SeedReport {
+    /// The world seed.
+    pub seed: u64,
+    /// Every row, in file order.
+    pub rows: Vec<RowResult>,
+    /// Detection per dataset (depth measurement only).
+    pub detection: BTreeMap<String, DetectionSummary>,
+    /// Per experiment, by name.
+    pub experiments: BTreeMap<String, ExperimentOutcome>,
+    /// The training-set sweep (Table 6), if the scenario has one.
+    pub sweep: Option<SweepReport>,
+    /// Wall time, s.
+    pub wall_time_s: f64,
+}
+
+/// What a run captured and measured, kept for reports and pictures.
+#[derive(Default)]
+pub struct RunData {
+    /// The captured datasets (frames with depth maps).
+    pub datasets: BTreeMap<String, SimDataset>,
+    /// The measured observations per dataset (poses the BallFinder could not measure left out).
+    pub observations: BTreeMap<String, Vec<Observation>>,
+    /// What each dataset was aimed and seeded with.
+    pub aimed_with: BTreeMap<String, Params>,
+    /// Each dataset's held-out workspace poses (a split shares its parent's).
+    pub workspace: BTreeMap<String, std::sync::Arc<Vec<SimPose>>>,
+}
+
+/// How to run.
+pub struct RunOptions<'a> {
+    /// Defects seeded on purpose (none in normal runs).
+    pub faults: &'a Faults,
+    /// `progress(stage, done, total)` for long stages.
+    pub progress: &'a (dyn Fn(&str, usize, usize) + Sync),
+    /// The sweep's training-set sizes and draws per size instead of the file's.
+    pub sweep: Option<(&'a [usize], usize)>,
+}
+
+impl RunOptions<'_> {
+    /// No faults, no progress.
+    pub fn quiet() -> RunOptions<'static> {
+        static NONE: std::sync::OnceLock<Faults> = std::sync::OnceLock::new();
+        RunOptions {
+            faults: NONE.get_or_init(Faults::default),
+            progress: &|_, _, _| {},
+            sweep: None,
+        }
+    }
+}
+
+/// The BallFinder a scenario measures with: the file's `finder`, or the default for the robot's
+/// camera as its user describes it (never the world's noise settings).
+pub fn finder_config(sc: &Scenario) -> FinderConfig {
+    match (&sc.file.finder, &sc.robot.stereo) {
+        (Some(f), _) => f.clone(),
+        (None, Some(stereo)) => FinderConfig::for_camera(stereo),
+        (None, None) => FinderConfig::default(),
+    }
+}
+
+/// Measures every frame of a dataset: the BallFinder on each depth map, seeded where
+/// `seed_params` (what the robot believed) predicts the ball; for `measurement: points`, the true
+/// centre plus the world's point noise. A frame without its depth map is an error.
 pub fn measure(
     sc: &Scenario,
     data: &SimDataset,
     seed_params: &Params,
     finder: &FinderConfig,
-) -> (Vec<Observation>, DetectionSummary) {
+    faults: &Faults,
+) -> Result<(Vec<Observation>, DetectionSummary), ScenarioError> {
     let robot = &sc.robot;
-    let stereo = robot.stereo.expect("checked when the world was built");
-    let k = stereo.intrinsics;
-    let r = robot.fixture_radius;
-    // (observation, distance from the truth if measured, why not)
-    let results: Vec<(Observation, Option<f64>, Option<String>)> = data
+    let invalid = |m: String| ScenarioError::Invalid {
+        path: sc.path.display().to_string(),
+        field: format!("datasets.{}", data.name),
+        message: m,
+    };
+    let stereo = robot
+        .stereo
+        .ok_or_else(|| invalid("the robot file has no `stereo` section".into()))?;
+    let (k, r) = faults.finder_view(&stereo.intrinsics, robot.fixture_radius);
+    let results: Vec<Result<Result<Observation, String>, String>> = data
         .frames
         .par_iter()
         .enumerate()
@@ -151,35 +270,29 @@ pub fn measure(
                 measured: nalgebra::Vector3::repeat(f64::NAN),
                 covariance: None,
             };
-            match (&sc.file.measurement, &f.depth) {
-                (Measurement::Depth, Some(map)) => {
-                    let seed = robot
+            match sc.file.measurement {
+                Measurement::Depth => {
+                    let map = f
+                        .depth
+                        .as_ref()
+                        .ok_or_else(|| format!("frame {} has no depth map to measure", p.id))?;
+                    let prediction = robot
                         .rig
                         .fixture_in_eye(seed_params, &p.reading_arm, &p.reading_head)
-                        .ok()
-                        .filter(|s| s.z > 0.0);
-                    let Some(seed) = seed else {
-                        return (obs, None, Some("PredictionBehindCamera".into()));
-                    };
-                    match find_ball(map, &k, r, &seed, finder) {
-                        Ok(d) if d.found => {
-                            let c = d.center.expect("found");
-                            obs.measured = c;
-                            obs.covariance = d.covariance;
-                            (obs, Some((c - p.fixture_eye).norm()), None)
-                        }
-                        Ok(d) => (obs, None, d.reason.map(|r| format!("{r:?}"))),
-                        Err(e) => (obs, None, Some(format!("Error: {e}"))),
-                    }
+                        .map_err(|e| e.to_string());
+                    Ok(measure_frame(map, &k, r, prediction, finder).map(|found| {
+                        obs.measured = faults.finder_output(found.center);
+                        obs.covariance = found.covariance;
+                        obs
+                    }))
                 }
-                _ => {
+                Measurement::Points => {
                     let noise = sc.point_noise();
-                    let mut rr =
-                        rng::stream(sc.file.seed, &format!("{}/points", data.name), i as u64);
+                    let mut rr = rng::stream(sc.seed, &format!("{}/points", data.name), i as u64);
                     let (m, cov) = noise.sample(&p.fixture_eye, &mut rr);
                     obs.measured = m;
                     obs.covariance = Some(cov);
-                    (obs, Some((m - p.fixture_eye).norm()), None)
+                    Ok(Ok(obs))
                 }
             }
         })
@@ -188,28 +301,19 @@ pub fn measure(
         frames: results.len(),
         ..Default::default()
     };
-    let mut errs = Vec::new();
     let mut obs = Vec::new();
-    for (o, err, reason) in results {
-        match (err, reason) {
-            (Some(e), _) => {
-                errs.push(e);
-                obs.push(o);
-            }
-            (None, r) => {
-                let key = r.unwrap_or_else(|| "unknown".into());
-                *summary.not_found.entry(key).or_default() += 1;
-            }
+    for r in results {
+        match r.map_err(invalid)? {
+            Ok(o) => obs.push(o),
+            Err(reason) => *summary.not_found.entry(reason).or_default() += 1,
         }
     }
-    summary.found = errs.len();
-    summary.mean_error_mm = errs.iter().sum::<f64>() / errs.len().max(1) as f64 * 1e3;
-    summary.max_error_mm = errs.iter().copied().fold(0.0, f64::max) * 1e3;
-    (obs, summary)
+    summary.found = obs.len();
+    Ok((obs, summary))
 }
 
 /// Calibration options of a scenario's `calibrate` step.
-pub fn options(spec: &super::CalibrateSpec) -> CalibOptions {
+pub fn options(spec: &CalibrateSpec) -> CalibOptions {
     let mut opts = CalibOptions {
         selection: Selection::Mode {
             mode: spec.mode,
@@ -220,6 +324,9 @@ pub fn options(spec: &super::CalibrateSpec) -> CalibOptions {
     opts.solver.solver = spec.solver;
     if let Some(k) = spec.huber_k {
         opts.loss = Loss::Huber { k };
+    }
+    if !spec.reject_outliers {
+        opts.outlier_k = None;
     }
     if spec.prior_mm.is_some() || spec.prior_deg.is_some() {
         opts.prior = Some(PriorSpec {
@@ -232,220 +339,12 @@ pub fn options(spec: &super::CalibrateSpec) -> CalibOptions {
     opts
 }
 
-/// What a run simulated and measured, kept for reports and pictures.
-pub struct RunData {
-    /// The simulated datasets (frames with depth maps).
-    pub datasets: BTreeMap<String, SimDataset>,
-    /// The measured observations per dataset (poses the BallFinder could not measure left out).
-    pub observations: BTreeMap<String, Vec<Observation>>,
-}
-
-/// Runs a scenario. `progress(stage, done, total)` reports long stages.
-pub fn run(
-    sc: &Scenario,
-    progress: &(dyn Fn(&str, usize, usize) + Sync),
-) -> Result<ScenarioReport, ScenarioError> {
-    run_keeping_data(sc, progress).map(|(r, _)| r)
-}
-
-/// [`run`], also returning what was simulated and measured.
-pub fn run_keeping_data(
-    sc: &Scenario,
-    progress: &(dyn Fn(&str, usize, usize) + Sync),
-) -> Result<(ScenarioReport, RunData), ScenarioError> {
-    let t0 = std::time::Instant::now();
-    let render = sc.file.measurement == Measurement::Depth;
-    let data = sc.simulate(render, progress)?;
-    let finder = sc.finder_config();
-    let err = |field: String, message: String| ScenarioError::Invalid {
-        path: sc.path.display().to_string(),
-        field,
-        message,
-    };
-    // Measure every dataset once, seeded by what its robot believed (its `aim_with` set).
-    let mut obs: BTreeMap<String, Vec<Observation>> = BTreeMap::new();
-    let mut detection = BTreeMap::new();
-    for (name, d) in &data {
-        let spec_aim = sc
-            .file
-            .datasets
-            .iter()
-            .find(|s| s.name == *name || sc.split_parent(name) == Some(s.name.as_str()));
-        let seed_params = match spec_aim {
-            Some(s) => sc.aim_params(s),
-            None => sc.base_truth.clone(),
-        };
-        let (o, s) = measure(sc, d, &seed_params, &finder);
-        obs.insert(name.clone(), o);
-        detection.insert(name.clone(), s);
-    }
-    let mut results: BTreeMap<String, (Params, String, Option<Calibration>)> = BTreeMap::new();
-    let mut starts = BTreeMap::new();
-    let mut rows = Vec::new();
-    for (ei, e) in sc.file.experiments.iter().enumerate() {
-        let (start, start_name) = start_of(sc, &e.start, &results)
-            .map_err(|m| err(format!("experiments[{ei}].start"), m))?;
-        let cal = match &e.calibrate {
-            Some(c) => {
-                let train = &obs[&c.train];
-                let cal = calibrate(&sc.robot, &start, &start_name, train, &options(c), None)
-                    .map_err(|e| {
-                        err(
-                            format!("experiments[{ei}].calibrate"),
-                            format!("calibration on {} failed: {e}", c.train),
-                        )
-                    })?;
-                Some(cal)
-            }
-            None => None,
-        };
-        for row in &e.rows {
-            let test_truth = &sc.days[&data[&row.test].day];
-            let (params, dh_set, train) = match row.evaluate {
-                Evaluate::Start => (start.clone(), start_name.clone(), None),
-                Evaluate::Truth => (test_truth.clone(), "truth".to_string(), None),
-                Evaluate::Result => {
-                    let (Some(cal), Some(spec)) = (&cal, &e.calibrate) else {
-                        return Err(err(
-                            format!("experiments[{ei}].rows"),
-                            "a `result` row needs a `calibrate` step".into(),
-                        ));
-                    };
-                    (
-                        cal.params.values.clone(),
-                        spec.mode.as_str().to_string(),
-                        Some(spec.train.clone()),
-                    )
-                }
-            };
-            let (stats, _) = evaluate(&sc.robot, &params, &obs[&row.test]);
-            let mean_mm = stats.mean * 1e3;
-            let (expectation, pass) = match (row.expect, row.paper_mm) {
-                (None, _) => (None, true),
-                (Some(Expect::Within(f)), Some(p)) => (
-                    Some(format!("within +-{:.0} % of {p:.1} mm", f * 100.0)),
-                    (mean_mm - p).abs() <= f * p,
-                ),
-                (Some(Expect::AtMost), Some(p)) => {
-                    (Some(format!("at most {p:.1} mm")), mean_mm <= p)
-                }
-                (Some(Expect::AtMostMm(m)), _) => {
-                    (Some(format!("at most {m:.1} mm")), mean_mm <= m)
-                }
-                (Some(Expect::AtMostFloorTimes(f)), _) => {
-                    let (floor, _) = evaluate(&sc.robot, test_truth, &obs[&row.test]);
-                    let floor_mm = floor.mean * 1e3;
-                    (
-                        Some(format!("at most {f:.2} x the floor ({floor_mm:.2} mm)")),
-                        mean_mm <= f * floor_mm,
-                    )
-                }
-                (Some(_), None) => {
-                    return Err(err(
-                        format!("experiments[{ei}].rows"),
-                        "`within` and `at_most` need `paper_mm`".into(),
-                    ))
-                }
-            };
-            rows.push(RowResult {
-                name: e.name.clone(),
-                dh_set: dh_set.clone(),
-                label: row.label.clone().unwrap_or_else(|| dh_set.clone()),
-                train,
-                test: row.test.clone(),
-                poses: stats.n,
-                mean_error_mm: mean_mm,
-                paper_mean_error_mm: row.paper_mm,
-                expectation,
-                pass: pass && stats.n > 0,
-            });
-        }
-        let (params, name) = match &cal {
-            Some(c) => (
-                c.params.values.clone(),
-                e.calibrate
-                    .as_ref()
-                    .map(|s| s.mode.as_str().to_string())
-                    .unwrap_or_default(),
-            ),
-            None => (start.clone(), start_name.clone()),
-        };
-        starts.insert(e.name.clone(), start.clone());
-        results.insert(e.name.clone(), (params, name, cal));
-    }
-    let sweep = match &sc.file.sweep {
-        Some(spec) => {
-            let (start, start_name) =
-                start_of(sc, &spec.start, &results).map_err(|m| err("sweep.start".into(), m))?;
-            let rep = run_sweep(sc, spec, &start, &start_name, &obs, None, progress)
-                .map_err(|m| err("sweep".into(), m))?;
-            rows.push(RowResult {
-                name: "Table 6".into(),
-                dh_set: start_name.clone(),
-                label: format!("{start_name} (baseline)"),
-                train: None,
-                test: rep.test.clone(),
-                poses: obs[&rep.test].len(),
-                mean_error_mm: rep.baseline_mean_error_mm,
-                paper_mean_error_mm: rep.baseline_paper_mm,
-                expectation: spec
-                    .baseline_within
-                    .zip(spec.baseline_paper_mm)
-                    .map(|(f, p)| format!("within +-{:.0} % of {p:.2} mm", f * 100.0)),
-                pass: rep.baseline_pass,
-            });
-            for r in &rep.rows {
-                rows.push(RowResult {
-                    name: "Table 6".into(),
-                    dh_set: spec.calibrate.mode.as_str().to_string(),
-                    label: format!(
-                        "{} from {} poses ({} draws, std {:.2} mm)",
-                        spec.calibrate.mode.as_str(),
-                        r.train_size,
-                        r.trials,
-                        r.std_mm
-                    ),
-                    train: Some(format!("{} of {}", r.train_size, rep.pool)),
-                    test: rep.test.clone(),
-                    poses: obs[&rep.test].len(),
-                    mean_error_mm: r.mean_error_mm,
-                    paper_mean_error_mm: r.paper_mean_error_mm,
-                    expectation: (spec.expect_at_most_paper && r.paper_mean_error_mm.is_some())
-                        .then(|| format!("at most {:.2} mm", r.paper_mean_error_mm.unwrap_or(0.0))),
-                    pass: r.pass,
-                });
-            }
-            Some(rep)
-        }
-        None => None,
-    };
-    let calibrations = results
-        .into_iter()
-        .filter_map(|(k, (_, _, c))| c.map(|c| (k, c)))
-        .collect();
-    let report = ScenarioReport {
-        name: sc.file.name.clone(),
-        path: sc.path.display().to_string(),
-        experiments: rows,
-        detection,
-        sweep,
-        calibrations,
-        starts,
-        wall_time_s: t0.elapsed().as_secs_f64(),
-    };
-    Ok((
-        report,
-        RunData {
-            datasets: data,
-            observations: obs,
-        },
-    ))
-}
-
-fn start_of(
+/// The start of an experiment or sweep: a set of the robot file, or an earlier experiment's
+/// parameters. Returns them and their name.
+pub fn start_of(
     sc: &Scenario,
     s: &StartSpec,
-    done: &BTreeMap<String, (Params, String, Option<Calibration>)>,
+    done: &BTreeMap<String, ExperimentOutcome>,
 ) -> Result<(Params, String), String> {
     match (&s.set, &s.result_of) {
         (Some(set), None) => sc
@@ -455,26 +354,280 @@ fn start_of(
             .map_err(|e| e.to_string()),
         (None, Some(exp)) => done
             .get(exp)
-            .map(|(p, n, _)| (p.clone(), n.clone()))
+            .map(|o| (o.params().clone(), format!("result of {exp}")))
             .ok_or_else(|| format!("`result_of: {exp}`: no earlier experiment of that name")),
         _ => Err("give exactly one of `set` and `result_of`".into()),
     }
 }
 
+/// The run in progress: what has been captured, and what the experiments gave.
+struct Timeline<'a> {
+    sc: &'a Scenario,
+    world: World<'a>,
+    finder: FinderConfig,
+    opts: &'a RunOptions<'a>,
+    data: RunData,
+    detection: BTreeMap<String, DetectionSummary>,
+    experiments: BTreeMap<String, ExperimentOutcome>,
+}
+
+impl Timeline<'_> {
+    fn invalid(&self, field: String, message: String) -> ScenarioError {
+        ScenarioError::Invalid {
+            path: self.sc.path.display().to_string(),
+            field,
+            message,
+        }
+    }
+
+    /// Captures and measures every dataset (and its split parts) whose aim exists now.
+    fn capture_ready(&mut self) -> Result<(), ScenarioError> {
+        let sc = self.sc;
+        let render = sc.file.measurement == Measurement::Depth;
+        for spec in &sc.file.datasets {
+            if self.data.datasets.contains_key(&spec.name) {
+                continue;
+            }
+            let aim = match &spec.aim_with {
+                AimWith::Set(s) => sc
+                    .robot
+                    .params(Some(s))
+                    .map_err(|e| self.invalid(format!("datasets.{}", spec.name), e.to_string()))?
+                    .clone(),
+                AimWith::Result { result_of } => match self.experiments.get(result_of) {
+                    Some(o) => o.params().clone(),
+                    None => continue,
+                },
+            };
+            let progress = self.opts.progress;
+            let name = spec.name.clone();
+            let ds = sc.capture(&self.world, spec, &aim, render, &move |i, t| {
+                progress(&name, i, t)
+            })?;
+            let workspace = std::sync::Arc::new(sc.workspace_poses(&self.world, spec, &aim)?);
+            let mut parts = vec![ds];
+            for split in sc.file.splits.iter().filter(|s| s.of == spec.name) {
+                let more = sc.split(split, &parts[0]);
+                parts.extend(more);
+            }
+            for part in parts {
+                let (obs, mut summary) = measure(sc, &part, &aim, &self.finder, self.opts.faults)?;
+                if sc.file.measurement == Measurement::Depth {
+                    summary.errors = metrics::finder_errors(sc, &part, &obs);
+                }
+                let n = part.name.clone();
+                self.data.observations.insert(n.clone(), obs);
+                self.detection.insert(n.clone(), summary);
+                self.data.aimed_with.insert(n.clone(), aim.clone());
+                self.data.workspace.insert(n.clone(), workspace.clone());
+                self.data.datasets.insert(n, part);
+            }
+        }
+        Ok(())
+    }
+
+    fn dataset(&self, field: String, name: &str) -> Result<&[Observation], ScenarioError> {
+        self.data
+            .observations
+            .get(name)
+            .map(Vec::as_slice)
+            .ok_or_else(|| {
+                self.invalid(
+                    field,
+                    format!("dataset `{name}` is not captured yet at this point of the timeline"),
+                )
+            })
+    }
+
+    fn run_experiment(&mut self, ei: usize) -> Result<Vec<RowResult>, ScenarioError> {
+        let sc = self.sc;
+        let e = &sc.file.experiments[ei];
+        let (start, start_name) = start_of(sc, &e.start, &self.experiments)
+            .map_err(|m| self.invalid(format!("experiments[{ei}].start"), m))?;
+        let cal = match &e.calibrate {
+            Some(c) => {
+                let train = self.dataset(format!("experiments[{ei}].calibrate.train"), &c.train)?;
+                let robot = self
+                    .opts
+                    .faults
+                    .calibration_robot(&sc.robot)
+                    .map_err(|m| self.invalid(format!("experiments[{ei}].calibrate"), m))?;
+                let mut o = options(c);
+                if let (Some(p), Selection::Mode { extras, .. }) =
+                    (&self.opts.faults.leave_out, &mut o.selection)
+                {
+                    extras.remove.push(p.clone());
+                }
+                let cal =
+                    calibrate(&robot, &start, &start_name, train, &o, None).map_err(|err| {
+                        self.invalid(
+                            format!("experiments[{ei}].calibrate"),
+                            format!("calibration on {} failed: {err}", c.train),
+                        )
+                    })?;
+                Some(cal)
+            }
+            None => None,
+        };
+        let nees = match (&cal, &e.calibrate) {
+            (Some(cal), Some(c)) => {
+                let day = &self.data.datasets[&c.train].day;
+                metrics::nees(sc, &sc.days[day], cal, &self.data.observations[&c.train])
+            }
+            _ => None,
+        };
+        let mut rows = Vec::new();
+        for (j, row) in e.rows.iter().enumerate() {
+            let field = format!("experiments[{ei}].rows[{j}].test");
+            let test = self.dataset(field, &row.test)?;
+            let ds = &self.data.datasets[&row.test];
+            let truth = &sc.days[&ds.day];
+            let (params, evaluated) = match row.evaluate {
+                Evaluate::Start => (
+                    &start,
+                    Evaluated::Start {
+                        start: start_name.clone(),
+                    },
+                ),
+                Evaluate::Truth => (truth, Evaluated::Truth),
+                Evaluate::Result => {
+                    let (Some(cal), Some(spec)) = (&cal, &e.calibrate) else {
+                        return Err(self.invalid(
+                            format!("experiments[{ei}].rows[{j}]"),
+                            "a `result` row needs a `calibrate` step".into(),
+                        ));
+                    };
+                    (
+                        &cal.params.values,
+                        Evaluated::Result {
+                            mode: spec.mode.as_str().to_string(),
+                            train: spec.train.clone(),
+                        },
+                    )
+                }
+            };
+            let (stats, _) = evaluate(&sc.robot, params, test);
+            let (floor, _) = evaluate(&sc.robot, truth, test);
+            let ws = &self.data.workspace[&row.test];
+            let floor_ratio = match (&cal, &e.calibrate, row.evaluate) {
+                (Some(cal), Some(c), Evaluate::Result)
+                    if row.expect.contains(&super::Expect::FloorBound) =>
+                {
+                    metrics::floor_ratio(sc, cal, &c.train, params, truth, test)
+                }
+                _ => None,
+            };
+            rows.push(RowResult {
+                experiment: e.name.clone(),
+                label: row.label.clone().unwrap_or_else(|| match &evaluated {
+                    Evaluated::Start { start } => start.clone(),
+                    Evaluated::Result { mode, .. } => mode.clone(),
+                    Evaluated::Truth => "truth".into(),
+                }),
+                evaluated,
+                test: row.test.clone(),
+                poses: stats.n,
+                mean_error_mm: stats.mean * 1e3,
+                floor_mm: floor.mean * 1e3,
+                workspace_mm: metrics::workspace_error(&sc.robot, params, ws) * 1e3,
+                workspace_floor_mm: metrics::workspace_error(&sc.robot, truth, ws) * 1e3,
+                floor_ratio,
+                paper_mm: row.paper_mm,
+            });
+        }
+        self.experiments.insert(
+            e.name.clone(),
+            ExperimentOutcome {
+                start_name,
+                start,
+                calibration: cal,
+                nees,
+            },
+        );
+        Ok(rows)
+    }
+}
+
+/// Runs a scenario on its seed (`sc.seed`).
+pub fn run(sc: &Scenario, opts: &RunOptions) -> Result<SeedReport, ScenarioError> {
+    run_keeping_data(sc, opts).map(|(r, _)| r)
+}
+
+/// [`run`], also returning what was captured and measured.
+pub fn run_keeping_data(
+    sc: &Scenario,
+    opts: &RunOptions,
+) -> Result<(SeedReport, RunData), ScenarioError> {
+    let t0 = std::time::Instant::now();
+    let faulty;
+    let sc = if opts.faults.any() {
+        let mut s = sc.clone();
+        s.file.world = opts.faults.world(&s.file.world);
+        faulty = s;
+        &faulty
+    } else {
+        sc
+    };
+    let mut tl = Timeline {
+        sc,
+        world: sc.world()?,
+        finder: finder_config(sc),
+        opts,
+        data: RunData::default(),
+        detection: BTreeMap::new(),
+        experiments: BTreeMap::new(),
+    };
+    let mut rows = Vec::new();
+    for ei in 0..sc.file.experiments.len() {
+        tl.capture_ready()?;
+        rows.extend(tl.run_experiment(ei)?);
+    }
+    tl.capture_ready()?;
+    let sweep = match &sc.file.sweep {
+        Some(spec) => {
+            let (start, start_name) = start_of(sc, &spec.start, &tl.experiments)
+                .map_err(|m| tl.invalid("sweep.start".into(), m))?;
+            Some(
+                run_sweep(sc, spec, &start, &start_name, &tl.data, opts.sweep, opts)
+                    .map_err(|m| tl.invalid("sweep".into(), m))?,
+            )
+        }
+        None => None,
+    };
+    let report = SeedReport {
+        seed: sc.seed,
+        rows,
+        detection: tl.detection,
+        experiments: tl.experiments,
+        sweep,
+        wall_time_s: t0.elapsed().as_secs_f64(),
+    };
+    Ok((report, tl.data))
+}
+
 /// Runs a sweep: for every size, `trials` random training sets drawn from the pool (without
 /// replacement within a draw; each draw its own seeded stream), each calibrated from `start` and
-/// evaluated on the test set. `sizes`/`trials` override the file's.
+/// evaluated on the test set and its held-out workspace poses. `overrides` replaces the file's
+/// sizes and trials.
 pub fn run_sweep(
     sc: &Scenario,
     spec: &super::SweepSpec,
     start: &Params,
     start_name: &str,
-    obs: &BTreeMap<String, Vec<Observation>>,
+    data: &RunData,
     overrides: Option<(&[usize], usize)>,
-    progress: &(dyn Fn(&str, usize, usize) + Sync),
+    opts: &RunOptions,
 ) -> Result<SweepReport, String> {
-    let pool = &obs[&spec.calibrate.train];
-    let test = &obs[&spec.test];
+    let missing = |n: &str| format!("dataset `{n}` is not captured");
+    let pool = data
+        .observations
+        .get(&spec.calibrate.train)
+        .ok_or_else(|| missing(&spec.calibrate.train))?;
+    let test = data
+        .observations
+        .get(&spec.test)
+        .ok_or_else(|| missing(&spec.test))?;
+    let ws = &data.workspace[&spec.test];
     let (sizes, trials) = match overrides {
         Some((s, t)) => (s.to_vec(), t),
         None => (spec.sizes.clone(), spec.trials),
@@ -486,20 +639,21 @@ pub fn run_sweep(
         ));
     }
     let (base, _) = evaluate(&sc.robot, start, test);
-    let baseline = base.mean * 1e3;
-    let baseline_pass = match (spec.baseline_within, spec.baseline_paper_mm) {
-        (Some(f), Some(p)) => (baseline - p).abs() <= f * p,
-        _ => true,
-    };
-    let opts = options(&spec.calibrate);
+    let robot: Robot = opts.faults.calibration_robot(&sc.robot)?;
+    let mut copts = options(&spec.calibrate);
+    if let (Some(p), Selection::Mode { extras, .. }) =
+        (&opts.faults.leave_out, &mut copts.selection)
+    {
+        extras.remove.push(p.clone());
+    }
     let total = sizes.len() * trials;
     let done = std::sync::atomic::AtomicUsize::new(0);
     let mut rows = Vec::new();
     for &n in &sizes {
-        let errs: Vec<Result<f64, String>> = (0..trials)
+        let draws: Vec<Result<(f64, f64), String>> = (0..trials)
             .into_par_iter()
             .map(|t| {
-                let mut r = rng::stream(sc.file.seed, &format!("sweep:{n}"), t as u64);
+                let mut r = rng::stream(sc.seed, &format!("sweep:{n}"), t as u64);
                 let mut idx: Vec<usize> = (0..pool.len()).collect();
                 // A partial Fisher-Yates shuffle: the first n are the draw.
                 for i in 0..n {
@@ -507,15 +661,17 @@ pub fn run_sweep(
                     idx.swap(i, j);
                 }
                 let train: Vec<Observation> = idx[..n].iter().map(|&i| pool[i].clone()).collect();
-                let cal = calibrate(&sc.robot, start, start_name, &train, &opts, None)
+                let cal = calibrate(&robot, start, start_name, &train, &copts, None)
                     .map_err(|e| format!("size {n}, draw {t}: {e}"))?;
                 let (st, _) = evaluate(&sc.robot, &cal.params.values, test);
+                let w = metrics::workspace_error(&sc.robot, &cal.params.values, ws);
                 let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-                progress("sweep", k, total);
-                Ok(st.mean * 1e3)
+                (opts.progress)("sweep", k, total);
+                Ok((st.mean * 1e3, w * 1e3))
             })
             .collect();
-        let errs: Vec<f64> = errs.into_iter().collect::<Result<_, _>>()?;
+        let draws: Vec<(f64, f64)> = draws.into_iter().collect::<Result<_, _>>()?;
+        let errs: Vec<f64> = draws.iter().map(|d| d.0).collect();
         let m = errs.iter().sum::<f64>() / errs.len() as f64;
         let sd = if errs.len() > 1 {
             (errs.iter().map(|e| (e - m).powi(2)).sum::<f64>() / (errs.len() - 1) as f64).sqrt()
@@ -535,14 +691,14 @@ pub fn run_sweep(
             std_mm: sd,
             min_mm: errs.iter().copied().fold(f64::INFINITY, f64::min),
             max_mm: errs.iter().copied().fold(0.0, f64::max),
-            paper_mean_error_mm: paper,
-            pass: !spec.expect_at_most_paper || paper.is_none_or(|p| m <= p),
+            workspace_mm: draws.iter().map(|d| d.1).sum::<f64>() / draws.len() as f64,
+            paper_mm: paper,
         });
     }
     Ok(SweepReport {
-        baseline_mean_error_mm: baseline,
+        baseline_mean_error_mm: base.mean * 1e3,
+        baseline_workspace_mm: metrics::workspace_error(&sc.robot, start, ws) * 1e3,
         baseline_paper_mm: spec.baseline_paper_mm,
-        baseline_pass,
         pool: spec.calibrate.train.clone(),
         test: spec.test.clone(),
         rows,

@@ -12,6 +12,7 @@ use super::render::TrueDepth;
 use super::rng;
 use crate::depth::DepthMap;
 use crate::robot::Stereo;
+use nalgebra::Vector3;
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
@@ -147,6 +148,24 @@ impl Default for StereoCalibrationError {
             baseline_scale: 1.0,
             right_yaw_deg: 0.0,
         }
+    }
+}
+
+impl StereoCalibrationError {
+    /// Where a stereo head with this error, computing depth with its nominal calibration, sees a
+    /// point `p` of its left optical frame: on the same pixel ray, at the depth
+    /// `f B / (f B s / z + f tan(yaw))` instead of `z`. A ball's centre maps (to first order) to the
+    /// centre of the ball the depth map shows, whose radius is scaled by the same depth ratio.
+    pub fn apparent(&self, stereo: &Stereo, p: &Vector3<f64>) -> Vector3<f64> {
+        let f = stereo.intrinsics.fx;
+        let fb = f * stereo.baseline;
+        let d = fb * self.baseline_scale / p.z + f * self.right_yaw_deg.to_radians().tan();
+        p * (fb / d / p.z)
+    }
+
+    /// Whether the head is exactly as calibrated.
+    pub fn is_none(&self) -> bool {
+        self.baseline_scale == 1.0 && self.right_yaw_deg == 0.0
     }
 }
 

@@ -14,6 +14,11 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Unmodeled {
+    /// One overall scale of the knobs no one can measure on a real robot (joint noise,
+    /// compliance, grasp variation, the stereo head's calibration error; not the encoder step, a
+    /// specification): the budget's size, fitted to one number of the paper (`handeye
+    /// fit-budget`), so the rest are predictions.
+    pub scale: f64,
     /// Gaussian noise of each reported joint reading, deg (revolute) or mm (prismatic).
     pub joint_noise_deg: f64,
     /// Encoder resolution: readings are reported in steps of this, deg (0 = continuous).
@@ -34,6 +39,7 @@ pub struct Unmodeled {
 impl Default for Unmodeled {
     fn default() -> Self {
         Unmodeled {
+            scale: 1.0,
             joint_noise_deg: 0.0,
             encoder_step_deg: 0.0,
             compliance_deg_per_nm: 0.0,
@@ -46,8 +52,40 @@ impl Default for Unmodeled {
 }
 
 impl Unmodeled {
+    /// The knobs with the overall scale applied (and a scale of 1): what the world uses.
+    pub fn effective(&self) -> Unmodeled {
+        let s = self.scale;
+        Unmodeled {
+            scale: 1.0,
+            joint_noise_deg: self.joint_noise_deg * s,
+            encoder_step_deg: self.encoder_step_deg,
+            compliance_deg_per_nm: self.compliance_deg_per_nm * s,
+            link_mass_kg_per_m: self.link_mass_kg_per_m,
+            payload_kg: self.payload_kg,
+            grasp_sigma_mm: self.grasp_sigma_mm * s,
+            stereo: StereoCalibrationError {
+                baseline_scale: 1.0 + (self.stereo.baseline_scale - 1.0) * s,
+                right_yaw_deg: self.stereo.right_yaw_deg * s,
+            },
+        }
+    }
+
+    /// Whether the world has none of these errors: the truth is then in the model class, and
+    /// only the sensor's noise separates a calibration from it.
+    pub fn is_none(&self) -> bool {
+        let e = self.effective();
+        e.joint_noise_deg == 0.0
+            && e.encoder_step_deg == 0.0
+            && e.compliance_deg_per_nm == 0.0
+            && e.grasp_sigma_mm == 0.0
+            && e.stereo.is_none()
+    }
+
     /// Checks every value; the message names the field.
     pub fn validate(&self) -> Result<(), String> {
+        if !(self.scale.is_finite() && self.scale > 0.0) {
+            return Err(format!("scale = {}: must be a positive number", self.scale));
+        }
         for (n, v) in [
             ("joint_noise_deg", self.joint_noise_deg),
             ("encoder_step_deg", self.encoder_step_deg),
@@ -60,7 +98,7 @@ impl Unmodeled {
                 return Err(format!("{n} = {v}: must be a non-negative number"));
             }
         }
-        let s = self.stereo;
+        let s = self.effective().stereo;
         if !(s.baseline_scale.is_finite() && s.baseline_scale > 0.5 && s.baseline_scale < 2.0) {
             return Err(format!(
                 "stereo.baseline_scale = {}: the true over nominal baseline must be near 1",

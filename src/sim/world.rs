@@ -1,6 +1,8 @@
 //! The world: a true robot in its scene, seen by its stereo head. Generates calibration poses the
-//! way the paper's robot does (active vision, only poses where the ball is seen), applies the
-//! unmodeled errors, and renders the depth maps the stereo head would deliver.
+//! way the paper's robot does (active vision: the robot chooses poses where its own model says the
+//! ball is in view, reachable and unoccluded, and aims its neck there), applies the unmodeled
+//! errors, and renders the depth maps the stereo head would deliver, whether or not the real ball
+//! ended up in view.
 
 use super::poses::{sample_candidate, PoseOptions};
 use super::render::{render_into, TrueDepth};
@@ -33,9 +35,9 @@ pub struct PoseConfig {
     pub margin_px: f64,
     /// Attempts per pose before giving up.
     pub max_attempts: usize,
-    /// Reject poses where links collide with each other or the environment.
+    /// Reject poses where the robot's model says links collide with each other or the scene.
     pub check_collisions: bool,
-    /// Reject poses where something hides the ball from either camera.
+    /// Reject poses where the robot's model says something hides the ball from either camera.
     pub check_occlusion: bool,
 }
 
@@ -290,8 +292,9 @@ pub struct World<'a> {
 
 impl<'a> World<'a> {
     /// A world for `robot`; checks the configuration and that the robot has a stereo head.
-    pub fn new(robot: &'a Robot, cfg: WorldConfig) -> Result<World<'a>, SimError> {
+    pub fn new(robot: &'a Robot, mut cfg: WorldConfig) -> Result<World<'a>, SimError> {
         cfg.validate().map_err(SimError::Config)?;
+        cfg.unmodeled = cfg.unmodeled.effective();
         let stereo = robot.stereo.ok_or_else(|| {
             SimError::Config(format!(
                 "{}: the robot file has no `stereo` section; the simulation needs its camera",
@@ -337,7 +340,10 @@ impl<'a> World<'a> {
     ) -> Result<(Vec<SimFrame>, Rejections), SimError> {
         // Every pose has its own random stream, so poses are independent: they run in parallel,
         // each worker with its own scene and buffers, and the result does not depend on the order.
+        // The true scene renders; the robot's own scene (its model's links, no stray objects)
+        // decides which poses it takes.
         Scene::new(self.robot, truth, &self.scene_cfg).map_err(SimError::Config)?;
+        Scene::new(self.robot, model, &self.cfg.scene).map_err(SimError::Config)?;
         let done = std::sync::atomic::AtomicUsize::new(0);
         let results: Vec<Result<(SimFrame, Rejections), SimError>> = (0..n)
             .into_par_iter()
@@ -345,15 +351,16 @@ impl<'a> World<'a> {
                 || {
                     let scene = Scene::new(self.robot, truth, &self.scene_cfg)
                         .expect("the same inputs built a scene just above");
-                    (scene, Buffers::default())
+                    let believed = Scene::new(self.robot, model, &self.cfg.scene)
+                        .expect("the same inputs built a scene just above");
+                    (scene, believed, Buffers::default())
                 },
-                |(scene, bufs), i| {
+                |(scene, believed, bufs), i| {
                     let mut rej = Rejections::default();
                     let r = self
                         .one(
-                            scene,
-                            truth,
-                            model,
+                            (scene, believed),
+                            (truth, model),
                             seed,
                             stream,
                             i,
@@ -440,12 +447,15 @@ impl<'a> World<'a> {
             .map_err(|e| e.to_string())
     }
 
+    /// Pose `i`: candidates drawn until the robot's model (`model`, and `believed`, its scene)
+    /// says the ball is in range and fully inside both images, the arm collides with nothing and
+    /// nothing hides the ball; then the true robot (`truth`, `scene`) moves there and, with
+    /// `render_depth`, its depth map is rendered, wherever the real ball ended up.
     #[allow(clippy::too_many_arguments)]
     fn one(
         &self,
-        scene: &mut Scene,
-        truth: &Params,
-        model: &Params,
+        (scene, believed): (&mut Scene, &mut Scene),
+        (truth, model): (&Params, &Params),
         seed: u64,
         stream: &str,
         i: usize,
@@ -459,6 +469,8 @@ impl<'a> World<'a> {
         let radius = robot.fixture_radius;
         let mut r = rng::stream(seed, stream, i as u64);
         let mut local = Rejections::default();
+        let pc = &self.cfg.poses;
+        let no_grasp = Vector3::zeros();
         for attempt in 1..=opts.max_attempts {
             let mut reject = |why: String| {
                 local.add(&why);
@@ -471,26 +483,11 @@ impl<'a> World<'a> {
                     continue;
                 }
             };
-            let pt = match apply(
-                &self.cfg.unmodeled,
-                robot,
-                truth,
-                &cand.q_arm,
-                &cand.q_head,
-                &mut r,
-            ) {
-                Ok(p) => p,
-                Err(e) => return Err(SimError::Config(e)),
-            };
-            let eye = match self.true_fixture_eye(
-                truth,
-                &pt.physical_arm,
-                &pt.physical_head,
-                &pt.grasp_offset,
-            ) {
+            // What the robot believes about the commanded pose.
+            let eye = match robot.rig.fixture_in_eye(model, &cand.q_arm, &cand.q_head) {
                 Ok(e) => e,
                 Err(e) => {
-                    reject(e);
+                    reject(e.to_string());
                     continue;
                 }
             };
@@ -509,41 +506,56 @@ impl<'a> World<'a> {
                 reject("ball not fully inside the right image".into());
                 continue;
             }
-            let pc = &self.cfg.poses;
-            if pc.check_collisions || pc.check_occlusion || render_depth {
-                scene
-                    .update(
-                        robot,
-                        truth,
-                        &pt.physical_arm,
-                        &pt.physical_head,
-                        &pt.grasp_offset,
-                    )
+            if pc.check_collisions || pc.check_occlusion {
+                believed
+                    .update(robot, model, &cand.q_arm, &cand.q_head, &no_grasp)
                     .map_err(SimError::Config)?;
             }
             if pc.check_collisions {
-                if let Some((a, b)) = scene.collisions().into_iter().next() {
+                if let Some((a, b)) = believed.collisions().into_iter().next() {
                     reject(format!("collision: {a} touches {b}"));
                     continue;
                 }
             }
-            let cam = robot
-                .rig
-                .camera_pose(truth, &pt.physical_head)
-                .map_err(|e| SimError::Config(e.to_string()))?;
             if pc.check_occlusion {
+                let cam = robot
+                    .rig
+                    .camera_pose(model, &cand.q_head)
+                    .map_err(|e| SimError::Config(e.to_string()))?;
                 let ball_body = cam.transform_point(&eye);
                 let right = cam.transform_point(&Vector3::new(self.stereo.baseline, 0.0, 0.0));
-                if let Some(why) = scene
+                if let Some(why) = believed
                     .ball_occluded(&cam.pos, &ball_body, radius)
-                    .or_else(|| scene.ball_occluded(&right, &ball_body, radius))
+                    .or_else(|| believed.ball_occluded(&right, &ball_body, radius))
                 {
                     reject(format!("occluded: {why}"));
                     continue;
                 }
             }
+            // The robot moves there: the truth decides what its joints and the ball really do.
+            let pt = apply(
+                &self.cfg.unmodeled,
+                robot,
+                truth,
+                &cand.q_arm,
+                &cand.q_head,
+                &mut r,
+            )
+            .map_err(SimError::Config)?;
+            let eye = self
+                .true_fixture_eye(truth, &pt.physical_arm, &pt.physical_head, &pt.grasp_offset)
+                .map_err(|e| SimError::Config(format!("{stream} pose {i}: {e}")))?;
             let mut pose = SimPose::new(format!("{i:04}"), pt, eye, attempt);
             let depth = if render_depth {
+                scene
+                    .update(
+                        robot,
+                        truth,
+                        &pose.physical_arm,
+                        &pose.physical_head,
+                        &pose.grasp_offset,
+                    )
+                    .map_err(SimError::Config)?;
                 self.place_distractor(scene, truth, &mut pose, seed, stream, i)?;
                 Some(self.render(scene, truth, &pose, seed, stream, i, bufs))
             } else {

@@ -1,0 +1,301 @@
+//! The suite's tables (the paper's Table 1 and Table 6 layouts over seeds, the BallFinder against
+//! the truth, every check with its rule) and its JUnit XML.
+
+use crate::io::xml_escape;
+use crate::scenario::expect::{Check, Kind};
+use crate::scenario::run::Evaluated;
+use crate::scenario::summary::{spread_name, ScenarioSummary, Stat, SweepSummary};
+use std::fmt::Write;
+
+fn seeds_text(seeds: &[u64]) -> String {
+    let consecutive = seeds.windows(2).all(|w| w[1] == w[0] + 1);
+    match seeds {
+        [] => "no seed".into(),
+        [s] => format!("seed {s}"),
+        [a, .., b] if consecutive => format!("{} seeds: {a}-{b}", seeds.len()),
+        _ => format!(
+            "{} seeds: {}",
+            seeds.len(),
+            seeds
+                .iter()
+                .map(u64::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    }
+}
+
+/// The seeds as `--seeds` takes them: `1-8`, or `3,5,9`.
+pub fn seeds_spec(seeds: &[u64]) -> String {
+    let consecutive = seeds.windows(2).all(|w| w[1] == w[0] + 1);
+    match seeds {
+        [a, .., b] if consecutive => format!("{a}-{b}"),
+        [a] => format!("{a}-{a}"),
+        _ => seeds
+            .iter()
+            .map(u64::to_string)
+            .collect::<Vec<_>>()
+            .join(","),
+    }
+}
+
+fn cm(s: &Stat) -> String {
+    s.show(0.1, 2)
+}
+
+/// A scenario's tables: the rows (median and spread over seeds, in cm as the paper prints them),
+/// the sweep, the BallFinder against the truth, and the checks.
+pub fn table(s: &ScenarioSummary) -> String {
+    let n = s.seeds.len();
+    let mut out = format!(
+        "## {} ({}; {:.1} s)\n\n",
+        s.name,
+        seeds_text(&s.seeds),
+        s.wall_time_s
+    );
+    if n > 1 {
+        let _ = writeln!(
+            out,
+            "Each value: the median over seeds ({} in brackets).\n",
+            spread_name(n)
+        );
+    }
+    if !s.rows.is_empty() {
+        out.push_str(
+            "| Exp. | DH set | Train | Test | poses | mean error, cm | paper, cm | workspace error (truth), cm | floor (truth), cm |\n\
+             |---|---|---|---|---|---|---|---|---|\n",
+        );
+        for r in &s.rows {
+            let train = match &r.evaluated {
+                Evaluated::Result { train, .. } => train.as_str(),
+                _ => "-",
+            };
+            let _ = writeln!(
+                out,
+                "| {} | {} | {} | {} | {:.0} | {} | {} | {} | {} |",
+                r.experiment,
+                r.label,
+                train,
+                r.test,
+                r.poses.median,
+                cm(&r.mean_error_mm),
+                r.paper_mm
+                    .map(|p| format!("{:.2}", p / 10.0))
+                    .unwrap_or_else(|| "-".into()),
+                cm(&r.workspace_mm),
+                cm(&r.floor_mm),
+            );
+        }
+        out.push_str(
+            "\nmean error: measured minus predicted ball (the paper's metric); workspace error: the \
+             predicted ball against the true one on held-out poses; floor: the true parameters' mean \
+             error on the same measurements.\n",
+        );
+    }
+    if let Some(sw) = &s.sweep {
+        out.push('\n');
+        out.push_str(&sweep_table("Table 6", sw));
+    }
+    if !s.detection.is_empty() {
+        out.push_str("\nBallFinder against the truth (medians over seeds):\n\n");
+        out.push_str(
+            "| dataset | found | median error, mm | p95, mm | bias along the ray, mm | x bound | gross | median vs the true centre, mm | not found (all seeds) |\n\
+             |---|---|---|---|---|---|---|---|---|\n",
+        );
+        for (name, d) in &s.detection {
+            let missed = if d.not_found.is_empty() {
+                "-".to_string()
+            } else {
+                d.not_found
+                    .iter()
+                    .map(|(k, v)| format!("{v}: {k}"))
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            };
+            let _ = writeln!(
+                out,
+                "| {name} | {:.1} % | {} | {} | {} | {} | {:.1} % | {} | {missed} |",
+                d.found_fraction.median * 100.0,
+                d.median_mm.show(1.0, 3),
+                d.p95_mm.show(1.0, 3),
+                d.bias_along_mm.show(1.0, 3),
+                d.bound_ratio.show(1.0, 2),
+                d.gross_fraction.mean * 100.0,
+                d.median_total_mm.show(1.0, 2),
+            );
+        }
+        out.push_str(
+            "\nErrors are against the ball as the depth map shows it (the true ball seen through the \
+             stereo head's own calibration error; robust: medians over frames); x bound: over the \
+             covariance a known-radius fit attains under the world's true noise (1 = at the bound); \
+             gross: more than 10 of its standard deviations off (mean over seeds); the last but one \
+             column against the true centre, the stereo head's error included.\n",
+        );
+    }
+    if !s.nees.is_empty() {
+        out.push('\n');
+        for (exp, nn) in &s.nees {
+            let dof = nn.dof.first().copied().unwrap_or(0);
+            let _ = writeln!(
+                out,
+                "{exp}: NEES against the truth {} for {dof} degrees of freedom (truth in the model class)",
+                nn.value.show(1.0, 1)
+            );
+        }
+    }
+    out.push('\n');
+    out.push_str(&checks_table(&s.checks));
+    out
+}
+
+/// The checks: every paper and theory check in full, the regression checks as a count with every
+/// failure and improvement.
+pub fn checks_table(checks: &[Check]) -> String {
+    let mut out = String::new();
+    let shown: Vec<&Check> = checks
+        .iter()
+        .filter(|c| c.kind != Kind::Regression || !c.pass || c.note.is_some())
+        .collect();
+    if !shown.is_empty() {
+        out.push_str("| expectation | subject | metric | rule | |\n|---|---|---|---|---|\n");
+        for c in shown {
+            let status = match (c.pass, &c.note) {
+                (false, _) => "**FAIL**".to_string(),
+                (true, Some(n)) => n.clone(),
+                (true, None) => "pass".into(),
+            };
+            let _ = writeln!(
+                out,
+                "| {} | {} | {} | {} | {} |",
+                c.kind.as_str(),
+                c.subject,
+                c.metric,
+                c.rule,
+                status
+            );
+        }
+        out.push('\n');
+    }
+    let judged =
+        |c: &&Check| !c.pass || c.note.as_deref().is_none_or(|n| n.starts_with("improved"));
+    let reg: Vec<&Check> = checks
+        .iter()
+        .filter(|c| c.kind == Kind::Regression)
+        .filter(judged)
+        .collect();
+    if !reg.is_empty() {
+        let ok = reg.iter().filter(|c| c.pass).count();
+        let better = reg.iter().filter(|c| c.pass && c.note.is_some()).count();
+        let _ = writeln!(
+            out,
+            "regression: {ok} of {} metrics within the baseline's tolerance ({better} improved)",
+            reg.len()
+        );
+    }
+    out
+}
+
+/// The sweep as the paper's Table 6: per size, the median over seeds of each seed's mean over its
+/// draws, in mm.
+pub fn sweep_table(title: &str, sw: &SweepSummary) -> String {
+    let mut s = format!(
+        "{title} (mm): baseline {} (paper {}), workspace error (truth) {}\n\n\
+         | training poses | draws per seed | mean error, mm | sd over draws, mm | workspace error (truth), mm | paper, mm |\n\
+         |---|---|---|---|---|---|\n",
+        sw.baseline_mean_error_mm.show(1.0, 2),
+        sw.baseline_paper_mm
+            .map(|p| format!("{p:.2}"))
+            .unwrap_or_else(|| "-".into()),
+        sw.baseline_workspace_mm.show(1.0, 2),
+    );
+    for row in &sw.rows {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.2} | {} | {} |",
+            row.train_size,
+            row.trials,
+            row.mean_error_mm.show(1.0, 2),
+            row.draw_std_mm.median,
+            row.workspace_mm.show(1.0, 2),
+            row.paper_mm
+                .map(|p| format!("{p:.2}"))
+                .unwrap_or_else(|| "-".into()),
+        );
+    }
+    s
+}
+
+/// JUnit XML: a test suite per scenario, a test case per check.
+pub fn junit(reports: &[ScenarioSummary]) -> String {
+    let mut s = String::from(
+        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<testsuites name=\"handeye suite\">\n",
+    );
+    for r in reports {
+        let failures = r.checks.iter().filter(|c| !c.pass).count();
+        let skipped = r
+            .checks
+            .iter()
+            .filter(|c| {
+                c.pass
+                    && c.note
+                        .as_deref()
+                        .is_some_and(|n| !n.starts_with("improved"))
+            })
+            .count();
+        let _ = writeln!(
+            s,
+            "  <testsuite name=\"{}\" tests=\"{}\" failures=\"{failures}\" skipped=\"{skipped}\" time=\"{:.3}\">",
+            xml_escape(&r.name),
+            r.checks.len(),
+            r.wall_time_s
+        );
+        for c in &r.checks {
+            let name = format!("{}: {} :: {}", c.kind.as_str(), c.subject, c.metric);
+            let _ = write!(
+                s,
+                "    <testcase classname=\"{}\" name=\"{}\"",
+                xml_escape(&r.name),
+                xml_escape(&name)
+            );
+            match (c.pass, &c.note) {
+                (false, _) => {
+                    let _ = write!(
+                        s,
+                        ">\n      <failure message=\"{}\"/>\n    </testcase>\n",
+                        xml_escape(&c.rule)
+                    );
+                }
+                (true, Some(n)) if !n.starts_with("improved") => {
+                    let _ = write!(
+                        s,
+                        ">\n      <skipped message=\"{}\"/>\n    </testcase>\n",
+                        xml_escape(n)
+                    );
+                }
+                _ => s.push_str("/>\n"),
+            }
+        }
+        s.push_str("  </testsuite>\n");
+    }
+    s.push_str("</testsuites>\n");
+    s
+}
+
+/// The failed checks as `scenario: subject :: metric (rule)` lines.
+pub fn failures(reports: &[ScenarioSummary]) -> Vec<String> {
+    reports
+        .iter()
+        .flat_map(|r| {
+            r.checks.iter().filter(|c| !c.pass).map(move |c| {
+                format!(
+                    "{}: {} {} :: {} ({})",
+                    r.name,
+                    c.kind.as_str(),
+                    c.subject,
+                    c.metric,
+                    c.rule
+                )
+            })
+        })
+        .collect()
+}

@@ -1,0 +1,267 @@
+//! The regression baseline of a scenario: every metric's per-seed values, mean and spread from a
+//! committed run, in `baselines/NAME.json` beside the scenario file. `handeye suite
+//! --update-baseline` rewrites it; its diff is reviewed like a snapshot's.
+
+use super::expect::{regression_check, Check};
+use super::summary::{ScenarioSummary, Stat};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Format tag of a baseline file.
+pub const BASELINE_FORMAT: &str = "handeye-baseline/1";
+
+/// Which way a metric gets worse.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Worse {
+    /// An error: higher is worse.
+    Higher,
+    /// A rate of success: lower is worse.
+    Lower,
+    /// A bias: farther from zero is worse.
+    Away,
+}
+
+/// A metric's statistics in the baseline.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BaseStat {
+    /// Mean over the baseline's seeds.
+    pub mean: f64,
+    /// Standard deviation over them.
+    pub sd: f64,
+    /// Seeds that gave a value.
+    pub n: usize,
+    /// Which way is worse.
+    pub worse: Worse,
+    /// Per seed (rounded), for review.
+    pub values: Vec<Option<f64>>,
+}
+
+/// A baseline file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Baseline {
+    /// Always [`BASELINE_FORMAT`].
+    pub format: String,
+    /// The scenario's name.
+    pub scenario: String,
+    /// The seeds it was measured on.
+    pub seeds: Vec<u64>,
+    /// How it was written.
+    pub written_by: String,
+    /// Every metric by `subject :: metric`.
+    pub metrics: BTreeMap<String, BaseStat>,
+}
+
+/// Where a scenario's baseline lives: `baselines/NAME.json` beside the scenario file.
+pub fn path_for(scenario_file: &Path, name: &str) -> PathBuf {
+    scenario_file
+        .parent()
+        .unwrap_or(Path::new("."))
+        .join("baselines")
+        .join(format!("{name}.json"))
+}
+
+/// The metrics of a summary the regression checks: every row's paper metric and truth metrics,
+/// every dataset's BallFinder figures, the sweep's. `(subject, metric, values, which way worse)`.
+pub fn metrics_of(s: &ScenarioSummary) -> Vec<(String, &'static str, &Stat, Worse)> {
+    let mut out = Vec::new();
+    for r in &s.rows {
+        let subject = super::expect::row_subject(r);
+        out.push((
+            subject.clone(),
+            "mean_error_mm",
+            &r.mean_error_mm,
+            Worse::Higher,
+        ));
+        out.push((subject.clone(), "floor_mm", &r.floor_mm, Worse::Higher));
+        out.push((
+            subject.clone(),
+            "workspace_mm",
+            &r.workspace_mm,
+            Worse::Higher,
+        ));
+        out.push((
+            subject.clone(),
+            "workspace_floor_mm",
+            &r.workspace_floor_mm,
+            Worse::Higher,
+        ));
+    }
+    for (name, d) in &s.detection {
+        let subject = format!("BallFinder on {name}");
+        out.push((
+            subject.clone(),
+            "found_fraction",
+            &d.found_fraction,
+            Worse::Lower,
+        ));
+        out.push((subject.clone(), "median_mm", &d.median_mm, Worse::Higher));
+        out.push((subject.clone(), "p95_mm", &d.p95_mm, Worse::Higher));
+        out.push((
+            subject.clone(),
+            "bias_along_mm",
+            &d.bias_along_mm,
+            Worse::Away,
+        ));
+        out.push((
+            subject.clone(),
+            "sd_along_mm",
+            &d.sd_along_mm,
+            Worse::Higher,
+        ));
+        out.push((
+            subject.clone(),
+            "bound_ratio",
+            &d.bound_ratio,
+            Worse::Higher,
+        ));
+        out.push((
+            subject.clone(),
+            "gross_fraction",
+            &d.gross_fraction,
+            Worse::Higher,
+        ));
+        out.push((
+            subject,
+            "median_total_mm",
+            &d.median_total_mm,
+            Worse::Higher,
+        ));
+    }
+    if let Some(sw) = &s.sweep {
+        let subject = format!("sweep baseline on {}", sw.test);
+        out.push((
+            subject.clone(),
+            "mean_error_mm",
+            &sw.baseline_mean_error_mm,
+            Worse::Higher,
+        ));
+        out.push((
+            subject,
+            "workspace_mm",
+            &sw.baseline_workspace_mm,
+            Worse::Higher,
+        ));
+        for r in &sw.rows {
+            let subject = format!("sweep: {} training poses", r.train_size);
+            out.push((
+                subject.clone(),
+                "mean_error_mm",
+                &r.mean_error_mm,
+                Worse::Higher,
+            ));
+            out.push((subject, "workspace_mm", &r.workspace_mm, Worse::Higher));
+        }
+    }
+    // A metric no seed could give (e.g. the bound without depth maps) is not a metric.
+    out.retain(|m| m.2.n() > 0);
+    out
+}
+
+fn round4(v: f64) -> f64 {
+    if v == 0.0 || !v.is_finite() {
+        return v;
+    }
+    let digits = 4 - v.abs().log10().ceil() as i32;
+    let f = 10f64.powi(digits.clamp(0, 12));
+    (v * f).round() / f
+}
+
+fn key(subject: &str, metric: &str) -> String {
+    format!("{subject} :: {metric}")
+}
+
+impl Baseline {
+    /// A baseline from a summary.
+    pub fn from_summary(s: &ScenarioSummary, written_by: &str) -> Baseline {
+        let metrics = metrics_of(s)
+            .into_iter()
+            .map(|(subject, metric, st, worse)| {
+                (
+                    key(&subject, metric),
+                    BaseStat {
+                        mean: round4(st.mean),
+                        sd: round4(st.sd),
+                        n: st.n(),
+                        worse,
+                        values: st.values.iter().map(|v| v.map(round4)).collect(),
+                    },
+                )
+            })
+            .collect();
+        Baseline {
+            format: BASELINE_FORMAT.into(),
+            scenario: s.name.clone(),
+            seeds: s.seeds.clone(),
+            written_by: written_by.into(),
+            metrics,
+        }
+    }
+
+    /// Reads a baseline (None when the file does not exist).
+    pub fn load(path: &Path) -> Result<Option<Baseline>, crate::io::IoError> {
+        if !path.exists() {
+            return Ok(None);
+        }
+        let b: Baseline = crate::io::read_json(path)?;
+        if b.format != BASELINE_FORMAT {
+            return Err(crate::io::IoError::field(
+                path,
+                "format".into(),
+                format!("`{}`: expected `{BASELINE_FORMAT}`", b.format),
+            ));
+        }
+        Ok(Some(b))
+    }
+
+    /// Writes it (pretty JSON, one metric per key, sorted).
+    pub fn save(&self, path: &Path) -> Result<(), crate::io::IoError> {
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| {
+                crate::io::IoError::new(dir, format!("cannot create the directory: {e}"))
+            })?;
+        }
+        crate::io::write_json(path, self)
+    }
+
+    /// The regression checks of a summary against this baseline: one per metric of either; a
+    /// metric only one of them has fails (the baseline is out of date: update and review it).
+    pub fn compare(&self, s: &ScenarioSummary) -> Vec<Check> {
+        let current = metrics_of(s);
+        let m = current.len().max(self.metrics.len());
+        let mut out = Vec::new();
+        let mut seen = std::collections::BTreeSet::new();
+        for (subject, metric, st, worse) in &current {
+            let k = key(subject, metric);
+            seen.insert(k.clone());
+            match self.metrics.get(&k) {
+                Some(b) => out.push(regression_check(subject.clone(), metric, st, b, *worse, m)),
+                None => out.push(missing(subject, metric, "the baseline has no such metric")),
+            }
+        }
+        for k in self.metrics.keys().filter(|k| !seen.contains(*k)) {
+            let (subject, metric) = k.split_once(" :: ").unwrap_or((k, ""));
+            out.push(missing(subject, metric, "the run gives no such metric"));
+        }
+        out
+    }
+}
+
+fn missing(subject: &str, metric: &str, why: &str) -> Check {
+    Check {
+        kind: super::expect::Kind::Regression,
+        subject: subject.into(),
+        metric: metric.into(),
+        value: f64::NAN,
+        lo: f64::NAN,
+        hi: f64::NAN,
+        rule: format!(
+            "{why}: the baseline is out of date; run `handeye suite --update-baseline` and review its diff"
+        ),
+        pass: false,
+        note: None,
+    }
+}

@@ -1,0 +1,421 @@
+//! The expectations a scenario's results are judged by, of three kinds, each a statistical test
+//! whose derivation is written here and printed beside its result:
+//!
+//! - **paper plausibility**: the paper's value is one draw of the real world, so if the simulated
+//!   world is the paper's, it lies inside the seeds' 99 % prediction interval for one more draw,
+//!   `mean +- t(n-1, 0.995) sd sqrt(1 + 1/n)`. No hand-picked band.
+//! - **theory**: bounds that follow from the statistics of the estimators, one-sided at 99.9 %
+//!   over the seeds' standard error: a least-squares fit's held-out error over the floor
+//!   (`sqrt(1 + p / (N - p - 1))`), a finder unbiased along the ray and no better than the
+//!   Cramer-Rao bound, a calibration whose NEES follows its chi-square law.
+//! - **regression**: every metric against the committed baseline of the same scenario
+//!   ([`super::baseline`]): worse than the baseline's mean by more than its sampling tolerance
+//!   fails, better by more is printed as an improvement.
+
+use super::baseline::{Baseline, Worse};
+use super::summary::{ScenarioSummary, Stat};
+use super::{Expect, Scenario, TheoryCheck};
+use serde::Serialize;
+use statrs::distribution::{ChiSquared, ContinuousCDF, StudentsT};
+
+/// The kind of an expectation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Kind {
+    /// The paper's value inside the seeds' prediction interval.
+    Paper,
+    /// A bound from the statistics.
+    Theory,
+    /// Against the committed baseline.
+    Regression,
+}
+
+impl Kind {
+    /// The kind's name as the tables print it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Kind::Paper => "paper",
+            Kind::Theory => "theory",
+            Kind::Regression => "regression",
+        }
+    }
+
+    /// Why checks of this kind are what they are.
+    pub fn rationale(self) -> &'static str {
+        match self {
+            Kind::Paper => {
+                "the paper's value is one draw of the real world: if the simulated world is the \
+                 paper's, it lies inside the seeds' 99 % prediction interval for one more draw, \
+                 mean +- t(n-1, 0.995) sd sqrt(1 + 1/n)"
+            }
+            Kind::Theory => {
+                "a bound the estimator's statistics imply, tested one-sided at 99.9 % on the \
+                 seeds' mean (t(n-1, 0.999) standard errors of slack), or a chi-square interval"
+            }
+            Kind::Regression => {
+                "the committed baseline's mean, worse by at most t(n_b-1, 1 - 0.01/m) x sd_b \
+                 sqrt(1/n_b + 1/n) + 1 % (m metrics in the scenario: all of them together false-alarm \
+                 with probability at most 1 % when nothing changed; 1 % is below any change worth \
+                 calling a regression and above harmless numerical noise)"
+            }
+        }
+    }
+}
+
+/// One expectation, judged.
+#[derive(Clone, Debug, Serialize)]
+pub struct Check {
+    /// Paper, theory or regression.
+    pub kind: Kind,
+    /// What it is about: a row (`Exp. 1 / Full (Tbl. 3) / DS1`), a dataset, an experiment.
+    pub subject: String,
+    /// The metric.
+    pub metric: String,
+    /// The value judged (a mean over seeds, or the paper's value).
+    pub value: f64,
+    /// The accepted interval.
+    pub lo: f64,
+    /// See `lo`.
+    pub hi: f64,
+    /// The rule with its numbers, in words.
+    pub rule: String,
+    /// Whether it holds.
+    pub pass: bool,
+    /// `improved`, or why it was not judged.
+    pub note: Option<String>,
+}
+
+/// Student's t quantile with `df` degrees of freedom (the normal's for df = infinity).
+pub fn t_quantile(df: usize, p: f64) -> f64 {
+    StudentsT::new(0.0, 1.0, df.max(1) as f64)
+        .map(|t| t.inverse_cdf(p))
+        .unwrap_or(f64::NAN)
+}
+
+/// The chi-square quantile with `dof` degrees of freedom.
+pub fn chi2_quantile(dof: usize, p: f64) -> f64 {
+    ChiSquared::new(dof.max(1) as f64)
+        .map(|c| c.inverse_cdf(p))
+        .unwrap_or(f64::NAN)
+}
+
+fn skipped(kind: Kind, subject: String, metric: &str, why: &str) -> Check {
+    Check {
+        kind,
+        subject,
+        metric: metric.into(),
+        value: f64::NAN,
+        lo: f64::NAN,
+        hi: f64::NAN,
+        rule: String::new(),
+        pass: true,
+        note: Some(why.into()),
+    }
+}
+
+/// The paper-plausibility check of a paper value against per-seed values.
+fn paper_check(subject: String, metric: &str, paper: f64, s: &Stat) -> Check {
+    let n = s.n();
+    if n < 2 {
+        return skipped(
+            Kind::Paper,
+            subject,
+            metric,
+            "one seed: a prediction interval needs at least 2",
+        );
+    }
+    let half = t_quantile(n - 1, 0.995) * s.sd * (1.0 + 1.0 / n as f64).sqrt();
+    let (lo, hi) = (s.mean - half, s.mean + half);
+    Check {
+        kind: Kind::Paper,
+        subject,
+        metric: metric.into(),
+        value: paper,
+        lo,
+        hi,
+        rule: format!(
+            "paper {paper:.2} in the 99 % prediction interval {lo:.2}-{hi:.2} of {n} seeds (mean {:.2}, sd {:.2})",
+            s.mean, s.sd
+        ),
+        pass: paper >= lo && paper <= hi,
+        note: None,
+    }
+}
+
+/// A one-sided bound on a mean over seeds: `mean <= bound + t sd / sqrt(n)` (or `>=`).
+fn mean_bound(
+    subject: String,
+    metric: &str,
+    s: &Stat,
+    bound: f64,
+    upper: bool,
+    why: &str,
+) -> Check {
+    let n = s.n();
+    if n < 2 {
+        return skipped(Kind::Theory, subject, metric, "one seed: no standard error");
+    }
+    let slack = t_quantile(n - 1, 0.999) * s.se();
+    let (lo, hi, pass) = if upper {
+        (f64::NEG_INFINITY, bound + slack, s.mean <= bound + slack)
+    } else {
+        (bound - slack, f64::INFINITY, s.mean >= bound - slack)
+    };
+    Check {
+        kind: Kind::Theory,
+        subject,
+        metric: metric.into(),
+        value: s.mean,
+        lo,
+        hi,
+        rule: format!(
+            "mean {:.4} {} {why} {bound:.4} {} {slack:.4} (t(n-1, 0.999) standard errors of {n} seeds)",
+            s.mean,
+            if upper { "<=" } else { ">=" },
+            if upper { "+" } else { "-" }
+        ),
+        pass,
+        note: None,
+    }
+}
+
+/// Every expectation of a scenario's summary: the rows' and sweep's paper and floor-bound checks,
+/// the scenario's theory checks, and the regression against `baseline` (None: no baseline, said
+/// as one skipped check).
+pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) -> Vec<Check> {
+    let mut out = Vec::new();
+    // Rows, in the order of the file's rows.
+    let specs: Vec<&super::RowSpec> = sc
+        .file
+        .experiments
+        .iter()
+        .flat_map(|e| e.rows.iter())
+        .collect();
+    for (row, spec) in s.rows.iter().zip(specs) {
+        let subject = row_subject(row);
+        for x in &spec.expect {
+            match x {
+                Expect::Paper => {
+                    if let Some(p) = row.paper_mm {
+                        out.push(paper_check(
+                            subject.clone(),
+                            "mean_error_mm",
+                            p,
+                            &row.mean_error_mm,
+                        ));
+                    }
+                }
+                Expect::FloorBound => match (&row.floor_ratio, row.floor_ratio_expected) {
+                    (Some(r), Some(e)) => out.push(mean_bound(
+                        subject.clone(),
+                        "held-out whitened error / floor",
+                        r,
+                        e,
+                        true,
+                        "sqrt(1 + p/(N-p-1)) =",
+                    )),
+                    _ => out.push(skipped(
+                        Kind::Theory,
+                        subject.clone(),
+                        "held-out whitened error / floor",
+                        "no ratio (too few training rows)",
+                    )),
+                },
+            }
+        }
+    }
+    if let (Some(sw), Some(spec)) = (&s.sweep, &sc.file.sweep) {
+        if spec.expect.contains(&Expect::Paper) {
+            if let Some(p) = sw.baseline_paper_mm {
+                out.push(paper_check(
+                    format!("sweep baseline on {}", sw.test),
+                    "mean_error_mm",
+                    p,
+                    &sw.baseline_mean_error_mm,
+                ));
+            }
+            for r in &sw.rows {
+                if let Some(p) = r.paper_mm {
+                    out.push(paper_check(
+                        format!("sweep: {} training poses", r.train_size),
+                        "mean_error_mm",
+                        p,
+                        &r.mean_error_mm,
+                    ));
+                }
+            }
+        }
+    }
+    for t in &sc.file.theory {
+        match t {
+            TheoryCheck::Finder => {
+                for (name, d) in &s.detection {
+                    let subject = format!("BallFinder on {name}");
+                    out.push(bias_check(subject.clone(), d));
+                    out.push(mean_bound(
+                        subject,
+                        "error over the bound",
+                        &d.bound_ratio,
+                        1.0,
+                        false,
+                        "at the least-squares bound of the true noise (no unbiased fit beats it):",
+                    ));
+                }
+            }
+            TheoryCheck::Nees => {
+                for (exp, n) in &s.nees {
+                    out.push(nees_check(format!("{exp}: calibration"), n));
+                }
+                if s.nees.is_empty() {
+                    out.push(skipped(
+                        Kind::Theory,
+                        "calibrations".into(),
+                        "NEES",
+                        "the truth is not in the model class here (unmodeled errors, or a prior)",
+                    ));
+                }
+            }
+        }
+    }
+    match baseline {
+        Some(b) => out.extend(b.compare(s)),
+        None => out.push(skipped(
+            Kind::Regression,
+            s.name.clone(),
+            "baseline",
+            "no baseline file: write one with `handeye suite --update-baseline`",
+        )),
+    }
+    out
+}
+
+/// `Exp. 1 / Full (Tbl. 3) / DS1`.
+pub fn row_subject(row: &super::summary::RowSummary) -> String {
+    format!("{} / {} / {}", row.experiment, row.label, row.test)
+}
+
+/// The finder is unbiased along the ray to first order: the seeds' mean bias within
+/// t(n-1, 0.9995) standard errors (two-sided 99.9 %) plus the second-order bias scale
+/// `sigma_z^2 / r` of a nonlinear least-squares fit.
+fn bias_check(subject: String, d: &super::summary::FinderSummary) -> Check {
+    let s = &d.bias_along_mm;
+    let n = s.n();
+    if n < 2 {
+        return skipped(Kind::Theory, subject, "bias along the ray, mm", "one seed");
+    }
+    let second = d.second_order_mm.mean;
+    let slack = t_quantile(n - 1, 0.9995) * s.se();
+    let half = slack + second;
+    Check {
+        kind: Kind::Theory,
+        subject,
+        metric: "bias along the ray, mm".into(),
+        value: s.mean,
+        lo: -half,
+        hi: half,
+        rule: format!(
+            "unbiased to first order: mean {:.4} mm within +-({slack:.4} + {second:.4}) mm (t(n-1, 0.9995) standard errors of {n} seeds, plus sigma_z^2 / r)",
+            s.mean
+        ),
+        pass: s.mean.abs() <= half,
+        note: None,
+    }
+}
+
+/// The NEES summed over seeds inside its two-sided 99.9 % chi-square interval.
+fn nees_check(subject: String, n: &super::summary::NeesSummary) -> Check {
+    let total: f64 = n.value.values.iter().flatten().sum();
+    let dof: usize = n
+        .value
+        .values
+        .iter()
+        .zip(&n.dof)
+        .filter(|(v, _)| v.is_some())
+        .map(|(_, d)| *d)
+        .sum();
+    if dof == 0 {
+        return skipped(Kind::Theory, subject, "NEES", "no degrees of freedom");
+    }
+    let (lo, hi) = (chi2_quantile(dof, 0.0005), chi2_quantile(dof, 0.9995));
+    Check {
+        kind: Kind::Theory,
+        subject,
+        metric: "NEES".into(),
+        value: total,
+        lo,
+        hi,
+        rule: format!(
+            "consistent: the NEES summed over {} seeds, {total:.1}, in the 99.9 % chi-square interval {lo:.1}-{hi:.1} of {dof} degrees of freedom (ratio {:.2})",
+            n.value.n(),
+            total / dof as f64
+        ),
+        pass: total >= lo && total <= hi,
+        note: None,
+    }
+}
+
+/// The regression check of one metric: `current` against the baseline's `base`.
+pub fn regression_check(
+    subject: String,
+    metric: &str,
+    current: &Stat,
+    base: &super::baseline::BaseStat,
+    worse: Worse,
+    m: usize,
+) -> Check {
+    let n = current.n();
+    if n == 0 {
+        return Check {
+            kind: Kind::Regression,
+            subject,
+            metric: metric.into(),
+            value: f64::NAN,
+            lo: f64::NAN,
+            hi: f64::NAN,
+            rule: "the run gives no value where the baseline has one".into(),
+            pass: false,
+            note: None,
+        };
+    }
+    let alpha = 0.01 / m.max(1) as f64;
+    let t = if base.n > 1 {
+        t_quantile(base.n - 1, 1.0 - alpha)
+    } else {
+        0.0
+    };
+    let tol =
+        t * base.sd * (1.0 / base.n.max(1) as f64 + 1.0 / n as f64).sqrt() + 0.01 * base.mean.abs();
+    let cur = current.mean;
+    // How much worse than the baseline (negative: better).
+    let delta = match worse {
+        Worse::Higher => cur - base.mean,
+        Worse::Lower => base.mean - cur,
+        Worse::Away => cur.abs() - base.mean.abs(),
+    };
+    let (lo, hi) = match worse {
+        Worse::Higher => (f64::NEG_INFINITY, base.mean + tol),
+        Worse::Lower => (base.mean - tol, f64::INFINITY),
+        Worse::Away => (-(base.mean.abs() + tol), base.mean.abs() + tol),
+    };
+    Check {
+        kind: Kind::Regression,
+        subject,
+        metric: metric.into(),
+        value: cur,
+        lo,
+        hi,
+        rule: format!(
+            "mean {cur:.4} vs baseline {:.4} ({} seeds, sd {:.4}): {} by at most {tol:.4}",
+            base.mean,
+            base.n,
+            base.sd,
+            match worse {
+                Worse::Higher => "higher",
+                Worse::Lower => "lower",
+                Worse::Away => "farther from zero",
+            }
+        ),
+        pass: delta <= tol,
+        note: (delta < -tol).then(|| format!("improved by {:.4}", -delta)),
+    }
+}

@@ -1,0 +1,141 @@
+//! Fitting one scale of the world to one number of the paper ("fit little, predict much"): the
+//! unmodeled-error budget (`world.unmodeled.scale`), or the truth generator's perturbations
+//! (`truth.scale`), so that one designated row's median over seeds lands on the paper's value;
+//! every other row is then a prediction. Bisection on the logarithm of the scale: with the same
+//! seeds every random draw is the same at every scale (common random numbers), so the row's value
+//! is a smooth function of the scale.
+
+use super::run::RunOptions;
+use super::summary::ScenarioSummary;
+use super::{run_seeds, Scenario, ScenarioError};
+use serde::Serialize;
+
+/// Which scale to fit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Knob {
+    /// `world.unmodeled.scale`: the size of the errors the model does not describe.
+    Unmodeled,
+    /// `truth.scale`: the size of the true robot's perturbation from its nominal set.
+    Truth,
+}
+
+/// One evaluation of the fit.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Step {
+    /// The scale tried.
+    pub scale: f64,
+    /// The row's median over seeds there, mm.
+    pub value_mm: f64,
+}
+
+/// The fit's outcome.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Fit {
+    /// The fitted scale.
+    pub scale: f64,
+    /// The row's median over seeds at it, mm.
+    pub value_mm: f64,
+    /// Every evaluation, in order.
+    pub steps: Vec<Step>,
+}
+
+/// The row's median over seeds in a summary: a table row by its subject (`Exp. 1 / Full (Tbl. 3) /
+/// DS1`), `sweep: N training poses`, or `sweep baseline on TEST`.
+pub fn row_value(s: &ScenarioSummary, subject: &str) -> Option<f64> {
+    if let Some(r) = s
+        .rows
+        .iter()
+        .find(|r| super::expect::row_subject(r) == subject)
+    {
+        return Some(r.mean_error_mm.median);
+    }
+    let sw = s.sweep.as_ref()?;
+    if subject == format!("sweep baseline on {}", sw.test) {
+        return Some(sw.baseline_mean_error_mm.median);
+    }
+    sw.rows
+        .iter()
+        .find(|r| format!("sweep: {} training poses", r.train_size) == subject)
+        .map(|r| r.mean_error_mm.median)
+}
+
+/// The scenario with the knob at `scale` (replacing the file's).
+pub fn with_scale(sc: &Scenario, knob: Knob, scale: f64) -> Result<Scenario, ScenarioError> {
+    let mut file = sc.file.clone();
+    match knob {
+        Knob::Unmodeled => file.world.unmodeled.scale = scale,
+        Knob::Truth => file.truth.scale = scale,
+    }
+    let s = Scenario::resolve(file, &sc.path)?;
+    s.for_seed(sc.seed)
+}
+
+/// Fits the knob's scale in `[lo, hi]` so that `subject`'s median over `seeds` is `target_mm`.
+#[allow(clippy::too_many_arguments)]
+pub fn fit_scale(
+    sc: &Scenario,
+    knob: Knob,
+    subject: &str,
+    target_mm: f64,
+    seeds: &[u64],
+    (lo, hi): (f64, f64),
+    iterations: usize,
+    opts: &RunOptions,
+    step: &dyn Fn(&Step),
+) -> Result<Fit, String> {
+    let eval = |scale: f64| -> Result<Step, String> {
+        let s = with_scale(sc, knob, scale).map_err(|e| e.to_string())?;
+        let (summary, _) = run_seeds(&s, seeds, opts, false).map_err(|e| e.to_string())?;
+        let value_mm = row_value(&summary, subject).ok_or_else(|| {
+            format!(
+                "no row `{subject}`: give a row as `experiment / label / test`, \
+                 `sweep: N training poses` or `sweep baseline on TEST`; the rows are: {}",
+                summary
+                    .rows
+                    .iter()
+                    .map(super::expect::row_subject)
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            )
+        })?;
+        let st = Step { scale, value_mm };
+        step(&st);
+        Ok(st)
+    };
+    if !(lo > 0.0 && hi > lo && lo.is_finite() && hi.is_finite()) {
+        return Err(format!("the bracket [{lo}, {hi}] must be 0 < lo < hi"));
+    }
+    let mut steps = vec![eval(lo)?, eval(hi)?];
+    let (mut a, mut b) = (steps[0], steps[1]);
+    let increasing = b.value_mm > a.value_mm;
+    let below = |s: &Step| (s.value_mm < target_mm) == increasing;
+    if below(&a) == below(&b) {
+        return Err(format!(
+            "`{subject}` is {:.3} mm at scale {lo} and {:.3} mm at {hi}: {target_mm} mm is not \
+             between them; widen the bracket (--lo, --hi)",
+            a.value_mm, b.value_mm
+        ));
+    }
+    for _ in 0..iterations {
+        let m = (a.scale * b.scale).sqrt();
+        let s = eval(m)?;
+        steps.push(s);
+        if below(&s) {
+            a = s;
+        } else {
+            b = s;
+        }
+    }
+    // The closer end of the final bracket.
+    let best = if (a.value_mm - target_mm).abs() <= (b.value_mm - target_mm).abs() {
+        a
+    } else {
+        b
+    };
+    Ok(Fit {
+        scale: best.scale,
+        value_mm: best.value_mm,
+        steps,
+    })
+}

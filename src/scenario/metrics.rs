@@ -1,0 +1,301 @@
+//! Metrics referenced to the truth, which only the simulation knows: where the ball really is,
+//! what the parameters really are, how noisy the stereo head really is. The paper could only
+//! measure the residual between vision and kinematics; a finder bias hides there (the calibration
+//! absorbs it), but not in these. Only evaluation and reports call this module.
+
+use super::run::FloorRatio;
+use super::{Scenario, SimDataset};
+use crate::calib::{Calibration, Observation};
+use crate::robot::{Params, Robot};
+use crate::sim::SimPose;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// Mean distance between where `params` predicts the ball at each pose's readings and where the
+/// ball truly is (left camera frame), m: the error a visually guided grasp would have.
+pub fn workspace_error(robot: &Robot, params: &Params, poses: &[SimPose]) -> f64 {
+    let Ok(prep) = robot.rig.prepare(params) else {
+        return f64::NAN;
+    };
+    let d: f64 = poses
+        .iter()
+        .map(|p| {
+            prep.fixture_in_eye(&p.reading_arm, &p.reading_head)
+                .map(|e| (e - p.fixture_eye).norm())
+                .unwrap_or(f64::NAN)
+        })
+        .sum();
+    d / poses.len().max(1) as f64
+}
+
+/// The BallFinder's centres against the truth on one dataset. Robust statistics (medians), so a
+/// few frames where a partly hidden ball was fitted do not stand for the whole; those are counted
+/// apart as gross errors.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct FinderErrors {
+    /// Found centres compared.
+    pub found: usize,
+    /// Median distance from the ball as the depth map shows it (the true centre seen through the
+    /// stereo head's own calibration error), mm: the finder's own error.
+    pub median_mm: f64,
+    /// 95th percentile of that distance, mm.
+    pub p95_mm: f64,
+    /// Median of its component along the view ray (positive: away from the camera), mm.
+    pub bias_along_mm: f64,
+    /// Robust standard deviation of that component over the frames (1.4826 MAD), mm.
+    pub sd_along_mm: f64,
+    /// The error over its bound: `sqrt(median(e^T C^-1 e) / 2.366)`, with C the covariance a
+    /// known-radius ray fit attains under the world's true noise (window-correlated disparity
+    /// noise and quantisation, [`crate::detect::crb::ls_covariance`]) and 2.366 the median of a
+    /// chi-square of 3 degrees of freedom: 1 for a finder at the bound.
+    pub bound_ratio: f64,
+    /// Fraction of the found centres more than 10 of their bound's standard deviations off
+    /// (`e^T C^-1 e > 100`): a partly hidden ball, a wrong object.
+    pub gross_fraction: f64,
+    /// Median distance from the true centre, mm: what the calibration gets, the stereo head's
+    /// calibration error included.
+    pub median_total_mm: f64,
+    /// The scale of a known-radius fit's second-order bias, `sigma_z^2 / r` (sigma_z one pixel's
+    /// depth noise at the frames' median depth): a least-squares fit of a curved model is
+    /// unbiased only to first order in the noise (Box 1971), mm.
+    pub second_order_mm: f64,
+}
+
+/// The median of a chi-square with 3 degrees of freedom.
+const CHI2_3_MEDIAN: f64 = 2.365_973_884;
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    super::summary::quantile(sorted, q)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    quantile(&v, 0.5)
+}
+
+/// The finder's errors on a dataset's found centres.
+pub fn finder_errors(
+    sc: &Scenario,
+    data: &SimDataset,
+    obs: &[Observation],
+) -> Option<FinderErrors> {
+    let stereo = sc.robot.stereo?;
+    let world = &sc.file.world;
+    let k = stereo.intrinsics;
+    let fb = k.fx * stereo.baseline;
+    let correlated = |z: f64| z * z * world.stereo.disparity_sigma_px / fb;
+    let white = |z: f64| z * z * world.stereo.quantization_px / 12f64.sqrt() / fb;
+    let max_incidence = super::run::finder_config(sc).max_incidence_deg;
+    let calib_error = world.unmodeled.effective().stereo;
+    let frames: BTreeMap<&str, &crate::sim::SimFrame> = data
+        .frames
+        .iter()
+        .map(|f| (f.pose.id.as_str(), f.as_ref()))
+        .collect();
+    let per: Vec<(f64, f64, f64, Option<f64>, f64)> = obs
+        .par_iter()
+        .filter_map(|o| {
+            let f = frames.get(o.id.as_str())?;
+            let truth = f.pose.fixture_eye;
+            let app = calib_error.apparent(&stereo, &truth);
+            let e = o.measured - app;
+            let along = e.dot(&app.normalize());
+            let whitened = f.depth.as_ref().and_then(|map| {
+                let r = sc.robot.fixture_radius * app.z / truth.z;
+                let (c, n) = crate::detect::crb::ls_covariance(
+                    map,
+                    &k,
+                    &app,
+                    r,
+                    max_incidence,
+                    &correlated,
+                    &white,
+                    world.stereo.window_px,
+                )?;
+                (n >= 10).then_some(())?;
+                c.try_inverse().map(|inv| (e.transpose() * inv * e)[0])
+            });
+            Some((
+                e.norm(),
+                (o.measured - truth).norm(),
+                along,
+                whitened,
+                app.z,
+            ))
+        })
+        .collect();
+    if per.is_empty() {
+        return None;
+    }
+    let mut dist: Vec<f64> = per.iter().map(|p| p.0).collect();
+    dist.sort_by(f64::total_cmp);
+    let along: Vec<f64> = per.iter().map(|p| p.2).collect();
+    let med_along = median(along.clone());
+    let mad = median(along.iter().map(|a| (a - med_along).abs()).collect());
+    let whitened: Vec<f64> = per.iter().filter_map(|p| p.3).collect();
+    Some(FinderErrors {
+        found: per.len(),
+        median_mm: quantile(&dist, 0.5) * 1e3,
+        p95_mm: quantile(&dist, 0.95) * 1e3,
+        bias_along_mm: med_along * 1e3,
+        sd_along_mm: 1.4826 * mad * 1e3,
+        bound_ratio: if whitened.is_empty() {
+            f64::NAN
+        } else {
+            (median(whitened.clone()) / CHI2_3_MEDIAN).sqrt()
+        },
+        gross_fraction: if whitened.is_empty() {
+            f64::NAN
+        } else {
+            whitened.iter().filter(|w| **w > 100.0).count() as f64 / whitened.len() as f64
+        },
+        median_total_mm: median(per.iter().map(|p| p.1).collect()) * 1e3,
+        second_order_mm: {
+            let z = median(per.iter().map(|p| p.4).collect());
+            (correlated(z).powi(2) + white(z).powi(2)) / sc.robot.fixture_radius * 1e3
+        },
+    })
+}
+
+/// A calibration's consistency with the truth.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Nees {
+    /// `sum_i |W_i (P_i(estimate) - P_i(truth))|^2` over the training poses the fit used: to
+    /// first order `(x - x_true)^T F (x - x_true)` with F the information matrix, whatever the
+    /// parameterisation (ties, directions fixed as unidentifiable).
+    pub value: f64,
+    /// Its degrees of freedom under consistency: the rank of F.
+    pub dof: usize,
+}
+
+/// The estimate's NEES against the truth, where the truth is in the model class (a world with no
+/// unmodeled errors) and no prior pulls the estimate: None otherwise.
+pub fn nees(
+    sc: &Scenario,
+    truth: &Params,
+    cal: &Calibration,
+    train: &[Observation],
+) -> Option<Nees> {
+    if !sc.file.world.unmodeled.is_none() || !cal.regularized.is_empty() {
+        return None;
+    }
+    // Every parameter the calibration holds must have its true value (directions it fixed as
+    // unidentifiable excepted: the data cannot see them, so the prediction does not depend on
+    // them): otherwise the truth is not in this calibration's model class.
+    let mut moved = vec![false; sc.robot.rig.n_params()];
+    let mut mark = |name: &str| {
+        let name = name.trim().trim_start_matches(['-', '(', '=']).trim();
+        let name = name.trim_start_matches('-').trim_end_matches(')');
+        if let Some(k) = sc.robot.rig.param_index(name) {
+            moved[k] = true;
+        }
+    };
+    for f in &cal.free {
+        mark(&f.name);
+        f.followers.iter().for_each(|n| mark(n));
+    }
+    for d in &cal.fixed_unidentifiable {
+        // `arm.a1 (= -arm.a2)`
+        d.split(" (= ").for_each(&mut mark);
+    }
+    let held_true = cal
+        .params
+        .values
+        .as_slice()
+        .iter()
+        .zip(truth.as_slice())
+        .zip(&moved)
+        .all(|((v, t), m)| *m || (v - t).abs() <= 1e-12 * t.abs().max(1.0));
+    if !held_true {
+        return None;
+    }
+    let left_out: Vec<&str> = cal
+        .skipped
+        .iter()
+        .map(|s| s.id.as_str())
+        .chain(cal.outliers.iter().map(|o| o.id.as_str()))
+        .collect();
+    let used: Vec<Observation> = train
+        .iter()
+        .filter(|o| !left_out.contains(&o.id.as_str()))
+        .cloned()
+        .collect();
+    let est = predictions(&sc.robot, &cal.params.values, &used)?;
+    let tru = predictions(&sc.robot, truth, &used)?;
+    let w = weights(&used);
+    let value: f64 = est
+        .iter()
+        .zip(&tru)
+        .zip(&w)
+        .map(|((a, b), w)| (w * (a - b)).norm_squared())
+        .sum();
+    Some(Nees {
+        value,
+        dof: cal.identifiability.rank,
+    })
+}
+
+/// The whitening of each observation (the inverse Cholesky factor of its covariance, or the
+/// calibration's fallback).
+fn weights(obs: &[Observation]) -> Vec<nalgebra::Matrix3<f64>> {
+    let fallback = match crate::calib::CalibOptions::default().weighting {
+        crate::calib::Weighting::Covariance { fallback_sigma } => fallback_sigma,
+        crate::calib::Weighting::Isotropic { sigma } => sigma,
+    };
+    obs.iter()
+        .map(|o| {
+            o.covariance
+                .and_then(|c| c.cholesky())
+                .and_then(|ch| ch.l().try_inverse())
+                .unwrap_or_else(|| nalgebra::Matrix3::identity() / fallback)
+        })
+        .collect()
+}
+
+/// Where `params` predicts the ball at each observation's readings (None if it cannot).
+fn predictions(
+    robot: &Robot,
+    params: &Params,
+    obs: &[Observation],
+) -> Option<Vec<nalgebra::Vector3<f64>>> {
+    let prep = robot.rig.prepare(params).ok()?;
+    obs.iter()
+        .map(|o| prep.fixture_in_eye(&o.q_arm, &o.q_head).ok())
+        .collect()
+}
+
+/// On held-out data `test`: the whitened error of `params` over that of `truth`, with what
+/// least-squares theory expects of a calibration with p free parameters from N training rows.
+pub fn floor_ratio(
+    sc: &Scenario,
+    cal: &Calibration,
+    _train: &str,
+    params: &Params,
+    truth: &Params,
+    test: &[Observation],
+) -> Option<FloorRatio> {
+    let (good, _) = crate::calib::check_observations(&sc.robot, test);
+    let w = weights(&good);
+    let ss = |p: &Params| -> Option<f64> {
+        let pred = predictions(&sc.robot, p, &good)?;
+        Some(
+            pred.iter()
+                .zip(&good)
+                .zip(&w)
+                .map(|((e, o), w)| (w * (e - o.measured)).norm_squared())
+                .sum(),
+        )
+    };
+    let p = cal.free.len();
+    let rows = 3 * cal.train.per_pose.len();
+    if rows <= p + 1 {
+        return None;
+    }
+    Some(FloorRatio {
+        ratio: (ss(params)? / ss(truth)?).sqrt(),
+        expected: (1.0 + p as f64 / (rows - p - 1) as f64).sqrt(),
+        free: p,
+        rows,
+    })
+}

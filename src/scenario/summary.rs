@@ -1,0 +1,395 @@
+//! A scenario over several world seeds. One seed is one draw of the world; every number the suite
+//! reports is a per-seed value, and its seeds give the median, the spread and the standard error
+//! of the mean that the expectations are judged by.
+
+use super::run::{Evaluated, SeedReport};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// A quantile of sorted values (linear interpolation between order statistics); NaN if empty.
+pub fn quantile(sorted: &[f64], q: f64) -> f64 {
+    match sorted.len() {
+        0 => f64::NAN,
+        1 => sorted[0],
+        n => {
+            let x = q.clamp(0.0, 1.0) * (n - 1) as f64;
+            let i = x.floor() as usize;
+            let j = (i + 1).min(n - 1);
+            sorted[i] + (sorted[j] - sorted[i]) * (x - i as f64)
+        }
+    }
+}
+
+/// Seeds from which the spread is p10-p90 rather than min-max.
+pub const QUANTILE_SPREAD_FROM: usize = 10;
+
+/// A metric over seeds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Stat {
+    /// Per seed, in seed order (null where the seed could not give it).
+    pub values: Vec<Option<f64>>,
+    /// Median over seeds.
+    pub median: f64,
+    /// The spread's low end: the smallest value, or the 10th percentile from 10 seeds on.
+    pub lo: f64,
+    /// Its high end: the largest, or the 90th percentile.
+    pub hi: f64,
+    /// Mean.
+    pub mean: f64,
+    /// Standard deviation over seeds (n - 1).
+    pub sd: f64,
+}
+
+impl Stat {
+    /// The statistics of per-seed values (non-finite values count as missing).
+    pub fn of(values: impl IntoIterator<Item = f64>) -> Stat {
+        let values: Vec<Option<f64>> = values
+            .into_iter()
+            .map(|v| v.is_finite().then_some(v))
+            .collect();
+        let mut s: Vec<f64> = values.iter().flatten().copied().collect();
+        s.sort_by(f64::total_cmp);
+        let n = s.len();
+        let mean = if n == 0 {
+            f64::NAN
+        } else {
+            s.iter().sum::<f64>() / n as f64
+        };
+        let sd = if n > 1 {
+            (s.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
+        } else {
+            0.0
+        };
+        let (lo, hi) = if n >= QUANTILE_SPREAD_FROM {
+            (quantile(&s, 0.1), quantile(&s, 0.9))
+        } else {
+            (
+                s.first().copied().unwrap_or(f64::NAN),
+                s.last().copied().unwrap_or(f64::NAN),
+            )
+        };
+        Stat {
+            values,
+            median: quantile(&s, 0.5),
+            lo,
+            hi,
+            mean,
+            sd,
+        }
+    }
+
+    /// Seeds that gave a value.
+    pub fn n(&self) -> usize {
+        self.values.iter().flatten().count()
+    }
+
+    /// Standard error of the mean.
+    pub fn se(&self) -> f64 {
+        self.sd / (self.n().max(1) as f64).sqrt()
+    }
+
+    /// `14.80 (14.1-15.6)`: the median and the spread, with `digits` decimals, `scale` applied.
+    pub fn show(&self, scale: f64, digits: usize) -> String {
+        if self.n() <= 1 {
+            return format!("{:.*}", digits, self.median * scale);
+        }
+        format!(
+            "{:.*} ({:.*}-{:.*})",
+            digits,
+            self.median * scale,
+            digits,
+            self.lo * scale,
+            digits,
+            self.hi * scale
+        )
+    }
+}
+
+/// Which spread [`Stat`] gives for `n` seeds, in words.
+pub fn spread_name(n: usize) -> &'static str {
+    if n >= QUANTILE_SPREAD_FROM {
+        "p10-p90"
+    } else {
+        "min-max"
+    }
+}
+
+/// A table row over seeds.
+#[derive(Clone, Debug, Serialize)]
+pub struct RowSummary {
+    /// The experiment's name.
+    pub experiment: String,
+    /// The table's label.
+    pub label: String,
+    /// What it evaluates (as on the first seed; the same on every seed).
+    pub evaluated: Evaluated,
+    /// The test dataset.
+    pub test: String,
+    /// Poses evaluated.
+    pub poses: Stat,
+    /// The paper's metric: mean distance measured - predicted, mm.
+    pub mean_error_mm: Stat,
+    /// The truth: the same for the test day's true parameters, mm.
+    pub floor_mm: Stat,
+    /// The truth: predicted against the true ball on held-out poses, mm.
+    pub workspace_mm: Stat,
+    /// The truth: the same for the true parameters, mm.
+    pub workspace_floor_mm: Stat,
+    /// Held-out whitened error over the floor's, for rows that ask for the theory check.
+    pub floor_ratio: Option<Stat>,
+    /// What theory expects of it (the mean over seeds of sqrt(1 + p / (N - p - 1))).
+    pub floor_ratio_expected: Option<f64>,
+    /// The paper's value, mm.
+    pub paper_mm: Option<f64>,
+}
+
+/// The BallFinder on one dataset over seeds.
+#[derive(Clone, Debug, Serialize)]
+pub struct FinderSummary {
+    /// Frames per seed.
+    pub frames: Stat,
+    /// Fraction of frames with a ball found.
+    pub found_fraction: Stat,
+    /// Frames not found, by reason, summed over seeds.
+    pub not_found: BTreeMap<String, usize>,
+    /// The truth: median distance from the ball the depth map shows, mm.
+    pub median_mm: Stat,
+    /// The truth: its 95th percentile, mm.
+    pub p95_mm: Stat,
+    /// The truth: median error along the view ray, mm.
+    pub bias_along_mm: Stat,
+    /// The truth: robust standard deviation of that error over frames, mm.
+    pub sd_along_mm: Stat,
+    /// The truth: error over the bound (1 = at the bound).
+    pub bound_ratio: Stat,
+    /// The truth: fraction of found centres more than 10 bound standard deviations off.
+    pub gross_fraction: Stat,
+    /// The truth: median distance from the true centre (stereo head's calibration error
+    /// included), mm.
+    pub median_total_mm: Stat,
+    /// The truth: the known-radius fit's second-order bias scale, `sigma_z^2 / r`, mm.
+    pub second_order_mm: Stat,
+}
+
+/// A calibration's consistency over seeds.
+#[derive(Clone, Debug, Serialize)]
+pub struct NeesSummary {
+    /// Per seed NEES.
+    pub value: Stat,
+    /// Per seed degrees of freedom.
+    pub dof: Vec<usize>,
+}
+
+/// One training-set size over seeds.
+#[derive(Clone, Debug, Serialize)]
+pub struct SweepRowSummary {
+    /// Training poses per draw.
+    pub train_size: usize,
+    /// Draws per seed.
+    pub trials: usize,
+    /// Per seed, the mean over draws of the held-out error, mm.
+    pub mean_error_mm: Stat,
+    /// Per seed, the standard deviation over draws, mm.
+    pub draw_std_mm: Stat,
+    /// The truth: per seed, the mean workspace error, mm.
+    pub workspace_mm: Stat,
+    /// The paper's value, mm.
+    pub paper_mm: Option<f64>,
+}
+
+/// A sweep over seeds.
+#[derive(Clone, Debug, Serialize)]
+pub struct SweepSummary {
+    /// The start set's held-out error, mm.
+    pub baseline_mean_error_mm: Stat,
+    /// The truth: its workspace error, mm.
+    pub baseline_workspace_mm: Stat,
+    /// The paper's baseline, mm.
+    pub baseline_paper_mm: Option<f64>,
+    /// The pool and the test set.
+    pub pool: String,
+    /// See `pool`.
+    pub test: String,
+    /// Per size.
+    pub rows: Vec<SweepRowSummary>,
+}
+
+/// A scenario's results over its seeds.
+#[derive(Clone, Debug, Serialize)]
+pub struct ScenarioSummary {
+    /// The scenario's name.
+    pub name: String,
+    /// Its file.
+    pub path: String,
+    /// The world seeds.
+    pub seeds: Vec<u64>,
+    /// Why these seeds (from the file).
+    pub seeds_why: Option<String>,
+    /// Every row, in file order.
+    pub rows: Vec<RowSummary>,
+    /// The BallFinder per dataset.
+    pub detection: BTreeMap<String, FinderSummary>,
+    /// NEES per experiment, where the truth is in the model class.
+    pub nees: BTreeMap<String, NeesSummary>,
+    /// The sweep.
+    pub sweep: Option<SweepSummary>,
+    /// Every expectation checked.
+    pub checks: Vec<super::expect::Check>,
+    /// Wall time of all seeds, s.
+    pub wall_time_s: f64,
+    /// The per-seed reports.
+    #[serde(skip)]
+    pub per_seed: Vec<SeedReport>,
+}
+
+impl ScenarioSummary {
+    /// Whether every expectation holds.
+    pub fn pass(&self) -> bool {
+        self.checks.iter().all(|c| c.pass)
+    }
+}
+
+/// The summary of per-seed reports of one scenario (in seed order, each with the same rows).
+pub fn summarize(
+    name: &str,
+    path: &str,
+    seeds_why: Option<String>,
+    reports: Vec<SeedReport>,
+    wall_time_s: f64,
+) -> ScenarioSummary {
+    let stat = |f: &dyn Fn(&SeedReport) -> Option<f64>| {
+        Stat::of(reports.iter().map(|r| f(r).unwrap_or(f64::NAN)))
+    };
+    let first = &reports[0];
+    let rows = first
+        .rows
+        .iter()
+        .enumerate()
+        .map(|(i, r0)| {
+            let at = |f: &dyn Fn(&super::run::RowResult) -> f64| {
+                stat(&|r: &SeedReport| r.rows.get(i).map(f))
+            };
+            let ratio = r0.floor_ratio.is_some().then(|| {
+                stat(&|r: &SeedReport| r.rows.get(i).and_then(|x| x.floor_ratio.map(|f| f.ratio)))
+            });
+            let expected = r0.floor_ratio.is_some().then(|| {
+                stat(&|r: &SeedReport| {
+                    r.rows
+                        .get(i)
+                        .and_then(|x| x.floor_ratio.map(|f| f.expected))
+                })
+                .mean
+            });
+            RowSummary {
+                experiment: r0.experiment.clone(),
+                label: r0.label.clone(),
+                evaluated: r0.evaluated.clone(),
+                test: r0.test.clone(),
+                poses: at(&|x| x.poses as f64),
+                mean_error_mm: at(&|x| x.mean_error_mm),
+                floor_mm: at(&|x| x.floor_mm),
+                workspace_mm: at(&|x| x.workspace_mm),
+                workspace_floor_mm: at(&|x| x.workspace_floor_mm),
+                floor_ratio: ratio,
+                floor_ratio_expected: expected,
+                paper_mm: r0.paper_mm,
+            }
+        })
+        .collect();
+    let detection = first
+        .detection
+        .keys()
+        .map(|k| {
+            let d = |f: &dyn Fn(&super::run::DetectionSummary) -> Option<f64>| {
+                stat(&|r: &SeedReport| r.detection.get(k).and_then(f))
+            };
+            let e = |f: &dyn Fn(&super::metrics::FinderErrors) -> f64| {
+                d(&|s: &super::run::DetectionSummary| s.errors.as_ref().map(f))
+            };
+            let mut not_found = BTreeMap::new();
+            for r in &reports {
+                if let Some(s) = r.detection.get(k) {
+                    for (why, n) in &s.not_found {
+                        *not_found.entry(why.clone()).or_default() += n;
+                    }
+                }
+            }
+            (
+                k.clone(),
+                FinderSummary {
+                    frames: d(&|s| Some(s.frames as f64)),
+                    found_fraction: d(&|s| Some(s.found as f64 / s.frames.max(1) as f64)),
+                    not_found,
+                    median_mm: e(&|x| x.median_mm),
+                    p95_mm: e(&|x| x.p95_mm),
+                    bias_along_mm: e(&|x| x.bias_along_mm),
+                    sd_along_mm: e(&|x| x.sd_along_mm),
+                    bound_ratio: e(&|x| x.bound_ratio),
+                    gross_fraction: e(&|x| x.gross_fraction),
+                    median_total_mm: e(&|x| x.median_total_mm),
+                    second_order_mm: e(&|x| x.second_order_mm),
+                },
+            )
+        })
+        .collect();
+    let nees = first
+        .experiments
+        .iter()
+        .filter(|(_, o)| o.nees.is_some())
+        .map(|(k, _)| {
+            let get = |r: &SeedReport| r.experiments.get(k).and_then(|o| o.nees);
+            (
+                k.clone(),
+                NeesSummary {
+                    value: stat(&|r: &SeedReport| get(r).map(|n| n.value)),
+                    dof: reports
+                        .iter()
+                        .map(|r| get(r).map(|n| n.dof).unwrap_or(0))
+                        .collect(),
+                },
+            )
+        })
+        .collect();
+    let sweep = first.sweep.as_ref().map(|s0| SweepSummary {
+        baseline_mean_error_mm: stat(&|r: &SeedReport| {
+            r.sweep.as_ref().map(|s| s.baseline_mean_error_mm)
+        }),
+        baseline_workspace_mm: stat(&|r: &SeedReport| {
+            r.sweep.as_ref().map(|s| s.baseline_workspace_mm)
+        }),
+        baseline_paper_mm: s0.baseline_paper_mm,
+        pool: s0.pool.clone(),
+        test: s0.test.clone(),
+        rows: s0
+            .rows
+            .iter()
+            .enumerate()
+            .map(|(i, w0)| {
+                let at = |f: &dyn Fn(&super::run::SweepRow) -> f64| {
+                    stat(&|r: &SeedReport| r.sweep.as_ref().and_then(|s| s.rows.get(i)).map(f))
+                };
+                SweepRowSummary {
+                    train_size: w0.train_size,
+                    trials: w0.trials,
+                    mean_error_mm: at(&|x| x.mean_error_mm),
+                    draw_std_mm: at(&|x| x.std_mm),
+                    workspace_mm: at(&|x| x.workspace_mm),
+                    paper_mm: w0.paper_mm,
+                }
+            })
+            .collect(),
+    });
+    ScenarioSummary {
+        name: name.to_string(),
+        path: path.to_string(),
+        seeds: reports.iter().map(|r| r.seed).collect(),
+        seeds_why,
+        rows,
+        detection,
+        nees,
+        sweep,
+        checks: Vec::new(),
+        wall_time_s,
+        per_seed: reports,
+    }
+}
