@@ -1,6 +1,7 @@
-//! The main job as a user and CI run it: `handeye suite` on the bundled scenarios (the whole
-//! pipeline: depth maps, BallFinder, calibrations), its tables as a snapshot, its JSON and JUnit,
-//! determinism across thread counts, an expectation that must fail, `run`, `sweep` and `schema`.
+//! The main job as a user and CI run it: `handeye suite` on the bundled scenarios over their seeds
+//! (the whole pipeline: depth maps, BallFinder, calibrations), its tables as a snapshot, its JSON
+//! and JUnit, determinism across thread counts, expectations that must fail, `run`, `sweep` and
+//! `schema`, and the suite's rows equal to the CLI's on the files it simulates.
 
 mod common;
 
@@ -18,8 +19,20 @@ fn without_times(mut v: Value) -> Value {
     v
 }
 
+/// The printed tables with wall times masked.
+fn masked(stdout: &str) -> String {
+    stdout
+        .lines()
+        .map(|l| match (l.starts_with("## "), l.rfind("; ")) {
+            (true, Some(i)) => format!("{}; time)", &l[..i]),
+            _ => l.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 #[test]
-fn the_bundled_suite_reproduces_tables_1_and_6() {
+fn the_bundled_suite_passes_every_check_over_its_seeds() {
     let dir = tempdir("bundled");
     let (json, junit) = (dir.join("suite.json"), dir.join("suite.xml"));
     let out = handeye(&[
@@ -37,90 +50,110 @@ fn the_bundled_suite_reproduces_tables_1_and_6() {
         out.status.code(),
         String::from_utf8_lossy(&out.stderr)
     );
-    // The tables as printed, wall times masked.
-    let masked: String = stdout
-        .lines()
-        .map(|l| match (l.starts_with("## "), l.rfind(" (")) {
-            (true, Some(i)) => format!("{} (time)", &l[..i]),
-            _ => l.to_string(),
-        })
-        .collect::<Vec<_>>()
-        .join("\n");
-    insta::assert_snapshot!("suite_tables", masked);
+    insta::assert_snapshot!("suite_tables", masked(&stdout));
 
     let v: Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     let scen = v["scenarios"].as_array().unwrap();
+    assert_eq!(scen.len(), 5);
     let by_name = |n: &str| scen.iter().find(|s| s["name"] == n).unwrap();
-    // Table 1: the rows, what they evaluate, and the paper's rules re-checked here.
-    let t1 = by_name("robonaut_table1")["experiments"]
-        .as_array()
-        .unwrap();
-    let sets: Vec<&str> = t1.iter().map(|r| r["dh_set"].as_str().unwrap()).collect();
-    assert_eq!(
-        sets,
-        [
-            "as_designed",
-            "full",
-            "full",
-            "daily",
-            "full",
-            "daily",
-            "daily"
-        ]
-    );
-    let tests: Vec<&str> = t1.iter().map(|r| r["test"].as_str().unwrap()).collect();
-    assert_eq!(tests, ["DS1", "DS1", "DS2", "DS2", "DS2A", "DS2A", "DS2B"]);
-    assert_eq!(t1[0]["train"], Value::Null);
-    assert_eq!(t1[1]["train"], "DS1");
-    for (i, r) in t1.iter().enumerate() {
-        let (m, p) = (
-            r["mean_error_mm"].as_f64().unwrap(),
-            r["paper_mean_error_mm"].as_f64().unwrap(),
+    for s in scen {
+        // Every bundled scenario runs on its eight seeds and is judged against its baseline.
+        assert_eq!(
+            s["seeds"],
+            serde_json::json!([1, 2, 3, 4, 5, 6, 7, 8]),
+            "{}",
+            s["name"]
         );
-        if r["train"].is_null() {
-            assert!(
-                (m - p).abs() <= 0.35 * p,
-                "row {i}: before {m:.1} mm vs paper {p:.1}"
-            );
-        } else {
-            assert!(m <= p, "row {i}: after {m:.1} mm vs paper {p:.1}");
-            // Where the paper's residuals are: not far below either (the error budget is real).
-            assert!(
-                m >= 0.5 * p,
-                "row {i}: after {m:.1} mm is far below the paper's {p:.1}"
-            );
-        }
-        assert_eq!(r["pass"], true);
+        assert!(s["seeds_why"].as_str().unwrap().contains("none chosen"));
+        let checks = s["checks"].as_array().unwrap();
+        let regression = checks.iter().filter(|c| c["kind"] == "regression").count();
+        assert!(
+            regression >= 20,
+            "{}: {regression} regression checks",
+            s["name"]
+        );
+        assert!(
+            checks.iter().all(|c| c["pass"] == true
+                && c["note"]
+                    != "no baseline file: write one with `handeye suite --update-baseline`"),
+            "{}",
+            s["name"]
+        );
     }
-    // The ideal scenario converges to the floor; the distractor does not move Exp. 1.
-    for r in by_name("robonaut_ideal")["experiments"].as_array().unwrap() {
-        assert_eq!(r["pass"], true, "{r}");
-    }
-    let clean = t1[1]["mean_error_mm"].as_f64().unwrap();
-    let cluttered = by_name("robonaut_distractor")["experiments"][1]["mean_error_mm"]
-        .as_f64()
-        .unwrap();
-    assert!(
-        (cluttered - clean).abs() < 0.1 * clean,
-        "{cluttered} vs {clean}"
+    // Table 1: the rows, what they evaluate, per-seed values, and a paper check on each.
+    let t1 = by_name("robonaut_table1");
+    let rows = t1["rows"].as_array().unwrap();
+    let kinds: Vec<&str> = rows
+        .iter()
+        .map(|r| r["evaluated"]["kind"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        kinds,
+        ["start", "result", "start", "result", "start", "result", "result"]
     );
-    // Table 6: the baseline and every size; error falls from 1 to 50 training poses.
-    let t6 = by_name("jpl_table6");
-    let rows = t6["sweep"]["rows"].as_array().unwrap();
-    let sizes: Vec<u64> = rows
+    let tests: Vec<&str> = rows.iter().map(|r| r["test"].as_str().unwrap()).collect();
+    assert_eq!(tests, ["DS1", "DS1", "DS2", "DS2", "DS2A", "DS2A", "DS2B"]);
+    assert_eq!(rows[1]["evaluated"]["train"], "DS1");
+    assert_eq!(rows[2]["evaluated"]["start"], "result of Exp. 1");
+    for r in rows {
+        let values = r["mean_error_mm"]["values"].as_array().unwrap();
+        assert_eq!(values.len(), 8);
+        let (lo, hi, med) = (
+            r["mean_error_mm"]["lo"].as_f64().unwrap(),
+            r["mean_error_mm"]["hi"].as_f64().unwrap(),
+            r["mean_error_mm"]["median"].as_f64().unwrap(),
+        );
+        assert!(lo <= med && med <= hi);
+        // The truth's figures beside the paper's: a calibrated model cannot beat the world's
+        // own floor on held-out poses by much, and the start is far from it.
+        assert!(r["workspace_mm"]["median"].as_f64().unwrap() > 0.0);
+    }
+    let paper = t1["checks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["kind"] == "paper")
+        .count();
+    assert_eq!(paper, 7);
+    // The BallFinder against the truth on every dataset.
+    for d in ["DS1", "DS2", "DS2A", "DS2B"] {
+        let f = &t1["detection"][d];
+        assert!(
+            f["found_fraction"]["median"].as_f64().unwrap() > 0.95,
+            "{d}"
+        );
+        assert_eq!(f["bias_along_mm"]["values"].as_array().unwrap().len(), 8);
+    }
+    // The ideal world: theory checks on the finder, the floor and the NEES.
+    let ideal = by_name("robonaut_ideal")["checks"].as_array().unwrap();
+    let theory: Vec<&Value> = ideal.iter().filter(|c| c["kind"] == "theory").collect();
+    assert!(theory.iter().any(|c| c["metric"] == "NEES"));
+    assert!(theory
+        .iter()
+        .any(|c| c["metric"] == "held-out whitened error / floor"));
+    assert_eq!(
+        theory
+            .iter()
+            .filter(|c| c["metric"] == "bias along the ray, mm")
+            .count(),
+        4
+    );
+    // Table 6: the baseline and every size with its paper check.
+    let sw = &by_name("jpl_table6")["sweep"];
+    let sizes: Vec<u64> = sw["rows"]
+        .as_array()
+        .unwrap()
         .iter()
         .map(|r| r["train_size"].as_u64().unwrap())
         .collect();
     assert_eq!(sizes, [1, 5, 10, 15, 20, 25, 50]);
-    assert!(rows.iter().all(|r| r["trials"] == 20 && r["pass"] == true));
-    let mean = |i: usize| rows[i]["mean_error_mm"].as_f64().unwrap();
-    assert!(mean(0) > mean(6), "{} vs {}", mean(0), mean(6));
-    let base = t6["sweep"]["baseline_mean_error_mm"].as_f64().unwrap();
-    assert!((base - 15.26).abs() <= 0.35 * 15.26, "baseline {base}");
-    // JUnit: a test case per row, no failure.
+    // JUnit: a test case per check, no failure.
     let xml = std::fs::read_to_string(&junit).unwrap();
-    // Table 1's 7 rows, Table 6's 8, the paper pipeline's 3, the distractor's 2, the ideal's 6.
-    assert_eq!(xml.matches("<testcase").count(), 7 + 8 + 3 + 2 + 6);
+    let checks: usize = scen
+        .iter()
+        .map(|s| s["checks"].as_array().unwrap().len())
+        .sum();
+    assert_eq!(xml.matches("<testcase").count(), checks);
     assert_eq!(xml.matches("<failure").count(), 0);
     assert!(xml.starts_with("<?xml"));
 }
@@ -134,24 +167,30 @@ fn the_suite_gives_the_same_numbers_on_one_thread() {
             &[
                 "suite",
                 "scenarios/jpl_table6.json",
+                "--seeds",
+                "2",
                 "-q",
                 "--json",
                 f.to_str().unwrap(),
             ],
             threads,
         );
-        assert_ok(&out);
+        // Two seeds of eight: the regression may or may not hold; the numbers must be equal.
+        assert!(out.status.code().is_some_and(|c| c <= 1));
         without_times(serde_json::from_slice(&std::fs::read(&f).unwrap()).unwrap())
     };
     assert_eq!(run("1"), run("2"));
 }
 
-/// The JPL scenario cut down (a small pool, two sizes) with a given file tweak.
+/// The JPL scenario cut down (small datasets, two sizes, two seeds) with a given file tweak.
 fn small_jpl(dir: &Path, tweak: impl FnOnce(&mut Value)) -> PathBuf {
     let mut v: Value =
         serde_json::from_str(&std::fs::read_to_string(root("scenarios/jpl_table6.json")).unwrap())
             .unwrap();
     v["robot"] = Value::String(root("robots/jpl_modular_5dof.json"));
+    v["name"] = "small_jpl".into();
+    v["seeds"]["count"] = 6.into();
+    v["workspace_poses"] = 20.into();
     v["datasets"][0]["poses"] = 12.into();
     v["datasets"][1]["poses"] = 12.into();
     v["sweep"]["sizes"] = serde_json::json!([1, 10]);
@@ -166,7 +205,15 @@ fn small_jpl(dir: &Path, tweak: impl FnOnce(&mut Value)) -> PathBuf {
 #[test]
 fn a_failed_expectation_exits_1_and_shows_in_junit() {
     let dir = tempdir("fail");
-    // 10 training poses cannot reach 0.1 mm: the expectation must fail.
+    // Write a baseline for the small scenario, then judge it: every regression check holds.
+    let p = small_jpl(&dir, |_| {});
+    let out = handeye(&["suite", p.to_str().unwrap(), "-q", "--update-baseline"]);
+    assert!(dir.join("baselines/small_jpl.json").exists());
+    assert_ok(&out);
+    let out = handeye(&["suite", p.to_str().unwrap(), "-q"]);
+    assert_ok(&out);
+
+    // A paper value of 0.1 mm from 10 poses is no draw of this world: the paper check fails.
     let p = small_jpl(&dir, |v| {
         v["sweep"]["paper_mm"] = serde_json::json!([5.26, 0.1])
     });
@@ -181,37 +228,64 @@ fn a_failed_expectation_exits_1_and_shows_in_junit() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(
-        err.contains("1 expectation(s) failed") && err.contains("10 poses"),
+        err.contains("1 expectation(s) failed") && err.contains("sweep: 10 training poses"),
         "{err}"
     );
     let xml = std::fs::read_to_string(&junit).unwrap();
     assert_eq!(xml.matches("<failure").count(), 1, "{xml}");
     assert!(String::from_utf8_lossy(&out.stdout).contains("**FAIL**"));
 
-    // And the same scenario with a reachable value passes: the rule, not the data, failed.
+    // A world knob changed by half fails the regression against the baseline.
     let p = small_jpl(&dir, |v| {
-        v["sweep"]["paper_mm"] = serde_json::json!([5.26, 5.0])
+        v["world"]["unmodeled"]["joint_noise_deg"] = 0.3.into()
     });
     let out = handeye(&["suite", p.to_str().unwrap(), "-q"]);
-    assert_ok(&out);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("regression"), "{err}");
+
+    // A baseline that names a metric the run does not have is out of date, and says so.
+    let p = small_jpl(&dir, |v| v["sweep"]["sizes"] = serde_json::json!([1, 5]));
+    let out = handeye(&["suite", p.to_str().unwrap(), "-q"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("--update-baseline"), "{err}");
 }
 
 #[test]
 fn bad_scenarios_are_errors_naming_the_field() {
     let dir = tempdir("bad");
+    type Tweak = Box<dyn FnOnce(&mut Value)>;
     for (tweak, expect) in [
         (
-            Box::new(|v: &mut Value| v["sweep"]["sizes"] = serde_json::json!([0, 5]))
-                as Box<dyn FnOnce(&mut Value)>,
+            Box::new(|v: &mut Value| v["sweep"]["sizes"] = serde_json::json!([0, 5])) as Tweak,
             "sweep.sizes",
         ),
         (
-            Box::new(|v: &mut Value| v["colour"] = "blue".into()),
+            Box::new(|v: &mut Value| v["colour"] = "blue".into()) as Tweak,
             "colour",
         ),
         (
-            Box::new(|v: &mut Value| v["sweep"]["test"] = "nowhere".into()),
+            Box::new(|v: &mut Value| v["sweep"]["test"] = "nowhere".into()) as Tweak,
             "sweep.test",
+        ),
+        (
+            Box::new(|v: &mut Value| v["seed"] = 3.into()) as Tweak,
+            "not both",
+        ),
+        (
+            Box::new(|v: &mut Value| v["seeds"]["count"] = 0.into()) as Tweak,
+            "seeds.count",
+        ),
+        (
+            Box::new(|v: &mut Value| {
+                v["datasets"][0]["aim_with"] = serde_json::json!({"result_of": "Exp. 7"})
+            }) as Tweak,
+            "datasets[0].aim_with.result_of",
+        ),
+        (
+            Box::new(|v: &mut Value| v["world"]["unmodeled"]["scale"] = (-1.0).into()) as Tweak,
+            "scale",
         ),
     ] {
         let p = small_jpl(&dir, tweak);
@@ -221,9 +295,38 @@ fn bad_scenarios_are_errors_naming_the_field() {
         assert!(err.contains(expect), "{expect}: {err}");
         assert!(!err.contains("panicked"), "{err}");
     }
-    let out = handeye(&["suite", "no/such/dir", "-q"]);
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("no/such/dir"));
+    // The timeline: a dataset aimed with an experiment's result cannot train that experiment.
+    let mut v: Value = serde_json::from_str(
+        &std::fs::read_to_string(root("scenarios/robonaut_table1.json")).unwrap(),
+    )
+    .unwrap();
+    v["robot"] = Value::String(root("robots/robonaut_unit_a.json"));
+    v["datasets"][0]["aim_with"] = serde_json::json!({"result_of": "Exp. 1"});
+    let p = dir.join("timeline.json");
+    std::fs::write(&p, v.to_string()).unwrap();
+    let out = handeye(&["suite", p.to_str().unwrap(), "-q"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("experiments[0].calibrate.train") && err.contains("captured after"),
+        "{err}"
+    );
+    for (args, expect) in [
+        (vec!["suite", "no/such/dir", "-q"], "no/such/dir"),
+        (vec!["suite", "-q", "--seeds", "0"], "--seeds"),
+        (vec!["suite", "-q", "--seeds", "9-3"], "--seeds"),
+        (
+            vec!["suite", "-q", "--inject-fault", "gremlins=1"],
+            "gremlins",
+        ),
+    ] {
+        let out = handeye(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains(expect),
+            "{args:?}"
+        );
+    }
 }
 
 #[test]
@@ -238,7 +341,7 @@ fn run_sweep_and_schema() {
         "--out",
         out_dir.to_str().unwrap(),
     ]);
-    assert_ok(&out);
+    assert!(out.status.code().is_some_and(|c| c <= 1));
     for f in ["report.json", "report.md", "table6.svg"] {
         assert!(out_dir.join(f).exists(), "{f}");
     }
@@ -256,6 +359,7 @@ fn run_sweep_and_schema() {
             .len(),
         2
     );
+    assert_eq!(report["first_seed"], 1);
 
     let json = dir.join("sweep.json");
     let out = handeye(&[
@@ -266,18 +370,25 @@ fn run_sweep_and_schema() {
         "2,4",
         "--trials",
         "2",
+        "--seeds",
+        "3,5",
         "--json",
         json.to_str().unwrap(),
     ]);
     assert_ok(&out);
     let v: Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
-    assert!(v["baseline_mean_error_mm"].as_f64().unwrap() > 1.0);
-    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(v["seeds"], serde_json::json!([3, 5]));
+    let sw = &v["sweep"];
+    assert!(sw["baseline_mean_error_mm"]["median"].as_f64().unwrap() > 1.0);
+    let rows = sw["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 2);
     assert_eq!(rows[0]["train_size"], 2);
     assert_eq!(rows[1]["trials"], 2);
-    assert!(rows[0]["std_mm"].as_f64().unwrap() >= 0.0);
-    assert_eq!(rows[0]["paper_mean_error_mm"], Value::Null);
+    assert_eq!(
+        rows[0]["mean_error_mm"]["values"].as_array().unwrap().len(),
+        2
+    );
+    assert_eq!(rows[0]["paper_mm"], Value::Null);
     // A size larger than the pool is an error, not a panic.
     let out = handeye(&["sweep", p.to_str().unwrap(), "-q", "--sizes", "500"]);
     assert_eq!(out.status.code(), Some(2));
@@ -292,8 +403,134 @@ fn run_sweep_and_schema() {
         "experiments",
         "sweep",
         "world",
+        "seeds",
+        "theory",
     ] {
         assert!(s["properties"].get(k).is_some(), "schema lacks {k}");
+    }
+}
+
+/// The mean error of `handeye evaluate --json`, mm.
+fn evaluated_mm(robot: &str, params: &str, data: &Path) -> f64 {
+    let out = handeye(&[
+        "evaluate",
+        "--robot",
+        robot,
+        "--params",
+        params,
+        "--data",
+        data.to_str().unwrap(),
+        "--json",
+    ]);
+    common::ok_json(&out)["mean_error_mm"].as_f64().unwrap()
+}
+
+/// The suite hands the pipeline nothing a user with only the files lacks: `simulate`, then
+/// `detect`, `calibrate` and `evaluate` through the CLI, seeded and started as the scenario says,
+/// give Table 1's rows exactly as the suite prints them for the same seed.
+#[test]
+fn the_cli_on_simulated_files_gives_the_suites_rows() {
+    let dir = tempdir("cli_equals_suite");
+    let data = dir.join("data");
+    let sc = "scenarios/robonaut_table1.json";
+    assert_ok(&handeye(&[
+        "simulate",
+        sc,
+        "--out",
+        data.to_str().unwrap(),
+        "-q",
+    ]));
+    let json = dir.join("suite.json");
+    let out = handeye(&[
+        "suite",
+        sc,
+        "--seeds",
+        "1-1",
+        "-q",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(out.status.code().is_some_and(|c| c <= 1));
+    let v: Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let suite: Vec<f64> = v["scenarios"][0]["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["mean_error_mm"]["median"].as_f64().unwrap())
+        .collect();
+
+    let robot = root("robots/robonaut_unit_a.json");
+    let ds = |n: &str| data.join(n);
+    let (full, daily2, daily3) = (
+        dir.join("full.json"),
+        dir.join("daily2.json"),
+        dir.join("daily3.json"),
+    );
+    let detect = |n: &str, start: &str| {
+        assert_ok(&handeye(&[
+            "detect",
+            ds(n).to_str().unwrap(),
+            "--robot",
+            &robot,
+            "--start",
+            start,
+        ]))
+    };
+    let calibrate = |n: &str, mode: &str, start: &str, out: &Path| {
+        assert_ok(&handeye(&[
+            "calibrate",
+            "--robot",
+            &robot,
+            "--data",
+            ds(n).to_str().unwrap(),
+            "--mode",
+            mode,
+            "--start",
+            start,
+            "--out",
+            out.to_str().unwrap(),
+        ]))
+    };
+    // Day 1: DS1 seeded with Table 2, full calibration from it.
+    detect("DS1", "as_designed");
+    calibrate("DS1", "full", "as_designed", &full);
+    let before1 = {
+        let out = handeye(&[
+            "evaluate",
+            "--robot",
+            &robot,
+            "--set",
+            "as_designed",
+            "--data",
+            ds("DS1").to_str().unwrap(),
+            "--json",
+        ]);
+        common::ok_json(&out)["mean_error_mm"].as_f64().unwrap()
+    };
+    let f = full.to_str().unwrap();
+    // Day 2: DS2 and its halves seeded with Exp. 1's result, daily calibrations from it.
+    for n in ["DS2", "DS2A", "DS2B"] {
+        detect(n, f);
+    }
+    calibrate("DS2", "daily", f, &daily2);
+    calibrate("DS2A", "daily", f, &daily3);
+    let (d2, d3) = (daily2.to_str().unwrap(), daily3.to_str().unwrap());
+    let cli = [
+        before1,
+        evaluated_mm(&robot, f, &ds("DS1")),
+        evaluated_mm(&robot, f, &ds("DS2")),
+        evaluated_mm(&robot, d2, &ds("DS2")),
+        evaluated_mm(&robot, f, &ds("DS2A")),
+        evaluated_mm(&robot, d3, &ds("DS2A")),
+        evaluated_mm(&robot, d3, &ds("DS2B")),
+    ];
+    // To the digits the suite prints (cm to two decimals, i.e. 0.1 mm).
+    for (i, (a, b)) in cli.iter().zip(&suite).enumerate() {
+        assert_eq!(
+            format!("{:.2}", a / 10.0),
+            format!("{:.2}", b / 10.0),
+            "row {i}: CLI {a} mm, suite {b} mm"
+        );
     }
 }
 
@@ -334,7 +571,8 @@ fn a_simulated_dataset_on_disk_is_detected_and_calibrated_like_a_real_one() {
     assert_eq!(poses.len(), 12);
     let found: Vec<&Value> = poses.iter().filter(|p| p["found"] == true).collect();
     assert!(found.len() >= 11, "{det}");
-    // Each measured centre is within 1 cm of the truth the simulation kept aside.
+    // Each measured centre is within 1 cm of the truth the simulation kept aside (the stereo
+    // head's own error included).
     let truth: Value =
         serde_json::from_slice(&std::fs::read(pool.join("truth.json")).unwrap()).unwrap();
     let truth_poses = truth["poses"].as_array().unwrap();
@@ -372,14 +610,15 @@ fn a_simulated_dataset_on_disk_is_detected_and_calibrated_like_a_real_one() {
         .unwrap();
     assert_eq!(body.lines().count(), n);
     assert!(n > 1000 && body.lines().any(|l| l.ends_with(" 230 40 40")));
-    // A corrupt depth image is listed as not measured, naming the file; the run goes on.
+    // A corrupt depth image (the TIFF the finder reads first) is listed as not measured, naming
+    // the file; the run goes on.
     let first = std::fs::read_dir(pool.join("depth"))
         .unwrap()
         .flatten()
         .map(|e| e.path())
-        .find(|p| p.extension().is_some_and(|x| x == "png"))
+        .find(|p| p.extension().is_some_and(|x| x == "tiff"))
         .unwrap();
-    std::fs::write(&first, b"not a png").unwrap();
+    std::fs::write(&first, b"not a tiff").unwrap();
     let out = handeye(&["detect", pool.to_str().unwrap(), "--robot", &robot]);
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);

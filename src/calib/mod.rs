@@ -154,8 +154,9 @@ impl Default for CalibOptions {
                 extras: Extras::default(),
             },
             solver: SolverOptions::default(),
-            weighting: Weighting::Covariance {
+            weighting: Weighting::CovariancePlusModel {
                 fallback_sigma: 0.002,
+                model_sigma: None,
             },
             loss: Loss::L2,
             prior: None,
@@ -339,6 +340,14 @@ pub struct Calibration {
     pub outliers: Vec<Outlier>,
     /// The training residuals of the first fit, with the outliers in.
     pub with_outliers: Option<ErrorStats>,
+    /// The model error's standard deviation per axis the weighting used, m: estimated with the
+    /// parameters (the default weighting), or given; None for a weighting without one.
+    pub model_error_sigma_m: Option<f64>,
+    /// The weighting of the final fit (with the model error it settled on).
+    pub weighting: Weighting,
+    /// The parameters the measurements determine: `tr((J^T J + P)^-1 J^T J)` at the solution
+    /// (the free variables' count without a prior; fewer where a prior holds some).
+    pub effective_parameters: f64,
 }
 
 /// A pose the fit left out.
@@ -519,7 +528,7 @@ pub fn calibrate(
     opts: &CalibOptions,
     observer: Option<solve::Observer>,
 ) -> Result<Calibration, CalibError> {
-    let first = solve_once(robot, start, start_name, obs, opts, observer)?;
+    let first = solve_weighted(robot, start, start_name, obs, opts, observer)?;
     let Some(k) = opts.outlier_k else {
         return Ok(first);
     };
@@ -534,7 +543,7 @@ pub fn calibrate(
         .cloned()
         .collect();
     let mut second =
-        match solve_once(robot, start, start_name, &kept, opts, None) {
+        match solve_weighted(robot, start, start_name, &kept, opts, None) {
             Ok(c) => c,
             // Without them the problem may be too small: keep the first fit, still listing them.
             Err(_) => {
@@ -572,6 +581,136 @@ pub fn calibrate(
     second.outliers = flagged;
     second.with_outliers = Some(first.train.after);
     Ok(second)
+}
+
+/// Iterations of the model-error estimate at most (it settles in three to five).
+const MAX_VARIANCE_ITERATIONS: usize = 12;
+
+/// [`solve_once`], with the model-error level estimated with the parameters when the weighting
+/// asks for it (`CovariancePlusModel` without a `model_sigma`): variance-component estimation by
+/// fixed-point iteration. Fit with the finder's covariances alone; then set the model error
+/// `s` so that the whitened residuals have their expected sum, `sum_i e_i^T (C_i + s^2 I)^-1 e_i =
+/// 3 n - p_eff` (`p_eff` the parameters the data determine); refit with `C_i + s^2 I`; repeat until
+/// `s` moves by less than 1 %. Where the finder's noise explains the residuals (an ideal world),
+/// `s` is 0 and the weighting is the finder's own; where the model's errors dominate (a real
+/// robot), every pose is weighted by its total error.
+fn solve_weighted(
+    robot: &Robot,
+    start: &Params,
+    start_name: &str,
+    obs: &[Observation],
+    opts: &CalibOptions,
+    observer: Option<solve::Observer>,
+) -> Result<Calibration, CalibError> {
+    let Weighting::CovariancePlusModel {
+        fallback_sigma,
+        model_sigma: None,
+    } = opts.weighting
+    else {
+        return solve_once(robot, start, start_name, obs, opts, observer);
+    };
+    // The paper's objective (a sum of distances) takes no weights: one search, and the model
+    // error it leaves is reported.
+    if matches!(
+        (opts.solver.solver, opts.solver.nm_objective),
+        (SolverKind::NelderMead, NmObjective::PaperDistance)
+    ) {
+        let mut o = opts.clone();
+        o.weighting = Weighting::CovariancePlusModel {
+            fallback_sigma,
+            model_sigma: Some(0.0),
+        };
+        let mut cal = solve_once(robot, start, start_name, obs, &o, observer)?;
+        cal.model_error_sigma_m = Some(model_sigma_estimate(robot, &cal, obs, fallback_sigma));
+        return Ok(cal);
+    }
+    let mut o = opts.clone();
+    let mut sigma = 0.0;
+    let mut cal = None;
+    let mut settled = false;
+    for iter in 0..MAX_VARIANCE_ITERATIONS {
+        o.weighting = Weighting::CovariancePlusModel {
+            fallback_sigma,
+            model_sigma: Some(sigma),
+        };
+        let c = solve_once(
+            robot,
+            start,
+            start_name,
+            obs,
+            &o,
+            if iter == 0 { observer } else { None },
+        )?;
+        let next = model_sigma_estimate(robot, &c, obs, fallback_sigma);
+        settled = (next - sigma).abs() <= 0.01 * next.max(sigma) + 1e-7;
+        cal = Some(c);
+        if settled {
+            break;
+        }
+        sigma = next;
+    }
+    let mut cal = cal.expect("at least one iteration");
+    if !settled {
+        cal.warnings.push(format!(
+            "the model-error estimate did not settle in {MAX_VARIANCE_ITERATIONS} refits; the last fit used {:.2} mm",
+            cal.model_error_sigma_m.unwrap_or(0.0) * 1e3
+        ));
+    }
+    Ok(cal)
+}
+
+/// The model error's standard deviation that makes the whitened residuals of `cal` on the poses it
+/// used add up to their expectation `3 n - p_eff`; 0 when the measurement covariances already
+/// explain them (or the data leave no degrees of freedom).
+pub fn model_sigma_estimate(
+    robot: &Robot,
+    cal: &Calibration,
+    obs: &[Observation],
+    fallback_sigma: f64,
+) -> f64 {
+    let used: Vec<&Observation> = obs
+        .iter()
+        .filter(|o| cal.train.per_pose.iter().any(|p| p.id == o.id))
+        .collect();
+    let Ok(prep) = robot.rig.prepare(&cal.params.values) else {
+        return 0.0;
+    };
+    let w = Weighting::Covariance { fallback_sigma };
+    let terms: Vec<(nalgebra::Vector3<f64>, nalgebra::Matrix3<f64>)> = used
+        .iter()
+        .filter_map(|o| {
+            let e = prep.fixture_in_eye(&o.q_arm, &o.q_head).ok()? - o.measured;
+            Some((e, w.covariance(o)))
+        })
+        .collect();
+    let dof = 3.0 * terms.len() as f64 - cal.effective_parameters;
+    if dof <= 0.5 {
+        return 0.0;
+    }
+    let whitened = |s2: f64| -> f64 {
+        terms
+            .iter()
+            .map(|(e, c)| {
+                let m = c + nalgebra::Matrix3::identity() * s2;
+                m.cholesky().map(|ch| e.dot(&ch.solve(e))).unwrap_or(0.0)
+            })
+            .sum()
+    };
+    if whitened(0.0) <= dof {
+        return 0.0;
+    }
+    // The sum falls as s^2 grows: bisect on log s between a micrometre and the largest residual.
+    let hi0 = terms.iter().map(|(e, _)| e.norm()).fold(1e-6, f64::max) * 10.0;
+    let (mut lo, mut hi) = (1e-6f64.ln(), hi0.ln());
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if whitened((2.0 * mid).exp()) > dof {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    (0.5 * (lo + hi)).exp()
 }
 
 /// The poses that stand out after the fit both in their whitened residual (the distance in the
@@ -654,8 +793,9 @@ fn solve_once(
     let mut warnings = Vec::new();
     let regularizing = matches!(opts.unidentifiable, Unidentifiable::Regularize { .. });
     let rows = 3 * good.len();
+    let keep = matches!(opts.unidentifiable, Unidentifiable::Keep);
     if rows < free.len() {
-        if opts.prior.is_none() && !regularizing {
+        if opts.prior.is_none() && !regularizing && !keep {
             return Err(CalibError::TooFewPoses {
                 poses: good.len(),
                 rows,
@@ -664,12 +804,21 @@ fn solve_once(
                 need: free.len().div_ceil(3),
             });
         }
-        warnings.push(format!(
-            "{} poses give {rows} equations for {} free parameters: the result is dominated by \
-             the prior",
-            good.len(),
-            free.len()
-        ));
+        warnings.push(if opts.prior.is_none() && !regularizing {
+            format!(
+                "{} poses give {rows} equations for {} free parameters, all kept free: the result \
+                 is one of the many parameter sets that fit",
+                good.len(),
+                free.len()
+            )
+        } else {
+            format!(
+                "{} poses give {rows} equations for {} free parameters: the result is dominated by \
+                 the prior",
+                good.len(),
+                free.len()
+            )
+        });
     }
 
     // Identifiability at the start, on the plain measurement rows.
@@ -814,6 +963,7 @@ fn solve_once(
         problem.n_measurement_rows(),
         lin.residuals.norm_squared(),
     );
+    let effective_parameters = effective_parameters(&lin.jacobian, problem.n_measurement_rows());
     let before: Vec<f64> = lin0.errors.iter().map(|e| e.norm()).collect();
     let after: Vec<f64> = lin.errors.iter().map(|e| e.norm()).collect();
     let white = problem.whitened_norms(&lin.errors);
@@ -876,5 +1026,24 @@ fn solve_once(
         warnings,
         outliers: Vec::new(),
         with_outliers: None,
+        model_error_sigma_m: match opts.weighting {
+            Weighting::CovariancePlusModel { model_sigma, .. } => model_sigma,
+            _ => None,
+        },
+        weighting: opts.weighting,
+        effective_parameters,
     })
+}
+
+/// `tr((J^T J + P)^-1 J^T J)` of a Jacobian whose first `rows` rows are the measurements and the
+/// rest the prior: how many parameters the measurements determine (the columns without a prior).
+fn effective_parameters(j: &nalgebra::DMatrix<f64>, rows: usize) -> f64 {
+    let n = j.ncols();
+    let jm = j.rows(0, rows.min(j.nrows()));
+    let data = jm.transpose() * jm;
+    let all = j.transpose() * j;
+    match all.clone().cholesky() {
+        Some(ch) => ch.solve(&data).trace(),
+        None => n as f64,
+    }
 }

@@ -99,6 +99,44 @@ pub enum Weighting {
         /// Standard deviation for measurements without covariance, m.
         fallback_sigma: f64,
     },
+    /// Each measurement's covariance plus an isotropic model-error variance `model_sigma^2 I`:
+    /// the errors the kinematic model does not describe (joint slop, compliance, the grasp), of
+    /// which the finder's covariance knows nothing. `model_sigma: None` estimates it with the
+    /// parameters ([`super::calibrate`]: variance-component estimation), which is the default.
+    CovariancePlusModel {
+        /// Standard deviation for measurements without covariance, m.
+        fallback_sigma: f64,
+        /// The model error's standard deviation per axis, m (None: estimate it).
+        model_sigma: Option<f64>,
+    },
+}
+
+impl Weighting {
+    /// The covariance this weighting gives an observation, m^2.
+    pub fn covariance(&self, o: &Observation) -> Matrix3<f64> {
+        let iso = |s: f64| Matrix3::identity() * (s * s);
+        let own = |fallback: f64| {
+            o.covariance
+                .filter(|c| c.iter().all(|v| v.is_finite()) && c.cholesky().is_some())
+                .unwrap_or_else(|| iso(fallback))
+        };
+        match *self {
+            Weighting::Isotropic { sigma } => iso(sigma),
+            Weighting::Covariance { fallback_sigma } => own(fallback_sigma),
+            Weighting::CovariancePlusModel {
+                fallback_sigma,
+                model_sigma,
+            } => own(fallback_sigma) + iso(model_sigma.unwrap_or(0.0)),
+        }
+    }
+
+    /// The whitening of an observation: the inverse Cholesky factor of its covariance.
+    pub fn whitening(&self, o: &Observation) -> Matrix3<f64> {
+        let c = self.covariance(o);
+        c.cholesky()
+            .and_then(|ch| ch.l().try_inverse())
+            .unwrap_or_else(|| Matrix3::identity() / c.trace().max(1e-300).sqrt())
+    }
 }
 
 /// A Gaussian prior on the free variables: `x_k ~ N(center_k, sigma_k^2)`.
@@ -138,18 +176,7 @@ impl<'a> Problem<'a> {
         loss: Loss,
         prior: Option<Prior>,
     ) -> Problem<'a> {
-        let iso = |s: f64| Matrix3::identity() / s;
-        let whiten = obs
-            .iter()
-            .map(|o| match weighting {
-                Weighting::Isotropic { sigma } => iso(sigma),
-                Weighting::Covariance { fallback_sigma } => o
-                    .covariance
-                    .and_then(|c| c.cholesky())
-                    .and_then(|ch| ch.l().try_inverse())
-                    .unwrap_or_else(|| iso(fallback_sigma)),
-            })
-            .collect();
+        let whiten = obs.iter().map(|o| weighting.whitening(o)).collect();
         let poses = obs
             .iter()
             .map(|o| rig.prepare_pose(&o.q_arm, &o.q_head).ok())

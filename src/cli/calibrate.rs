@@ -81,6 +81,11 @@ pub struct CalibrateArgs {
     /// Measurement standard deviation where the data gives no covariance, mm.
     #[arg(long, default_value_t = 2.0)]
     sigma_mm: f64,
+    /// Measurement weighting: `estimated` (each measurement's covariance plus a model error
+    /// estimated with the parameters: the errors the model does not describe), `finder` (the
+    /// covariances alone), or `isotropic:MM`.
+    #[arg(long, default_value = "estimated")]
+    weighting: String,
     /// What to do with directions the data cannot identify.
     #[arg(long, value_enum, default_value = "fix")]
     unidentifiable: UnidArg,
@@ -170,8 +175,15 @@ pub fn run(args: CalibrateArgs) -> CliResult {
     }
     let mut opts = CalibOptions {
         selection,
-        weighting: Weighting::Covariance {
-            fallback_sigma: args.sigma_mm / 1000.0,
+        weighting: match super::suite::parse_weighting(&args.weighting)? {
+            Weighting::Covariance { .. } => Weighting::Covariance {
+                fallback_sigma: args.sigma_mm / 1000.0,
+            },
+            Weighting::CovariancePlusModel { model_sigma, .. } => Weighting::CovariancePlusModel {
+                fallback_sigma: args.sigma_mm / 1000.0,
+                model_sigma,
+            },
+            w => w,
         },
         loss: parse_loss(&args.loss)?,
         prior: args.prior.as_deref().map(parse_prior).transpose()?,

@@ -51,12 +51,12 @@ pub fn load_observations(
                 "{}: no detections.json: running the BallFinder on the depth images (save them with `handeye detect`)",
                 path.display()
             );
-            let det = crate::detect::dataset::detect_dataset(
-                &ds,
-                robot,
-                seed_params,
-                &crate::detect::FinderConfig::default(),
-            )?;
+            let camera = ds.index.camera.map(|c| c.stereo());
+            let cfg = camera
+                .as_ref()
+                .map(crate::detect::FinderConfig::for_camera)
+                .unwrap_or_default();
+            let det = crate::detect::dataset::detect_dataset(&ds, robot, seed_params, &cfg)?;
             Ok(ds.observations(&det))
         }
     }

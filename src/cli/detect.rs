@@ -30,9 +30,10 @@ pub struct DetectArgs {
     /// The paper's finder or the default.
     #[arg(long, value_enum, default_value = "default")]
     preset: Preset,
-    /// The stereo matcher's window, px (scales the reported covariance).
-    #[arg(long, default_value_t = 1.0)]
-    matcher_window_px: f64,
+    /// The stereo matcher's window, px (its noise is correlated over it, which scales the
+    /// reported covariance; default: the dataset's camera record, else the robot file's, else 1).
+    #[arg(long)]
+    matcher_window_px: Option<f64>,
     /// Where to write detections.json (default: the dataset directory).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -47,9 +48,14 @@ pub fn run(args: DetectArgs) -> CliResult {
     let robot = Robot::load(&args.robot)?;
     let (params, name) = start_params(&robot, args.start.as_deref())?;
     let ds = Dataset::load(&args.dataset)?;
+    let window = args
+        .matcher_window_px
+        .or(ds.index.camera.and_then(|c| c.matcher_window_px))
+        .or(robot.stereo.and_then(|s| s.matcher_window_px))
+        .unwrap_or(1.0);
     let cfg = FinderConfig {
         preset: args.preset,
-        noise_correlation_px: args.matcher_window_px,
+        noise_correlation_px: window,
         ..FinderConfig::default()
     };
     cfg.validate()

@@ -53,6 +53,7 @@ pub fn run(args: SimulateArgs) -> CliResult {
         faults: &Faults::default(),
         progress: &p,
         sweep: None,
+        weighting: None,
     };
     let (_, data) = run_keeping_data(&sc, &opts)?;
     let sim_s = t0.elapsed().as_secs_f64();

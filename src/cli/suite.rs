@@ -46,6 +46,11 @@ pub struct SuiteArgs {
     /// Seed a defect (testing the suite's sensitivity only): NAME=VALUE, e.g. finder-bias-mm=1.
     #[arg(long, hide = true)]
     inject_fault: Vec<String>,
+    /// Every calibration's weighting instead of the default (to compare them; the baselines hold
+    /// the default's): `estimated` (the finder's covariance plus a model error estimated with the
+    /// parameters, the default), `finder` (the finder's covariance alone), `isotropic:MM`.
+    #[arg(long)]
+    weighting: Option<String>,
     /// No progress output.
     #[arg(long, short)]
     quiet: bool,
@@ -120,6 +125,28 @@ pub fn parse_seeds(spec: Option<&str>, sc: &Scenario) -> Result<Vec<u64>, CliErr
     Ok(seeds)
 }
 
+/// `estimated`, `finder` or `isotropic:MM`.
+pub fn parse_weighting(s: &str) -> Result<crate::calib::Weighting, CliError> {
+    use crate::calib::Weighting;
+    let fallback_sigma = 0.002;
+    match s.split_once(':') {
+        None if s == "estimated" => Ok(Weighting::CovariancePlusModel {
+            fallback_sigma,
+            model_sigma: None,
+        }),
+        None if s == "finder" => Ok(Weighting::Covariance { fallback_sigma }),
+        Some(("isotropic", mm)) => match mm.parse::<f64>() {
+            Ok(v) if v.is_finite() && v > 0.0 => Ok(Weighting::Isotropic { sigma: v / 1000.0 }),
+            _ => Err(CliError(format!(
+                "--weighting `{s}`: give isotropic:MM with MM > 0"
+            ))),
+        },
+        _ => Err(CliError(format!(
+            "--weighting `{s}`: use estimated, finder or isotropic:MM"
+        ))),
+    }
+}
+
 fn faults_of(specs: &[String]) -> Result<Faults, CliError> {
     let mut f = Faults::default();
     for s in specs {
@@ -146,6 +173,7 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
         .map(|sc| parse_seeds(args.seeds.as_deref(), sc))
         .collect::<Result<_, _>>()?;
     let faults = faults_of(&args.inject_fault)?;
+    let weighting = args.weighting.as_deref().map(parse_weighting).transpose()?;
     if faults.any() {
         eprintln!("warning: defects seeded on purpose: {faults:?}");
     }
@@ -158,6 +186,7 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
             faults: &faults,
             progress: &p,
             sweep: None,
+            weighting,
         };
         let (mut r, _) = run_seeds(sc, seeds, &opts, false).map_err(|e| CliError(e.to_string()))?;
         progress.finish();
@@ -237,6 +266,7 @@ pub fn run_one(args: RunArgs) -> CliResult {
         faults: &Faults::default(),
         progress: &p,
         sweep: None,
+        weighting: None,
     };
     let (r, data) = run_seeds(&sc, &seeds, &opts, true).map_err(|e| CliError(e.to_string()))?;
     progress.finish();
@@ -321,6 +351,7 @@ pub fn run_sweep_cmd(args: SweepArgs) -> CliResult {
         faults: &Faults::default(),
         progress: &p,
         sweep: Some((&sizes, trials)),
+        weighting: None,
     };
     let (r, _) = run_seeds(&sc, &seeds, &opts, false)
         .map_err(|e| CliError(format!("{}: sweep: {e}", args.scenario.display())))?;
@@ -398,6 +429,7 @@ pub fn run_fit_budget(args: FitBudgetArgs) -> CliResult {
         faults: &Faults::default(),
         progress: &p,
         sweep: None,
+        weighting: None,
     };
     let fit = crate::scenario::fit::fit_scale(
         &sc,

@@ -31,7 +31,7 @@ pub fn measure_frame(
     cfg: &FinderConfig,
 ) -> Result<Found, String> {
     let seed = prediction.map_err(|e| format!("no prediction to seed the BallFinder from: {e}"))?;
-    if !(seed.z > 0.0) {
+    if seed.z.is_nan() || seed.z <= 0.0 {
         return Err(format!(
             "the predicted ball is not in front of the camera (z = {:.3} m): nothing to seed the BallFinder at",
             seed.z

@@ -101,6 +101,10 @@ pub struct FinderConfig {
     /// fraction of its support (the default: not found, two balls of the same radius) or of its
     /// votes (the paper's finder, which still takes the best cell, marked weak).
     pub ambiguity_ratio: f64,
+    /// A rival whose free radius is measured (enough independent pixels) and within the radius
+    /// check makes the detection ambiguous from this fraction of the winner's support on: two
+    /// balls of the fixture's radius.
+    pub ball_rival_ratio: f64,
     /// The fit uses pixels whose surface normal is within this angle of the viewing ray, deg
     /// (the limb is where mixed pixels and grazing dropouts are).
     pub max_incidence_deg: f64,
@@ -130,6 +134,7 @@ impl Default for FinderConfig {
             candidate_fraction: 0.25,
             radius_tolerance: 0.015,
             ambiguity_ratio: 0.8,
+            ball_rival_ratio: 0.4,
             max_incidence_deg: 70.0,
             robust_k: 3.0,
             noise_correlation_px: 1.0,
@@ -176,6 +181,12 @@ impl FinderConfig {
             return Err(format!(
                 "min_region_fraction = {}: must be in [0, 1]",
                 self.min_region_fraction
+            ));
+        }
+        if !(self.ball_rival_ratio > 0.0 && self.ball_rival_ratio <= 1.0) {
+            return Err(format!(
+                "ball_rival_ratio = {}: must be in (0, 1]",
+                self.ball_rival_ratio
             ));
         }
         if !(self.ambiguity_ratio > 0.0 && self.ambiguity_ratio <= 1.0) {
@@ -481,12 +492,16 @@ pub fn find_ball(
     }
     fits.sort_by(|a, b| b.0.support.total_cmp(&a.0.support));
     let (best, peak) = &fits[0];
-    // Ambiguous: a distant rival that is as convincing a ball of this radius.
+    // Ambiguous: a distant rival that is as convincing a ball of this radius, or one whose radius
+    // is measurably the ball's (enough independent pixels) with a fair share of the winner's
+    // support: two balls of the radius, and no depth map can say which is the fixture (a partly
+    // hidden fixture can look less like a ball than a stray one in full view).
     let rival = fits[1..].iter().find(|(f, _)| {
         (f.center - best.center).norm() > radius
-            && f.support >= cfg.ambiguity_ratio * best.support
-            && f.quality == Quality::Good
-            && radius_z(f) <= 2.0
+            && ((f.support >= cfg.ambiguity_ratio * best.support
+                && f.quality == Quality::Good
+                && radius_z(f) <= 2.0)
+                || (f.independent >= 10.0 && f.support >= cfg.ball_rival_ratio * best.support))
     });
     if rival.is_some() {
         return Ok(Detection::not_found(NotFound::AmbiguousPeak, peak.votes));

@@ -16,6 +16,9 @@ pub fn encode_png_mm(map: &DepthMap) -> Result<Vec<u8>, String> {
         let mut enc = png::Encoder::new(&mut out, map.width, map.height);
         enc.set_color(png::ColorType::Grayscale);
         enc.set_depth(png::BitDepth::Sixteen);
+        // Fast deflate: a VGA depth image in a few milliseconds instead of tens, for files about
+        // a fifth larger.
+        enc.set_compression(png::Compression::Fast);
         let mut w = enc.write_header().map_err(|e| e.to_string())?;
         let mut bytes = Vec::with_capacity(map.data.len() * 2);
         for &z in &map.data {

@@ -199,6 +199,16 @@ pub fn calibration_markdown(robot: &Robot, cal: &Calibration) -> String {
         "# {} calibration of {}\n\nStart: `{}`. Solver: {} ({}; {} iterations, {} evaluations, {:.3} s).\n",
         cal.mode, cal.robot, cal.start_set, cal.solver, cal.termination, cal.iterations, cal.evaluations, cal.wall_time_s
     );
+    if let Some(m) = cal.model_error_sigma_m {
+        let _ = writeln!(
+            s,
+            "Weighting: each measurement's covariance plus a model error of {:.2} mm per axis (the errors the \
+             kinematic model does not describe, estimated with the parameters); {:.1} parameters determined \
+             by the data.\n",
+            m * 1000.0,
+            cal.effective_parameters
+        );
+    }
     s.push_str("## Residuals on the training poses (mm)\n\n| | poses | mean | RMS | median | max |\n|---|---:|---:|---:|---:|---:|\n");
     s.push_str(&stats_row("before", &cal.train.before));
     s.push_str(&stats_row("after", &cal.train.after));

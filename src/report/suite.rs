@@ -62,8 +62,8 @@ pub fn table(s: &ScenarioSummary) -> String {
     }
     if !s.rows.is_empty() {
         out.push_str(
-            "| Exp. | DH set | Train | Test | poses | mean error, cm | paper, cm | workspace error (truth), cm | floor (truth), cm |\n\
-             |---|---|---|---|---|---|---|---|---|\n",
+            "| Exp. | DH set | Train | Test | poses | mean error, cm | paper, cm | workspace error (truth), cm | floor (truth), cm | model error (est.), mm |\n\
+             |---|---|---|---|---|---|---|---|---|---|\n",
         );
         for r in &s.rows {
             let train = match &r.evaluated {
@@ -72,7 +72,7 @@ pub fn table(s: &ScenarioSummary) -> String {
             };
             let _ = writeln!(
                 out,
-                "| {} | {} | {} | {} | {:.0} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {:.0} | {} | {} | {} | {} | {} |",
                 r.experiment,
                 r.label,
                 train,
@@ -84,12 +84,17 @@ pub fn table(s: &ScenarioSummary) -> String {
                     .unwrap_or_else(|| "-".into()),
                 cm(&r.workspace_mm),
                 cm(&r.floor_mm),
+                r.model_error_mm
+                    .as_ref()
+                    .map(|m| m.show(1.0, 1))
+                    .unwrap_or_else(|| "-".into()),
             );
         }
         out.push_str(
             "\nmean error: measured minus predicted ball (the paper's metric); workspace error: the \
              predicted ball against the true one on held-out poses; floor: the true parameters' mean \
-             error on the same measurements.\n",
+             error on the same measurements; model error: the level of the errors the kinematic model \
+             does not describe, per axis, that the calibration estimated with its parameters.\n",
         );
     }
     if let Some(sw) = &s.sweep {
@@ -196,19 +201,30 @@ pub fn checks_table(checks: &[Check]) -> String {
 }
 
 /// The sweep as the paper's Table 6: per size, the median over seeds of each seed's mean over its
-/// draws, in mm.
+/// draws, in mm; then the same draws under each variant's settings.
 pub fn sweep_table(title: &str, sw: &SweepSummary) -> String {
     let mut s = format!(
-        "{title} (mm): baseline {} (paper {}), workspace error (truth) {}\n\n\
-         | training poses | draws per seed | mean error, mm | sd over draws, mm | workspace error (truth), mm | paper, mm |\n\
-         |---|---|---|---|---|---|\n",
+        "{title} (mm): baseline {} (paper {}), workspace error (truth) {}\n\n",
         sw.baseline_mean_error_mm.show(1.0, 2),
         sw.baseline_paper_mm
             .map(|p| format!("{p:.2}"))
             .unwrap_or_else(|| "-".into()),
         sw.baseline_workspace_mm.show(1.0, 2),
     );
-    for row in &sw.rows {
+    sweep_rows_table(&mut s, &sw.rows);
+    for (name, rows) in &sw.variants {
+        let _ = writeln!(s, "\nThe same draws, {name}:\n");
+        sweep_rows_table(&mut s, rows);
+    }
+    s
+}
+
+fn sweep_rows_table(s: &mut String, rows: &[crate::scenario::summary::SweepRowSummary]) {
+    s.push_str(
+        "| training poses | draws per seed | mean error, mm | sd over draws, mm | workspace error (truth), mm | paper, mm |\n\
+         |---|---|---|---|---|---|\n",
+    );
+    for row in rows {
         let _ = writeln!(
             s,
             "| {} | {} | {} | {:.2} | {} | {} |",
@@ -222,7 +238,6 @@ pub fn sweep_table(title: &str, sw: &SweepSummary) -> String {
                 .unwrap_or_else(|| "-".into()),
         );
     }
-    s
 }
 
 /// JUnit XML: a test suite per scenario, a test case per check.

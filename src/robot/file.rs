@@ -8,6 +8,7 @@ use super::camera::{Intrinsics, Stereo};
 use super::model::{
     ChainId, DhField, Joint, JointKind, MountId, ParamKind, ParamRole, Params, Rig,
 };
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -129,6 +130,8 @@ pub struct Robot {
     pub units: Units,
     /// Fixture (ball) radius, m.
     pub fixture_radius: f64,
+    /// The hand and the fixture's handle and guard, as geometry for a simulated scene.
+    pub end_effector: super::end_effector::EndEffector,
     /// The stereo head, if the file describes one (robots whose vision already gives 3-D points
     /// need none).
     pub stereo: Option<Stereo>,
@@ -204,6 +207,8 @@ struct RawRobot {
     arm: RawArm,
     head: RawHead,
     fixture: RawFixture,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    end_effector: Option<super::end_effector::RawEndEffector>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     stereo: Option<RawStereo>,
     default_set: String,
@@ -335,6 +340,7 @@ struct RawTie {
 /// The free text of a file that has no meaning to the program but must survive a rewrite.
 #[derive(Clone, Debug, Default)]
 struct RawNotes {
+    end_effector: Option<super::end_effector::RawEndEffector>,
     joint_notes: BTreeMap<String, String>,
     mount_rationale: BTreeMap<&'static str, String>,
     fixture_rationale: Option<String>,
@@ -568,6 +574,15 @@ impl Robot {
             }
         }
         notes.fixture_rationale = raw.fixture.rationale.clone();
+        let end_effector = match &raw.end_effector {
+            Some(e) => e.resolve(ls).map_err(|(f, m)| cx.invalid(&f, m))?,
+            None => super::end_effector::EndEffector::default_for(&Vector3::new(
+                nominal.0[fo],
+                nominal.0[fo + 1],
+                nominal.0[fo + 2],
+            )),
+        };
+        notes.end_effector = raw.end_effector.clone();
         notes.calibration_rationale = raw.calibration.rationale.clone();
         notes.stereo_rationale = raw.stereo.as_ref().and_then(|s| s.rationale.clone());
         notes.tie_notes = raw
@@ -582,6 +597,7 @@ impl Robot {
             description: raw.description,
             units,
             fixture_radius: radius,
+            end_effector,
             stereo,
             sets,
             default_set: raw.default_set,
@@ -701,6 +717,7 @@ impl Robot {
                 radius: self.fixture_radius / units.length.to_si(),
                 rationale: self.raw_notes.fixture_rationale.clone(),
             },
+            end_effector: self.raw_notes.end_effector.clone(),
             stereo: self.stereo.map(|st| RawStereo {
                 width: st.intrinsics.width,
                 height: st.intrinsics.height,

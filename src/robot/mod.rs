@@ -7,12 +7,14 @@
 
 mod aim;
 mod camera;
+mod end_effector;
 mod file;
 mod frame;
 mod kinematics;
 mod model;
 
 pub use camera::{Intrinsics, Stereo};
+pub use end_effector::{EndEffector, Hand};
 pub use file::{AngleUnit, LengthUnit, ParamSet, Robot, RobotFileError, Tie, TieRelation, Units};
 pub use frame::{perpendicular_pair, Axis, Elementary, Frame};
 pub use kinematics::{FixtureJacobian, KinematicsError, Prepared, PreparedPose, StepMask};

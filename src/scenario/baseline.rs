@@ -125,11 +125,14 @@ pub fn metrics_of(s: &ScenarioSummary) -> Vec<(String, &'static str, &Stat, Wors
             Worse::Higher,
         ));
         out.push((
-            subject,
+            subject.clone(),
             "median_total_mm",
             &d.median_total_mm,
             Worse::Higher,
         ));
+        if let Some(w) = &d.wrong_ball_fraction {
+            out.push((subject, "wrong_ball_fraction", w, Worse::Higher));
+        }
     }
     if let Some(sw) = &s.sweep {
         let subject = format!("sweep baseline on {}", sw.test);

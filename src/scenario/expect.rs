@@ -50,7 +50,8 @@ impl Kind {
             }
             Kind::Theory => {
                 "a bound the estimator's statistics imply, tested one-sided at 99.9 % on the \
-                 seeds' mean (t(n-1, 0.999) standard errors of slack), or a chi-square interval"
+                 seeds' mean (t(n-1, 0.999) standard errors of slack), or a chi-square interval; or \
+                 a property the design guarantees (no wrong ball)"
             }
             Kind::Regression => {
                 "the committed baseline's mean, worse by at most t(n_b-1, 1 - 0.01/m) x sd_b \
@@ -115,7 +116,20 @@ fn skipped(kind: Kind, subject: String, metric: &str, why: &str) -> Check {
 
 /// The paper-plausibility check of a paper value against per-seed values.
 fn paper_check(subject: String, metric: &str, paper: f64, s: &Stat) -> Check {
-    let n = s.n();
+    paper_check_of(subject, metric, paper, s.mean, s.sd, s.n(), "")
+}
+
+/// The paper-plausibility check of a paper value that is one draw, against draws whose mean is
+/// `mean` and standard deviation `sd`, estimated from `n` independent seeds.
+fn paper_check_of(
+    subject: String,
+    metric: &str,
+    paper: f64,
+    mean: f64,
+    sd: f64,
+    n: usize,
+    what: &str,
+) -> Check {
     if n < 2 {
         return skipped(
             Kind::Paper,
@@ -124,8 +138,16 @@ fn paper_check(subject: String, metric: &str, paper: f64, s: &Stat) -> Check {
             "one seed: a prediction interval needs at least 2",
         );
     }
-    let half = t_quantile(n - 1, 0.995) * s.sd * (1.0 + 1.0 / n as f64).sqrt();
-    let (lo, hi) = (s.mean - half, s.mean + half);
+    let half = t_quantile(n - 1, 0.995) * sd * (1.0 + 1.0 / n as f64).sqrt();
+    let (lo, hi) = (mean - half, mean + half);
+    let s = Stat {
+        values: Vec::new(),
+        median: mean,
+        lo,
+        hi,
+        mean,
+        sd,
+    };
     Check {
         kind: Kind::Paper,
         subject,
@@ -134,7 +156,7 @@ fn paper_check(subject: String, metric: &str, paper: f64, s: &Stat) -> Check {
         lo,
         hi,
         rule: format!(
-            "paper {paper:.2} in the 99 % prediction interval {lo:.2}-{hi:.2} of {n} seeds (mean {:.2}, sd {:.2})",
+            "paper {paper:.2} in the 99 % prediction interval {lo:.2}-{hi:.2} of {n} seeds{what} (mean {:.2}, sd {:.2})",
             s.mean, s.sd
         ),
         pass: paper >= lo && paper <= hi,
@@ -234,13 +256,27 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
                     &sw.baseline_mean_error_mm,
                 ));
             }
+            // The paper drew one training set per size: its value is one draw, whose spread is
+            // the draws' within a seed plus the seeds' between them.
             for r in &sw.rows {
                 if let Some(p) = r.paper_mm {
-                    out.push(paper_check(
+                    let within: f64 = r
+                        .draw_std_mm
+                        .values
+                        .iter()
+                        .flatten()
+                        .map(|v| v * v)
+                        .sum::<f64>()
+                        / r.draw_std_mm.n().max(1) as f64;
+                    let sd = (within + r.mean_error_mm.sd.powi(2)).sqrt();
+                    out.push(paper_check_of(
                         format!("sweep: {} training poses", r.train_size),
                         "mean_error_mm",
                         p,
-                        &r.mean_error_mm,
+                        r.mean_error_mm.mean,
+                        sd,
+                        r.mean_error_mm.n(),
+                        &format!(" x {} draws, one draw", r.trials),
                     ));
                 }
             }
@@ -260,6 +296,43 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
                         false,
                         "at the least-squares bound of the true noise (no unbiased fit beats it):",
                     ));
+                }
+            }
+            TheoryCheck::NoWrongBall => {
+                for (name, d) in &s.detection {
+                    let paper =
+                        super::run::finder_of(sc, name).preset == crate::detect::Preset::Paper;
+                    let Some(w) = d.wrong_ball_fraction.as_ref().filter(|_| !paper) else {
+                        continue;
+                    };
+                    let found: f64 = d
+                        .found_fraction
+                        .values
+                        .iter()
+                        .zip(&d.frames.values)
+                        .map(|(f, n)| f.unwrap_or(0.0) * n.unwrap_or(0.0))
+                        .sum();
+                    let wrong: f64 = w
+                        .values
+                        .iter()
+                        .zip(d.found_fraction.values.iter().zip(&d.frames.values))
+                        .map(|(w, (f, n))| w.unwrap_or(0.0) * f.unwrap_or(0.0) * n.unwrap_or(0.0))
+                        .sum();
+                    out.push(Check {
+                        kind: Kind::Theory,
+                        subject: format!("BallFinder on {name}"),
+                        metric: "wrong ball".into(),
+                        value: wrong.round(),
+                        lo: 0.0,
+                        hi: 0.0,
+                        rule: format!(
+                            "by design, ambiguity instead of a wrong ball: {:.0} of {:.0} found centres nearer the distractor than the fixture",
+                            wrong.round(),
+                            found.round()
+                        ),
+                        pass: wrong.round() == 0.0,
+                        note: None,
+                    });
                 }
             }
             TheoryCheck::Nees => {

@@ -5,6 +5,7 @@ use super::{Scenario, ScenarioError, SimDataset};
 use crate::io::dataset::{CameraRecord, DatasetIndex, PoseRecord, DATASET_FORMAT};
 use crate::io::{write_depth, write_json, Dataset};
 use crate::robot::{AngleUnit, LengthUnit, Units};
+use rayon::prelude::*;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -40,7 +41,7 @@ pub fn write_datasets(
     sc: &Scenario,
     data: &BTreeMap<String, SimDataset>,
     out: &Path,
-    progress: &dyn Fn(&str, usize, usize),
+    progress: &(dyn Fn(&str, usize, usize) + Sync),
 ) -> Result<Vec<PathBuf>, ScenarioError> {
     let io = |e: crate::io::IoError| ScenarioError::Io(e);
     let mkdir = |p: &Path| {
@@ -72,34 +73,61 @@ pub fn write_datasets(
         let ds = &data[name];
         let dir = out.join(name);
         mkdir(&dir)?;
-        let mut poses = Vec::with_capacity(ds.frames.len());
-        for (k, f) in ds.frames.iter().enumerate() {
-            let key = std::sync::Arc::as_ptr(f);
-            let (png, tiff) = match (&f.depth, written.get(&key)) {
-                (None, _) => (None, None),
-                (Some(_), Some((p, t))) => (
-                    Some(relative(&dir, &out.join(p))),
-                    Some(relative(&dir, &out.join(t))),
-                ),
-                (Some(depth), None) => {
-                    mkdir(&dir.join("depth"))?;
-                    let p = format!("depth/{}.png", f.pose.id);
-                    let t = format!("depth/{}.tiff", f.pose.id);
-                    write_depth(&dir.join(&p), depth).map_err(io)?;
-                    write_depth(&dir.join(&t), depth).map_err(io)?;
-                    written.insert(key, (format!("{name}/{p}"), format!("{name}/{t}")));
-                    (Some(p), Some(t))
-                }
-            };
-            poses.push(PoseRecord {
-                id: f.pose.id.clone(),
-                q_arm: f.pose.reading_arm.clone(),
-                q_head: f.pose.reading_head.clone(),
-                depth_png: png,
-                depth_tiff: tiff,
-            });
-            progress(name, k + 1, ds.frames.len());
+        // The depth images of frames not written yet (a split's parent wrote its), in parallel.
+        let fresh: Vec<&std::sync::Arc<crate::sim::SimFrame>> = ds
+            .frames
+            .iter()
+            .filter(|f| f.depth.is_some() && !written.contains_key(&std::sync::Arc::as_ptr(f)))
+            .collect();
+        if !fresh.is_empty() {
+            mkdir(&dir.join("depth"))?;
         }
+        let done = std::sync::atomic::AtomicUsize::new(0);
+        let total = fresh.len();
+        fresh
+            .par_iter()
+            .map(|f| {
+                let depth = f.depth.as_ref().expect("filtered");
+                write_depth(&dir.join(format!("depth/{}.png", f.pose.id)), depth)?;
+                write_depth(&dir.join(format!("depth/{}.tiff", f.pose.id)), depth)?;
+                progress(
+                    name,
+                    done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
+                    total,
+                );
+                Ok(())
+            })
+            .collect::<Result<(), crate::io::IoError>>()
+            .map_err(io)?;
+        for f in fresh {
+            written.insert(
+                std::sync::Arc::as_ptr(f),
+                (
+                    format!("{name}/depth/{}.png", f.pose.id),
+                    format!("{name}/depth/{}.tiff", f.pose.id),
+                ),
+            );
+        }
+        let poses: Vec<PoseRecord> = ds
+            .frames
+            .iter()
+            .map(|f| {
+                let (png, tiff) = match written.get(&std::sync::Arc::as_ptr(f)) {
+                    Some((p, t)) => (
+                        Some(relative(&dir, &out.join(p))),
+                        Some(relative(&dir, &out.join(t))),
+                    ),
+                    None => (None, None),
+                };
+                PoseRecord {
+                    id: f.pose.id.clone(),
+                    q_arm: f.pose.reading_arm.clone(),
+                    q_head: f.pose.reading_head.clone(),
+                    depth_png: png,
+                    depth_tiff: tiff,
+                }
+            })
+            .collect();
         let index = DatasetIndex {
             format: DATASET_FORMAT.into(),
             robot: sc.robot.rig.name().into(),

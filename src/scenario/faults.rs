@@ -111,21 +111,23 @@ impl Faults {
         c + c.normalize() * self.finder_bias_along_ray_m
     }
 
-    /// The robot the calibration works with (the world keeps the true one). An unknown tie index
-    /// is an error.
+    /// The robot the calibration works with (the world keeps the true one). A robot without that
+    /// tie is left as it is (the defect does not apply to it).
     pub fn calibration_robot(&self, robot: &Robot) -> Result<Robot, String> {
         let mut r = robot.clone();
-        if let Some(k) = self.flip_tie {
-            let n = r.ties.len();
-            let t = r
-                .ties
-                .get_mut(k)
-                .ok_or_else(|| format!("fault flip-tie={k}: the robot has {n} ties"))?;
+        if let Some(t) = self.flip_tie.and_then(|k| r.ties.get_mut(k)) {
             t.relation = match t.relation {
                 TieRelation::Equal => TieRelation::Opposite,
                 TieRelation::Opposite => TieRelation::Equal,
             };
         }
         Ok(r)
+    }
+
+    /// The parameter to leave out of a calibration of `robot`, if it has it.
+    pub fn left_out(&self, robot: &Robot) -> Option<String> {
+        self.leave_out
+            .clone()
+            .filter(|n| robot.rig.param_index(n).is_some())
     }
 }

@@ -53,6 +53,9 @@ pub struct ScenarioFile {
     /// Datasets split at random into parts (the paper's DS2 -> DS2A + DS2B).
     #[serde(default)]
     pub splits: Vec<SplitSpec>,
+    /// Datasets measured again with another BallFinder: the same frames and depth maps.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub remeasure: Vec<RemeasureSpec>,
     /// Experiments: calibrations and evaluations, each row with the paper's value.
     #[serde(default)]
     pub experiments: Vec<ExperimentSpec>,
@@ -85,6 +88,10 @@ pub enum TheoryCheck {
     /// `(x - x_true)^T F (x - x_true)` follows a chi-square law with rank(F) degrees of freedom.
     /// Only meaningful where the truth is in the model class (no unmodeled errors).
     Nees,
+    /// Where the world has a distractor ball: no dataset measured with the default BallFinder
+    /// has a centre nearer the distractor than the fixture (it reports ambiguity instead). The
+    /// paper's finder takes the best cell by design and is only reported.
+    NoWrongBall,
 }
 
 /// The world seeds of a scenario: `first, first + 1, ..., first + count - 1`.
@@ -263,6 +270,18 @@ pub struct SplitSpec {
     pub into: Vec<SplitPart>,
 }
 
+/// A dataset's frames measured with another BallFinder.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct RemeasureSpec {
+    /// The new dataset's name.
+    pub name: String,
+    /// The dataset (or split part) whose frames it measures.
+    pub of: String,
+    /// The BallFinder's settings.
+    pub finder: crate::detect::FinderConfig,
+}
+
 /// One part of a split.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -421,4 +440,30 @@ pub struct SweepSpec {
     /// prediction interval).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub expect: Vec<Expect>,
+    /// The same draws calibrated with other settings (a wider or narrower prior, none), for
+    /// comparison; reported beside the sweep's own rows and held to the baseline.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub variants: Vec<SweepVariant>,
+}
+
+/// Other calibration settings for a sweep's draws.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SweepVariant {
+    /// Its name in the tables.
+    pub name: String,
+    /// Every prior width of the sweep's calibration times this.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior_scale: Option<f64>,
+    /// No prior, and every parameter kept free however few the poses (the paper's search: one
+    /// of the many parameter sets that fit).
+    #[serde(default)]
+    pub no_prior: bool,
+    /// Another solver (`lm`, `nelder-mead`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(with = "Option<String>")]
+    pub solver: Option<SolverKind>,
+    /// Draws per size (default: the sweep's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trials: Option<usize>,
 }

@@ -8,6 +8,7 @@ use super::{Scenario, SimDataset};
 use crate::calib::{Calibration, Observation};
 use crate::robot::{Params, Robot};
 use crate::sim::SimPose;
+use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -51,11 +52,15 @@ pub struct FinderErrors {
     /// chi-square of 3 degrees of freedom: 1 for a finder at the bound.
     pub bound_ratio: f64,
     /// Fraction of the found centres more than 10 of their bound's standard deviations off
-    /// (`e^T C^-1 e > 100`): a partly hidden ball, a wrong object.
+    /// (`e^T C^-1 e > 100`, the dataset's median bias along the rays taken out first): a partly
+    /// hidden ball, a wrong object.
     pub gross_fraction: f64,
     /// Median distance from the true centre, mm: what the calibration gets, the stereo head's
     /// calibration error included.
     pub median_total_mm: f64,
+    /// Where the world has a distractor ball: the fraction of found centres nearer to it than to
+    /// the fixture (the wrong ball reported).
+    pub wrong_ball_fraction: Option<f64>,
     /// The scale of a known-radius fit's second-order bias, `sigma_z^2 / r` (sigma_z one pixel's
     /// depth noise at the frames' median depth): a least-squares fit of a curved model is
     /// unbiased only to first order in the noise (Box 1971), mm.
@@ -93,7 +98,15 @@ pub fn finder_errors(
         .iter()
         .map(|f| (f.pose.id.as_str(), f.as_ref()))
         .collect();
-    let per: Vec<(f64, f64, f64, Option<f64>, f64)> = obs
+    type Frame = (
+        Vector3<f64>,
+        f64,
+        f64,
+        Option<(Matrix3<f64>, Vector3<f64>)>,
+        f64,
+        Option<bool>,
+    );
+    let per: Vec<Frame> = obs
         .par_iter()
         .filter_map(|o| {
             let f = frames.get(o.id.as_str())?;
@@ -114,26 +127,41 @@ pub fn finder_errors(
                     world.stereo.window_px,
                 )?;
                 (n >= 10).then_some(())?;
-                c.try_inverse().map(|inv| (e.transpose() * inv * e)[0])
+                c.try_inverse().map(|inv| (inv, app.normalize()))
+            });
+            let wrong = f.pose.distractor_eye.map(|d| {
+                let d = calib_error.apparent(&stereo, &d);
+                (o.measured - d).norm() < (o.measured - app).norm()
             });
             Some((
-                e.norm(),
+                e,
                 (o.measured - truth).norm(),
                 along,
                 whitened,
                 app.z,
+                wrong,
             ))
         })
         .collect();
     if per.is_empty() {
         return None;
     }
-    let mut dist: Vec<f64> = per.iter().map(|p| p.0).collect();
+    let mut dist: Vec<f64> = per.iter().map(|p| p.0.norm()).collect();
     dist.sort_by(f64::total_cmp);
     let along: Vec<f64> = per.iter().map(|p| p.2).collect();
     let med_along = median(along.clone());
     let mad = median(along.iter().map(|a| (a - med_along).abs()).collect());
-    let whitened: Vec<f64> = per.iter().filter_map(|p| p.3).collect();
+    let quad = |e: &Vector3<f64>, inv: &Matrix3<f64>| (e.transpose() * inv * e)[0];
+    let whitened: Vec<f64> = per
+        .iter()
+        .filter_map(|p| p.3.map(|(inv, _)| quad(&p.0, &inv)))
+        .collect();
+    // Gross errors are a frame's own: the dataset's common bias along the rays taken out first
+    // (a stereo head's scale error moves every centre along its ray).
+    let gross: Vec<f64> = per
+        .iter()
+        .filter_map(|p| p.3.map(|(inv, ray)| quad(&(p.0 - ray * med_along), &inv)))
+        .collect();
     Some(FinderErrors {
         found: per.len(),
         median_mm: quantile(&dist, 0.5) * 1e3,
@@ -145,12 +173,16 @@ pub fn finder_errors(
         } else {
             (median(whitened.clone()) / CHI2_3_MEDIAN).sqrt()
         },
-        gross_fraction: if whitened.is_empty() {
+        gross_fraction: if gross.is_empty() {
             f64::NAN
         } else {
-            whitened.iter().filter(|w| **w > 100.0).count() as f64 / whitened.len() as f64
+            gross.iter().filter(|w| **w > 100.0).count() as f64 / gross.len() as f64
         },
         median_total_mm: median(per.iter().map(|p| p.1).collect()) * 1e3,
+        wrong_ball_fraction: {
+            let w: Vec<bool> = per.iter().filter_map(|p| p.5).collect();
+            (!w.is_empty()).then(|| w.iter().filter(|x| **x).count() as f64 / w.len() as f64)
+        },
         second_order_mm: {
             let z = median(per.iter().map(|p| p.4).collect());
             (correlated(z).powi(2) + white(z).powi(2)) / sc.robot.fixture_radius * 1e3
@@ -223,7 +255,7 @@ pub fn nees(
         .collect();
     let est = predictions(&sc.robot, &cal.params.values, &used)?;
     let tru = predictions(&sc.robot, truth, &used)?;
-    let w = weights(&used);
+    let w = weights(cal, &used);
     let value: f64 = est
         .iter()
         .zip(&tru)
@@ -236,21 +268,10 @@ pub fn nees(
     })
 }
 
-/// The whitening of each observation (the inverse Cholesky factor of its covariance, or the
-/// calibration's fallback).
-fn weights(obs: &[Observation]) -> Vec<nalgebra::Matrix3<f64>> {
-    let fallback = match crate::calib::CalibOptions::default().weighting {
-        crate::calib::Weighting::Covariance { fallback_sigma } => fallback_sigma,
-        crate::calib::Weighting::Isotropic { sigma } => sigma,
-    };
-    obs.iter()
-        .map(|o| {
-            o.covariance
-                .and_then(|c| c.cholesky())
-                .and_then(|ch| ch.l().try_inverse())
-                .unwrap_or_else(|| nalgebra::Matrix3::identity() / fallback)
-        })
-        .collect()
+/// The whitening of each observation under the weighting `cal` used (the finder's covariance plus
+/// the model error it settled on).
+fn weights(cal: &Calibration, obs: &[Observation]) -> Vec<nalgebra::Matrix3<f64>> {
+    obs.iter().map(|o| cal.weighting.whitening(o)).collect()
 }
 
 /// Where `params` predicts the ball at each observation's readings (None if it cannot).
@@ -276,7 +297,7 @@ pub fn floor_ratio(
     test: &[Observation],
 ) -> Option<FloorRatio> {
     let (good, _) = crate::calib::check_observations(&sc.robot, test);
-    let w = weights(&good);
+    let w = weights(cal, &good);
     let ss = |p: &Params| -> Option<f64> {
         let pred = predictions(&sc.robot, p, &good)?;
         Some(

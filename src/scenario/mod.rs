@@ -345,6 +345,30 @@ impl Scenario {
                 }
             }
         }
+        for (i, m) in file.remeasure.iter().enumerate() {
+            let f = format!("remeasure[{i}]");
+            let Some(&n) = names
+                .get(&m.of)
+                .filter(|_| !file.remeasure.iter().any(|r| r.name == m.of))
+            else {
+                return Err(bad(
+                    &format!("{f}.of"),
+                    format!("no dataset or split part `{}` to measure again", m.of),
+                ));
+            };
+            m.finder
+                .validate()
+                .map_err(|e| bad(&format!("{f}.finder"), e))?;
+            if names.insert(m.name.clone(), n).is_some() {
+                return Err(bad(
+                    &format!("{f}.name"),
+                    format!("`{}` is used twice", m.name),
+                ));
+            }
+            if let Some(&at) = captured_after.get(&m.of) {
+                captured_after.insert(m.name.clone(), at);
+            }
+        }
         // The timeline: an experiment can only use a dataset that has been captured by then.
         let in_time = |f: &str, n: &str, i: usize| -> Result<(), ScenarioError> {
             match captured_after.get(n) {
@@ -493,6 +517,23 @@ impl Scenario {
             }
             if s.trials == 0 {
                 return Err(bad("sweep.trials", "must be at least 1".into()));
+            }
+            for (i, v) in s.variants.iter().enumerate() {
+                let f = format!("sweep.variants[{i}]");
+                if let Some(k) = v.prior_scale {
+                    if !(k.is_finite() && k > 0.0) {
+                        return Err(bad(
+                            &format!("{f}.prior_scale"),
+                            format!("{k}: must be positive"),
+                        ));
+                    }
+                    if v.no_prior {
+                        return Err(bad(&f, "give prior_scale or no_prior, not both".into()));
+                    }
+                }
+                if v.trials == Some(0) {
+                    return Err(bad(&format!("{f}.trials"), "must be at least 1".into()));
+                }
             }
             if s.expect.contains(&Expect::FloorBound) {
                 return Err(bad(
@@ -688,8 +729,15 @@ impl Scenario {
         out
     }
 
-    /// The dataset spec a dataset or split part comes from.
+    /// The dataset spec a dataset, split part or measurement again comes from.
     pub fn dataset_spec(&self, name: &str) -> Option<&DatasetSpec> {
+        let name = self
+            .file
+            .remeasure
+            .iter()
+            .find(|m| m.name == name)
+            .map(|m| m.of.as_str())
+            .unwrap_or(name);
         let top = self.split_parent(name).unwrap_or(name);
         self.file.datasets.iter().find(|d| d.name == top)
     }
@@ -733,6 +781,7 @@ pub fn run_seeds(
             faults: opts.faults,
             progress: &progress,
             sweep: opts.sweep,
+            weighting: opts.weighting,
         };
         let (r, data) = run::run_keeping_data(&s, &o)?;
         if keep_first && i == 0 {

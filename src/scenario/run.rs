@@ -95,6 +95,8 @@ pub struct RowResult {
     pub workspace_floor_mm: f64,
     /// For a result row on held-out data: its whitened error over the floor's.
     pub floor_ratio: Option<FloorRatio>,
+    /// For a result row: the model error (per axis) the calibration estimated, mm.
+    pub model_error_mm: Option<f64>,
     /// The paper's value, mm.
     pub paper_mm: Option<f64>,
 }
@@ -148,6 +150,8 @@ pub struct SweepReport {
     pub test: String,
     /// Per size.
     pub rows: Vec<SweepRow>,
+    /// The same draws with other calibration settings.
+    pub variants: Vec<SweepVariantReport>,
 }
 
 /// An experiment's outcome on one seed.
@@ -213,6 +217,8 @@ pub struct RunOptions<'a> {
     pub progress: &'a (dyn Fn(&str, usize, usize) + Sync),
     /// The sweep's training-set sizes and draws per size instead of the file's.
     pub sweep: Option<(&'a [usize], usize)>,
+    /// Every calibration's measurement weighting instead of the default (to compare weightings).
+    pub weighting: Option<crate::calib::Weighting>,
 }
 
 impl RunOptions<'_> {
@@ -223,6 +229,7 @@ impl RunOptions<'_> {
             faults: NONE.get_or_init(Faults::default),
             progress: &|_, _, _| {},
             sweep: None,
+            weighting: None,
         }
     }
 }
@@ -235,6 +242,16 @@ pub fn finder_config(sc: &Scenario) -> FinderConfig {
         (None, Some(stereo)) => FinderConfig::for_camera(stereo),
         (None, None) => FinderConfig::default(),
     }
+}
+
+/// The BallFinder a dataset is measured with: its `remeasure` entry's, or the scenario's.
+pub fn finder_of(sc: &Scenario, dataset: &str) -> FinderConfig {
+    sc.file
+        .remeasure
+        .iter()
+        .find(|m| m.name == dataset)
+        .map(|m| m.finder.clone())
+        .unwrap_or_else(|| finder_config(sc))
 }
 
 /// Measures every frame of a dataset: the BallFinder on each depth map, seeded where
@@ -339,6 +356,28 @@ pub fn options(spec: &CalibrateSpec) -> CalibOptions {
     opts
 }
 
+/// The robot and options a `calibrate` step runs with: the scenario's robot and [`options`] (with
+/// `weighting` instead of the default, if given), with the defects of `faults` (a wrong tie, a
+/// parameter left out) where they apply.
+fn calibration_setup(
+    sc: &Scenario,
+    spec: &CalibrateSpec,
+    faults: &Faults,
+    weighting: Option<crate::calib::Weighting>,
+) -> Result<(Robot, CalibOptions), String> {
+    let robot = faults.calibration_robot(&sc.robot)?;
+    let mut opts = options(spec);
+    if let Some(w) = weighting {
+        opts.weighting = w;
+    }
+    if let (Some(p), Selection::Mode { extras, .. }) =
+        (faults.left_out(&sc.robot), &mut opts.selection)
+    {
+        extras.remove.push(p);
+    }
+    Ok((robot, opts))
+}
+
 /// The start of an experiment or sweep: a set of the robot file, or an earlier experiment's
 /// parameters. Returns them and their name.
 pub fn start_of(
@@ -410,8 +449,19 @@ impl Timeline<'_> {
                 let more = sc.split(split, &parts[0]);
                 parts.extend(more);
             }
+            // Each part measured with the scenario's finder, and again with any other the
+            // scenario asks for.
+            let mut measured = Vec::new();
             for part in parts {
-                let (obs, mut summary) = measure(sc, &part, &aim, &self.finder, self.opts.faults)?;
+                for m in sc.file.remeasure.iter().filter(|m| m.of == part.name) {
+                    let mut again = part.clone();
+                    again.name = m.name.clone();
+                    measured.push((again, m.finder.clone()));
+                }
+                measured.push((part, self.finder.clone()));
+            }
+            for (part, finder) in measured {
+                let (obs, mut summary) = measure(sc, &part, &aim, &finder, self.opts.faults)?;
                 if sc.file.measurement == Measurement::Depth {
                     summary.errors = metrics::finder_errors(sc, &part, &obs);
                 }
@@ -447,17 +497,8 @@ impl Timeline<'_> {
         let cal = match &e.calibrate {
             Some(c) => {
                 let train = self.dataset(format!("experiments[{ei}].calibrate.train"), &c.train)?;
-                let robot = self
-                    .opts
-                    .faults
-                    .calibration_robot(&sc.robot)
+                let (robot, o) = calibration_setup(sc, c, self.opts.faults, self.opts.weighting)
                     .map_err(|m| self.invalid(format!("experiments[{ei}].calibrate"), m))?;
-                let mut o = options(c);
-                if let (Some(p), Selection::Mode { extras, .. }) =
-                    (&self.opts.faults.leave_out, &mut o.selection)
-                {
-                    extras.remove.push(p.clone());
-                }
                 let cal =
                     calibrate(&robot, &start, &start_name, train, &o, None).map_err(|err| {
                         self.invalid(
@@ -532,6 +573,13 @@ impl Timeline<'_> {
                 workspace_mm: metrics::workspace_error(&sc.robot, params, ws) * 1e3,
                 workspace_floor_mm: metrics::workspace_error(&sc.robot, truth, ws) * 1e3,
                 floor_ratio,
+                model_error_mm: match row.evaluate {
+                    Evaluate::Result => cal
+                        .as_ref()
+                        .and_then(|c| c.model_error_sigma_m)
+                        .map(|m| m * 1e3),
+                    _ => None,
+                },
                 paper_mm: row.paper_mm,
             });
         }
@@ -607,8 +655,9 @@ pub fn run_keeping_data(
 
 /// Runs a sweep: for every size, `trials` random training sets drawn from the pool (without
 /// replacement within a draw; each draw its own seeded stream), each calibrated from `start` and
-/// evaluated on the test set and its held-out workspace poses. `overrides` replaces the file's
-/// sizes and trials.
+/// evaluated on the test set and its held-out workspace poses; then the same draws for each of
+/// the sweep's variants (other calibration settings). `overrides` replaces the file's sizes and
+/// trials.
 pub fn run_sweep(
     sc: &Scenario,
     spec: &super::SweepSpec,
@@ -639,60 +688,49 @@ pub fn run_sweep(
         ));
     }
     let (base, _) = evaluate(&sc.robot, start, test);
-    let robot: Robot = opts.faults.calibration_robot(&sc.robot)?;
-    let mut copts = options(&spec.calibrate);
-    if let (Some(p), Selection::Mode { extras, .. }) =
-        (&opts.faults.leave_out, &mut copts.selection)
-    {
-        extras.remove.push(p.clone());
-    }
-    let total = sizes.len() * trials;
+    let (robot, copts) = calibration_setup(sc, &spec.calibrate, opts.faults, opts.weighting)?;
+    let draws = SweepDraws {
+        sc,
+        spec,
+        robot: &robot,
+        start,
+        start_name,
+        pool,
+        test,
+        workspace: ws,
+        sizes: &sizes,
+        opts,
+    };
+    let total = sizes.len()
+        * (trials
+            + spec
+                .variants
+                .iter()
+                .map(|v| v.trials.unwrap_or(trials))
+                .sum::<usize>());
     let done = std::sync::atomic::AtomicUsize::new(0);
-    let mut rows = Vec::new();
-    for &n in &sizes {
-        let draws: Vec<Result<(f64, f64), String>> = (0..trials)
-            .into_par_iter()
-            .map(|t| {
-                let mut r = rng::stream(sc.seed, &format!("sweep:{n}"), t as u64);
-                let mut idx: Vec<usize> = (0..pool.len()).collect();
-                // A partial Fisher-Yates shuffle: the first n are the draw.
-                for i in 0..n {
-                    let j = rand::RngExt::random_range(&mut r, i..idx.len());
-                    idx.swap(i, j);
-                }
-                let train: Vec<Observation> = idx[..n].iter().map(|&i| pool[i].clone()).collect();
-                let cal = calibrate(&robot, start, start_name, &train, &copts, None)
-                    .map_err(|e| format!("size {n}, draw {t}: {e}"))?;
-                let (st, _) = evaluate(&sc.robot, &cal.params.values, test);
-                let w = metrics::workspace_error(&sc.robot, &cal.params.values, ws);
-                let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-                (opts.progress)("sweep", k, total);
-                Ok((st.mean * 1e3, w * 1e3))
-            })
-            .collect();
-        let draws: Vec<(f64, f64)> = draws.into_iter().collect::<Result<_, _>>()?;
-        let errs: Vec<f64> = draws.iter().map(|d| d.0).collect();
-        let m = errs.iter().sum::<f64>() / errs.len() as f64;
-        let sd = if errs.len() > 1 {
-            (errs.iter().map(|e| (e - m).powi(2)).sum::<f64>() / (errs.len() - 1) as f64).sqrt()
-        } else {
-            0.0
-        };
-        // The paper's value for this size, when the size is one of the file's.
-        let paper = spec
-            .sizes
-            .iter()
-            .position(|&s| s == n)
-            .and_then(|i| spec.paper_mm.get(i).copied());
-        rows.push(SweepRow {
-            train_size: n,
-            trials,
-            mean_error_mm: m,
-            std_mm: sd,
-            min_mm: errs.iter().copied().fold(f64::INFINITY, f64::min),
-            max_mm: errs.iter().copied().fold(0.0, f64::max),
-            workspace_mm: draws.iter().map(|d| d.1).sum::<f64>() / draws.len() as f64,
-            paper_mm: paper,
+    let rows = draws.rows(&copts, trials, &done, total)?;
+    let mut variants = Vec::new();
+    for v in &spec.variants {
+        let mut o = copts.clone();
+        if let Some(k) = v.prior_scale {
+            if let Some(p) = &mut o.prior {
+                p.length_sigma *= k;
+                p.angle_sigma *= k;
+                p.mount_length_sigma = p.mount_length_sigma.map(|s| s * k);
+                p.mount_angle_sigma = p.mount_angle_sigma.map(|s| s * k);
+            }
+        }
+        if v.no_prior {
+            o.prior = None;
+            o.unidentifiable = crate::calib::Unidentifiable::Keep;
+        }
+        if let Some(solver) = v.solver {
+            o.solver.solver = solver;
+        }
+        variants.push(SweepVariantReport {
+            name: v.name.clone(),
+            rows: draws.rows(&o, v.trials.unwrap_or(trials), &done, total)?,
         });
     }
     Ok(SweepReport {
@@ -702,5 +740,95 @@ pub fn run_sweep(
         pool: spec.calibrate.train.clone(),
         test: spec.test.clone(),
         rows,
+        variants,
     })
+}
+
+/// One calibration setting of a sweep over its sizes.
+#[derive(Clone, Debug, Serialize)]
+pub struct SweepVariantReport {
+    /// Its name.
+    pub name: String,
+    /// Per size, on the same draws as the sweep's own rows.
+    pub rows: Vec<SweepRow>,
+}
+
+/// What the draws of a sweep share.
+struct SweepDraws<'a> {
+    sc: &'a Scenario,
+    spec: &'a super::SweepSpec,
+    robot: &'a Robot,
+    start: &'a Params,
+    start_name: &'a str,
+    pool: &'a [Observation],
+    test: &'a [Observation],
+    workspace: &'a [SimPose],
+    sizes: &'a [usize],
+    opts: &'a RunOptions<'a>,
+}
+
+impl SweepDraws<'_> {
+    /// Per size, `trials` draws calibrated with `copts` (draw `t` of size `n` is the same training
+    /// set for every setting).
+    fn rows(
+        &self,
+        copts: &CalibOptions,
+        trials: usize,
+        done: &std::sync::atomic::AtomicUsize,
+        total: usize,
+    ) -> Result<Vec<SweepRow>, String> {
+        let sc = self.sc;
+        let pool = self.pool;
+        let mut rows = Vec::new();
+        for &n in self.sizes {
+            let draws: Vec<Result<(f64, f64), String>> = (0..trials)
+                .into_par_iter()
+                .map(|t| {
+                    let mut r = rng::stream(sc.seed, &format!("sweep:{n}"), t as u64);
+                    let mut idx: Vec<usize> = (0..pool.len()).collect();
+                    // A partial Fisher-Yates shuffle: the first n are the draw.
+                    for i in 0..n {
+                        let j = rand::RngExt::random_range(&mut r, i..idx.len());
+                        idx.swap(i, j);
+                    }
+                    let train: Vec<Observation> =
+                        idx[..n].iter().map(|&i| pool[i].clone()).collect();
+                    let cal =
+                        calibrate(self.robot, self.start, self.start_name, &train, copts, None)
+                            .map_err(|e| format!("size {n}, draw {t}: {e}"))?;
+                    let (st, _) = evaluate(&sc.robot, &cal.params.values, self.test);
+                    let w = metrics::workspace_error(&sc.robot, &cal.params.values, self.workspace);
+                    let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                    (self.opts.progress)("sweep", k, total);
+                    Ok((st.mean * 1e3, w * 1e3))
+                })
+                .collect();
+            let draws: Vec<(f64, f64)> = draws.into_iter().collect::<Result<_, _>>()?;
+            let errs: Vec<f64> = draws.iter().map(|d| d.0).collect();
+            let m = errs.iter().sum::<f64>() / errs.len() as f64;
+            let sd = if errs.len() > 1 {
+                (errs.iter().map(|e| (e - m).powi(2)).sum::<f64>() / (errs.len() - 1) as f64).sqrt()
+            } else {
+                0.0
+            };
+            // The paper's value for this size, when the size is one of the file's.
+            let paper = self
+                .spec
+                .sizes
+                .iter()
+                .position(|&s| s == n)
+                .and_then(|i| self.spec.paper_mm.get(i).copied());
+            rows.push(SweepRow {
+                train_size: n,
+                trials,
+                mean_error_mm: m,
+                std_mm: sd,
+                min_mm: errs.iter().copied().fold(f64::INFINITY, f64::min),
+                max_mm: errs.iter().copied().fold(0.0, f64::max),
+                workspace_mm: draws.iter().map(|d| d.1).sum::<f64>() / draws.len() as f64,
+                paper_mm: paper,
+            });
+        }
+        Ok(rows)
+    }
 }

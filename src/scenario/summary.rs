@@ -139,6 +139,8 @@ pub struct RowSummary {
     pub floor_ratio: Option<Stat>,
     /// What theory expects of it (the mean over seeds of sqrt(1 + p / (N - p - 1))).
     pub floor_ratio_expected: Option<f64>,
+    /// For a result row: the model error its calibration estimated, mm per axis.
+    pub model_error_mm: Option<Stat>,
     /// The paper's value, mm.
     pub paper_mm: Option<f64>,
 }
@@ -169,6 +171,8 @@ pub struct FinderSummary {
     pub median_total_mm: Stat,
     /// The truth: the known-radius fit's second-order bias scale, `sigma_z^2 / r`, mm.
     pub second_order_mm: Stat,
+    /// The truth: where the world has a distractor, the fraction of found centres nearer it.
+    pub wrong_ball_fraction: Option<Stat>,
 }
 
 /// A calibration's consistency over seeds.
@@ -212,6 +216,8 @@ pub struct SweepSummary {
     pub test: String,
     /// Per size.
     pub rows: Vec<SweepRowSummary>,
+    /// The same draws with other calibration settings: (name, per size).
+    pub variants: Vec<(String, Vec<SweepRowSummary>)>,
 }
 
 /// A scenario's results over its seeds.
@@ -247,6 +253,44 @@ impl ScenarioSummary {
     pub fn pass(&self) -> bool {
         self.checks.iter().all(|c| c.pass)
     }
+}
+
+/// A sweep's rows over seeds: its own (`variant` None) or a variant's; `first` the first seed's.
+fn sweep_rows(
+    reports: &[SeedReport],
+    variant: Option<usize>,
+    first: &[super::run::SweepRow],
+) -> Vec<SweepRowSummary> {
+    let rows_of = |r: &SeedReport| -> Option<Vec<super::run::SweepRow>> {
+        let s = r.sweep.as_ref()?;
+        match variant {
+            None => Some(s.rows.clone()),
+            Some(v) => s.variants.get(v).map(|x| x.rows.clone()),
+        }
+    };
+    let per: Vec<Option<Vec<super::run::SweepRow>>> = reports.iter().map(rows_of).collect();
+    first
+        .iter()
+        .enumerate()
+        .map(|(i, w0)| {
+            let at = |f: &dyn Fn(&super::run::SweepRow) -> f64| {
+                Stat::of(per.iter().map(|rows| {
+                    rows.as_ref()
+                        .and_then(|r| r.get(i))
+                        .map(f)
+                        .unwrap_or(f64::NAN)
+                }))
+            };
+            SweepRowSummary {
+                train_size: w0.train_size,
+                trials: w0.trials,
+                mean_error_mm: at(&|x| x.mean_error_mm),
+                draw_std_mm: at(&|x| x.std_mm),
+                workspace_mm: at(&|x| x.workspace_mm),
+                paper_mm: w0.paper_mm,
+            }
+        })
+        .collect()
 }
 
 /// The summary of per-seed reports of one scenario (in seed order, each with the same rows).
@@ -292,6 +336,10 @@ pub fn summarize(
                 workspace_floor_mm: at(&|x| x.workspace_floor_mm),
                 floor_ratio: ratio,
                 floor_ratio_expected: expected,
+                model_error_mm: r0
+                    .model_error_mm
+                    .is_some()
+                    .then(|| stat(&|r: &SeedReport| r.rows.get(i).and_then(|x| x.model_error_mm))),
                 paper_mm: r0.paper_mm,
             }
         })
@@ -328,6 +376,15 @@ pub fn summarize(
                     gross_fraction: e(&|x| x.gross_fraction),
                     median_total_mm: e(&|x| x.median_total_mm),
                     second_order_mm: e(&|x| x.second_order_mm),
+                    wrong_ball_fraction: first.detection[k]
+                        .errors
+                        .as_ref()
+                        .and_then(|x| x.wrong_ball_fraction)
+                        .map(|_| {
+                            d(&|s: &super::run::DetectionSummary| {
+                                s.errors.as_ref().and_then(|x| x.wrong_ball_fraction)
+                            })
+                        }),
                 },
             )
         })
@@ -360,23 +417,12 @@ pub fn summarize(
         baseline_paper_mm: s0.baseline_paper_mm,
         pool: s0.pool.clone(),
         test: s0.test.clone(),
-        rows: s0
-            .rows
+        rows: sweep_rows(&reports, None, &s0.rows),
+        variants: s0
+            .variants
             .iter()
             .enumerate()
-            .map(|(i, w0)| {
-                let at = |f: &dyn Fn(&super::run::SweepRow) -> f64| {
-                    stat(&|r: &SeedReport| r.sweep.as_ref().and_then(|s| s.rows.get(i)).map(f))
-                };
-                SweepRowSummary {
-                    train_size: w0.train_size,
-                    trials: w0.trials,
-                    mean_error_mm: at(&|x| x.mean_error_mm),
-                    draw_std_mm: at(&|x| x.std_mm),
-                    workspace_mm: at(&|x| x.workspace_mm),
-                    paper_mm: w0.paper_mm,
-                }
-            })
+            .map(|(v, x)| (x.name.clone(), sweep_rows(&reports, Some(v), &x.rows)))
             .collect(),
     });
     ScenarioSummary {

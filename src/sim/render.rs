@@ -24,6 +24,8 @@ pub struct TrueDepth {
     pub z: Vec<f32>,
     /// |cos| of the angle between the surface normal and the viewing ray.
     pub cos_incidence: Vec<f32>,
+    /// Whether the surface seen is weakly textured (a stereo matcher finds few matches on it).
+    pub weak_texture: Vec<bool>,
 }
 
 /// A rectangle of pixels `[u0, u1) x [v0, v1)`.
@@ -191,11 +193,19 @@ fn capsule_cover(
 
 /// Image regions that together cover a collider.
 fn cover(co: &rapier3d_f64::geometry::Collider, cam: &Frame, k: &Intrinsics) -> Cover {
-    if let Some(c) = co.shape().as_capsule() {
+    // A capsule by the hull of its end spheres; a cylinder by its enclosing capsule's.
+    let segment = match (co.shape().as_capsule(), co.shape().as_cylinder()) {
+        (Some(c), _) => Some((c.segment.a, c.segment.b, c.radius)),
+        (_, Some(c)) => {
+            let h = parry3d_f64::math::Vector::new(0.0, c.half_height, 0.0);
+            Some((-h, h, c.radius))
+        }
+        _ => None,
+    };
+    if let Some((a, b, r)) = segment {
         let p = co.position();
-        let (a, b) = (p * c.segment.a, p * c.segment.b);
-        let (a, b) = (from_pvec(a), from_pvec(b));
-        if let Some(h) = capsule_cover(a, b, c.radius, cam, k) {
+        let (a, b) = (from_pvec(p * a), from_pvec(p * b));
+        if let Some(h) = capsule_cover(a, b, r, cam, k) {
             return h;
         }
     }
@@ -454,6 +464,7 @@ pub fn render(scene: &Scene, cam: &Frame, k: &Intrinsics, max_range: f64) -> Tru
         height: k.height,
         z: Vec::new(),
         cos_incidence: Vec::new(),
+        weak_texture: Vec::new(),
     };
     render_into(scene, cam, k, max_range, &mut out);
     out
@@ -468,7 +479,10 @@ pub fn render_into(
     out: &mut TrueDepth,
 ) {
     let (w, h) = (k.width as usize, k.height as usize);
-    let colliders: Vec<_> = scene.colliders().map(|(c, _)| c).collect();
+    let (colliders, weak): (Vec<_>, Vec<bool>) = scene
+        .colliders()
+        .map(|(c, kind)| (c, scene.weak_texture(kind)))
+        .unzip();
     let covers: Vec<Cover> = colliders.iter().map(|co| cover(co, cam, k)).collect();
     // Cast order: bounded shapes nearest first, each skipping pixels that already hold a hit nearer
     // than anything of it can be; half-spaces (floors) last and only where nothing was hit: the side
@@ -549,13 +563,16 @@ pub fn render_into(
     out.height = k.height;
     out.z.resize(w * h, f32::NAN);
     out.cos_incidence.resize(w * h, 0.0);
+    out.weak_texture.resize(w * h, false);
     out.z
         .par_chunks_mut(w)
         .zip(out.cos_incidence.par_chunks_mut(w))
+        .zip(out.weak_texture.par_chunks_mut(w))
         .enumerate()
-        .for_each(|(v, (zrow, crow))| {
+        .for_each(|(v, ((zrow, crow), wrow))| {
             zrow.fill(f32::NAN);
             crow.fill(0.0);
+            wrow.fill(false);
             let mut best = vec![max_range; w];
             let mut who = vec![usize::MAX; w];
             let mut spans = Vec::new();
@@ -628,6 +645,7 @@ pub fn render_into(
                 if i == usize::MAX {
                     continue;
                 }
+                wrow[u] = weak[i];
                 let (m, o) = &local[i];
                 let d = m * Vector3::new((u as f64 - k.cx) / k.fx, yv, 1.0);
                 let t = best[u];

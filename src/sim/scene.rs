@@ -1,16 +1,17 @@
-//! The scene, in rapier3d (parry underneath): the arm's links as capsules attached to their DH frames,
-//! the chest, the fixture (ball, handle, hand guard), a floor, and clutter. Built once per world and
+//! The scene, in rapier3d (parry underneath): the arm's links as cylinders (or capsules) attached
+//! to their DH frames, the chest, the end effector of the robot file (a hand gripping the fixture's
+//! handle, or a turret; the handle, the hand guard, the ball), a floor, and clutter. Built once per world and
 //! updated per pose; collision and occlusion checks use rapier's queries. This module and
 //! [`super::render`] are the only places that touch parry and rapier types.
 
-use crate::robot::{ChainId, Frame, Params, Robot};
+use crate::robot::{ChainId, Frame, Hand, Params, Robot};
 use nalgebra::Vector3;
 use parry3d_f64::math::{Pose, Vector as PVec};
 use parry3d_f64::query::Ray;
 use rapier3d_f64::geometry::{
     ActiveCollisionTypes, Collider, ColliderBuilder, ColliderHandle, SharedShape,
 };
-use rapier3d_f64::pipeline::{PhysicsWorld, QueryFilter};
+use rapier3d_f64::pipeline::PhysicsWorld;
 use serde::{Deserialize, Serialize};
 
 /// Geometry of the scene around the robot (body frame, metres).
@@ -19,16 +20,64 @@ use serde::{Deserialize, Serialize};
 pub struct SceneConfig {
     /// Height of the floor (a plane z = floor_z_m), or none.
     pub floor_z_m: Option<f64>,
-    /// Radius of the capsules around the arm's and neck's links.
+    /// Radius of the links of the arm and the neck.
     pub link_radius_m: f64,
-    /// Radius of the hand (a ball at the hand frame's origin).
-    pub hand_radius_m: f64,
+    /// Their shape: `cylinder` (flat ends, as a robot's link tubes) or `capsule` (rounded ends).
+    pub link_shape: LinkShape,
     /// The chest / body as a box, or none.
     pub body: Option<BoxSpec>,
-    /// The fixture's handle and hand guard (the ball's radius is the robot file's).
-    pub fixture: FixtureGeometry,
     /// Boxes and balls in the workspace (e.g. a distractor ball of another radius).
     pub clutter: Vec<ClutterItem>,
+    /// How textured each kind of surface is for the stereo matcher.
+    pub texture: TextureConfig,
+}
+
+/// A surface's texture as a block-matching stereo head sees it.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum Texture {
+    /// Enough texture everywhere: every pixel matched, with the matcher's base noise.
+    #[default]
+    Good,
+    /// Smooth, uniform surfaces (white fabric, paint): the matcher finds matches in scattered
+    /// patches only, with more noise (see `world.stereo.weak_texture_*`).
+    Weak,
+}
+
+/// The texture of each kind of surface in the scene.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct TextureConfig {
+    /// The links of the arm and the neck.
+    pub links: Texture,
+    /// The hand (or turret).
+    pub hand: Texture,
+    /// The fixture's handle and hand guard.
+    pub fixture_parts: Texture,
+    /// The calibration ball.
+    pub ball: Texture,
+    /// The chest.
+    pub body: Texture,
+    /// The floor.
+    pub floor: Texture,
+    /// The clutter (and a distractor ball).
+    pub clutter: Texture,
+}
+
+/// The shape of a link.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum LinkShape {
+    /// A cylinder from one DH frame's origin to the next: flat ends.
+    #[default]
+    Cylinder,
+    /// A capsule: rounded ends, spheres of the link's radius (which a ball finder can mistake for
+    /// a ball of about that radius).
+    Capsule,
 }
 
 impl Default for SceneConfig {
@@ -36,10 +85,10 @@ impl Default for SceneConfig {
         SceneConfig {
             floor_z_m: None,
             link_radius_m: 0.04,
-            hand_radius_m: 0.05,
+            link_shape: LinkShape::default(),
             body: None,
-            fixture: FixtureGeometry::default(),
             clutter: Vec::new(),
+            texture: TextureConfig::default(),
         }
     }
 }
@@ -52,32 +101,6 @@ pub struct BoxSpec {
     pub center_m: [f64; 3],
     /// Half extents, m.
     pub half_extents_m: [f64; 3],
-}
-
-/// The fixture of the paper's Figure 2 besides the ball: a handle from the hand to the ball and a
-/// hand guard (a disk around the handle).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(deny_unknown_fields, default)]
-pub struct FixtureGeometry {
-    /// Handle radius, m.
-    pub handle_radius_m: f64,
-    /// Guard radius, m.
-    pub guard_radius_m: f64,
-    /// Guard thickness, m.
-    pub guard_thickness_m: f64,
-    /// Where the guard sits along the handle, as a fraction of the hand-to-ball distance.
-    pub guard_at: f64,
-}
-
-impl Default for FixtureGeometry {
-    fn default() -> Self {
-        FixtureGeometry {
-            handle_radius_m: 0.012,
-            guard_radius_m: 0.045,
-            guard_thickness_m: 0.006,
-            guard_at: 0.35,
-        }
-    }
 }
 
 /// Something in the workspace.
@@ -111,16 +134,6 @@ impl SceneConfig {
             }
         };
         pos("link_radius_m", self.link_radius_m)?;
-        pos("hand_radius_m", self.hand_radius_m)?;
-        pos("fixture.handle_radius_m", self.fixture.handle_radius_m)?;
-        pos("fixture.guard_radius_m", self.fixture.guard_radius_m)?;
-        pos("fixture.guard_thickness_m", self.fixture.guard_thickness_m)?;
-        if !(self.fixture.guard_at > 0.0 && self.fixture.guard_at < 1.0) {
-            return Err(format!(
-                "fixture.guard_at = {}: must be in (0, 1)",
-                self.fixture.guard_at
-            ));
-        }
         if let Some(z) = self.floor_z_m {
             if !z.is_finite() {
                 return Err(format!("floor_z_m = {z} is not finite"));
@@ -201,6 +214,58 @@ pub struct Scene {
     /// Pairs (item indices) allowed to touch: structurally adjacent parts.
     allowed: Vec<(usize, usize)>,
     fixture_ball: usize,
+    texture: TextureConfig,
+}
+
+/// A link's shape along `seg` (from its attachment frame's origin) and its pose in that frame.
+fn link_shape(kind: LinkShape, seg: &Vector3<f64>, r: f64) -> (SharedShape, Frame) {
+    match kind {
+        LinkShape::Capsule => (
+            SharedShape::capsule(PVec::ZERO, to_pvec(seg), r),
+            Frame::identity(),
+        ),
+        LinkShape::Cylinder => {
+            // A cylinder's axis is its local y: turn it onto the segment, centred on it.
+            let mut f = frame_z_along(seg * 0.5, *seg);
+            f.rot *= nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0);
+            (SharedShape::cylinder(seg.norm() / 2.0, r), f)
+        }
+    }
+}
+
+/// The phalanges of fingers curled around a handle: the handle's axis runs from `grip` along
+/// `toward_ball`; finger `j` lies at `(j - (n - 1) / 2) spacing` along it from the grip, on a ring
+/// of radius `ring` about it, three segments from beside the palm (`palm_center`'s side) around
+/// 270 degrees of the handle.
+fn finger_segments(
+    grip: &Vector3<f64>,
+    toward_ball: &Vector3<f64>,
+    palm_center: &Vector3<f64>,
+    ring: f64,
+    n: usize,
+    spacing: f64,
+) -> Vec<(Vector3<f64>, Vector3<f64>)> {
+    let axis = toward_ball.normalize();
+    let to_palm = palm_center - grip;
+    let mut e1 = to_palm - axis * to_palm.dot(&axis);
+    if e1.norm() < 1e-9 {
+        e1 = crate::robot::perpendicular_pair(&axis).0;
+    }
+    let e1 = e1.normalize();
+    let e2 = axis.cross(&e1);
+    let mut out = Vec::new();
+    for j in 0..n {
+        let s = (j as f64 - (n as f64 - 1.0) / 2.0) * spacing;
+        let at = |deg: f64| {
+            let a = deg.to_radians();
+            grip + axis * s + (e1 * a.cos() + e2 * a.sin()) * ring
+        };
+        let knots = [20.0, 110.0, 200.0, 290.0].map(at);
+        for w in knots.windows(2) {
+            out.push((w[0], w[1]));
+        }
+    }
+    out
 }
 
 /// Converts a frame to parry's pose.
@@ -280,8 +345,8 @@ impl Scene {
                 });
                 index
             };
-        // Links: a capsule from each frame's origin to the next one's (at zero readings; the segment
-        // of a revolute link does not depend on its joint).
+        // Links: from each frame's origin to the next one's (at zero readings; the segment of a
+        // revolute link does not depend on its joint).
         for chain in [ChainId::Arm, ChainId::Head] {
             let n = rig.joints(chain).len();
             let zero = vec![0.0; n];
@@ -291,30 +356,87 @@ impl Scene {
                 if seg.norm() < 1e-3 {
                     continue;
                 }
-                let r = cfg.link_radius_m;
+                let (shape, local) = link_shape(cfg.link_shape, &seg, cfg.link_radius_m);
                 add(
                     &mut world,
-                    SharedShape::capsule(PVec::ZERO, to_pvec(&seg), r),
+                    shape,
                     ItemKind::Link(chain, k),
                     Attach::Link(chain, k - 1),
-                    Frame::identity(),
+                    local,
                     Some(seg),
                 );
             }
         }
         let n_arm = rig.joints(ChainId::Arm).len();
         let hand = Attach::Link(ChainId::Arm, n_arm);
-        add(
-            &mut world,
-            SharedShape::ball(cfg.hand_radius_m),
-            ItemKind::Hand,
-            hand,
-            Frame::identity(),
-            None,
-        );
-        // The fixture: ball, handle from the hand toward the ball, guard around the handle.
+        // The end effector (hand frame): the hand or turret, the handle from the grip to the ball,
+        // the guard around it, the ball.
+        let ee = &robot.end_effector;
         let pe = truth.fixture(rig);
         let radius = robot.fixture_radius;
+        match &ee.hand {
+            Hand::Ball { radius } => {
+                add(
+                    &mut world,
+                    SharedShape::ball(*radius),
+                    ItemKind::Hand,
+                    hand,
+                    Frame::identity(),
+                    None,
+                );
+            }
+            Hand::Turret {
+                center,
+                radius,
+                half_height,
+            } => {
+                // A cylinder's axis is its local y: turn it onto the hand frame's z.
+                let mut f = frame_at(*center);
+                f.rot = nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0);
+                add(
+                    &mut world,
+                    SharedShape::cylinder(*half_height, *radius),
+                    ItemKind::Hand,
+                    hand,
+                    f,
+                    None,
+                );
+            }
+            Hand::Gripping {
+                grip,
+                palm_center,
+                palm_half_extents: h,
+                finger_radius,
+                fingers,
+                finger_spacing,
+            } => {
+                add(
+                    &mut world,
+                    SharedShape::cuboid(h.x, h.y, h.z),
+                    ItemKind::Hand,
+                    hand,
+                    frame_at(*palm_center),
+                    None,
+                );
+                for (a, b) in finger_segments(
+                    grip,
+                    &(pe - grip),
+                    palm_center,
+                    ee.handle_radius + finger_radius,
+                    *fingers,
+                    *finger_spacing,
+                ) {
+                    add(
+                        &mut world,
+                        SharedShape::capsule(to_pvec(&a), to_pvec(&b), *finger_radius),
+                        ItemKind::Hand,
+                        hand,
+                        Frame::identity(),
+                        None,
+                    );
+                }
+            }
+        }
         let fixture_ball = add(
             &mut world,
             SharedShape::ball(radius),
@@ -323,28 +445,26 @@ impl Scene {
             frame_at(pe),
             None,
         );
-        let len = pe.norm();
+        let grip = ee.grip();
+        let len = (pe - grip).norm();
         if len > radius + 1e-3 {
-            let axis = pe / len;
-            let a = axis * (len * 0.2);
-            let b = axis * (len - radius * 0.5);
+            let axis = (pe - grip) / len;
+            let a = grip - axis * ee.handle_behind_grip();
+            let b = pe - axis * (radius * 0.5);
             add(
                 &mut world,
-                SharedShape::capsule(to_pvec(&a), to_pvec(&b), cfg.fixture.handle_radius_m),
+                SharedShape::capsule(to_pvec(&a), to_pvec(&b), ee.handle_radius),
                 ItemKind::FixturePart,
                 hand,
                 Frame::identity(),
                 None,
             );
             // A cylinder's axis is its local y: turn it onto the handle.
-            let mut guard = frame_z_along(axis * (len * cfg.fixture.guard_at), axis);
+            let mut guard = frame_z_along(grip + axis * ee.guard_from_grip, axis);
             guard.rot *= nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0);
             add(
                 &mut world,
-                SharedShape::cylinder(
-                    cfg.fixture.guard_thickness_m / 2.0,
-                    cfg.fixture.guard_radius_m,
-                ),
+                SharedShape::cylinder(ee.guard_thickness / 2.0, ee.guard_radius),
                 ItemKind::FixturePart,
                 hand,
                 guard,
@@ -394,6 +514,7 @@ impl Scene {
             items,
             allowed: Vec::new(),
             fixture_ball,
+            texture: cfg.texture,
         };
         // Structural contacts: parts that touch at zero readings (a joint's neighbours overlap
         // within the capsules' radius, the shoulder segment runs inside the chest, the hand holds the
@@ -401,15 +522,40 @@ impl Scene {
         let za = vec![0.0; n_arm];
         let zh = vec![0.0; rig.joints(ChainId::Head).len()];
         scene.update(robot, truth, &za, &zh, &Vector3::zeros())?;
-        let mut allowed = scene.touching_pairs();
+        let mut allowed = scene.touching_pairs(&[]);
+        // Each chain's links that have a shape, in order; the arm's last two hold the wrist.
+        let chain_links: [Vec<usize>; 2] = [ChainId::Arm, ChainId::Head].map(|c| {
+            let mut v: Vec<usize> = scene
+                .items
+                .iter()
+                .filter_map(|it| match it.kind {
+                    ItemKind::Link(ch, l) if ch == c => Some(l),
+                    _ => None,
+                })
+                .collect();
+            v.sort_unstable();
+            v
+        });
+        let wrist_links: Vec<usize> = chain_links[0].iter().rev().take(2).copied().collect();
         let link_index = |k: ItemKind| match k {
             ItemKind::Link(c, l) => Some((c, l)),
             _ => None,
         };
         for (i, a) in scene.items.iter().enumerate() {
             for (j, b) in scene.items.iter().enumerate().skip(i + 1) {
+                // Neighbours in a chain: consecutive links that have a shape (a zero-length link
+                // between two others makes them neighbours).
                 let adjacent = match (link_index(a.kind), link_index(b.kind)) {
-                    (Some((ca, la)), Some((cb, lb))) => ca == cb && la.abs_diff(lb) <= 1,
+                    (Some((ca, la)), Some((cb, lb))) => {
+                        ca == cb && {
+                            let shaped = &chain_links[if ca == ChainId::Arm { 0 } else { 1 }];
+                            let (x, y) = (
+                                shaped.iter().position(|&l| l == la),
+                                shaped.iter().position(|&l| l == lb),
+                            );
+                            matches!((x, y), (Some(x), Some(y)) if x.abs_diff(y) <= 1)
+                        }
+                    }
                     _ => false,
                 };
                 let fixture_in_hand = matches!(
@@ -423,7 +569,19 @@ impl Scene {
                         b.kind,
                         ItemKind::Hand | ItemKind::FixturePart | ItemKind::FixtureBall
                     ));
-                if adjacent || fixture_in_hand {
+                // The wrist's housing lets the hand pass the last links before it (the forearm's
+                // end): the simple shapes here would touch where the real parts do not.
+                let hand_at_wrist = b.kind == ItemKind::Hand
+                    && matches!(a.kind, ItemKind::Link(ChainId::Arm, l) if wrist_links.contains(&l));
+                // The neck's links are one head housing: they never collide with each other.
+                let neck = matches!(
+                    (a.kind, b.kind),
+                    (
+                        ItemKind::Link(ChainId::Head, _),
+                        ItemKind::Link(ChainId::Head, _)
+                    )
+                );
+                if adjacent || fixture_in_hand || hand_at_wrist || neck {
                     allowed.push((i, j));
                 }
             }
@@ -468,11 +626,15 @@ impl Scene {
                 let seg = frames[k].inverse().compose(&frames[k + 1]).pos;
                 if (seg - seg0).norm() > 1e-9 {
                     if let Some(co) = self.world.colliders.get_mut(it.handle) {
-                        co.set_shape(SharedShape::capsule(
-                            PVec::ZERO,
-                            to_pvec(&seg),
-                            co.shape().as_capsule().map(|c| c.radius).unwrap_or(0.04),
-                        ));
+                        let sh = co.shape();
+                        let (kind, r) = match (sh.as_capsule(), sh.as_cylinder()) {
+                            (Some(c), _) => (LinkShape::Capsule, c.radius),
+                            (_, Some(c)) => (LinkShape::Cylinder, c.radius),
+                            _ => (LinkShape::Capsule, 0.04),
+                        };
+                        let (shape, l) = link_shape(kind, &seg, r);
+                        co.set_shape(shape);
+                        local = l;
                     }
                 }
             }
@@ -480,7 +642,6 @@ impl Scene {
                 co.set_position(to_pose(&base.compose(&local)));
             }
         }
-        self.world.detect_collisions(&(), &());
         Ok(())
     }
 
@@ -502,32 +663,51 @@ impl Scene {
         true
     }
 
-    /// Item index pairs whose shapes touch now.
-    fn touching_pairs(&self) -> Vec<(usize, usize)> {
+    /// Item index pairs (not in `skip`, which is sorted) whose shapes intersect now: an AABB test,
+    /// then parry's boolean intersection test (GJK) on the pairs whose boxes overlap. Cheaper than
+    /// a physics narrow phase, which would also compute contact manifolds (EPA) for the joints'
+    /// neighbours that always overlap.
+    fn touching_pairs(&self, skip: &[(usize, usize)]) -> Vec<(usize, usize)> {
+        let cos: Vec<Option<&Collider>> = self
+            .items
+            .iter()
+            .map(|it| self.world.colliders.get(it.handle))
+            .collect();
+        let boxes: Vec<Option<parry3d_f64::bounding_volume::Aabb>> =
+            cos.iter().map(|c| c.map(|c| c.compute_aabb())).collect();
         let mut out = Vec::new();
-        for pair in self.world.narrow_phase.contact_pairs() {
-            if !pair.has_any_active_contact() {
-                continue;
+        for i in 0..cos.len() {
+            for j in (i + 1)..cos.len() {
+                if skip.binary_search(&(i, j)).is_ok() {
+                    continue;
+                }
+                let (Some(a), Some(b), Some(ba), Some(bb)) = (cos[i], cos[j], &boxes[i], &boxes[j])
+                else {
+                    continue;
+                };
+                if !parry3d_f64::bounding_volume::BoundingVolume::intersects(ba, bb) {
+                    continue;
+                }
+                if parry3d_f64::query::intersection_test(
+                    a.position(),
+                    a.shape(),
+                    b.position(),
+                    b.shape(),
+                )
+                .is_ok_and(|x| x.intersecting)
+                {
+                    out.push((i, j));
+                }
             }
-            let (Some(a), Some(b)) = (
-                self.world.colliders.get(pair.collider1),
-                self.world.colliders.get(pair.collider2),
-            ) else {
-                continue;
-            };
-            let (i, j) = (a.user_data as usize, b.user_data as usize);
-            out.push((i.min(j), i.max(j)));
         }
-        out.sort_unstable();
         out
     }
 
     /// Collisions at the current pose (pairs of parts that touch and are not structurally adjacent),
     /// as readable names.
     pub fn collisions(&self) -> Vec<(String, String)> {
-        self.touching_pairs()
+        self.touching_pairs(&self.allowed)
             .into_iter()
-            .filter(|p| self.allowed.binary_search(p).is_err())
             .map(|(i, j)| (self.name(i), self.name(j)))
             .collect()
     }
@@ -557,24 +737,42 @@ impl Scene {
                 basis.rot * Vector3::new(tilt.sin() * a.cos(), tilt.sin() * a.sin(), tilt.cos());
             targets.push(ball + dir * r);
         }
-        let ball_handle = self.items[self.fixture_ball].handle;
-        let filter = QueryFilter::default().exclude_collider(ball_handle);
-        let qp = self.world.query_pipeline_with_filter(filter);
+        // Each collider cast directly (a scene of a few dozen parts needs no broad phase, and its
+        // positions then need no refresh).
         for t in targets {
             let d = t - eye;
             let dist = d.norm();
             let ray = Ray::new(to_pvec(eye), to_pvec(&(d / dist)));
-            if let Some((h, toi)) = qp.cast_ray(&ray, dist - 1e-4, true) {
-                if toi < dist - 1e-4 {
-                    let i = self.world.colliders.get(h).map(|c| c.user_data as usize);
-                    return Some(format!(
-                        "the ball is hidden behind the {}",
-                        i.map(|i| self.name(i)).unwrap_or_else(|| "scene".into())
-                    ));
+            for (i, it) in self.items.iter().enumerate() {
+                if i == self.fixture_ball {
+                    continue;
+                }
+                let Some(co) = self.world.colliders.get(it.handle) else {
+                    continue;
+                };
+                if let Some(toi) = co.shape().cast_ray(co.position(), &ray, dist - 1e-4, true) {
+                    if toi < dist - 1e-4 {
+                        return Some(format!("the ball is hidden behind the {}", self.name(i)));
+                    }
                 }
             }
         }
         None
+    }
+
+    /// Whether a kind of part is weakly textured for the stereo matcher.
+    pub(crate) fn weak_texture(&self, kind: ItemKind) -> bool {
+        let t = &self.texture;
+        let x = match kind {
+            ItemKind::Link(..) => t.links,
+            ItemKind::Hand => t.hand,
+            ItemKind::FixtureBall => t.ball,
+            ItemKind::FixturePart => t.fixture_parts,
+            ItemKind::Body => t.body,
+            ItemKind::Floor => t.floor,
+            ItemKind::Clutter(_) => t.clutter,
+        };
+        x == Texture::Weak
     }
 
     /// The colliders the camera can see, with their kinds: everything but the head's own links

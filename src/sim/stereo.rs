@@ -15,7 +15,6 @@ use crate::robot::Stereo;
 use nalgebra::Vector3;
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{Rng, SeedableRng};
-use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -48,6 +47,14 @@ pub struct StereoNoise {
     /// Mark left pixels the right camera cannot see (occlusion shadow, outside the right image) as
     /// no data.
     pub occlusion: bool,
+    /// On weakly textured surfaces (the scene's `texture`), the fraction of pixels the matcher
+    /// matches: it finds matches in scattered patches and rejects the rest as ambiguous.
+    pub weak_texture_matched: f64,
+    /// The size of those patches, px (about the matcher's window).
+    pub weak_texture_patch_px: usize,
+    /// The disparity noise on weak texture over the base `disparity_sigma_px` (0.2-0.3 px against
+    /// 0.05-0.1 px on good texture is typical).
+    pub weak_texture_noise_scale: f64,
 }
 
 impl Default for StereoNoise {
@@ -64,6 +71,9 @@ impl Default for StereoNoise {
             min_disparity_px: 1.0,
             max_disparity_px: 256.0,
             occlusion: true,
+            weak_texture_matched: 0.25,
+            weak_texture_patch_px: 8,
+            weak_texture_noise_scale: 3.0,
         }
     }
 }
@@ -115,6 +125,16 @@ impl StereoNoise {
                 self.window_px
             ));
         }
+        if !(0.0..=1.0).contains(&self.weak_texture_matched) {
+            return Err(format!(
+                "weak_texture_matched = {}: must be a fraction in [0, 1]",
+                self.weak_texture_matched
+            ));
+        }
+        if self.weak_texture_patch_px == 0 {
+            return Err("weak_texture_patch_px must be at least 1".into());
+        }
+        nonneg("weak_texture_noise_scale", self.weak_texture_noise_scale)?;
         if !(self.min_disparity_px >= 0.0 && self.max_disparity_px > self.min_disparity_px) {
             return Err(format!(
                 "disparity range [{}, {}] px: need 0 <= min < max",
@@ -367,9 +387,17 @@ pub fn corrupt_into(
                     let mut r = Xoshiro256PlusPlus::seed_from_u64(rng::mix(
                         rng::mix(seed ^ 0xD15) ^ frame.wrapping_mul(0x9E37) ^ v as u64,
                     ));
+                    // Unit-variance uniform white noise: the window's average of w^2 of them is
+                    // Gaussian to within the central limit theorem (81 samples for a 9 px window),
+                    // at a fraction of the cost of drawing normals.
                     let mut white = vec![0f32; w];
-                    for x in white.iter_mut() {
-                        *x = StandardNormal.sample(&mut r);
+                    const SQRT12: f32 = 3.464_101_6;
+                    for pair in white.chunks_mut(2) {
+                        let b = r.next_u64();
+                        pair[0] = (unit(b) - 0.5) * SQRT12;
+                        if let Some(x) = pair.get_mut(1) {
+                            *x = (unit(b >> 32) - 0.5) * SQRT12;
+                        }
                     }
                     let mut acc = 0.0f32;
                     for x in white.iter().take((half as usize).min(w)) {
@@ -452,6 +480,16 @@ pub fn corrupt_into(
     let (p_drop, p_speckle) = (noise.dropout_rate as f32, noise.speckle_rate as f32);
     let random = p_drop > 0.0 || p_speckle > 0.0;
     let (d, n): (&[f32], &[f32]) = (d, n);
+    // Weak texture: matched patches on a grid shifted at random per frame.
+    let weak_matched = noise.weak_texture_matched as f32;
+    let weak_scale = noise.weak_texture_noise_scale as f32;
+    let patch = noise.weak_texture_patch_px.max(1);
+    let shift = rng::mix(seed ^ frame.wrapping_mul(0x7A7C));
+    let (ox, oy) = (
+        (shift % patch as u64) as usize,
+        ((shift >> 32) % patch as u64) as usize,
+    );
+    let patches_per_row = w / patch + 2;
     out.data
         .par_chunks_mut(w)
         .enumerate()
@@ -471,8 +509,17 @@ pub fn corrupt_into(
                 if random && unit(b) < p_drop {
                     continue;
                 }
+                let weak = truth.weak_texture.get(i).copied().unwrap_or(false);
+                if weak {
+                    let cell = ((v + oy) / patch) * patches_per_row + (u + ox) / patch;
+                    if unit(bits(seed, frame, cell, 11)) >= weak_matched {
+                        continue;
+                    }
+                }
                 if random && unit(b >> 32) < p_speckle {
                     di = dmin + (dmax - dmin) * unit(bits(seed, frame, i, 3));
+                } else if weak {
+                    di += n[i] * weak_scale + yaw_px;
                 } else {
                     di += n[i] + yaw_px;
                 }

@@ -273,6 +273,7 @@ impl Default for Buffers {
                 height: 0,
                 z: Vec::new(),
                 cos_incidence: Vec::new(),
+                weak_texture: Vec::new(),
             },
             scratch: Scratch::default(),
         }
@@ -598,8 +599,25 @@ impl<'a> World<'a> {
             .camera_pose(truth, &pose.physical_head)
             .map_err(|e| SimError::Config(e.to_string()))?;
         let k = self.scene_cfg.clutter.len() - 1;
-        scene.move_clutter(k, &cam.transform_point(&eye));
-        pose.distractor_eye = Some(eye);
+        // A second ball beside the fixture tests the finder only where the fixture itself is seen
+        // (fully inside both images, hidden by nothing): where it is not, no finder could tell a
+        // lone ball of its radius from it. The scene's designer, not the robot, decides this.
+        let k_int = &self.stereo.intrinsics;
+        let r = self.robot.fixture_radius;
+        let margin = self.cfg.poses.margin_px;
+        let ball_body = cam.transform_point(&pose.fixture_eye);
+        let right = cam.transform_point(&Vector3::new(self.stereo.baseline, 0.0, 0.0));
+        let seen = k_int.sphere_inside(&pose.fixture_eye, r, margin)
+            && k_int.sphere_inside(&self.stereo.to_right(&pose.fixture_eye), r, margin)
+            && scene.ball_occluded(&cam.pos, &ball_body, r).is_none()
+            && scene.ball_occluded(&right, &ball_body, r).is_none();
+        if seen {
+            scene.move_clutter(k, &cam.transform_point(&eye));
+            pose.distractor_eye = Some(eye);
+        } else {
+            scene.move_clutter(k, &Vector3::from(PARKED));
+            pose.distractor_eye = None;
+        }
         Ok(())
     }
 

@@ -1,0 +1,84 @@
+//! The suite as evidence: it fails on every class of defect a regression test must catch
+//! (sensitive), and it passes on world seeds other than its own (specific: no false alarms).
+//!
+//! Each defect is seeded into the real binary with the hidden `--inject-fault` flag, one at a
+//! time, and the whole default suite is run on its default seeds against the committed baselines.
+
+mod common;
+
+use common::{assert_ok, handeye};
+
+/// Runs the default suite with one defect; it must exit 1 and name a failed expectation.
+fn fails_with(fault: &str) {
+    let out = handeye(&["suite", "-q", "--inject-fault", fault]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "the suite did not fail with {fault}:\n{err}"
+    );
+    assert!(err.contains("expectation(s) failed"), "{fault}: {err}");
+    eprintln!(
+        "{fault}: {}",
+        err.lines()
+            .find(|l| l.contains("expectation(s) failed"))
+            .unwrap_or("")
+    );
+}
+
+/// A BallFinder that reports every centre 1 mm too far along the view ray.
+#[test]
+fn a_finder_biased_along_the_ray_by_1_mm_fails() {
+    fails_with("finder-bias-mm=1");
+}
+
+/// A BallFinder that fits a ball 1 % larger than the fixture.
+#[test]
+fn a_finder_radius_1_percent_off_fails() {
+    fails_with("finder-radius-scale=1.01");
+}
+
+/// The finder's back-projection with a focal length 0.5 % off: a scale error of every centre.
+#[test]
+fn a_focal_length_half_a_percent_off_fails() {
+    fails_with("finder-focal-scale=1.005");
+}
+
+/// The calibration with the first tie of the robot file (Robonaut's `a2 = -a1`) of the wrong sign.
+#[test]
+fn a_tie_of_the_wrong_sign_fails() {
+    fails_with("flip-tie=0");
+}
+
+/// A parameter (the shoulder's joint offset) left out of every calibration mode.
+#[test]
+fn a_parameter_left_out_of_a_mode_fails() {
+    fails_with("leave-out=arm.theta2");
+}
+
+/// The world's joint compliance changed by half.
+#[test]
+fn the_compliance_changed_by_half_fails() {
+    fails_with("compliance-scale=1.5");
+}
+
+/// The world's joint reading noise changed by half.
+#[test]
+fn the_joint_noise_changed_by_half_fails() {
+    fails_with("joint-noise-scale=1.5");
+}
+
+/// The world's grasp variation changed by half.
+#[test]
+fn the_grasp_variation_changed_by_half_fails() {
+    fails_with("grasp-scale=1.5");
+}
+
+/// Sixteen world seeds none of the bundled scenarios uses: every expectation still holds (the
+/// paper values inside these seeds' prediction intervals, the theory bounds, and the regression
+/// against baselines measured on other seeds).
+#[test]
+fn sixteen_other_seeds_raise_no_false_alarm() {
+    let out = handeye(&["suite", "-q", "--seeds", "101-116"]);
+    assert_ok(&out);
+}
