@@ -256,7 +256,13 @@ fn robust_to_a_distractor_links_floor_and_a_15_cm_seed_error() {
             let truth = f.pose.fixture_eye;
             let seed = truth + direction(i as u64) * 0.15;
             let d = find_ball(f.depth.as_ref().unwrap(), &st.intrinsics, r, &seed, &fcfg).unwrap();
-            let to_distractor = (f.pose.distractor_eye.unwrap() - truth).norm();
+            // The world places the distractor wherever the fixture itself is seen (here: always,
+            // the poses chosen with the true model).
+            let to_distractor = f
+                .pose
+                .distractor_eye
+                .map(|d| (d - truth).norm())
+                .unwrap_or(f64::NAN);
             (
                 f.pose.id.clone(),
                 d.center.map(|c| (c - truth).norm()),

@@ -226,10 +226,10 @@ fn robonaut_zero_pose_is_the_arm_straight_out_to_the_right() {
     assert!((hand.pos - expect).norm() < 1e-12, "{}", hand.pos);
     assert!((hand.rot.column(0) - Vector3::y()).norm() < 1e-12);
     assert!((hand.rot.column(2) - Vector3::z()).norm() < 1e-12);
-    // The ball at (-6, 0, -10) cm in the hand frame: 6 cm further out (-x7 = body -y) and 10 cm
-    // below (-z7 = body -z).
+    // The ball at (-9.5, 0, -10) cm in the hand frame: 9.5 cm further out (-x7 = body -y) and
+    // 10 cm below (-z7 = body -z).
     let ball = robot.rig.fixture_in_body(p, &[0.0; 7]).unwrap();
-    let want = expect - Vector3::y() * 0.06 - Vector3::z() * 0.10;
+    let want = expect - Vector3::y() * 0.095 - Vector3::z() * 0.10;
     assert!((ball - want).norm() < 1e-12, "{ball}");
 }
 

@@ -44,10 +44,14 @@ fn a_focal_length_half_a_percent_off_fails() {
     fails_with("finder-focal-scale=1.005");
 }
 
-/// The calibration with the first tie of the robot file (Robonaut's `a2 = -a1`) of the wrong sign.
+/// The calibration with the elbow's tie (Robonaut's `a4 = -a3`, the robot file's second) of the
+/// wrong sign. (The shoulder's `a2 = -a1` of the wrong sign is invisible to any data: other free
+/// parameters then reproduce every prediction exactly, and the ideal world's full calibration still
+/// reaches its floor; `d5 = d3` of the wrong sign breaks the arm so badly that day 2 cannot even be
+/// aimed, an error rather than a failed expectation.)
 #[test]
 fn a_tie_of_the_wrong_sign_fails() {
-    fails_with("flip-tie=0");
+    fails_with("flip-tie=1");
 }
 
 /// A parameter (the shoulder's joint offset) left out of every calibration mode.

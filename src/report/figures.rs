@@ -35,31 +35,6 @@ impl Rgb {
         self.data[i..i + 3].copy_from_slice(&c);
     }
 
-    /// A depth map as grey levels (near bright, far dark); no data is dark blue.
-    pub fn from_depth(map: &DepthMap) -> Rgb {
-        let mut vals: Vec<f32> = map.data.iter().copied().filter(|z| z.is_finite()).collect();
-        vals.sort_by(f32::total_cmp);
-        let (lo, hi) = if vals.is_empty() {
-            (0.0, 1.0)
-        } else {
-            (
-                vals[vals.len() / 100],
-                vals[vals.len() * 99 / 100].max(vals[vals.len() / 100] + 1e-3),
-            )
-        };
-        let mut img = Rgb::new(map.width, map.height);
-        for (i, &z) in map.data.iter().enumerate() {
-            let c = if z.is_finite() {
-                let g = (255.0 * (1.0 - ((z - lo) / (hi - lo)).clamp(0.0, 1.0))) as u8;
-                [g, g, g]
-            } else {
-                [0, 0, 60]
-            };
-            img.data[i * 3..i * 3 + 3].copy_from_slice(&c);
-        }
-        img
-    }
-
     /// A depth map in a perceptual colour map (viridis: near yellow, far dark blue) scaled to the
     /// depths within 0.25 m of `around` (the fixture's depth; without it, the 1st-99th percentile),
     /// with a colour bar of that range along the right edge; no data is black. Returns the image

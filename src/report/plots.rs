@@ -27,7 +27,8 @@ pub fn residuals_svg(
         .iter()
         .map(|p| (p.before_m * 1e3, p.after_m * 1e3))
         .collect();
-    let hi = mm.iter().map(|m| m.0.max(m.1)).fold(1.0, f64::max) * 1.5;
+    // Room above the highest point for the legend (upper right, where the last poses are).
+    let hi = mm.iter().map(|m| m.0.max(m.1)).fold(1.0, f64::max) * 8.0;
     let lo = mm.iter().map(|m| m.0.min(m.1)).fold(hi, f64::min).max(0.05) / 1.5;
     let n = poses.len().max(1) as f64;
     let mut buf = String::new();

@@ -104,8 +104,8 @@ pub fn table(s: &ScenarioSummary) -> String {
     if !s.detection.is_empty() {
         out.push_str("\nBallFinder against the truth (medians over seeds):\n\n");
         out.push_str(
-            "| dataset | found | median error, mm | p95, mm | bias along the ray, mm | x bound | gross | median vs the true centre, mm | not found (all seeds) |\n\
-             |---|---|---|---|---|---|---|---|---|\n",
+            "| dataset | found | median error, mm | p95, mm | bias along / across the ray, mm | x bound | gross | wrong ball | median vs the true centre, mm | not found (all seeds) |\n\
+             |---|---|---|---|---|---|---|---|---|---|\n",
         );
         for (name, d) in &s.detection {
             let missed = if d.not_found.is_empty() {
@@ -119,13 +119,18 @@ pub fn table(s: &ScenarioSummary) -> String {
             };
             let _ = writeln!(
                 out,
-                "| {name} | {:.1} % | {} | {} | {} | {} | {:.1} % | {} | {missed} |",
+                "| {name} | {:.1} % | {} | {} | {} / {:.3} | {} | {:.1} % | {} | {} | {missed} |",
                 d.found_fraction.median * 100.0,
                 d.median_mm.show(1.0, 3),
                 d.p95_mm.show(1.0, 3),
                 d.bias_along_mm.show(1.0, 3),
+                d.bias_across_mm.median,
                 d.bound_ratio.show(1.0, 2),
                 d.gross_fraction.mean * 100.0,
+                d.wrong_ball_fraction
+                    .as_ref()
+                    .map(|w| format!("{:.1} %", w.mean * 100.0))
+                    .unwrap_or_else(|| "-".into()),
                 d.median_total_mm.show(1.0, 2),
             );
         }
@@ -133,8 +138,9 @@ pub fn table(s: &ScenarioSummary) -> String {
             "\nErrors are against the ball as the depth map shows it (the true ball seen through the \
              stereo head's own calibration error; robust: medians over frames); x bound: over the \
              covariance a known-radius fit attains under the world's true noise (1 = at the bound); \
-             gross: more than 10 of its standard deviations off (mean over seeds); the last but one \
-             column against the true centre, the stereo head's error included.\n",
+             gross: more than 10 of its standard deviations off; wrong ball: nearer a distractor than \
+             the fixture (both means over seeds); the last but one column against the true centre, the \
+             stereo head's error included.\n",
         );
     }
     if !s.nees.is_empty() {
@@ -180,6 +186,14 @@ pub fn checks_table(checks: &[Check]) -> String {
             );
         }
         out.push('\n');
+    }
+    if !checks.is_empty() {
+        out.push('\n');
+        for k in [Kind::Paper, Kind::Theory, Kind::Regression] {
+            if checks.iter().any(|c| c.kind == k) {
+                let _ = writeln!(out, "- {}: {}", k.as_str(), k.rationale());
+            }
+        }
     }
     let judged =
         |c: &&Check| !c.pass || c.note.as_deref().is_none_or(|n| n.starts_with("improved"));

@@ -114,6 +114,12 @@ pub fn metrics_of(s: &ScenarioSummary) -> Vec<(String, &'static str, &Stat, Wors
         ));
         out.push((
             subject.clone(),
+            "bias_across_mm",
+            &d.bias_across_mm,
+            Worse::Higher,
+        ));
+        out.push((
+            subject.clone(),
             "bound_ratio",
             &d.bound_ratio,
             Worse::Higher,
@@ -220,14 +226,34 @@ impl Baseline {
         Ok(Some(b))
     }
 
-    /// Writes it (pretty JSON, one metric per key, sorted).
+    /// Writes it: JSON with every metric on one line, sorted, so that its diff reads metric by
+    /// metric.
     pub fn save(&self, path: &Path) -> Result<(), crate::io::IoError> {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(|e| {
                 crate::io::IoError::new(dir, format!("cannot create the directory: {e}"))
             })?;
         }
-        crate::io::write_json(path, self)
+        fn line<T: Serialize + ?Sized>(v: &T) -> String {
+            serde_json::to_string(v).expect("a baseline serialises")
+        }
+        let mut text = String::from("{\n");
+        text.push_str(&format!("  \"format\": {},\n", line(&self.format)));
+        text.push_str(&format!("  \"scenario\": {},\n", line(&self.scenario)));
+        text.push_str(&format!("  \"seeds\": {},\n", line(&self.seeds)));
+        text.push_str(&format!("  \"written_by\": {},\n", line(&self.written_by)));
+        text.push_str("  \"metrics\": {\n");
+        let n = self.metrics.len();
+        for (i, (k, m)) in self.metrics.iter().enumerate() {
+            text.push_str(&format!(
+                "    {}: {}{}\n",
+                line(k),
+                line(m),
+                if i + 1 < n { "," } else { "" }
+            ));
+        }
+        text.push_str("  }\n}\n");
+        crate::io::write_atomic(path, text.as_bytes())
     }
 
     /// The regression checks of a summary against this baseline: one per metric of either; a

@@ -46,6 +46,9 @@ pub struct FinderErrors {
     pub bias_along_mm: f64,
     /// Robust standard deviation of that component over the frames (1.4826 MAD), mm.
     pub sd_along_mm: f64,
+    /// The bias across the ray: the norm of the per-axis medians of the error's component across
+    /// each frame's ray (in the ray's image-aligned basis: right, down), mm.
+    pub bias_across_mm: f64,
     /// The error over its bound: `sqrt(median(e^T C^-1 e) / 2.366)`, with C the covariance a
     /// known-radius ray fit attains under the world's true noise (window-correlated disparity
     /// noise and quantisation, [`crate::detect::crb::ls_covariance`]) and 2.366 the median of a
@@ -79,6 +82,24 @@ fn median(mut v: Vec<f64>) -> f64 {
     quantile(&v, 0.5)
 }
 
+/// One found centre against the truth.
+struct FrameError {
+    /// Found minus the apparent centre (the ball as the depth map shows it), m.
+    e: Vector3<f64>,
+    /// Its component along the view ray, m.
+    along: f64,
+    /// Its components across the ray (the ray's image-aligned basis), m.
+    across: (f64, f64),
+    /// Distance of the found centre from the true centre, m.
+    total: f64,
+    /// The inverse of the bound's covariance, and the ray's direction.
+    bound: Option<(Matrix3<f64>, Vector3<f64>)>,
+    /// The apparent centre's depth, m.
+    z: f64,
+    /// Whether it is nearer the distractor than the fixture (None without one).
+    wrong: Option<bool>,
+}
+
 /// The finder's errors on a dataset's found centres.
 pub fn finder_errors(
     sc: &Scenario,
@@ -98,23 +119,18 @@ pub fn finder_errors(
         .iter()
         .map(|f| (f.pose.id.as_str(), f.as_ref()))
         .collect();
-    type Frame = (
-        Vector3<f64>,
-        f64,
-        f64,
-        Option<(Matrix3<f64>, Vector3<f64>)>,
-        f64,
-        Option<bool>,
-    );
-    let per: Vec<Frame> = obs
+    let per: Vec<FrameError> = obs
         .par_iter()
         .filter_map(|o| {
             let f = frames.get(o.id.as_str())?;
             let truth = f.pose.fixture_eye;
             let app = calib_error.apparent(&stereo, &truth);
             let e = o.measured - app;
-            let along = e.dot(&app.normalize());
-            let whitened = f.depth.as_ref().and_then(|map| {
+            let ray = app.normalize();
+            // Across the ray: x right, y down in the image, both perpendicular to the ray.
+            let e1 = Vector3::y().cross(&ray).normalize();
+            let e2 = ray.cross(&e1);
+            let bound = f.depth.as_ref().and_then(|map| {
                 let r = sc.robot.fixture_radius * app.z / truth.z;
                 let (c, n) = crate::detect::crb::ls_covariance(
                     map,
@@ -127,64 +143,75 @@ pub fn finder_errors(
                     world.stereo.window_px,
                 )?;
                 (n >= 10).then_some(())?;
-                c.try_inverse().map(|inv| (inv, app.normalize()))
+                c.try_inverse().map(|inv| (inv, ray))
             });
             let wrong = f.pose.distractor_eye.map(|d| {
                 let d = calib_error.apparent(&stereo, &d);
                 (o.measured - d).norm() < (o.measured - app).norm()
             });
-            Some((
+            Some(FrameError {
                 e,
-                (o.measured - truth).norm(),
-                along,
-                whitened,
-                app.z,
+                along: e.dot(&ray),
+                across: (e.dot(&e1), e.dot(&e2)),
+                total: (o.measured - truth).norm(),
+                bound,
+                z: app.z,
                 wrong,
-            ))
+            })
         })
         .collect();
     if per.is_empty() {
         return None;
     }
-    let mut dist: Vec<f64> = per.iter().map(|p| p.0.norm()).collect();
+    let mut dist: Vec<f64> = per.iter().map(|p| p.e.norm()).collect();
     dist.sort_by(f64::total_cmp);
-    let along: Vec<f64> = per.iter().map(|p| p.2).collect();
+    let along: Vec<f64> = per.iter().map(|p| p.along).collect();
     let med_along = median(along.clone());
     let mad = median(along.iter().map(|a| (a - med_along).abs()).collect());
+    let across = (
+        median(per.iter().map(|p| p.across.0).collect()),
+        median(per.iter().map(|p| p.across.1).collect()),
+    );
     let quad = |e: &Vector3<f64>, inv: &Matrix3<f64>| (e.transpose() * inv * e)[0];
     let whitened: Vec<f64> = per
         .iter()
-        .filter_map(|p| p.3.map(|(inv, _)| quad(&p.0, &inv)))
+        .filter_map(|p| p.bound.map(|(inv, _)| quad(&p.e, &inv)))
         .collect();
     // Gross errors are a frame's own: the dataset's common bias along the rays taken out first
     // (a stereo head's scale error moves every centre along its ray).
     let gross: Vec<f64> = per
         .iter()
-        .filter_map(|p| p.3.map(|(inv, ray)| quad(&(p.0 - ray * med_along), &inv)))
+        .filter_map(|p| {
+            p.bound
+                .map(|(inv, ray)| quad(&(p.e - ray * med_along), &inv))
+        })
         .collect();
+    let fraction = |v: &[f64], limit: f64| {
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v.iter().filter(|w| **w > limit).count() as f64 / v.len() as f64
+        }
+    };
+    let wrong: Vec<bool> = per.iter().filter_map(|p| p.wrong).collect();
     Some(FinderErrors {
         found: per.len(),
         median_mm: quantile(&dist, 0.5) * 1e3,
         p95_mm: quantile(&dist, 0.95) * 1e3,
         bias_along_mm: med_along * 1e3,
         sd_along_mm: 1.4826 * mad * 1e3,
+        bias_across_mm: across.0.hypot(across.1) * 1e3,
         bound_ratio: if whitened.is_empty() {
             f64::NAN
         } else {
             (median(whitened.clone()) / CHI2_3_MEDIAN).sqrt()
         },
-        gross_fraction: if gross.is_empty() {
-            f64::NAN
-        } else {
-            gross.iter().filter(|w| **w > 100.0).count() as f64 / gross.len() as f64
-        },
-        median_total_mm: median(per.iter().map(|p| p.1).collect()) * 1e3,
-        wrong_ball_fraction: {
-            let w: Vec<bool> = per.iter().filter_map(|p| p.5).collect();
-            (!w.is_empty()).then(|| w.iter().filter(|x| **x).count() as f64 / w.len() as f64)
-        },
+        gross_fraction: fraction(&gross, 100.0),
+        median_total_mm: median(per.iter().map(|p| p.total).collect()) * 1e3,
+        wrong_ball_fraction: (!wrong.is_empty())
+            .then(|| wrong.iter().filter(|x| **x).count() as f64 / wrong.len() as f64),
         second_order_mm: {
-            let z = median(per.iter().map(|p| p.4).collect());
+            let z = median(per.iter().map(|p| p.z).collect());
             (correlated(z).powi(2) + white(z).powi(2)) / sc.robot.fixture_radius * 1e3
         },
     })
@@ -291,7 +318,6 @@ fn predictions(
 pub fn floor_ratio(
     sc: &Scenario,
     cal: &Calibration,
-    _train: &str,
     params: &Params,
     truth: &Params,
     test: &[Observation],

@@ -728,19 +728,6 @@ impl Scenario {
         }
         out
     }
-
-    /// The dataset spec a dataset, split part or measurement again comes from.
-    pub fn dataset_spec(&self, name: &str) -> Option<&DatasetSpec> {
-        let name = self
-            .file
-            .remeasure
-            .iter()
-            .find(|m| m.name == name)
-            .map(|m| m.of.as_str())
-            .unwrap_or(name);
-        let top = self.split_parent(name).unwrap_or(name);
-        self.file.datasets.iter().find(|d| d.name == top)
-    }
 }
 
 /// The dataset a name belongs to: itself, or the dataset it was split from.

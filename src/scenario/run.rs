@@ -550,11 +550,11 @@ impl Timeline<'_> {
             let (stats, _) = evaluate(&sc.robot, params, test);
             let (floor, _) = evaluate(&sc.robot, truth, test);
             let ws = &self.data.workspace[&row.test];
-            let floor_ratio = match (&cal, &e.calibrate, row.evaluate) {
-                (Some(cal), Some(c), Evaluate::Result)
+            let floor_ratio = match (&cal, row.evaluate) {
+                (Some(cal), Evaluate::Result)
                     if row.expect.contains(&super::Expect::FloorBound) =>
                 {
-                    metrics::floor_ratio(sc, cal, &c.train, params, truth, test)
+                    metrics::floor_ratio(sc, cal, params, truth, test)
                 }
                 _ => None,
             };

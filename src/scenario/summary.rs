@@ -162,6 +162,8 @@ pub struct FinderSummary {
     pub bias_along_mm: Stat,
     /// The truth: robust standard deviation of that error over frames, mm.
     pub sd_along_mm: Stat,
+    /// The truth: the median error across the ray, mm.
+    pub bias_across_mm: Stat,
     /// The truth: error over the bound (1 = at the bound).
     pub bound_ratio: Stat,
     /// The truth: fraction of found centres more than 10 bound standard deviations off.
@@ -372,6 +374,7 @@ pub fn summarize(
                     p95_mm: e(&|x| x.p95_mm),
                     bias_along_mm: e(&|x| x.bias_along_mm),
                     sd_along_mm: e(&|x| x.sd_along_mm),
+                    bias_across_mm: e(&|x| x.bias_across_mm),
                     bound_ratio: e(&|x| x.bound_ratio),
                     gross_fraction: e(&|x| x.gross_fraction),
                     median_total_mm: e(&|x| x.median_total_mm),

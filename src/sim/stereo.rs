@@ -383,36 +383,38 @@ pub fn corrupt_into(
             let sigma = noise.disparity_sigma_px as f32;
             let half = (noise.window_px / 2) as i64;
             if sigma > 0.0 {
-                hs.par_chunks_mut(w).enumerate().for_each(|(v, srow)| {
-                    let mut r = Xoshiro256PlusPlus::seed_from_u64(rng::mix(
-                        rng::mix(seed ^ 0xD15) ^ frame.wrapping_mul(0x9E37) ^ v as u64,
-                    ));
-                    // Unit-variance uniform white noise: the window's average of w^2 of them is
-                    // Gaussian to within the central limit theorem (81 samples for a 9 px window),
-                    // at a fraction of the cost of drawing normals.
-                    let mut white = vec![0f32; w];
-                    const SQRT12: f32 = 3.464_101_6;
-                    for pair in white.chunks_mut(2) {
-                        let b = r.next_u64();
-                        pair[0] = (unit(b) - 0.5) * SQRT12;
-                        if let Some(x) = pair.get_mut(1) {
-                            *x = (unit(b >> 32) - 0.5) * SQRT12;
+                hs.par_chunks_mut(w).enumerate().for_each_init(
+                    || vec![0f32; w],
+                    |white, (v, srow)| {
+                        let mut r = Xoshiro256PlusPlus::seed_from_u64(rng::mix(
+                            rng::mix(seed ^ 0xD15) ^ frame.wrapping_mul(0x9E37) ^ v as u64,
+                        ));
+                        // Unit-variance uniform white noise: the window's average of w^2 of them is
+                        // Gaussian to within the central limit theorem (81 samples for a 9 px window),
+                        // at a fraction of the cost of drawing normals.
+                        const SQRT12: f32 = 3.464_101_6;
+                        for pair in white.chunks_mut(2) {
+                            let b = r.next_u64();
+                            pair[0] = (unit(b) - 0.5) * SQRT12;
+                            if let Some(x) = pair.get_mut(1) {
+                                *x = (unit(b >> 32) - 0.5) * SQRT12;
+                            }
                         }
-                    }
-                    let mut acc = 0.0f32;
-                    for x in white.iter().take((half as usize).min(w)) {
-                        acc += x;
-                    }
-                    for u in 0..w as i64 {
-                        if u + half < w as i64 {
-                            acc += white[(u + half) as usize];
+                        let mut acc = 0.0f32;
+                        for x in white.iter().take((half as usize).min(w)) {
+                            acc += x;
                         }
-                        if u - half > 0 {
-                            acc -= white[(u - half - 1) as usize];
+                        for u in 0..w as i64 {
+                            if u + half < w as i64 {
+                                acc += white[(u + half) as usize];
+                            }
+                            if u - half > 0 {
+                                acc -= white[(u - half - 1) as usize];
+                            }
+                            srow[u as usize] = acc;
                         }
-                        srow[u as usize] = acc;
-                    }
-                });
+                    },
+                );
                 let inv_sqrt = |len: usize| -> Vec<f32> {
                     (0..len as i64)
                         .map(|i| {

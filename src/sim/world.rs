@@ -602,6 +602,8 @@ impl<'a> World<'a> {
         // A second ball beside the fixture tests the finder only where the fixture itself is seen
         // (fully inside both images, hidden by nothing): where it is not, no finder could tell a
         // lone ball of its radius from it. The scene's designer, not the robot, decides this.
+        // (Parked first: the scene still holds the last frame's distractor.)
+        scene.move_clutter(k, &Vector3::from(PARKED));
         let k_int = &self.stereo.intrinsics;
         let r = self.robot.fixture_radius;
         let margin = self.cfg.poses.margin_px;
@@ -615,7 +617,6 @@ impl<'a> World<'a> {
             scene.move_clutter(k, &cam.transform_point(&eye));
             pose.distractor_eye = Some(eye);
         } else {
-            scene.move_clutter(k, &Vector3::from(PARKED));
             pose.distractor_eye = None;
         }
         Ok(())
