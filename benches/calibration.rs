@@ -118,7 +118,10 @@ fn bench(c: &mut Criterion) {
     let truth = perturb_slots(&panda, &nominal, &slots, &pert, 3, "truth");
     let pobs = observations(&panda, &nominal, &truth, 100, 0.0001);
     let popts = CalibOptions {
-        selection: Selection::Names(PANDA_FREE.iter().map(|s| s.to_string()).collect()),
+        selection: Selection::Names {
+            names: PANDA_FREE.iter().map(|s| s.to_string()).collect(),
+            extras: Default::default(),
+        },
         ..Default::default()
     };
     let pc = calibrate(&panda, &nominal, "nominal", &pobs, &popts, None).unwrap();

@@ -9,6 +9,7 @@
 //! which units they use.
 #![warn(missing_docs)]
 
+pub mod base;
 pub mod calib;
 pub mod cli;
 pub mod depth;

@@ -72,7 +72,7 @@ fn accuracy_run(
         // The robot aims its neck with the model it starts from.
         let d = data(robot, start, truth, n_train, 300, seed);
         let cal = calibrate(robot, start, "start", &d.train, opts, None).unwrap();
-        assert!(cal.converged, "seed {seed}: {}", cal.termination);
+        assert!(cal.converged, "seed {seed}: {}", cal.termination_detail);
         let floor = mean_mm(robot, truth, &d.test);
         let after = mean_mm(robot, &cal.params.values, &d.test);
         let before = mean_mm(robot, start, &d.test);
@@ -554,7 +554,7 @@ fn mode_selections_are_what_table_3_shows_moving() {
     )
     .unwrap();
     assert_eq!(with.len(), 10 + 3 + 6);
-    let e = FreeSet::from_names(&robot, &["arm.q9".to_string()]).unwrap_err();
+    let e = FreeSet::from_names(&robot, &["arm.q9".to_string()], &Default::default()).unwrap_err();
     assert!(e.to_string().contains("arm.q9"));
     let kinds: Vec<ParamKind> = with.params.iter().map(|p| p.kind).collect();
     assert!(kinds.contains(&ParamKind::Length) && kinds.contains(&ParamKind::Angle));

@@ -492,3 +492,69 @@ fn the_readme_csv_walkthrough_works_end_to_end() {
         "calibrated {by_set} mm vs nominal {nominal} mm"
     );
 }
+
+/// `--fixture` and `--camera-mount` free their slots with `--params` as with `--mode`: on the
+/// Panda log, the 29 named DH parameters with the fixture free fit far better than without it
+/// (the log's fixture is not at the file's nominal point).
+#[test]
+fn params_list_honours_fixture_and_camera_mount() {
+    let m = env!("CARGO_MANIFEST_DIR");
+    let robot = format!("{m}/fixtures/panda_mdh.json");
+    let log = format!("{m}/fixtures/panda_log.csv");
+    let names = "arm.theta2,arm.theta3,arm.theta4,arm.theta5,arm.theta6,arm.theta7,arm.d3,arm.d5,arm.a4,arm.a5";
+    let run = |extra: &[&str]| -> Value {
+        let mut a = vec![
+            "calibrate",
+            "--robot",
+            &robot,
+            "--data",
+            &log,
+            "--deg",
+            "--params",
+            names,
+            "--json",
+        ];
+        a.extend_from_slice(extra);
+        ok_json(&handeye(&a))
+    };
+    let free_names = |v: &Value| -> Vec<String> {
+        v["free"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f["name"].as_str().unwrap().to_string())
+            .collect()
+    };
+    let plain = run(&[]);
+    let with = run(&["--fixture", "--camera-mount"]);
+    let (p, w) = (free_names(&plain), free_names(&with));
+    assert!(!p.iter().any(|n| n.starts_with("fixture.")), "{p:?}");
+    // A head without joints: the camera mount is the head mount.
+    for n in ["fixture.x", "fixture.y", "fixture.z", "head_mount.x", "head_mount.yaw"] {
+        assert!(
+            w.iter().any(|f| f == n) || with["fixed_unidentifiable"].to_string().contains(n),
+            "{n} not freed: {w:?}"
+        );
+    }
+    let after = |v: &Value| v["train"]["after"]["mean"].as_f64().unwrap();
+    assert!(
+        after(&with) < 0.5 * after(&plain),
+        "{} vs {}",
+        after(&with),
+        after(&plain)
+    );
+}
+
+/// The README's sample CSV row is the fixture's first row, to the digit.
+#[test]
+fn the_readme_sample_csv_row_is_the_fixtures_first_row() {
+    let m = env!("CARGO_MANIFEST_DIR");
+    let log = std::fs::read_to_string(format!("{m}/fixtures/panda_log.csv")).unwrap();
+    let readme = std::fs::read_to_string(format!("{m}/README.md")).unwrap();
+    let mut lines = log.lines();
+    let (header, first) = (lines.next().unwrap(), lines.next().unwrap());
+    assert!(
+        readme.contains(&format!("{header}\n{first}\n")),
+        "README's sample is not:\n{header}\n{first}"
+    );
+}

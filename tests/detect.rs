@@ -98,10 +98,10 @@ fn measure(r: f64, dist: f64, frames: u64) -> Stats {
             let map = corrupt(&ideal, &st, &noise, &Default::default(), 1000 + i, 7);
             let seed = c + direction(i) * 0.05;
             let d = find_ball(&map, &k, r, &seed, &cfg).unwrap();
-            if !d.found {
-                eprintln!("r {r} D {dist} frame {i}: not found: {:?}", d.reason);
+            if d.ball().is_none() {
+                eprintln!("r {r} D {dist} frame {i}: not found: {:?}", d.reason());
             }
-            let centre = d.center?;
+            let centre = d.center()?;
             let (bound, n) = crb(
                 &map,
                 &k,
@@ -114,10 +114,10 @@ fn measure(r: f64, dist: f64, frames: u64) -> Stats {
             .unwrap();
             // The paper's finder is slow: every tenth frame.
             let paper = (i % 10 == 0)
-                .then(|| find_ball(&map, &k, r, &seed, &pcfg).unwrap().center)
+                .then(|| find_ball(&map, &k, r, &seed, &pcfg).unwrap().center())
                 .flatten()
                 .map(|p| (p - c).norm());
-            Some((centre - c, bound, d.covariance.unwrap(), n, paper))
+            Some((centre - c, bound, d.ball()?.covariance.unwrap(), n, paper))
         })
         .collect();
     let found: Vec<_> = runs.iter().flatten().collect();
@@ -265,8 +265,8 @@ fn robust_to_a_distractor_links_floor_and_a_15_cm_seed_error() {
                 .unwrap_or(f64::NAN);
             (
                 f.pose.id.clone(),
-                d.center.map(|c| (c - truth).norm()),
-                d.reason,
+                d.center().map(|c| (c - truth).norm()),
+                d.reason(),
                 to_distractor,
             )
         })
@@ -301,7 +301,7 @@ fn robust_to_a_distractor_links_floor_and_a_15_cm_seed_error() {
             let truth = f.pose.fixture_eye;
             let seed = truth + direction(i as u64) * 0.15;
             let d = find_ball(f.depth.as_ref().unwrap(), &st.intrinsics, r, &seed, &pcfg).unwrap();
-            d.center.map(|c| (c - truth).norm())
+            d.center().map(|c| (c - truth).norm())
         })
         .collect();
     let p_found = paper.iter().flatten().count();
@@ -347,11 +347,10 @@ fn bad_input_is_an_error_or_a_reason_never_a_panic() {
     // All invalid: nothing near the seed.
     let empty = DepthMap::empty(k.width, k.height);
     let d = find_ball(&empty, &k, 0.04, &c, &cfg).unwrap();
-    assert!(!d.found);
-    assert_eq!(d.reason, Some(NotFound::NothingNearSeed));
+    assert_eq!(d.reason(), Some(NotFound::NothingNearSeed));
     // A seed far from the ball: nothing near it either (the ball is out of reach, not found).
     let d = find_ball(&map, &k, 0.04, &(c + Vector3::new(0.5, 0.0, 0.0)), &cfg).unwrap();
-    assert!(!d.found, "{d:?}");
+    assert!(d.ball().is_none(), "{d:?}");
     // Only a speck of the ball left: too small a region.
     let mut speck = DepthMap::empty(k.width, k.height);
     let (u, v) = k.project(&c).unwrap();
@@ -362,7 +361,7 @@ fn bad_input_is_an_error_or_a_reason_never_a_panic() {
         }
     }
     let d = find_ball(&speck, &k, 0.04, &c, &cfg).unwrap();
-    assert_eq!(d.reason, Some(NotFound::RegionTooSmall));
+    assert_eq!(d.reason(), Some(NotFound::RegionTooSmall));
     // A size that contradicts the intrinsics.
     let small = DepthMap::empty(320, 240);
     let e = find_ball(&small, &k, 0.04, &c, &cfg).unwrap_err();
@@ -398,7 +397,7 @@ fn bad_input_is_an_error_or_a_reason_never_a_panic() {
         }
     }
     let d = find_ball(&poisoned, &k, 0.04, &c, &cfg).unwrap();
-    assert!(d.found && (d.center.unwrap() - c).norm() < 0.005, "{d:?}");
+    assert!(d.center().is_some_and(|x| (x - c).norm() < 0.005), "{d:?}");
 }
 
 #[test]

@@ -113,6 +113,37 @@ impl FreeSet {
                 chosen[k] = false;
             }
         }
+        Self::apply_extras(robot, &mut chosen, extras)?;
+        Self::from_mask(robot, &chosen)
+    }
+
+    /// Exactly the named parameters, plus the extras' fixture, camera mount and additions (less
+    /// its removals); ties still fold followers into their roots.
+    pub fn from_names(
+        robot: &Robot,
+        names: &[String],
+        extras: &Extras,
+    ) -> Result<FreeSet, SelectionError> {
+        let mut chosen = vec![false; robot.rig.n_params()];
+        for n in names {
+            let k = robot
+                .rig
+                .param_index(n)
+                .ok_or_else(|| SelectionError::Unknown(n.clone()))?;
+            chosen[k] = true;
+        }
+        Self::apply_extras(robot, &mut chosen, extras)?;
+        Self::from_mask(robot, &chosen)
+    }
+
+    /// Marks the extras' slots in `chosen`: the fixture point, the camera mount (the head mount
+    /// for a head without joints), then the names to add and to remove.
+    fn apply_extras(
+        robot: &Robot,
+        chosen: &mut [bool],
+        extras: &Extras,
+    ) -> Result<(), SelectionError> {
+        let rig = &robot.rig;
         if extras.fixture {
             let f = rig.fixture_offset();
             chosen[f..f + 3].iter_mut().for_each(|c| *c = true);
@@ -138,20 +169,7 @@ impl FreeSet {
                 .ok_or_else(|| SelectionError::Unknown(name.clone()))?;
             chosen[k] = false;
         }
-        Self::from_mask(robot, &chosen)
-    }
-
-    /// Exactly the named parameters (ties still fold followers into their roots).
-    pub fn from_names(robot: &Robot, names: &[String]) -> Result<FreeSet, SelectionError> {
-        let mut chosen = vec![false; robot.rig.n_params()];
-        for n in names {
-            let k = robot
-                .rig
-                .param_index(n)
-                .ok_or_else(|| SelectionError::Unknown(n.clone()))?;
-            chosen[k] = true;
-        }
-        Self::from_mask(robot, &chosen)
+        Ok(())
     }
 
     fn from_mask(robot: &Robot, chosen: &[bool]) -> Result<FreeSet, SelectionError> {

@@ -24,6 +24,39 @@ pub const GTOL: f64 = 1e-12;
 /// Residuals and Jacobian at a point.
 pub type Linearizer<'a> = dyn FnMut(&[f64]) -> (DVector<f64>, DMatrix<f64>) + 'a;
 
+/// Why a solver stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Termination {
+    /// A convergence test passed: zero residuals, a gradient orthogonal to them, a negligible
+    /// step, or a negligible decrease of the objective.
+    Converged,
+    /// No step decreases the objective although no convergence test passed: at a minimum to
+    /// rounding, or at a point the model cannot improve (a kink, a rank-deficient valley).
+    Stalled,
+    /// The iteration limit was reached first.
+    IterationLimit,
+    /// The residuals or the Jacobian were not finite, or the end point is worse than the start.
+    Diverged,
+}
+
+impl Termination {
+    /// True for [`Termination::Converged`] only.
+    pub fn converged(self) -> bool {
+        self == Termination::Converged
+    }
+
+    /// A short name for tables (`converged`, `stalled`, `iteration limit`, `diverged`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Termination::Converged => "converged",
+            Termination::Stalled => "stalled",
+            Termination::IterationLimit => "iteration limit",
+            Termination::Diverged => "diverged",
+        }
+    }
+}
+
 /// The outcome of [`minimize`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct LmReport {
@@ -32,9 +65,9 @@ pub struct LmReport {
     /// Half the sum of squared residuals at the end.
     pub cost: f64,
     /// Why it stopped.
-    pub termination: String,
-    /// Whether that means convergence.
-    pub converged: bool,
+    pub termination: Termination,
+    /// The test that stopped it, in words.
+    pub detail: String,
     /// Accepted steps.
     pub iterations: usize,
     /// Linearisations (residuals and Jacobian together).
@@ -57,26 +90,34 @@ pub fn minimize(
     let mut x = DVector::from_column_slice(x0);
     let (mut r, mut j) = linearize(x.as_slice());
     let mut evaluations = 1;
-    let report = |x: &DVector<f64>, cost: f64, t: &str, ok: bool, it: usize, ev: usize| LmReport {
-        x: x.as_slice().to_vec(),
-        cost,
-        termination: t.to_string(),
-        converged: ok,
-        iterations: it,
-        evaluations: ev,
-    };
+    let report =
+        |x: &DVector<f64>, cost: f64, t: &str, why: Termination, it: usize, ev: usize| LmReport {
+            x: x.as_slice().to_vec(),
+            cost,
+            termination: why,
+            detail: t.to_string(),
+            iterations: it,
+            evaluations: ev,
+        };
     if !finite(&r, &j) {
         return report(
             &x,
             f64::NAN,
-            "failed: residuals or Jacobian not finite at the start",
-            false,
+            "residuals or Jacobian not finite at the start",
+            Termination::Diverged,
             0,
             1,
         );
     }
     if n == 0 || r.is_empty() {
-        return report(&x, 0.5 * r.norm_squared(), "nothing to solve", true, 0, 1);
+        return report(
+            &x,
+            0.5 * r.norm_squared(),
+            "nothing to solve",
+            Termination::Converged,
+            0,
+            1,
+        );
     }
     let mut cost = 0.5 * r.norm_squared();
     let col_norms = |j: &DMatrix<f64>| -> Vec<f64> { (0..n).map(|k| j.column(k).norm()).collect() };
@@ -95,8 +136,8 @@ pub fn minimize(
             return report(
                 &x,
                 cost,
-                "converged (zero residuals)",
-                true,
+                "zero residuals",
+                Termination::Converged,
                 iterations,
                 evaluations,
             );
@@ -111,8 +152,8 @@ pub fn minimize(
             return report(
                 &x,
                 cost,
-                "converged (gradient orthogonal to the residuals)",
-                true,
+                "gradient orthogonal to the residuals",
+                Termination::Converged,
                 iterations,
                 evaluations,
             );
@@ -121,8 +162,8 @@ pub fn minimize(
             return report(
                 &x,
                 cost,
-                "stopped: iteration limit reached",
-                false,
+                "iteration limit reached",
+                Termination::IterationLimit,
                 iterations,
                 evaluations,
             );
@@ -135,7 +176,8 @@ pub fn minimize(
         let qtr = qtr_full.rows(0, n).into_owned();
         let mut accepted = false;
         for _trial in 0..30 {
-            // [R; sqrt(mu) D] step = -[Q^T r; 0], scaled so mu is relative to the largest D^2.
+            // [R; sqrt(mu) D] step = -[Q^T r; 0]: the damping adds mu D_k^2 to column k, so mu is
+            // relative to each column's largest squared norm seen so far (Moré's scaling).
             let mut stacked = DMatrix::zeros(2 * n, n);
             stacked.view_mut((0, 0), (n, n)).copy_from(&rmat);
             let s = mu.sqrt();
@@ -158,8 +200,8 @@ pub fn minimize(
                 return report(
                     &x,
                     cost,
-                    "converged (relative step below 1e-10)",
-                    true,
+                    "relative step below 1e-10",
+                    Termination::Converged,
                     iterations,
                     evaluations,
                 );
@@ -195,8 +237,8 @@ pub fn minimize(
                     return report(
                         &x,
                         cost,
-                        "converged (relative decrease of the objective below 1e-10)",
-                        true,
+                        "relative decrease of the objective below 1e-10",
+                        Termination::Converged,
                         iterations,
                         evaluations,
                     );
@@ -211,8 +253,8 @@ pub fn minimize(
             return report(
                 &x,
                 cost,
-                "stopped: no damping gives a decrease (at a minimum to rounding)",
-                true,
+                "no damping within 30 trials gives a decrease: at a minimum to rounding, or where the linear model cannot improve",
+                Termination::Stalled,
                 iterations,
                 evaluations,
             );
@@ -234,7 +276,7 @@ mod tests {
     #[test]
     fn solves_rosenbrock() {
         let rep = minimize(&[-1.2, 1.0], 200, &mut rosen, None);
-        assert!(rep.converged, "{}", rep.termination);
+        assert_eq!(rep.termination, Termination::Converged, "{}", rep.detail);
         assert!(
             (rep.x[0] - 1.0).abs() < 1e-8 && (rep.x[1] - 1.0).abs() < 1e-8,
             "{:?}",
@@ -257,7 +299,7 @@ mod tests {
     fn a_non_finite_start_fails_cleanly() {
         let mut f = |_: &[f64]| (DVector::from_vec(vec![f64::NAN]), DMatrix::zeros(1, 1));
         let rep = minimize(&[0.0], 10, &mut f, None);
-        assert!(!rep.converged);
-        assert!(rep.termination.contains("not finite"));
+        assert_eq!(rep.termination, Termination::Diverged);
+        assert!(rep.detail.contains("not finite"));
     }
 }

@@ -9,23 +9,9 @@
 //! `(x_k - c_k) / sigma_k`.
 
 use super::free::FreeSet;
+use crate::base::Observation;
 use crate::robot::{FixtureJacobian, Params, PreparedPose, Rig, StepMask};
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
-
-/// One calibration measurement: the joint readings and where vision saw the fixture.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Observation {
-    /// Pose id (as in the dataset).
-    pub id: String,
-    /// Arm readings, rad.
-    pub q_arm: Vec<f64>,
-    /// Head readings, rad.
-    pub q_head: Vec<f64>,
-    /// The fixture centre measured in the eye frame, m.
-    pub measured: Vector3<f64>,
-    /// The measurement's covariance, m^2, if the detector gave one.
-    pub covariance: Option<Matrix3<f64>>,
-}
 
 /// A robust loss on the squared whitened residual norm `s` of a pose.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -1,9 +1,10 @@
 //! Solvers over a [`Problem`]: Levenberg-Marquardt with the exact Jacobian (the default) and the
 //! paper's Nelder-Mead simplex search with seeded random restarts.
 
+use super::lm::Termination;
 use super::problem::Problem;
+use crate::base::rng;
 use crate::robot::{FixtureJacobian, ParamKind};
-use crate::sim::rng;
 use argmin::core::{CostFunction, Executor, State};
 use argmin::solver::neldermead::NelderMead;
 use rand::RngExt;
@@ -84,9 +85,9 @@ pub struct SolveReport {
     /// The free variables at the end.
     pub x: Vec<f64>,
     /// Why it stopped.
-    pub termination: String,
-    /// Whether the stop means convergence (not a limit, not a numerical failure).
-    pub converged: bool,
+    pub termination: Termination,
+    /// The test that stopped it, in words.
+    pub detail: String,
     /// Iterations (LM: Jacobian evaluations; NM: simplex steps over all runs).
     pub iterations: usize,
     /// Objective evaluations.
@@ -112,7 +113,7 @@ pub fn solve_lm(
     SolveReport {
         x: rep.x,
         termination: rep.termination,
-        converged: rep.converged,
+        detail: rep.detail,
         iterations: rep.iterations,
         evaluations: rep.evaluations,
     }
@@ -180,8 +181,8 @@ pub fn solve_nm(
     let mut best_y = y0.clone();
     let mut best_c = cost.value(&y0);
     let mut iterations = 0;
-    let mut termination = String::from("not run");
-    let mut converged = false;
+    let mut termination = Termination::Diverged;
+    let mut detail = String::from("not run");
     let mut rng = rng::stream(opts.seed, "nelder-mead", 0);
     for run in 0..=opts.nm_restarts {
         let start: Vec<f64> = if run == 0 {
@@ -202,7 +203,7 @@ pub fn solve_nm(
         let solver = match NelderMead::new(simplex).with_sd_tolerance(tol) {
             Ok(s) => s,
             Err(e) => {
-                termination = format!("nelder-mead setup failed: {e}");
+                detail = format!("nelder-mead setup failed: {e}");
                 break;
             }
         };
@@ -225,14 +226,16 @@ pub fn solve_nm(
                 );
                 let c = state.get_best_cost();
                 let reason = state.get_termination_reason();
-                termination = match reason {
+                use argmin::core::TerminationReason as R;
+                detail = match reason {
                     Some(r) => format!("{r:?}"),
                     None => "unknown".into(),
                 };
-                converged = matches!(
-                    reason,
-                    Some(argmin::core::TerminationReason::SolverConverged)
-                );
+                termination = match reason {
+                    Some(R::SolverConverged) => Termination::Converged,
+                    Some(R::MaxItersReached) => Termination::IterationLimit,
+                    _ => Termination::Stalled,
+                };
                 if let Some(p) = state.get_best_param() {
                     if c < best_c {
                         best_c = c;
@@ -244,7 +247,8 @@ pub fn solve_nm(
                 }
             }
             Err(e) => {
-                termination = format!("nelder-mead failed: {e}");
+                termination = Termination::Diverged;
+                detail = format!("nelder-mead failed: {e}");
                 break;
             }
         }
@@ -252,7 +256,7 @@ pub fn solve_nm(
     SolveReport {
         x: best_y.iter().zip(&unit).map(|(a, u)| a * u).collect(),
         termination,
-        converged,
+        detail,
         iterations,
         evaluations: cost.evals.get(),
     }

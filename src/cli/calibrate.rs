@@ -155,19 +155,24 @@ pub fn run(args: CalibrateArgs) -> CliResult {
     if let Some(ids) = &args.train {
         obs = select_ids(obs, ids)?;
     }
+    // --fixture and --camera-mount free their slots with a mode or with --params alike.
+    let extras = Extras {
+        fixture: args.fixture,
+        camera_mount: args.camera_mount,
+        ..Default::default()
+    };
     let selection = match (&args.mode, &args.params) {
         (Some(m), None) => Selection::Mode {
             mode: match m {
                 ModeArg::Daily => Mode::Daily,
                 ModeArg::Full => Mode::Full,
             },
-            extras: Extras {
-                fixture: args.fixture,
-                camera_mount: args.camera_mount,
-                ..Default::default()
-            },
+            extras,
         },
-        (None, Some(names)) => Selection::Names(names.clone()),
+        (None, Some(names)) => Selection::Names {
+            names: names.clone(),
+            extras,
+        },
         _ => return Err(CliError("give --mode daily|full or --params NAMES".into())),
     };
     if !(args.sigma_mm.is_finite() && args.sigma_mm > 0.0) {

@@ -1,7 +1,7 @@
 //! `handeye find-ball`: the BallFinder on one depth image.
 
 use super::{emit, emit_json, CliError, CliResult};
-use crate::detect::{find_ball, FinderConfig, Preset};
+use crate::detect::{find_ball, Detection, FinderConfig, Preset};
 use crate::io::read_depth;
 use crate::report::figures::ball_debug;
 use crate::robot::Intrinsics;
@@ -96,54 +96,55 @@ pub fn run(args: FindBallArgs) -> CliResult {
             &k,
             args.radius_m,
             &seed,
-            d.center.as_ref(),
-            d.slice.as_ref(),
+            d.center().as_ref(),
+            d.evidence().slice.as_ref(),
         )
         .write_png(p)?;
     }
-    let v = if d.found {
-        let c = d.center.expect("found");
-        let mut v = serde_json::json!({
-            "found": true,
-            "center_m": [c.x, c.y, c.z],
-            "inliers": d.inliers,
-            "votes": d.votes,
-            "rms_m": if d.rms.is_finite() { serde_json::json!(d.rms) } else { serde_json::Value::Null },
-            "quality": d.quality,
-            "preset": args.preset,
-        });
-        if let Some(cov) = d.covariance {
-            v["covariance_m2"] = serde_json::json!((0..3)
-                .map(|r| (0..3).map(|c| cov[(r, c)]).collect::<Vec<_>>())
-                .collect::<Vec<_>>());
+    let votes = d.evidence().votes;
+    let rms_json = |rms: f64| rms.is_finite().then_some(rms);
+    let v = match &d {
+        Detection::Found { ball, .. } => {
+            let c = ball.center;
+            let mut v = serde_json::json!({
+                "found": true,
+                "center_m": [c.x, c.y, c.z],
+                "inliers": ball.inliers,
+                "votes": votes,
+                "rms_m": rms_json(ball.rms),
+                "quality": ball.quality,
+                "preset": args.preset,
+            });
+            if let Some(cov) = ball.covariance {
+                v["covariance_m2"] = serde_json::json!((0..3)
+                    .map(|r| (0..3).map(|c| cov[(r, c)]).collect::<Vec<_>>())
+                    .collect::<Vec<_>>());
+            }
+            v
         }
-        v
-    } else {
-        let reason = d.reason.expect("a reason when not found");
-        serde_json::json!({"found": false, "reason": reason.describe(), "code": reason, "preset": args.preset})
+        Detection::NotFound { reason, .. } => serde_json::json!({
+            "found": false, "reason": reason.describe(), "code": reason, "preset": args.preset
+        }),
     };
     if args.json {
         emit_json(&v)?;
-    } else if d.found {
-        let c = d.center.expect("found");
-        emit(&format!(
-            "ball found at ({:.4}, {:.4}, {:.4}) m, {} inliers, {:.1} votes{}\n",
-            c.x,
-            c.y,
-            c.z,
-            d.inliers,
-            d.votes,
-            if d.rms.is_finite() {
-                format!(", fit RMS {:.2} mm", d.rms * 1000.0)
-            } else {
-                String::new()
-            }
-        ))?;
     } else {
-        emit(&format!(
-            "no ball: {}\n",
-            d.reason.expect("reason").describe()
-        ))?;
+        match &d {
+            Detection::Found { ball, .. } => emit(&format!(
+                "ball found at ({:.4}, {:.4}, {:.4}) m, {} inliers, {:.1} votes{}\n",
+                ball.center.x,
+                ball.center.y,
+                ball.center.z,
+                ball.inliers,
+                votes,
+                rms_json(ball.rms)
+                    .map(|r| format!(", fit RMS {:.2} mm", r * 1000.0))
+                    .unwrap_or_default()
+            ))?,
+            Detection::NotFound { reason, .. } => {
+                emit(&format!("no ball: {}\n", reason.describe()))?
+            }
+        }
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -6,9 +6,9 @@
 
 use super::region::Point;
 use super::FinderConfig;
+use crate::base::rng::mix;
 use crate::depth::DepthMap;
 use crate::robot::Intrinsics;
-use crate::sim::rng::mix;
 use nalgebra::Vector3;
 
 /// Votes in a cube of cells around the seed. Only a box of it is stored: the cells that can get

@@ -29,8 +29,8 @@
 //! }
 //! let seed = c + Vector3::new(0.05, 0.03, -0.04); // the kinematic prediction, 7 cm off
 //! let d = find_ball(&map, &k, 0.04, &seed, &FinderConfig::default()).unwrap();
-//! assert!(d.found);
-//! assert!((d.center.unwrap() - c).norm() < 1e-4);
+//! let ball = d.ball().expect("found");
+//! assert!((ball.center - c).norm() < 1e-4);
 //! ```
 
 pub mod crb;
@@ -40,7 +40,7 @@ pub mod hough;
 pub mod measure;
 pub mod region;
 
-pub use measure::{measure_frame, Found};
+pub use measure::measure_frame;
 
 use crate::depth::DepthMap;
 use crate::robot::Intrinsics;
@@ -277,46 +277,91 @@ impl NotFound {
     }
 }
 
-/// A BallFinder result.
+/// A ball the finder found.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Detection {
-    /// Whether a ball was found.
-    pub found: bool,
+pub struct Ball {
     /// Its centre in the camera's optical frame, m.
-    pub center: Option<Vector3<f64>>,
-    /// The centre's covariance, m^2.
+    pub center: Vector3<f64>,
+    /// The centre's covariance, m^2 (the paper's finder gives none).
     pub covariance: Option<Matrix3<f64>>,
-    /// Pixels the fit used.
+    /// Pixels the fit used (for the paper's finder, the points that voted).
     pub inliers: usize,
+    /// RMS of the fit's depth residuals, m (NaN for the paper's finder, which fits nothing).
+    pub rms: f64,
+    /// Trust.
+    pub quality: Quality,
+}
+
+/// What the Hough stage saw, found or not: for reports and the paper's Figure 4.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Evidence {
     /// Votes in the winning cell: points for the paper's finder; for the default, the surface area
     /// (cm^2) whose normals point there (about the visible cap's area for a ball).
     pub votes: f64,
-    /// RMS of the fit's depth residuals, m.
-    pub rms: f64,
-    /// Trust.
-    pub quality: Option<Quality>,
-    /// Why not found.
-    pub reason: Option<NotFound>,
-    /// The Hough peak before refinement (the paper's answer).
+    /// The Hough peak before refinement (the paper's answer), if there was one.
     pub peak: Option<Vector3<f64>>,
-    /// The vote slice through the peak (for the paper's Figure 4): (rows, columns, counts) over the
-    /// accumulator's x-y plane at the peak's z.
+    /// The vote slice through the peak: (rows, columns, counts) over the accumulator's x-y plane
+    /// at the peak's z.
     pub slice: Option<(usize, usize, Vec<f32>)>,
 }
 
+/// A BallFinder result: a ball, or the reason there is none. Either way, the Hough stage's
+/// evidence.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Detection {
+    /// A ball was found.
+    Found {
+        /// The ball.
+        ball: Ball,
+        /// What the Hough stage saw.
+        evidence: Evidence,
+    },
+    /// No ball was found.
+    NotFound {
+        /// Why.
+        reason: NotFound,
+        /// What the Hough stage saw.
+        evidence: Evidence,
+    },
+}
+
 impl Detection {
-    fn not_found(reason: NotFound, votes: f64) -> Detection {
-        Detection {
-            found: false,
-            center: None,
-            covariance: None,
-            inliers: 0,
-            votes,
-            rms: f64::NAN,
-            quality: None,
-            reason: Some(reason),
-            peak: None,
-            slice: None,
+    fn not_found(reason: NotFound, votes: f64, peak: Option<Vector3<f64>>) -> Detection {
+        Detection::NotFound {
+            reason,
+            evidence: Evidence {
+                votes,
+                peak,
+                slice: None,
+            },
+        }
+    }
+
+    /// The ball, if one was found.
+    pub fn ball(&self) -> Option<&Ball> {
+        match self {
+            Detection::Found { ball, .. } => Some(ball),
+            Detection::NotFound { .. } => None,
+        }
+    }
+
+    /// The ball's centre, if one was found.
+    pub fn center(&self) -> Option<Vector3<f64>> {
+        self.ball().map(|b| b.center)
+    }
+
+    /// Why no ball was found (None when one was).
+    pub fn reason(&self) -> Option<NotFound> {
+        match self {
+            Detection::Found { .. } => None,
+            Detection::NotFound { reason, .. } => Some(*reason),
+        }
+    }
+
+    /// What the Hough stage saw.
+    pub fn evidence(&self) -> &Evidence {
+        match self {
+            Detection::Found { evidence, .. } | Detection::NotFound { evidence, .. } => evidence,
         }
     }
 }
@@ -396,7 +441,7 @@ pub fn find_ball(
     };
     let pts = region::prune(map, k, seed, cfg.prune_radius_m, stride);
     if pts.is_empty() {
-        return Ok(Detection::not_found(NotFound::NothingNearSeed, 0.0));
+        return Ok(Detection::not_found(NotFound::NothingNearSeed, 0.0, None));
     }
     let kept = region::large_regions(
         &pts,
@@ -405,7 +450,7 @@ pub fn find_ball(
         stride,
     );
     if kept.is_empty() {
-        return Ok(Detection::not_found(NotFound::RegionTooSmall, 0.0));
+        return Ok(Detection::not_found(NotFound::RegionTooSmall, 0.0, None));
     }
     let acc = match cfg.preset {
         Preset::Paper => hough::vote_sphere(&pts, &kept, seed, radius, cfg),
@@ -413,30 +458,32 @@ pub fn find_ball(
     };
     if cfg.preset == Preset::Paper {
         let Some(peak) = acc.peak(radius, cfg.ambiguity_ratio) else {
-            return Ok(Detection::not_found(NotFound::NoVotes, 0.0));
+            return Ok(Detection::not_found(NotFound::NoVotes, 0.0, None));
         };
         // The paper's BallFinder takes the best cell whatever else voted: a distant rival with
         // almost as many votes only marks the detection weak.
-        return Ok(Detection {
-            found: true,
-            center: Some(peak.cell_center),
-            covariance: None,
-            inliers: kept.len(),
-            votes: peak.votes,
-            rms: f64::NAN,
-            quality: Some(if peak.ambiguous {
-                Quality::Weak
-            } else {
-                Quality::Good
-            }),
-            reason: None,
-            peak: Some(peak.cell_center),
-            slice: Some(acc.slice_at(&peak.cell)),
+        return Ok(Detection::Found {
+            ball: Ball {
+                center: peak.cell_center,
+                covariance: None,
+                inliers: kept.len(),
+                rms: f64::NAN,
+                quality: if peak.ambiguous {
+                    Quality::Weak
+                } else {
+                    Quality::Good
+                },
+            },
+            evidence: Evidence {
+                votes: peak.votes,
+                peak: Some(peak.cell_center),
+                slice: Some(acc.slice_at(&peak.cell)),
+            },
         });
     }
     let cands = acc.candidates(cfg.candidates, cfg.candidate_fraction, radius);
     if cands.is_empty() {
-        return Ok(Detection::not_found(NotFound::NoVotes, 0.0));
+        return Ok(Detection::not_found(NotFound::NoVotes, 0.0, None));
     }
     // Fit every candidate; the ball is the one whose sphere the depth map supports best.
     // A big ball's candidates are screened on a subsample, and the winner gets the full fit
@@ -454,9 +501,11 @@ pub fn find_ball(
         })
         .collect();
     if fits.is_empty() {
-        let mut d = Detection::not_found(NotFound::FitDiverged, cands[0].votes);
-        d.peak = Some(cands[0].refined);
-        return Ok(d);
+        return Ok(Detection::not_found(
+            NotFound::FitDiverged,
+            cands[0].votes,
+            Some(cands[0].refined),
+        ));
     }
     // Without a given noise level each fit estimated its own, and a poor fit's is larger, which
     // widens its own tolerance: compare the candidates at the smallest (the ball's).
@@ -486,9 +535,11 @@ pub fn find_ball(
     };
     fits.retain(|(f, _)| radius_z(f) <= 3.5);
     if fits.is_empty() {
-        let mut d = Detection::not_found(NotFound::WrongRadius, cands[0].votes);
-        d.peak = Some(cands[0].refined);
-        return Ok(d);
+        return Ok(Detection::not_found(
+            NotFound::WrongRadius,
+            cands[0].votes,
+            Some(cands[0].refined),
+        ));
     }
     fits.sort_by(|a, b| b.0.support.total_cmp(&a.0.support));
     let (best, peak) = &fits[0];
@@ -504,7 +555,11 @@ pub fn find_ball(
                 || (f.independent >= 10.0 && f.support >= cfg.ball_rival_ratio * best.support))
     });
     if rival.is_some() {
-        return Ok(Detection::not_found(NotFound::AmbiguousPeak, peak.votes));
+        return Ok(Detection::not_found(
+            NotFound::AmbiguousPeak,
+            peak.votes,
+            None,
+        ));
     }
     let best = if subsample {
         fit::refine_chosen(map, k, radius, &best.center, cfg)
@@ -512,20 +567,24 @@ pub fn find_ball(
         Some(best.clone())
     };
     let Some(best) = best else {
-        let mut d = Detection::not_found(NotFound::FitDiverged, peak.votes);
-        d.peak = Some(peak.refined);
-        return Ok(d);
+        return Ok(Detection::not_found(
+            NotFound::FitDiverged,
+            peak.votes,
+            Some(peak.refined),
+        ));
     };
-    Ok(Detection {
-        found: true,
-        center: Some(best.center),
-        covariance: Some(best.covariance),
-        inliers: best.inliers,
-        votes: peak.votes,
-        rms: best.rms,
-        quality: Some(best.quality),
-        reason: None,
-        peak: Some(peak.refined),
-        slice: Some(acc.slice_at(&peak.cell)),
+    Ok(Detection::Found {
+        ball: Ball {
+            center: best.center,
+            covariance: Some(best.covariance),
+            inliers: best.inliers,
+            rms: best.rms,
+            quality: best.quality,
+        },
+        evidence: Evidence {
+            votes: peak.votes,
+            peak: Some(peak.refined),
+            slice: Some(acc.slice_at(&peak.cell)),
+        },
     })
 }

@@ -14,7 +14,7 @@
 //! so (`--deg`).
 
 use super::IoError;
-use crate::calib::{Observation, Skipped};
+use crate::base::{Observation, Skipped};
 use crate::robot::{ChainId, JointKind, Robot};
 use nalgebra::Vector3;
 use std::path::Path;

@@ -12,7 +12,7 @@
 //! metres in the left camera's optical frame (OpenCV: x right, y down, z forward).
 
 use super::{read_json, IoError};
-use crate::calib::{Observation, Skipped};
+use crate::base::{Observation, Skipped};
 use crate::robot::{AngleUnit, Intrinsics, Stereo, Units};
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};

@@ -196,8 +196,8 @@ pub fn calibration_markdown(robot: &Robot, cal: &Calibration) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "# {} calibration of {}\n\nStart: `{}`. Solver: {} ({}; {} iterations, {} evaluations, {:.3} s).\n",
-        cal.mode, cal.robot, cal.start_set, cal.solver, cal.termination, cal.iterations, cal.evaluations, cal.wall_time_s
+        "# {} calibration of {}\n\nStart: `{}`. Solver: {} ({}: {}; {} iterations, {} evaluations, {:.3} s).\n",
+        cal.mode, cal.robot, cal.start_set, cal.solver, cal.termination.as_str(), cal.termination_detail, cal.iterations, cal.evaluations, cal.wall_time_s
     );
     if let Some(m) = cal.model_error_sigma_m {
         let _ = writeln!(

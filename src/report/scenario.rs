@@ -183,8 +183,15 @@ fn figure_2_and_4(
     if let Some(seed) = seeded.filter(|s| s.z > 0.0) {
         let cfg = crate::scenario::run::finder_config(sc);
         if let Ok(d) = crate::detect::find_ball(map, &k, r_ball, &seed, &cfg) {
-            figures::ball_debug(map, &k, r_ball, &seed, d.center.as_ref(), d.slice.as_ref())
-                .write_png(&out.join(format!("votes_{tag}.png")))?;
+            figures::ball_debug(
+                map,
+                &k,
+                r_ball,
+                &seed,
+                d.center().as_ref(),
+                d.evidence().slice.as_ref(),
+            )
+            .write_png(&out.join(format!("votes_{tag}.png")))?;
             md.push_str(&format!(
                 "\n![votes](votes_{tag}.png) the paper's Figure 4: the seed (blue), the ball found (red), and the Hough vote slice through the winner.\n"
             ));

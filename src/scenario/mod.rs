@@ -14,9 +14,10 @@ pub mod summary;
 
 pub use file::*;
 
+use crate::base::rng;
 use crate::robot::{DhField, ParamRole, Params, Robot};
 use crate::sim::truth::{perturb, PerturbScope, Perturbation};
-use crate::sim::{rng, SimFrame, World};
+use crate::sim::{SimFrame, World};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -16,12 +16,13 @@ use super::metrics::{self, FinderErrors, Nees};
 use super::{
     AimWith, CalibrateSpec, Evaluate, Measurement, Scenario, ScenarioError, SimDataset, StartSpec,
 };
+use crate::base::rng;
 use crate::calib::{
     calibrate, evaluate, CalibOptions, Calibration, Loss, Observation, PriorSpec, Selection,
 };
 use crate::detect::{measure_frame, FinderConfig};
 use crate::robot::{Params, Robot};
-use crate::sim::{rng, SimPose, World};
+use crate::sim::{SimPose, World};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::collections::BTreeMap;

@@ -1,13 +1,12 @@
 //! The synthetic world: true robots, calibration poses, and measurement noise.
 //!
-//! Every random quantity is drawn from a stream derived from the scenario seed ([`rng::stream`]), so
+//! Every random quantity is drawn from a stream derived from the scenario seed ([`crate::base::rng::stream`]), so
 //! the same files and seed give the same numbers on every run and at any thread count.
 
 pub mod noise;
 pub mod poses;
 pub mod raycast;
 pub mod render;
-pub mod rng;
 pub mod scene;
 pub mod stereo;
 pub mod truth;
@@ -18,7 +17,7 @@ pub use world::{
     Distractor, PoseConfig, Rejections, SimError, SimFrame, SimPose, World, WorldConfig,
 };
 
-use crate::calib::Observation;
+use crate::base::{rng, Observation};
 use crate::robot::{Params, Robot};
 
 /// Observations of the true robot at `poses` through point noise alone (no depth rendering): the

@@ -1,7 +1,7 @@
 //! Calibration poses: joint readings sampled within limits, the neck servoed to look at the fixture
 //! where the robot's model predicts it (active vision), kept only if the real ball is seen.
 
-use super::rng;
+use crate::base::rng;
 use crate::robot::{ChainId, Params, Robot, Stereo};
 use rand::RngExt;
 

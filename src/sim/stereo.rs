@@ -9,7 +9,7 @@
 //! result is the same at any thread count.
 
 use super::render::TrueDepth;
-use super::rng;
+use crate::base::rng;
 use crate::depth::DepthMap;
 use crate::robot::Stereo;
 use nalgebra::Vector3;

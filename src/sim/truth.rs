@@ -1,7 +1,7 @@
 //! The "true" robot a simulation measures: a named parameter set, or a nominal set plus a seeded
 //! perturbation, plus per-day encoder offsets.
 
-use super::rng;
+use crate::base::rng;
 use crate::robot::{DhField, MountId, ParamKind, ParamRole, Params, Robot};
 use rand_distr::{Distribution, Normal};
 

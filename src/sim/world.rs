@@ -6,8 +6,8 @@
 
 use super::poses::{sample_candidate, PoseOptions};
 use super::render::{render_into, TrueDepth};
-use super::rng;
 use super::scene::{ClutterItem, Scene, SceneConfig};
+use crate::base::rng;
 use rand::RngExt;
 
 /// Where the distractor waits while poses are checked: far outside any view.

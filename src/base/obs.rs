@@ -1,0 +1,28 @@
+//! What a measured pose is, for every layer: the joint readings with the fixture seen, or the
+//! reason a pose was left out.
+
+use nalgebra::{Matrix3, Vector3};
+
+/// One calibration measurement: the joint readings and where vision saw the fixture.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Observation {
+    /// Pose id (as in the dataset).
+    pub id: String,
+    /// Arm readings, rad.
+    pub q_arm: Vec<f64>,
+    /// Head readings, rad.
+    pub q_head: Vec<f64>,
+    /// The fixture centre measured in the eye frame, m.
+    pub measured: Vector3<f64>,
+    /// The measurement's covariance, m^2, if the detector gave one.
+    pub covariance: Option<Matrix3<f64>>,
+}
+
+/// A pose left out, and why.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Skipped {
+    /// Pose id.
+    pub id: String,
+    /// Why.
+    pub reason: String,
+}

@@ -1,0 +1,177 @@
+//! What a calibration is asked to do: which parameters move, the prior, what to do with the
+//! directions the data cannot identify, the solver, and the errors when it cannot be run.
+
+use super::free::FreeParam;
+use super::{Extras, Loss, Mode, SelectionError, SolverOptions, Weighting};
+use crate::robot::{ParamKind, Robot};
+
+/// Which parameters a calibration frees.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Selection {
+    /// A mode (daily / full) with optional extras.
+    Mode {
+        /// Daily or full.
+        mode: Mode,
+        /// Fixture, camera mount, names to add or remove.
+        #[serde(default)]
+        extras: Extras,
+    },
+    /// Exactly these parameters, plus the extras (the fixture, the camera mount, additions).
+    Names {
+        /// Parameter names (`arm.theta1`, `fixture.x`, ...).
+        names: Vec<String>,
+        /// The same extras a mode takes.
+        #[serde(default)]
+        extras: Extras,
+    },
+}
+
+impl Selection {
+    /// A short name for reports: `daily`, `full` or `custom`.
+    pub fn label(&self) -> &'static str {
+        match self {
+            Selection::Mode { mode, .. } => mode.as_str(),
+            Selection::Names { .. } => "custom",
+        }
+    }
+}
+
+/// Gaussian prior widths, SI, centred on the start values.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PriorSpec {
+    /// Standard deviation of lengths, m.
+    pub length_sigma: f64,
+    /// Standard deviation of angles, rad.
+    pub angle_sigma: f64,
+    /// Lengths of the mounts, camera frame and fixture point (not DH), m; default `length_sigma`.
+    #[serde(default)]
+    pub mount_length_sigma: Option<f64>,
+    /// Angles of the mounts and camera frame, rad; default `angle_sigma`.
+    #[serde(default)]
+    pub mount_angle_sigma: Option<f64>,
+}
+
+impl PriorSpec {
+    /// The same widths for every parameter.
+    pub fn uniform(length_sigma: f64, angle_sigma: f64) -> PriorSpec {
+        PriorSpec {
+            length_sigma,
+            angle_sigma,
+            mount_length_sigma: None,
+            mount_angle_sigma: None,
+        }
+    }
+
+    /// The width for a free parameter.
+    pub(super) fn sigma(&self, robot: &Robot, fp: &FreeParam) -> f64 {
+        let dh = matches!(
+            robot.rig.layout()[fp.root].role,
+            crate::robot::ParamRole::Dh { .. }
+        );
+        match (fp.kind, dh) {
+            (ParamKind::Length, true) => self.length_sigma,
+            (ParamKind::Angle, true) => self.angle_sigma,
+            (ParamKind::Length, false) => self.mount_length_sigma.unwrap_or(self.length_sigma),
+            (ParamKind::Angle, false) => self.mount_angle_sigma.unwrap_or(self.angle_sigma),
+        }
+    }
+}
+
+/// What to do with directions the data cannot identify.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum Unidentifiable {
+    /// Fix one variable per null direction at its start value (the default).
+    Fix,
+    /// Keep them free with a prior of these widths toward the start values.
+    Regularize {
+        /// m.
+        length_sigma: f64,
+        /// rad.
+        angle_sigma: f64,
+    },
+    /// Leave them (LM's damping keeps them near the start; their standard deviations are infinite).
+    Keep,
+}
+
+/// Everything a calibration needs besides the data.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CalibOptions {
+    /// Which parameters move.
+    pub selection: Selection,
+    /// Solver settings.
+    pub solver: SolverOptions,
+    /// Measurement weighting.
+    pub weighting: Weighting,
+    /// Robust loss (LM, and NM with the least-squares objective).
+    pub loss: Loss,
+    /// Optional prior toward the start values.
+    pub prior: Option<PriorSpec>,
+    /// Handling of unidentifiable directions.
+    pub unidentifiable: Unidentifiable,
+    /// Outlier poses (a wrong ball found): after the fit, a pose whose distance exceeds the median
+    /// by more than this many robust standard deviations (1.4826 MAD) is flagged, and the fit is
+    /// repeated without the flagged poses. None: keep every pose.
+    pub outlier_k: Option<f64>,
+}
+
+impl Default for CalibOptions {
+    fn default() -> Self {
+        CalibOptions {
+            selection: Selection::Mode {
+                mode: Mode::Daily,
+                extras: Extras::default(),
+            },
+            solver: SolverOptions::default(),
+            weighting: Weighting::CovariancePlusModel {
+                fallback_sigma: 0.002,
+                model_sigma: None,
+            },
+            loss: Loss::L2,
+            prior: None,
+            unidentifiable: Unidentifiable::Fix,
+            outlier_k: Some(5.0),
+        }
+    }
+}
+
+/// A calibration that could not be run.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibError {
+    /// The parameter selection is invalid.
+    #[error("parameter selection: {0}")]
+    Selection(#[from] SelectionError),
+    /// No usable observation.
+    #[error("no usable pose: {skipped} of {total} were skipped ({first_reason})")]
+    NoObservations {
+        /// Poses given.
+        total: usize,
+        /// Poses skipped.
+        skipped: usize,
+        /// Why the first was skipped.
+        first_reason: String,
+    },
+    /// Too few poses for the number of free parameters.
+    #[error(
+        "{poses} usable poses give {rows} equations for {free} free parameters ({mode}); use at \
+         least {need} poses, fewer parameters, or a prior (--prior) to calibrate from so few"
+    )]
+    TooFewPoses {
+        /// Usable poses.
+        poses: usize,
+        /// Equations (3 per pose).
+        rows: usize,
+        /// Free variables.
+        free: usize,
+        /// Mode label.
+        mode: String,
+        /// Poses needed.
+        need: usize,
+    },
+    /// An option is out of range.
+    #[error("{0}")]
+    Option(String),
+}
