@@ -530,7 +530,13 @@ fn params_list_honours_fixture_and_camera_mount() {
     let (p, w) = (free_names(&plain), free_names(&with));
     assert!(!p.iter().any(|n| n.starts_with("fixture.")), "{p:?}");
     // A head without joints: the camera mount is the head mount.
-    for n in ["fixture.x", "fixture.y", "fixture.z", "head_mount.x", "head_mount.yaw"] {
+    for n in [
+        "fixture.x",
+        "fixture.y",
+        "fixture.z",
+        "head_mount.x",
+        "head_mount.yaw",
+    ] {
         assert!(
             w.iter().any(|f| f == n) || with["fixed_unidentifiable"].to_string().contains(n),
             "{n} not freed: {w:?}"

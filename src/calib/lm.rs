@@ -1,11 +1,22 @@
 //! Levenberg-Marquardt on nalgebra, QR-based (never the normal equations).
 //!
-//! Written here rather than taken from the `levenberg-marquardt` crate because the calibration
-//! problems are small and tall (201 x 10 for Robonaut's daily calibration): one plain Householder
-//! QR of the Jacobian per iteration (6.6 us at 201 x 10, against 21 us for the column-pivoted QR the
-//! crate factors with) and, per damping trial, only the small stacked system `[R; sqrt(mu) D]`;
-//! one linearisation per trial instead of separate residual and Jacobian passes; and a
-//! per-iteration observer for progress display.
+//! Written here rather than taken from the `levenberg-marquardt` crate because it is faster on
+//! this project's problems, which are small and tall, and reaches the same minimum. `cargo bench
+//! --bench lm` runs both on the same problems with the same exact Jacobian (the crate's problem
+//! linearises once per point and hands out the cached residuals and Jacobian). On this 2-core
+//! machine (2026-12-15):
+//!
+//! | problem (rows x free) | hand-written | crate | linearisations (ours / crate) |
+//! |---|---|---|---|
+//! | Robonaut daily (201 x 10) | 192 us | 798 us | 5 / 20 |
+//! | Robonaut full (201 x 19) | 427 us | 1130 us | 7 / 12 |
+//! | Panda full (300 x 13) | 225 us | 1851 us | 4 / 39 |
+//!
+//! Per iteration it factors one plain Householder QR of the Jacobian (6.6 us at 201 x 10, against
+//! 19.3 us for the column-pivoted QR the crate factors with, same bench), and per damping trial only
+//! the small stacked system `[R; sqrt(mu) D]`; one linearisation per trial gives residuals and
+//! Jacobian together; and it calls a per-iteration observer for progress display. It reports why
+//! it stopped as a [`Termination`]: a damping stall is `Stalled`, never convergence.
 //!
 //! The step solves `min |J d + r|^2 + mu |D d|^2` with Moré's scaling `D = diag(max |J_k|)` seen so
 //! far; the damping follows Madsen, Nielsen & Tingleff, "Methods for non-linear least squares
@@ -175,7 +186,7 @@ pub fn minimize(
         qr.q_tr_mul(&mut qtr_full);
         let qtr = qtr_full.rows(0, n).into_owned();
         let mut accepted = false;
-        for _trial in 0..30 {
+        for trial in 0..30 {
             // [R; sqrt(mu) D] step = -[Q^T r; 0]: the damping adds mu D_k^2 to column k, so mu is
             // relative to each column's largest squared norm seen so far (Moré's scaling).
             let mut stacked = DMatrix::zeros(2 * n, n);
@@ -197,14 +208,27 @@ pub fn minimize(
             let dx_scaled = (0..n).map(|k| (d[k] * step[k]).powi(2)).sum::<f64>().sqrt();
             let x_scaled = (0..n).map(|k| (d[k] * x[k]).powi(2)).sum::<f64>().sqrt();
             if dx_scaled <= XTOL * (x_scaled + XTOL) {
-                return report(
-                    &x,
-                    cost,
-                    "relative step below 1e-10",
-                    Termination::Converged,
-                    iterations,
-                    evaluations,
-                );
+                // The undamped-as-far-as-it-goes step is negligible: converged. A step made
+                // negligible by raising the damping after failed trials is a stall.
+                return if trial == 0 {
+                    report(
+                        &x,
+                        cost,
+                        "relative step below 1e-10",
+                        Termination::Converged,
+                        iterations,
+                        evaluations,
+                    )
+                } else {
+                    report(
+                        &x,
+                        cost,
+                        "no decrease: raising the damping shrank the step below 1e-10 of the parameters",
+                        Termination::Stalled,
+                        iterations,
+                        evaluations,
+                    )
+                };
             }
             let x_new = &x + &step;
             let (r_new, j_new) = linearize(x_new.as_slice());
@@ -245,6 +269,19 @@ pub fn minimize(
                 }
                 accepted = true;
                 break;
+            }
+            // The first trial's model already promises nothing beyond rounding, and the step
+            // failed: at a minimum (MINPACK's ftol test on the predicted reduction). Only the
+            // first: a decrease promised after the damping was raised says nothing of a minimum.
+            if trial == 0 && ok && pred.abs() <= FTOL * cost {
+                return report(
+                    &x,
+                    cost,
+                    "the step's predicted decrease is below 1e-10 of the objective: at a minimum to rounding",
+                    Termination::Converged,
+                    iterations,
+                    evaluations,
+                );
             }
             mu *= nu;
             nu *= 2.0;
@@ -293,6 +330,33 @@ mod tests {
         let rep = minimize(&[0.0, 0.0, 0.0], 100, &mut f, None);
         let x = DVector::from_vec(rep.x.clone());
         assert!((&a * x - &b).norm() < 1e-6, "{rep:?}");
+    }
+
+    #[test]
+    fn a_wrong_jacobian_stalls_and_says_so() {
+        // r = x - 3 with a Jacobian of the wrong sign: every step goes uphill, no damping helps.
+        let mut f = |x: &[f64]| {
+            (
+                DVector::from_vec(vec![x[0] - 3.0]),
+                DMatrix::from_element(1, 1, -1.0),
+            )
+        };
+        let rep = minimize(&[1.0], 100, &mut f, None);
+        assert_eq!(rep.termination, Termination::Stalled, "{}", rep.detail);
+        assert!(!rep.termination.converged());
+        assert_eq!(rep.x, vec![1.0]);
+    }
+
+    #[test]
+    fn the_iteration_limit_is_not_convergence() {
+        let rep = minimize(&[-1.2, 1.0], 2, &mut rosen, None);
+        assert_eq!(
+            rep.termination,
+            Termination::IterationLimit,
+            "{}",
+            rep.detail
+        );
+        assert_eq!(rep.iterations, 2);
     }
 
     #[test]
