@@ -1,7 +1,7 @@
 //! `handeye calibrate` and `handeye evaluate`.
 
 use super::data::{load_observations, select_ids, start_params};
-use super::{emit, emit_json, CliError, CliResult};
+use super::{emit, emit_json, CliResult};
 use crate::calib::{
     calibrate, evaluate, CalibOptions, Extras, Loss, Mode, NmObjective, PriorSpec, Selection,
     SolverKind, Unidentifiable, Weighting,
@@ -106,9 +106,9 @@ pub struct CalibrateArgs {
     json: bool,
 }
 
-fn parse_loss(s: &str) -> Result<Loss, CliError> {
+fn parse_loss(s: &str) -> anyhow::Result<Loss> {
     let bad = || {
-        CliError(format!(
+        anyhow::Error::msg(format!(
             "--loss `{s}`: use l2, huber:K or cauchy:K with K > 0"
         ))
     };
@@ -124,13 +124,13 @@ fn parse_loss(s: &str) -> Result<Loss, CliError> {
     }
 }
 
-fn parse_prior(s: &str) -> Result<PriorSpec, CliError> {
+fn parse_prior(s: &str) -> anyhow::Result<PriorSpec> {
     let v: Vec<f64> = s
         .split(',')
         .map(|x| x.trim().parse::<f64>())
         .collect::<Result<_, _>>()
         .map_err(|_| {
-            CliError(format!(
+            anyhow::Error::msg(format!(
                 "--prior `{s}`: give LENGTH_MM,ANGLE_DEG, e.g. 5,0.5"
             ))
         })?;
@@ -138,7 +138,7 @@ fn parse_prior(s: &str) -> Result<PriorSpec, CliError> {
         [l, a] if l > 0.0 && a > 0.0 && l.is_finite() && a.is_finite() => {
             Ok(PriorSpec::uniform(l / 1000.0, a.to_radians()))
         }
-        _ => Err(CliError(format!(
+        _ => Err(anyhow::Error::msg(format!(
             "--prior `{s}`: give two positive numbers LENGTH_MM,ANGLE_DEG, e.g. 5,0.5"
         ))),
     }
@@ -173,10 +173,10 @@ pub fn run(args: CalibrateArgs) -> CliResult {
             names: names.clone(),
             extras,
         },
-        _ => return Err(CliError("give --mode daily|full or --params NAMES".into())),
+        _ => return Err(anyhow::Error::msg("give --mode daily|full or --params NAMES")),
     };
     if !(args.sigma_mm.is_finite() && args.sigma_mm > 0.0) {
-        return Err(CliError("--sigma-mm must be a positive number".into()));
+        return Err(anyhow::Error::msg("--sigma-mm must be a positive number"));
     }
     let mut opts = CalibOptions {
         selection,
@@ -304,7 +304,7 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
 }
 
 /// The error of a dataset or log none of whose poses can be used, with the reasons.
-fn no_usable(data: &std::path::Path, skipped: &[crate::calib::Skipped]) -> CliError {
+fn no_usable(data: &std::path::Path, skipped: &[crate::calib::Skipped]) -> anyhow::Error {
     let mut reasons: Vec<String> = skipped
         .iter()
         .take(5)
@@ -313,7 +313,7 @@ fn no_usable(data: &std::path::Path, skipped: &[crate::calib::Skipped]) -> CliEr
     if skipped.len() > 5 {
         reasons.push(format!("  ... and {} more", skipped.len() - 5));
     }
-    CliError(format!(
+    anyhow::Error::msg(format!(
         "{}: no usable pose ({} skipped):\n{}",
         data.display(),
         skipped.len(),

@@ -1,6 +1,5 @@
 //! Loading what the commands calibrate from: a dataset directory (with detections) or a CSV log.
 
-use super::CliError;
 use crate::calib::{Observation, Skipped};
 use crate::io::{read_csv_log, Dataset};
 use crate::robot::{Params, Robot};
@@ -15,7 +14,7 @@ pub fn load_observations(
     path: &Path,
     deg: bool,
     seed_params: &Params,
-) -> Result<(Vec<Observation>, Vec<Skipped>), CliError> {
+) -> anyhow::Result<(Vec<Observation>, Vec<Skipped>)> {
     if path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
@@ -24,13 +23,13 @@ pub fn load_observations(
         return Ok((log.observations, log.skipped));
     }
     if deg {
-        return Err(CliError(
-            "--deg applies to CSV logs only; a dataset.json declares its own units".into(),
+        return Err(anyhow::Error::msg(
+            "--deg applies to CSV logs only; a dataset.json declares its own units",
         ));
     }
     let ds = Dataset::load(path)?;
     if ds.index.robot != robot.rig.name() {
-        return Err(CliError(format!(
+        return Err(anyhow::Error::msg(format!(
             "{}: the dataset is for robot `{}`, the robot file is `{}`",
             path.display(),
             ds.index.robot,
@@ -41,7 +40,7 @@ pub fn load_observations(
         Some(det) => Ok(ds.observations(&det)),
         None => {
             if ds.index.camera.is_none() {
-                return Err(CliError(format!(
+                return Err(anyhow::Error::msg(format!(
                     "{}: no detections.json and no camera to detect with: run `handeye detect {}` or add `camera` to dataset.json",
                     path.display(),
                     path.display()
@@ -63,7 +62,7 @@ pub fn load_observations(
 }
 
 /// A parameter set by name, or a calibration result file (`*.json`) read as parameters.
-pub fn start_params(robot: &Robot, start: Option<&str>) -> Result<(Params, String), CliError> {
+pub fn start_params(robot: &Robot, start: Option<&str>) -> anyhow::Result<(Params, String)> {
     match start {
         Some(s) if s.ends_with(".json") => {
             let p = crate::calib::load_params(robot, Path::new(s))?;
@@ -77,14 +76,14 @@ pub fn start_params(robot: &Robot, start: Option<&str>) -> Result<(Params, Strin
 }
 
 /// Keeps the observations whose ids are in `ids` (comma-separated); unknown ids are an error.
-pub fn select_ids(obs: Vec<Observation>, ids: &str) -> Result<Vec<Observation>, CliError> {
+pub fn select_ids(obs: Vec<Observation>, ids: &str) -> anyhow::Result<Vec<Observation>> {
     let want: Vec<&str> = ids
         .split(',')
         .map(str::trim)
         .filter(|s| !s.is_empty())
         .collect();
     if let Some(missing) = want.iter().find(|w| !obs.iter().any(|o| o.id == **w)) {
-        return Err(CliError(format!(
+        return Err(anyhow::Error::msg(format!(
             "--train: pose `{missing}` is not among the usable poses of the data"
         )));
     }

@@ -1,7 +1,7 @@
 //! `handeye detect`: the BallFinder over a dataset, writing `detections.json`.
 
 use super::data::start_params;
-use super::{emit, CliError, CliResult};
+use super::{emit, CliResult};
 use crate::detect::dataset::detect_dataset;
 use crate::detect::{FinderConfig, Preset};
 use crate::io::{write_json, Dataset};
@@ -59,11 +59,11 @@ pub fn run(args: DetectArgs) -> CliResult {
         ..FinderConfig::default()
     };
     cfg.validate()
-        .map_err(|m| CliError(format!("finder: {m}")))?;
+        .map_err(|m| anyhow::Error::msg(format!("finder: {m}")))?;
     let det = detect_dataset(&ds, &robot, &params, &cfg)?;
     let dir = args.out.clone().unwrap_or_else(|| ds.dir.clone());
     std::fs::create_dir_all(&dir)
-        .map_err(|e| CliError(format!("cannot create {}: {e}", dir.display())))?;
+        .map_err(|e| anyhow::Error::msg(format!("cannot create {}: {e}", dir.display())))?;
     let file = dir.join("detections.json");
     write_json(&file, &det)?;
     let missed: Vec<String> = det
@@ -84,7 +84,7 @@ pub fn run(args: DetectArgs) -> CliResult {
     emit(&text)?;
     if let Some(dir) = &args.ply {
         std::fs::create_dir_all(dir)
-            .map_err(|e| CliError(format!("cannot create {}: {e}", dir.display())))?;
+            .map_err(|e| anyhow::Error::msg(format!("cannot create {}: {e}", dir.display())))?;
         let k = ds
             .index
             .camera

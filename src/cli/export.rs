@@ -2,7 +2,7 @@
 //! paper's table.
 
 use super::data::start_params;
-use super::{emit, CliError, CliResult};
+use super::{emit, CliResult};
 use crate::io::write_atomic;
 use crate::robot::{ParamSet, Robot};
 use std::path::PathBuf;
@@ -40,8 +40,8 @@ pub fn run(args: ExportArgs) -> CliResult {
     let mut robot = Robot::load(&args.robot)?;
     let (params, from) = start_params(&robot, Some(&args.params))?;
     if args.robot_out.is_none() && args.urdf.is_none() && args.table.is_none() {
-        return Err(CliError(
-            "nothing to write: give --robot-out, --urdf and/or --table".into(),
+        return Err(anyhow::Error::msg(
+            "nothing to write: give --robot-out, --urdf and/or --table",
         ));
     }
     if let Some(p) = &args.urdf {
@@ -62,7 +62,7 @@ pub fn run(args: ExportArgs) -> CliResult {
     }
     if let Some(p) = &args.robot_out {
         if robot.sets.contains_key(&args.set_name) {
-            return Err(CliError(format!(
+            return Err(anyhow::Error::msg(format!(
                 "--set-name {}: the robot file already has a set of that name; choose another",
                 args.set_name
             )));

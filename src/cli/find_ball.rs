@@ -1,6 +1,6 @@
 //! `handeye find-ball`: the BallFinder on one depth image.
 
-use super::{emit, emit_json, CliError, CliResult};
+use super::{emit, emit_json, CliResult};
 use crate::detect::{find_ball, Detection, FinderConfig, Preset};
 use crate::io::read_depth;
 use crate::report::figures::ball_debug;
@@ -51,13 +51,13 @@ pub struct FindBallArgs {
 /// Runs `handeye find-ball`.
 pub fn run(args: FindBallArgs) -> CliResult {
     let [fx, fy, cx, cy] = args.intrinsics[..] else {
-        return Err(CliError(format!(
+        return Err(anyhow::Error::msg(format!(
             "--intrinsics: give fx,fy,cx,cy (4 numbers), got {}",
             args.intrinsics.len()
         )));
     };
     let [sx, sy, sz] = args.seed[..] else {
-        return Err(CliError(format!(
+        return Err(anyhow::Error::msg(format!(
             "--seed: give x,y,z (3 numbers), got {}",
             args.seed.len()
         )));
@@ -74,7 +74,7 @@ pub fn run(args: FindBallArgs) -> CliResult {
     // The image carries its size, so a contradiction shows as a principal point outside it (the
     // intrinsics of another resolution).
     if !(0.0..=k.width as f64).contains(&cx) || !(0.0..=k.height as f64).contains(&cy) {
-        return Err(CliError(format!(
+        return Err(anyhow::Error::msg(format!(
             "--intrinsics: the principal point ({cx}, {cy}) lies outside the {}x{} image {}: are \
              these the intrinsics of another resolution?",
             k.width,
@@ -89,7 +89,7 @@ pub fn run(args: FindBallArgs) -> CliResult {
     };
     let seed = Vector3::new(sx, sy, sz);
     let d = find_ball(&map, &k, args.radius_m, &seed, &cfg)
-        .map_err(|e| CliError(format!("{}: {e}", args.depth.display())))?;
+        .map_err(|e| anyhow::Error::msg(format!("{}: {e}", args.depth.display())))?;
     if let Some(p) = &args.debug_image {
         ball_debug(
             &map,

@@ -1,6 +1,6 @@
 //! `handeye fk`: forward kinematics of a robot file, printed as JSON.
 
-use super::{emit_json, CliError, CliResult};
+use super::{emit_json, CliResult};
 use crate::robot::{ChainId, JointKind, Robot};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -64,10 +64,10 @@ fn joint_values(
     chain: ChainId,
     values: &[f64],
     deg: bool,
-) -> Result<Vec<f64>, CliError> {
+) -> anyhow::Result<Vec<f64>> {
     let joints = robot.rig.joints(chain);
     if values.len() != joints.len() {
-        return Err(CliError(format!(
+        return Err(anyhow::Error::msg(format!(
             "the {chain} of {} has {} joints ({}) but {} values were given",
             robot.origin,
             joints.len(),
@@ -85,7 +85,7 @@ fn joint_values(
         .enumerate()
         .map(|(i, (&v, j))| {
             if !v.is_finite() {
-                return Err(CliError(format!(
+                return Err(anyhow::Error::msg(format!(
                     "{chain} joint {} ({}) is {v}: joint values must be finite numbers",
                     i + 1,
                     j.name
@@ -124,7 +124,7 @@ pub fn run(args: FkArgs) -> CliResult {
                 .filter(|s| !s.trim().is_empty())
                 .map(|s| {
                     s.trim().parse::<f64>().map_err(|_| {
-                        CliError(format!("--head: `{s}` is not a number"))
+                        anyhow::Error::msg(format!("--head: `{s}` is not a number"))
                     })
                 })
                 .collect::<Result<_, _>>()?;
@@ -134,9 +134,8 @@ pub fn run(args: FkArgs) -> CliResult {
             serde_json::json!({"fixture_in_eye_m": [p.x, p.y, p.z]})
         }
         _ => {
-            return Err(CliError(
-                "give either --chain arm|head with --joints, or --arm with --head (see handeye fk --help)"
-                    .into(),
+            return Err(anyhow::Error::msg(
+                "give either --chain arm|head with --joints, or --arm with --head (see handeye fk --help)",
             ))
         }
     };

@@ -17,33 +17,25 @@ mod suite;
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
-/// An error the CLI reports on stderr before exiting with code 2.
-#[derive(Debug)]
-pub struct CliError(pub String);
-
-impl<E: std::fmt::Display> From<E> for CliError {
-    fn from(e: E) -> Self {
-        CliError(e.to_string())
-    }
-}
-
-/// Result of a subcommand: the exit code on success, a message on failure.
-pub type CliResult = Result<ExitCode, CliError>;
+/// Result of a subcommand: the exit code on success, or the error reported on stderr before
+/// exiting with code 2 (the library's errors already name the file, field or pose in their own
+/// message, so only the outermost is printed).
+pub type CliResult = anyhow::Result<ExitCode>;
 
 /// Writes a command's result to stdout. A reader that went away (`handeye ... | head`) ends the
 /// output quietly instead of panicking as `println!` would.
-pub fn emit(text: &str) -> Result<(), CliError> {
+pub fn emit(text: &str) -> anyhow::Result<()> {
     use std::io::Write;
     let mut out = std::io::stdout().lock();
     match out.write_all(text.as_bytes()).and_then(|_| out.flush()) {
         Ok(()) => Ok(()),
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
-        Err(e) => Err(CliError(format!("cannot write to stdout: {e}"))),
+        Err(e) => Err(anyhow::Error::msg(format!("cannot write to stdout: {e}"))),
     }
 }
 
 /// [`emit`] for JSON, pretty-printed with a final newline.
-pub fn emit_json(v: &serde_json::Value) -> Result<(), CliError> {
+pub fn emit_json(v: &serde_json::Value) -> anyhow::Result<()> {
     emit(&(serde_json::to_string_pretty(v)? + "\n"))
 }
 
@@ -121,8 +113,8 @@ pub fn main() -> ExitCode {
     };
     match result {
         Ok(code) => code,
-        Err(CliError(msg)) => {
-            eprintln!("error: {msg}");
+        Err(e) => {
+            eprintln!("error: {e}");
             ExitCode::from(2)
         }
     }

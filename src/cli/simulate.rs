@@ -1,7 +1,7 @@
 //! `handeye simulate`: a scenario's datasets on disk, as a real robot would log them.
 
 use super::progress::Progress;
-use super::{emit, CliError, CliResult};
+use super::{emit, CliResult};
 use crate::scenario::faults::Faults;
 use crate::scenario::run::{run_keeping_data, RunOptions};
 use crate::scenario::{export::write_datasets, model_mismatch, Measurement, Scenario};
@@ -41,7 +41,7 @@ pub fn run(args: SimulateArgs) -> CliResult {
         None => sc,
     };
     if sc.file.measurement != Measurement::Depth {
-        return Err(CliError(format!(
+        return Err(anyhow::Error::msg(format!(
             "{}: `measurement: points` has no depth images to write",
             args.scenario.display()
         )));

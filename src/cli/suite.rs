@@ -2,7 +2,7 @@
 //! beside the paper's values and the truth, and the exit code CI reads.
 
 use super::progress::Progress;
-use super::{emit, CliError, CliResult};
+use super::{emit, CliResult};
 use crate::io::write_atomic;
 use crate::report::suite::{failures, junit, sweep_table, table};
 use crate::scenario::baseline::{path_for, Baseline};
@@ -57,12 +57,12 @@ pub struct SuiteArgs {
 }
 
 /// The scenario files under `paths` (directories: their `*.json`, sorted).
-pub fn scenario_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, CliError> {
+pub fn scenario_files(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
     let mut found = Vec::new();
     for p in paths {
         if p.is_dir() {
             let entries = std::fs::read_dir(p)
-                .map_err(|e| CliError(format!("cannot list {}: {e}", p.display())))?;
+                .map_err(|e| anyhow::Error::msg(format!("cannot list {}: {e}", p.display())))?;
             let mut here: Vec<PathBuf> = entries
                 .flatten()
                 .map(|e| e.path())
@@ -73,25 +73,25 @@ pub fn scenario_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, CliError> {
         } else if p.is_file() {
             found.push(p.clone());
         } else {
-            return Err(CliError(format!(
+            return Err(anyhow::Error::msg(format!(
                 "{} does not exist: give scenario files or directories",
                 p.display()
             )));
         }
     }
     if found.is_empty() {
-        return Err(CliError("no scenario files (*.json) found".into()));
+        return Err(anyhow::Error::msg("no scenario files (*.json) found"));
     }
     Ok(found)
 }
 
 /// The seeds of `--seeds SPEC` for a scenario (None: the scenario's own).
-pub fn parse_seeds(spec: Option<&str>, sc: &Scenario) -> Result<Vec<u64>, CliError> {
+pub fn parse_seeds(spec: Option<&str>, sc: &Scenario) -> anyhow::Result<Vec<u64>> {
     let Some(spec) = spec else {
         return Ok(sc.seeds.clone());
     };
     let bad = || {
-        CliError(format!(
+        anyhow::Error::msg(format!(
             "--seeds `{spec}`: give a count N, a list 3,5,8 or a range 101-116"
         ))
     };
@@ -126,7 +126,7 @@ pub fn parse_seeds(spec: Option<&str>, sc: &Scenario) -> Result<Vec<u64>, CliErr
 }
 
 /// `estimated`, `finder` or `isotropic:MM`.
-pub fn parse_weighting(s: &str) -> Result<crate::calib::Weighting, CliError> {
+pub fn parse_weighting(s: &str) -> anyhow::Result<crate::calib::Weighting> {
     use crate::calib::Weighting;
     let fallback_sigma = 0.002;
     match s.split_once(':') {
@@ -137,20 +137,20 @@ pub fn parse_weighting(s: &str) -> Result<crate::calib::Weighting, CliError> {
         None if s == "finder" => Ok(Weighting::Covariance { fallback_sigma }),
         Some(("isotropic", mm)) => match mm.parse::<f64>() {
             Ok(v) if v.is_finite() && v > 0.0 => Ok(Weighting::Isotropic { sigma: v / 1000.0 }),
-            _ => Err(CliError(format!(
+            _ => Err(anyhow::Error::msg(format!(
                 "--weighting `{s}`: give isotropic:MM with MM > 0"
             ))),
         },
-        _ => Err(CliError(format!(
+        _ => Err(anyhow::Error::msg(format!(
             "--weighting `{s}`: use estimated, finder or isotropic:MM"
         ))),
     }
 }
 
-fn faults_of(specs: &[String]) -> Result<Faults, CliError> {
+fn faults_of(specs: &[String]) -> anyhow::Result<Faults> {
     let mut f = Faults::default();
     for s in specs {
-        f.add(s).map_err(CliError)?;
+        f.add(s).map_err(anyhow::Error::msg)?;
     }
     Ok(f)
 }
@@ -166,7 +166,7 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
     // Load them all first: a typo in the last file should not cost the first one's run.
     let scenarios: Vec<Scenario> = files
         .iter()
-        .map(|f| Scenario::load(f).map_err(|e| CliError(e.to_string())))
+        .map(|f| Scenario::load(f).map_err(|e| anyhow::Error::msg(e.to_string())))
         .collect::<Result<_, _>>()?;
     let seeds: Vec<Vec<u64>> = scenarios
         .iter()
@@ -188,7 +188,7 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
             sweep: None,
             weighting,
         };
-        let (mut r, _) = run_seeds(sc, seeds, &opts, false).map_err(|e| CliError(e.to_string()))?;
+        let (mut r, _) = run_seeds(sc, seeds, &opts, false).map_err(|e| anyhow::Error::msg(e.to_string()))?;
         progress.finish();
         if args.update_baseline {
             let path = path_for(&sc.path, &sc.file.name);
@@ -252,14 +252,14 @@ pub struct RunArgs {
 
 /// Runs `handeye run`.
 pub fn run_one(args: RunArgs) -> CliResult {
-    let sc = Scenario::load(&args.scenario).map_err(|e| CliError(e.to_string()))?;
+    let sc = Scenario::load(&args.scenario).map_err(|e| anyhow::Error::msg(e.to_string()))?;
     let seeds = parse_seeds(args.seeds.as_deref(), &sc)?;
     let out = args
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(&sc.file.name));
     std::fs::create_dir_all(&out)
-        .map_err(|e| CliError(format!("cannot create {}: {e}", out.display())))?;
+        .map_err(|e| anyhow::Error::msg(format!("cannot create {}: {e}", out.display())))?;
     let progress = Progress::new(args.quiet);
     let p = |n: &str, i: usize, t: usize| progress.update(n, i, t);
     let opts = RunOptions {
@@ -268,7 +268,7 @@ pub fn run_one(args: RunArgs) -> CliResult {
         sweep: None,
         weighting: None,
     };
-    let (r, data) = run_seeds(&sc, &seeds, &opts, true).map_err(|e| CliError(e.to_string()))?;
+    let (r, data) = run_seeds(&sc, &seeds, &opts, true).map_err(|e| anyhow::Error::msg(e.to_string()))?;
     progress.finish();
     let first = &r.per_seed[0];
     let sc0 = sc.for_seed(first.seed)?;
@@ -332,15 +332,15 @@ pub struct SweepArgs {
 
 /// Runs `handeye sweep`.
 pub fn run_sweep_cmd(args: SweepArgs) -> CliResult {
-    let sc = Scenario::load(&args.scenario).map_err(|e| CliError(e.to_string()))?;
+    let sc = Scenario::load(&args.scenario).map_err(|e| anyhow::Error::msg(e.to_string()))?;
     let Some(spec) = sc.file.sweep.clone() else {
-        return Err(CliError(format!(
+        return Err(anyhow::Error::msg(format!(
             "{}: the scenario has no `sweep` section",
             args.scenario.display()
         )));
     };
     if args.trials == Some(0) {
-        return Err(CliError("--trials must be at least 1".into()));
+        return Err(anyhow::Error::msg("--trials must be at least 1"));
     }
     let seeds = parse_seeds(args.seeds.as_deref(), &sc)?;
     let sizes = args.sizes.clone().unwrap_or_else(|| spec.sizes.clone());
@@ -354,7 +354,7 @@ pub fn run_sweep_cmd(args: SweepArgs) -> CliResult {
         weighting: None,
     };
     let (r, _) = run_seeds(&sc, &seeds, &opts, false)
-        .map_err(|e| CliError(format!("{}: sweep: {e}", args.scenario.display())))?;
+        .map_err(|e| anyhow::Error::msg(format!("{}: sweep: {e}", args.scenario.display())))?;
     progress.finish();
     let sw = r.sweep.as_ref().expect("the scenario has a sweep");
     emit(&sweep_table(&sc.file.name, sw))?;
@@ -418,10 +418,10 @@ pub struct FitBudgetArgs {
 
 /// Runs `handeye fit-budget`.
 pub fn run_fit_budget(args: FitBudgetArgs) -> CliResult {
-    let sc = Scenario::load(&args.scenario).map_err(|e| CliError(e.to_string()))?;
+    let sc = Scenario::load(&args.scenario).map_err(|e| anyhow::Error::msg(e.to_string()))?;
     let seeds = parse_seeds(args.seeds.as_deref(), &sc)?;
     if !args.target_mm.is_finite() || args.target_mm <= 0.0 {
-        return Err(CliError("--target-mm must be a positive number".into()));
+        return Err(anyhow::Error::msg("--target-mm must be a positive number"));
     }
     let progress = Progress::new(args.quiet);
     let p = |n: &str, i: usize, t: usize| progress.update(n, i, t);
@@ -445,7 +445,7 @@ pub fn run_fit_budget(args: FitBudgetArgs) -> CliResult {
             eprintln!("scale {:.4}: {:.3} mm", s.scale, s.value_mm);
         },
     )
-    .map_err(|e| CliError(format!("{}: {e}", args.scenario.display())))?;
+    .map_err(|e| anyhow::Error::msg(format!("{}: {e}", args.scenario.display())))?;
     progress.finish();
     emit(&format!(
         "{}: `{}` is {:.3} mm (target {:.3}) over {} seeds at {} scale {:.4}\n",
