@@ -1,5 +1,6 @@
 //! Calibration speed: Robonaut full and daily (67 poses), a Panda-sized problem (29 free parameters,
-//! 100 poses; anchors.md has Ceres and SciPy on the same problem), the paper's Nelder-Mead, and how
+//! 100 poses, 0.1 mm noise: the size on which Ceres 2.1's LM with dense QR is quoted at 8.9 ms and
+//! SciPy's least_squares at 95-119 ms), the paper's Nelder-Mead, and how
 //! the solve grows with the number of poses.
 //!
 //! Run: `cargo bench --bench calibration`.

@@ -162,7 +162,8 @@ fn calibrated_slots(robot: &Robot, start: &Params, opts: &CalibOptions) -> Vec<u
 fn jpl_full_calibration_reaches_the_floor() {
     // Truth = nominal + 5 mm / 0.5 deg on every parameter the calibration frees (the full DH set and
     // the 6-DOF camera mount), so the model can represent it: sensor noise only. Fitting p = 16
-    // parameters from n poses costs sqrt(1 + p / 3n) on new poses (anchors.md): 1.125 at 20 poses,
+    // parameters from n poses by least squares leaves E|e_new|^2 = sigma^2 (1 + p / 3n) on new
+    // poses (3n equations), so the held-out error grows by about sqrt(1 + p / 3n): 1.125 at 20 poses,
     // 1.085 at 30. So from 20 poses the average over seeds is within 10 % of the floor, and from 30
     // poses every seed is.
     let robot = load("jpl_modular_5dof.json");

@@ -2,7 +2,8 @@
 //! distance, bias along the view ray, robustness to a distractor ball, links and floor with a 15 cm
 //! seed error, the paper's preset beside the default, bad input, and `handeye find-ball`.
 //!
-//! Run with `--nocapture` to see the tables quoted in the issue notes.
+//! Run with `--nocapture` to see the tables these tests check (the error over the bound, the bias,
+//! the frames found).
 
 use handeye::depth::DepthMap;
 use handeye::detect::{crb::crb, find_ball, FindError, FinderConfig, NotFound, Preset};

@@ -173,7 +173,11 @@ pub fn run(args: CalibrateArgs) -> CliResult {
             names: names.clone(),
             extras,
         },
-        _ => return Err(anyhow::Error::msg("give --mode daily|full or --params NAMES")),
+        _ => {
+            return Err(anyhow::Error::msg(
+                "give --mode daily|full or --params NAMES",
+            ))
+        }
     };
     if !(args.sigma_mm.is_finite() && args.sigma_mm > 0.0) {
         return Err(anyhow::Error::msg("--sigma-mm must be a positive number"));

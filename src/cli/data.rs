@@ -1,64 +1,33 @@
 //! Loading what the commands calibrate from: a dataset directory (with detections) or a CSV log.
 
 use crate::calib::{Observation, Skipped};
-use crate::io::{read_csv_log, Dataset};
 use crate::robot::{Params, Robot};
 use std::path::Path;
 
-/// Observations of a dataset directory (`dataset.json` + `detections.json`) or a CSV joint log.
-///
-/// A dataset without `detections.json` is measured on the fly: the BallFinder on every depth image,
-/// seeded from `seed_params` (what the calibration starts from), as `handeye detect` would.
+/// [`crate::detect::dataset::load_observations`], with the CLI's wording of a `--deg` misuse and a
+/// note on stderr when the dataset was measured on the fly.
 pub fn load_observations(
     robot: &Robot,
     path: &Path,
     deg: bool,
     seed_params: &Params,
 ) -> anyhow::Result<(Vec<Observation>, Vec<Skipped>)> {
-    if path
+    let csv = path
         .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
-    {
-        let log = read_csv_log(robot, path, deg)?;
-        return Ok((log.observations, log.skipped));
-    }
-    if deg {
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+    if deg && !csv {
         return Err(anyhow::Error::msg(
             "--deg applies to CSV logs only; a dataset.json declares its own units",
         ));
     }
-    let ds = Dataset::load(path)?;
-    if ds.index.robot != robot.rig.name() {
-        return Err(anyhow::Error::msg(format!(
-            "{}: the dataset is for robot `{}`, the robot file is `{}`",
-            path.display(),
-            ds.index.robot,
-            robot.rig.name()
-        )));
+    let l = crate::detect::dataset::load_observations(robot, path, deg, seed_params)?;
+    if l.detected_now {
+        eprintln!(
+            "{}: no detections.json: the BallFinder measured the depth images just now (save them with `handeye detect`)",
+            path.display()
+        );
     }
-    match ds.load_detections()? {
-        Some(det) => Ok(ds.observations(&det)),
-        None => {
-            if ds.index.camera.is_none() {
-                return Err(anyhow::Error::msg(format!(
-                    "{}: no detections.json and no camera to detect with: run `handeye detect {}` or add `camera` to dataset.json",
-                    path.display(),
-                    path.display()
-                )));
-            }
-            eprintln!(
-                "{}: no detections.json: running the BallFinder on the depth images (save them with `handeye detect`)",
-                path.display()
-            );
-            let camera = ds.index.camera.map(|c| c.stereo());
-            let cfg = camera
-                .as_ref()
-                .map(crate::detect::FinderConfig::for_camera)
-                .unwrap_or_default();
-            let det = crate::detect::dataset::detect_dataset(&ds, robot, seed_params, &cfg)?;
-            Ok(ds.observations(&det))
-        }
-    }
+    Ok((l.observations, l.skipped))
 }
 
 /// A parameter set by name, or a calibration result file (`*.json`) read as parameters.

@@ -83,34 +83,7 @@ pub fn run(args: DetectArgs) -> CliResult {
     }
     emit(&text)?;
     if let Some(dir) = &args.ply {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| anyhow::Error::msg(format!("cannot create {}: {e}", dir.display())))?;
-        let k = ds
-            .index
-            .camera
-            .as_ref()
-            .map(|c| c.stereo().intrinsics)
-            .expect("detect_dataset checked it");
-        let mut n = 0;
-        for (p, d) in ds.index.poses.iter().zip(&det.poses) {
-            let Some(rel) = p.depth_png.as_ref().or(p.depth_tiff.as_ref()) else {
-                continue;
-            };
-            let Ok(map) = crate::io::read_depth(&ds.path_of(rel)) else {
-                continue;
-            };
-            let (qa, qh) = ds.joints_si(p);
-            let mut markers = Vec::new();
-            if let Some(c) = d.center_m {
-                markers.push((nalgebra::Vector3::from(c), [230, 40, 40]));
-            }
-            if let Ok(pred) = robot.rig.fixture_in_eye(&params, &qa, &qh) {
-                markers.push((pred, [40, 90, 230]));
-            }
-            let file = dir.join(format!("{}.ply", p.id));
-            crate::io::write_atomic(&file, crate::io::ply::to_ply(&map, &k, &markers).as_bytes())?;
-            n += 1;
-        }
+        let n = crate::io::ply::write_clouds(&ds, &det, &robot, &params, dir)?;
         emit(&format!(
             "wrote {n} PLY point clouds to {}\n",
             dir.display()

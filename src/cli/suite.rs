@@ -188,7 +188,8 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
             sweep: None,
             weighting,
         };
-        let (mut r, _) = run_seeds(sc, seeds, &opts, false).map_err(|e| anyhow::Error::msg(e.to_string()))?;
+        let (mut r, _) =
+            run_seeds(sc, seeds, &opts, false).map_err(|e| anyhow::Error::msg(e.to_string()))?;
         progress.finish();
         if args.update_baseline {
             let path = path_for(&sc.path, &sc.file.name);
@@ -268,7 +269,8 @@ pub fn run_one(args: RunArgs) -> CliResult {
         sweep: None,
         weighting: None,
     };
-    let (r, data) = run_seeds(&sc, &seeds, &opts, true).map_err(|e| anyhow::Error::msg(e.to_string()))?;
+    let (r, data) =
+        run_seeds(&sc, &seeds, &opts, true).map_err(|e| anyhow::Error::msg(e.to_string()))?;
     progress.finish();
     let first = &r.per_seed[0];
     let sc0 = sc.for_seed(first.seed)?;

@@ -1,8 +1,13 @@
 //! The BallFinder over a whole dataset: every pose's depth image, seeded from the kinematic
-//! prediction of a parameter set, giving the `detections.json` that calibration reads.
+//! prediction of a parameter set, giving the `detections.json` that calibration reads; and
+//! loading observations from a dataset (measuring it on the fly when it has no detections yet) or
+//! a CSV log.
 
 use super::{measure_frame, FinderConfig};
-use crate::io::{read_depth, Dataset, DetectionRecord, DetectionsFile, IoError, DETECTIONS_FORMAT};
+use crate::base::{Observation, Skipped};
+use crate::io::{
+    read_csv_log, read_depth, Dataset, DetectionRecord, DetectionsFile, IoError, DETECTIONS_FORMAT,
+};
 use crate::robot::{Params, Robot};
 use rayon::prelude::*;
 
@@ -78,5 +83,79 @@ pub fn detect_dataset(
         format: DETECTIONS_FORMAT.into(),
         detector: name.into(),
         poses,
+    })
+}
+
+/// Observations loaded by [`load_observations`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Loaded {
+    /// The usable poses.
+    pub observations: Vec<Observation>,
+    /// The poses left out, each with its reason.
+    pub skipped: Vec<Skipped>,
+    /// True when the dataset had no `detections.json` and the BallFinder measured it just now.
+    pub detected_now: bool,
+}
+
+/// Observations of a dataset directory (`dataset.json` + `detections.json`) or a CSV joint log
+/// (`*.csv`; `deg`: its joint values are degrees).
+///
+/// A dataset without `detections.json` is measured on the fly: the BallFinder on every depth image,
+/// seeded from `seed_params` (what the calibration starts from), as `handeye detect` would.
+pub fn load_observations(
+    robot: &Robot,
+    path: &std::path::Path,
+    deg: bool,
+    seed_params: &Params,
+) -> Result<Loaded, IoError> {
+    if path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
+    {
+        let log = read_csv_log(robot, path, deg)?;
+        return Ok(Loaded {
+            observations: log.observations,
+            skipped: log.skipped,
+            detected_now: false,
+        });
+    }
+    if deg {
+        return Err(IoError::new(
+            path,
+            "degrees apply to CSV logs only; a dataset.json declares its own units".into(),
+        ));
+    }
+    let ds = Dataset::load(path)?;
+    if ds.index.robot != robot.rig.name() {
+        return Err(IoError::new(
+            path,
+            format!(
+                "the dataset is for robot `{}`, the robot file is `{}`",
+                ds.index.robot,
+                robot.rig.name()
+            ),
+        ));
+    }
+    let (det, detected_now) = match ds.load_detections()? {
+        Some(det) => (det, false),
+        None => {
+            let Some(camera) = ds.index.camera.as_ref().map(|c| c.stereo()) else {
+                return Err(IoError::new(
+                    path,
+                    format!(
+                        "no detections.json and no camera to detect with: run `handeye detect {}` or add `camera` to dataset.json",
+                        path.display()
+                    ),
+                ));
+            };
+            let cfg = FinderConfig::for_camera(&camera);
+            (detect_dataset(&ds, robot, seed_params, &cfg)?, true)
+        }
+    };
+    let (observations, skipped) = ds.observations(&det);
+    Ok(Loaded {
+        observations,
+        skipped,
+        detected_now,
     })
 }

@@ -45,3 +45,50 @@ pub fn to_ply(map: &DepthMap, k: &Intrinsics, markers: &[Marker]) -> String {
     }
     s
 }
+
+/// Writes `DIR/ID.ply` for every pose of `ds` with a readable depth image: its point cloud with
+/// the detected centre (red, from `det`) and the one `params` predicts (blue) marked. Returns how
+/// many files it wrote. No camera in the dataset is an error.
+pub fn write_clouds(
+    ds: &super::Dataset,
+    det: &super::DetectionsFile,
+    robot: &crate::robot::Robot,
+    params: &crate::robot::Params,
+    dir: &std::path::Path,
+) -> Result<usize, super::IoError> {
+    let k = ds
+        .index
+        .camera
+        .as_ref()
+        .map(|c| c.stereo().intrinsics)
+        .ok_or_else(|| {
+            super::IoError::field(
+                &ds.dir.join("dataset.json"),
+                "camera".into(),
+                "missing: a point cloud needs the camera intrinsics".into(),
+            )
+        })?;
+    std::fs::create_dir_all(dir)
+        .map_err(|e| super::IoError::new(dir, format!("cannot create: {e}")))?;
+    let mut n = 0;
+    for (p, d) in ds.index.poses.iter().zip(&det.poses) {
+        let Some(rel) = p.depth_png.as_ref().or(p.depth_tiff.as_ref()) else {
+            continue;
+        };
+        let Ok(map) = super::read_depth(&ds.path_of(rel)) else {
+            continue;
+        };
+        let (qa, qh) = ds.joints_si(p);
+        let mut markers = Vec::new();
+        if let Some(c) = d.center_m {
+            markers.push((nalgebra::Vector3::from(c), [230, 40, 40]));
+        }
+        if let Ok(pred) = robot.rig.fixture_in_eye(params, &qa, &qh) {
+            markers.push((pred, [40, 90, 230]));
+        }
+        let file = dir.join(format!("{}.ply", p.id));
+        super::write_atomic(&file, to_ply(&map, &k, &markers).as_bytes())?;
+        n += 1;
+    }
+    Ok(n)
+}

@@ -19,7 +19,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// The stereo matcher's behaviour. Defaults: a typical block matcher on good texture
-/// (anchors.md: 0.05-0.1 px disparity noise, 9 px window, 1/16 px steps).
+/// (sub-pixel disparity noise of 0.05-0.1 px on good texture, 0.2-0.3 px on weak texture; a 9 px
+/// window; disparities in 1/16 px steps, as OpenCV's StereoBM and StereoSGBM report them).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct StereoNoise {
