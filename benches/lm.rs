@@ -132,7 +132,7 @@ fn bench(c: &mut Criterion) {
     let panda = robot("fixtures/panda_mdh.json");
     let nominal = panda.params(None).unwrap().clone();
     let mut truth = nominal.clone();
-    for (k, v) in truth.0.iter_mut().enumerate() {
+    for (k, v) in truth.as_mut_slice().iter_mut().enumerate() {
         *v += 1e-3 * ((k as f64 * 0.7).sin());
     }
     let pobs = observations(&panda, &nominal, &truth, 100, 0.0001);

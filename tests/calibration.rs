@@ -89,7 +89,7 @@ fn accuracy_run(
         let mut w = 0;
         for f in &identifiable {
             let k = robot.rig.param_index(&f.name).unwrap();
-            if (f.value - truth.0[k]).abs() <= 3.0 * f.std {
+            if (f.value - truth[k]).abs() <= 3.0 * f.std {
                 w += 1;
             }
         }

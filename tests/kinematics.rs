@@ -19,7 +19,7 @@ fn revolute(name: &str) -> Joint {
 fn set_dh(rig: &Rig, p: &mut Params, chain: ChainId, link: usize, vals: [f64; 4]) {
     // [theta, d, alpha, a]
     for (f, v) in DhField::ALL.iter().zip(vals) {
-        p.0[rig.dh_index(chain, link, *f)] = v;
+        p[rig.dh_index(chain, link, *f)] = v;
     }
 }
 
@@ -100,7 +100,7 @@ fn planar_2r_matches_hand_computation() {
     let (l1, l2) = (0.7, 0.4);
     let mut p = rig.zero_params();
     set_dh(&rig, &mut p, ChainId::Arm, 1, [0.0, 0.0, 0.0, l1]);
-    p.0[rig.fixture_offset()] = l2;
+    p[rig.fixture_offset()] = l2;
     for (q1, q2) in [(0.0, 0.0), (0.3, -1.1), (FRAC_PI_2, FRAC_PI_2), (-2.5, 0.8)] {
         let expect = Vector3::new(
             l1 * f64::cos(q1) + l2 * f64::cos(q1 + q2),
@@ -251,7 +251,7 @@ fn rel_err(a: &Vector3<f64>, b: &Vector3<f64>, floor: f64) -> f64 {
 /// special values (0, 90 deg) of the tables.
 fn perturbed(robot: &Robot, set: &str, rng: &mut StdRng) -> Params {
     let mut p = robot.params(Some(set)).unwrap().clone();
-    for (v, info) in p.0.iter_mut().zip(robot.rig.layout()) {
+    for (v, info) in p.as_mut_slice().iter_mut().zip(robot.rig.layout()) {
         *v += match info.kind {
             ParamKind::Length => rng.random_range(-0.02..0.02),
             ParamKind::Angle => rng.random_range(-0.1..0.1),
@@ -272,7 +272,10 @@ fn check_jacobians(robot: &Robot, set: &str, n: usize, seed: u64) -> (usize, f64
         let qh = random_q(rig, ChainId::Head, &mut rng);
         let y = rig.fixture_in_eye_jacobian(&p, &qa, &qh, &mut jac).unwrap();
         assert!((y - rig.fixture_in_eye(&p, &qa, &qh).unwrap()).norm() < 1e-14);
-        let fp = |x: &[f64]| rig.fixture_in_eye(&Params(x.to_vec()), &qa, &qh).unwrap();
+        let fp = |x: &[f64]| {
+            rig.fixture_in_eye(&Params::from_vec(x.to_vec()), &qa, &qh)
+                .unwrap()
+        };
         for k in 0..rig.n_params() {
             let num = central(&fp, p.as_slice(), k, h);
             let e = rel_err(&jac.params.column(k).into_owned(), &num, 1e-3);
@@ -333,7 +336,7 @@ fn jacobian_of_a_prismatic_chain_matches_central_differences() {
     let mut rng = StdRng::seed_from_u64(5);
     let mut jac = rig.jacobian_buffer();
     for _ in 0..50 {
-        let p = Params(
+        let p = Params::from_vec(
             (0..rig.n_params())
                 .map(|_| rng.random_range(-1.0..1.0))
                 .collect(),
@@ -346,7 +349,10 @@ fn jacobian_of_a_prismatic_chain_matches_central_differences() {
             let num = central(&fq, &qa, k, 1e-6);
             assert!(rel_err(&jac.arm.column(k).into_owned(), &num, 1e-3) < 1e-6);
         }
-        let fp = |x: &[f64]| rig.fixture_in_eye(&Params(x.to_vec()), &qa, &qh).unwrap();
+        let fp = |x: &[f64]| {
+            rig.fixture_in_eye(&Params::from_vec(x.to_vec()), &qa, &qh)
+                .unwrap()
+        };
         for k in 0..rig.n_params() {
             let num = central(&fp, p.as_slice(), k, 1e-6);
             assert!(rel_err(&jac.params.column(k).into_owned(), &num, 1e-3) < 1e-6);
@@ -395,7 +401,7 @@ fn bad_joint_input_is_an_error_not_a_panic() {
         .fixture_in_eye(p, &[0.0; 7], &[0.0, f64::NAN, 0.0])
         .unwrap_err();
     assert!(e.to_string().contains("neck_pitch"), "{e}");
-    let short = Params(vec![0.0; 3]);
+    let short = Params::from_vec(vec![0.0; 3]);
     assert!(matches!(
         rig.hand_pose(&short, &[0.0; 7]),
         Err(KinematicsError::ParamCount { .. })

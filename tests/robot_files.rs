@@ -62,8 +62,8 @@ fn robonaut_sets_are_the_papers_tables() {
     ] {
         let p = r.params(Some(set)).unwrap();
         let i = rig.param_index(name).unwrap();
-        assert!(close(p.0[i], cm(v)));
-        let differ: Vec<_> = (0..p.len()).filter(|&k| p.0[k] != base.0[k]).collect();
+        assert!(close(p[i], cm(v)));
+        let differ: Vec<_> = (0..p.len()).filter(|&k| p[k] != base[k]).collect();
         assert_eq!(differ, vec![i], "{set}");
     }
     // Table 3.
@@ -88,7 +88,7 @@ fn robonaut_sets_are_the_papers_tables() {
                 }
             );
             if !is_theta {
-                assert_eq!(p.0[k], t3.0[k], "{set} {}", info.name);
+                assert_eq!(p[k], t3[k], "{set} {}", info.name);
             }
         }
     }
@@ -114,7 +114,7 @@ fn robonaut_sets_are_the_papers_tables() {
     for set in ["as_designed", "full_ds1"] {
         let p = r.params(Some(set)).unwrap();
         for t in &r.ties {
-            assert!(close(p.0[t.param], t.relation.sign() * p.0[t.to]), "{set}");
+            assert!(close(p[t.param], t.relation.sign() * p[t.to]), "{set}");
         }
     }
     // Unit A's neck roll never moves.
@@ -134,7 +134,7 @@ fn files_round_trip() {
         for (k, s) in &a.sets {
             let t = &b.sets[k];
             assert_eq!(s.source, t.source);
-            for (x, y) in s.params.0.iter().zip(&t.params.0) {
+            for (x, y) in s.params.as_slice().iter().zip(t.params.as_slice()) {
                 assert!((x - y).abs() < 1e-15, "{name} {k}");
             }
         }

@@ -568,7 +568,9 @@ fn a_simulated_dataset_on_disk_is_detected_and_calibrated_like_a_real_one() {
         "--json",
     ]);
     assert_ok(&out);
-    assert!(String::from_utf8_lossy(&out.stderr).contains("the BallFinder measured the depth images"));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("the BallFinder measured the depth images")
+    );
     // `handeye detect` writes detections.json with a record per pose.
     let out = handeye(&["detect", pool.to_str().unwrap(), "--robot", &robot]);
     assert_ok(&out);

@@ -97,7 +97,7 @@ impl FreeSet {
                 chosen[k] = match mode {
                     Mode::Daily => offset,
                     Mode::Full => {
-                        let v = start.0[k];
+                        let v = start[k];
                         offset
                             || match field {
                                 DhField::D | DhField::A => v.abs() > 1e-12,
@@ -213,7 +213,7 @@ impl FreeSet {
 
     /// The variables' values in a full parameter vector (the roots' values).
     pub fn values(&self, full: &Params) -> Vec<f64> {
-        self.params.iter().map(|p| full.0[p.root]).collect()
+        self.params.iter().map(|p| full[p.root]).collect()
     }
 
     /// `base` with the variables set to `x` (roots and their followers).
@@ -226,9 +226,9 @@ impl FreeSet {
     /// Sets the variables of `out` to `x` in place.
     pub fn apply_into(&self, x: &[f64], out: &mut Params) {
         for (p, &v) in self.params.iter().zip(x) {
-            out.0[p.root] = v;
+            out[p.root] = v;
             for &(f, s) in &p.followers {
-                out.0[f] = s * v;
+                out[f] = s * v;
             }
         }
     }

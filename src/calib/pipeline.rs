@@ -601,7 +601,7 @@ mod tests {
         let start = r.params(None).unwrap();
         let opts = CalibOptions::default();
         assert!(check_inputs(&r, start, &opts).is_ok());
-        let short = Params(start.0[..start.len() - 1].to_vec());
+        let short = Params::from_vec(start.as_slice()[..start.len() - 1].to_vec());
         let e = check_inputs(&r, &short, &opts).unwrap_err().to_string();
         assert!(e.contains("needs"), "{e}");
         let bad = CalibOptions {

@@ -225,7 +225,7 @@ pub fn load_params(robot: &Robot, path: &std::path::Path) -> Result<Params, Resu
             .as_f64()
             .filter(|x| x.is_finite())
             .ok_or_else(|| err(format!("field `params.{}`: not a finite number", info.name)))?;
-        p.0[k] = x;
+        p[k] = x;
     }
     if let Some(extra) = map.keys().find(|k| robot.rig.param_index(k).is_none()) {
         return Err(err(format!(

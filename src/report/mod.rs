@@ -78,7 +78,7 @@ pub fn paper_table(robot: &Robot, params: &Params, std: Option<&BTreeMap<usize, 
         let _ = write!(s, "| {} |", row_name(f));
         for (c, l, _) in &cols {
             let k = rig.dh_index(*c, *l, f);
-            let _ = write!(s, " {} |", fmt(robot.to_file_units(k, params.0[k])));
+            let _ = write!(s, " {} |", fmt(robot.to_file_units(k, params[k])));
         }
         s.push('\n');
     }
@@ -140,7 +140,7 @@ pub fn paper_table_json(
             .iter()
             .map(|(c, l)| {
                 let k = rig.dh_index(*c, *l, f);
-                robot.to_file_units(k, params.0[k])
+                robot.to_file_units(k, params[k])
             })
             .collect();
         out[f.as_str()] = serde_json::json!(row);

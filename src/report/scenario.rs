@@ -39,7 +39,7 @@ pub fn truth_z_scores(
         .iter()
         .filter_map(|f| {
             let k = sc.robot.rig.param_index(&f.name)?;
-            let err = f.value - truth.0[k];
+            let err = f.value - truth[k];
             Some((f.name.clone(), err, err / f.std))
         })
         .filter(|x| x.2.is_finite())

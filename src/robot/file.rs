@@ -448,13 +448,13 @@ impl Robot {
         ] {
             let o = rig.mount_offset(mount);
             for k in 0..3 {
-                nominal.0[o + k] = cx.finite(|| format!("{field}.xyz"), m.xyz[k])? * ls;
-                nominal.0[o + 3 + k] = cx.finite(|| format!("{field}.rpy"), m.rpy[k])? * as_;
+                nominal[o + k] = cx.finite(|| format!("{field}.xyz"), m.xyz[k])? * ls;
+                nominal[o + 3 + k] = cx.finite(|| format!("{field}.rpy"), m.rpy[k])? * as_;
             }
         }
         let fo = rig.fixture_offset();
         for k in 0..3 {
-            nominal.0[fo + k] = cx.finite(|| "fixture.point".into(), raw.fixture.point[k])? * ls;
+            nominal[fo + k] = cx.finite(|| "fixture.point".into(), raw.fixture.point[k])? * ls;
         }
         let radius = cx.finite(|| "fixture.radius".into(), raw.fixture.radius)? * ls;
         if radius <= 0.0 {
@@ -577,9 +577,9 @@ impl Robot {
         let end_effector = match &raw.end_effector {
             Some(e) => e.resolve(ls).map_err(|(f, m)| cx.invalid(&f, m))?,
             None => super::end_effector::EndEffector::default_for(&Vector3::new(
-                nominal.0[fo],
-                nominal.0[fo + 1],
-                nominal.0[fo + 2],
+                nominal[fo],
+                nominal[fo + 1],
+                nominal[fo + 2],
             )),
         };
         notes.end_effector = raw.end_effector.clone();
@@ -669,7 +669,7 @@ impl Robot {
                         (0..n)
                             .map(|l| {
                                 let i = rig.dh_index(chain, l, f);
-                                set.params.0[i] / scale(i)
+                                set.params[i] / scale(i)
                             })
                             .collect(),
                     )
@@ -683,8 +683,8 @@ impl Robot {
             };
             let mut values = BTreeMap::new();
             for (i, info) in rig.layout().iter().enumerate() {
-                if !matches!(info.role, ParamRole::Dh { .. }) && set.params.0[i] != nominal.0[i] {
-                    values.insert(info.name.clone(), set.params.0[i] / scale(i));
+                if !matches!(info.role, ParamRole::Dh { .. }) && set.params[i] != nominal[i] {
+                    values.insert(info.name.clone(), set.params[i] / scale(i));
                 }
             }
             sets.insert(
@@ -820,7 +820,7 @@ fn resolve_sets(
                             }
                             for (l, v) in row.iter().enumerate() {
                                 let v = cx.finite(|| format!("{rf}[{l}]"), *v)?;
-                                params.0[rig.dh_index(chain, l, f)] = v * units.scale(f.kind());
+                                params[rig.dh_index(chain, l, f)] = v * units.scale(f.kind());
                             }
                         }
                         None if !complete && n > 0 => {
@@ -842,7 +842,7 @@ fn resolve_sets(
                     )
                 })?;
                 let v = cx.finite(|| format!("{field}.values.{pname}"), *v)?;
-                params.0[i] = v * units.scale(rig.layout()[i].kind);
+                params[i] = v * units.scale(rig.layout()[i].kind);
             }
             done.insert(
                 name.clone(),

@@ -316,7 +316,7 @@ impl Program {
                 local[k] = (f.rot.column(axis.index()).into_owned(), f.pos);
                 match st.elem {
                     Elementary::Rot(a) => f.rotate_cs(a, cs[k].0, cs[k].1),
-                    Elementary::Trans(a) => f.translate(a, params.0[st.param]),
+                    Elementary::Trans(a) => f.translate(a, params[st.param]),
                 }
                 k += 1;
             }
@@ -636,7 +636,7 @@ pub(crate) fn step_trig(steps: &[Step], params: &Params) -> Vec<(f64, f64)> {
         .iter()
         .map(|st| match st.elem {
             Elementary::Rot(_) => {
-                let (s, c) = params.0[st.param].sin_cos();
+                let (s, c) = params[st.param].sin_cos();
                 (c, s)
             }
             Elementary::Trans(_) => (1.0, 0.0),

@@ -365,9 +365,33 @@ impl Rig {
 /// A full parameter vector in a [`Rig`]'s layout, SI units (m, rad). It is a plain value: copy it,
 /// change it, evaluate it; the rig it belongs to never changes.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Params(pub Vec<f64>);
+pub struct Params(Vec<f64>);
+
+impl std::ops::Index<usize> for Params {
+    type Output = f64;
+    fn index(&self, k: usize) -> &f64 {
+        &self.0[k]
+    }
+}
+
+impl std::ops::IndexMut<usize> for Params {
+    fn index_mut(&mut self, k: usize) -> &mut f64 {
+        &mut self.0[k]
+    }
+}
 
 impl Params {
+    /// Values in a rig's layout order (see [`Rig::layout`]); [`Rig::zero_params`] gives one of the
+    /// right length.
+    pub fn from_vec(values: Vec<f64>) -> Params {
+        Params(values)
+    }
+
+    /// The values, in layout order.
+    pub fn into_vec(self) -> Vec<f64> {
+        self.0
+    }
+
     /// The values, in layout order.
     pub fn as_slice(&self) -> &[f64] {
         &self.0

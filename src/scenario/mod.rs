@@ -231,7 +231,7 @@ impl Scenario {
                                 ..
                             }
                         ) {
-                            truth.0[k] = from.0[k];
+                            truth[k] = from[k];
                         }
                     }
                 }

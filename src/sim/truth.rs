@@ -96,7 +96,7 @@ pub fn perturb_slots(
     for t in &robot.ties {
         delta[t.param] = t.relation.sign() * delta[t.to];
     }
-    for (o, d) in out.0.iter_mut().zip(&delta) {
+    for (o, d) in out.as_mut_slice().iter_mut().zip(&delta) {
         *o += d;
     }
     out

@@ -440,7 +440,7 @@ impl<'a> World<'a> {
         let mut p = truth.clone();
         let f0 = self.robot.rig.fixture_offset();
         for k in 0..3 {
-            p.0[f0 + k] += grasp[k];
+            p[f0 + k] += grasp[k];
         }
         self.robot
             .rig
