@@ -246,6 +246,10 @@ pub struct RunArgs {
     out: Option<PathBuf>,
     #[arg(long, help = SEEDS_HELP)]
     seeds: Option<String>,
+    /// Every calibration's weighting instead of the default: `estimated`, `finder` or
+    /// `isotropic:MM` (as `handeye suite --weighting`).
+    #[arg(long)]
+    weighting: Option<String>,
     /// No progress output.
     #[arg(long, short)]
     quiet: bool,
@@ -261,13 +265,14 @@ pub fn run_one(args: RunArgs) -> CliResult {
         .unwrap_or_else(|| PathBuf::from("out").join(&sc.file.name));
     std::fs::create_dir_all(&out)
         .map_err(|e| anyhow::Error::msg(format!("cannot create {}: {e}", out.display())))?;
+    let weighting = args.weighting.as_deref().map(parse_weighting).transpose()?;
     let progress = Progress::new(args.quiet);
     let p = |n: &str, i: usize, t: usize| progress.update(n, i, t);
     let opts = RunOptions {
         faults: &Faults::default(),
         progress: &p,
         sweep: None,
-        weighting: None,
+        weighting,
     };
     let (r, data) =
         run_seeds(&sc, &seeds, &opts, true).map_err(|e| anyhow::Error::msg(e.to_string()))?;
