@@ -141,8 +141,8 @@ impl Rig {
     /// let j = |n: &str| Joint { name: n.into(), kind: JointKind::Revolute, lower: -3.0, upper: 3.0 };
     /// let rig = Rig::new("planar", vec![j("q1"), j("q2"), j("tip")], vec![]).unwrap();
     /// let mut p = rig.zero_params();
-    /// p.0[rig.dh_index(ChainId::Arm, 1, DhField::A)] = 1.0;
-    /// p.0[rig.dh_index(ChainId::Arm, 2, DhField::A)] = 0.5;
+    /// p[rig.dh_index(ChainId::Arm, 1, DhField::A)] = 1.0;
+    /// p[rig.dh_index(ChainId::Arm, 2, DhField::A)] = 0.5;
     /// let q = [std::f64::consts::FRAC_PI_2, -std::f64::consts::FRAC_PI_2, 0.0];
     /// let t = rig.chain_pose(&p, ChainId::Arm, &q).unwrap();
     /// assert!((t.pos - nalgebra::Vector3::new(0.5, 1.0, 0.0)).norm() < 1e-12);
@@ -195,7 +195,7 @@ impl Rig {
     /// let j = |n: &str| Joint { name: n.into(), kind: JointKind::Revolute, lower: -3.0, upper: 3.0 };
     /// let rig = Rig::new("one link", vec![j("q1")], vec![]).unwrap();
     /// let mut p = rig.zero_params();
-    /// p.0[rig.fixture_offset()] = 1.0; // ball 1 m along the hand's x axis
+    /// p[rig.fixture_offset()] = 1.0; // ball 1 m along the hand's x axis
     /// let mut jac = rig.jacobian_buffer();
     /// let ball = rig.fixture_in_eye_jacobian(&p, &[0.0], &[], &mut jac).unwrap();
     /// assert!((ball - nalgebra::Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-12);
