@@ -10,6 +10,7 @@ mod detect;
 mod export;
 mod find_ball;
 mod fk;
+mod import_urdf;
 mod progress;
 mod simulate;
 mod suite;
@@ -80,6 +81,8 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Find the calibration ball in a depth image (the paper's BallFinder, or the default).
     FindBall(find_ball::FindBallArgs),
+    /// Convert a URDF's chain (and optionally its head and camera) into a modified-DH robot file.
+    ImportUrdf(import_urdf::ImportUrdfArgs),
     /// Fit one scale of a scenario's world (its error budget, or its truth) to one paper value.
     FitBudget(suite::FitBudgetArgs),
 }
@@ -110,6 +113,7 @@ pub fn main() -> ExitCode {
         Command::Simulate(a) => simulate::run(a),
         Command::FindBall(a) => find_ball::run(a),
         Command::FitBudget(a) => suite::run_fit_budget(a),
+        Command::ImportUrdf(a) => import_urdf::run(a),
     };
     match result {
         Ok(code) => code,

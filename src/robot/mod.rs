@@ -12,6 +12,7 @@ mod file;
 mod frame;
 mod kinematics;
 mod model;
+pub mod urdf_import;
 
 pub use camera::{Intrinsics, Stereo};
 pub use end_effector::{EndEffector, Hand};

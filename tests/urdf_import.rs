@@ -1,0 +1,473 @@
+//! `handeye import-urdf` against the URDFs themselves: the written robot file's forward kinematics
+//! equal the URDF's, chained here independently (urdf-rs to parse, nalgebra isometries to chain),
+//! to 1e-9 m over random configurations, for every robot of example-robot-data the fixtures hold
+//! and for a made-up arm with every awkward case; the Panda's conversion is Franka's published DH
+//! table; and every chain the model cannot represent is an error naming the joint, with nothing
+//! written.
+
+mod common;
+
+use common::{assert_fails, handeye, tempdir};
+use handeye::robot::urdf_import::{import_urdf, HeadSpec, UrdfSpec};
+use handeye::robot::{ChainId, Robot};
+use nalgebra::{Isometry3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+fn urdf_path(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures/urdf")
+        .join(name)
+}
+
+fn iso(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(xyz[0], xyz[1], xyz[2]),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2])),
+    )
+}
+
+/// `link` in `root`'s frame at joint values `q` (by name), the URDF way: walk up from `link` to
+/// `root`, composing each joint's origin and motion.
+fn urdf_pose(
+    u: &urdf_rs::Robot,
+    root: &str,
+    link: &str,
+    q: &BTreeMap<String, f64>,
+) -> Isometry3<f64> {
+    let mut chain = Vec::new();
+    let mut at = link.to_string();
+    while at != root {
+        let j = u
+            .joints
+            .iter()
+            .find(|j| j.child.link == at)
+            .unwrap_or_else(|| panic!("{link} is not below {root}"));
+        chain.push(j);
+        at = j.parent.link.clone();
+    }
+    chain.reverse();
+    let mut t = Isometry3::identity();
+    for j in chain {
+        t *= iso(*j.origin.xyz, *j.origin.rpy);
+        let v = q.get(&j.name).copied().unwrap_or(0.0);
+        let a = Vector3::from(*j.axis.xyz);
+        match j.joint_type {
+            urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
+                t *= UnitQuaternion::from_axis_angle(&Unit::new_normalize(a), v)
+            }
+            urdf_rs::JointType::Prismatic => {
+                t *= Translation3::from(a.normalize() * v);
+            }
+            _ => {}
+        }
+    }
+    t
+}
+
+/// The common root of `a` and `b`: `b`'s pose in `a`'s frame at zero joints (for fixed paths).
+fn between(u: &urdf_rs::Robot, a: &str, b: &str) -> Isometry3<f64> {
+    let root = u
+        .links
+        .iter()
+        .find(|l| !u.joints.iter().any(|j| j.child.link == l.name))
+        .map(|l| l.name.clone())
+        .unwrap();
+    let none = BTreeMap::new();
+    urdf_pose(u, &root, a, &none).inverse() * urdf_pose(u, &root, b, &none)
+}
+
+struct Case {
+    file: &'static str,
+    base: &'static str,
+    tip: &'static str,
+    head: Option<(&'static str, &'static str, &'static str)>,
+}
+
+/// Imports the case with fixture point `f` and returns the worst distance between the converted
+/// model and the URDF over `n` random configurations (the fixture in the base link; the camera
+/// frame's origin and unit points along its axes).
+fn worst_difference(c: &Case, f: [f64; 3], n: usize) -> f64 {
+    let spec = UrdfSpec {
+        base: c.base.into(),
+        tip: c.tip.into(),
+        head: c.head.map(|(b, t, cam)| HeadSpec {
+            base: b.into(),
+            tip: t.into(),
+            camera: cam.into(),
+        }),
+        fixture: f,
+        radius: 0.03,
+        name: None,
+    };
+    let path = urdf_path(c.file);
+    let v = import_urdf(&path, &spec).unwrap_or_else(|e| panic!("{}: {e}", c.file));
+    let robot = Robot::from_json(&v.to_string(), c.file).unwrap();
+    let u = urdf_rs::read_file(&path).unwrap();
+    let params = robot.params(None).unwrap();
+    let mut rng = StdRng::seed_from_u64(2026);
+    let mut worst: f64 = 0.0;
+    for _ in 0..n {
+        let mut draw = |chain| {
+            let mut q = Vec::new();
+            let mut named = BTreeMap::new();
+            for j in robot.rig.joints(chain) {
+                let x = rng.random_range(j.lower..=j.upper);
+                q.push(x);
+                named.insert(j.name.clone(), x);
+            }
+            (q, named)
+        };
+        let (qa, na) = draw(ChainId::Arm);
+        let (qh, nh) = draw(ChainId::Head);
+        let ours = robot.rig.fixture_in_body(params, &qa).unwrap();
+        let theirs = urdf_pose(&u, c.base, c.tip, &na) * Point3::from(Vector3::from(f));
+        worst = worst.max((ours - theirs.coords).norm());
+        if let Some((hb, ht, cam)) = c.head {
+            let ours = robot.rig.camera_pose(params, &qh).unwrap();
+            let theirs =
+                between(&u, c.base, hb) * urdf_pose(&u, hb, ht, &nh) * between(&u, ht, cam);
+            for p in [Vector3::zeros(), Vector3::x(), Vector3::y(), Vector3::z()] {
+                let t = theirs * Point3::from(p);
+                worst = worst.max((ours.transform_point(&p) - t.coords).norm());
+            }
+        }
+    }
+    worst
+}
+
+const CASES: &[Case] = &[
+    Case {
+        file: "panda.urdf",
+        base: "panda_link0",
+        tip: "panda_link8",
+        head: None,
+    },
+    Case {
+        file: "ur5_robot.urdf",
+        base: "base_link",
+        tip: "tool0",
+        head: None,
+    },
+    Case {
+        file: "ur10_robot.urdf",
+        base: "base_link",
+        tip: "tool0",
+        head: None,
+    },
+    Case {
+        file: "xarm7.urdf",
+        base: "link_base",
+        tip: "link_eef",
+        head: None,
+    },
+    Case {
+        file: "z1.urdf",
+        base: "link00",
+        tip: "link06",
+        head: None,
+    },
+    Case {
+        file: "kinova.urdf",
+        base: "base",
+        tip: "j2s6s200_end_effector",
+        head: None,
+    },
+    Case {
+        file: "baxter.urdf",
+        base: "base",
+        tip: "right_hand_link",
+        head: Some(("base", "head", "head_camera_link")),
+    },
+    Case {
+        file: "baxter.urdf",
+        base: "base",
+        tip: "left_gripper",
+        head: Some(("torso", "head", "head_camera_link")),
+    },
+    Case {
+        file: "synthetic.urdf",
+        base: "base",
+        tip: "tool",
+        head: Some(("camera_mount", "neck2", "camera_optical")),
+    },
+];
+
+#[test]
+fn every_converted_chain_has_the_urdfs_forward_kinematics() {
+    // Three fixture points: their positions pin the whole tip frame, not just one point of it.
+    for c in CASES {
+        for f in [[0.0, 0.0, 0.0], [0.1, 0.0, 0.05], [0.0, -0.08, 0.12]] {
+            let w = worst_difference(c, f, 200);
+            eprintln!(
+                "{} {} -> {} fixture {f:?}: worst {w:.2e} m",
+                c.file, c.base, c.tip
+            );
+            assert!(w < 1e-9, "{} {}: {w:e} m", c.file, c.tip);
+        }
+    }
+}
+
+#[test]
+fn the_panda_becomes_frankas_published_table() {
+    let spec = UrdfSpec {
+        base: "panda_link0".into(),
+        tip: "panda_link8".into(),
+        head: None,
+        fixture: [0.0, 0.0, 0.1],
+        radius: 0.03,
+        name: None,
+    };
+    let v = import_urdf(&urdf_path("panda.urdf"), &spec).unwrap();
+    let rows = &v["parameter_sets"]["nominal"]["arm"];
+    let col = |k: &str| -> Vec<f64> {
+        rows[k]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let deg = |v: Vec<f64>| v.iter().map(|x| x.to_degrees()).collect::<Vec<_>>();
+    // Franka's modified-DH table (fixtures/panda_mdh.json): a, d, alpha; theta zero.
+    let close = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
+    assert!(
+        close(&col("a"), &[0.0, 0.0, 0.0, 0.0825, -0.0825, 0.0, 0.088]),
+        "{:?}",
+        col("a")
+    );
+    assert!(
+        close(&col("d"), &[0.333, 0.0, 0.316, 0.0, 0.384, 0.0, 0.0]),
+        "{:?}",
+        col("d")
+    );
+    assert!(
+        close(
+            &deg(col("alpha")),
+            &[0.0, -90.0, 90.0, 90.0, -90.0, 90.0, 90.0]
+        ),
+        "{:?}",
+        deg(col("alpha"))
+    );
+    assert!(close(&col("theta"), &[0.0; 7]), "{:?}", col("theta"));
+    // The flange is 0.107 m along the last axis: the ball 0.1 m beyond it.
+    let p = v["fixture"]["point"].as_array().unwrap();
+    assert!((p[2].as_f64().unwrap() - 0.207).abs() < 1e-12, "{p:?}");
+    // The base is the mount: identity.
+    assert_eq!(v["arm"]["mount"]["xyz"], serde_json::json!([0.0, 0.0, 0.0]));
+}
+
+#[test]
+fn the_awkward_cases_follow_the_stated_conventions() {
+    let spec = UrdfSpec {
+        base: "base".into(),
+        tip: "tool".into(),
+        head: None,
+        fixture: [0.0; 3],
+        radius: 0.03,
+        name: None,
+    };
+    let v = import_urdf(&urdf_path("synthetic.urdf"), &spec).unwrap();
+    let rows = &v["parameter_sets"]["nominal"]["arm"];
+    let at = |k: &str, j: usize| rows[k][j].as_f64().unwrap();
+    // j1 along the base's z: frame 0 is the base, d1 its height, theta1 its yaw.
+    assert_eq!(at("d", 0), 0.4);
+    assert!((at("theta", 0) - 0.2).abs() < 1e-12);
+    // j2 intersects j1: a2 = 0.
+    assert_eq!(at("a", 1), 0.0);
+    // j3 parallel to j2: alpha3 = 0 and d3 = 0 by the convention.
+    assert_eq!(at("alpha", 2), 0.0);
+    assert_eq!(at("d", 2), 0.0);
+    // j4 coincides with j3: a4 = alpha4 = 0, theta3 = 0.
+    assert_eq!(at("a", 3), 0.0);
+    assert_eq!(at("alpha", 3), 0.0);
+    assert_eq!(at("theta", 2), 0.0);
+    let joints = v["arm"]["joints"].as_array().unwrap();
+    assert_eq!(joints[4]["type"], "prismatic");
+    assert!(joints[6]["note"].as_str().unwrap().contains("continuous"));
+}
+
+#[test]
+fn unrepresentable_chains_are_errors_naming_the_joint_and_nothing_is_written() {
+    let dir = tempdir("urdf_bad");
+    let good = std::fs::read_to_string(urdf_path("synthetic.urdf")).unwrap();
+    // (case, URDF text, base, tip, what the error must say)
+    let cases: Vec<(&str, String, &str, &str, &str)> = vec![
+        (
+            "mimic",
+            good.replace(
+                r#"<axis xyz="0 -1 0"/>"#,
+                r#"<axis xyz="0 -1 0"/><mimic joint="j1" multiplier="1"/>"#,
+            ),
+            "base",
+            "tool",
+            "`j6` mimics `j1`",
+        ),
+        (
+            "floating",
+            good.replace(
+                r#"<joint name="j5" type="prismatic">"#,
+                r#"<joint name="j5" type="floating">"#,
+            ),
+            "base",
+            "tool",
+            "joint `j5` is Floating",
+        ),
+        (
+            "zero_axis",
+            good.replace(r#"<axis xyz="0 -1 0"/>"#, r#"<axis xyz="0 0 0"/>"#),
+            "base",
+            "tool",
+            "joint `j6`: its axis",
+        ),
+        (
+            "no_limits",
+            good.replace(
+                r#"<limit lower="-1.5" upper="1.5" effort="1" velocity="1"/>"#,
+                "",
+            ),
+            "base",
+            "tool",
+            "joint `j6`: its limits",
+        ),
+        (
+            "not_below",
+            good.clone(),
+            "l3",
+            "neck2",
+            "link `neck2` is not below link `l3`",
+        ),
+        (
+            "unknown",
+            good.clone(),
+            "base",
+            "no_such_link",
+            "no link `no_such_link`",
+        ),
+        (
+            "no_motion",
+            good.clone(),
+            "l3",
+            "l3b",
+            "no moving joint between `l3` and `l3b`",
+        ),
+        (
+            "not_xml",
+            "<robot name=".to_string(),
+            "base",
+            "tool",
+            "not a URDF",
+        ),
+    ];
+    for (name, text, base, tip, want) in cases {
+        let f = dir.join(format!("{name}.urdf"));
+        std::fs::write(&f, text).unwrap();
+        let out_file = dir.join(format!("{name}.json"));
+        let out = handeye(&[
+            "import-urdf",
+            f.to_str().unwrap(),
+            "--base",
+            base,
+            "--tip",
+            tip,
+            "--out",
+            out_file.to_str().unwrap(),
+        ]);
+        assert_fails(&out, &[want, f.to_str().unwrap()]);
+        assert!(!out_file.exists(), "{name}: a file was written");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_cli_writes_a_robot_file_that_loads_and_calibrates_like_any_other_robot() {
+    let dir = tempdir("urdf_cli");
+    let out = dir.join("ur5.json");
+    let o = handeye(&[
+        "import-urdf",
+        urdf_path("ur5_robot.urdf").to_str().unwrap(),
+        "--base",
+        "base_link",
+        "--tip",
+        "tool0",
+        "--fixture",
+        "0,0,0.05",
+        "--radius",
+        "0.025",
+        "--name",
+        "ur5_imported",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    common::assert_ok(&o);
+    let robot = Robot::load(&out).unwrap();
+    assert_eq!(robot.rig.name(), "ur5_imported");
+    assert_eq!(robot.rig.joints(ChainId::Arm).len(), 6);
+    assert_eq!(robot.fixture_radius, 0.025);
+    // `handeye fk` reads it.
+    let fk = common::ok_json(&handeye(&[
+        "fk",
+        "--robot",
+        out.to_str().unwrap(),
+        "--chain",
+        "arm",
+        "--joints",
+        "0,0,0,0,0,0",
+    ]));
+    assert!(fk["pose"].is_array(), "{fk}");
+    // Daily calibration recovers joint offsets from a CSV log of the imported arm (a fixed camera
+    // at the base link: the head the import writes without --head-base).
+    let nominal = robot.params(None).unwrap().clone();
+    let mut truth = nominal.clone();
+    let offsets = [0.01, -0.02, 0.015, 0.005, -0.01, 0.02];
+    for (j, o) in offsets.iter().enumerate() {
+        let k = robot
+            .rig
+            .param_index(&format!("arm.theta{}", j + 1))
+            .unwrap();
+        truth[k] += o;
+    }
+    let names: Vec<String> = robot
+        .rig
+        .joints(ChainId::Arm)
+        .iter()
+        .map(|j| j.name.clone())
+        .collect();
+    let mut csv = format!("id,{},x,y,z\n", names.join(","));
+    let mut rng = StdRng::seed_from_u64(5);
+    for i in 0..30 {
+        let q: Vec<f64> = robot
+            .rig
+            .joints(ChainId::Arm)
+            .iter()
+            .map(|j| rng.random_range((j.lower * 0.5)..=(j.upper * 0.5)))
+            .collect();
+        let m = robot.rig.fixture_in_eye(&truth, &q, &[]).unwrap();
+        let qs: Vec<String> = q.iter().map(|v| format!("{v:.17e}")).collect();
+        csv.push_str(&format!(
+            "p{i},{},{:.17e},{:.17e},{:.17e}\n",
+            qs.join(","),
+            m.x,
+            m.y,
+            m.z
+        ));
+    }
+    let log = dir.join("log.csv");
+    std::fs::write(&log, csv).unwrap();
+    let cal = common::ok_json(&handeye(&[
+        "calibrate",
+        "--robot",
+        out.to_str().unwrap(),
+        "--data",
+        log.to_str().unwrap(),
+        "--mode",
+        "daily",
+        "--json",
+    ]));
+    let before = cal["train"]["before"]["mean"].as_f64().unwrap();
+    let after = cal["train"]["after"]["mean"].as_f64().unwrap();
+    assert!(before > 1e-3 && after < 1e-6, "{before} -> {after}");
+    std::fs::remove_dir_all(&dir).ok();
+}
