@@ -10,6 +10,7 @@ mod detect;
 mod export;
 mod find_ball;
 mod fk;
+mod import_bag;
 mod import_urdf;
 mod progress;
 mod simulate;
@@ -81,6 +82,8 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Find the calibration ball in a depth image (the paper's BallFinder, or the default).
     FindBall(find_ball::FindBallArgs),
+    /// Read a ROS 2 bag (MCAP): joint states, depth images and camera info, paired into a dataset.
+    ImportBag(import_bag::ImportBagArgs),
     /// Convert a URDF's chain (and optionally its head and camera) into a modified-DH robot file.
     ImportUrdf(import_urdf::ImportUrdfArgs),
     /// Fit one scale of a scenario's world (its error budget, or its truth) to one paper value.
@@ -114,6 +117,7 @@ pub fn main() -> ExitCode {
         Command::FindBall(a) => find_ball::run(a),
         Command::FitBudget(a) => suite::run_fit_budget(a),
         Command::ImportUrdf(a) => import_urdf::run(a),
+        Command::ImportBag(a) => import_bag::run(a),
     };
     match result {
         Ok(code) => code,

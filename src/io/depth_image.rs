@@ -170,19 +170,24 @@ pub fn read_depth(path: &Path) -> Result<DepthMap, IoError> {
     r.map_err(|m| IoError::new(path, m))
 }
 
-/// Writes a depth image by extension, atomically.
-pub fn write_depth(path: &Path, map: &DepthMap) -> Result<(), IoError> {
+/// A depth image's file bytes for `path`'s extension: `.png` (16-bit millimetres) or `.tiff`
+/// (32-bit float metres).
+pub fn encode_depth(path: &Path, map: &DepthMap) -> Result<Vec<u8>, IoError> {
     let ext = path
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
-    let bytes = match ext.as_str() {
+    match ext.as_str() {
         "png" => encode_png_mm(map),
         "tif" | "tiff" => encode_tiff_m(map),
         _ => Err(format!("unknown depth image type `.{ext}`")),
     }
-    .map_err(|m| IoError::new(path, m))?;
-    write_atomic(path, &bytes)
+    .map_err(|m| IoError::new(path, m))
+}
+
+/// Writes a depth image by extension, atomically.
+pub fn write_depth(path: &Path, map: &DepthMap) -> Result<(), IoError> {
+    write_atomic(path, &encode_depth(path, map)?)
 }
 
 #[cfg(test)]

@@ -1,6 +1,7 @@
 //! Files: datasets (joint logs, depth images, detections), CSV joint logs, and atomic writes.
 
 pub mod atomic;
+pub mod bag;
 pub mod csv_log;
 pub mod dataset;
 pub mod depth_image;

@@ -1,0 +1,90 @@
+//! `handeye import-bag`: a ROS 2 bag (MCAP) as a dataset directory.
+
+use super::{emit, CliResult};
+use crate::io::bag::{read_bag, write_bag_dataset, BagSpec};
+use crate::robot::Robot;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Arguments of `handeye import-bag`.
+#[derive(clap::Args, Debug)]
+#[command(after_help = "Example:\n  \
+ros2 bag record -s mcap /joint_states /camera/depth/image_raw /camera/depth/camera_info\n  \
+handeye import-bag rosbag2_2026_12_15 --joints /joint_states --depth /camera/depth/image_raw \\\n    \
+--camera-info /camera/depth/camera_info --robot robots/my_arm.json --out data/day1\n  \
+handeye detect data/day1 --robot robots/my_arm.json\n\n\
+Reads MCAP bags (a bag directory or one .mcap file; sqlite3 .db3 bags: convert them first, the error says how). \
+Each depth frame is paired with the joint state nearest in time, within --max-dt, and kept only while the arm \
+is still; every frame left out is listed with the reason. Depth: 16UC1 (mm) or 32FC1 (m). A bad bag (corrupt, \
+a topic missing or of the wrong type, another encoding, a clock jump) is an error and nothing is written.")]
+pub struct ImportBagArgs {
+    /// The bag: a directory with metadata.yaml and .mcap files, or an .mcap file.
+    bag: PathBuf,
+    /// A sensor_msgs/msg/JointState topic (repeat for arm and head on different topics).
+    #[arg(long, required = true)]
+    joints: Vec<String>,
+    /// The depth sensor_msgs/msg/Image topic.
+    #[arg(long)]
+    depth: String,
+    /// The depth camera's sensor_msgs/msg/CameraInfo topic.
+    #[arg(long)]
+    camera_info: String,
+    /// The robot file (its joint names are looked up in the joint states).
+    #[arg(long)]
+    robot: PathBuf,
+    /// The largest time between a depth frame and its joint state, s.
+    #[arg(long, default_value_t = 0.02)]
+    max_dt: f64,
+    /// The largest joint speed at which the arm counts as still, rad/s.
+    #[arg(long, default_value_t = 0.01)]
+    still_threshold: f64,
+    /// The dataset directory to write (must not exist, or be empty).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// Runs `handeye import-bag`.
+pub fn run(args: ImportBagArgs) -> CliResult {
+    let robot = Robot::load(&args.robot)?;
+    let spec = BagSpec {
+        joints: args.joints.clone(),
+        depth: args.depth.clone(),
+        camera_info: args.camera_info.clone(),
+        max_dt_s: args.max_dt,
+        still_rad_s: args.still_threshold,
+    };
+    let t0 = std::time::Instant::now();
+    let imp = read_bag(&args.bag, &robot, &spec)?;
+    if imp.index.poses.is_empty() {
+        return Err(anyhow::Error::msg(format!(
+            "{}: none of the {} depth frames pairs with a still arm (first: {}): nothing written; check --max-dt and --still-threshold",
+            args.bag.display(),
+            imp.skipped.len(),
+            imp.skipped
+                .first()
+                .map(|s| format!("{}: {}", s.id, s.reason))
+                .unwrap_or_default()
+        )));
+    }
+    write_bag_dataset(&args.out, &imp)?;
+    let mut text = format!(
+        "wrote {}: {} poses from {} messages in {:.2} s",
+        args.out.display(),
+        imp.index.poses.len(),
+        imp.messages,
+        t0.elapsed().as_secs_f64()
+    );
+    if imp.skipped.is_empty() {
+        text.push('\n');
+    } else {
+        text.push_str(&format!(
+            "; {} depth frame(s) left out:\n",
+            imp.skipped.len()
+        ));
+        for s in &imp.skipped {
+            text.push_str(&format!("  {}: {}\n", s.id, s.reason));
+        }
+    }
+    emit(&text)?;
+    Ok(ExitCode::SUCCESS)
+}

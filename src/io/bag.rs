@@ -1,0 +1,652 @@
+//! ROS 2 bags in: joint states, depth images and camera info from an MCAP bag, paired into the
+//! dataset layout that `detect` and `calibrate` read (`handeye import-bag`).
+//!
+//! - Storage: MCAP (the default since ROS 2 Iron), read with the `mcap` crate (chunked, indexed,
+//!   zstd or lz4). A bag directory (`metadata.yaml` beside the `.mcap` files) or one `.mcap` file.
+//!   sqlite3 `.db3` storage is not read: no well-kept pure-Rust reader of rosbag2's sqlite schema
+//!   exists, and `ros2 bag convert` or `rosbags-convert` turn it into MCAP in one command, which
+//!   the error says.
+//! - Messages: CDR (the `cdr` crate, serde) of `sensor_msgs/msg/JointState`, `sensor_msgs/msg/Image`
+//!   (depth in `16UC1` millimetres or `32FC1` metres; 0 or NaN = no data; other encodings are an
+//!   error) and `sensor_msgs/msg/CameraInfo` (the intrinsics from K; the stereo baseline from P's
+//!   `-fx B` term where the camera is a right camera, else from the robot file's stereo).
+//! - Pairing, by header stamps: each depth frame gets, from every joint topic, the joint state
+//!   nearest in time within `max_dt`, and only while the arm is still (every robot joint's speed
+//!   at most the threshold, from the message's velocity field or, without one, from the
+//!   neighbouring positions). Every frame it skips is listed with the reason.
+//! - Bad bags are errors, and nothing is written: a corrupt chunk, a missing topic, a topic of the
+//!   wrong type, a depth encoding other than the two above, a robot joint no topic names, or a
+//!   clock jump (a topic's header stamps going back). A chunk is known corrupt when it fails its
+//!   CRC (ros2's MCAP writer stores one), its decompression or its messages' CDR, or when the
+//!   summary's message count disagrees; a writer that stores no CRC (rosbags) leaves a flipped
+//!   byte inside an image's pixels undetectable, as it would be for any reader.
+
+use super::dataset::{CameraRecord, DatasetIndex, PoseRecord, DATASET_FORMAT};
+use super::{write_json, IoError};
+use crate::base::Skipped;
+use crate::depth::DepthMap;
+use crate::robot::{AngleUnit, ChainId, LengthUnit, Robot, Units};
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// What to read from a bag.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BagSpec {
+    /// `sensor_msgs/msg/JointState` topics (arm and head may come on different ones).
+    pub joints: Vec<String>,
+    /// The depth image topic (`sensor_msgs/msg/Image`).
+    pub depth: String,
+    /// The depth camera's `sensor_msgs/msg/CameraInfo` topic.
+    pub camera_info: String,
+    /// The largest time between a depth frame and the joint state paired with it, s.
+    pub max_dt_s: f64,
+    /// The largest joint speed at which the arm counts as still, rad/s (m/s for prismatic).
+    pub still_rad_s: f64,
+}
+
+/// A bag read and paired, ready to be written as a dataset.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BagImport {
+    /// The index `dataset.json` will hold (depth paths `depth/ID.tiff`).
+    pub index: DatasetIndex,
+    /// Each pose's depth map, in the index's order.
+    pub depth: Vec<DepthMap>,
+    /// The depth frames left out, with the reason.
+    pub skipped: Vec<Skipped>,
+    /// Messages read on the chosen topics.
+    pub messages: usize,
+}
+
+#[derive(Debug, Deserialize)]
+struct Time {
+    sec: i32,
+    nanosec: u32,
+}
+
+#[derive(Debug, Deserialize)]
+struct Header {
+    stamp: Time,
+    #[allow(dead_code)]
+    frame_id: String,
+}
+
+impl Header {
+    fn seconds(&self) -> f64 {
+        self.stamp.sec as f64 + self.stamp.nanosec as f64 * 1e-9
+    }
+}
+
+#[derive(Debug, Deserialize)]
+struct JointState {
+    header: Header,
+    name: Vec<String>,
+    position: Vec<f64>,
+    velocity: Vec<f64>,
+    #[allow(dead_code)]
+    effort: Vec<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+struct Image {
+    header: Header,
+    height: u32,
+    width: u32,
+    encoding: String,
+    is_bigendian: u8,
+    step: u32,
+    #[serde(with = "serde_bytes")]
+    data: Vec<u8>,
+}
+
+#[derive(Debug, Deserialize)]
+#[allow(dead_code)]
+struct RegionOfInterest {
+    x_offset: u32,
+    y_offset: u32,
+    height: u32,
+    width: u32,
+    do_rectify: bool,
+}
+
+#[derive(Debug, Deserialize)]
+#[allow(dead_code)]
+struct CameraInfo {
+    header: Header,
+    height: u32,
+    width: u32,
+    distortion_model: String,
+    d: Vec<f64>,
+    k: [f64; 9],
+    r: [f64; 9],
+    p: [f64; 12],
+    binning_x: u32,
+    binning_y: u32,
+    roi: RegionOfInterest,
+}
+
+const JOINT_STATE: &str = "sensor_msgs/msg/JointState";
+const IMAGE: &str = "sensor_msgs/msg/Image";
+const CAMERA_INFO: &str = "sensor_msgs/msg/CameraInfo";
+
+/// The `.mcap` files of a bag directory or file, in order.
+fn mcap_files(path: &Path) -> Result<Vec<PathBuf>, IoError> {
+    let convert = |p: &Path| {
+        IoError::new(
+            p,
+            "sqlite3 storage (.db3) is not read: convert the bag to MCAP first, e.g. `ros2 bag convert -i BAG -o out.yaml` with `storage_id: mcap` in out.yaml, or `rosbags-convert --src BAG --dst BAG_MCAP --dst-storage mcap`".into(),
+        )
+    };
+    let ext = |p: &Path, e: &str| {
+        p.extension()
+            .is_some_and(|x| x.to_string_lossy().eq_ignore_ascii_case(e))
+    };
+    if path.is_file() {
+        if ext(path, "db3") {
+            return Err(convert(path));
+        }
+        return Ok(vec![path.to_path_buf()]);
+    }
+    if !path.is_dir() {
+        return Err(IoError::new(
+            path,
+            "no such bag: give a bag directory (metadata.yaml and .mcap files) or an .mcap file"
+                .into(),
+        ));
+    }
+    let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+        .map_err(|e| IoError::new(path, format!("cannot list: {e}")))?
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    files.sort();
+    let mcap: Vec<PathBuf> = files.iter().filter(|p| ext(p, "mcap")).cloned().collect();
+    if mcap.is_empty() {
+        if let Some(db) = files.iter().find(|p| ext(p, "db3")) {
+            return Err(convert(db));
+        }
+        return Err(IoError::new(
+            path,
+            "no .mcap file in the bag directory".into(),
+        ));
+    }
+    Ok(mcap)
+}
+
+/// Decodes a CDR payload of `topic`.
+fn decode<T: serde::de::DeserializeOwned>(
+    file: &Path,
+    topic: &str,
+    k: usize,
+    data: &[u8],
+) -> Result<T, IoError> {
+    cdr::deserialize::<T>(data).map_err(|e| {
+        IoError::field(
+            file,
+            format!("{topic} message {k}"),
+            format!("not a valid CDR message of its type: {e}"),
+        )
+    })
+}
+
+/// Depth in metres (NaN = no data) of a `16UC1` or `32FC1` image.
+fn depth_of(file: &Path, topic: &str, k: usize, im: &Image) -> Result<DepthMap, IoError> {
+    let field = || format!("{topic} message {k}");
+    let (bytes_per, mm) = match im.encoding.as_str() {
+        "16UC1" | "mono16" => (2usize, true),
+        "32FC1" => (4usize, false),
+        other => {
+            return Err(IoError::field(
+                file,
+                field(),
+                format!("image encoding `{other}`: only depth images are read, 16UC1 (millimetres) or 32FC1 (metres)"),
+            ))
+        }
+    };
+    let (w, h) = (im.width as usize, im.height as usize);
+    let step = im.step as usize;
+    if w == 0 || h == 0 || step < w * bytes_per || im.data.len() < step * h {
+        return Err(IoError::field(
+            file,
+            field(),
+            format!(
+                "a {w} x {h} image with step {step} needs {} bytes; it has {}",
+                step * h,
+                im.data.len()
+            ),
+        ));
+    }
+    let big = im.is_bigendian != 0;
+    let mut data = Vec::with_capacity(w * h);
+    for row in 0..h {
+        let line = &im.data[row * step..row * step + w * bytes_per];
+        if mm {
+            data.extend(line.chunks_exact(2).map(|b| {
+                let v = if big {
+                    u16::from_be_bytes([b[0], b[1]])
+                } else {
+                    u16::from_le_bytes([b[0], b[1]])
+                };
+                if v == 0 {
+                    f32::NAN
+                } else {
+                    v as f32 * 1e-3
+                }
+            }));
+        } else {
+            data.extend(line.chunks_exact(4).map(|b| {
+                let a = [b[0], b[1], b[2], b[3]];
+                let v = if big {
+                    f32::from_be_bytes(a)
+                } else {
+                    f32::from_le_bytes(a)
+                };
+                if v > 0.0 && v.is_finite() {
+                    v
+                } else {
+                    f32::NAN
+                }
+            }));
+        }
+    }
+    Ok(DepthMap {
+        width: im.width,
+        height: im.height,
+        data,
+    })
+}
+
+/// Header stamps must not go back (by more than a microsecond).
+fn check_clock(file: &Path, topic: &str, stamps: &[f64]) -> Result<(), IoError> {
+    for (k, w) in stamps.windows(2).enumerate() {
+        if w[1] < w[0] - 1e-6 {
+            return Err(IoError::field(
+                file,
+                topic.to_string(),
+                format!(
+                    "clock jump: the header stamp goes back {:.3} s at message {} ({:.3} -> {:.3} s): the bag mixes clocks (wall and sim time?) or was recorded across a time reset; split it at the jump",
+                    w[0] - w[1],
+                    k + 1,
+                    w[0],
+                    w[1]
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Reads the bag at `path` for `robot` as `spec` says and pairs its frames (nothing is written).
+pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport, IoError> {
+    if !(spec.max_dt_s > 0.0 && spec.still_rad_s >= 0.0) {
+        return Err(IoError::new(
+            path,
+            "--max-dt must be positive and --still-threshold not negative".into(),
+        ));
+    }
+    let mut joints: BTreeMap<String, Vec<JointState>> = spec
+        .joints
+        .iter()
+        .map(|t| (t.clone(), Vec::new()))
+        .collect();
+    let mut images: Vec<(f64, Image)> = Vec::new();
+    let mut infos: Vec<CameraInfo> = Vec::new();
+    let mut seen: BTreeMap<String, String> = BTreeMap::new();
+    let mut messages = 0;
+    let files = mcap_files(path)?;
+    for file in &files {
+        let bytes =
+            std::fs::read(file).map_err(|e| IoError::new(file, format!("cannot read: {e}")))?;
+        let stream = mcap::MessageStream::new(&bytes)
+            .map_err(|e| IoError::new(file, format!("not an MCAP file: {e}")))?;
+        // The summary's message count is checked against the chunks' at the end: a writer that
+        // leaves chunk CRCs out (rosbags does) cannot otherwise show every corrupt chunk.
+        let expected = mcap::Summary::read(&bytes)
+            .map_err(|e| {
+                IoError::new(
+                    file,
+                    format!("corrupt MCAP summary: {e}; nothing was written"),
+                )
+            })?
+            .and_then(|s| s.stats.map(|st| st.message_count));
+        let mut in_file = 0u64;
+        for (k, m) in stream.enumerate() {
+            in_file += 1;
+            let m = m.map_err(|e| {
+                IoError::new(
+                    file,
+                    format!("corrupt MCAP after {k} messages: {e}; nothing was written"),
+                )
+            })?;
+            let topic = m.channel.topic.as_str();
+            let ty = m
+                .channel
+                .schema
+                .as_ref()
+                .map(|s| s.name.clone())
+                .unwrap_or_default();
+            seen.entry(topic.to_string()).or_insert_with(|| ty.clone());
+            let wanted = if joints.contains_key(topic) {
+                JOINT_STATE
+            } else if topic == spec.depth {
+                IMAGE
+            } else if topic == spec.camera_info {
+                CAMERA_INFO
+            } else {
+                continue;
+            };
+            if ty != wanted {
+                return Err(IoError::field(
+                    file,
+                    topic.to_string(),
+                    format!("has type `{ty}`, not `{wanted}`"),
+                ));
+            }
+            if m.channel.message_encoding != "cdr" {
+                return Err(IoError::field(
+                    file,
+                    topic.to_string(),
+                    format!(
+                        "message encoding `{}`: ROS 2 bags hold `cdr`",
+                        m.channel.message_encoding
+                    ),
+                ));
+            }
+            messages += 1;
+            match wanted {
+                JOINT_STATE => {
+                    let j: JointState = decode(file, topic, k, &m.data)?;
+                    joints.get_mut(topic).expect("checked").push(j);
+                }
+                IMAGE => {
+                    let im: Image = decode(file, topic, k, &m.data)?;
+                    images.push((im.header.seconds(), im));
+                }
+                _ => infos.push(decode(file, topic, k, &m.data)?),
+            }
+        }
+        if let Some(n) = expected.filter(|&n| n != in_file) {
+            return Err(IoError::new(
+                file,
+                format!("corrupt MCAP: its summary counts {n} messages, its chunks hold {in_file}; nothing was written"),
+            ));
+        }
+    }
+    let first = &files[0];
+    let missing = |t: &str| {
+        IoError::field(
+            first,
+            t.to_string(),
+            format!(
+                "no messages on this topic; the bag has: {}",
+                seen.iter()
+                    .map(|(t, ty)| format!("{t} ({ty})"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        )
+    };
+    for (t, v) in &joints {
+        if v.is_empty() {
+            return Err(missing(t));
+        }
+    }
+    if images.is_empty() {
+        return Err(missing(&spec.depth));
+    }
+    let Some(info) = infos.first() else {
+        return Err(missing(&spec.camera_info));
+    };
+    // Clocks, per topic, in the order recorded.
+    for (t, v) in &joints {
+        check_clock(
+            first,
+            t,
+            &v.iter().map(|j| j.header.seconds()).collect::<Vec<_>>(),
+        )?;
+    }
+    check_clock(
+        first,
+        &spec.depth,
+        &images.iter().map(|i| i.0).collect::<Vec<_>>(),
+    )?;
+    // Every robot joint from one of the topics.
+    let wanted: Vec<(ChainId, String)> = [ChainId::Arm, ChainId::Head]
+        .iter()
+        .flat_map(|&c| robot.rig.joints(c).iter().map(move |j| (c, j.name.clone())))
+        .collect();
+    let mut source: Vec<(&str, usize)> = Vec::new();
+    for (_, name) in &wanted {
+        let found = joints.iter().find_map(|(t, v)| {
+            v[0].name
+                .iter()
+                .position(|n| n == name)
+                .map(|i| (t.as_str(), i))
+        });
+        match found {
+            Some(s) => source.push(s),
+            None => {
+                return Err(IoError::field(
+                    first,
+                    spec.joints.join(", "),
+                    format!(
+                        "the robot's joint `{name}` is on none of the joint topics ({})",
+                        joints
+                            .iter()
+                            .map(|(t, v)| format!("{t} has {}", v[0].name.join(", ")))
+                            .collect::<Vec<_>>()
+                            .join("; ")
+                    ),
+                ))
+            }
+        }
+    }
+    // The camera.
+    let k = info.k;
+    if !(k[0] > 0.0 && k[4] > 0.0) {
+        return Err(IoError::field(
+            first,
+            spec.camera_info.clone(),
+            format!(
+                "K has fx = {}, fy = {}: not a calibrated camera",
+                k[0], k[4]
+            ),
+        ));
+    }
+    let baseline = if info.p[3] != 0.0 && info.p[0] != 0.0 {
+        (-info.p[3] / info.p[0]).abs()
+    } else {
+        match robot.stereo {
+            Some(s) => s.baseline,
+            None => {
+                return Err(IoError::field(
+                    first,
+                    spec.camera_info.clone(),
+                    "P holds no baseline (a left or mono camera) and the robot file has no `stereo` to take it from: add `stereo` to the robot file".into(),
+                ))
+            }
+        }
+    };
+    let camera = CameraRecord {
+        width: info.width,
+        height: info.height,
+        fx: k[0],
+        fy: k[4],
+        cx: k[2],
+        cy: k[5],
+        baseline_m: baseline,
+        matcher_window_px: robot.stereo.and_then(|s| s.matcher_window_px),
+    };
+    // Pair.
+    images.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut poses = Vec::new();
+    let mut depth = Vec::new();
+    let mut skipped = Vec::new();
+    for (n, (t, im)) in images.iter().enumerate() {
+        let id = format!("{n:04}");
+        if im.width != info.width || im.height != info.height {
+            return Err(IoError::field(
+                first,
+                format!("{} message {n}", spec.depth),
+                format!(
+                    "a {} x {} image, but the camera info says {} x {}",
+                    im.width, im.height, info.width, info.height
+                ),
+            ));
+        }
+        let map = depth_of(first, &spec.depth, n, im)?;
+        // The nearest joint state of every topic, and the arm's speed there.
+        let mut near: BTreeMap<&str, usize> = BTreeMap::new();
+        let mut why = None;
+        for (topic, v) in &joints {
+            let i = v.partition_point(|j| j.header.seconds() < *t);
+            let best = [i.saturating_sub(1), i.min(v.len() - 1)]
+                .into_iter()
+                .min_by(|&a, &b| {
+                    (v[a].header.seconds() - t)
+                        .abs()
+                        .total_cmp(&(v[b].header.seconds() - t).abs())
+                })
+                .expect("two candidates");
+            let dt = (v[best].header.seconds() - t).abs();
+            if dt > spec.max_dt_s {
+                why = Some(format!(
+                    "no {topic} message within {:.3} s (the nearest is {dt:.3} s away)",
+                    spec.max_dt_s
+                ));
+                break;
+            }
+            near.insert(topic.as_str(), best);
+        }
+        if why.is_none() {
+            for ((_, name), (topic, idx)) in wanted.iter().zip(&source) {
+                let v = &joints[*topic];
+                let i = near[topic];
+                let speed = if v[i].velocity.len() == v[i].name.len() {
+                    v[i].velocity[*idx].abs()
+                } else {
+                    let (a, b) = (i.saturating_sub(1), (i + 1).min(v.len() - 1));
+                    let dt = v[b].header.seconds() - v[a].header.seconds();
+                    if b > a && dt > 0.0 {
+                        (v[b].position[*idx] - v[a].position[*idx]).abs() / dt
+                    } else {
+                        0.0
+                    }
+                };
+                if speed.is_nan() || speed > spec.still_rad_s {
+                    why = Some(format!(
+                        "the arm is moving: `{name}` at {speed:.3} rad/s (still means at most {})",
+                        spec.still_rad_s
+                    ));
+                    break;
+                }
+            }
+        }
+        if let Some(reason) = why {
+            skipped.push(Skipped { id, reason });
+            continue;
+        }
+        let mut q_arm = Vec::new();
+        let mut q_head = Vec::new();
+        for ((chain, name), (topic, idx)) in wanted.iter().zip(&source) {
+            let j = &joints[*topic][near[topic]];
+            let Some(&v) = j.position.get(*idx) else {
+                return Err(IoError::field(
+                    first,
+                    topic.to_string(),
+                    format!("a message names `{name}` but has no position for it"),
+                ));
+            };
+            match chain {
+                ChainId::Arm => q_arm.push(v),
+                ChainId::Head => q_head.push(v),
+            }
+        }
+        poses.push(PoseRecord {
+            id: id.clone(),
+            q_arm,
+            q_head,
+            depth_png: None,
+            depth_tiff: Some(format!("depth/{id}.tiff")),
+        });
+        depth.push(map);
+    }
+    Ok(BagImport {
+        index: DatasetIndex {
+            format: DATASET_FORMAT.into(),
+            robot: robot.rig.name().to_string(),
+            description: Some(format!(
+                "Imported by handeye import-bag from {} (joints {}, depth {}, camera info {})",
+                path.display(),
+                spec.joints.join(", "),
+                spec.depth,
+                spec.camera_info
+            )),
+            units: Units {
+                length: LengthUnit::M,
+                angle: AngleUnit::Rad,
+            },
+            camera: Some(camera),
+            fixture_radius_m: Some(robot.fixture_radius),
+            poses,
+        },
+        depth,
+        skipped,
+        messages,
+    })
+}
+
+/// Writes `imp` as a dataset directory at `out` (which must not hold a dataset yet): the depth
+/// images and `dataset.json` go into a sibling temporary directory first, renamed into place at
+/// the end, so a failure leaves nothing behind.
+pub fn write_bag_dataset(out: &Path, imp: &BagImport) -> Result<(), IoError> {
+    use rayon::prelude::*;
+    if out.join("dataset.json").exists() {
+        return Err(IoError::new(
+            out,
+            "already holds a dataset: remove it or choose another --out".into(),
+        ));
+    }
+    if out.exists()
+        && std::fs::read_dir(out)
+            .map(|mut d| d.next().is_some())
+            .unwrap_or(true)
+    {
+        return Err(IoError::new(
+            out,
+            "exists and is not empty: choose another --out".into(),
+        ));
+    }
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_else(|| "dataset".into());
+    let tmp = out.with_file_name(format!(".{name}.partial-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    let result = (|| {
+        std::fs::create_dir_all(tmp.join("depth"))
+            .map_err(|e| IoError::new(&tmp, format!("cannot create: {e}")))?;
+        imp.index
+            .poses
+            .par_iter()
+            .zip(&imp.depth)
+            .try_for_each(|(p, map)| {
+                // The directory is renamed into place whole: no per-file sync is needed.
+                let f = tmp.join(p.depth_tiff.as_ref().expect("set"));
+                let bytes = super::depth_image::encode_depth(&f, map)?;
+                std::fs::write(&f, bytes)
+                    .map_err(|e| IoError::new(&f, format!("cannot write: {e}")))
+            })?;
+        write_json(&tmp.join("dataset.json"), &imp.index)?;
+        if out.exists() {
+            std::fs::remove_dir(out)
+                .map_err(|e| IoError::new(out, format!("cannot replace: {e}")))?;
+        }
+        std::fs::rename(&tmp, out)
+            .map_err(|e| IoError::new(out, format!("cannot move the dataset into place: {e}")))
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_dir_all(&tmp);
+    }
+    result
+}
