@@ -15,6 +15,7 @@ pub mod cli;
 pub mod depth;
 pub mod detect;
 pub mod io;
+pub mod plan;
 pub mod report;
 pub mod robot;
 pub mod scenario;

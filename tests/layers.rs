@@ -14,20 +14,23 @@ const ALLOWED: &[(&str, &[&str])] = &[
     ("sim", &["base", "robot", "depth"]),
     ("detect", &["base", "robot", "depth", "io"]),
     ("calib", &["base", "robot"]),
+    ("plan", &["base", "robot", "depth", "sim", "calib"]),
     (
         "scenario",
-        &["base", "robot", "depth", "io", "sim", "detect", "calib"],
+        &[
+            "base", "robot", "depth", "io", "sim", "detect", "calib", "plan",
+        ],
     ),
     (
         "report",
         &[
-            "base", "robot", "depth", "io", "sim", "detect", "calib", "scenario",
+            "base", "robot", "depth", "io", "sim", "detect", "calib", "plan", "scenario",
         ],
     ),
     (
         "cli",
         &[
-            "base", "robot", "depth", "io", "sim", "detect", "calib", "scenario", "report",
+            "base", "robot", "depth", "io", "sim", "detect", "calib", "plan", "scenario", "report",
         ],
     ),
 ];

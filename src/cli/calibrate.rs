@@ -13,7 +13,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
-enum ModeArg {
+/// Daily or full calibration.
+pub enum ModeArg {
     Daily,
     Full,
 }

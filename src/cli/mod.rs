@@ -12,6 +12,7 @@ mod find_ball;
 mod fk;
 mod import_bag;
 mod import_urdf;
+mod plan;
 mod progress;
 mod simulate;
 mod suite;
@@ -82,6 +83,8 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Find the calibration ball in a depth image (the paper's BallFinder, or the default).
     FindBall(find_ball::FindBallArgs),
+    /// Choose the poses that calibrate the robot best (active pose planning), as a CSV to run.
+    Plan(plan::PlanArgs),
     /// Read a ROS 2 bag (MCAP): joint states, depth images and camera info, paired into a dataset.
     ImportBag(import_bag::ImportBagArgs),
     /// Convert a URDF's chain (and optionally its head and camera) into a modified-DH robot file.
@@ -118,6 +121,7 @@ pub fn main() -> ExitCode {
         Command::FitBudget(a) => suite::run_fit_budget(a),
         Command::ImportUrdf(a) => import_urdf::run(a),
         Command::ImportBag(a) => import_bag::run(a),
+        Command::Plan(a) => plan::run(a),
     };
     match result {
         Ok(code) => code,

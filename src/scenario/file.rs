@@ -466,4 +466,14 @@ pub struct SweepVariant {
     /// Draws per size (default: the sweep's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trials: Option<usize>,
+    /// Instead of random draws, the training set `handeye plan` chooses from the pool's
+    /// commanded poses by the start model, with this criterion (`d`, `a`, `e`, `o1`, `o4`): one
+    /// deterministic draw per size. Chosen poses the BallFinder could not measure are lost, as on
+    /// a robot.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub planned: Option<String>,
+    /// The isotropic model error the planner's measurement model adds, mm (as `handeye plan
+    /// --model-sigma-mm`; default 0: the finder's noise alone).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub planned_model_sigma_mm: Option<f64>,
 }

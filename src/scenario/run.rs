@@ -707,7 +707,13 @@ pub fn run_sweep(
             + spec
                 .variants
                 .iter()
-                .map(|v| v.trials.unwrap_or(trials))
+                .map(|v| {
+                    if v.planned.is_some() {
+                        0
+                    } else {
+                        v.trials.unwrap_or(trials)
+                    }
+                })
                 .sum::<usize>());
     let done = std::sync::atomic::AtomicUsize::new(0);
     let rows = draws.rows(&copts, trials, &done, total)?;
@@ -729,9 +735,30 @@ pub fn run_sweep(
         if let Some(solver) = v.solver {
             o.solver.solver = solver;
         }
+        let rows = match &v.planned {
+            Some(c) => {
+                let criterion = crate::plan::Criterion::parse(c).ok_or_else(|| {
+                    format!(
+                        "sweep variant `{}`: planned `{c}`: use d, a, e, o1 or o4",
+                        v.name
+                    )
+                })?;
+                let frames = &data
+                    .datasets
+                    .get(&spec.calibrate.train)
+                    .ok_or_else(|| missing(&spec.calibrate.train))?
+                    .frames;
+                let m = crate::plan::MeasurementModel {
+                    model_sigma_m: v.planned_model_sigma_mm.unwrap_or(0.0) / 1000.0,
+                    ..Default::default()
+                };
+                draws.planned_rows(&o, criterion, m, frames)?
+            }
+            None => draws.rows(&o, v.trials.unwrap_or(trials), &done, total)?,
+        };
         variants.push(SweepVariantReport {
             name: v.name.clone(),
-            rows: draws.rows(&o, v.trials.unwrap_or(trials), &done, total)?,
+            rows,
         });
     }
     Ok(SweepReport {
@@ -769,6 +796,70 @@ struct SweepDraws<'a> {
 }
 
 impl SweepDraws<'_> {
+    /// Per size, the training set the planner chooses from the pool's commanded poses (`frames`:
+    /// every pose the robot was commanded to, measured or not) by the start model, calibrated with
+    /// `copts`: one draw per size, as the plan is deterministic.
+    fn planned_rows(
+        &self,
+        copts: &CalibOptions,
+        criterion: crate::plan::Criterion,
+        measurement: crate::plan::MeasurementModel,
+        frames: &[std::sync::Arc<crate::sim::SimFrame>],
+    ) -> Result<Vec<SweepRow>, String> {
+        let sc = self.sc;
+        let cands: Vec<crate::plan::Candidate> = frames
+            .iter()
+            .map(|f| crate::plan::Candidate {
+                q_arm: f.pose.reading_arm.clone(),
+                q_head: f.pose.reading_head.clone(),
+            })
+            .collect();
+        let mut rows = Vec::new();
+        for &n in self.sizes {
+            let opts = crate::plan::PlanOptions {
+                selection: copts.selection.clone(),
+                poses: n.min(cands.len()),
+                criterion,
+                measurement,
+                seed: sc.seed,
+            };
+            let p = crate::plan::plan(self.robot, self.start, &cands, &opts)
+                .map_err(|e| format!("planned size {n}: {e}"))?;
+            let ids: Vec<&str> = p
+                .chosen
+                .iter()
+                .map(|&i| frames[i].pose.id.as_str())
+                .collect();
+            let train: Vec<Observation> = self
+                .pool
+                .iter()
+                .filter(|o| ids.contains(&o.id.as_str()))
+                .cloned()
+                .collect();
+            let cal = calibrate(self.robot, self.start, self.start_name, &train, copts, None)
+                .map_err(|e| format!("planned size {n}: {e}"))?;
+            let (st, _) = evaluate(&sc.robot, &cal.params.values, self.test);
+            let w = metrics::workspace_error(&sc.robot, &cal.params.values, self.workspace);
+            let paper = self
+                .spec
+                .sizes
+                .iter()
+                .position(|&s| s == n)
+                .and_then(|i| self.spec.paper_mm.get(i).copied());
+            rows.push(SweepRow {
+                train_size: n,
+                trials: 1,
+                mean_error_mm: st.mean * 1e3,
+                std_mm: 0.0,
+                min_mm: st.mean * 1e3,
+                max_mm: st.mean * 1e3,
+                workspace_mm: w * 1e3,
+                paper_mm: paper,
+            });
+        }
+        Ok(rows)
+    }
+
     /// Per size, `trials` draws calibrated with `copts` (draw `t` of size `n` is the same training
     /// set for every setting).
     fn rows(

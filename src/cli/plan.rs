@@ -1,0 +1,294 @@
+//! `handeye plan`: the poses that calibrate the robot best, as a CSV the robot can run.
+
+use super::calibrate::ModeArg;
+use super::data::start_params;
+use super::{emit, CliResult};
+use crate::calib::{Extras, Mode, Selection};
+use crate::io::write_atomic;
+use crate::plan::{plan, sample_candidates, Candidate, Criterion, MeasurementModel, PlanOptions};
+use crate::robot::{ChainId, JointKind, Robot};
+use crate::sim::poses::PoseOptions;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Arguments of `handeye plan`.
+#[derive(clap::Args, Debug)]
+#[command(after_help = "Examples:\n  \
+handeye plan --robot robots/jpl_modular_5dof.json --mode full --poses 20 --out poses.csv\n  \
+handeye plan --robot fixtures/panda_mdh.json --mode full --camera-mount --fixture --poses 30 \\\n    --candidates 4000 --criterion d --deg --out panda_poses.csv\n\n\
+The CSV has `id` and one column per joint (the arm's, then the head's, aimed), radians or degrees with --deg: \
+the CSV log format without x,y,z. Run the poses, fill in the measured ball (or record a bag and import it), \
+and give the file to `calibrate`. Candidates are judged by the start model only: the ball in view in both \
+images with a margin, at a depth the stereo head measures, the neck aimed at it, no collision, nothing hiding it.")]
+pub struct PlanArgs {
+    /// Robot file.
+    #[arg(long)]
+    robot: PathBuf,
+    /// Daily (joint offsets) or full (every non-trivial DH parameter, ties kept).
+    #[arg(long, value_enum, conflicts_with = "params")]
+    mode: Option<ModeArg>,
+    /// Instead of a mode: exactly these parameters (comma-separated names).
+    #[arg(long, value_delimiter = ',')]
+    params: Option<Vec<String>>,
+    /// Also free the fixture point in the hand.
+    #[arg(long)]
+    fixture: bool,
+    /// Also free the 6-DOF camera mount.
+    #[arg(long)]
+    camera_mount: bool,
+    /// The model the robot starts from: a set of the robot file or a result file (RESULT.json).
+    #[arg(long)]
+    start: Option<String>,
+    /// Poses to plan.
+    #[arg(long)]
+    poses: usize,
+    /// Random candidates to choose from.
+    #[arg(long, default_value_t = 2000, conflicts_with = "from")]
+    candidates: usize,
+    /// Candidates from a CSV (`id` and the joint columns, as the output).
+    #[arg(long)]
+    from: Option<PathBuf>,
+    /// d (D-optimal, default), a, e, o1 or o4.
+    #[arg(long, default_value = "d")]
+    criterion: String,
+    /// Joint columns in degrees (output, and --from input).
+    #[arg(long)]
+    deg: bool,
+    /// Skip the collision and occlusion checks (the ball in view is still required).
+    #[arg(long)]
+    no_geometry_checks: bool,
+    /// An isotropic model error added to the measurement model, mm.
+    #[arg(long, default_value_t = 0.0)]
+    model_sigma_mm: f64,
+    /// Seed of the candidates.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Write the poses here (CSV).
+    #[arg(long)]
+    out: PathBuf,
+    /// Print the plan's report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+fn joint_names(robot: &Robot) -> Vec<(ChainId, String, JointKind)> {
+    [ChainId::Arm, ChainId::Head]
+        .iter()
+        .flat_map(|&c| {
+            robot
+                .rig
+                .joints(c)
+                .iter()
+                .map(move |j| (c, j.name.clone(), j.kind))
+        })
+        .collect()
+}
+
+fn read_candidates(robot: &Robot, path: &PathBuf, deg: bool) -> anyhow::Result<Vec<Candidate>> {
+    let err = |m: String| anyhow::Error::msg(format!("{}: {m}", path.display()));
+    let mut rdr = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_path(path)
+        .map_err(|e| err(format!("cannot read: {e}")))?;
+    let header = rdr.headers().map_err(|e| err(e.to_string()))?.clone();
+    let names = joint_names(robot);
+    let cols: Vec<usize> = names
+        .iter()
+        .map(|(_, n, _)| {
+            header
+                .iter()
+                .position(|h| h == n)
+                .ok_or_else(|| err(format!("no column `{n}` (the robot file's joint)")))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let mut out = Vec::new();
+    for (line, rec) in rdr.records().enumerate() {
+        let rec = rec.map_err(|e| err(e.to_string()))?;
+        let mut c = Candidate {
+            q_arm: Vec::new(),
+            q_head: Vec::new(),
+        };
+        for ((chain, name, kind), &k) in names.iter().zip(&cols) {
+            let v: f64 = rec
+                .get(k)
+                .and_then(|s| s.parse().ok())
+                .filter(|v: &f64| v.is_finite())
+                .ok_or_else(|| err(format!("row {}: `{name}` is not a finite number", line + 2)))?;
+            let v = if deg && *kind == JointKind::Revolute {
+                v.to_radians()
+            } else {
+                v
+            };
+            match chain {
+                ChainId::Arm => c.q_arm.push(v),
+                ChainId::Head => c.q_head.push(v),
+            }
+        }
+        out.push(c);
+    }
+    Ok(out)
+}
+
+/// Runs `handeye plan`.
+pub fn run(args: PlanArgs) -> CliResult {
+    let robot = Robot::load(&args.robot)?;
+    let (start, start_name) = start_params(&robot, args.start.as_deref())?;
+    let extras = Extras {
+        fixture: args.fixture,
+        camera_mount: args.camera_mount,
+        ..Default::default()
+    };
+    let selection = match (&args.mode, &args.params) {
+        (Some(m), None) => Selection::Mode {
+            mode: match m {
+                ModeArg::Daily => Mode::Daily,
+                ModeArg::Full => Mode::Full,
+            },
+            extras,
+        },
+        (None, Some(names)) => Selection::Names {
+            names: names.clone(),
+            extras,
+        },
+        _ => {
+            return Err(anyhow::Error::msg(
+                "give --mode daily|full or --params NAMES",
+            ))
+        }
+    };
+    let criterion = Criterion::parse(&args.criterion).ok_or_else(|| {
+        anyhow::Error::msg(format!(
+            "--criterion `{}`: use d, a, e, o1 or o4",
+            args.criterion
+        ))
+    })?;
+    let pose = PoseOptions {
+        aim_jitter: 0.0,
+        ..PoseOptions::default()
+    };
+    let stereo = robot.stereo.ok_or_else(|| {
+        anyhow::Error::msg(format!(
+            "{}: no `stereo` section: planning needs the camera to check the ball is in view",
+            args.robot.display()
+        ))
+    })?;
+    let (cands, rejected) = match &args.from {
+        Some(f) => {
+            let all = read_candidates(&robot, f, args.deg)?;
+            let mut scene = if args.no_geometry_checks {
+                None
+            } else {
+                Some(
+                    crate::sim::scene::Scene::new(&robot, &start, &Default::default())
+                        .map_err(anyhow::Error::msg)?,
+                )
+            };
+            let n = all.len();
+            let kept: Vec<Candidate> = all
+                .into_iter()
+                .filter(|c| {
+                    crate::plan::reject(
+                        &robot,
+                        &start,
+                        &c.q_arm,
+                        &c.q_head,
+                        &pose,
+                        &stereo,
+                        scene.as_mut(),
+                    )
+                    .is_none()
+                })
+                .collect();
+            let r = n - kept.len();
+            (kept, r)
+        }
+        None => sample_candidates(
+            &robot,
+            &start,
+            args.candidates,
+            args.seed,
+            &pose,
+            !args.no_geometry_checks,
+        )?,
+    };
+    let opts = PlanOptions {
+        selection,
+        poses: args.poses,
+        criterion,
+        measurement: MeasurementModel {
+            model_sigma_m: args.model_sigma_mm / 1000.0,
+            ..MeasurementModel::default()
+        },
+        seed: args.seed,
+    };
+    let t0 = std::time::Instant::now();
+    let p = plan(&robot, &start, &cands, &opts)?;
+    let plan_s = t0.elapsed().as_secs_f64();
+    let names = joint_names(&robot);
+    let mut csv = format!(
+        "id,{}\n",
+        names
+            .iter()
+            .map(|(_, n, _)| n.as_str())
+            .collect::<Vec<_>>()
+            .join(",")
+    );
+    for (k, &i) in p.chosen.iter().enumerate() {
+        let c = &cands[i];
+        let vals: Vec<String> = c
+            .q_arm
+            .iter()
+            .chain(&c.q_head)
+            .zip(&names)
+            .map(|(v, (_, _, kind))| {
+                if args.deg && *kind == JointKind::Revolute {
+                    format!("{:.6}", v.to_degrees())
+                } else {
+                    format!("{v:.8}")
+                }
+            })
+            .collect();
+        csv.push_str(&format!("{k:04},{}\n", vals.join(",")));
+    }
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| anyhow::Error::msg(format!("cannot create {}: {e}", dir.display())))?;
+    }
+    write_atomic(&args.out, csv.as_bytes())?;
+    if args.json {
+        let mut v = serde_json::to_value(&p)?;
+        v["candidates"] = serde_json::json!(cands.len());
+        v["rejected"] = serde_json::json!(rejected);
+        v["start"] = serde_json::json!(start_name);
+        v["plan_time_s"] = serde_json::json!(plan_s);
+        super::emit_json(&v)?;
+    } else {
+        emit(&format!(
+            "wrote {}: {} poses from {} candidates ({} rejected by the start model `{start_name}`), {:?}-optimal: criterion {:.4}\n\
+             predicted error of the calibrated ball over the candidates (from the covariance): {:.3} mm RMS\n\
+             free: {} ({} fixed as unidentifiable{}); rank {} of {}, condition {:.3e}\n\
+             joint-space travel {:.2} rad (random order {:.2} rad); planned in {:.2} s\n",
+            args.out.display(),
+            p.chosen.len(),
+            cands.len(),
+            rejected,
+            p.criterion,
+            p.criterion_value,
+            p.predicted_rms_m * 1e3,
+            p.free.len(),
+            p.fixed_unidentifiable.len(),
+            if p.fixed_unidentifiable.is_empty() {
+                String::new()
+            } else {
+                format!(": {}", p.fixed_unidentifiable.join(", "))
+            },
+            p.identifiability.rank,
+            p.identifiability.n_params,
+            p.identifiability.condition_number,
+            p.path_length,
+            p.random_order_path_length,
+            plan_s
+        ))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
