@@ -33,6 +33,7 @@ fn bench(c: &mut Bench) {
             criterion: Criterion::D,
             measurement: Default::default(),
             seed: 1,
+            prior: None,
         };
         g.bench_function(format!("{} 20 of 4000", robot.rig.name()), |b| {
             b.iter(|| black_box(plan(&robot, &start, &cands, &opts).unwrap()))

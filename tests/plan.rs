@@ -304,3 +304,28 @@ fn the_csv_has_the_robots_joint_columns_and_goes_to_calibrate_once_measured() {
     ]));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The two planned-against-random studies pass their `planned_vs_random` expectations (paired over
+/// their eight seeds: planned no worse than the random mean at every size; 20 planned within
+/// 10 % of 60 random).
+#[test]
+fn planned_poses_calibrate_no_worse_than_random_ones_in_both_studies() {
+    let m = env!("CARGO_MANIFEST_DIR");
+    let out = handeye(&[
+        "suite",
+        "-q",
+        &format!("{m}/scenarios/studies/robonaut_planned_vs_random.json"),
+        &format!("{m}/scenarios/studies/jpl_planned_vs_random.json"),
+    ]);
+    assert_ok(&out);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("20 planned poses within 10 % of 60 random"),
+        "{text}"
+    );
+    assert_eq!(
+        text.matches("the planned set no worse than random draws")
+            .count(),
+        9
+    );
+}

@@ -65,7 +65,7 @@ impl PriorSpec {
     }
 
     /// The width for a free parameter.
-    pub(super) fn sigma(&self, robot: &Robot, fp: &FreeParam) -> f64 {
+    pub fn sigma(&self, robot: &Robot, fp: &FreeParam) -> f64 {
         let dh = matches!(
             robot.rig.layout()[fp.root].role,
             crate::robot::ParamRole::Dh { .. }

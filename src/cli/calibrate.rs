@@ -125,7 +125,7 @@ fn parse_loss(s: &str) -> anyhow::Result<Loss> {
     }
 }
 
-fn parse_prior(s: &str) -> anyhow::Result<PriorSpec> {
+pub fn parse_prior(s: &str) -> anyhow::Result<PriorSpec> {
     let v: Vec<f64> = s
         .split(',')
         .map(|x| x.trim().parse::<f64>())

@@ -57,7 +57,12 @@ pub struct PlanArgs {
     /// Skip the collision and occlusion checks (the ball in view is still required).
     #[arg(long)]
     no_geometry_checks: bool,
-    /// An isotropic model error added to the measurement model, mm.
+    /// The calibration's prior, LENGTH_MM,ANGLE_DEG (as `calibrate --prior`): poses then go where
+    /// the prior leaves the parameters loose.
+    #[arg(long)]
+    prior: Option<String>,
+    /// An isotropic model error added to the measurement model, mm: the model error your last
+    /// calibration reported (the errors the kinematic model does not describe).
     #[arg(long, default_value_t = 0.0)]
     model_sigma_mm: f64,
     /// Seed of the candidates.
@@ -220,6 +225,11 @@ pub fn run(args: PlanArgs) -> CliResult {
             ..MeasurementModel::default()
         },
         seed: args.seed,
+        prior: args
+            .prior
+            .as_deref()
+            .map(super::calibrate::parse_prior)
+            .transpose()?,
     };
     let t0 = std::time::Instant::now();
     let p = plan(&robot, &start, &cands, &opts)?;

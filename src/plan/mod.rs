@@ -100,6 +100,9 @@ pub struct PlanOptions {
     pub measurement: MeasurementModel,
     /// Seed of the random order the travel is compared with.
     pub seed: u64,
+    /// The calibration's Gaussian prior, if it has one: its information is where the choice
+    /// starts, so poses go where the prior leaves the parameters loose.
+    pub prior: Option<crate::calib::PriorSpec>,
 }
 
 /// A plan.
@@ -308,11 +311,22 @@ pub fn criterion_of(c: Criterion, m: &DMatrix<f64>, rows: usize) -> f64 {
 /// selection order.
 pub fn greedy(blocks: &[DMatrix<f64>], n: usize, c: Criterion) -> Vec<usize> {
     let p = blocks.first().map_or(0, |b| b.ncols());
+    greedy_from(blocks, n, c, &DMatrix::zeros(p, p))
+}
+
+/// [`greedy`] starting from the information `base` already holds (a prior's).
+pub fn greedy_from(
+    blocks: &[DMatrix<f64>],
+    n: usize,
+    c: Criterion,
+    base: &DMatrix<f64>,
+) -> Vec<usize> {
+    let p = blocks.first().map_or(0, |b| b.ncols());
     let scale = blocks.iter().map(|b| b.norm_squared()).sum::<f64>()
         / (blocks.len().max(1) * p.max(1)) as f64;
     // A ridge far below any direction the data inform: it only breaks ties while M is singular.
     let ridge = 1e-9 * scale.max(1e-300);
-    let mut m = DMatrix::<f64>::identity(p, p) * ridge;
+    let mut m = DMatrix::<f64>::identity(p, p) * ridge + base;
     let mut chosen: Vec<usize> = Vec::new();
     let mut taken = vec![false; blocks.len()];
     for _ in 0..n.min(blocks.len()) {
@@ -518,8 +532,18 @@ pub fn plan(
             b
         })
         .collect();
-    let picked = greedy(&blocks, opts.poses, opts.criterion);
-    let mut info = DMatrix::<f64>::zeros(p, p);
+    // The prior's information in the same equilibrated units: S P S with P = diag(1 / sigma^2).
+    let mut base = DMatrix::<f64>::zeros(p, p);
+    if let Some(prior) = &opts.prior {
+        for (k, fp) in free.params.iter().enumerate() {
+            let sd = prior.sigma(robot, fp);
+            if sd > 0.0 && sd.is_finite() {
+                base[(k, k)] = (scale[k] / sd).powi(2);
+            }
+        }
+    }
+    let picked = greedy_from(&blocks, opts.poses, opts.criterion, &base);
+    let mut info = base.clone();
     for &i in &picked {
         info += blocks[i].transpose() * &blocks[i];
     }
@@ -530,7 +554,12 @@ pub fn plan(
         jsel.rows_mut(3 * r, 3).copy_from(&all.rows(3 * i, 3));
     }
     let identifiability = crate::calib::identify::analyse(robot, &free, &jsel);
-    let cov = (jsel.transpose() * &jsel)
+    // The parameters' covariance from the chosen poses and the prior (unscaled units).
+    let mut prior_info = DMatrix::<f64>::zeros(p, p);
+    for k in 0..p {
+        prior_info[(k, k)] = base[(k, k)] / (scale[k] * scale[k]);
+    }
+    let cov = (jsel.transpose() * &jsel + prior_info)
         .pseudo_inverse(1e-12)
         .unwrap_or_else(|_| DMatrix::zeros(p, p));
     // Unwhitened Jacobians (1 m isotropic) of every candidate: the model's ball error there.

@@ -227,6 +227,8 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
                         ));
                     }
                 }
+                // A sweep's expectation: nothing to judge on a row.
+                Expect::PlannedVsRandom => {}
                 Expect::FloorBound => match (&row.floor_ratio, row.floor_ratio_expected) {
                     (Some(r), Some(e)) => out.push(mean_bound(
                         subject.clone(),
@@ -280,6 +282,11 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
                     ));
                 }
             }
+        }
+    }
+    if let (Some(sw), Some(spec)) = (&s.sweep, &sc.file.sweep) {
+        if spec.expect.contains(&Expect::PlannedVsRandom) {
+            out.extend(planned_checks(sw, spec));
         }
     }
     for t in &sc.file.theory {
@@ -491,4 +498,95 @@ pub fn regression_check(
         pass: delta <= tol,
         note: (delta < -tol).then(|| format!("improved by {:.4}", -delta)),
     }
+}
+
+/// The `planned_vs_random` checks of a sweep (see [`Expect::PlannedVsRandom`]).
+fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) -> Vec<Check> {
+    let mut out = Vec::new();
+    let planned: Vec<&(String, Vec<super::summary::SweepRowSummary>)> = sw
+        .variants
+        .iter()
+        .filter(|(name, _)| {
+            spec.variants
+                .iter()
+                .any(|v| &v.name == name && v.planned.is_some())
+        })
+        .collect();
+    let per_seed =
+        |s: &Stat| -> Vec<f64> { s.values.iter().map(|v| v.unwrap_or(f64::NAN)).collect() };
+    for (name, rows) in planned {
+        for (r, p) in sw.rows.iter().zip(rows) {
+            let (a, b) = (per_seed(&p.mean_error_mm), per_seed(&r.mean_error_mm));
+            let d: Vec<f64> = a
+                .iter()
+                .zip(&b)
+                .map(|(x, y)| x - y)
+                .filter(|v| v.is_finite())
+                .collect();
+            let n = d.len();
+            let subject = format!("sweep: {} training poses, {name}", r.train_size);
+            if n < 2 {
+                out.push(skipped(
+                    Kind::Theory,
+                    subject,
+                    "planned - random, mm",
+                    "one seed: no standard error",
+                ));
+                continue;
+            }
+            let m = d.iter().sum::<f64>() / n as f64;
+            let sd = (d.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
+            let slack =
+                t_quantile(n - 1, 0.99) * sd / (n as f64).sqrt() + 0.01 * r.mean_error_mm.mean;
+            out.push(Check {
+                kind: Kind::Theory,
+                subject,
+                metric: "planned - random mean error, mm".into(),
+                value: m,
+                lo: f64::NEG_INFINITY,
+                hi: slack,
+                rule: format!(
+                    "the planned set no worse than random draws: paired mean difference {m:+.3} mm <= {slack:.3} mm (t(n-1, 0.99) standard errors of {n} seeds, plus 1 % of {:.2} mm)",
+                    r.mean_error_mm.mean
+                ),
+                pass: m <= slack,
+                note: None,
+            });
+        }
+        let at = |rows: &[super::summary::SweepRowSummary], k: usize| {
+            rows.iter()
+                .find(|r| r.train_size == k)
+                .map(|r| r.mean_error_mm.clone())
+        };
+        if let (Some(p20), Some(r60)) = (at(rows, 20), at(&sw.rows, 60)) {
+            let (a, b) = (per_seed(&p20), per_seed(&r60));
+            let d: Vec<f64> = a
+                .iter()
+                .zip(&b)
+                .map(|(x, y)| x - 1.1 * y)
+                .filter(|v| v.is_finite())
+                .collect();
+            let n = d.len();
+            if n >= 2 {
+                let m = d.iter().sum::<f64>() / n as f64;
+                let sd = (d.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
+                let slack = t_quantile(n - 1, 0.99) * sd / (n as f64).sqrt();
+                out.push(Check {
+                    kind: Kind::Theory,
+                    subject: format!("sweep: 20 planned ({name}) against 60 random"),
+                    metric: "planned(20) - 1.1 x random(60), mm".into(),
+                    value: m,
+                    lo: f64::NEG_INFINITY,
+                    hi: slack,
+                    rule: format!(
+                        "20 planned poses within 10 % of 60 random: paired mean {:.3} - 1.1 x {:.3} = {m:+.3} mm <= {slack:.3} mm (t(n-1, 0.99) standard errors of {n} seeds)",
+                        p20.mean, r60.mean
+                    ),
+                    pass: m <= slack,
+                    note: None,
+                });
+            }
+        }
+    }
+    out
 }

@@ -414,6 +414,11 @@ pub enum Expect {
     /// the same measurements is at most `sqrt(1 + p / (N - p - 1))` (p free parameters, N = 3 x
     /// training poses) plus its sampling tolerance. Only where the truth is in the model class.
     FloorBound,
+    /// Theory of optimal design, for a sweep with a `planned` variant: at every size the planned
+    /// training set calibrates no worse than the random draws' mean (paired over seeds, to a
+    /// one-sided 99 % t bound plus 1 %), and 20 planned poses come within 10 % of 60 random ones
+    /// (where both sizes are swept).
+    PlannedVsRandom,
 }
 
 /// A training-set-size sweep (Table 6).

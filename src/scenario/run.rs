@@ -822,6 +822,7 @@ impl SweepDraws<'_> {
                 criterion,
                 measurement,
                 seed: sc.seed,
+                prior: copts.prior,
             };
             let p = crate::plan::plan(self.robot, self.start, &cands, &opts)
                 .map_err(|e| format!("planned size {n}: {e}"))?;
