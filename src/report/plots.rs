@@ -173,3 +173,90 @@ pub fn sweep_svg(path: &Path, title: &str, sw: &SweepSummary) -> Result<(), crat
     }
     crate::io::write_atomic(path, buf.as_bytes())
 }
+
+/// The sweep's random draws against the variants named in `names` (the planned training sets):
+/// the median over seeds per size, with the seeds' spread as bars.
+pub fn planned_vs_random_svg(
+    path: &Path,
+    title: &str,
+    sw: &SweepSummary,
+    names: &[String],
+) -> Result<(), crate::io::IoError> {
+    let e = err(path);
+    let series: Vec<(&str, &[crate::scenario::summary::SweepRowSummary])> =
+        std::iter::once(("random draws (mean over draws)", sw.rows.as_slice()))
+            .chain(
+                sw.variants
+                    .iter()
+                    .filter(|(n, _)| names.contains(n))
+                    .map(|(n, r)| (n.as_str(), r.as_slice())),
+            )
+            .collect();
+    let max_n = sw.rows.iter().map(|r| r.train_size).max().unwrap_or(1) as f64;
+    let top = series
+        .iter()
+        .flat_map(|(_, rows)| rows.iter().map(|r| r.mean_error_mm.hi))
+        .fold(0.0, f64::max)
+        * 1.15;
+    let bottom = series
+        .iter()
+        .flat_map(|(_, rows)| rows.iter().map(|r| r.mean_error_mm.lo))
+        .fold(f64::INFINITY, f64::min)
+        * 0.9;
+    let colours = [BLUE_, RED_, RGBColor(40, 150, 60), RGBColor(150, 80, 170)];
+    let mut buf = String::new();
+    {
+        let root = SVGBackend::with_string(&mut buf, (800, 450)).into_drawing_area();
+        root.fill(&WHITE).map_err(&e)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..max_n * 1.05 + 2.0, bottom.max(0.0)..top)
+            .map_err(&e)?;
+        chart
+            .configure_mesh()
+            .x_desc("training poses")
+            .y_desc("mean error on held-out poses, mm")
+            .draw()
+            .map_err(&e)?;
+        for (k, (name, rows)) in series.iter().enumerate() {
+            let c = colours[k % colours.len()];
+            // Offset the series a little so their bars do not hide each other.
+            let dx = k as f64 * 0.4;
+            let pts: Vec<(f64, f64)> = rows
+                .iter()
+                .map(|r| (r.train_size as f64 + dx, r.mean_error_mm.median))
+                .collect();
+            chart
+                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
+                .map_err(&e)?
+                .label(name.to_string())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
+                });
+            chart
+                .draw_series(rows.iter().map(|r| {
+                    let x = r.train_size as f64 + dx;
+                    PathElement::new(
+                        vec![(x, r.mean_error_mm.lo), (x, r.mean_error_mm.hi)],
+                        c.stroke_width(1),
+                    )
+                }))
+                .map_err(&e)?;
+            chart
+                .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
+                .map_err(&e)?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .draw()
+            .map_err(&e)?;
+        root.present().map_err(&e)?;
+    }
+    crate::io::write_atomic(path, buf.as_bytes())
+}

@@ -136,6 +136,23 @@ pub fn write_report(
             sw,
         )?;
         md.push_str("\n![sweep](table6.svg)\n");
+        let planned: Vec<String> = sc
+            .file
+            .sweep
+            .iter()
+            .flat_map(|s| s.variants.iter())
+            .filter(|v| v.planned.is_some())
+            .map(|v| v.name.clone())
+            .collect();
+        if !planned.is_empty() {
+            plots::planned_vs_random_svg(
+                &out.join("planned_vs_random.svg"),
+                &format!("{}: planned against random training sets", summary.name),
+                sw,
+                &planned,
+            )?;
+            md.push_str("\n![planned against random](planned_vs_random.svg) the median over seeds of the held-out error, bars: the seeds' spread.\n");
+        }
     }
     Ok(md)
 }
