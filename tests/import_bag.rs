@@ -168,6 +168,45 @@ fn metres_and_millimetres_give_the_same_dataset() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+#[test]
+fn the_baseline_comes_from_the_right_cameras_p_when_given() {
+    let dir = tempdir("bag_right");
+    let run = |right: &str, out: &Path| {
+        handeye(&[
+            "import-bag",
+            bag("panda_mm.bag").to_str().unwrap(),
+            "--joints",
+            "/joint_states",
+            "--depth",
+            "/camera/depth/image_raw",
+            "--camera-info",
+            "/camera/depth/camera_info",
+            "--right-camera-info",
+            right,
+            "--robot",
+            &robot(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let ds = dir.join("ds");
+    assert_ok(&run("/camera/right/camera_info", &ds));
+    let index: Value =
+        serde_json::from_str(&std::fs::read_to_string(ds.join("dataset.json")).unwrap()).unwrap();
+    // make_bags.py writes -fx B with B = 9.5 cm; the robot file says 12 cm.
+    assert!((index["camera"]["baseline_m"].as_f64().unwrap() - 0.095).abs() < 1e-12);
+    // The left camera's info given as the right: no baseline term, an error, nothing written.
+    let out = dir.join("left_as_right");
+    assert_fails(
+        &run("/camera/depth/camera_info", &out),
+        &["not a right camera's CameraInfo"],
+    );
+    assert!(!out.exists());
+    let out = dir.join("no_topic");
+    assert_fails(&run("/camera/nope", &out), &["/camera/nope", "no messages"]);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// The first chunk's compressed records: where a corrupt chunk is made.
 fn first_chunk_data(b: &[u8]) -> usize {
     let u64_at = |i: usize| u64::from_le_bytes(b[i..i + 8].try_into().unwrap()) as usize;

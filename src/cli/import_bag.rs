@@ -29,6 +29,10 @@ pub struct ImportBagArgs {
     /// The depth camera's sensor_msgs/msg/CameraInfo topic.
     #[arg(long)]
     camera_info: String,
+    /// The stereo pair's right camera's CameraInfo topic: its P gives the baseline (default: the
+    /// depth camera's P if it holds one, else the robot file's stereo baseline).
+    #[arg(long)]
+    right_camera_info: Option<String>,
     /// The robot file (its joint names are looked up in the joint states).
     #[arg(long)]
     robot: PathBuf,
@@ -50,6 +54,7 @@ pub fn run(args: ImportBagArgs) -> CliResult {
         joints: args.joints.clone(),
         depth: args.depth.clone(),
         camera_info: args.camera_info.clone(),
+        right_camera_info: args.right_camera_info.clone(),
         max_dt_s: args.max_dt,
         still_rad_s: args.still_threshold,
     };

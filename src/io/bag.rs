@@ -8,8 +8,9 @@
 //!   the error says.
 //! - Messages: CDR (the `cdr` crate, serde) of `sensor_msgs/msg/JointState`, `sensor_msgs/msg/Image`
 //!   (depth in `16UC1` millimetres or `32FC1` metres; 0 or NaN = no data; other encodings are an
-//!   error) and `sensor_msgs/msg/CameraInfo` (the intrinsics from K; the stereo baseline from P's
-//!   `-fx B` term where the camera is a right camera, else from the robot file's stereo).
+//!   error) and `sensor_msgs/msg/CameraInfo` (the intrinsics from K; the stereo baseline from the
+//!   `-fx B` term of the right camera's P, given as its own topic or found in the depth camera's,
+//!   else from the robot file's stereo).
 //! - Pairing, by header stamps: each depth frame gets, from every joint topic, the joint state
 //!   nearest in time within `max_dt`, and only while the arm is still (every robot joint's speed
 //!   at most the threshold, from the message's velocity field or, without one, from the
@@ -39,6 +40,8 @@ pub struct BagSpec {
     pub depth: String,
     /// The depth camera's `sensor_msgs/msg/CameraInfo` topic.
     pub camera_info: String,
+    /// The stereo pair's right camera's `CameraInfo` topic, whose P gives the baseline (`-fx B`).
+    pub right_camera_info: Option<String>,
     /// The largest time between a depth frame and the joint state paired with it, s.
     pub max_dt_s: f64,
     /// The largest joint speed at which the arm counts as still, rad/s (m/s for prismatic).
@@ -291,6 +294,8 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
         .collect();
     let mut images: Vec<(f64, Image)> = Vec::new();
     let mut infos: Vec<CameraInfo> = Vec::new();
+    let mut right_infos: Vec<CameraInfo> = Vec::new();
+    let right_topic = spec.right_camera_info.as_deref();
     let mut seen: BTreeMap<String, String> = BTreeMap::new();
     let mut messages = 0;
     let files = mcap_files(path)?;
@@ -330,7 +335,7 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
                 JOINT_STATE
             } else if topic == spec.depth {
                 IMAGE
-            } else if topic == spec.camera_info {
+            } else if topic == spec.camera_info || Some(topic) == right_topic {
                 CAMERA_INFO
             } else {
                 continue;
@@ -361,6 +366,9 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
                 IMAGE => {
                     let im: Image = decode(file, topic, k, &m.data)?;
                     images.push((im.header.seconds(), im));
+                }
+                _ if Some(topic) == right_topic && topic != spec.camera_info => {
+                    right_infos.push(decode(file, topic, k, &m.data)?)
                 }
                 _ => infos.push(decode(file, topic, k, &m.data)?),
             }
@@ -453,7 +461,24 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
             ),
         ));
     }
-    let baseline = if info.p[3] != 0.0 && info.p[0] != 0.0 {
+    let baseline = if let Some(t) = right_topic {
+        let r = if t == spec.camera_info {
+            infos.first()
+        } else {
+            right_infos.first()
+        };
+        let Some(r) = r else {
+            return Err(missing(t));
+        };
+        if r.p[3] == 0.0 || r.p[0] == 0.0 {
+            return Err(IoError::field(
+                first,
+                t.to_string(),
+                "P has no -fx B term: not a right camera's CameraInfo".into(),
+            ));
+        }
+        (-r.p[3] / r.p[0]).abs()
+    } else if info.p[3] != 0.0 && info.p[0] != 0.0 {
         (-info.p[3] / info.p[0]).abs()
     } else {
         match robot.stereo {
