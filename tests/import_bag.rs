@@ -21,20 +21,33 @@ fn robot() -> String {
 }
 
 fn import(bag: &Path, out: &Path) -> std::process::Output {
-    handeye(&[
+    import_with(bag, out, &robot(), "/joint_states", &[])
+}
+
+/// `import-bag` of `bag` into `out` for `robot`, joints from `joints`, with `extra` arguments.
+fn import_with(
+    bag: &Path,
+    out: &Path,
+    robot: &str,
+    joints: &str,
+    extra: &[&str],
+) -> std::process::Output {
+    let mut args = vec![
         "import-bag",
         bag.to_str().unwrap(),
         "--joints",
-        "/joint_states",
+        joints,
         "--depth",
         "/camera/depth/image_raw",
         "--camera-info",
         "/camera/depth/camera_info",
         "--robot",
-        &robot(),
+        robot,
         "--out",
         out.to_str().unwrap(),
-    ])
+    ];
+    args.extend_from_slice(extra);
+    handeye(&args)
 }
 
 /// The log rows the bag was rendered from: the ball's centre in the camera frame.
@@ -172,22 +185,13 @@ fn metres_and_millimetres_give_the_same_dataset() {
 fn the_baseline_comes_from_the_right_cameras_p_when_given() {
     let dir = tempdir("bag_right");
     let run = |right: &str, out: &Path| {
-        handeye(&[
-            "import-bag",
-            bag("panda_mm.bag").to_str().unwrap(),
-            "--joints",
-            "/joint_states",
-            "--depth",
-            "/camera/depth/image_raw",
-            "--camera-info",
-            "/camera/depth/camera_info",
-            "--right-camera-info",
-            right,
-            "--robot",
+        import_with(
+            &bag("panda_mm.bag"),
+            out,
             &robot(),
-            "--out",
-            out.to_str().unwrap(),
-        ])
+            "/joint_states",
+            &["--right-camera-info", right],
+        )
     };
     let ds = dir.join("ds");
     assert_ok(&run("/camera/right/camera_info", &ds));
@@ -262,37 +266,23 @@ fn bad_bags_are_clear_errors_and_nothing_is_written() {
     }
     // A robot whose joints the bag does not carry.
     let out = dir.join("wrong_robot");
-    let o = handeye(&[
-        "import-bag",
-        bag("panda_mm.bag").to_str().unwrap(),
-        "--joints",
-        "/joint_states",
-        "--depth",
-        "/camera/depth/image_raw",
-        "--camera-info",
-        "/camera/depth/camera_info",
-        "--robot",
+    let o = import_with(
+        &bag("panda_mm.bag"),
+        &out,
         &format!("{}/robots/robonaut_unit_a.json", env!("CARGO_MANIFEST_DIR")),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+        "/joint_states",
+        &[],
+    );
     assert_fails(&o, &["joint `shoulder_roll`", "none of the joint topics"]);
     assert!(!out.exists());
     // A topic of the wrong type.
-    let o = handeye(&[
-        "import-bag",
-        bag("panda_mm.bag").to_str().unwrap(),
-        "--joints",
-        "/camera/depth/camera_info",
-        "--depth",
-        "/camera/depth/image_raw",
-        "--camera-info",
-        "/camera/depth/camera_info",
-        "--robot",
+    let o = import_with(
+        &bag("panda_mm.bag"),
+        &out,
         &robot(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+        "/camera/depth/camera_info",
+        &[],
+    );
     assert_fails(&o, &["has type `sensor_msgs/msg/CameraInfo`", "JointState"]);
     // An existing dataset is never overwritten.
     let ds = dir.join("ds");

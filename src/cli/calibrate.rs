@@ -19,6 +19,37 @@ pub enum ModeArg {
     Full,
 }
 
+/// The free parameters of `--mode` or `--params`, with `--fixture` and `--camera-mount` freeing
+/// their slots with either (as `calibrate` and `plan` both take them).
+pub fn selection_of(
+    mode: Option<ModeArg>,
+    params: Option<&[String]>,
+    fixture: bool,
+    camera_mount: bool,
+) -> anyhow::Result<Selection> {
+    let extras = Extras {
+        fixture,
+        camera_mount,
+        ..Default::default()
+    };
+    match (mode, params) {
+        (Some(m), None) => Ok(Selection::Mode {
+            mode: match m {
+                ModeArg::Daily => Mode::Daily,
+                ModeArg::Full => Mode::Full,
+            },
+            extras,
+        }),
+        (None, Some(names)) => Ok(Selection::Names {
+            names: names.to_vec(),
+            extras,
+        }),
+        _ => Err(anyhow::Error::msg(
+            "give --mode daily|full or --params NAMES",
+        )),
+    }
+}
+
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
 enum SolverArg {
     Lm,
@@ -156,30 +187,12 @@ pub fn run(args: CalibrateArgs) -> CliResult {
     if let Some(ids) = &args.train {
         obs = select_ids(obs, ids)?;
     }
-    // --fixture and --camera-mount free their slots with a mode or with --params alike.
-    let extras = Extras {
-        fixture: args.fixture,
-        camera_mount: args.camera_mount,
-        ..Default::default()
-    };
-    let selection = match (&args.mode, &args.params) {
-        (Some(m), None) => Selection::Mode {
-            mode: match m {
-                ModeArg::Daily => Mode::Daily,
-                ModeArg::Full => Mode::Full,
-            },
-            extras,
-        },
-        (None, Some(names)) => Selection::Names {
-            names: names.clone(),
-            extras,
-        },
-        _ => {
-            return Err(anyhow::Error::msg(
-                "give --mode daily|full or --params NAMES",
-            ))
-        }
-    };
+    let selection = selection_of(
+        args.mode,
+        args.params.as_deref(),
+        args.fixture,
+        args.camera_mount,
+    )?;
     if !(args.sigma_mm.is_finite() && args.sigma_mm > 0.0) {
         return Err(anyhow::Error::msg("--sigma-mm must be a positive number"));
     }

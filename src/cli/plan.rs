@@ -1,9 +1,8 @@
 //! `handeye plan`: the poses that calibrate the robot best, as a CSV the robot can run.
 
-use super::calibrate::ModeArg;
+use super::calibrate::{selection_of, ModeArg};
 use super::data::start_params;
 use super::{emit, CliResult};
-use crate::calib::{Extras, Mode, Selection};
 use crate::io::write_atomic;
 use crate::plan::{plan, sample_candidates, Candidate, Criterion, MeasurementModel, PlanOptions};
 use crate::robot::{ChainId, JointKind, Robot};
@@ -138,29 +137,12 @@ fn read_candidates(robot: &Robot, path: &PathBuf, deg: bool) -> anyhow::Result<V
 pub fn run(args: PlanArgs) -> CliResult {
     let robot = Robot::load(&args.robot)?;
     let (start, start_name) = start_params(&robot, args.start.as_deref())?;
-    let extras = Extras {
-        fixture: args.fixture,
-        camera_mount: args.camera_mount,
-        ..Default::default()
-    };
-    let selection = match (&args.mode, &args.params) {
-        (Some(m), None) => Selection::Mode {
-            mode: match m {
-                ModeArg::Daily => Mode::Daily,
-                ModeArg::Full => Mode::Full,
-            },
-            extras,
-        },
-        (None, Some(names)) => Selection::Names {
-            names: names.clone(),
-            extras,
-        },
-        _ => {
-            return Err(anyhow::Error::msg(
-                "give --mode daily|full or --params NAMES",
-            ))
-        }
-    };
+    let selection = selection_of(
+        args.mode,
+        args.params.as_deref(),
+        args.fixture,
+        args.camera_mount,
+    )?;
     let criterion = Criterion::parse(&args.criterion).ok_or_else(|| {
         anyhow::Error::msg(format!(
             "--criterion `{}`: use d, a, e, o1 or o4",

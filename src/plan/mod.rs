@@ -26,7 +26,7 @@
 use crate::base::{rng, Observation};
 use crate::calib::{FreeSet, Identifiability, Loss, Problem, Selection, Weighting};
 use crate::robot::{ChainId, Params, Robot};
-use crate::sim::poses::{sample_candidate, PoseOptions};
+use crate::sim::poses::{rejection, sample_candidate, Pose, PoseOptions};
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use serde::Serialize;
 
@@ -227,22 +227,13 @@ pub fn reject(
             }
         }
     }
-    let eye = match rig.fixture_in_eye(model, q_arm, q_head) {
-        Ok(e) => e,
-        Err(e) => return Some(e.to_string()),
+    // In range and fully inside both images: sim::poses::rejection, by the model.
+    let candidate = Pose {
+        q_arm: q_arm.to_vec(),
+        q_head: q_head.to_vec(),
     };
-    if eye.z < pose.min_range || eye.z > pose.max_range {
-        return Some(format!(
-            "ball outside the stereo range: at depth {:.2} m",
-            eye.z
-        ));
-    }
-    let (k, r) = (&stereo.intrinsics, robot.fixture_radius);
-    if !k.sphere_inside(&eye, r, pose.margin_px) {
-        return Some("ball not fully inside the left image".into());
-    }
-    if !k.sphere_inside(&stereo.to_right(&eye), r, pose.margin_px) {
-        return Some("ball not fully inside the right image".into());
+    if let Some(why) = rejection(robot, stereo, model, &candidate, pose) {
+        return Some(why);
     }
     if let Some(scene) = scene {
         if let Err(e) = scene.update(robot, model, q_arm, q_head, &Vector3::zeros()) {
@@ -252,7 +243,9 @@ pub fn reject(
             return Some(format!("collision: {a} touches {b}"));
         }
         let cam = rig.camera_pose(model, q_head).ok()?;
+        let eye = rig.fixture_in_eye(model, q_arm, q_head).ok()?;
         let ball = cam.transform_point(&eye);
+        let r = robot.fixture_radius;
         let right = cam.transform_point(&Vector3::new(stereo.baseline, 0.0, 0.0));
         if let Some(why) = scene
             .ball_occluded(&cam.pos, &ball, r)

@@ -796,6 +796,24 @@ struct SweepDraws<'a> {
 }
 
 impl SweepDraws<'_> {
+    /// Calibrates from `train` with `copts`; the held-out mean error and the workspace error, mm.
+    fn judge(&self, train: &[Observation], copts: &CalibOptions) -> Result<(f64, f64), String> {
+        let cal = calibrate(self.robot, self.start, self.start_name, train, copts, None)
+            .map_err(|e| e.to_string())?;
+        let (st, _) = evaluate(&self.sc.robot, &cal.params.values, self.test);
+        let w = metrics::workspace_error(&self.sc.robot, &cal.params.values, self.workspace);
+        Ok((st.mean * 1e3, w * 1e3))
+    }
+
+    /// The paper's value for size `n`, when the size is one of the file's.
+    fn paper_at(&self, n: usize) -> Option<f64> {
+        self.spec
+            .sizes
+            .iter()
+            .position(|&s| s == n)
+            .and_then(|i| self.spec.paper_mm.get(i).copied())
+    }
+
     /// Per size, the training set the planner chooses from the pool's commanded poses (`frames`:
     /// every pose the robot was commanded to, measured or not) by the start model, calibrated with
     /// `copts`: one draw per size, as the plan is deterministic.
@@ -837,24 +855,18 @@ impl SweepDraws<'_> {
                 .filter(|o| ids.contains(&o.id.as_str()))
                 .cloned()
                 .collect();
-            let cal = calibrate(self.robot, self.start, self.start_name, &train, copts, None)
+            let (mean_mm, w_mm) = self
+                .judge(&train, copts)
                 .map_err(|e| format!("planned size {n}: {e}"))?;
-            let (st, _) = evaluate(&sc.robot, &cal.params.values, self.test);
-            let w = metrics::workspace_error(&sc.robot, &cal.params.values, self.workspace);
-            let paper = self
-                .spec
-                .sizes
-                .iter()
-                .position(|&s| s == n)
-                .and_then(|i| self.spec.paper_mm.get(i).copied());
+            let paper = self.paper_at(n);
             rows.push(SweepRow {
                 train_size: n,
                 trials: 1,
-                mean_error_mm: st.mean * 1e3,
+                mean_error_mm: mean_mm,
                 std_mm: 0.0,
-                min_mm: st.mean * 1e3,
-                max_mm: st.mean * 1e3,
-                workspace_mm: w * 1e3,
+                min_mm: mean_mm,
+                max_mm: mean_mm,
+                workspace_mm: w_mm,
                 paper_mm: paper,
             });
         }
@@ -886,14 +898,12 @@ impl SweepDraws<'_> {
                     }
                     let train: Vec<Observation> =
                         idx[..n].iter().map(|&i| pool[i].clone()).collect();
-                    let cal =
-                        calibrate(self.robot, self.start, self.start_name, &train, copts, None)
-                            .map_err(|e| format!("size {n}, draw {t}: {e}"))?;
-                    let (st, _) = evaluate(&sc.robot, &cal.params.values, self.test);
-                    let w = metrics::workspace_error(&sc.robot, &cal.params.values, self.workspace);
+                    let judged = self
+                        .judge(&train, copts)
+                        .map_err(|e| format!("size {n}, draw {t}: {e}"))?;
                     let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                     (self.opts.progress)("sweep", k, total);
-                    Ok((st.mean * 1e3, w * 1e3))
+                    Ok(judged)
                 })
                 .collect();
             let draws: Vec<(f64, f64)> = draws.into_iter().collect::<Result<_, _>>()?;
@@ -904,13 +914,7 @@ impl SweepDraws<'_> {
             } else {
                 0.0
             };
-            // The paper's value for this size, when the size is one of the file's.
-            let paper = self
-                .spec
-                .sizes
-                .iter()
-                .position(|&s| s == n)
-                .and_then(|i| self.spec.paper_mm.get(i).copied());
+            let paper = self.paper_at(n);
             rows.push(SweepRow {
                 train_size: n,
                 trials,
