@@ -45,7 +45,7 @@ fn bench(c: &mut Criterion) {
         .unwrap();
     let st = robot.stereo.unwrap();
     let fb = st.intrinsics.fx * st.baseline;
-    let r = robot.fixture_radius;
+    let r = robot.fixture_radius();
     let seeds: Vec<Vector3<f64>> = frames
         .iter()
         .map(|f| f.pose.fixture_eye + Vector3::new(0.09, -0.08, 0.09))

@@ -40,7 +40,10 @@ fn day2(n: usize, seed: u64) -> (Robot, Vec<Observation>) {
 
 fn write_csv(robot: &Robot, obs: &[Observation], path: &Path, deg: bool) {
     let mut s = String::from("id");
-    for c in [handeye::robot::ChainId::Arm, handeye::robot::ChainId::Head] {
+    for c in [
+        handeye::robot::ChainId::Arm(0),
+        handeye::robot::ChainId::Head,
+    ] {
         for j in robot.rig.joints(c) {
             s.push(',');
             s.push_str(&j.name);
@@ -190,6 +193,7 @@ fn calibration_from_a_dataset_directory_skips_failed_detections() {
             .map(|(i, o)| DetectionRecord {
                 id: o.id.clone(),
                 found: i != 7,
+                radius_m: None,
                 center_m: (i != 7).then(|| [o.measured.x, o.measured.y, o.measured.z]),
                 covariance_m2: o.covariance.map(|c| {
                     [

@@ -36,7 +36,7 @@ fn fk_chain_prints_the_dh_product() {
         .collect();
     let t = robot
         .rig
-        .chain_pose(robot.params(Some("full_ds1")).unwrap(), ChainId::Arm, &q)
+        .chain_pose(robot.params(Some("full_ds1")).unwrap(), ChainId::Arm(0), &q)
         .unwrap()
         .to_rows();
     for r in 0..4 {

@@ -249,7 +249,7 @@ fn robust_to_a_distractor_links_floor_and_a_15_cm_seed_error() {
         .unwrap();
     let st = robot.stereo.unwrap();
     let fcfg = matched_config(Preset::Default, &st, &world.cfg.stereo);
-    let r = robot.fixture_radius;
+    let r = robot.fixture_radius();
     let results: Vec<(String, Option<f64>, Option<NotFound>, f64)> = frames
         .par_iter()
         .enumerate()

@@ -65,7 +65,7 @@ fn check(robot_file: &str, seed: u64) {
     let text = handeye::io::urdf::to_urdf(&robot, &params, "test");
     let urdf = urdf_rs::read_from_string(&text).expect("urdf-rs parses what we write");
     let rig = &robot.rig;
-    let arm = rig.joints(handeye::robot::ChainId::Arm);
+    let arm = rig.joints(handeye::robot::ChainId::Arm(0));
     let head = rig.joints(handeye::robot::ChainId::Head);
     let mut r = rand::rngs::StdRng::seed_from_u64(seed);
     let mut worst = 0.0f64;

@@ -104,7 +104,7 @@ proptest! {
         if let Ok(r) = Robot::load(&f) {
             // Whatever loads must be usable: every set evaluates without a panic.
             let p = r.params(None).unwrap().clone();
-            let qa = vec![0.1; r.rig.joints(handeye::robot::ChainId::Arm).len()];
+            let qa = vec![0.1; r.rig.joints(handeye::robot::ChainId::Arm(0)).len()];
             let qh = vec![0.0; r.rig.joints(handeye::robot::ChainId::Head).len()];
             let _ = r.rig.fixture_in_eye(&p, &qa, &qh);
             let _ = r.to_json();

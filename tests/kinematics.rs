@@ -99,7 +99,7 @@ fn planar_2r_matches_hand_computation() {
     let rig = Rig::new("2r", vec![revolute("q1"), revolute("q2")], vec![]).unwrap();
     let (l1, l2) = (0.7, 0.4);
     let mut p = rig.zero_params();
-    set_dh(&rig, &mut p, ChainId::Arm, 1, [0.0, 0.0, 0.0, l1]);
+    set_dh(&rig, &mut p, ChainId::Arm(0), 1, [0.0, 0.0, 0.0, l1]);
     p[rig.fixture_offset()] = l2;
     for (q1, q2) in [(0.0, 0.0), (0.3, -1.1), (FRAC_PI_2, FRAC_PI_2), (-2.5, 0.8)] {
         let expect = Vector3::new(
@@ -112,7 +112,7 @@ fn planar_2r_matches_hand_computation() {
             (got - expect).norm() < 1e-12,
             "q=({q1},{q2}): {got} vs {expect}"
         );
-        let t = rig.chain_pose(&p, ChainId::Arm, &[q1, q2]).unwrap();
+        let t = rig.chain_pose(&p, ChainId::Arm(0), &[q1, q2]).unwrap();
         assert!((t.pos - Vector3::new(l1 * q1.cos(), l1 * q1.sin(), 0.0)).norm() < 1e-12);
         assert!((t.rot[(0, 0)] - (q1 + q2).cos()).abs() < 1e-12);
         assert!((t.rot[(1, 0)] - (q1 + q2).sin()).abs() < 1e-12);
@@ -127,9 +127,9 @@ fn twist_of_90_degrees_matches_hand_computation() {
     let rig = Rig::new("twist", vec![revolute("q1"), revolute("q2")], vec![]).unwrap();
     let (a, d) = (0.2, 0.3);
     let mut p = rig.zero_params();
-    set_dh(&rig, &mut p, ChainId::Arm, 1, [0.0, d, FRAC_PI_2, a]);
+    set_dh(&rig, &mut p, ChainId::Arm(0), 1, [0.0, d, FRAC_PI_2, a]);
     let q2 = 0.4;
-    let t = rig.chain_pose(&p, ChainId::Arm, &[0.0, q2]).unwrap();
+    let t = rig.chain_pose(&p, ChainId::Arm(0), &[0.0, q2]).unwrap();
     assert!(
         (t.pos - Vector3::new(a, -d, 0.0)).norm() < 1e-12,
         "{}",
@@ -143,7 +143,9 @@ fn twist_of_90_degrees_matches_hand_computation() {
     let z2 = t.rot.column(2).into_owned();
     assert!((z2 - Vector3::new(0.0, -1.0, 0.0)).norm() < 1e-12, "{z2}");
     // With q1 = 90 deg everything turns about z: (a, -d, 0) -> (d, a, 0).
-    let t = rig.chain_pose(&p, ChainId::Arm, &[FRAC_PI_2, q2]).unwrap();
+    let t = rig
+        .chain_pose(&p, ChainId::Arm(0), &[FRAC_PI_2, q2])
+        .unwrap();
     assert!(
         (t.pos - Vector3::new(d, a, 0.0)).norm() < 1e-12,
         "{}",
@@ -157,8 +159,8 @@ fn prismatic_joint_adds_to_d() {
     slide.kind = JointKind::Prismatic;
     let rig = Rig::new("p", vec![slide], vec![]).unwrap();
     let mut p = rig.zero_params();
-    set_dh(&rig, &mut p, ChainId::Arm, 0, [0.0, 0.1, 0.0, 0.0]);
-    let t = rig.chain_pose(&p, ChainId::Arm, &[0.25]).unwrap();
+    set_dh(&rig, &mut p, ChainId::Arm(0), 0, [0.0, 0.1, 0.0, 0.0]);
+    let t = rig.chain_pose(&p, ChainId::Arm(0), &[0.25]).unwrap();
     assert!((t.pos - Vector3::new(0.0, 0.0, 0.35)).norm() < 1e-12);
 }
 
@@ -183,14 +185,14 @@ fn robonaut_chains_match_craigs_closed_form() {
     for set in ["as_designed", "full_ds1", "daily_ds2", "daily_ds2a"] {
         let p = robot.params(Some(set)).unwrap();
         for _ in 0..5 {
-            let qa = random_q(rig, ChainId::Arm, &mut rng);
+            let qa = random_q(rig, ChainId::Arm(0), &mut rng);
             let qh = random_q(rig, ChainId::Head, &mut rng);
-            for (chain, q) in [(ChainId::Arm, &qa), (ChainId::Head, &qh)] {
+            for (chain, q) in [(ChainId::Arm(0), &qa), (ChainId::Head, &qh)] {
                 let ours = rig.chain_pose(p, chain, q).unwrap().to_matrix();
                 let theirs = craig_chain(&robot, p, chain, q);
                 assert!(
                     (ours - theirs).abs().max() < 1e-12,
-                    "{set} {chain}: {ours} vs {theirs}"
+                    "{set} {chain:?}: {ours} vs {theirs}"
                 );
             }
             // The full prediction: (M_head A_N C)^-1 M_arm A P_e.
@@ -198,7 +200,7 @@ fn robonaut_chains_match_craigs_closed_form() {
                 let (xyz, rpy) = p.mount(rig, id);
                 urdf(xyz, rpy)
             };
-            let hand = m(MountId::ArmMount) * craig_chain(&robot, p, ChainId::Arm, &qa);
+            let hand = m(MountId::Arm(0)) * craig_chain(&robot, p, ChainId::Arm(0), &qa);
             let cam = m(MountId::HeadMount)
                 * craig_chain(&robot, p, ChainId::Head, &qh)
                 * m(MountId::Camera);
@@ -255,6 +257,8 @@ fn perturbed(robot: &Robot, set: &str, rng: &mut StdRng) -> Params {
         *v += match info.kind {
             ParamKind::Length => rng.random_range(-0.02..0.02),
             ParamKind::Angle => rng.random_range(-0.1..0.1),
+            ParamKind::Ratio => rng.random_range(-0.02..0.02),
+            ParamKind::Pixels => rng.random_range(-0.5..0.5),
         };
     }
     p
@@ -268,7 +272,7 @@ fn check_jacobians(robot: &Robot, set: &str, n: usize, seed: u64) -> (usize, f64
     let (mut checked, mut worst) = (0, 0.0_f64);
     for _ in 0..n {
         let p = perturbed(robot, set, &mut rng);
-        let qa = random_q(rig, ChainId::Arm, &mut rng);
+        let qa = random_q(rig, ChainId::Arm(0), &mut rng);
         let qh = random_q(rig, ChainId::Head, &mut rng);
         let y = rig.fixture_in_eye_jacobian(&p, &qa, &qh, &mut jac).unwrap();
         assert!((y - rig.fixture_in_eye(&p, &qa, &qh).unwrap()).norm() < 1e-14);
@@ -289,18 +293,18 @@ fn check_jacobians(robot: &Robot, set: &str, n: usize, seed: u64) -> (usize, f64
             checked += 1;
         }
         for (chain, q, jq) in [
-            (ChainId::Arm, &qa, &jac.arm),
+            (ChainId::Arm(0), &qa, &jac.arm),
             (ChainId::Head, &qh, &jac.head),
         ] {
             let fq = |x: &[f64]| match chain {
-                ChainId::Arm => rig.fixture_in_eye(&p, x, &qh).unwrap(),
+                ChainId::Arm(_) => rig.fixture_in_eye(&p, x, &qh).unwrap(),
                 ChainId::Head => rig.fixture_in_eye(&p, &qa, x).unwrap(),
             };
             for k in 0..q.len() {
                 let num = central(&fq, q, k, h);
                 let e = rel_err(&jq.column(k).into_owned(), &num, 1e-3);
                 worst = worst.max(e);
-                assert!(e < 1e-6, "{set}: d/dq_{chain}{k} rel {e:e}");
+                assert!(e < 1e-6, "{set}: d/dq_{chain:?}{k} rel {e:e}");
                 checked += 1;
             }
         }
@@ -372,7 +376,7 @@ fn joint_columns_equal_their_offset_columns() {
     for l in 0..7 {
         let c = jac
             .params
-            .column(rig.dh_index(ChainId::Arm, l, DhField::Theta));
+            .column(rig.dh_index(ChainId::Arm(0), l, DhField::Theta));
         assert_eq!(c, jac.arm.column(l));
     }
     for l in 0..3 {
@@ -392,7 +396,7 @@ fn bad_joint_input_is_an_error_not_a_panic() {
     assert_eq!(
         e,
         KinematicsError::JointCount {
-            chain: ChainId::Arm,
+            chain: "arm".into(),
             expected: 7,
             got: 6
         }
@@ -427,7 +431,7 @@ fn masked_jacobian_columns_equal_the_full_ones() {
         let p = perturbed(&robot, "full_ds1", &mut rng);
         let pose = rig
             .prepare_pose(
-                &random_q(rig, ChainId::Arm, &mut rng),
+                &random_q(rig, ChainId::Arm(0), &mut rng),
                 &random_q(rig, ChainId::Head, &mut rng),
             )
             .unwrap();
@@ -439,7 +443,12 @@ fn masked_jacobian_columns_equal_the_full_ones() {
         let b = prep.fixture_in_eye_jacobian_masked(&pose, &mask, &mut part);
         assert_eq!(a, b);
         for (k, &w) in wanted.iter().enumerate() {
-            if w {
+            // The stereo slots have no kinematic column: the masked Jacobian leaves them alone
+            // (the calibration's problem adds them), the full one writes zeros.
+            let stereo = matches!(rig.layout()[k].role, ParamRole::Stereo { .. });
+            if stereo {
+                assert!(part.params[(0, k)].is_nan() && full.params.column(k).norm() == 0.0);
+            } else if w {
                 let d = (full.params.column(k) - part.params.column(k)).norm();
                 assert!(d < 1e-14, "{}: {d}", rig.layout()[k].name);
             } else {
@@ -457,16 +466,16 @@ fn link_frames_end_at_the_hand_and_the_head() {
     let qa = [-0.4, 1.3, 0.2, -0.9, 0.3, 0.1, -0.2];
     let qh = [0.2, -0.1, 0.0];
     let prep = rig.prepare(p).unwrap();
-    let arm = prep.link_frames(ChainId::Arm, &qa).unwrap();
+    let arm = prep.link_frames(ChainId::Arm(0), &qa).unwrap();
     assert_eq!(arm.len(), 8);
     let hand = rig.hand_pose(p, &qa).unwrap();
     assert!((arm[7].to_matrix() - hand.to_matrix()).abs().max() < 1e-12);
-    let (xyz, rpy) = p.mount(rig, MountId::ArmMount);
+    let (xyz, rpy) = p.mount(rig, MountId::Arm(0));
     assert!((arm[0].to_matrix() - urdf(xyz, rpy)).abs().max() < 1e-12);
     // The frame after link k is the mount times Craig's product of the first k links.
     let mut t = urdf(xyz, rpy);
     for (k, f) in arm.iter().enumerate().skip(1) {
-        let g = |fd| p.dh(rig, ChainId::Arm, k - 1, fd);
+        let g = |fd| p.dh(rig, ChainId::Arm(0), k - 1, fd);
         t *= craig(
             g(DhField::A),
             g(DhField::Alpha),

@@ -114,7 +114,7 @@ fn candidates_pass_the_start_models_filters_and_a_ball_out_of_view_does_not() {
         assert!(eye.z >= opts.min_range && eye.z <= opts.max_range);
         assert!(stereo
             .intrinsics
-            .sphere_inside(&eye, robot.fixture_radius, opts.margin_px));
+            .sphere_inside(&eye, robot.fixture_radius(), opts.margin_px));
         assert!(reject(&robot, model, &k.q_arm, &k.q_head, &opts, &stereo, None).is_none());
     }
     eprintln!("{rejected} rejected for 40 kept");
@@ -137,7 +137,7 @@ fn candidates_pass_the_start_models_filters_and_a_ball_out_of_view_does_not() {
     );
     // A joint beyond its limit.
     let mut over = c[0].clone();
-    over.q_arm[0] = robot.rig.joints(ChainId::Arm)[0].upper + 0.1;
+    over.q_arm[0] = robot.rig.joints(ChainId::Arm(0))[0].upper + 0.1;
     assert!(reject(
         &robot,
         model,
@@ -197,7 +197,7 @@ fn the_csv_has_the_robots_joint_columns_and_goes_to_calibrate_once_measured() {
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     let names: Vec<String> = robot
         .rig
-        .joints(ChainId::Arm)
+        .joints(ChainId::Arm(0))
         .iter()
         .chain(robot.rig.joints(ChainId::Head))
         .map(|j| j.name.clone())
@@ -225,8 +225,8 @@ fn the_csv_has_the_robots_joint_columns_and_goes_to_calibrate_once_measured() {
             .iter()
             .map(|v| v.parse::<f64>().unwrap().to_radians())
             .collect();
-        let (qa, qh) = q.split_at(robot.rig.joints(ChainId::Arm).len());
-        for (v, j) in qa.iter().zip(robot.rig.joints(ChainId::Arm)) {
+        let (qa, qh) = q.split_at(robot.rig.joints(ChainId::Arm(0)).len());
+        for (v, j) in qa.iter().zip(robot.rig.joints(ChainId::Arm(0))) {
             assert!(
                 *v >= j.lower - 1e-6 && *v <= j.upper + 1e-6,
                 "within limits"

@@ -31,7 +31,7 @@ fn robonaut_sets_are_the_papers_tables() {
     let r = load("robonaut_unit_a.json");
     let rig = &r.rig;
     let names: Vec<_> = rig
-        .joints(ChainId::Arm)
+        .joints(ChainId::Arm(0))
         .iter()
         .map(|j| j.name.as_str())
         .collect();
@@ -121,7 +121,7 @@ fn robonaut_sets_are_the_papers_tables() {
     let roll = &rig.joints(ChainId::Head)[2];
     assert_eq!((roll.lower, roll.upper), (0.0, 0.0));
     assert_eq!(r.default_set, "as_designed");
-    assert!((r.fixture_radius - 0.0381).abs() < 1e-12);
+    assert!((r.fixture_radius() - 0.0381).abs() < 1e-12);
 }
 
 #[test]
@@ -142,7 +142,7 @@ fn files_round_trip() {
         assert_eq!(a.full_exclude, b.full_exclude);
         assert_eq!(a.stereo, b.stereo);
         assert_eq!(a.units, b.units);
-        assert_eq!(a.rig.joints(ChainId::Arm), b.rig.joints(ChainId::Arm));
+        assert_eq!(a.rig.joints(ChainId::Arm(0)), b.rig.joints(ChainId::Arm(0)));
         assert_eq!(a.rig.joints(ChainId::Head), b.rig.joints(ChainId::Head));
         // Writing again gives the same text: nothing drifts.
         assert_eq!(text, b.to_json(), "{name}");
@@ -285,7 +285,7 @@ fn visible_fraction(robot: &Robot, n: usize, seed: u64) -> f64 {
     let nh = rig.joints(ChainId::Head).len();
     for _ in 0..n {
         let q: Vec<f64> = rig
-            .joints(ChainId::Arm)
+            .joints(ChainId::Arm(0))
             .iter()
             .map(|j| rng.random_range(j.lower..=j.upper))
             .collect();
@@ -295,7 +295,7 @@ fn visible_fraction(robot: &Robot, n: usize, seed: u64) -> f64 {
         if ball.z > 0.0
             && stereo
                 .intrinsics
-                .sphere_inside(&ball, robot.fixture_radius, 0.0)
+                .sphere_inside(&ball, robot.fixture_radius(), 0.0)
         {
             seen += 1;
         }

@@ -120,7 +120,7 @@ fn worst_difference(c: &Case, f: [f64; 3], n: usize) -> f64 {
             }
             (q, named)
         };
-        let (qa, na) = draw(ChainId::Arm);
+        let (qa, na) = draw(ChainId::Arm(0));
         let (qh, nh) = draw(ChainId::Head);
         let ours = robot.rig.fixture_in_body(params, &qa).unwrap();
         let theirs = urdf_pose(&u, c.base, c.tip, &na) * Point3::from(Vector3::from(f));
@@ -404,8 +404,8 @@ fn the_cli_writes_a_robot_file_that_loads_and_calibrates_like_any_other_robot() 
     common::assert_ok(&o);
     let robot = Robot::load(&out).unwrap();
     assert_eq!(robot.rig.name(), "ur5_imported");
-    assert_eq!(robot.rig.joints(ChainId::Arm).len(), 6);
-    assert_eq!(robot.fixture_radius, 0.025);
+    assert_eq!(robot.rig.joints(ChainId::Arm(0)).len(), 6);
+    assert_eq!(robot.fixture_radius(), 0.025);
     // `handeye fk` reads it.
     let fk = common::ok_json(&handeye(&[
         "fk",
@@ -431,7 +431,7 @@ fn the_cli_writes_a_robot_file_that_loads_and_calibrates_like_any_other_robot() 
     }
     let names: Vec<String> = robot
         .rig
-        .joints(ChainId::Arm)
+        .joints(ChainId::Arm(0))
         .iter()
         .map(|j| j.name.clone())
         .collect();
@@ -440,7 +440,7 @@ fn the_cli_writes_a_robot_file_that_loads_and_calibrates_like_any_other_robot() 
     for i in 0..30 {
         let q: Vec<f64> = robot
             .rig
-            .joints(ChainId::Arm)
+            .joints(ChainId::Arm(0))
             .iter()
             .map(|j| rng.random_range((j.lower * 0.5)..=(j.upper * 0.5)))
             .collect();

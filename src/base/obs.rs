@@ -8,7 +8,9 @@ use nalgebra::{Matrix3, Vector3};
 pub struct Observation {
     /// Pose id (as in the dataset).
     pub id: String,
-    /// Arm readings, rad.
+    /// Which arm's fixture was seen (0-based, in the robot file's order; 0 for a one-arm robot).
+    pub arm: usize,
+    /// That arm's readings, rad.
     pub q_arm: Vec<f64>,
     /// Head readings, rad.
     pub q_head: Vec<f64>,
@@ -16,6 +18,10 @@ pub struct Observation {
     pub measured: Vector3<f64>,
     /// The measurement's covariance, m^2, if the detector gave one.
     pub covariance: Option<Matrix3<f64>>,
+    /// The ball's radius as a free-radius fit over the same pixels measured it, and that
+    /// estimate's standard deviation, m, if the detector gave one: the known radius against it
+    /// tells the stereo head's depth scale.
+    pub radius: Option<(f64, f64)>,
 }
 
 /// A pose left out, and why.

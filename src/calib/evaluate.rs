@@ -23,7 +23,7 @@ pub fn check_observations(robot: &Robot, obs: &[Observation]) -> (Vec<Observatio
     let mut skipped = Vec::new();
     let p = robot.rig.zero_params();
     for o in obs {
-        let reason = if let Err(e) = robot.rig.check(&p, ChainId::Arm, &o.q_arm) {
+        let reason = if let Err(e) = robot.rig.check(&p, ChainId::Arm(o.arm), &o.q_arm) {
             Some(e.to_string())
         } else if let Err(e) = robot.rig.check(&p, ChainId::Head, &o.q_head) {
             Some(e.to_string())
@@ -60,7 +60,7 @@ pub fn distances(robot: &Robot, params: &Params, obs: &[Observation]) -> Vec<f64
         .map(|o| {
             robot
                 .rig
-                .fixture_in_eye(params, &o.q_arm, &o.q_head)
+                .measured(params, o.arm, &o.q_arm, &o.q_head)
                 .map(|p| (p - o.measured).norm())
                 .unwrap_or(f64::NAN)
         })
@@ -94,7 +94,7 @@ pub fn model_sigma_estimate(
     let terms: Vec<(nalgebra::Vector3<f64>, nalgebra::Matrix3<f64>)> = used
         .iter()
         .filter_map(|o| {
-            let e = prep.fixture_in_eye(&o.q_arm, &o.q_head).ok()? - o.measured;
+            let e = prep.measured(o.arm, &o.q_arm, &o.q_head).ok()? - o.measured;
             Some((e, w.covariance(o)))
         })
         .collect();

@@ -30,8 +30,13 @@ impl Mode {
 #[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Extras {
-    /// Free the fixture point in the hand frame.
+    /// Free the fixture point in the hand frame (every arm's).
     pub fixture: bool,
+    /// Free the stereo head's baseline error and disparity offset (`stereo.*`).
+    pub stereo: bool,
+    /// Only these chains' parameters (arm names and `head`; the camera frame and head mount count
+    /// as the head's); empty: every chain. The stereo slots belong to no chain.
+    pub chains: Vec<String>,
     /// Free the 6-DOF camera mount: the head mount for a head without joints, else the camera frame.
     pub camera_mount: bool,
     /// More parameters by name.
@@ -69,6 +74,9 @@ pub enum SelectionError {
     /// The selection frees nothing.
     #[error("the selection frees no parameter")]
     Empty,
+    /// A chain name that is not one of the robot's.
+    #[error("`{0}` is not a chain of this robot (its chains: {1})")]
+    UnknownChain(String, String),
 }
 
 fn is_multiple_of_90deg(v: f64) -> bool {
@@ -145,8 +153,14 @@ impl FreeSet {
     ) -> Result<(), SelectionError> {
         let rig = &robot.rig;
         if extras.fixture {
-            let f = rig.fixture_offset();
-            chosen[f..f + 3].iter_mut().for_each(|c| *c = true);
+            for arm in 0..rig.n_arms() {
+                let f = rig.fixture_offset_of(arm);
+                chosen[f..f + 3].iter_mut().for_each(|c| *c = true);
+            }
+        }
+        if extras.stereo {
+            let s = rig.stereo_offset();
+            chosen[s..s + 2].iter_mut().for_each(|c| *c = true);
         }
         if extras.camera_mount {
             let m = if rig.joints(ChainId::Head).is_empty() {
@@ -168,6 +182,29 @@ impl FreeSet {
                 .param_index(name)
                 .ok_or_else(|| SelectionError::Unknown(name.clone()))?;
             chosen[k] = false;
+        }
+        if !extras.chains.is_empty() {
+            let mut keep = Vec::new();
+            for name in &extras.chains {
+                let c = rig.chain_by_name(name).ok_or_else(|| {
+                    SelectionError::UnknownChain(
+                        name.clone(),
+                        rig.chains()
+                            .into_iter()
+                            .map(|c| rig.chain_name(c).to_string())
+                            .collect::<Vec<_>>()
+                            .join(", "),
+                    )
+                })?;
+                keep.push(c);
+            }
+            for (k, c) in chosen.iter_mut().enumerate() {
+                if let Some(chain) = rig.chain_of(k) {
+                    if !keep.contains(&chain) {
+                        *c = false;
+                    }
+                }
+            }
         }
         Ok(())
     }

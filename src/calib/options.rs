@@ -75,6 +75,8 @@ impl PriorSpec {
             (ParamKind::Angle, true) => self.angle_sigma,
             (ParamKind::Length, false) => self.mount_length_sigma.unwrap_or(self.length_sigma),
             (ParamKind::Angle, false) => self.mount_angle_sigma.unwrap_or(self.angle_sigma),
+            // No prior on the stereo head's slots: the known ball radius informs them.
+            (ParamKind::Ratio | ParamKind::Pixels, _) => f64::INFINITY,
         }
     }
 }
@@ -116,6 +118,9 @@ pub struct CalibOptions {
     /// by more than this many robust standard deviations (1.4826 MAD) is flagged, and the fit is
     /// repeated without the flagged poses. None: keep every pose.
     pub outlier_k: Option<f64>,
+    /// Use the known fixture radius: each observation with a measured radius adds a row (see
+    /// [`super::Problem::with_radius`]). What informs the stereo head's baseline error.
+    pub use_radius: bool,
 }
 
 impl Default for CalibOptions {
@@ -134,6 +139,7 @@ impl Default for CalibOptions {
             prior: None,
             unidentifiable: Unidentifiable::Fix,
             outlier_k: Some(5.0),
+            use_radius: false,
         }
     }
 }

@@ -17,6 +17,9 @@ fn prior_sigma(kind: ParamKind, length: f64, angle: f64) -> f64 {
     match kind {
         ParamKind::Length => length,
         ParamKind::Angle => angle,
+        // The stereo head's slots: 1 % of the baseline, half a pixel of disparity.
+        ParamKind::Ratio => 0.01,
+        ParamKind::Pixels => 0.5,
     }
 }
 
@@ -182,6 +185,11 @@ fn solve_once(
     };
     let mut warnings = Vec::new();
     warnings.extend(count_equations(good.len(), free.len(), opts)?);
+    let radii: &[f64] = if opts.use_radius {
+        &robot.fixture_radii
+    } else {
+        &[]
+    };
 
     // Identifiability at the start, on the plain measurement rows.
     let mut buf = rig.jacobian_buffer();
@@ -193,7 +201,8 @@ fn solve_once(
         opts.weighting,
         Loss::L2,
         None,
-    );
+    )
+    .with_radius(radii);
     // Its errors are the start's (fixing a direction below does not move the start).
     let lin0 = analysis_problem.linearize(&free.values(start), &mut buf);
     let identifiability = identify::analyse(robot, &free, &lin0.jacobian);
@@ -213,7 +222,8 @@ fn solve_once(
         opts.weighting,
         opts.loss,
         prior,
-    );
+    )
+    .with_radius(radii);
 
     let t0 = std::time::Instant::now();
     let report = match opts.solver.solver {
@@ -617,6 +627,8 @@ mod tests {
         let r = robot();
         let o = Observation {
             id: "p7".into(),
+            arm: 0,
+            radius: None,
             q_arm: vec![0.0; 7],
             q_head: vec![0.0; 3],
             measured: nalgebra::Vector3::repeat(f64::NAN),

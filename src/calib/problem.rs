@@ -7,6 +7,12 @@
 //! `g(s) = sqrt(rho(s) / s)`, so that the sum of squares is exactly `sum rho(s_i)` and its Jacobian
 //! `(g I + 2 g'(s) e e^T) W J` is exact (no reweighting loop). A Gaussian prior adds rows
 //! `(x_k - c_k) / sigma_k`.
+//!
+//! The prediction is what the stereo head reports: the kinematic prediction through the rig's
+//! stereo slots ([`Rig::stereo_apparent`]; the point itself while they are zero). With the known
+//! radius in use ([`Problem::with_radius`]), each observation whose detector measured the ball's
+//! radius adds a row `(r_apparent(x) - r_meas) / sd_r`, plain least squares: the ball's radius is
+//! known, so a stereo head that sees it too large or too small tells its own depth scale.
 
 use super::free::FreeSet;
 use crate::base::Observation;
@@ -148,6 +154,10 @@ pub struct Problem<'a> {
     whiten: Vec<Matrix3<f64>>,
     loss: Loss,
     prior: Option<Prior>,
+    /// With the known radius in use: per radius row, (observation, known radius, sd).
+    radius_rows: Vec<(usize, f64, f64)>,
+    /// The free variables that are the stereo slots (baseline error, disparity offset).
+    stereo_vars: [Option<usize>; 2],
 }
 
 impl<'a> Problem<'a> {
@@ -165,8 +175,10 @@ impl<'a> Problem<'a> {
         let whiten = obs.iter().map(|o| weighting.whitening(o)).collect();
         let poses = obs
             .iter()
-            .map(|o| rig.prepare_pose(&o.q_arm, &o.q_head).ok())
+            .map(|o| rig.prepare_pose_of(o.arm, &o.q_arm, &o.q_head).ok())
             .collect();
+        let s0 = rig.stereo_offset();
+        let stereo_vars = [0, 1].map(|k| free.params.iter().position(|p| p.root == s0 + k));
         let mut wanted = vec![false; rig.n_params()];
         for p in &free.params {
             wanted[p.root] = true;
@@ -185,7 +197,31 @@ impl<'a> Problem<'a> {
             whiten,
             loss,
             prior,
+            radius_rows: Vec::new(),
+            stereo_vars,
         }
+    }
+
+    /// The same problem with the known fixture radii (`radii[arm]`, m) in use: a row per
+    /// observation with a measured radius (see the module's documentation).
+    pub fn with_radius(mut self, radii: &[f64]) -> Problem<'a> {
+        self.radius_rows = self
+            .obs
+            .iter()
+            .enumerate()
+            .filter_map(|(i, o)| {
+                let (r, sd) = o.radius?;
+                let known = *radii.get(o.arm)?;
+                (r.is_finite() && sd.is_finite() && sd > 0.0 && known > 0.0)
+                    .then_some((i, known, sd))
+            })
+            .collect();
+        self
+    }
+
+    /// Number of radius rows (0 unless [`Problem::with_radius`] found measured radii).
+    pub fn n_radius_rows(&self) -> usize {
+        self.radius_rows.len()
     }
 
     /// The free variables.
@@ -221,14 +257,14 @@ impl<'a> Problem<'a> {
             .unwrap_or(0)
     }
 
-    /// Number of residual rows: 3 per observation plus the prior rows.
+    /// Number of residual rows: 3 per observation, the radius rows, then the prior rows.
     pub fn n_residuals(&self) -> usize {
-        3 * self.obs.len() + self.n_prior()
+        self.n_measurement_rows() + self.n_prior()
     }
 
-    /// Number of measurement rows (3 per observation).
+    /// Number of measurement rows: 3 per observation plus the radius rows.
     pub fn n_measurement_rows(&self) -> usize {
-        3 * self.obs.len()
+        3 * self.obs.len() + self.radius_rows.len()
     }
 
     /// The full parameter vector for free values `x`.
@@ -247,8 +283,29 @@ impl<'a> Problem<'a> {
             .iter()
             .zip(&self.poses)
             .map(|(o, pose)| match pose {
-                Some(pose) => prep.fixture_in_eye_at(pose) - o.measured,
+                Some(pose) => prep.measured_at(pose) - o.measured,
                 None => nan,
+            })
+            .collect()
+    }
+
+    /// The radius rows at `x` (whitened), in order.
+    fn radius_residuals(&self, p: &Params) -> Vec<f64> {
+        if self.radius_rows.is_empty() {
+            return Vec::new();
+        }
+        let Ok(prep) = self.rig.prepare(p) else {
+            return vec![f64::NAN; self.radius_rows.len()];
+        };
+        self.radius_rows
+            .iter()
+            .map(|&(i, known, sd)| match &self.poses[i] {
+                Some(pose) => {
+                    let kin = prep.fixture_in_eye_at(pose);
+                    let (r, ..) = self.rig.stereo_apparent_radius(p, &kin, known);
+                    (r - self.obs[i].radius.map(|v| v.0).unwrap_or(f64::NAN)) / sd
+                }
+                None => f64::NAN,
             })
             .collect()
     }
@@ -271,6 +328,14 @@ impl<'a> Problem<'a> {
             let (g, _) = self.loss.g(w.norm_squared());
             r.fixed_rows_mut::<3>(3 * i).copy_from(&(w * g));
         }
+        let base = 3 * self.obs.len();
+        for (k, v) in self
+            .radius_residuals(&self.params(x))
+            .into_iter()
+            .enumerate()
+        {
+            r[base + k] = v;
+        }
         self.prior_rows(x, &mut r, None);
         r
     }
@@ -291,7 +356,7 @@ impl<'a> Problem<'a> {
 
     fn prior_rows(&self, x: &[f64], r: &mut DVector<f64>, mut jac: Option<&mut DMatrix<f64>>) {
         let Some(prior) = &self.prior else { return };
-        let mut row = 3 * self.obs.len();
+        let mut row = self.n_measurement_rows();
         for k in 0..x.len() {
             let s = prior.sigma[k];
             if !s.is_finite() {
@@ -321,14 +386,56 @@ impl<'a> Problem<'a> {
                 jacobian: j,
             };
         };
+        let s0 = self.rig.stereo_offset();
+        let stereo_on =
+            p[s0] != 0.0 || p[s0 + 1] != 0.0 || self.stereo_vars.iter().any(|v| v.is_some());
+        let mut radius_row = 0;
+        let radius_base = 3 * self.obs.len();
         for (i, (o, pose)) in self.obs.iter().zip(&self.poses).enumerate() {
             let Some(pose) = pose else {
                 r.fixed_rows_mut::<3>(3 * i).fill(f64::NAN);
+                if self.radius_rows.get(radius_row).is_some_and(|rr| rr.0 == i) {
+                    r[radius_base + radius_row] = f64::NAN;
+                    radius_row += 1;
+                }
                 continue;
             };
-            let pred = prep.fixture_in_eye_jacobian_masked(pose, &self.mask, buf);
-            errors[i] = pred - o.measured;
+            let kin = prep.fixture_in_eye_jacobian_masked(pose, &self.mask, buf);
             self.free.gather(&buf.params, &mut block, 0);
+            // The stereo head's slots have no kinematic column.
+            for v in self.stereo_vars.iter().flatten() {
+                block.column_mut(*v).fill(0.0);
+            }
+            if let Some(&(_, known, sd)) = self.radius_rows.get(radius_row).filter(|rr| rr.0 == i) {
+                let (ra, d_z, d_e, d_delta) = self.rig.stereo_apparent_radius(&p, &kin, known);
+                let row = radius_base + radius_row;
+                r[row] = (ra - o.radius.map(|v| v.0).unwrap_or(f64::NAN)) / sd;
+                for c in 0..n {
+                    j[(row, c)] = d_z * block[(2, c)] / sd;
+                }
+                for (k, d) in [d_e, d_delta].into_iter().enumerate() {
+                    if let Some(v) = self.stereo_vars[k] {
+                        j[(row, v)] = d / sd;
+                    }
+                }
+                radius_row += 1;
+            }
+            let pred = if stereo_on {
+                let (seen, d_p, d_e, d_delta) = self.rig.stereo_apparent(&p, &kin);
+                for c in 0..n {
+                    let v = d_p * block.fixed_view::<3, 1>(0, c);
+                    block.fixed_view_mut::<3, 1>(0, c).copy_from(&v);
+                }
+                for (k, d) in [d_e, d_delta].into_iter().enumerate() {
+                    if let Some(v) = self.stereo_vars[k] {
+                        block.set_column(v, &d);
+                    }
+                }
+                seen
+            } else {
+                kin
+            };
+            errors[i] = pred - o.measured;
             let w = self.whiten[i];
             let e = w * errors[i];
             let (g, dg) = self.loss.g(e.norm_squared());

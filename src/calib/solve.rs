@@ -169,6 +169,8 @@ pub fn solve_nm(
         .map(|p| match p.kind {
             ParamKind::Length => opts.nm_step_length,
             ParamKind::Angle => opts.nm_step_angle,
+            ParamKind::Ratio => 0.01,
+            ParamKind::Pixels => 0.1,
         })
         .collect();
     let cost = NmCost {

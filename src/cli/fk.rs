@@ -68,7 +68,8 @@ fn joint_values(
     let joints = robot.rig.joints(chain);
     if values.len() != joints.len() {
         return Err(anyhow::Error::msg(format!(
-            "the {chain} of {} has {} joints ({}) but {} values were given",
+            "the {} chain of {} has {} joints ({}) but {} values were given",
+            robot.rig.chain_name(chain),
             robot.origin,
             joints.len(),
             joints
@@ -86,7 +87,8 @@ fn joint_values(
         .map(|(i, (&v, j))| {
             if !v.is_finite() {
                 return Err(anyhow::Error::msg(format!(
-                    "{chain} joint {} ({}) is {v}: joint values must be finite numbers",
+                    "{} joint {} ({}) is {v}: joint values must be finite numbers",
+                    robot.rig.chain_name(chain),
                     i + 1,
                     j.name
                 )));
@@ -111,12 +113,12 @@ pub fn run(args: FkArgs) -> CliResult {
     let out = match (args.chain, &args.joints, &args.arm, &args.head) {
         (Some(c), Some(values), None, None) => {
             let chain = match c {
-                ChainArg::Arm => ChainId::Arm,
+                ChainArg::Arm => ChainId::Arm(0),
                 ChainArg::Head => ChainId::Head,
             };
             let q = joint_values(&robot, chain, values, args.deg)?;
             let pose = robot.rig.chain_pose(params, chain, &q)?;
-            serde_json::json!({"chain": chain.as_str(), "set": set_name, "pose": pose.to_rows()})
+            serde_json::json!({"chain": robot.rig.chain_name(chain), "set": set_name, "pose": pose.to_rows()})
         }
         (None, None, Some(arm), Some(head)) => {
             let head: Vec<f64> = head
@@ -128,7 +130,7 @@ pub fn run(args: FkArgs) -> CliResult {
                     })
                 })
                 .collect::<Result<_, _>>()?;
-            let qa = joint_values(&robot, ChainId::Arm, arm, args.deg)?;
+            let qa = joint_values(&robot, ChainId::Arm(0), arm, args.deg)?;
             let qh = joint_values(&robot, ChainId::Head, &head, args.deg)?;
             let p = robot.rig.fixture_in_eye(params, &qa, &qh)?;
             serde_json::json!({"fixture_in_eye_m": [p.x, p.y, p.z]})

@@ -97,8 +97,8 @@ pub fn run(args: ImportUrdfArgs) -> CliResult {
     emit(&format!(
         "wrote {}: arm {} joint(s) ({}), head {} joint(s){}\n",
         args.out.display(),
-        robot.rig.joints(crate::robot::ChainId::Arm).len(),
-        names(crate::robot::ChainId::Arm),
+        robot.rig.joints(crate::robot::ChainId::Arm(0)).len(),
+        names(crate::robot::ChainId::Arm(0)),
         robot.rig.joints(crate::robot::ChainId::Head).len(),
         if robot.rig.joints(crate::robot::ChainId::Head).is_empty() {
             String::new()

@@ -76,7 +76,7 @@ pub struct PlanArgs {
 }
 
 fn joint_names(robot: &Robot) -> Vec<(ChainId, String, JointKind)> {
-    [ChainId::Arm, ChainId::Head]
+    [ChainId::Arm(0), ChainId::Head]
         .iter()
         .flat_map(|&c| {
             robot
@@ -124,7 +124,7 @@ fn read_candidates(robot: &Robot, path: &PathBuf, deg: bool) -> anyhow::Result<V
                 v
             };
             match chain {
-                ChainId::Arm => c.q_arm.push(v),
+                ChainId::Arm(_) => c.q_arm.push(v),
                 ChainId::Head => c.q_head.push(v),
             }
         }

@@ -31,7 +31,7 @@ pub fn detect_dataset(
         )
     })?;
     let k = camera.stereo().intrinsics;
-    let radius = ds.index.fixture_radius_m.unwrap_or(robot.fixture_radius);
+    let radius = ds.index.fixture_radius_m.unwrap_or(robot.fixture_radius());
     let name = match cfg.preset {
         super::Preset::Paper => "handeye BallFinder, paper preset",
         super::Preset::Default => "handeye BallFinder, default preset",
@@ -48,6 +48,7 @@ pub fn detect_dataset(
                 covariance_m2: None,
                 inliers: None,
                 rms_m: None,
+                radius_m: None,
                 reason: Some(reason),
             };
             // The lossless TIFF (metres, f32) first: the PNG holds whole millimetres.
@@ -73,6 +74,7 @@ pub fn detect_dataset(
                         .map(|m| [0, 1, 2].map(|r| [0, 1, 2].map(|c| m[(r, c)]))),
                     inliers: Some(f.inliers),
                     rms_m: f.rms.is_finite().then_some(f.rms),
+                    radius_m: f.radius.map(|(r, s)| [r, s]),
                     reason: None,
                 },
                 Err(reason) => not(reason),

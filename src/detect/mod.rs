@@ -288,6 +288,10 @@ pub struct Ball {
     pub inliers: usize,
     /// RMS of the fit's depth residuals, m (NaN for the paper's finder, which fits nothing).
     pub rms: f64,
+    /// The radius a free-radius fit over the ball's pixels found and its standard deviation, m,
+    /// when the pixels carry enough independent measurements (10) to tell; None for the paper's
+    /// finder.
+    pub radius: Option<(f64, f64)>,
     /// Trust.
     pub quality: Quality,
 }
@@ -468,6 +472,7 @@ pub fn find_ball(
                 covariance: None,
                 inliers: kept.len(),
                 rms: f64::NAN,
+                radius: None,
                 quality: if peak.ambiguous {
                     Quality::Weak
                 } else {
@@ -543,6 +548,11 @@ pub fn find_ball(
     }
     fits.sort_by(|a, b| b.0.support.total_cmp(&a.0.support));
     let (best, peak) = &fits[0];
+    let free_radius = (best.independent >= 10.0
+        && best.free_radius.0.is_finite()
+        && best.free_radius.1.is_finite()
+        && best.free_radius.1 > 0.0)
+        .then_some(best.free_radius);
     // Ambiguous: a distant rival that is as convincing a ball of this radius, or one whose radius
     // is measurably the ball's (enough independent pixels) with a fair share of the winner's
     // support: two balls of the radius, and no depth map can say which is the fixture (a partly
@@ -580,6 +590,7 @@ pub fn find_ball(
             inliers: best.inliers,
             rms: best.rms,
             quality: best.quality,
+            radius: free_radius,
         },
         evidence: Evidence {
             votes: peak.votes,

@@ -419,7 +419,7 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
         &images.iter().map(|i| i.0).collect::<Vec<_>>(),
     )?;
     // Every robot joint from one of the topics.
-    let wanted: Vec<(ChainId, String)> = [ChainId::Arm, ChainId::Head]
+    let wanted: Vec<(ChainId, String)> = [ChainId::Arm(0), ChainId::Head]
         .iter()
         .flat_map(|&c| robot.rig.joints(c).iter().map(move |j| (c, j.name.clone())))
         .collect();
@@ -583,7 +583,7 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
                 ));
             };
             match chain {
-                ChainId::Arm => q_arm.push(v),
+                ChainId::Arm(_) => q_arm.push(v),
                 ChainId::Head => q_head.push(v),
             }
         }
@@ -612,7 +612,7 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
                 angle: AngleUnit::Rad,
             },
             camera: Some(camera),
-            fixture_radius_m: Some(robot.fixture_radius),
+            fixture_radius_m: Some(robot.fixture_radius()),
             poses,
         },
         depth,

@@ -47,14 +47,15 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
         IoError::field(path, "header".into(), "no `id` column (the pose id)".into())
     })?;
     let mut joint_cols = Vec::new();
-    for (chain, prefix) in [(ChainId::Arm, "arm"), (ChainId::Head, "head")] {
+    for (chain, prefix) in [(ChainId::Arm(0), "arm"), (ChainId::Head, "head")] {
         for (k, j) in robot.rig.joints(chain).iter().enumerate() {
             let col = find(&[j.name.clone(), format!("{prefix}{}", k + 1)]).ok_or_else(|| {
                 IoError::field(
                     path,
                     "header".into(),
                     format!(
-                        "missing the column of {chain} joint {} (`{}` or `{prefix}{}`); the header is: {}",
+                        "missing the column of {} joint {} (`{}` or `{prefix}{}`); the header is: {}",
+                        robot.rig.chain_name(chain),
                         k + 1,
                         j.name,
                         k + 1,
@@ -116,7 +117,7 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
         for &(chain, c, scale) in &joint_cols {
             let v = num(c)? * scale;
             match chain {
-                ChainId::Arm => qa.push(v),
+                ChainId::Arm(_) => qa.push(v),
                 ChainId::Head => qh.push(v),
             }
         }
@@ -134,6 +135,8 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
         match measured {
             Some(m) => log.observations.push(Observation {
                 id,
+                arm: 0,
+                radius: None,
                 q_arm: qa,
                 q_head: qh,
                 measured: m,

@@ -150,6 +150,9 @@ pub struct DetectionRecord {
     /// RMS of the fit's residuals, m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rms_m: Option<f64>,
+    /// The free-radius fit's radius and its standard deviation, m (absent in older files).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radius_m: Option<[f64; 2]>,
     /// Why not found.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
@@ -279,6 +282,8 @@ impl Dataset {
                     }),
                     Some(c) => obs.push(Observation {
                         id: p.id.clone(),
+                        arm: 0,
+                        radius: d.radius_m.map(|[r, s]| (r, s)),
                         q_arm,
                         q_head,
                         measured: Vector3::from(c),

@@ -44,7 +44,7 @@ pub fn to_urdf(robot: &Robot, params: &Params, name: &str) -> String {
         Frame::from_xyz_rpy(xyz, rpy)
     };
     for (chain, base, mid, prefix) in [
-        (ChainId::Arm, "arm_base", MountId::ArmMount, "arm"),
+        (ChainId::Arm(0), "arm_base", MountId::Arm(0), "arm"),
         (ChainId::Head, "head_base", MountId::HeadMount, "head"),
     ] {
         links.push(base.into());
@@ -92,7 +92,7 @@ pub fn to_urdf(robot: &Robot, params: &Params, name: &str) -> String {
             parent = child;
         }
         match chain {
-            ChainId::Arm => {
+            ChainId::Arm(_) => {
                 let mut f = Frame::identity();
                 f.pos = params.fixture(rig);
                 fixed(&mut s, "fixture_joint", &parent, "fixture", &f);

@@ -214,7 +214,7 @@ pub fn reject(
     scene: Option<&mut crate::sim::scene::Scene>,
 ) -> Option<String> {
     let rig = &robot.rig;
-    for (chain, q) in [(ChainId::Arm, q_arm), (ChainId::Head, q_head)] {
+    for (chain, q) in [(ChainId::Arm(0), q_arm), (ChainId::Head, q_head)] {
         if let Err(e) = rig.check(model, chain, q) {
             return Some(e.to_string());
         }
@@ -245,7 +245,7 @@ pub fn reject(
         let cam = rig.camera_pose(model, q_head).ok()?;
         let eye = rig.fixture_in_eye(model, q_arm, q_head).ok()?;
         let ball = cam.transform_point(&eye);
-        let r = robot.fixture_radius;
+        let r = robot.fixture_radius();
         let right = cam.transform_point(&Vector3::new(stereo.baseline, 0.0, 0.0));
         if let Some(why) = scene
             .ball_occluded(&cam.pos, &ball, r)
@@ -269,7 +269,7 @@ pub fn measurement_covariance(
     let z = p.norm().max(1e-6);
     let sigma_z = z * z * m.sigma_disparity_px / (f * stereo.baseline);
     // Pixels of the cap whose normals are within 60 deg of the ray (sin^2 60 = 3/4 of the disc).
-    let disc = std::f64::consts::PI * (f * robot.fixture_radius / z).powi(2);
+    let disc = std::f64::consts::PI * (f * robot.fixture_radius() / z).powi(2);
     let n = (0.75 * disc).max(1.0);
     let along = sigma_z / n.sqrt();
     let u = p / z;
@@ -461,6 +461,8 @@ pub fn plan(
                 .map_err(|e| PlanError::Candidates(format!("candidate {i}: {e}")))?;
             Ok(Observation {
                 id: format!("{i:04}"),
+                arm: 0,
+                radius: None,
                 q_arm: c.q_arm.clone(),
                 q_head: c.q_head.clone(),
                 measured: p,

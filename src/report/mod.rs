@@ -44,7 +44,7 @@ fn unit_names(robot: &Robot) -> (&'static str, &'static str) {
 pub fn paper_table(robot: &Robot, params: &Params, std: Option<&BTreeMap<usize, f64>>) -> String {
     let rig = &robot.rig;
     let (lu, au) = unit_names(robot);
-    let cols: Vec<(ChainId, usize, String)> = [ChainId::Arm, ChainId::Head]
+    let cols: Vec<(ChainId, usize, String)> = [ChainId::Arm(0), ChainId::Head]
         .iter()
         .flat_map(|&c| {
             rig.joints(c)
@@ -122,7 +122,7 @@ pub fn paper_table_json(
 ) -> serde_json::Value {
     let rig = &robot.rig;
     let (lu, au) = unit_names(robot);
-    let cols: Vec<(ChainId, usize)> = [ChainId::Arm, ChainId::Head]
+    let cols: Vec<(ChainId, usize)> = [ChainId::Arm(0), ChainId::Head]
         .iter()
         .flat_map(|&c| (0..rig.joints(c).len()).map(move |l| (c, l)))
         .collect();

@@ -183,8 +183,8 @@ fn figure_2_and_4(
         return Ok(());
     };
     let k = stereo.intrinsics;
-    let r_ball = sc.robot.fixture_radius;
-    let predict = |p| sc.robot.rig.fixture_in_eye(p, &o.q_arm, &o.q_head).ok();
+    let r_ball = sc.robot.fixture_radius();
+    let predict = |p| sc.robot.rig.measured(p, o.arm, &o.q_arm, &o.q_head).ok();
     let before = predict(start);
     let (mut img, (near, far)) =
         figures::Rgb::from_depth_around(map, Some(o.measured.z).filter(|z| z.is_finite()));

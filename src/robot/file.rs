@@ -75,6 +75,7 @@ impl Units {
         match kind {
             ParamKind::Length => self.length.to_si(),
             ParamKind::Angle => self.angle.to_si(),
+            ParamKind::Ratio | ParamKind::Pixels => 1.0,
         }
     }
 }
@@ -128,8 +129,8 @@ pub struct Robot {
     pub description: Option<String>,
     /// The units the file was written in (used again when writing it back).
     pub units: Units,
-    /// Fixture (ball) radius, m.
-    pub fixture_radius: f64,
+    /// Each arm's fixture (ball) radius, m, in arm order.
+    pub fixture_radii: Vec<f64>,
     /// The hand and the fixture's handle and guard, as geometry for a simulated scene.
     pub end_effector: super::end_effector::EndEffector,
     /// The stereo head, if the file describes one (robots whose vision already gives 3-D points
@@ -204,9 +205,13 @@ struct RawRobot {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     description: Option<String>,
     units: Units,
-    arm: RawArm,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    arm: Option<RawArm>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    arms: Option<indexmap::IndexMap<String, RawArm>>,
     head: RawHead,
-    fixture: RawFixture,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    fixture: Option<RawFixture>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     end_effector: Option<super::end_effector::RawEndEffector>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -222,6 +227,9 @@ struct RawRobot {
 struct RawArm {
     joints: Vec<RawJoint>,
     mount: RawMount,
+    /// Only in `arms`: each arm's fixture (a one-arm file has it at the top level).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    fixture: Option<RawFixture>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -301,17 +309,16 @@ impl RawRows {
     }
 }
 
+/// A parameter set: `base`, `source`, `values`, and the DH rows of each chain under the chain's
+/// name (`arm` and `head` in a one-arm file; `right`, `left`, `head` in a file with `arms`).
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 struct RawSet {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     base: Option<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     source: Option<String>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    arm: Option<RawRows>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    head: Option<RawRows>,
+    #[serde(flatten)]
+    rows: indexmap::IndexMap<String, RawRows>,
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     values: BTreeMap<String, f64>,
 }
@@ -342,8 +349,10 @@ struct RawTie {
 struct RawNotes {
     end_effector: Option<super::end_effector::RawEndEffector>,
     joint_notes: BTreeMap<String, String>,
-    mount_rationale: BTreeMap<&'static str, String>,
-    fixture_rationale: Option<String>,
+    mount_rationale: BTreeMap<String, String>,
+    fixture_rationale: Vec<Option<String>>,
+    /// Whether the file named its arms (`arms`) rather than giving one `arm`.
+    named_arms: bool,
     stereo_rationale: Option<String>,
     calibration_rationale: Option<String>,
     tie_notes: Vec<Option<String>>,
@@ -407,10 +416,64 @@ impl Robot {
         let units = raw.units;
         let (ls, as_) = (units.length.to_si(), units.angle.to_si());
 
-        let joints = |chain: ChainId, list: &[RawJoint]| -> Result<Vec<Joint>, RobotFileError> {
+        // The arms, in file order, each with its file path (`arm` or `arms.NAME`) and fixture.
+        let arms: Vec<(String, String, &RawArm, &RawFixture, String)> = match (
+            &raw.arm,
+            &raw.arms,
+            &raw.fixture,
+        ) {
+            (Some(arm), None, Some(fixture)) => {
+                if arm.fixture.is_some() {
+                    return Err(cx.invalid(
+                        "arm.fixture",
+                        "a one-arm file gives its fixture at the top level (`fixture`)",
+                    ));
+                }
+                vec![("arm".into(), "arm".into(), arm, fixture, "fixture".into())]
+            }
+            (Some(_), None, None) => {
+                return Err(cx.invalid("fixture", "missing: the ball the arm holds"))
+            }
+            (None, Some(arms), None) if !arms.is_empty() => {
+                let mut out = Vec::new();
+                for (name, arm) in arms {
+                    let path = format!("arms.{name}");
+                    let Some(fixture) = &arm.fixture else {
+                        return Err(cx.invalid(
+                            format!("{path}.fixture"),
+                            "missing: each arm of `arms` gives the ball it holds",
+                        ));
+                    };
+                    out.push((
+                        name.clone(),
+                        path.clone(),
+                        arm,
+                        fixture,
+                        format!("{path}.fixture"),
+                    ));
+                }
+                out
+            }
+            (None, Some(_), Some(_)) => {
+                return Err(cx.invalid(
+                    "fixture",
+                    "a file with `arms` gives each arm's fixture inside it (`arms.NAME.fixture`)",
+                ))
+            }
+            (Some(_), Some(_), _) => {
+                return Err(cx.invalid("arms", "give either `arm` (one arm) or `arms`, not both"))
+            }
+            _ => return Err(cx.invalid(
+                "arm",
+                "missing: give `arm` (one arm) or `arms` (`{\"right\": {...}, \"left\": {...}}`)",
+            )),
+        };
+        let named_arms = raw.arms.is_some();
+
+        let joints = |path: &str, list: &[RawJoint]| -> Result<Vec<Joint>, RobotFileError> {
             let mut out = Vec::new();
             for (i, j) in list.iter().enumerate() {
-                let field = |what: &str| format!("{}.joints[{i}].{what}", chain.as_str());
+                let field = |what: &str| format!("{path}.joints[{i}].{what}");
                 let scale = match j.kind {
                     JointKind::Revolute => as_,
                     JointKind::Prismatic => ls,
@@ -432,40 +495,51 @@ impl Robot {
             }
             Ok(out)
         };
-        let arm = joints(ChainId::Arm, &raw.arm.joints)?;
-        let head = joints(ChainId::Head, &raw.head.joints)?;
-        if arm.is_empty() {
-            return Err(cx.invalid("arm.joints", "the arm needs at least one joint"));
+        let mut chains = Vec::new();
+        for (name, path, arm, _, _) in &arms {
+            let js = joints(path, &arm.joints)?;
+            if js.is_empty() {
+                return Err(cx.invalid(format!("{path}.joints"), "an arm needs at least one joint"));
+            }
+            chains.push((name.clone(), js));
         }
-        let rig = Rig::new(raw.name.clone(), arm, head).map_err(|m| cx.invalid("joints", m))?;
+        let head = joints("head", &raw.head.joints)?;
+        let rig = Rig::with_arms(raw.name.clone(), chains, head)
+            .map_err(|m| cx.invalid(if named_arms { "arms" } else { "joints" }, m))?;
 
-        // The nominal values every set starts from: mounts, camera, fixture (DH rows come from the sets).
+        // The nominal values every set starts from: mounts, camera, fixtures (DH rows come from the
+        // sets).
         let mut nominal = rig.zero_params();
-        for (mount, m, field) in [
-            (MountId::ArmMount, &raw.arm.mount, "arm.mount"),
-            (MountId::HeadMount, &raw.head.mount, "head.mount"),
-            (MountId::Camera, &raw.head.camera, "head.camera"),
-        ] {
-            let o = rig.mount_offset(mount);
+        let mut mounts: Vec<(MountId, &RawMount, String)> = arms
+            .iter()
+            .enumerate()
+            .map(|(k, (_, path, arm, _, _))| (MountId::Arm(k), &arm.mount, format!("{path}.mount")))
+            .collect();
+        mounts.push((MountId::HeadMount, &raw.head.mount, "head.mount".into()));
+        mounts.push((MountId::Camera, &raw.head.camera, "head.camera".into()));
+        for (mount, m, field) in &mounts {
+            let o = rig.mount_offset(*mount);
             for k in 0..3 {
                 nominal[o + k] = cx.finite(|| format!("{field}.xyz"), m.xyz[k])? * ls;
                 nominal[o + 3 + k] = cx.finite(|| format!("{field}.rpy"), m.rpy[k])? * as_;
             }
         }
+        let mut radii = Vec::new();
+        for (k, (_, _, _, fixture, path)) in arms.iter().enumerate() {
+            let fo = rig.fixture_offset_of(k);
+            for i in 0..3 {
+                nominal[fo + i] = cx.finite(|| format!("{path}.point"), fixture.point[i])? * ls;
+            }
+            let radius = cx.finite(|| format!("{path}.radius"), fixture.radius)? * ls;
+            if radius <= 0.0 {
+                return Err(cx.invalid(
+                    format!("{path}.radius"),
+                    format!("the ball radius must be positive, got {}", fixture.radius),
+                ));
+            }
+            radii.push(radius);
+        }
         let fo = rig.fixture_offset();
-        for k in 0..3 {
-            nominal[fo + k] = cx.finite(|| "fixture.point".into(), raw.fixture.point[k])? * ls;
-        }
-        let radius = cx.finite(|| "fixture.radius".into(), raw.fixture.radius)? * ls;
-        if radius <= 0.0 {
-            return Err(cx.invalid(
-                "fixture.radius",
-                format!(
-                    "the ball radius must be positive, got {}",
-                    raw.fixture.radius
-                ),
-            ));
-        }
 
         let stereo = match &raw.stereo {
             None => None,
@@ -487,6 +561,10 @@ impl Robot {
             }
         };
 
+        let rig = match &stereo {
+            Some(st) => rig.with_stereo(st.intrinsics.fx, st.baseline),
+            None => rig,
+        };
         let sets = resolve_sets(&cx, &rig, &units, &nominal, &raw.parameter_sets)?;
         if !sets.contains_key(&raw.default_set) {
             return Err(cx.invalid(
@@ -559,21 +637,35 @@ impl Robot {
         }
 
         let mut notes = RawNotes::default();
-        for j in raw.arm.joints.iter().chain(raw.head.joints.iter()) {
+        for (_, _, arm, _, _) in &arms {
+            for j in &arm.joints {
+                if let Some(n) = &j.note {
+                    notes.joint_notes.insert(j.name.clone(), n.clone());
+                }
+            }
+        }
+        for j in &raw.head.joints {
             if let Some(n) = &j.note {
                 notes.joint_notes.insert(j.name.clone(), n.clone());
             }
         }
-        for (k, m) in [
-            ("arm", &raw.arm.mount),
-            ("head", &raw.head.mount),
+        for (k, (_, _, arm, _, _)) in arms.iter().enumerate() {
+            if let Some(r) = &arm.mount.rationale {
+                notes
+                    .mount_rationale
+                    .insert(rig.mount_name(MountId::Arm(k)), r.clone());
+            }
+        }
+        for (key, m) in [
+            ("head_mount", &raw.head.mount),
             ("camera", &raw.head.camera),
         ] {
             if let Some(r) = &m.rationale {
-                notes.mount_rationale.insert(k, r.clone());
+                notes.mount_rationale.insert(key.to_string(), r.clone());
             }
         }
-        notes.fixture_rationale = raw.fixture.rationale.clone();
+        notes.fixture_rationale = arms.iter().map(|a| a.3.rationale.clone()).collect();
+        notes.named_arms = named_arms;
         let end_effector = match &raw.end_effector {
             Some(e) => e.resolve(ls).map_err(|(f, m)| cx.invalid(&f, m))?,
             None => super::end_effector::EndEffector::default_for(&Vector3::new(
@@ -596,7 +688,7 @@ impl Robot {
             rig,
             description: raw.description,
             units,
-            fixture_radius: radius,
+            fixture_radii: radii,
             end_effector,
             stereo,
             sets,
@@ -607,6 +699,11 @@ impl Robot {
             nominal,
             origin: origin.to_string(),
         })
+    }
+
+    /// Arm 0's fixture (ball) radius, m (the only one of a one-arm robot).
+    pub fn fixture_radius(&self) -> f64 {
+        self.fixture_radii[0]
     }
 
     /// A parameter set by name (`None`: the file's default set).
@@ -651,15 +748,26 @@ impl Robot {
                 note: self.raw_notes.joint_notes.get(&j.name).cloned(),
             }
         };
-        let raw_mount = |m: MountId, key: &str| {
+        let raw_mount = |m: MountId| {
             let (xyz, rpy) = nominal.mount(rig, m);
             RawMount {
                 xyz: xyz.map(|v| v / units.length.to_si()),
                 rpy: rpy.map(|v| v / units.angle.to_si()),
-                rationale: self.raw_notes.mount_rationale.get(key).cloned(),
+                rationale: self
+                    .raw_notes
+                    .mount_rationale
+                    .get(&rig.mount_name(m))
+                    .cloned(),
             }
         };
-        let fixture = nominal.fixture(rig);
+        let raw_fixture = |k: usize| {
+            let fixture = nominal.fixture_of(rig, k);
+            RawFixture {
+                point: [fixture.x, fixture.y, fixture.z].map(|v| v / units.length.to_si()),
+                radius: self.fixture_radii[k] / units.length.to_si(),
+                rationale: self.raw_notes.fixture_rationale.get(k).cloned().flatten(),
+            }
+        };
         let mut sets = BTreeMap::new();
         for (name, set) in &self.sets {
             let rows = |chain: ChainId| {
@@ -692,31 +800,43 @@ impl Robot {
                 RawSet {
                     base: None,
                     source: set.source.clone(),
-                    arm: Some(rows(ChainId::Arm)),
-                    head: Some(rows(ChainId::Head)),
+                    rows: rig
+                        .chains()
+                        .into_iter()
+                        .map(|c| (rig.chain_name(c).to_string(), rows(c)))
+                        .collect(),
                     values,
                 },
             );
         }
         let names = |i: usize| rig.layout()[i].name.clone();
+        let one_arm = !self.raw_notes.named_arms && rig.n_arms() == 1;
+        let raw_arm = |k: usize, with_fixture: bool| RawArm {
+            joints: rig.joints(ChainId::Arm(k)).iter().map(raw_joint).collect(),
+            mount: raw_mount(MountId::Arm(k)),
+            fixture: with_fixture.then(|| raw_fixture(k)),
+        };
         let raw = RawRobot {
             name: rig.name().to_string(),
             description: self.description.clone(),
             units,
-            arm: RawArm {
-                joints: rig.joints(ChainId::Arm).iter().map(raw_joint).collect(),
-                mount: raw_mount(MountId::ArmMount, "arm"),
-            },
+            arm: one_arm.then(|| raw_arm(0, false)),
+            arms: (!one_arm).then(|| {
+                (0..rig.n_arms())
+                    .map(|k| {
+                        (
+                            rig.chain_name(ChainId::Arm(k)).to_string(),
+                            raw_arm(k, true),
+                        )
+                    })
+                    .collect()
+            }),
             head: RawHead {
                 joints: rig.joints(ChainId::Head).iter().map(raw_joint).collect(),
-                mount: raw_mount(MountId::HeadMount, "head"),
-                camera: raw_mount(MountId::Camera, "camera"),
+                mount: raw_mount(MountId::HeadMount),
+                camera: raw_mount(MountId::Camera),
             },
-            fixture: RawFixture {
-                point: [fixture.x, fixture.y, fixture.z].map(|v| v / units.length.to_si()),
-                radius: self.fixture_radius / units.length.to_si(),
-                rationale: self.raw_notes.fixture_rationale.clone(),
-            },
+            fixture: one_arm.then(|| raw_fixture(0)),
             end_effector: self.raw_notes.end_effector.clone(),
             stereo: self.stereo.map(|st| RawStereo {
                 width: st.intrinsics.width,
@@ -801,20 +921,34 @@ fn resolve_sets(
                     }
                 },
             };
-            for (chain, rows) in [(ChainId::Arm, &set.arm), (ChainId::Head, &set.head)] {
+            if let Some(key) = set.rows.keys().find(|k| rig.chain_by_name(k).is_none()) {
+                return Err(cx.invalid(
+                    format!("{field}.{key}"),
+                    format!(
+                        "`{key}` is not a chain of this robot; rows are given per chain: {}",
+                        rig.chains()
+                            .into_iter()
+                            .map(|c| rig.chain_name(c).to_string())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                ));
+            }
+            for chain in rig.chains() {
+                let cname = rig.chain_name(chain);
+                let rows = set.rows.get(cname);
                 let n = rig.joints(chain).len();
                 for f in DhField::ALL {
-                    let row = rows.as_ref().and_then(|r| r.row(f));
-                    let rf = format!("{field}.{}.{}", chain.as_str(), f.as_str());
+                    let row = rows.and_then(|r| r.row(f));
+                    let rf = format!("{field}.{cname}.{}", f.as_str());
                     match row {
                         Some(row) => {
                             if row.len() != n {
                                 return Err(cx.invalid(
                                     rf,
                                     format!(
-                                        "has {} values but the {} has {n} joints",
+                                        "has {} values but the {cname} chain has {n} joints",
                                         row.len(),
-                                        chain.as_str()
                                     ),
                                 ));
                             }
@@ -827,7 +961,7 @@ fn resolve_sets(
                             return Err(cx.invalid(
                                 rf,
                                 "missing: a set without `base` must give every DH row \
-                                 (theta, d, alpha, a) of both chains",
+                                 (theta, d, alpha, a) of every chain",
                             ))
                         }
                         None => {}

@@ -19,20 +19,20 @@ pub(crate) type ScrewAxis = (Vector3<f64>, Vector3<f64>);
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum KinematicsError {
     /// The number of joint values does not match the chain.
-    #[error("the {chain} has {expected} joints but {got} values were given")]
+    #[error("the {chain} chain has {expected} joints but {got} values were given")]
     JointCount {
-        /// Which chain.
-        chain: ChainId,
+        /// Which chain (its name: `arm`, `right`, `head`, ...).
+        chain: String,
         /// Joints in the model.
         expected: usize,
         /// Values given.
         got: usize,
     },
     /// A joint value is NaN or infinite.
-    #[error("joint {index} ({name}) of the {chain} is not a finite number ({value})")]
+    #[error("joint {index} ({name}) of the {chain} chain is not a finite number ({value})")]
     NonFiniteJoint {
         /// Which chain.
-        chain: ChainId,
+        chain: String,
         /// 1-based joint index.
         index: usize,
         /// Joint name.
@@ -50,6 +50,16 @@ pub enum KinematicsError {
         /// Values given.
         got: usize,
     },
+    /// An arm the rig does not have.
+    #[error("the rig {rig} has {arms} arm(s); arm {arm} does not exist")]
+    NoSuchArm {
+        /// Rig name.
+        rig: String,
+        /// Arms it has.
+        arms: usize,
+        /// The index asked for.
+        arm: usize,
+    },
 }
 
 /// The derivatives of the fixture position in the eye frame, and the scratch space to compute them
@@ -58,7 +68,7 @@ pub enum KinematicsError {
 pub struct FixtureJacobian {
     /// `d p_eye / d params`: 3 x `rig.n_params()`, columns in layout order.
     pub params: Matrix3xX<f64>,
-    /// `d p_eye / d q_arm`: 3 x arm joints.
+    /// `d p_eye / d q_arm`: 3 x the joints of the arm of the last full evaluation.
     pub arm: Matrix3xX<f64>,
     /// `d p_eye / d q_head`: 3 x head joints.
     pub head: Matrix3xX<f64>,
@@ -69,11 +79,12 @@ pub struct FixtureJacobian {
 impl Rig {
     /// A Jacobian buffer sized for this rig.
     pub fn jacobian_buffer(&self) -> FixtureJacobian {
+        let most = self.arms.iter().map(|a| a.steps.len()).max().unwrap_or(0);
         FixtureJacobian {
             params: Matrix3xX::zeros(self.n_params()),
-            arm: Matrix3xX::zeros(self.joints(ChainId::Arm).len()),
+            arm: Matrix3xX::zeros(self.joints(ChainId::Arm(0)).len()),
             head: Matrix3xX::zeros(self.joints(ChainId::Head).len()),
-            arm_axes: vec![(Vector3::zeros(), Vector3::zeros()); self.arm_steps.len()],
+            arm_axes: vec![(Vector3::zeros(), Vector3::zeros()); most],
             head_axes: vec![(Vector3::zeros(), Vector3::zeros()); self.head_steps.len()],
         }
     }
@@ -90,19 +101,28 @@ impl Rig {
         self.check_joints(chain, q)
     }
 
-    /// Checks joint readings against a chain: count and finiteness.
+    /// Checks joint readings against a chain: that it exists, the count and finiteness.
     pub fn check_joints(&self, chain: ChainId, q: &[f64]) -> Result<(), KinematicsError> {
+        if let ChainId::Arm(k) = chain {
+            if k >= self.n_arms() {
+                return Err(KinematicsError::NoSuchArm {
+                    rig: self.name().to_string(),
+                    arms: self.n_arms(),
+                    arm: k,
+                });
+            }
+        }
         let joints = self.joints(chain);
         if q.len() != joints.len() {
             return Err(KinematicsError::JointCount {
-                chain,
+                chain: self.chain_name(chain).to_string(),
                 expected: joints.len(),
                 got: q.len(),
             });
         }
         if let Some((i, v)) = q.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(KinematicsError::NonFiniteJoint {
-                chain,
+                chain: self.chain_name(chain).to_string(),
                 index: i + 1,
                 name: joints[i].name.clone(),
                 value: *v,
@@ -126,7 +146,11 @@ impl Rig {
         Ok(Prepared {
             rig: self,
             params,
-            arm: Program::compile(&self.arm_steps, params),
+            arms: self
+                .arms
+                .iter()
+                .map(|a| Program::compile(&a.steps, params))
+                .collect(),
             head: Program::compile(&self.head_steps, params),
         })
     }
@@ -141,10 +165,10 @@ impl Rig {
     /// let j = |n: &str| Joint { name: n.into(), kind: JointKind::Revolute, lower: -3.0, upper: 3.0 };
     /// let rig = Rig::new("planar", vec![j("q1"), j("q2"), j("tip")], vec![]).unwrap();
     /// let mut p = rig.zero_params();
-    /// p[rig.dh_index(ChainId::Arm, 1, DhField::A)] = 1.0;
-    /// p[rig.dh_index(ChainId::Arm, 2, DhField::A)] = 0.5;
+    /// p[rig.dh_index(ChainId::Arm(0), 1, DhField::A)] = 1.0;
+    /// p[rig.dh_index(ChainId::Arm(0), 2, DhField::A)] = 0.5;
     /// let q = [std::f64::consts::FRAC_PI_2, -std::f64::consts::FRAC_PI_2, 0.0];
-    /// let t = rig.chain_pose(&p, ChainId::Arm, &q).unwrap();
+    /// let t = rig.chain_pose(&p, ChainId::Arm(0), &q).unwrap();
     /// assert!((t.pos - nalgebra::Vector3::new(0.5, 1.0, 0.0)).norm() < 1e-12);
     /// ```
     pub fn chain_pose(
@@ -156,9 +180,20 @@ impl Rig {
         self.prepare(params)?.chain_pose(chain, q)
     }
 
-    /// The hand frame (last arm DH frame) in the body frame: arm mount, then `A_1 ... A_n`.
+    /// Arm 0's hand frame (its last DH frame) in the body frame: the arm's mount, then
+    /// `A_1 ... A_n`. For another arm see [`Rig::hand_pose_of`].
     pub fn hand_pose(&self, params: &Params, q_arm: &[f64]) -> Result<Frame, KinematicsError> {
-        self.prepare(params)?.hand_pose(q_arm)
+        self.hand_pose_of(params, 0, q_arm)
+    }
+
+    /// Arm `arm`'s hand frame in the body frame.
+    pub fn hand_pose_of(
+        &self,
+        params: &Params,
+        arm: usize,
+        q_arm: &[f64],
+    ) -> Result<Frame, KinematicsError> {
+        self.prepare(params)?.hand_pose_of(arm, q_arm)
     }
 
     /// The camera's optical frame (OpenCV: x right, y down, z forward) in the body frame: head mount,
@@ -167,16 +202,26 @@ impl Rig {
         self.prepare(params)?.camera_pose(q_head)
     }
 
-    /// The fixture centre in the body frame.
+    /// Arm 0's fixture centre in the body frame.
     pub fn fixture_in_body(
         &self,
         params: &Params,
         q_arm: &[f64],
     ) -> Result<Vector3<f64>, KinematicsError> {
-        self.prepare(params)?.fixture_in_body(q_arm)
+        self.prepare(params)?.fixture_in_body_of(0, q_arm)
     }
 
-    /// The paper's prediction of the fixture in the eye (camera) frame,
+    /// Arm `arm`'s fixture centre in the body frame.
+    pub fn fixture_in_body_of(
+        &self,
+        params: &Params,
+        arm: usize,
+        q_arm: &[f64],
+    ) -> Result<Vector3<f64>, KinematicsError> {
+        self.prepare(params)?.fixture_in_body_of(arm, q_arm)
+    }
+
+    /// The paper's prediction of arm 0's fixture in the eye (camera) frame,
     /// `P_e,i = (T_ce,i)^-1 T_c,i P_e`.
     pub fn fixture_in_eye(
         &self,
@@ -184,7 +229,30 @@ impl Rig {
         q_arm: &[f64],
         q_head: &[f64],
     ) -> Result<Vector3<f64>, KinematicsError> {
-        self.prepare(params)?.fixture_in_eye(q_arm, q_head)
+        self.fixture_in_eye_of(params, 0, q_arm, q_head)
+    }
+
+    /// The prediction of arm `arm`'s fixture in the eye frame.
+    pub fn fixture_in_eye_of(
+        &self,
+        params: &Params,
+        arm: usize,
+        q_arm: &[f64],
+        q_head: &[f64],
+    ) -> Result<Vector3<f64>, KinematicsError> {
+        let prep = self.prepare(params)?;
+        Ok(prep.fixture_in_eye_at(&self.prepare_pose_of(arm, q_arm, q_head)?))
+    }
+
+    /// What the stereo head reports for arm `arm`'s fixture (see [`Prepared::measured`]).
+    pub fn measured(
+        &self,
+        params: &Params,
+        arm: usize,
+        q_arm: &[f64],
+        q_head: &[f64],
+    ) -> Result<Vector3<f64>, KinematicsError> {
+        self.prepare(params)?.measured(arm, q_arm, q_head)
     }
 
     /// The prediction of [`Rig::fixture_in_eye`] and, in `jac`, its exact derivatives with respect
@@ -209,8 +277,20 @@ impl Rig {
         q_head: &[f64],
         jac: &mut FixtureJacobian,
     ) -> Result<Vector3<f64>, KinematicsError> {
-        self.prepare(params)?
-            .fixture_in_eye_jacobian(q_arm, q_head, jac)
+        self.fixture_in_eye_jacobian_of(params, 0, q_arm, q_head, jac)
+    }
+
+    /// [`Rig::fixture_in_eye_jacobian`] for arm `arm`.
+    pub fn fixture_in_eye_jacobian_of(
+        &self,
+        params: &Params,
+        arm: usize,
+        q_arm: &[f64],
+        q_head: &[f64],
+        jac: &mut FixtureJacobian,
+    ) -> Result<Vector3<f64>, KinematicsError> {
+        let prep = self.prepare(params)?;
+        Ok(prep.fixture_in_eye_jacobian_at(&self.prepare_pose_of(arm, q_arm, q_head)?, jac))
     }
 }
 
@@ -218,32 +298,58 @@ impl Rig {
 /// Build once with [`Rig::step_mask`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct StepMask {
-    arm: Vec<bool>,
+    arms: Vec<Vec<bool>>,
     head: Vec<bool>,
-    fixture: [bool; 3],
+    fixtures: Vec<[bool; 3]>,
 }
 
 impl Rig {
     /// The steps whose parameter slot is wanted (`wanted[slot]`, length `n_params`).
     pub fn step_mask(&self, wanted: &[bool]) -> StepMask {
         let get = |k: usize| wanted.get(k).copied().unwrap_or(false);
-        let f0 = self.fixture_offset();
         StepMask {
-            arm: self.arm_steps.iter().map(|s| get(s.param)).collect(),
+            arms: self
+                .arms
+                .iter()
+                .map(|a| a.steps.iter().map(|s| get(s.param)).collect())
+                .collect(),
             head: self.head_steps.iter().map(|s| get(s.param)).collect(),
-            fixture: [get(f0), get(f0 + 1), get(f0 + 2)],
+            fixtures: self
+                .arms
+                .iter()
+                .map(|a| {
+                    let f0 = a.fixture_offset;
+                    [get(f0), get(f0 + 1), get(f0 + 2)]
+                })
+                .collect(),
         }
     }
 
-    /// Checks joint readings against the model and prepares them (see [`PreparedPose`]).
+    fn full_mask(&self) -> StepMask {
+        self.step_mask(&vec![true; self.n_params()])
+    }
+
+    /// Checks arm 0's and the head's readings and prepares them (see [`PreparedPose`]).
     pub fn prepare_pose(
         &self,
         q_arm: &[f64],
         q_head: &[f64],
     ) -> Result<PreparedPose, KinematicsError> {
-        self.check_joints(ChainId::Arm, q_arm)?;
+        self.prepare_pose_of(0, q_arm, q_head)
+    }
+
+    /// Checks arm `arm`'s and the head's readings and prepares them: a pose in which arm `arm`'s
+    /// fixture is seen.
+    pub fn prepare_pose_of(
+        &self,
+        arm: usize,
+        q_arm: &[f64],
+        q_head: &[f64],
+    ) -> Result<PreparedPose, KinematicsError> {
+        self.check_joints(ChainId::Arm(arm), q_arm)?;
         self.check_joints(ChainId::Head, q_head)?;
         Ok(PreparedPose {
+            arm,
             q_arm: q_arm.to_vec(),
             q_head: q_head.to_vec(),
             cs_arm: reading_trig(q_arm),
@@ -256,6 +362,7 @@ impl Rig {
 /// a calibration evaluates the same poses under thousands of parameter vectors.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PreparedPose {
+    arm: usize,
     q_arm: Vec<f64>,
     q_head: Vec<f64>,
     cs_arm: Vec<(f64, f64)>,
@@ -263,6 +370,11 @@ pub struct PreparedPose {
 }
 
 impl PreparedPose {
+    /// The arm whose fixture this pose sees.
+    pub fn arm(&self) -> usize {
+        self.arm
+    }
+
     /// The arm readings.
     pub fn q_arm(&self) -> &[f64] {
         &self.q_arm
@@ -405,7 +517,7 @@ fn run_program(
 pub struct Prepared<'a> {
     rig: &'a Rig,
     params: &'a Params,
-    arm: Program,
+    arms: Vec<Program>,
     head: Program,
 }
 
@@ -415,15 +527,20 @@ impl Prepared<'_> {
         self.params
     }
 
+    fn chain_steps(&self, chain: ChainId) -> &[Step] {
+        match chain {
+            ChainId::Arm(k) => &self.rig.arms[k].steps,
+            ChainId::Head => &self.rig.head_steps,
+        }
+    }
+
     /// See [`Rig::chain_pose`].
     pub fn chain_pose(&self, chain: ChainId, q: &[f64]) -> Result<Frame, KinematicsError> {
         self.rig.check_joints(chain, q)?;
         let q_cs = reading_trig(q);
         // Only the DH links: no mount in front, no camera behind. A rare call: step by step.
-        let steps = match chain {
-            ChainId::Arm => &self.rig.arm_steps[6..],
-            ChainId::Head => &self.rig.head_steps[6..self.rig.head_steps.len() - 6],
-        };
+        let n_links = self.rig.joints(chain).len();
+        let steps = &self.chain_steps(chain)[6..6 + 4 * n_links];
         let v = self.params.as_slice();
         let mut f = Frame::identity();
         for st in steps {
@@ -443,10 +560,7 @@ impl Prepared<'_> {
         self.rig.check_joints(chain, q)?;
         let q_cs = reading_trig(q);
         let n_links = self.rig.joints(chain).len();
-        let steps = match chain {
-            ChainId::Arm => &self.rig.arm_steps[..],
-            ChainId::Head => &self.rig.head_steps[..6 + 4 * n_links],
-        };
+        let steps = &self.chain_steps(chain)[..6 + 4 * n_links];
         let v = self.params.as_slice();
         let mut f = Frame::identity();
         let mut out = Vec::with_capacity(n_links + 1);
@@ -464,10 +578,10 @@ impl Prepared<'_> {
         Ok(out)
     }
 
-    fn hand_at(&self, q: &[f64], q_cs: &[(f64, f64)]) -> Frame {
+    fn hand_at(&self, arm: usize, q: &[f64], q_cs: &[(f64, f64)]) -> Frame {
         run_program(
-            &self.arm,
-            &self.rig.arm_steps,
+            &self.arms[arm],
+            &self.rig.arms[arm].steps,
             self.params.as_slice(),
             q,
             q_cs,
@@ -486,10 +600,15 @@ impl Prepared<'_> {
         )
     }
 
-    /// See [`Rig::hand_pose`].
+    /// See [`Rig::hand_pose`] (arm 0).
     pub fn hand_pose(&self, q_arm: &[f64]) -> Result<Frame, KinematicsError> {
-        self.rig.check_joints(ChainId::Arm, q_arm)?;
-        Ok(self.hand_at(q_arm, &reading_trig(q_arm)))
+        self.hand_pose_of(0, q_arm)
+    }
+
+    /// See [`Rig::hand_pose_of`].
+    pub fn hand_pose_of(&self, arm: usize, q_arm: &[f64]) -> Result<Frame, KinematicsError> {
+        self.rig.check_joints(ChainId::Arm(arm), q_arm)?;
+        Ok(self.hand_at(arm, q_arm, &reading_trig(q_arm)))
     }
 
     /// See [`Rig::camera_pose`].
@@ -498,14 +617,23 @@ impl Prepared<'_> {
         Ok(self.camera_at(q_head, &reading_trig(q_head)))
     }
 
-    /// See [`Rig::fixture_in_body`].
+    /// See [`Rig::fixture_in_body`] (arm 0).
     pub fn fixture_in_body(&self, q_arm: &[f64]) -> Result<Vector3<f64>, KinematicsError> {
-        Ok(self
-            .hand_pose(q_arm)?
-            .transform_point(&self.params.fixture(self.rig)))
+        self.fixture_in_body_of(0, q_arm)
     }
 
-    /// See [`Rig::fixture_in_eye`].
+    /// See [`Rig::fixture_in_body_of`].
+    pub fn fixture_in_body_of(
+        &self,
+        arm: usize,
+        q_arm: &[f64],
+    ) -> Result<Vector3<f64>, KinematicsError> {
+        Ok(self
+            .hand_pose_of(arm, q_arm)?
+            .transform_point(&self.params.fixture_of(self.rig, arm)))
+    }
+
+    /// See [`Rig::fixture_in_eye`] (arm 0).
     pub fn fixture_in_eye(
         &self,
         q_arm: &[f64],
@@ -514,14 +642,35 @@ impl Prepared<'_> {
         Ok(self.fixture_in_eye_at(&self.rig.prepare_pose(q_arm, q_head)?))
     }
 
-    /// The fixture in the eye frame at a prepared pose (no checks, no trigonometry left to do).
+    /// The fixture of the pose's arm in the eye frame at a prepared pose (no checks, no
+    /// trigonometry left to do).
     pub fn fixture_in_eye_at(&self, pose: &PreparedPose) -> Vector3<f64> {
-        let hand = self.hand_at(&pose.q_arm, &pose.cs_arm);
+        let hand = self.hand_at(pose.arm, &pose.q_arm, &pose.cs_arm);
         let cam = self.camera_at(&pose.q_head, &pose.cs_head);
-        cam.inverse_transform_point(&hand.transform_point(&self.params.fixture(self.rig)))
+        cam.inverse_transform_point(
+            &hand.transform_point(&self.params.fixture_of(self.rig, pose.arm)),
+        )
     }
 
-    /// See [`Rig::fixture_in_eye_jacobian`].
+    /// What the stereo head reports for arm `arm`'s fixture at these readings: the prediction a
+    /// measurement is compared with ([`Rig::stereo_apparent`] of [`Rig::fixture_in_eye_of`]).
+    pub fn measured(
+        &self,
+        arm: usize,
+        q_arm: &[f64],
+        q_head: &[f64],
+    ) -> Result<Vector3<f64>, KinematicsError> {
+        Ok(self.measured_at(&self.rig.prepare_pose_of(arm, q_arm, q_head)?))
+    }
+
+    /// What the stereo head reports for the fixture at a prepared pose: [`Self::fixture_in_eye_at`]
+    /// through the stereo slots ([`Rig::stereo_apparent`]); the same point when both are zero.
+    pub fn measured_at(&self, pose: &PreparedPose) -> Vector3<f64> {
+        let p = self.fixture_in_eye_at(pose);
+        self.rig.stereo_apparent(self.params, &p).0
+    }
+
+    /// See [`Rig::fixture_in_eye_jacobian`] (arm 0).
     pub fn fixture_in_eye_jacobian(
         &self,
         q_arm: &[f64],
@@ -531,18 +680,20 @@ impl Prepared<'_> {
         Ok(self.fixture_in_eye_jacobian_at(&self.rig.prepare_pose(q_arm, q_head)?, jac))
     }
 
-    /// The fixture in the eye frame and its full Jacobian (every slot, every joint) at a prepared pose.
+    /// The fixture in the eye frame and its full Jacobian (every slot, every joint) at a prepared
+    /// pose. The stereo columns are zero: this is the kinematic prediction.
     pub fn fixture_in_eye_jacobian_at(
         &self,
         pose: &PreparedPose,
         jac: &mut FixtureJacobian,
     ) -> Vector3<f64> {
-        let all = StepMask {
-            arm: vec![true; self.rig.arm_steps.len()],
-            head: vec![true; self.rig.head_steps.len()],
-            fixture: [true; 3],
-        };
-        self.jacobian_impl(pose, &all, true, jac)
+        let all = self.rig.full_mask();
+        let p = self.jacobian_impl(pose, &all, true, jac);
+        let s0 = self.rig.stereo_offset();
+        for k in 0..2 {
+            jac.params.set_column(s0 + k, &Vector3::zeros());
+        }
+        p
     }
 
     /// The fixture in the eye frame and the Jacobian columns `mask` wants (the other columns of
@@ -564,20 +715,25 @@ impl Prepared<'_> {
         jac: &mut FixtureJacobian,
     ) -> Vector3<f64> {
         let rig = self.rig;
+        let arm = pose.arm;
+        let arm_steps = &rig.arms[arm].steps;
         if jac.params.ncols() != rig.n_params()
-            || jac.arm_axes.len() != rig.arm_steps.len()
+            || jac.arm_axes.len() < arm_steps.len()
             || jac.head_axes.len() != rig.head_steps.len()
         {
             *jac = rig.jacobian_buffer();
         }
+        if joints && jac.arm.ncols() != rig.arms[arm].joints.len() {
+            jac.arm = Matrix3xX::zeros(rig.arms[arm].joints.len());
+        }
         let v = self.params.as_slice();
         let hand = run_program(
-            &self.arm,
-            &rig.arm_steps,
+            &self.arms[arm],
+            arm_steps,
             v,
             &pose.q_arm,
             &pose.cs_arm,
-            Some((&mask.arm, &mut jac.arm_axes)),
+            Some((&mask.arms[arm], &mut jac.arm_axes[..arm_steps.len()])),
         );
         let cam = run_program(
             &self.head,
@@ -587,19 +743,25 @@ impl Prepared<'_> {
             &pose.cs_head,
             Some((&mask.head, &mut jac.head_axes)),
         );
-        let fixture = self.params.fixture(rig);
+        let fixture = self.params.fixture_of(rig, arm);
         let p_body = hand.transform_point(&fixture);
         let rt = cam.rot.transpose();
         let p_eye = rt * (p_body - cam.pos);
 
         // Arm screws move the fixture; head screws move the camera, i.e. the fixture by the opposite.
         for (sign, steps, want, axes, jq) in [
-            (1.0, &rig.arm_steps, &mask.arm, &jac.arm_axes, &mut jac.arm),
+            (
+                1.0,
+                arm_steps,
+                &mask.arms[arm],
+                &jac.arm_axes[..arm_steps.len()],
+                &mut jac.arm,
+            ),
             (
                 -1.0,
                 &rig.head_steps,
                 &mask.head,
-                &jac.head_axes,
+                &jac.head_axes[..],
                 &mut jac.head,
             ),
         ] {
@@ -619,9 +781,9 @@ impl Prepared<'_> {
             }
         }
         let d_fixture = rt * hand.rot;
-        let f0 = rig.fixture_offset();
+        let f0 = rig.fixture_offset_of(arm);
         for k in 0..3 {
-            if mask.fixture[k] {
+            if mask.fixtures[arm][k] {
                 jac.params.set_column(f0 + k, &d_fixture.column(k));
             }
         }

@@ -1,7 +1,6 @@
 //! The immutable rig model (structure, names, limits) and the flat parameter vector it is evaluated with.
 
 use super::frame::{Axis, Elementary, MOUNT_STEPS};
-use std::fmt;
 
 /// How a joint moves: its reading is added to the link's `theta` (revolute) or `d` (prismatic).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -26,30 +25,13 @@ pub struct Joint {
     pub upper: f64,
 }
 
-/// Which of the two chains.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
+/// A chain of the rig: one of its arms (by index, in file order) or the head.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum ChainId {
-    /// The arm: body -> hand.
-    Arm,
+    /// Arm `k` (0-based, in the robot file's order): body -> hand. A one-arm rig has `Arm(0)`.
+    Arm(usize),
     /// The head (neck): body -> last neck frame; the camera's optical frame hangs off it.
     Head,
-}
-
-impl ChainId {
-    /// `"arm"` or `"head"`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            ChainId::Arm => "arm",
-            ChainId::Head => "head",
-        }
-    }
-}
-
-impl fmt::Display for ChainId {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
 }
 
 /// The four modified-DH parameters of a link, in the order of the paper's tables.
@@ -92,38 +74,31 @@ impl DhField {
 /// head's last frame. Parameterised as URDF xyz + roll-pitch-yaw.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum MountId {
-    /// The arm's base frame in the body frame.
-    ArmMount,
+    /// Arm `k`'s base frame in the body frame (`arm_mount` for a one-arm rig, `right_mount`, ...).
+    Arm(usize),
     /// The head's base frame in the body frame.
     HeadMount,
     /// The (left) camera's optical frame in the head's last DH frame (OpenCV: x right, y down, z forward).
     Camera,
 }
 
-impl MountId {
-    /// All three.
-    pub const ALL: [MountId; 3] = [MountId::ArmMount, MountId::HeadMount, MountId::Camera];
-
-    /// `arm_mount`, `head_mount` or `camera`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            MountId::ArmMount => "arm_mount",
-            MountId::HeadMount => "head_mount",
-            MountId::Camera => "camera",
-        }
-    }
-}
-
 /// The six mount components, in layout order.
 pub const MOUNT_FIELDS: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
 
-/// Whether a parameter is a length (m) or an angle (rad).
+/// The two stereo-head parameters, in layout order (see [`Rig::stereo_offset`]).
+pub const STEREO_FIELDS: [&str; 2] = ["baseline_error", "disparity_px"];
+
+/// What kind of quantity a parameter is, for units and priors.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum ParamKind {
     /// Metres.
     Length,
     /// Radians.
     Angle,
+    /// A pure number (the stereo baseline's relative error); files write it as is.
+    Ratio,
+    /// Pixels (the stereo disparity offset); files write it as is.
+    Pixels,
 }
 
 /// What a slot of the parameter vector means.
@@ -145,9 +120,18 @@ pub enum ParamRole {
         /// 0..6 in [`MOUNT_FIELDS`] order.
         k: usize,
     },
-    /// Component `k` (x, y, z) of the fixture centre in the hand frame.
+    /// Component `k` (x, y, z) of arm `arm`'s fixture centre in its hand frame.
     Fixture {
+        /// Which arm.
+        arm: usize,
         /// 0..3.
+        k: usize,
+    },
+    /// Stereo-head parameter `k` in [`STEREO_FIELDS`] order: 0 the baseline's relative error
+    /// (true over calibrated, minus 1), 1 a disparity offset (px). Both zero: the head is as
+    /// calibrated. See [`Rig::stereo_apparent`].
+    Stereo {
+        /// 0 or 1.
         k: usize,
     },
 }
@@ -155,9 +139,11 @@ pub enum ParamRole {
 /// Name, unit kind and role of one parameter slot.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ParamInfo {
-    /// The name used in files and reports: `arm.theta1`, `head.d3`, `arm_mount.yaw`, `camera.x`, `fixture.z`.
+    /// The name used in files and reports: `arm.theta1`, `head.d3`, `arm_mount.yaw`, `camera.x`,
+    /// `fixture.z` (one-arm rigs); `right.theta1`, `left_mount.y`, `left_fixture.x` (several arms);
+    /// `stereo.baseline_error`, `stereo.disparity_px`.
     pub name: String,
-    /// Length or angle.
+    /// Length, angle, ratio or pixels.
     pub kind: ParamKind,
     /// What it means.
     pub role: ParamRole,
@@ -172,32 +158,87 @@ pub(crate) struct Step {
     pub joint: Option<usize>,
 }
 
-/// The immutable structure of a hand-eye rig: an arm chain and a head chain, each mounted in a common
-/// body frame, a camera on the head and a fixture (ball) in the hand.
+/// One arm of a rig: its name, joints and chain program (mount steps, then its DH steps).
+#[derive(Clone, Debug)]
+pub(crate) struct ArmChain {
+    pub name: String,
+    pub joints: Vec<Joint>,
+    pub steps: Vec<Step>,
+    pub fixture_offset: usize,
+    pub mount_offset: usize,
+    pub dh_offset: usize,
+}
+
+/// The immutable structure of a hand-eye rig: one or more arm chains and a head chain, each mounted
+/// in a common body frame, a stereo camera on the head and a fixture (ball) in each hand.
 ///
 /// A `Rig` never changes after it is built; every evaluation takes a [`Params`] value, so a
 /// calibration can try thousands of parameter vectors against one model.
+///
+/// The flat layout: every arm's DH slots (arm by arm, link by link, theta d alpha a), the head's;
+/// every arm's mount, the head mount, the camera (6 each); every arm's fixture point (3 each); the
+/// two stereo slots. A one-arm rig's names and order are those of the earlier one-arm layout, with
+/// the stereo slots at the end.
 #[derive(Clone, Debug)]
 pub struct Rig {
     name: String,
-    arm: Vec<Joint>,
+    pub(crate) arms: Vec<ArmChain>,
     head: Vec<Joint>,
     layout: Vec<ParamInfo>,
-    /// Arm mount steps, then the arm's DH steps.
-    pub(crate) arm_steps: Vec<Step>,
     /// Head mount steps, the head's DH steps, then the camera steps.
     pub(crate) head_steps: Vec<Step>,
-    fixture_offset: usize,
+    head_dh_offset: usize,
+    head_mount_offset: usize,
+    camera_offset: usize,
+    stereo_offset: usize,
+    /// The stereo head's `f B` (px m), for the disparity offset; infinite when there is none.
+    stereo_fb: f64,
 }
 
 /// Number of slots a mount occupies.
 const MOUNT_LEN: usize = 6;
 
 impl Rig {
-    /// Builds the rig structure for the given joints. Errors if a name is empty or repeated.
+    /// Builds a one-arm rig (the arm is named `arm`). Errors if a name is empty or repeated.
     pub fn new(name: impl Into<String>, arm: Vec<Joint>, head: Vec<Joint>) -> Result<Rig, String> {
+        Rig::with_arms(name, vec![("arm".to_string(), arm)], head)
+    }
+
+    /// Builds a rig with several arms sharing one head, in the given order (`ChainId::Arm(k)` is
+    /// the `k`-th). Arm names must be distinct identifiers other than `head`, `camera` and `stereo`.
+    pub fn with_arms(
+        name: impl Into<String>,
+        arms: Vec<(String, Vec<Joint>)>,
+        head: Vec<Joint>,
+    ) -> Result<Rig, String> {
+        if arms.is_empty() {
+            return Err("a rig needs at least one arm".into());
+        }
         let mut seen = std::collections::BTreeSet::new();
-        for j in arm.iter().chain(head.iter()) {
+        let mut arm_names = std::collections::BTreeSet::new();
+        for (an, joints) in &arms {
+            let ok = !an.is_empty()
+                && an.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+                && !["head", "camera", "stereo", "fixture"].contains(&an.as_str());
+            if !ok {
+                return Err(format!(
+                    "`{an}` cannot name an arm: use letters, digits and _, not head, camera, \
+                     stereo or fixture"
+                ));
+            }
+            if !arm_names.insert(an.clone()) {
+                return Err(format!("arm name `{an}` is used twice"));
+            }
+            for j in joints {
+                if j.name.trim().is_empty() {
+                    return Err("a joint has an empty name".into());
+                }
+                if !seen.insert(j.name.clone()) {
+                    return Err(format!("joint name `{}` is used twice", j.name));
+                }
+            }
+        }
+        for j in &head {
             if j.name.trim().is_empty() {
                 return Err("a joint has an empty name".into());
             }
@@ -205,22 +246,31 @@ impl Rig {
                 return Err(format!("joint name `{}` is used twice", j.name));
             }
         }
+        let one = arms.len() == 1;
         let mut layout = Vec::new();
-        for (chain, joints) in [(ChainId::Arm, &arm), (ChainId::Head, &head)] {
-            for link in 0..joints.len() {
+        let dh = |layout: &mut Vec<ParamInfo>, prefix: &str, chain: ChainId, n: usize| {
+            let start = layout.len();
+            for link in 0..n {
                 for field in DhField::ALL {
                     layout.push(ParamInfo {
-                        name: format!("{}.{}{}", chain.as_str(), field.as_str(), link + 1),
+                        name: format!("{prefix}.{}{}", field.as_str(), link + 1),
                         kind: field.kind(),
                         role: ParamRole::Dh { chain, link, field },
                     });
                 }
             }
+            start
+        };
+        let mut arm_dh = Vec::new();
+        for (k, (an, joints)) in arms.iter().enumerate() {
+            arm_dh.push(dh(&mut layout, an, ChainId::Arm(k), joints.len()));
         }
-        for mount in MountId::ALL {
+        let head_dh_offset = dh(&mut layout, "head", ChainId::Head, head.len());
+        let mount = |layout: &mut Vec<ParamInfo>, prefix: &str, mount: MountId| {
+            let start = layout.len();
             for (k, f) in MOUNT_FIELDS.iter().enumerate() {
                 layout.push(ParamInfo {
-                    name: format!("{}.{}", mount.as_str(), f),
+                    name: format!("{prefix}.{f}"),
                     kind: if k < 3 {
                         ParamKind::Length
                     } else {
@@ -229,30 +279,91 @@ impl Rig {
                     role: ParamRole::Mount { mount, k },
                 });
             }
+            start
+        };
+        let mut arm_mount = Vec::new();
+        for (k, (an, _)) in arms.iter().enumerate() {
+            arm_mount.push(mount(&mut layout, &format!("{an}_mount"), MountId::Arm(k)));
         }
-        let fixture_offset = layout.len();
-        for (k, f) in ["x", "y", "z"].iter().enumerate() {
+        let head_mount_offset = mount(&mut layout, "head_mount", MountId::HeadMount);
+        let camera_offset = mount(&mut layout, "camera", MountId::Camera);
+        let mut arm_fixture = Vec::new();
+        for (arm, (an, _)) in arms.iter().enumerate() {
+            arm_fixture.push(layout.len());
+            let prefix = if one {
+                "fixture".to_string()
+            } else {
+                format!("{an}_fixture")
+            };
+            for (k, f) in ["x", "y", "z"].iter().enumerate() {
+                layout.push(ParamInfo {
+                    name: format!("{prefix}.{f}"),
+                    kind: ParamKind::Length,
+                    role: ParamRole::Fixture { arm, k },
+                });
+            }
+        }
+        let stereo_offset = layout.len();
+        for (k, f) in STEREO_FIELDS.iter().enumerate() {
             layout.push(ParamInfo {
-                name: format!("fixture.{f}"),
-                kind: ParamKind::Length,
-                role: ParamRole::Fixture { k },
+                name: format!("stereo.{f}"),
+                kind: if k == 0 {
+                    ParamKind::Ratio
+                } else {
+                    ParamKind::Pixels
+                },
+                role: ParamRole::Stereo { k },
             });
         }
         let mut rig = Rig {
             name: name.into(),
-            arm,
+            arms: arms
+                .into_iter()
+                .enumerate()
+                .map(|(k, (name, joints))| ArmChain {
+                    name,
+                    joints,
+                    steps: Vec::new(),
+                    fixture_offset: arm_fixture[k],
+                    mount_offset: arm_mount[k],
+                    dh_offset: arm_dh[k],
+                })
+                .collect(),
             head,
             layout,
-            arm_steps: Vec::new(),
             head_steps: Vec::new(),
-            fixture_offset,
+            head_dh_offset,
+            head_mount_offset,
+            camera_offset,
+            stereo_offset,
+            stereo_fb: f64::INFINITY,
         };
-        rig.arm_steps = rig.mount_steps(MountId::ArmMount);
-        rig.arm_steps.extend(rig.dh_steps(ChainId::Arm));
+        for k in 0..rig.arms.len() {
+            let mut steps = rig.mount_steps(MountId::Arm(k));
+            steps.extend(rig.dh_steps(ChainId::Arm(k)));
+            rig.arms[k].steps = steps;
+        }
         rig.head_steps = rig.mount_steps(MountId::HeadMount);
         rig.head_steps.extend(rig.dh_steps(ChainId::Head));
         rig.head_steps.extend(rig.mount_steps(MountId::Camera));
         Ok(rig)
+    }
+
+    /// The same rig with a stereo head of focal length `fx` (px) and baseline `baseline` (m): what
+    /// the disparity-offset slot needs (without it, that slot has no effect).
+    pub fn with_stereo(mut self, fx: f64, baseline: f64) -> Rig {
+        let fb = fx * baseline;
+        self.stereo_fb = if fb.is_finite() && fb > 0.0 {
+            fb
+        } else {
+            f64::INFINITY
+        };
+        self
+    }
+
+    /// The stereo head's `f B` (px m); infinite when the rig has no stereo head.
+    pub fn stereo_fb(&self) -> f64 {
+        self.stereo_fb
     }
 
     fn mount_steps(&self, mount: MountId) -> Vec<Step> {
@@ -307,10 +418,44 @@ impl Rig {
         &self.name
     }
 
-    /// The joints of a chain, base to tip.
+    /// Number of arms.
+    pub fn n_arms(&self) -> usize {
+        self.arms.len()
+    }
+
+    /// Every chain: the arms in order, then the head.
+    pub fn chains(&self) -> Vec<ChainId> {
+        let mut c: Vec<ChainId> = (0..self.arms.len()).map(ChainId::Arm).collect();
+        c.push(ChainId::Head);
+        c
+    }
+
+    /// A chain's name: the arm's (`arm` in a one-arm rig, `right`, `left`, ...) or `head`.
+    pub fn chain_name(&self, chain: ChainId) -> &str {
+        match chain {
+            ChainId::Arm(k) => self.arms.get(k).map(|a| a.name.as_str()).unwrap_or("?"),
+            ChainId::Head => "head",
+        }
+    }
+
+    /// The arm of a name, if the rig has it.
+    pub fn arm_index(&self, name: &str) -> Option<usize> {
+        self.arms.iter().position(|a| a.name == name)
+    }
+
+    /// The chain of a name (`head` or an arm's name).
+    pub fn chain_by_name(&self, name: &str) -> Option<ChainId> {
+        if name == "head" {
+            Some(ChainId::Head)
+        } else {
+            self.arm_index(name).map(ChainId::Arm)
+        }
+    }
+
+    /// The joints of a chain, base to tip (empty for an arm the rig does not have).
     pub fn joints(&self, chain: ChainId) -> &[Joint] {
         match chain {
-            ChainId::Arm => &self.arm,
+            ChainId::Arm(k) => self.arms.get(k).map(|a| &a.joints[..]).unwrap_or(&[]),
             ChainId::Head => &self.head,
         }
     }
@@ -330,35 +475,147 @@ impl Rig {
         self.layout.iter().position(|p| p.name == name)
     }
 
+    /// The chain a slot belongs to, for reports of cross-chain dependencies: its arm for an arm's
+    /// DH, mount or fixture slot; the head for the head's DH, mount and camera slots; None for the
+    /// stereo slots.
+    pub fn chain_of(&self, slot: usize) -> Option<ChainId> {
+        match self.layout.get(slot)?.role {
+            ParamRole::Dh { chain, .. } => Some(chain),
+            ParamRole::Mount {
+                mount: MountId::Arm(k),
+                ..
+            }
+            | ParamRole::Fixture { arm: k, .. } => Some(ChainId::Arm(k)),
+            ParamRole::Mount { .. } => Some(ChainId::Head),
+            ParamRole::Stereo { .. } => None,
+        }
+    }
+
     /// The slot of a DH parameter (`link` 0-based).
     pub fn dh_index(&self, chain: ChainId, link: usize, field: DhField) -> usize {
         let field_k = DhField::ALL.iter().position(|f| *f == field).unwrap_or(0);
         let base = match chain {
-            ChainId::Arm => 0,
-            ChainId::Head => 4 * self.arm.len(),
+            ChainId::Arm(k) => self
+                .arms
+                .get(k)
+                .map(|a| a.dh_offset)
+                .unwrap_or(usize::MAX / 2),
+            ChainId::Head => self.head_dh_offset,
         };
         base + 4 * link + field_k
     }
 
     /// The first slot of a mount (x, y, z, roll, pitch, yaw follow).
     pub fn mount_offset(&self, mount: MountId) -> usize {
-        let base = 4 * (self.arm.len() + self.head.len());
-        let k = match mount {
-            MountId::ArmMount => 0,
-            MountId::HeadMount => 1,
-            MountId::Camera => 2,
-        };
-        base + MOUNT_LEN * k
+        match mount {
+            MountId::Arm(k) => self
+                .arms
+                .get(k)
+                .map(|a| a.mount_offset)
+                .unwrap_or(usize::MAX / 2),
+            MountId::HeadMount => self.head_mount_offset,
+            MountId::Camera => self.camera_offset,
+        }
     }
 
-    /// The first slot of the fixture point (x, y, z follow).
+    /// Every mount: the arms' in order, the head's, the camera.
+    pub fn mounts(&self) -> Vec<MountId> {
+        let mut m: Vec<MountId> = (0..self.arms.len()).map(MountId::Arm).collect();
+        m.push(MountId::HeadMount);
+        m.push(MountId::Camera);
+        m
+    }
+
+    /// A mount's name prefix in the layout (`arm_mount`, `left_mount`, `head_mount`, `camera`).
+    pub fn mount_name(&self, mount: MountId) -> String {
+        match mount {
+            MountId::Arm(k) => format!("{}_mount", self.chain_name(ChainId::Arm(k))),
+            MountId::HeadMount => "head_mount".into(),
+            MountId::Camera => "camera".into(),
+        }
+    }
+
+    /// The first slot of arm 0's fixture point (x, y, z follow); see [`Rig::fixture_offset_of`].
     pub fn fixture_offset(&self) -> usize {
-        self.fixture_offset
+        self.arms[0].fixture_offset
+    }
+
+    /// The first slot of arm `arm`'s fixture point (x, y, z follow).
+    pub fn fixture_offset_of(&self, arm: usize) -> usize {
+        self.arms
+            .get(arm)
+            .map(|a| a.fixture_offset)
+            .unwrap_or(usize::MAX / 2)
+    }
+
+    /// The first stereo slot (see [`STEREO_FIELDS`]).
+    pub fn stereo_offset(&self) -> usize {
+        self.stereo_offset
     }
 
     /// A parameter vector of zeros in this rig's layout.
     pub fn zero_params(&self) -> Params {
         Params(vec![0.0; self.n_params()])
+    }
+
+    /// Where the stereo head, computing depth with its calibration while the true head differs by
+    /// `params`' stereo slots, reports a point `p` of the left optical frame: on the same pixel ray,
+    /// at depth `z / (1 + e + delta z / (f B))` with `e` the baseline's relative error and `delta`
+    /// the disparity offset. Returns the apparent point and its derivatives with respect to `p`
+    /// (3x3), `e` and `delta`. Both slots zero: `p` itself, exactly.
+    ///
+    /// ```
+    /// # use handeye::robot::*;
+    /// let j = |n: &str| Joint { name: n.into(), kind: JointKind::Revolute, lower: -3.0, upper: 3.0 };
+    /// let rig = Rig::new("one", vec![j("q1")], vec![]).unwrap().with_stereo(500.0, 0.1);
+    /// let mut p = rig.zero_params();
+    /// // A true baseline 2 % longer than calibrated: disparities 2 % larger, depths 2 % shorter.
+    /// p[rig.stereo_offset()] = 0.02;
+    /// let (seen, ..) = rig.stereo_apparent(&p, &nalgebra::Vector3::new(0.1, 0.0, 1.02));
+    /// assert!((seen - nalgebra::Vector3::new(0.1 / 1.02, 0.0, 1.0)).norm() < 1e-12);
+    /// ```
+    pub fn stereo_apparent(
+        &self,
+        params: &Params,
+        p: &nalgebra::Vector3<f64>,
+    ) -> (
+        nalgebra::Vector3<f64>,
+        nalgebra::Matrix3<f64>,
+        nalgebra::Vector3<f64>,
+        nalgebra::Vector3<f64>,
+    ) {
+        let e = params[self.stereo_offset];
+        let delta = params[self.stereo_offset + 1];
+        let inv_fb = 1.0 / self.stereo_fb;
+        if e == 0.0 && delta == 0.0 {
+            return (*p, nalgebra::Matrix3::identity(), -p, -p * (p.z * inv_fb));
+        }
+        let h = 1.0 + e + delta * p.z * inv_fb;
+        let seen = p / h;
+        let mut d_p = nalgebra::Matrix3::identity() / h;
+        let dz = -p * (delta * inv_fb / (h * h));
+        for r in 0..3 {
+            d_p[(r, 2)] += dz[r];
+        }
+        (seen, d_p, -p / (h * h), -p * (p.z * inv_fb / (h * h)))
+    }
+
+    /// The radius a ball of radius `r` at `p` (left optical frame) appears to have to a head whose
+    /// calibration differs by `params`' stereo slots, to first order (every length near the ball
+    /// scales by the depth ratio), and its derivatives with respect to `p.z`, `e` and `delta`.
+    pub fn stereo_apparent_radius(
+        &self,
+        params: &Params,
+        p: &nalgebra::Vector3<f64>,
+        r: f64,
+    ) -> (f64, f64, f64, f64) {
+        let e = params[self.stereo_offset];
+        let delta = params[self.stereo_offset + 1];
+        let inv_fb = 1.0 / self.stereo_fb;
+        let h = 1.0 + e + delta * p.z * inv_fb;
+        let seen = r / h;
+        let dh = -r / (h * h);
+        (seen, dh * delta * inv_fb, dh, dh * p.z * inv_fb)
     }
 }
 
@@ -429,9 +686,14 @@ impl Params {
         ([v[0], v[1], v[2]], [v[3], v[4], v[5]])
     }
 
-    /// The fixture centre in the hand frame.
+    /// Arm 0's fixture centre in its hand frame (the only one of a one-arm rig).
     pub fn fixture(&self, rig: &Rig) -> nalgebra::Vector3<f64> {
-        let o = rig.fixture_offset();
+        self.fixture_of(rig, 0)
+    }
+
+    /// Arm `arm`'s fixture centre in its hand frame.
+    pub fn fixture_of(&self, rig: &Rig, arm: usize) -> nalgebra::Vector3<f64> {
+        let o = rig.fixture_offset_of(arm);
         nalgebra::Vector3::new(self.0[o], self.0[o + 1], self.0[o + 2])
     }
 }

@@ -510,7 +510,7 @@ fn fk_difference(
             }
             (q, by_name)
         };
-        let (qa, na) = draw(super::ChainId::Arm);
+        let (qa, na) = draw(super::ChainId::Arm(0));
         let (qh, nh) = draw(super::ChainId::Head);
         let ours = rig
             .fixture_in_body(params, &qa)

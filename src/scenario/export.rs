@@ -140,7 +140,7 @@ pub fn write_datasets(
                 angle: AngleUnit::Rad,
             },
             camera: stereo,
-            fixture_radius_m: Some(sc.robot.fixture_radius),
+            fixture_radius_m: Some(sc.robot.fixture_radius()),
             poses,
         };
         Dataset {

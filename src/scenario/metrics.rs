@@ -131,7 +131,7 @@ pub fn finder_errors(
             let e1 = Vector3::y().cross(&ray).normalize();
             let e2 = ray.cross(&e1);
             let bound = f.depth.as_ref().and_then(|map| {
-                let r = sc.robot.fixture_radius * app.z / truth.z;
+                let r = sc.robot.fixture_radius() * app.z / truth.z;
                 let (c, n) = crate::detect::crb::ls_covariance(
                     map,
                     &k,
@@ -212,7 +212,7 @@ pub fn finder_errors(
             .then(|| wrong.iter().filter(|x| **x).count() as f64 / wrong.len() as f64),
         second_order_mm: {
             let z = median(per.iter().map(|p| p.z).collect());
-            (correlated(z).powi(2) + white(z).powi(2)) / sc.robot.fixture_radius * 1e3
+            (correlated(z).powi(2) + white(z).powi(2)) / sc.robot.fixture_radius() * 1e3
         },
     })
 }
@@ -309,7 +309,7 @@ fn predictions(
 ) -> Option<Vec<nalgebra::Vector3<f64>>> {
     let prep = robot.rig.prepare(params).ok()?;
     obs.iter()
-        .map(|o| prep.fixture_in_eye(&o.q_arm, &o.q_head).ok())
+        .map(|o| prep.measured(o.arm, &o.q_arm, &o.q_head).ok())
         .collect()
 }
 

@@ -274,7 +274,7 @@ pub fn measure(
     let stereo = robot
         .stereo
         .ok_or_else(|| invalid("the robot file has no `stereo` section".into()))?;
-    let (k, r) = faults.finder_view(&stereo.intrinsics, robot.fixture_radius);
+    let (k, r) = faults.finder_view(&stereo.intrinsics, robot.fixture_radius());
     let results: Vec<Result<Result<Observation, String>, String>> = data
         .frames
         .par_iter()
@@ -283,6 +283,8 @@ pub fn measure(
             let p = &f.pose;
             let mut obs = Observation {
                 id: p.id.clone(),
+                arm: 0,
+                radius: None,
                 q_arm: p.reading_arm.clone(),
                 q_head: p.reading_head.clone(),
                 measured: nalgebra::Vector3::repeat(f64::NAN),
@@ -301,6 +303,7 @@ pub fn measure(
                     Ok(measure_frame(map, &k, r, prediction, finder).map(|found| {
                         obs.measured = faults.finder_output(found.center);
                         obs.covariance = found.covariance;
+                        obs.radius = found.radius;
                         obs
                     }))
                 }

@@ -43,6 +43,8 @@ pub fn point_observations(
             let (measured, cov) = noise.sample(&truth_eye, &mut r);
             Observation {
                 id: format!("{i:04}"),
+                arm: 0,
+                radius: None,
                 q_arm: p.q_arm.clone(),
                 q_head: p.q_head.clone(),
                 measured,

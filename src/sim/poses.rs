@@ -87,12 +87,12 @@ pub fn rejection(
         ));
     }
     let k = &stereo.intrinsics;
-    if !k.sphere_inside(&ball, robot.fixture_radius, opts.margin_px) {
+    if !k.sphere_inside(&ball, robot.fixture_radius(), opts.margin_px) {
         return Some("ball not fully inside the left image".into());
     }
     if !k.sphere_inside(
         &stereo.to_right(&ball),
-        robot.fixture_radius,
+        robot.fixture_radius(),
         opts.margin_px,
     ) {
         return Some("ball not fully inside the right image".into());
@@ -110,7 +110,7 @@ pub fn sample_candidate<R: rand::Rng + ?Sized>(
 ) -> Result<Pose, String> {
     let rig = &robot.rig;
     let q_arm: Vec<f64> = rig
-        .joints(ChainId::Arm)
+        .joints(ChainId::Arm(0))
         .iter()
         .map(|j| {
             if j.upper > j.lower {

@@ -347,7 +347,7 @@ impl Scene {
             };
         // Links: from each frame's origin to the next one's (at zero readings; the segment of a
         // revolute link does not depend on its joint).
-        for chain in [ChainId::Arm, ChainId::Head] {
+        for chain in [ChainId::Arm(0), ChainId::Head] {
             let n = rig.joints(chain).len();
             let zero = vec![0.0; n];
             let frames = prep.link_frames(chain, &zero).map_err(|e| e.to_string())?;
@@ -367,13 +367,13 @@ impl Scene {
                 );
             }
         }
-        let n_arm = rig.joints(ChainId::Arm).len();
-        let hand = Attach::Link(ChainId::Arm, n_arm);
+        let n_arm = rig.joints(ChainId::Arm(0)).len();
+        let hand = Attach::Link(ChainId::Arm(0), n_arm);
         // The end effector (hand frame): the hand or turret, the handle from the grip to the ball,
         // the guard around it, the ball.
         let ee = &robot.end_effector;
         let pe = truth.fixture(rig);
-        let radius = robot.fixture_radius;
+        let radius = robot.fixture_radius();
         match &ee.hand {
             Hand::Ball { radius } => {
                 add(
@@ -524,7 +524,7 @@ impl Scene {
         scene.update(robot, truth, &za, &zh, &Vector3::zeros())?;
         let mut allowed = scene.touching_pairs(&[]);
         // Each chain's links that have a shape, in order; the arm's last two hold the wrist.
-        let chain_links: [Vec<usize>; 2] = [ChainId::Arm, ChainId::Head].map(|c| {
+        let chain_links: [Vec<usize>; 2] = [ChainId::Arm(0), ChainId::Head].map(|c| {
             let mut v: Vec<usize> = scene
                 .items
                 .iter()
@@ -548,7 +548,7 @@ impl Scene {
                 let adjacent = match (link_index(a.kind), link_index(b.kind)) {
                     (Some((ca, la)), Some((cb, lb))) => {
                         ca == cb && {
-                            let shaped = &chain_links[if ca == ChainId::Arm { 0 } else { 1 }];
+                            let shaped = &chain_links[if ca == ChainId::Arm(0) { 0 } else { 1 }];
                             let (x, y) = (
                                 shaped.iter().position(|&l| l == la),
                                 shaped.iter().position(|&l| l == lb),
@@ -564,7 +564,7 @@ impl Scene {
                         ItemKind::Hand | ItemKind::FixturePart | ItemKind::FixtureBall,
                         ItemKind::Hand | ItemKind::FixturePart | ItemKind::FixtureBall
                     )
-                ) || (matches!(a.kind, ItemKind::Link(ChainId::Arm, l) if l == n_arm)
+                ) || (matches!(a.kind, ItemKind::Link(ChainId::Arm(_), l) if l == n_arm)
                     && matches!(
                         b.kind,
                         ItemKind::Hand | ItemKind::FixturePart | ItemKind::FixtureBall
@@ -572,7 +572,7 @@ impl Scene {
                 // The wrist's housing lets the hand pass the last links before it (the forearm's
                 // end): the simple shapes here would touch where the real parts do not.
                 let hand_at_wrist = b.kind == ItemKind::Hand
-                    && matches!(a.kind, ItemKind::Link(ChainId::Arm, l) if wrist_links.contains(&l));
+                    && matches!(a.kind, ItemKind::Link(ChainId::Arm(_), l) if wrist_links.contains(&l));
                 // The neck's links are one head housing: they never collide with each other.
                 let neck = matches!(
                     (a.kind, b.kind),
@@ -605,7 +605,7 @@ impl Scene {
         let rig = &robot.rig;
         let prep = rig.prepare(truth).map_err(|e| e.to_string())?;
         let arm = prep
-            .link_frames(ChainId::Arm, q_arm)
+            .link_frames(ChainId::Arm(0), q_arm)
             .map_err(|e| e.to_string())?;
         let head = prep
             .link_frames(ChainId::Head, q_head)
@@ -613,7 +613,7 @@ impl Scene {
         for it in &self.items {
             let base = match it.attach {
                 Attach::Body => Frame::identity(),
-                Attach::Link(ChainId::Arm, k) => arm[k],
+                Attach::Link(ChainId::Arm(_), k) => arm[k],
                 Attach::Link(ChainId::Head, k) => head[k],
             };
             let mut local = it.local;
@@ -622,7 +622,11 @@ impl Scene {
             }
             // A prismatic joint changes its link's length: follow it.
             if let (Some(seg0), Attach::Link(chain, k)) = (it.segment, it.attach) {
-                let frames = if chain == ChainId::Arm { &arm } else { &head };
+                let frames = if chain == ChainId::Arm(0) {
+                    &arm
+                } else {
+                    &head
+                };
                 let seg = frames[k].inverse().compose(&frames[k + 1]).pos;
                 if (seg - seg0).norm() > 1e-9 {
                     if let Some(co) = self.world.colliders.get_mut(it.handle) {
@@ -714,7 +718,10 @@ impl Scene {
 
     fn name(&self, i: usize) -> String {
         match self.items[i].kind {
-            ItemKind::Link(c, k) => format!("{c} link {k}"),
+            ItemKind::Link(c, k) => format!(
+                "{} link {k}",
+                if c == ChainId::Head { "head" } else { "arm" }
+            ),
             ItemKind::Hand => "hand".into(),
             ItemKind::FixtureBall => "ball".into(),
             ItemKind::FixturePart => "fixture".into(),

@@ -88,6 +88,8 @@ pub fn perturb_slots(
         let v = match info.kind {
             ParamKind::Length => nl.sample(&mut r),
             ParamKind::Angle => na.sample(&mut r),
+            // The stereo head's true error is the world's (`unmodeled.stereo`), not a DH draw.
+            ParamKind::Ratio | ParamKind::Pixels => 0.0,
         };
         if slots.contains(&k) {
             delta[k] = v;

@@ -183,7 +183,7 @@ pub fn gravity_deflection(
     let rig = &robot.rig;
     let prep = rig.prepare(truth).map_err(|e| e.to_string())?;
     let frames = prep
-        .link_frames(ChainId::Arm, q_arm)
+        .link_frames(ChainId::Arm(0), q_arm)
         .map_err(|e| e.to_string())?;
     let fixture = prep.fixture_in_body(q_arm).map_err(|e| e.to_string())?;
     let g = Vector3::new(0.0, 0.0, -9.81);

@@ -467,7 +467,7 @@ impl<'a> World<'a> {
         let robot = self.robot;
         let opts = self.cfg.poses.options();
         let k = &self.stereo.intrinsics;
-        let radius = robot.fixture_radius;
+        let radius = robot.fixture_radius();
         let mut r = rng::stream(seed, stream, i as u64);
         let mut local = Rejections::default();
         let pc = &self.cfg.poses;
@@ -605,7 +605,7 @@ impl<'a> World<'a> {
         // (Parked first: the scene still holds the last frame's distractor.)
         scene.move_clutter(k, &Vector3::from(PARKED));
         let k_int = &self.stereo.intrinsics;
-        let r = self.robot.fixture_radius;
+        let r = self.robot.fixture_radius();
         let margin = self.cfg.poses.margin_px;
         let ball_body = cam.transform_point(&pose.fixture_eye);
         let right = cam.transform_point(&Vector3::new(self.stereo.baseline, 0.0, 0.0));
