@@ -18,8 +18,21 @@ pub struct NullDirection {
     /// changing `parameter` by 1 moves every prediction exactly as changing each of these by its
     /// coefficient does. Terms below 5 % (in column-equilibrated units) are left out.
     pub acts_as: Vec<(String, f64)>,
-    /// Readable: `arm.d4 acts as +1.000 arm.d3`.
+    /// The chains the dependency spans (arm names, `head`, `stereo head`), in layout order: more
+    /// than one is a cross-chain dependency (a head-mount direction against both arms' first
+    /// joints, say).
+    pub chains: Vec<String>,
+    /// Readable: `arm.d4 acts as +1.000 arm.d3`, with the chains when it spans several.
     pub description: String,
+}
+
+/// The chain a free variable's root slot belongs to, for reports.
+fn chain_label(robot: &Robot, free: &FreeSet, k: usize) -> String {
+    let rig = &robot.rig;
+    match rig.chain_of(free.params[k].root) {
+        Some(c) => rig.chain_name(c).to_string(),
+        None => "stereo head".to_string(),
+    }
 }
 
 /// The identifiability of a problem at a point.
@@ -155,10 +168,15 @@ pub fn analyse(robot: &Robot, free: &FreeSet, j: &DMatrix<f64>) -> Identifiabili
     let null_directions = deps
         .into_iter()
         .map(|(c, coef)| {
+            let mut chains = vec![chain_label(robot, free, c)];
             let mut terms: Vec<(String, f64, f64)> = coef
                 .into_iter()
                 .filter(|(_, a)| a.abs() >= 0.05)
                 .map(|(k, a)| {
+                    let ch = chain_label(robot, free, k);
+                    if !chains.contains(&ch) {
+                        chains.push(ch);
+                    }
                     // Physical coefficient: J_c = sum a_k (|J_c| / |J_k|) J_k.
                     let b = if norms[k] > 0.0 {
                         a * norms[c] / norms[k]
@@ -170,7 +188,7 @@ pub fn analyse(robot: &Robot, free: &FreeSet, j: &DMatrix<f64>) -> Identifiabili
                 .collect();
             terms.sort_by(|x, y| y.2.total_cmp(&x.2));
             let parameter = free.describe(robot, c);
-            let description = if terms.is_empty() {
+            let mut description = if terms.is_empty() {
                 format!("{parameter} does not move the predictions at all")
             } else {
                 format!(
@@ -182,9 +200,20 @@ pub fn analyse(robot: &Robot, free: &FreeSet, j: &DMatrix<f64>) -> Identifiabili
                         .join(" ")
                 )
             };
+            if chains.len() > 1 {
+                description.push_str(&format!(" (across chains: {})", chains.join(", ")));
+            }
+            let stereo_root = robot.rig.stereo_offset();
+            if free.params[c].root == stereo_root && !terms.is_empty() {
+                description.push_str(
+                    ": the stereo head's depth scale cannot be told from the free lengths; use the \
+                     known ball radius (calibrate --use-radius) or leave a length fixed",
+                );
+            }
             NullDirection {
                 parameter,
                 acts_as: terms.into_iter().map(|(nm, b, _)| (nm, b)).collect(),
+                chains,
                 description,
             }
         })

@@ -590,6 +590,7 @@ mod tests {
             null_directions: vec![NullDirection {
                 parameter: free.params[dep].name.clone(),
                 acts_as: Vec::new(),
+                chains: vec!["arm".into()],
                 description: format!("{} acts as nothing", free.params[dep].name),
             }],
             dependent: vec![dep],

@@ -24,14 +24,8 @@ pub enum ModeArg {
 pub fn selection_of(
     mode: Option<ModeArg>,
     params: Option<&[String]>,
-    fixture: bool,
-    camera_mount: bool,
+    extras: Extras,
 ) -> anyhow::Result<Selection> {
-    let extras = Extras {
-        fixture,
-        camera_mount,
-        ..Default::default()
-    };
     match (mode, params) {
         (Some(m), None) => Ok(Selection::Mode {
             mode: match m {
@@ -104,6 +98,19 @@ pub struct CalibrateArgs {
     /// Also free the 6-DOF camera mount (the head mount of a head without joints).
     #[arg(long)]
     camera_mount: bool,
+    /// Also free the stereo head's own calibration error: `stereo.baseline_error` (true over
+    /// calibrated baseline, minus 1) and `stereo.disparity_px`. Give --use-radius with it, or
+    /// free no more than some of the lengths: else the depth scale and the lengths are one direction.
+    #[arg(long)]
+    stereo: bool,
+    /// Use the known ball radius: each detection with a measured radius (free-radius fit) adds a
+    /// residual, which tells the stereo head's depth scale.
+    #[arg(long)]
+    use_radius: bool,
+    /// Free only these chains' parameters (arm names and `head`; e.g. `right,head`); every pose
+    /// still counts. Default: every chain.
+    #[arg(long, value_delimiter = ',')]
+    chains: Option<Vec<String>>,
     /// Robust loss: l2, huber:K or cauchy:K (K in standard deviations).
     #[arg(long, default_value = "l2")]
     loss: String,
@@ -190,8 +197,13 @@ pub fn run(args: CalibrateArgs) -> CliResult {
     let selection = selection_of(
         args.mode,
         args.params.as_deref(),
-        args.fixture,
-        args.camera_mount,
+        Extras {
+            fixture: args.fixture,
+            camera_mount: args.camera_mount,
+            stereo: args.stereo,
+            chains: args.chains.clone().unwrap_or_default(),
+            ..Default::default()
+        },
     )?;
     if !(args.sigma_mm.is_finite() && args.sigma_mm > 0.0) {
         return Err(anyhow::Error::msg("--sigma-mm must be a positive number"));
@@ -211,6 +223,7 @@ pub fn run(args: CalibrateArgs) -> CliResult {
         loss: parse_loss(&args.loss)?,
         prior: args.prior.as_deref().map(parse_prior).transpose()?,
         outlier_k: (!args.keep_outliers).then_some(5.0),
+        use_radius: args.use_radius,
         unidentifiable: match args.unidentifiable {
             UnidArg::Fix => Unidentifiable::Fix,
             UnidArg::Regularize => Unidentifiable::Regularize {

@@ -140,8 +140,11 @@ pub fn run(args: PlanArgs) -> CliResult {
     let selection = selection_of(
         args.mode,
         args.params.as_deref(),
-        args.fixture,
-        args.camera_mount,
+        crate::calib::Extras {
+            fixture: args.fixture,
+            camera_mount: args.camera_mount,
+            ..Default::default()
+        },
     )?;
     let criterion = Criterion::parse(&args.criterion).ok_or_else(|| {
         anyhow::Error::msg(format!(

@@ -780,6 +780,24 @@ impl Prepared<'_> {
                 }
             }
         }
+        // The other arms' slots do not move this arm's fixture: their wanted columns are zero
+        // (not left from an earlier pose of theirs).
+        for (other, chain) in rig.arms.iter().enumerate() {
+            if other == arm {
+                continue;
+            }
+            for (step, &w) in chain.steps.iter().zip(&mask.arms[other]) {
+                if w {
+                    jac.params.set_column(step.param, &Vector3::zeros());
+                }
+            }
+            for k in 0..3 {
+                if mask.fixtures[other][k] {
+                    jac.params
+                        .set_column(chain.fixture_offset + k, &Vector3::zeros());
+                }
+            }
+        }
         let d_fixture = rt * hand.rot;
         let f0 = rig.fixture_offset_of(arm);
         for k in 0..3 {

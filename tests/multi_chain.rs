@@ -1,0 +1,675 @@
+//! Several chains at once: Robonaut Unit B's two arms sharing the Unit A neck and stereo head, the
+//! stereo head's own calibration error as parameters, and the known ball radius.
+//!
+//! Synthetic points (the kinematics plus a stereo-like noise): the engine against the truth it
+//! was given. The rendered world with two arms is the scenario's business.
+
+use handeye::calib::*;
+use handeye::robot::{ChainId, Params, Robot};
+use handeye::sim::noise::PointNoise;
+use handeye::sim::truth::{perturb_slots, PerturbScope, Perturbation};
+use nalgebra::{Matrix3, Vector3};
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+
+fn load(name: &str) -> Robot {
+    Robot::load(format!("{}/robots/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap()
+}
+
+const NOISE: PointNoise = PointNoise {
+    lateral: 0.0005,
+    along_ray: 0.002,
+};
+
+/// Uniform readings within a chain's limits.
+fn random_q(robot: &Robot, chain: ChainId, rng: &mut StdRng) -> Vec<f64> {
+    robot
+        .rig
+        .joints(chain)
+        .iter()
+        .map(|j| {
+            if j.upper > j.lower {
+                rng.random_range(j.lower..j.upper)
+            } else {
+                j.lower
+            }
+        })
+        .collect()
+}
+
+/// `n` poses per listed arm: random arm readings, the neck aimed at the ball by the *model*,
+/// kept when the true ball is in the image; measured with the truth through its stereo slots, plus
+/// noise; the radius measured as the truth's stereo head sees it (sd 0.2 mm) when `radius`.
+fn observations(
+    robot: &Robot,
+    model: &Params,
+    truth: &Params,
+    arms: &[usize],
+    n: usize,
+    seed: u64,
+    radius: bool,
+) -> Vec<Observation> {
+    let rig = &robot.rig;
+    let k = robot.stereo.unwrap().intrinsics;
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut out = Vec::new();
+    for &arm in arms {
+        let mut kept = 0;
+        while kept < n {
+            let qa = random_q(robot, ChainId::Arm(arm), &mut rng);
+            let target = rig.fixture_in_body_of(model, arm, &qa).unwrap();
+            let q0 = vec![0.0; rig.joints(ChainId::Head).len()];
+            let (qh, off) = rig.aim_head(model, &target, &q0).unwrap();
+            if off > 0.05 {
+                continue;
+            }
+            let p = rig.fixture_in_eye_of(truth, arm, &qa, &qh).unwrap();
+            if !k.sphere_inside(&p, robot.fixture_radii[arm], 5.0) || p.norm() > 1.5 {
+                continue;
+            }
+            let seen = rig.measured(truth, arm, &qa, &qh).unwrap();
+            let (m, cov) = NOISE.sample(&seen, &mut rng);
+            let r = radius.then(|| {
+                let (ra, ..) = rig.stereo_apparent_radius(truth, &p, robot.fixture_radii[arm]);
+                (ra + 0.0002 * rng.random_range(-1.7..1.7), 0.0002)
+            });
+            out.push(Observation {
+                id: format!("{arm}-{kept:03}"),
+                arm,
+                q_arm: qa,
+                q_head: qh,
+                measured: m,
+                covariance: Some(cov),
+                radius: r,
+            });
+            kept += 1;
+        }
+    }
+    out
+}
+
+/// The nominal set with full calibration's slots perturbed (3 mm, 0.3 deg): a truth inside the
+/// model class, so the held-out floor is reachable.
+fn truth_of(robot: &Robot, seed: u64) -> Params {
+    let base = robot.params(None).unwrap();
+    let free = FreeSet::for_mode(robot, base, Mode::Full, &Extras::default()).unwrap();
+    let slots: Vec<usize> = free
+        .params
+        .iter()
+        .flat_map(|p| std::iter::once(p.root).chain(p.followers.iter().map(|f| f.0)))
+        .collect();
+    perturb_slots(
+        robot,
+        base,
+        &slots,
+        &Perturbation {
+            length_sigma: 0.003,
+            angle_sigma: 0.3f64.to_radians(),
+            scope: PerturbScope::AllDh,
+        },
+        seed,
+        "truth",
+    )
+}
+
+fn opts(selection: Selection) -> CalibOptions {
+    CalibOptions {
+        selection,
+        weighting: Weighting::Covariance {
+            fallback_sigma: 0.002,
+        },
+        outlier_k: None,
+        ..Default::default()
+    }
+}
+
+fn full(extras: Extras) -> Selection {
+    Selection::Mode {
+        mode: Mode::Full,
+        extras,
+    }
+}
+
+fn mean_mm(robot: &Robot, p: &Params, obs: &[Observation]) -> f64 {
+    evaluate(robot, p, obs).0.mean * 1000.0
+}
+
+#[test]
+fn unit_b_names_carry_the_chain() {
+    let b = load("robonaut_unit_b.json");
+    let rig = &b.rig;
+    assert_eq!(rig.n_arms(), 2);
+    assert_eq!(rig.chain_name(ChainId::Arm(0)), "right");
+    assert_eq!(rig.chain_name(ChainId::Arm(1)), "left");
+    for name in [
+        "right.theta1",
+        "left.a3",
+        "head.theta2",
+        "right_mount.yaw",
+        "left_mount.x",
+        "right_fixture.z",
+        "left_fixture.y",
+        "head_mount.pitch",
+        "camera.x",
+        "stereo.baseline_error",
+        "stereo.disparity_px",
+    ] {
+        assert!(rig.param_index(name).is_some(), "{name}");
+    }
+    assert!(rig.param_index("arm.theta1").is_none());
+    assert!(rig.param_index("fixture.x").is_none());
+    // Each arm has Unit A's three ties.
+    assert_eq!(b.ties.len(), 6);
+    // The one-arm file keeps its names, with the two stereo slots at the end.
+    let a = load("robonaut_unit_a.json");
+    let names: Vec<&str> = a.rig.layout().iter().map(|i| i.name.as_str()).collect();
+    assert_eq!(names[0], "arm.theta1");
+    assert_eq!(names[names.len() - 3], "fixture.z");
+    assert_eq!(
+        names[names.len() - 2..],
+        ["stereo.baseline_error", "stereo.disparity_px"]
+    );
+}
+
+#[test]
+fn unit_b_right_arm_is_unit_a_arm_and_the_left_is_its_mirror() {
+    let a = load("robonaut_unit_a.json");
+    let b = load("robonaut_unit_b.json");
+    let m = Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, 1.0));
+    let mut rng = StdRng::seed_from_u64(3);
+    let mut worst = 0.0_f64;
+    for set in ["as_designed", "full_ds1"] {
+        let pa = a.params(Some(set)).unwrap();
+        let pb = b.params(Some(set)).unwrap();
+        for _ in 0..200 {
+            let q = random_q(&a, ChainId::Arm(0), &mut rng);
+            let qh = random_q(&a, ChainId::Head, &mut rng);
+            let ua = a.rig.fixture_in_eye(pa, &q, &qh).unwrap();
+            let ub = b.rig.fixture_in_eye_of(pb, 0, &q, &qh).unwrap();
+            worst = worst.max((ua - ub).norm());
+            // The mirrored pose: every reading negated.
+            let ql: Vec<f64> = q.iter().map(|v| -v).collect();
+            let right = b.rig.hand_pose_of(pb, 0, &q).unwrap();
+            let left = b.rig.hand_pose_of(pb, 1, &ql).unwrap();
+            worst = worst.max((left.pos - m * right.pos).norm());
+            worst = worst.max((left.rot - m * right.rot * m).abs().max());
+            let fr = b.rig.fixture_in_body_of(pb, 0, &q).unwrap();
+            let fl = b.rig.fixture_in_body_of(pb, 1, &ql).unwrap();
+            worst = worst.max((fl - m * fr).norm());
+            // Mirrored readings are within the left arm's limits exactly when the right's are.
+            for (j, v) in b.rig.joints(ChainId::Arm(1)).iter().zip(&ql) {
+                assert!(*v >= j.lower - 1e-12 && *v <= j.upper + 1e-12, "{}", j.name);
+            }
+        }
+    }
+    assert!(worst < 1e-12, "worst {worst:e}");
+}
+
+#[test]
+fn multi_arm_files_round_trip() {
+    let b = load("robonaut_unit_b.json");
+    let again = Robot::from_json(&b.to_json(), "rewritten").unwrap();
+    assert_eq!(again.rig.n_arms(), 2);
+    assert_eq!(
+        again
+            .rig
+            .layout()
+            .iter()
+            .map(|i| &i.name)
+            .collect::<Vec<_>>(),
+        b.rig.layout().iter().map(|i| &i.name).collect::<Vec<_>>()
+    );
+    for (name, set) in &b.sets {
+        let d = set
+            .params
+            .as_slice()
+            .iter()
+            .zip(again.sets[name].params.as_slice())
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        assert!(d < 1e-12, "{name}: {d}");
+    }
+    assert_eq!(again.ties, b.ties);
+    assert_eq!(again.fixture_radii, b.fixture_radii);
+    // A one-arm file still writes `arm`, not `arms`.
+    let a = load("robonaut_unit_a.json");
+    let text = a.to_json();
+    assert!(text.contains("\"arm\":") && !text.contains("\"arms\":"));
+}
+
+#[test]
+fn bad_multi_arm_files_are_errors_naming_the_field() {
+    let text = std::fs::read_to_string(format!(
+        "{}/robots/robonaut_unit_b.json",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    let good: serde_json::Value = serde_json::from_str(&text).unwrap();
+    type Edit = Box<dyn Fn(&mut serde_json::Value)>;
+    let cases: Vec<(&str, Edit)> = vec![
+        (
+            "arms.left.fixture",
+            Box::new(|v| {
+                v["arms"]["left"].as_object_mut().unwrap().remove("fixture");
+            }),
+        ),
+        (
+            "fixture",
+            Box::new(|v| v["fixture"] = v["arms"]["left"]["fixture"].clone()),
+        ),
+        ("arms", Box::new(|v| v["arm"] = v["arms"]["left"].clone())),
+        (
+            "parameter_sets.as_designed.middle",
+            Box::new(|v| {
+                v["parameter_sets"]["as_designed"]["middle"] =
+                    v["parameter_sets"]["as_designed"]["left"].clone()
+            }),
+        ),
+        (
+            "parameter_sets.as_designed.left.theta",
+            Box::new(|v| {
+                v["parameter_sets"]["as_designed"]["left"]
+                    .as_object_mut()
+                    .unwrap()
+                    .remove("theta");
+            }),
+        ),
+        (
+            "arms",
+            Box::new(|v| {
+                let l = v["arms"]["left"].clone();
+                v["arms"]["head"] = l;
+            }),
+        ),
+        (
+            "arms",
+            Box::new(|v| {
+                v["arms"]["left"]["joints"][0]["name"] = "right_shoulder_roll".into();
+            }),
+        ),
+        (
+            "calibration.ties[0].param",
+            Box::new(|v| v["calibration"]["ties"][0]["param"] = "arm.a2".into()),
+        ),
+    ];
+    for (field, edit) in cases {
+        let mut v = good.clone();
+        edit(&mut v);
+        let e = Robot::from_json(&v.to_string(), "edited.json").unwrap_err();
+        assert!(
+            e.to_string().contains(&format!("`{field}`")),
+            "expected field {field}: {e}"
+        );
+    }
+}
+
+/// The problem's Jacobian (two arms, both stereo slots free and non-zero, radius rows) against
+/// central differences of its residuals.
+#[test]
+fn problem_jacobian_with_two_arms_stereo_and_radius_matches_finite_differences() {
+    let b = load("robonaut_unit_b.json");
+    let rig = &b.rig;
+    let mut truth = truth_of(&b, 5);
+    let s0 = rig.stereo_offset();
+    truth[s0] = 0.02;
+    truth[s0 + 1] = 0.4;
+    let model = b.params(None).unwrap();
+    let obs = observations(&b, model, &truth, &[0, 1], 12, 9, true);
+    let free = FreeSet::for_mode(
+        &b,
+        model,
+        Mode::Full,
+        &Extras {
+            stereo: true,
+            fixture: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let mut base = model.clone();
+    base[s0] = 0.01;
+    base[s0 + 1] = -0.3;
+    for loss in [Loss::L2, Loss::Cauchy { k: 2.0 }] {
+        let problem = Problem::new(
+            rig,
+            base.clone(),
+            free.clone(),
+            &obs,
+            Weighting::Covariance {
+                fallback_sigma: 0.002,
+            },
+            loss,
+            None,
+        )
+        .with_radius(&b.fixture_radii);
+        assert_eq!(problem.n_radius_rows(), obs.len());
+        let x = free.values(&base);
+        let mut buf = rig.jacobian_buffer();
+        let lin = problem.linearize(&x, &mut buf);
+        let r0 = problem.residuals(&x);
+        assert!((&lin.residuals - &r0).norm() < 1e-9 * r0.norm());
+        let mut worst = 0.0_f64;
+        for c in 0..x.len() {
+            let h = 1e-6 * x[c].abs().max(1e-2);
+            let (mut xp, mut xm) = (x.clone(), x.clone());
+            xp[c] += h;
+            xm[c] -= h;
+            let num = (problem.residuals(&xp) - problem.residuals(&xm)) / (2.0 * h);
+            let ana = lin.jacobian.column(c);
+            let e = (&num - ana).norm() / num.norm().max(1.0);
+            worst = worst.max(e);
+            assert!(e < 1e-5, "{loss:?} d/d{}: rel {e:e}", free.params[c].name);
+        }
+        eprintln!("{loss:?}: worst relative Jacobian error {worst:e}");
+    }
+}
+
+/// Both arms and the neck at once recover a perturbed truth to the noise floor on held-out poses
+/// of either arm; the sequential procedure (right with the neck, then left with the neck from the
+/// right's result) is no better on either arm, and its neck is less certain.
+#[test]
+fn simultaneous_is_no_worse_than_sequential_and_knows_the_neck_better() {
+    let b = load("robonaut_unit_b.json");
+    let model = b.params(None).unwrap();
+    let mut rows = Vec::new();
+    for seed in 1..=4u64 {
+        let truth = truth_of(&b, seed);
+        let train = observations(&b, model, &truth, &[0, 1], 60, 100 + seed, false);
+        let test_r = observations(&b, model, &truth, &[0], 100, 200 + seed, false);
+        let test_l = observations(&b, model, &truth, &[1], 100, 300 + seed, false);
+        let sim = calibrate(
+            &b,
+            model,
+            "as_designed",
+            &train,
+            &opts(full(Extras::default())),
+            None,
+        )
+        .unwrap();
+        let right: Vec<Observation> = train.iter().filter(|o| o.arm == 0).cloned().collect();
+        let left: Vec<Observation> = train.iter().filter(|o| o.arm == 1).cloned().collect();
+        let chains = |c: &[&str]| Extras {
+            chains: c.iter().map(|s| s.to_string()).collect(),
+            ..Default::default()
+        };
+        let seq1 = calibrate(
+            &b,
+            model,
+            "as_designed",
+            &right,
+            &opts(full(chains(&["right", "head"]))),
+            None,
+        )
+        .unwrap();
+        let seq2 = calibrate(
+            &b,
+            &seq1.params.values,
+            "seq1",
+            &left,
+            &opts(full(chains(&["left"]))),
+            None,
+        )
+        .unwrap();
+        // The left step moved no neck or right-arm parameter.
+        assert!(seq2.free.iter().all(|f| f.name.starts_with("left.")));
+        let floor = [mean_mm(&b, &truth, &test_r), mean_mm(&b, &truth, &test_l)];
+        let e_sim = [
+            mean_mm(&b, &sim.params.values, &test_r),
+            mean_mm(&b, &sim.params.values, &test_l),
+        ];
+        let e_seq = [
+            mean_mm(&b, &seq2.params.values, &test_r),
+            mean_mm(&b, &seq2.params.values, &test_l),
+        ];
+        let neck_std = |c: &Calibration| -> f64 {
+            let v: Vec<f64> = c
+                .free
+                .iter()
+                .filter(|f| f.name.starts_with("head."))
+                .map(|f| f.std)
+                .collect();
+            v.iter().sum::<f64>() / v.len() as f64
+        };
+        rows.push((floor, e_sim, e_seq, neck_std(&sim), neck_std(&seq1)));
+        eprintln!(
+            "seed {seed}: floor {:.3}/{:.3} mm, simultaneous {:.3}/{:.3}, sequential {:.3}/{:.3}; neck std {:.4} vs {:.4} deg",
+            floor[0], floor[1], e_sim[0], e_sim[1], e_seq[0], e_seq[1],
+            neck_std(&sim).to_degrees(), neck_std(&seq1).to_degrees()
+        );
+    }
+    for (floor, e_sim, _, std_sim, std_seq) in &rows {
+        for a in 0..2 {
+            // 41 free parameters from 360 rows: least squares expects the held-out error at about
+            // sqrt(1 + p/n) = 1.06 times the floor; 1.15 leaves room for the test sets' own draw.
+            assert!(
+                e_sim[a] <= 1.15 * floor[a],
+                "arm {a}: {} vs floor {}",
+                e_sim[a],
+                floor[a]
+            );
+        }
+        assert!(std_sim < std_seq, "neck std {std_sim} vs {std_seq}");
+    }
+    // No worse on either arm: paired over the seeds, the mean difference is not positive beyond
+    // the seed-to-seed noise (2 standard errors).
+    for a in 0..2 {
+        let d: Vec<f64> = rows.iter().map(|r| r.1[a] - r.2[a]).collect();
+        let mean = d.iter().sum::<f64>() / d.len() as f64;
+        let sd = (d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (d.len() - 1) as f64).sqrt();
+        assert!(
+            mean <= 2.0 * sd / (d.len() as f64).sqrt(),
+            "arm {a}: simultaneous worse by {mean} mm"
+        );
+    }
+}
+
+/// A head-mount rotation about the shoulders' common axis (both shoulder-roll axes are one lateral
+/// line of the body, mirror images of each other) moves the camera exactly as turning both
+/// shoulders the other way: with the head mount's six slots and both first joints free, the
+/// analysis names the three chains.
+#[test]
+fn a_cross_chain_dependency_is_named() {
+    let b = load("robonaut_unit_b.json");
+    let model = b.params(None).unwrap();
+    let obs = observations(&b, model, model, &[0, 1], 30, 11, false);
+    let names: Vec<String> = [
+        "right.theta1",
+        "left.theta1",
+        "head_mount.x",
+        "head_mount.y",
+        "head_mount.z",
+        "head_mount.roll",
+        "head_mount.pitch",
+        "head_mount.yaw",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let free = FreeSet::from_names(&b, &names, &Extras::default()).unwrap();
+    let problem = Problem::new(
+        &b.rig,
+        model.clone(),
+        free.clone(),
+        &obs,
+        Weighting::Isotropic { sigma: 0.001 },
+        Loss::L2,
+        None,
+    );
+    let lin = problem.linearize(&free.values(model), &mut b.rig.jacobian_buffer());
+    let id = identify::analyse(&b, &free, &lin.jacobian);
+    let cross = id
+        .null_directions
+        .iter()
+        .find(|d| d.chains.len() == 3)
+        .unwrap_or_else(|| panic!("no cross-chain direction: {:?}", id.null_directions));
+    assert!(
+        cross.description.contains("across chains"),
+        "{}",
+        cross.description
+    );
+    for c in ["right", "left", "head"] {
+        assert!(cross.chains.iter().any(|x| x == c));
+    }
+    // With one arm the same head rotation is one shoulder's.
+    let one: Vec<Observation> = obs.iter().filter(|o| o.arm == 0).cloned().collect();
+    let names1: Vec<String> = names
+        .iter()
+        .filter(|n| !n.starts_with("left"))
+        .cloned()
+        .collect();
+    let free1 = FreeSet::from_names(&b, &names1, &Extras::default()).unwrap();
+    let p1 = Problem::new(
+        &b.rig,
+        model.clone(),
+        free1.clone(),
+        &one,
+        Weighting::Isotropic { sigma: 0.001 },
+        Loss::L2,
+        None,
+    );
+    let l1 = p1.linearize(&free1.values(model), &mut b.rig.jacobian_buffer());
+    let id1 = identify::analyse(&b, &free1, &l1.jacobian);
+    assert!(
+        id1.null_directions
+            .iter()
+            .any(|d| d.chains == ["head", "right"]),
+        "{:?}",
+        id1.null_directions
+    );
+}
+
+/// Every length free and the radius unused: the depth scale is one direction with the lengths,
+/// and the analysis says so; the known radius separates them.
+#[test]
+fn the_depth_scale_needs_the_radius_when_every_length_is_free() {
+    let a = load("robonaut_unit_a.json");
+    let rig = &a.rig;
+    let model = a.params(None).unwrap();
+    let mut truth = truth_of(&a, 2);
+    truth[rig.stereo_offset()] = 0.02;
+    let obs = observations(&a, model, &truth, &[0], 80, 21, true);
+    let mut names: Vec<String> = rig
+        .layout()
+        .iter()
+        .enumerate()
+        .filter(|(k, i)| i.kind == handeye::robot::ParamKind::Length && model[*k].abs() > 1e-9)
+        .map(|(_, i)| i.name.clone())
+        .collect();
+    names.push("stereo.baseline_error".into());
+    let sel = Selection::Names {
+        names,
+        extras: Extras::default(),
+    };
+    let no_radius = calibrate(&a, model, "as_designed", &obs, &opts(sel.clone()), None).unwrap();
+    let d = no_radius
+        .identifiability
+        .null_directions
+        .iter()
+        .find(|d| d.parameter == "stereo.baseline_error")
+        .expect("the depth scale reported unidentifiable");
+    assert!(
+        d.description.contains("known ball radius"),
+        "{}",
+        d.description
+    );
+    let with = calibrate(
+        &a,
+        model,
+        "as_designed",
+        &obs,
+        &CalibOptions {
+            use_radius: true,
+            ..opts(sel)
+        },
+        None,
+    )
+    .unwrap();
+    // (camera.z against head.d3 and fixture.z against arm.d7 stay one direction each: lengths
+    // along one axis; the depth scale is no longer among them.)
+    assert!(
+        with.identifiability
+            .null_directions
+            .iter()
+            .all(|d| !d.parameter.starts_with("stereo")),
+        "{:?}",
+        with.identifiability.null_directions
+    );
+    let e = with
+        .free
+        .iter()
+        .find(|f| f.name == "stereo.baseline_error")
+        .unwrap();
+    assert!(
+        (e.value - 0.02).abs() < 3.0 * e.std + 1e-4,
+        "{} +- {}",
+        e.value,
+        e.std
+    );
+}
+
+/// A stereo head 2 % off: absorbed into the DH lengths they come out scaled; estimated with the
+/// radius they come out right, and so does the head's error.
+#[test]
+fn a_stereo_error_is_absorbed_into_the_lengths_unless_estimated() {
+    let a = load("robonaut_unit_a.json");
+    let rig = &a.rig;
+    let model = a.params(None).unwrap();
+    let mut truth = truth_of(&a, 4);
+    truth[rig.stereo_offset()] = 0.02;
+    truth[rig.stereo_offset() + 1] = 0.2;
+    let train = observations(&a, model, &truth, &[0], 150, 31, true);
+    let absorbed = calibrate(
+        &a,
+        model,
+        "as_designed",
+        &train,
+        &opts(full(Extras::default())),
+        None,
+    )
+    .unwrap();
+    let estimated = calibrate(
+        &a,
+        model,
+        "as_designed",
+        &train,
+        &CalibOptions {
+            use_radius: true,
+            ..opts(full(Extras {
+                stereo: true,
+                ..Default::default()
+            }))
+        },
+        None,
+    )
+    .unwrap();
+    let length_err = |p: &Params| -> f64 {
+        let ks: Vec<usize> = absorbed
+            .free
+            .iter()
+            .map(|f| rig.param_index(&f.name).unwrap())
+            .filter(|&k| rig.layout()[k].kind == handeye::robot::ParamKind::Length)
+            .collect();
+        (ks.iter().map(|&k| (p[k] - truth[k]).powi(2)).sum::<f64>() / ks.len() as f64).sqrt()
+    };
+    let (la, le) = (
+        length_err(&absorbed.params.values),
+        length_err(&estimated.params.values),
+    );
+    eprintln!(
+        "RMS length error: absorbed {:.2} mm, estimated {:.2} mm",
+        la * 1e3,
+        le * 1e3
+    );
+    assert!(le < 0.5 * la, "{le} vs {la}");
+    let e = estimated
+        .free
+        .iter()
+        .find(|f| f.name == "stereo.baseline_error")
+        .unwrap();
+    assert!(
+        (e.value - 0.02).abs() < 3.0 * e.std,
+        "{} +- {}",
+        e.value,
+        e.std
+    );
+}
