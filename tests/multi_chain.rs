@@ -673,3 +673,74 @@ fn a_stereo_error_is_absorbed_into_the_lengths_unless_estimated() {
         e.std
     );
 }
+
+/// The study on the rendered world of Table 1 (seeds 1-8, the scenario's own): with the stereo
+/// head's error estimated and the radius in use, the held-out workspace error beats absorbing it
+/// on every seed, in the camera frame and in the body frame, and the DH lengths come out nearer
+/// the truth (medians); without the radius the baseline error is not determined.
+#[test]
+fn the_stereo_head_in_the_loop_study() {
+    let m = env!("CARGO_MANIFEST_DIR");
+    let dir = std::env::temp_dir().join(format!("handeye_stereo_{}", std::process::id()));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_handeye"))
+        .args(["run", "-q", "--out"])
+        .arg(&dir)
+        .arg(format!(
+            "{m}/scenarios/studies/robonaut_stereo_in_the_loop.json"
+        ))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(dir.join("report.json")).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let rows = v["scenario"]["rows"].as_array().unwrap();
+    let row = |exp: &str, evaluated: &str| {
+        rows.iter()
+            .find(|r| {
+                r["experiment"] == exp
+                    && r["evaluated"]["kind"].as_str().unwrap_or(evaluated) == evaluated
+                    && (exp != "Exp. 1" || r["label"].as_str().unwrap().contains("absorbed"))
+            })
+            .unwrap_or_else(|| panic!("no row {exp}"))
+    };
+    let values = |r: &serde_json::Value, key: &str| -> Vec<f64> {
+        r[key]["values"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let absorbed = row("Exp. 1", "result");
+    let estimated = row("Exp. 1s", "result");
+    let unused = row("Exp. 1n", "result");
+    for key in ["workspace_mm", "workspace_body_mm"] {
+        let (a, e) = (values(absorbed, key), values(estimated, key));
+        assert_eq!(a.len(), 8);
+        for (s, (a, e)) in a.iter().zip(&e).enumerate() {
+            assert!(
+                e < a,
+                "{key}, seed {}: estimated {e} vs absorbed {a}",
+                s + 1
+            );
+        }
+    }
+    let median = |r: &serde_json::Value, key: &str| r[key]["median"].as_f64().unwrap();
+    assert!(median(estimated, "length_error_mm") < median(absorbed, "length_error_mm"));
+    // The true baseline is 1 + 0.02 x 1.112 = 2.22 % long, with a 0.69 px disparity offset that
+    // the poses' narrow depth range partly trades with it (the README gives the figures). With the
+    // known radius every seed sees a longer baseline; without it the estimate is not determined:
+    // it spreads over seeds five times as far.
+    let spread = |v: &[f64]| {
+        v.iter().cloned().fold(f64::MIN, f64::max) - v.iter().cloned().fold(f64::MAX, f64::min)
+    };
+    let e = values(estimated, "stereo_baseline_error");
+    assert!(e.iter().all(|x| *x > 0.0), "{e:?}");
+    let u = values(unused, "stereo_baseline_error");
+    assert!(spread(&u) > 5.0 * spread(&e), "{u:?} against {e:?}");
+}

@@ -97,6 +97,32 @@ pub fn table(s: &ScenarioSummary) -> String {
              does not describe, per axis, that the calibration estimated with its parameters.\n",
         );
     }
+    if s.rows.iter().any(|r| r.stereo_baseline_error.is_some()) {
+        out.push_str(
+            "\nThe stereo head in the loop, against the truth:\n\n\
+             | Exp. | DH set | workspace error (camera frame), cm | workspace error (body frame), cm | DH length error (RMS), mm | stereo baseline error (est.), % |\n\
+             |---|---|---|---|---|---|\n",
+        );
+        for r in &s.rows {
+            let _ = writeln!(
+                out,
+                "| {} | {} | {} | {} | {} | {} |",
+                r.experiment,
+                r.label,
+                cm(&r.workspace_mm),
+                cm(&r.workspace_body_mm),
+                r.length_error_mm.show(1.0, 2),
+                r.stereo_baseline_error
+                    .as_ref()
+                    .map(|m| m.show(100.0, 2))
+                    .unwrap_or_else(|| "-".into()),
+            );
+        }
+        out.push_str(
+            "\nbody frame: the arm chain's ball against the true ball in the body frame (an error the arm and \
+             the head share does not cancel there); DH length error: every non-zero d and a against the truth.\n",
+        );
+    }
     if let Some(sw) = &s.sweep {
         out.push('\n');
         out.push_str(&sweep_table("Table 6", sw));

@@ -361,6 +361,10 @@ pub struct CalibrateSpec {
     /// `false` keeps every pose, as the paper did.
     #[serde(default = "yes")]
     pub reject_outliers: bool,
+    /// Use the known ball radius (each detection's free-radius fit adds a row): what tells the
+    /// stereo head's depth scale when `extras.stereo` frees it.
+    #[serde(default)]
+    pub use_radius: bool,
 }
 
 fn yes() -> bool {

@@ -30,6 +30,57 @@ pub fn workspace_error(robot: &Robot, params: &Params, poses: &[SimPose]) -> f64
     d / poses.len().max(1) as f64
 }
 
+/// Mean distance between where `params` puts the ball in the body frame (the arm chain alone, at
+/// the readings) and where it truly is there (the true camera at the physical head angles, then
+/// the true ball in it), m: what a grasp planned in the body frame would miss by. Unlike
+/// [`workspace_error`] it does not cancel an error the arm and the head share, such as every
+/// length scaled by the stereo head's depth scale.
+pub fn workspace_body_error(
+    robot: &Robot,
+    params: &Params,
+    truth: &Params,
+    poses: &[SimPose],
+) -> f64 {
+    let (Ok(prep), Ok(true_prep)) = (robot.rig.prepare(params), robot.rig.prepare(truth)) else {
+        return f64::NAN;
+    };
+    let d: f64 = poses
+        .iter()
+        .map(|p| {
+            let model = prep.fixture_in_body(&p.reading_arm);
+            let cam = true_prep.camera_pose(&p.physical_head);
+            match (model, cam) {
+                (Ok(m), Ok(c)) => (m - c.transform_point(&p.fixture_eye)).norm(),
+                _ => f64::NAN,
+            }
+        })
+        .sum();
+    d / poses.len().max(1) as f64
+}
+
+/// RMS over the DH lengths (every chain's `d` and `a` that the truth or `params` has non-zero)
+/// of `params - truth`, m: how far a calibration's link lengths are from the real arm's.
+pub fn length_error(robot: &Robot, params: &Params, truth: &Params) -> f64 {
+    let ks: Vec<usize> = robot
+        .rig
+        .layout()
+        .iter()
+        .enumerate()
+        .filter(|(k, i)| {
+            matches!(
+                i.role,
+                crate::robot::ParamRole::Dh {
+                    field: crate::robot::DhField::D | crate::robot::DhField::A,
+                    ..
+                }
+            ) && (truth[*k].abs() > 1e-12 || params[*k].abs() > 1e-12)
+        })
+        .map(|(k, _)| k)
+        .collect();
+    let ss: f64 = ks.iter().map(|&k| (params[k] - truth[k]).powi(2)).sum();
+    (ss / ks.len().max(1) as f64).sqrt()
+}
+
 /// The BallFinder's centres against the truth on one dataset. Robust statistics (medians), so a
 /// few frames where a partly hidden ball was fitted do not stand for the whole; those are counted
 /// apart as gross errors.

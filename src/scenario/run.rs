@@ -94,6 +94,14 @@ pub struct RowResult {
     pub workspace_mm: f64,
     /// The truth: the same for the true parameters (joint noise, compliance and grasp only), mm.
     pub workspace_floor_mm: f64,
+    /// The truth: the predicted ball against the true one in the body frame (the arm chain
+    /// alone), on the same held-out poses, mm.
+    pub workspace_body_mm: f64,
+    /// The truth: RMS of the DH lengths' error against the true ones, mm.
+    pub length_error_mm: f64,
+    /// The stereo head's estimated baseline error (true over calibrated, minus 1), when the
+    /// calibration freed it.
+    pub stereo_baseline_error: Option<f64>,
     /// For a result row on held-out data: its whitened error over the floor's.
     pub floor_ratio: Option<FloorRatio>,
     /// For a result row: the model error (per axis) the calibration estimated, mm.
@@ -349,6 +357,7 @@ pub fn options(spec: &CalibrateSpec) -> CalibOptions {
     if !spec.reject_outliers {
         opts.outlier_k = None;
     }
+    opts.use_radius = spec.use_radius;
     if spec.prior_mm.is_some() || spec.prior_deg.is_some() {
         opts.prior = Some(PriorSpec {
             length_sigma: spec.prior_mm.unwrap_or(10.0) / 1000.0,
@@ -576,6 +585,17 @@ impl Timeline<'_> {
                 floor_mm: floor.mean * 1e3,
                 workspace_mm: metrics::workspace_error(&sc.robot, params, ws) * 1e3,
                 workspace_floor_mm: metrics::workspace_error(&sc.robot, truth, ws) * 1e3,
+                workspace_body_mm: metrics::workspace_body_error(&sc.robot, params, truth, ws)
+                    * 1e3,
+                length_error_mm: metrics::length_error(&sc.robot, params, truth) * 1e3,
+                stereo_baseline_error: match (&cal, row.evaluate) {
+                    (Some(c), Evaluate::Result) => c
+                        .free
+                        .iter()
+                        .find(|f| f.name == "stereo.baseline_error")
+                        .map(|f| f.value),
+                    _ => None,
+                },
                 floor_ratio,
                 model_error_mm: match row.evaluate {
                     Evaluate::Result => cal

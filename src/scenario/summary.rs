@@ -135,6 +135,12 @@ pub struct RowSummary {
     pub workspace_mm: Stat,
     /// The truth: the same for the true parameters, mm.
     pub workspace_floor_mm: Stat,
+    /// The truth: predicted against the true ball in the body frame, mm.
+    pub workspace_body_mm: Stat,
+    /// The truth: RMS error of the DH lengths, mm.
+    pub length_error_mm: Stat,
+    /// The estimated stereo baseline error, for rows whose calibration freed it.
+    pub stereo_baseline_error: Option<Stat>,
     /// Held-out whitened error over the floor's, for rows that ask for the theory check.
     pub floor_ratio: Option<Stat>,
     /// What theory expects of it (the mean over seeds of sqrt(1 + p / (N - p - 1))).
@@ -336,6 +342,11 @@ pub fn summarize(
                 floor_mm: at(&|x| x.floor_mm),
                 workspace_mm: at(&|x| x.workspace_mm),
                 workspace_floor_mm: at(&|x| x.workspace_floor_mm),
+                workspace_body_mm: at(&|x| x.workspace_body_mm),
+                length_error_mm: at(&|x| x.length_error_mm),
+                stereo_baseline_error: r0.stereo_baseline_error.is_some().then(|| {
+                    stat(&|r: &SeedReport| r.rows.get(i).and_then(|x| x.stereo_baseline_error))
+                }),
                 floor_ratio: ratio,
                 floor_ratio_expected: expected,
                 model_error_mm: r0
