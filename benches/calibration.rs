@@ -6,33 +6,12 @@
 //! Run: `cargo bench --bench calibration`.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use handeye::calib::{calibrate, CalibOptions, Extras, Mode, Observation, Selection, SolverKind};
-use handeye::robot::{Params, Robot};
-use handeye::sim::noise::PointNoise;
-use handeye::sim::point_observations;
-use handeye::sim::poses::{generate_poses, PoseOptions};
+use handeye::calib::{calibrate, CalibOptions, Extras, Mode, Selection, SolverKind};
 use handeye::sim::truth::{perturb_slots, PerturbScope, Perturbation};
 use std::hint::black_box;
 
-fn robot(name: &str) -> Robot {
-    Robot::load(format!("{}/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap()
-}
-
-fn observations(
-    robot: &Robot,
-    model: &Params,
-    truth: &Params,
-    n: usize,
-    noise: f64,
-) -> Vec<Observation> {
-    let poses =
-        generate_poses(robot, model, truth, &PoseOptions::default(), 7, "bench", n).unwrap();
-    let noise = PointNoise {
-        lateral: noise,
-        along_ray: 4.0 * noise,
-    };
-    point_observations(robot, truth, &poses, &noise, 7, "bench-noise")
-}
+mod common;
+use common::{observations, robot};
 
 fn mode(m: Mode) -> CalibOptions {
     CalibOptions {

@@ -11,33 +11,13 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use handeye::calib::{lm, FreeSet, Loss, Mode, Observation, Problem, Weighting};
 use handeye::robot::{FixtureJacobian, Params, Robot};
-use handeye::sim::noise::PointNoise;
-use handeye::sim::point_observations;
-use handeye::sim::poses::{generate_poses, PoseOptions};
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
 use nalgebra::storage::Owned;
 use nalgebra::{DMatrix, DVector, Dyn};
 use std::hint::black_box;
 
-fn robot(name: &str) -> Robot {
-    Robot::load(format!("{}/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap()
-}
-
-fn observations(
-    robot: &Robot,
-    model: &Params,
-    truth: &Params,
-    n: usize,
-    noise: f64,
-) -> Vec<Observation> {
-    let poses =
-        generate_poses(robot, model, truth, &PoseOptions::default(), 7, "bench", n).unwrap();
-    let noise = PointNoise {
-        lateral: noise,
-        along_ray: 4.0 * noise,
-    };
-    point_observations(robot, truth, &poses, &noise, 7, "bench-noise")
-}
+mod common;
+use common::{observations, robot};
 
 /// The crate's view of a [`Problem`]: linearised once per `set_params`.
 struct Crate<'p, 'a> {

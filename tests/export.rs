@@ -170,3 +170,50 @@ fn an_exported_set_loads_back_with_the_same_numbers() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("already has a set"));
     assert!(!dir.join("again.json").exists(), "nothing half-written");
 }
+
+/// Unit B: every chain in one URDF tree; each arm's fixture, seen from the URDF's camera, is where
+/// handeye predicts it, over random readings of every chain.
+#[test]
+fn a_two_armed_rig_exports_every_chain_to_urdf() {
+    use handeye::robot::ChainId;
+    let robot = Robot::load(root("robots/robonaut_unit_b.json")).unwrap();
+    let nominal = robot.params(None).unwrap().clone();
+    let pert = Perturbation {
+        length_sigma: 0.01,
+        angle_sigma: 2f64.to_radians(),
+        scope: PerturbScope::Everything,
+    };
+    let params: Params = perturb(&robot, &nominal, &pert, 3, "urdf");
+    let text = handeye::io::urdf::to_urdf(&robot, &params, "unit_b");
+    let urdf = urdf_rs::read_from_string(&text).expect("urdf-rs parses what we write");
+    let rig = &robot.rig;
+    let mut r = rand::rngs::StdRng::seed_from_u64(3);
+    let mut worst = 0.0f64;
+    let mut sample = |c: ChainId| -> Vec<f64> {
+        rig.joints(c)
+            .iter()
+            .map(|j| r.random_range(j.lower..=j.upper.max(j.lower + 1e-9)))
+            .collect()
+    };
+    for _ in 0..100 {
+        let qs: Vec<Vec<f64>> = rig.chains().into_iter().map(&mut sample).collect();
+        let mut q = HashMap::new();
+        for (c, v) in rig.chains().into_iter().zip(&qs) {
+            for (j, x) in rig.joints(c).iter().zip(v) {
+                q.insert(format!("{}_{}", rig.chain_name(c), j.name), *x);
+            }
+        }
+        let qh = qs.last().unwrap();
+        let cam = link_pose(&urdf, "camera_optical", &q);
+        for (arm, qa) in qs.iter().enumerate().take(rig.n_arms()) {
+            let name = format!("{}_fixture", rig.chain_name(ChainId::Arm(arm)));
+            let fix = link_pose(&urdf, &name, &q);
+            let in_eye =
+                cam.inverse_transform_point(&nalgebra::Point3::from(fix.translation.vector));
+            let ours = rig.fixture_in_eye_of(&params, arm, qa, qh).unwrap();
+            worst = worst.max((in_eye.coords - ours).norm());
+        }
+    }
+    assert!(worst < 1e-9, "URDF and handeye differ by {worst:e} m");
+    assert!(text.contains("\"left_base\"") && text.contains("\"right_fixture\""));
+}

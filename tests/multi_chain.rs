@@ -732,7 +732,7 @@ fn the_stereo_head_in_the_loop_study() {
     }
     let median = |r: &serde_json::Value, key: &str| r[key]["median"].as_f64().unwrap();
     assert!(median(estimated, "length_error_mm") < median(absorbed, "length_error_mm"));
-    // The true baseline is 1 + 0.02 x 1.112 = 2.22 % long, with a 0.69 px disparity offset that
+    // The true baseline is 1 + 0.02 x 1.112 = 2.22 % long, with a 0.51 px disparity offset that
     // the poses' narrow depth range partly trades with it (the README gives the figures). With the
     // known radius every seed sees a longer baseline; without it the estimate is not determined:
     // it spreads over seeds five times as far.
@@ -743,4 +743,43 @@ fn the_stereo_head_in_the_loop_study() {
     assert!(e.iter().all(|x| *x > 0.0), "{e:?}");
     let u = values(unused, "stereo_baseline_error");
     assert!(spread(&u) > 5.0 * spread(&e), "{u:?} against {e:?}");
+}
+
+/// The measurement study (seeds 1-8): it passes its regression baseline (every size of both
+/// curves), and the reduced (daily) case gets within 10 % of its asymptote with fewer poses than
+/// the full one (the README quotes both sizes).
+#[test]
+fn the_measurement_study_passes_and_finds_both_knees() {
+    let m = env!("CARGO_MANIFEST_DIR");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_handeye"))
+        .args(["suite", "-q"])
+        .arg(format!(
+            "{m}/scenarios/studies/robonaut_measurement_study.json"
+        ))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let knee = |curve: &str| -> usize {
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&format!("- {curve}: ")))
+            .unwrap_or_else(|| panic!("no knee for {curve}: {text}"));
+        line[curve.len() + 4..]
+            .split(' ')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let (daily, full) = (knee("daily calibration"), knee("full calibration"));
+    assert!(daily < full, "daily {daily} poses, full {full}");
+    assert!(
+        text.contains("regression:") && text.contains("all 1 scenario(s) pass"),
+        "{text}"
+    );
 }

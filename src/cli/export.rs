@@ -54,6 +54,18 @@ pub fn run(args: ExportArgs) -> CliResult {
             "wrote {} (URDF, offsets folded into the joint origins)\n",
             p.display()
         ))?;
+        let s0 = robot.rig.stereo_offset();
+        let (e, delta) = (params[s0], params[s0 + 1]);
+        if e != 0.0 || delta != 0.0 {
+            let baseline = robot.stereo.map(|st| st.baseline).unwrap_or(f64::NAN);
+            emit(&format!(
+                "note: the stereo head's own calibration is not in the URDF: stereo.baseline_error = \
+                 {:+.3} % (the true baseline {:.5} m) and stereo.disparity_px = {delta:+.3} px belong \
+                 in the stereo calibration (the right camera's P: Tx = -fx x baseline)\n",
+                e * 100.0,
+                baseline * (1.0 + e)
+            ))?;
+        }
     }
     if let Some(p) = &args.table {
         let t = crate::report::paper_table(&robot, &params, None);

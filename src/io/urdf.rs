@@ -8,7 +8,10 @@
 //! offset written there would silently be lost (robot_calibration users meet exactly this).
 //! Mounts, the camera's optical frame and the fixture point are fixed joints. Links are `body`,
 //! `arm_base`, `arm_link1..n`, `head_base`, `head_link1..m`, `camera_optical` (OpenCV axes) and
-//! `fixture` (the ball's centre).
+//! `fixture` (the ball's centre); with several arms, each arm's are `NAME_base`, `NAME_link1..n`
+//! and `NAME_fixture` (joints `NAME_JOINT`, `NAME_mount`, `NAME_fixture_joint`), every chain in
+//! one tree under `body`. The stereo head's own slots (baseline error, disparity offset) have no
+//! place in URDF: they belong in the right camera's calibration (its `P`).
 
 use crate::robot::{ChainId, DhField, Frame, JointKind, MountId, Params, Robot};
 use std::fmt::Write as _;
@@ -43,10 +46,21 @@ pub fn to_urdf(robot: &Robot, params: &Params, name: &str) -> String {
         let (xyz, rpy) = params.mount(rig, m);
         Frame::from_xyz_rpy(xyz, rpy)
     };
-    for (chain, base, mid, prefix) in [
-        (ChainId::Arm(0), "arm_base", MountId::Arm(0), "arm"),
-        (ChainId::Head, "head_base", MountId::HeadMount, "head"),
-    ] {
+    let one_arm = rig.n_arms() == 1;
+    let chains: Vec<(ChainId, String, MountId, String)> = rig
+        .chains()
+        .into_iter()
+        .map(|c| {
+            let prefix = rig.chain_name(c).to_string();
+            let mid = match c {
+                ChainId::Arm(k) => MountId::Arm(k),
+                ChainId::Head => MountId::HeadMount,
+            };
+            (c, format!("{prefix}_base"), mid, prefix)
+        })
+        .collect();
+    for (chain, base, mid, prefix) in &chains {
+        let (chain, base, mid) = (*chain, base.as_str(), *mid);
         links.push(base.into());
         fixed(
             &mut s,
@@ -92,11 +106,19 @@ pub fn to_urdf(robot: &Robot, params: &Params, name: &str) -> String {
             parent = child;
         }
         match chain {
-            ChainId::Arm(_) => {
+            ChainId::Arm(k) => {
                 let mut f = Frame::identity();
-                f.pos = params.fixture(rig);
-                fixed(&mut s, "fixture_joint", &parent, "fixture", &f);
-                links.push("fixture".into());
+                f.pos = params.fixture_of(rig, k);
+                let (joint, link) = if one_arm {
+                    ("fixture_joint".to_string(), "fixture".to_string())
+                } else {
+                    (
+                        format!("{prefix}_fixture_joint"),
+                        format!("{prefix}_fixture"),
+                    )
+                };
+                fixed(&mut s, &joint, &parent, &link, &f);
+                links.push(link);
             }
             ChainId::Head => {
                 fixed(

@@ -38,13 +38,14 @@ fn unit_names(robot: &Robot) -> (&'static str, &'static str) {
     (l, a)
 }
 
-/// The paper's table layout of a parameter set (as Tables 2-5): a column per joint (arm, then head),
+/// The paper's table layout of a parameter set (as Tables 2-5): a column per joint (every arm, then the head),
 /// rows theta, d, alpha, a, in the robot file's units. With `std` (slot -> SI standard deviation) a
 /// second block gives the standard deviations of the calibrated entries.
 pub fn paper_table(robot: &Robot, params: &Params, std: Option<&BTreeMap<usize, f64>>) -> String {
     let rig = &robot.rig;
     let (lu, au) = unit_names(robot);
-    let cols: Vec<(ChainId, usize, String)> = [ChainId::Arm(0), ChainId::Head]
+    let cols: Vec<(ChainId, usize, String)> = rig
+        .chains()
         .iter()
         .flat_map(|&c| {
             rig.joints(c)
@@ -122,7 +123,8 @@ pub fn paper_table_json(
 ) -> serde_json::Value {
     let rig = &robot.rig;
     let (lu, au) = unit_names(robot);
-    let cols: Vec<(ChainId, usize)> = [ChainId::Arm(0), ChainId::Head]
+    let cols: Vec<(ChainId, usize)> = rig
+        .chains()
         .iter()
         .flat_map(|&c| (0..rig.joints(c).len()).map(move |l| (c, l)))
         .collect();

@@ -260,3 +260,128 @@ pub fn planned_vs_random_svg(
     }
     crate::io::write_atomic(path, buf.as_bytes())
 }
+
+/// The measurement study: every curve of a sweep (its own draws and each variant named in
+/// `names`) on a log axis of training poses, medians over seeds with the seeds' spread as bars,
+/// each curve's band `asymptote x (1 + within)` dashed and the smallest size inside it circled.
+pub fn curves_svg(
+    path: &Path,
+    title: &str,
+    sw: &SweepSummary,
+    main_name: &str,
+    names: &[String],
+    within: f64,
+) -> Result<(), crate::io::IoError> {
+    let e = err(path);
+    let series: Vec<(&str, &[crate::scenario::summary::SweepRowSummary])> =
+        std::iter::once((main_name, sw.rows.as_slice()))
+            .chain(
+                sw.variants
+                    .iter()
+                    .filter(|(n, _)| names.contains(n))
+                    .map(|(n, r)| (n.as_str(), r.as_slice())),
+            )
+            .collect();
+    let max_n = sw.rows.iter().map(|r| r.train_size).max().unwrap_or(1) as f64;
+    let min_n = sw
+        .rows
+        .iter()
+        .map(|r| r.train_size)
+        .min()
+        .unwrap_or(1)
+        .max(1) as f64;
+    let top = series
+        .iter()
+        .flat_map(|(_, rows)| rows.iter().map(|r| r.mean_error_mm.hi))
+        .fold(0.0, f64::max)
+        .max(sw.baseline_mean_error_mm.median)
+        * 1.15;
+    let colours = [BLUE_, RED_, RGBColor(40, 150, 60), RGBColor(150, 80, 170)];
+    let mut buf = String::new();
+    {
+        let root = SVGBackend::with_string(&mut buf, (800, 480)).into_drawing_area();
+        root.fill(&WHITE).map_err(&e)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d((min_n * 0.85..max_n * 1.15).log_scale(), 0.0..top)
+            .map_err(&e)?;
+        chart
+            .configure_mesh()
+            .x_desc("training poses (log scale)")
+            .y_desc("mean error on held-out poses, mm")
+            .draw()
+            .map_err(&e)?;
+        let base = sw.baseline_mean_error_mm.median;
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(min_n * 0.85, base), (max_n * 1.15, base)],
+                6,
+                4,
+                GREY_.stroke_width(1),
+            ))
+            .map_err(&e)?
+            .label(format!("start parameters ({base:.1} mm)"))
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], GREY_));
+        for (k, (name, rows)) in series.iter().enumerate() {
+            let c = colours[k % colours.len()];
+            let pts: Vec<(f64, f64)> = rows
+                .iter()
+                .map(|r| (r.train_size as f64, r.mean_error_mm.median))
+                .collect();
+            let knee = super::suite::knee(rows, within);
+            let label = match knee {
+                Some((n, ..)) => format!("{name}: within {:.0} % from {n} poses", within * 100.0),
+                None => name.to_string(),
+            };
+            chart
+                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
+                .map_err(&e)?
+                .label(label)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
+                });
+            chart
+                .draw_series(rows.iter().map(|r| {
+                    let x = r.train_size as f64;
+                    PathElement::new(
+                        vec![(x, r.mean_error_mm.lo), (x, r.mean_error_mm.hi)],
+                        c.stroke_width(1),
+                    )
+                }))
+                .map_err(&e)?;
+            chart
+                .draw_series(pts.iter().map(|&p| Circle::new(p, 3, c.filled())))
+                .map_err(&e)?;
+            if let Some((n, at, asym)) = knee {
+                let band = asym * (1.0 + within);
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        vec![(min_n * 0.85, band), (max_n * 1.15, band)],
+                        4,
+                        4,
+                        c.stroke_width(1),
+                    ))
+                    .map_err(&e)?;
+                chart
+                    .draw_series(std::iter::once(Circle::new(
+                        (n as f64, at),
+                        8,
+                        c.stroke_width(2),
+                    )))
+                    .map_err(&e)?;
+            }
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .draw()
+            .map_err(&e)?;
+        root.present().map_err(&e)?;
+    }
+    crate::io::write_atomic(path, buf.as_bytes())
+}

@@ -153,6 +153,23 @@ pub fn write_report(
             )?;
             md.push_str("\n![planned against random](planned_vs_random.svg) the median over seeds of the held-out error, bars: the seeds' spread.\n");
         }
+        if let (Some(spec), Some(within)) = (&sc.file.sweep, sw.asymptote_within) {
+            let curves: Vec<String> = spec
+                .variants
+                .iter()
+                .filter(|v| v.mode.is_some())
+                .map(|v| v.name.clone())
+                .collect();
+            plots::curves_svg(
+                &out.join("curves.svg"),
+                &format!("{}: held-out error against training-set size", summary.name),
+                sw,
+                &sw.curve,
+                &curves,
+                within,
+            )?;
+            md.push_str("\n![curves](curves.svg) the median over seeds of each seed's mean over its draws, bars: the seeds' spread; dashed: each curve's asymptote band, circled: the smallest size inside it.\n");
+        }
     }
     Ok(md)
 }

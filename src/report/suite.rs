@@ -125,7 +125,7 @@ pub fn table(s: &ScenarioSummary) -> String {
     }
     if let Some(sw) = &s.sweep {
         out.push('\n');
-        out.push_str(&sweep_table("Table 6", sw));
+        out.push_str(&sweep_table(sw.title.as_deref().unwrap_or("Table 6"), sw));
     }
     if !s.detection.is_empty() {
         out.push_str("\nBallFinder against the truth (medians over seeds):\n\n");
@@ -256,7 +256,46 @@ pub fn sweep_table(title: &str, sw: &SweepSummary) -> String {
         let _ = writeln!(s, "\nThe same draws, {name}:\n");
         sweep_rows_table(&mut s, rows);
     }
+    if let Some(f) = sw.asymptote_within {
+        let _ = writeln!(
+            s,
+            "\nThe smallest training set within {:.0} % of the largest's median error (the asymptote):\n",
+            f * 100.0
+        );
+        let curves = std::iter::once((sw.curve.as_str(), &sw.rows))
+            .chain(sw.variants.iter().map(|(n, r)| (n.as_str(), r)));
+        for (name, rows) in curves {
+            let _ = match knee(rows, f) {
+                Some((n, at, asym)) => writeln!(
+                    s,
+                    "- {name}: {n} poses ({at:.2} mm against {asym:.2} mm at {})",
+                    rows.last().map(|r| r.train_size).unwrap_or(0)
+                ),
+                None => writeln!(s, "- {name}: no size"),
+            };
+        }
+    }
     s
+}
+
+/// The smallest training size whose median error is within `f` of the largest size's, with both
+/// medians (mm).
+pub fn knee(
+    rows: &[crate::scenario::summary::SweepRowSummary],
+    f: f64,
+) -> Option<(usize, f64, f64)> {
+    let last = rows.iter().max_by_key(|r| r.train_size)?;
+    let asym = last.mean_error_mm.median;
+    let mut sorted: Vec<_> = rows.iter().collect();
+    sorted.sort_by_key(|r| r.train_size);
+    // The smallest size from which every larger size stays within the band.
+    let mut k = sorted.len();
+    while k > 0 && sorted[k - 1].mean_error_mm.median <= (1.0 + f) * asym {
+        k -= 1;
+    }
+    sorted
+        .get(k)
+        .map(|r| (r.train_size, r.mean_error_mm.median, asym))
 }
 
 fn sweep_rows_table(s: &mut String, rows: &[crate::scenario::summary::SweepRowSummary]) {

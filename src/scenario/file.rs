@@ -453,6 +453,13 @@ pub struct SweepSpec {
     /// comparison; reported beside the sweep's own rows and held to the baseline.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub variants: Vec<SweepVariant>,
+    /// The tables' and figure's title (default `Table 6`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub title: Option<String>,
+    /// Report, per curve, the smallest training size whose median error is within this fraction
+    /// of the largest size's (its asymptote), e.g. 0.1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub asymptote_within: Option<f64>,
 }
 
 /// Other calibration settings for a sweep's draws.
@@ -485,4 +492,9 @@ pub struct SweepVariant {
     /// --model-sigma-mm`; default 0: the finder's noise alone).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub planned_model_sigma_mm: Option<f64>,
+    /// Calibrate with this mode instead of the sweep's (`daily`, `full`): the reduced and the
+    /// full case over the same draws.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(with = "Option<String>")]
+    pub mode: Option<Mode>,
 }

@@ -161,6 +161,12 @@ pub struct SweepReport {
     pub rows: Vec<SweepRow>,
     /// The same draws with other calibration settings.
     pub variants: Vec<SweepVariantReport>,
+    /// The spec's title, if any.
+    pub title: Option<String>,
+    /// The sweep's own curve: `daily calibration` or `full calibration`.
+    pub curve: String,
+    /// The spec's `asymptote_within`.
+    pub asymptote_within: Option<f64>,
 }
 
 /// An experiment's outcome on one seed.
@@ -758,6 +764,9 @@ pub fn run_sweep(
         if let Some(solver) = v.solver {
             o.solver.solver = solver;
         }
+        if let (Some(mode), Selection::Mode { mode: m, .. }) = (v.mode, &mut o.selection) {
+            *m = mode;
+        }
         let rows = match &v.planned {
             Some(c) => {
                 let criterion = crate::plan::Criterion::parse(c).ok_or_else(|| {
@@ -792,6 +801,9 @@ pub fn run_sweep(
         test: spec.test.clone(),
         rows,
         variants,
+        title: spec.title.clone(),
+        curve: format!("{} calibration", spec.calibrate.mode.as_str()),
+        asymptote_within: spec.asymptote_within,
     })
 }
 

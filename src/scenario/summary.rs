@@ -218,6 +218,12 @@ pub struct SweepSummary {
     pub baseline_workspace_mm: Stat,
     /// The paper's baseline, mm.
     pub baseline_paper_mm: Option<f64>,
+    /// The title (default `Table 6`).
+    pub title: Option<String>,
+    /// The sweep's own curve's name.
+    pub curve: String,
+    /// See the spec's `asymptote_within`.
+    pub asymptote_within: Option<f64>,
     /// The pool and the test set.
     pub pool: String,
     /// See `pool`.
@@ -429,6 +435,9 @@ pub fn summarize(
             r.sweep.as_ref().map(|s| s.baseline_workspace_mm)
         }),
         baseline_paper_mm: s0.baseline_paper_mm,
+        title: s0.title.clone(),
+        curve: s0.curve.clone(),
+        asymptote_within: s0.asymptote_within,
         pool: s0.pool.clone(),
         test: s0.test.clone(),
         rows: sweep_rows(&reports, None, &s0.rows),
