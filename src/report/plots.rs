@@ -225,29 +225,8 @@ pub fn planned_vs_random_svg(
             let c = colours[k % colours.len()];
             // Offset the series a little so their bars do not hide each other.
             let dx = k as f64 * 0.4;
-            let pts: Vec<(f64, f64)> = rows
-                .iter()
-                .map(|r| (r.train_size as f64 + dx, r.mean_error_mm.median))
-                .collect();
-            chart
-                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
-                .map_err(&e)?
-                .label(name.to_string())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
-                });
-            chart
-                .draw_series(rows.iter().map(|r| {
-                    let x = r.train_size as f64 + dx;
-                    PathElement::new(
-                        vec![(x, r.mean_error_mm.lo), (x, r.mean_error_mm.hi)],
-                        c.stroke_width(1),
-                    )
-                }))
-                .map_err(&e)?;
-            chart
-                .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
-                .map_err(&e)?;
+            draw_curve(&mut chart, rows, dx, c, name.to_string(), 4)
+                .map_err(err::<String>(path))?;
         }
         chart
             .configure_series_labels()
@@ -327,34 +306,12 @@ pub fn curves_svg(
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], GREY_));
         for (k, (name, rows)) in series.iter().enumerate() {
             let c = colours[k % colours.len()];
-            let pts: Vec<(f64, f64)> = rows
-                .iter()
-                .map(|r| (r.train_size as f64, r.mean_error_mm.median))
-                .collect();
             let knee = super::suite::knee(rows, within);
             let label = match knee {
                 Some((n, ..)) => format!("{name}: within {:.0} % from {n} poses", within * 100.0),
                 None => name.to_string(),
             };
-            chart
-                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
-                .map_err(&e)?
-                .label(label)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
-                });
-            chart
-                .draw_series(rows.iter().map(|r| {
-                    let x = r.train_size as f64;
-                    PathElement::new(
-                        vec![(x, r.mean_error_mm.lo), (x, r.mean_error_mm.hi)],
-                        c.stroke_width(1),
-                    )
-                }))
-                .map_err(&e)?;
-            chart
-                .draw_series(pts.iter().map(|&p| Circle::new(p, 3, c.filled())))
-                .map_err(&e)?;
+            draw_curve(&mut chart, rows, 0.0, c, label, 3).map_err(err::<String>(path))?;
             if let Some((n, at, asym)) = knee {
                 let band = asym * (1.0 + within);
                 chart
@@ -384,4 +341,44 @@ pub fn curves_svg(
         root.present().map_err(&e)?;
     }
     crate::io::write_atomic(path, buf.as_bytes())
+}
+
+/// One curve of medians over seeds against training-set size, with the seeds' spread as bars,
+/// labelled in the legend; `dx` shifts it so that neighbouring curves' bars stay apart.
+fn draw_curve<'a, DB, X, Y>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
+    rows: &[crate::scenario::summary::SweepRowSummary],
+    dx: f64,
+    c: RGBColor,
+    label: String,
+    dot: u32,
+) -> Result<(), String>
+where
+    DB: DrawingBackend + 'a,
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    let pts: Vec<(f64, f64)> = rows
+        .iter()
+        .map(|r| (r.train_size as f64 + dx, r.mean_error_mm.median))
+        .collect();
+    chart
+        .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
+        .map_err(e)?
+        .label(label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+    chart
+        .draw_series(rows.iter().map(|r| {
+            let x = r.train_size as f64 + dx;
+            PathElement::new(
+                vec![(x, r.mean_error_mm.lo), (x, r.mean_error_mm.hi)],
+                c.stroke_width(1),
+            )
+        }))
+        .map_err(e)?;
+    chart
+        .draw_series(pts.iter().map(|&p| Circle::new(p, dot, c.filled())))
+        .map_err(e)?;
+    Ok(())
 }
