@@ -170,6 +170,7 @@ fn calibration_from_a_dataset_directory_skips_failed_detections() {
             .iter()
             .map(|o| PoseRecord {
                 id: o.id.clone(),
+                q_arms: Default::default(),
                 q_arm: o.q_arm.clone(),
                 q_head: o.q_head.clone(),
                 depth_png: None,
@@ -205,6 +206,7 @@ fn calibration_from_a_dataset_directory_skips_failed_detections() {
                 inliers: None,
                 rms_m: None,
                 reason: (i == 7).then(|| "region too small".to_string()),
+                fixture: None,
             })
             .collect(),
     };

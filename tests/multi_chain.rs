@@ -783,3 +783,371 @@ fn the_measurement_study_passes_and_finds_both_knees() {
         "{text}"
     );
 }
+
+fn cli(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_handeye"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// Unit B's data on disk: a CSV log with a `fixture` column and a dataset whose poses record
+/// every arm (`q_arms`) with a detection per ball in view (some poses both). `calibrate` reads
+/// both, calibrates both arms and the neck, and `export` writes every chain; a two-arm CSV without
+/// `fixture`, and a two-arm pose with only `q_arm`, are errors naming why.
+#[test]
+fn two_armed_data_files_calibrate_and_export() {
+    use handeye::io::{Dataset, DatasetIndex, DetectionRecord, DetectionsFile, PoseRecord};
+    let b = load("robonaut_unit_b.json");
+    let rig = &b.rig;
+    let model = b.params(None).unwrap();
+    let truth = truth_of(&b, 8);
+    let obs = observations(&b, model, &truth, &[0, 1], 40, 41, false);
+    let dir = std::env::temp_dir().join(format!("handeye_twoarm_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let robot_path = format!("{}/robots/robonaut_unit_b.json", env!("CARGO_MANIFEST_DIR"));
+
+    // CSV: every chain's joint columns by name; the other arm's cells at its zero.
+    let names: Vec<String> = rig
+        .chains()
+        .into_iter()
+        .flat_map(|c| {
+            rig.joints(c)
+                .iter()
+                .map(|j| j.name.clone())
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let mut text = format!("id,fixture,{},x,y,z\n", names.join(","));
+    for o in &obs {
+        let mut cells = vec![
+            o.id.clone(),
+            rig.chain_name(ChainId::Arm(o.arm)).to_string(),
+        ];
+        for c in rig.chains() {
+            let q: Vec<f64> = match c {
+                ChainId::Arm(a) if a == o.arm => o.q_arm.clone(),
+                ChainId::Arm(a) => vec![0.0; rig.joints(ChainId::Arm(a)).len()],
+                ChainId::Head => o.q_head.clone(),
+            };
+            cells.extend(q.iter().map(|v| format!("{v:.17e}")));
+        }
+        cells.extend([o.measured.x, o.measured.y, o.measured.z].map(|v| format!("{v:.17e}")));
+        text.push_str(&cells.join(","));
+        text.push('\n');
+    }
+    let csv = dir.join("log.csv");
+    std::fs::write(&csv, &text).unwrap();
+    let out_json = dir.join("cal.json");
+    let run = cli(&[
+        "calibrate",
+        "--robot",
+        &robot_path,
+        "--data",
+        csv.to_str().unwrap(),
+        "--mode",
+        "full",
+        "--out",
+        out_json.to_str().unwrap(),
+        "--keep-outliers",
+    ]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let cal: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out_json).unwrap()).unwrap();
+    let free: Vec<&str> = cal["free"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["name"].as_str().unwrap())
+        .collect();
+    for prefix in ["right.", "left.", "head."] {
+        assert!(free.iter().any(|n| n.starts_with(prefix)), "{free:?}");
+    }
+    assert_eq!(
+        cal["train"]["per_pose"].as_array().unwrap().len(),
+        obs.len()
+    );
+    let after = cal["train"]["after"]["mean"].as_f64().unwrap();
+    let before = cal["train"]["before"]["mean"].as_f64().unwrap();
+    // The fit reaches the noise: least squares fits its training data at least as well as the
+    // truth does (in its weighted cost; the mean distance may differ by a few percent).
+    let floor = evaluate(&b, &truth, &obs).0.mean;
+    assert!(
+        after <= 1.05 * floor && after < before,
+        "{before} -> {after}, truth {floor}"
+    );
+
+    // Every chain exported: a new set of the robot file and a URDF with both arms.
+    let robot_out = dir.join("unit_b_calibrated.json");
+    let urdf = dir.join("unit_b.urdf");
+    let run = cli(&[
+        "export",
+        "--robot",
+        &robot_path,
+        "--params",
+        out_json.to_str().unwrap(),
+        "--set-name",
+        "calibrated",
+        "--robot-out",
+        robot_out.to_str().unwrap(),
+        "--urdf",
+        urdf.to_str().unwrap(),
+    ]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let again = Robot::load(&robot_out).unwrap();
+    let set = &again.sets["calibrated"].params;
+    let values = &cal["params"];
+    for (k, info) in rig.layout().iter().enumerate() {
+        let v = values[&info.name].as_f64().unwrap();
+        assert!(
+            (set[k] - v).abs() < 1e-9,
+            "{}: {} vs {v}",
+            info.name,
+            set[k]
+        );
+    }
+    let u = std::fs::read_to_string(&urdf).unwrap();
+    assert!(
+        u.contains("right_fixture") && u.contains("left_fixture") && u.contains("camera_optical")
+    );
+
+    // A dataset: poses with both arms' readings, a detection per ball seen (every fifth pose
+    // sees both: its second record is the other arm's, measured at the same readings).
+    let mut poses = Vec::new();
+    let mut dets = Vec::new();
+    let by_arm: Vec<Vec<&Observation>> = (0..2)
+        .map(|a| obs.iter().filter(|o| o.arm == a).collect())
+        .collect();
+    for (i, (r, l)) in by_arm[0].iter().zip(&by_arm[1]).enumerate() {
+        // The right arm's pose, the left arm at the left observation's readings (its ball not
+        // necessarily in view from the right's head angles: only every fifth pose says it is).
+        let id = format!("p{i:03}");
+        let mut q_arms = indexmap::IndexMap::new();
+        q_arms.insert("right".to_string(), r.q_arm.clone());
+        q_arms.insert("left".to_string(), l.q_arm.clone());
+        poses.push(PoseRecord {
+            id: id.clone(),
+            q_arm: Vec::new(),
+            q_arms,
+            q_head: r.q_head.clone(),
+            depth_png: None,
+            depth_tiff: None,
+        });
+        let rec = |fixture: &str, m: nalgebra::Vector3<f64>| DetectionRecord {
+            id: id.clone(),
+            found: true,
+            center_m: Some([m.x, m.y, m.z]),
+            covariance_m2: None,
+            inliers: None,
+            rms_m: None,
+            radius_m: None,
+            reason: None,
+            fixture: Some(fixture.to_string()),
+        };
+        dets.push(rec("right", r.measured));
+        if i % 5 == 0 {
+            let seen = rig.measured(&truth, 1, &l.q_arm, &r.q_head).unwrap();
+            dets.push(rec("left", seen));
+        }
+    }
+    let n_dets = dets.len();
+    let ds_dir = dir.join("ds");
+    std::fs::create_dir_all(&ds_dir).unwrap();
+    Dataset {
+        dir: ds_dir.clone(),
+        index: DatasetIndex {
+            format: handeye::io::dataset::DATASET_FORMAT.into(),
+            robot: rig.name().into(),
+            description: None,
+            units: handeye::robot::Units {
+                length: handeye::robot::LengthUnit::M,
+                angle: handeye::robot::AngleUnit::Rad,
+            },
+            camera: None,
+            fixture_radius_m: None,
+            poses,
+        },
+    }
+    .save()
+    .unwrap();
+    handeye::io::write_json(
+        &ds_dir.join("detections.json"),
+        &DetectionsFile {
+            format: handeye::io::dataset::DETECTIONS_FORMAT.into(),
+            detector: "test".into(),
+            poses: dets,
+        },
+    )
+    .unwrap();
+    let loaded = handeye::detect::dataset::load_observations(&b, &ds_dir, false, model).unwrap();
+    assert_eq!(loaded.observations.len(), n_dets);
+    assert!(loaded
+        .observations
+        .iter()
+        .any(|o| o.arm == 1 && o.id.ends_with(":left")));
+    let both = loaded
+        .observations
+        .iter()
+        .filter(|o| o.id.starts_with("p000:"))
+        .count();
+    assert_eq!(both, 2);
+
+    // Errors.
+    let header_only = text.replace("id,fixture,", "id,");
+    let bad: String = header_only
+        .lines()
+        .map(|l| {
+            let mut c: Vec<&str> = l.split(',').collect();
+            if !l.starts_with("id,") {
+                c.remove(1);
+            }
+            c.join(",")
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let bad_csv = dir.join("bad.csv");
+    std::fs::write(&bad_csv, bad).unwrap();
+    let run = cli(&[
+        "calibrate",
+        "--robot",
+        &robot_path,
+        "--data",
+        bad_csv.to_str().unwrap(),
+        "--mode",
+        "full",
+    ]);
+    assert!(!run.status.success());
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(err.contains("fixture") && err.contains("2 arms"), "{err}");
+    let mut ds = Dataset::load(&ds_dir).unwrap();
+    ds.index.poses[0].q_arm = ds.index.poses[0].q_arms["right"].clone();
+    ds.index.poses[0].q_arms.clear();
+    let (_, skipped) = ds.observations(
+        &handeye::io::read_json(&ds_dir.join("detections.json")).unwrap(),
+        &b,
+    );
+    assert!(
+        skipped
+            .iter()
+            .any(|s| s.id == "p000" && s.reason.contains("q_arms")),
+        "{skipped:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `handeye detect` on a two-armed robot runs the finder once per fixture the model puts in the
+/// image, seeded at that fixture's prediction: a depth map with both balls (ray-cast spheres with
+/// 0.5 mm noise) gives a record per arm, each at its own ball.
+#[test]
+fn detect_runs_the_finder_once_per_fixture_in_view() {
+    use handeye::depth::DepthMap;
+    use handeye::io::{Dataset, DatasetIndex, PoseRecord};
+    let b = load("robonaut_unit_b.json");
+    let rig = &b.rig;
+    let p = b.params(None).unwrap();
+    let st = b.stereo.unwrap();
+    let k = st.intrinsics;
+    let r = b.fixture_radii[0];
+    let mut rng = StdRng::seed_from_u64(17);
+    // Both arms' readings at random and the neck aimed between the balls, until both are in view.
+    let q0 = vec![0.0; rig.joints(ChainId::Head).len()];
+    let (qr, ql, qh, pr, pl) = (0..100_000)
+        .find_map(|_| {
+            let qr = random_q(&b, ChainId::Arm(0), &mut rng);
+            let ql = random_q(&b, ChainId::Arm(1), &mut rng);
+            let br = rig.fixture_in_body_of(p, 0, &qr).ok()?;
+            let bl = rig.fixture_in_body_of(p, 1, &ql).ok()?;
+            if (br - bl).norm() > 0.4 || (br - bl).norm() < 4.0 * r {
+                return None;
+            }
+            let (qh, _) = rig.aim_head(p, &((br + bl) / 2.0), &q0).ok()?;
+            let pr = rig.fixture_in_eye_of(p, 0, &qr, &qh).ok()?;
+            let pl = rig.fixture_in_eye_of(p, 1, &ql, &qh).ok()?;
+            (k.sphere_inside(&pr, r, 20.0) && k.sphere_inside(&pl, r, 20.0))
+                .then_some((qr, ql, qh, pr, pl))
+        })
+        .expect("a pose with both balls in view");
+    let mut map = DepthMap::empty(k.width, k.height);
+    for v in 0..k.height {
+        for u in 0..k.width {
+            let d = nalgebra::Vector3::new((u as f64 - k.cx) / k.fx, (v as f64 - k.cy) / k.fy, 1.0);
+            let hit = [pr, pl]
+                .iter()
+                .filter_map(|c| {
+                    let (a, bb, cc) = (d.dot(&d), d.dot(c), c.dot(c) - r * r);
+                    let disc = bb * bb - a * cc;
+                    (disc > 0.0).then(|| (bb - disc.sqrt()) / a)
+                })
+                .fold(f64::INFINITY, f64::min);
+            if hit.is_finite() {
+                let z = hit + 0.0005 * rng.random_range(-1.7..1.7);
+                map.data[(v * k.width + u) as usize] = z as f32;
+            }
+        }
+    }
+    let dir = std::env::temp_dir().join(format!("handeye_detect2_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("depth")).unwrap();
+    handeye::io::write_depth(&dir.join("depth/p0.tiff"), &map).unwrap();
+    let mut q_arms = indexmap::IndexMap::new();
+    q_arms.insert("right".to_string(), qr.clone());
+    q_arms.insert("left".to_string(), ql.clone());
+    Dataset {
+        dir: dir.clone(),
+        index: DatasetIndex {
+            format: handeye::io::dataset::DATASET_FORMAT.into(),
+            robot: rig.name().into(),
+            description: None,
+            units: handeye::robot::Units {
+                length: handeye::robot::LengthUnit::M,
+                angle: handeye::robot::AngleUnit::Rad,
+            },
+            camera: Some(handeye::io::dataset::CameraRecord::from_stereo(&st)),
+            fixture_radius_m: None,
+            poses: vec![PoseRecord {
+                id: "p0".into(),
+                q_arm: Vec::new(),
+                q_arms,
+                q_head: qh.clone(),
+                depth_png: None,
+                depth_tiff: Some("depth/p0.tiff".into()),
+            }],
+        },
+    }
+    .save()
+    .unwrap();
+    let robot_path = format!("{}/robots/robonaut_unit_b.json", env!("CARGO_MANIFEST_DIR"));
+    let run = cli(&["detect", "--robot", &robot_path, dir.to_str().unwrap()]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let det: handeye::io::DetectionsFile =
+        handeye::io::read_json(&dir.join("detections.json")).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(det.poses.len(), 2, "{:?}", det.poses);
+    for (name, truth) in [("right", pr), ("left", pl)] {
+        let d = det
+            .poses
+            .iter()
+            .find(|d| d.fixture.as_deref() == Some(name))
+            .unwrap_or_else(|| panic!("no {name} record: {:?}", det.poses));
+        assert!(d.found, "{name}: {:?}", d.reason);
+        let c = nalgebra::Vector3::from(d.center_m.unwrap());
+        assert!(
+            (c - truth).norm() < 1e-3,
+            "{name}: {:.2} mm off",
+            (c - truth).norm() * 1e3
+        );
+    }
+}

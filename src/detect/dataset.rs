@@ -36,12 +36,13 @@ pub fn detect_dataset(
         super::Preset::Paper => "handeye BallFinder, paper preset",
         super::Preset::Default => "handeye BallFinder, default preset",
     };
-    let poses: Vec<DetectionRecord> = ds
+    let several = robot.rig.n_arms() > 1;
+    let per_pose: Vec<Vec<DetectionRecord>> = ds
         .index
         .poses
         .par_iter()
         .map(|p| {
-            let not = |reason: String| DetectionRecord {
+            let not = |reason: String, fixture: Option<String>| DetectionRecord {
                 id: p.id.clone(),
                 found: false,
                 center_m: None,
@@ -50,37 +51,70 @@ pub fn detect_dataset(
                 rms_m: None,
                 radius_m: None,
                 reason: Some(reason),
+                fixture,
             };
             // The lossless TIFF (metres, f32) first: the PNG holds whole millimetres.
             let Some(rel) = p.depth_tiff.as_ref().or(p.depth_png.as_ref()) else {
-                return not("no depth image in the index".into());
+                return vec![not("no depth image in the index".into(), None)];
             };
             let map = match read_depth(&ds.path_of(rel)) {
                 Ok(m) => m,
-                Err(e) => return not(format!("cannot read the depth image: {e}")),
+                Err(e) => return vec![not(format!("cannot read the depth image: {e}"), None)],
             };
-            let (qa, qh) = ds.joints_si(p);
-            let prediction = robot
-                .rig
-                .fixture_in_eye(params, &qa, &qh)
-                .map_err(|e| e.to_string());
-            match measure_frame(&map, &k, radius, prediction, cfg) {
-                Ok(f) => DetectionRecord {
-                    id: p.id.clone(),
-                    found: true,
-                    center_m: Some([f.center.x, f.center.y, f.center.z]),
-                    covariance_m2: f
-                        .covariance
-                        .map(|m| [0, 1, 2].map(|r| [0, 1, 2].map(|c| m[(r, c)]))),
-                    inliers: Some(f.inliers),
-                    rms_m: f.rms.is_finite().then_some(f.rms),
-                    radius_m: f.radius.map(|(r, s)| [r, s]),
-                    reason: None,
-                },
-                Err(reason) => not(reason),
+            let (q_arms, qh) = match ds.joints_of(p, robot) {
+                Ok(j) => j,
+                Err(e) => return vec![not(e, None)],
+            };
+            // The finder once per fixture, seeded at that fixture's prediction: with several arms,
+            // every arm whose ball the model puts in the image.
+            let mut out = Vec::new();
+            for (arm, qa) in q_arms.iter().enumerate() {
+                let fixture = several.then(|| {
+                    robot
+                        .rig
+                        .chain_name(crate::robot::ChainId::Arm(arm))
+                        .to_string()
+                });
+                let prediction = robot
+                    .rig
+                    .fixture_in_eye_of(params, arm, qa, &qh)
+                    .map_err(|e| e.to_string());
+                let r = robot.fixture_radii.get(arm).copied().unwrap_or(radius);
+                let r = if several { r } else { radius };
+                if several
+                    && !prediction
+                        .as_ref()
+                        .is_ok_and(|c| k.sphere_inside(c, r, 0.0))
+                {
+                    continue;
+                }
+                out.push(match measure_frame(&map, &k, r, prediction, cfg) {
+                    Ok(f) => DetectionRecord {
+                        id: p.id.clone(),
+                        found: true,
+                        center_m: Some([f.center.x, f.center.y, f.center.z]),
+                        covariance_m2: f
+                            .covariance
+                            .map(|m| [0, 1, 2].map(|r| [0, 1, 2].map(|c| m[(r, c)]))),
+                        inliers: Some(f.inliers),
+                        rms_m: f.rms.is_finite().then_some(f.rms),
+                        radius_m: f.radius.map(|(r, s)| [r, s]),
+                        reason: None,
+                        fixture,
+                    },
+                    Err(reason) => not(reason, fixture),
+                });
             }
+            if out.is_empty() {
+                out.push(not(
+                    "no arm's ball is where the model puts it in the image".into(),
+                    None,
+                ));
+            }
+            out
         })
         .collect();
+    let poses = per_pose.into_iter().flatten().collect();
     Ok(DetectionsFile {
         format: DETECTIONS_FORMAT.into(),
         detector: name.into(),
@@ -154,7 +188,7 @@ pub fn load_observations(
             (detect_dataset(&ds, robot, seed_params, &cfg)?, true)
         }
     };
-    let (observations, skipped) = ds.observations(&det);
+    let (observations, skipped) = ds.observations(&det, robot);
     Ok(Loaded {
         observations,
         skipped,

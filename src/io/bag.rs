@@ -589,6 +589,7 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
         }
         poses.push(PoseRecord {
             id: id.clone(),
+            q_arms: Default::default(),
             q_arm,
             q_head,
             depth_png: None,

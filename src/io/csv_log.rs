@@ -12,6 +12,10 @@
 //! frame in metres (optional: leave them out, or a row's cells empty, for poses still to be
 //! measured). Joint values are radians (metres for prismatic joints), or degrees when the caller says
 //! so (`--deg`).
+//!
+//! A robot with several arms has every arm's joint columns (by name, or `right1..`, `left1..`) and
+//! a `fixture` column naming the arm whose ball `x,y,z` is: a pose with both balls measured is
+//! two rows with the same joints, and its observations are `ID:ARM`.
 
 use super::IoError;
 use crate::base::{Observation, Skipped};
@@ -47,7 +51,8 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
         IoError::field(path, "header".into(), "no `id` column (the pose id)".into())
     })?;
     let mut joint_cols = Vec::new();
-    for (chain, prefix) in [(ChainId::Arm(0), "arm"), (ChainId::Head, "head")] {
+    for chain in robot.rig.chains() {
+        let prefix = robot.rig.chain_name(chain).to_string();
         for (k, j) in robot.rig.joints(chain).iter().enumerate() {
             let col = find(&[j.name.clone(), format!("{prefix}{}", k + 1)]).ok_or_else(|| {
                 IoError::field(
@@ -82,7 +87,20 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
             "give all three of x, y, z (the measured ball centre, m) or none".into(),
         ));
     }
+    let several = robot.rig.n_arms() > 1;
+    let fixture_col = find(&["fixture".into()]);
+    if several && fixture_col.is_none() {
+        return Err(IoError::field(
+            path,
+            "header".into(),
+            format!(
+                "no `fixture` column: the robot has {} arms; name the arm whose ball x, y, z is",
+                robot.rig.n_arms()
+            ),
+        ));
+    }
     let used: Vec<usize> = std::iter::once(id_col)
+        .chain(fixture_col)
         .chain(joint_cols.iter().map(|c| c.1))
         .chain(xyz.iter().flatten().copied())
         .collect();
@@ -90,7 +108,10 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
         return Err(IoError::field(
             path,
             format!("header column {}", i + 1),
-            format!("unknown column `{h}`: expected id, the joints of the robot, and x, y, z"),
+            format!(
+                "unknown column `{h}`: expected id, the joints of the robot, x, y, z{}",
+                if several { " and fixture" } else { "" }
+            ),
         ));
     }
     let mut log = CsvLog {
@@ -112,13 +133,33 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
                 )
             })
         };
-        let id = cell(id_col);
+        let mut id = cell(id_col);
+        let arm = match fixture_col {
+            None => 0,
+            Some(c) => {
+                let name = cell(c);
+                match robot.rig.arm_index(&name) {
+                    Some(a) => a,
+                    None if !several && name.is_empty() => 0,
+                    None => {
+                        return Err(IoError::field(
+                            path,
+                            format!("line {line}, column `fixture`"),
+                            format!("`{name}` is not an arm of the robot"),
+                        ))
+                    }
+                }
+            }
+        };
+        if several {
+            id = format!("{id}:{}", robot.rig.chain_name(ChainId::Arm(arm)));
+        }
         let (mut qa, mut qh) = (Vec::new(), Vec::new());
         for &(chain, c, scale) in &joint_cols {
-            let v = num(c)? * scale;
             match chain {
-                ChainId::Arm(_) => qa.push(v),
-                ChainId::Head => qh.push(v),
+                ChainId::Arm(a) if a == arm => qa.push(num(c)? * scale),
+                ChainId::Arm(_) => {}
+                ChainId::Head => qh.push(num(c)? * scale),
             }
         }
         log.poses.push((id.clone(), qa.clone(), qh.clone()));
@@ -135,7 +176,7 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
         match measured {
             Some(m) => log.observations.push(Observation {
                 id,
-                arm: 0,
+                arm,
                 radius: None,
                 q_arm: qa,
                 q_head: qh,

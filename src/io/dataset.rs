@@ -86,8 +86,14 @@ impl CameraRecord {
 pub struct PoseRecord {
     /// Pose id, unique in the dataset.
     pub id: String,
-    /// Arm joint readings (the index's angle unit; metres for prismatic joints).
+    /// Arm joint readings (the index's angle unit; metres for prismatic joints). A robot with
+    /// several arms gives `q_arms` instead.
+    #[serde(default)]
     pub q_arm: Vec<f64>,
+    /// Every arm's readings by arm name (`{"right": [...], "left": [...]}`), for a robot with
+    /// several arms.
+    #[serde(default, skip_serializing_if = "indexmap::IndexMap::is_empty")]
+    pub q_arms: indexmap::IndexMap<String, Vec<f64>>,
     /// Head joint readings.
     pub q_head: Vec<f64>,
     /// Depth image, 16-bit PNG in mm, relative to the dataset directory.
@@ -156,6 +162,10 @@ pub struct DetectionRecord {
     /// Why not found.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    /// Whose ball: the arm's name, for a robot with several arms (a pose may have a record per
+    /// arm whose ball was in view); absent: the only arm's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fixture: Option<String>,
 }
 
 /// `detections.json`.
@@ -232,6 +242,51 @@ impl Dataset {
         )
     }
 
+    /// A pose's readings in SI for `robot`: every arm's (in the robot's arm order) and the head's.
+    /// A one-arm robot reads `q_arm`; a robot with several arms reads `q_arms` by name, which must
+    /// name every arm.
+    pub fn joints_of(
+        &self,
+        p: &PoseRecord,
+        robot: &crate::robot::Robot,
+    ) -> Result<(Vec<Vec<f64>>, Vec<f64>), String> {
+        let (qa, qh) = self.joints_si(p);
+        let rig = &robot.rig;
+        if p.q_arms.is_empty() {
+            if rig.n_arms() > 1 {
+                return Err(format!(
+                    "pose {}: the robot has {} arms: give `q_arms` with the readings of each by name",
+                    p.id,
+                    rig.n_arms()
+                ));
+            }
+            return Ok((vec![qa], qh));
+        }
+        if !p.q_arm.is_empty() {
+            return Err(format!("pose {}: give `q_arm` or `q_arms`, not both", p.id));
+        }
+        let s = match self.index.units.angle {
+            AngleUnit::Rad => 1.0,
+            AngleUnit::Deg => std::f64::consts::PI / 180.0,
+        };
+        if let Some(k) = p.q_arms.keys().find(|k| rig.arm_index(k).is_none()) {
+            return Err(format!(
+                "pose {}: q_arms.{k}: the robot has no arm `{k}`",
+                p.id
+            ));
+        }
+        let mut out = Vec::new();
+        for arm in 0..rig.n_arms() {
+            let name = rig.chain_name(crate::robot::ChainId::Arm(arm));
+            let q = p
+                .q_arms
+                .get(name)
+                .ok_or_else(|| format!("pose {}: q_arms has no readings for arm `{name}`", p.id))?;
+            out.push(q.iter().map(|v| v * s).collect());
+        }
+        Ok((out, qh))
+    }
+
     /// The path of a file the index names, relative to the dataset directory.
     pub fn path_of(&self, rel: &str) -> PathBuf {
         self.dir.join(rel)
@@ -254,42 +309,80 @@ impl Dataset {
         Ok(Some(d))
     }
 
-    /// Observations from the poses and their detections (joined by id). A pose without a detection,
-    /// or whose ball was not found, is skipped with the reason.
-    pub fn observations(&self, det: &DetectionsFile) -> (Vec<Observation>, Vec<Skipped>) {
-        let by_id: BTreeMap<&str, &DetectionRecord> =
-            det.poses.iter().map(|d| (d.id.as_str(), d)).collect();
+    /// Observations from the poses and their detections (joined by id and fixture) for `robot`. A
+    /// pose without a detection, or whose ball was not found, is skipped with the reason. With
+    /// several arms, an observation's id is `POSE:ARM`.
+    pub fn observations(
+        &self,
+        det: &DetectionsFile,
+        robot: &crate::robot::Robot,
+    ) -> (Vec<Observation>, Vec<Skipped>) {
+        let rig = &robot.rig;
+        let mut by_id: BTreeMap<&str, Vec<&DetectionRecord>> = BTreeMap::new();
+        for d in &det.poses {
+            by_id.entry(d.id.as_str()).or_default().push(d);
+        }
         let mut obs = Vec::new();
         let mut skipped = Vec::new();
         for p in &self.index.poses {
-            let (q_arm, q_head) = self.joints_si(p);
-            match by_id.get(p.id.as_str()) {
-                None => skipped.push(Skipped {
+            let (q_arms, q_head) = match self.joints_of(p, robot) {
+                Ok(j) => j,
+                Err(reason) => {
+                    skipped.push(Skipped {
+                        id: p.id.clone(),
+                        reason,
+                    });
+                    continue;
+                }
+            };
+            let Some(records) = by_id.get(p.id.as_str()) else {
+                skipped.push(Skipped {
                     id: p.id.clone(),
                     reason: "no detection for this pose in detections.json".into(),
-                }),
-                Some(d) if !d.found => skipped.push(Skipped {
-                    id: p.id.clone(),
-                    reason: format!(
-                        "ball not found: {}",
-                        d.reason.as_deref().unwrap_or("no reason given")
-                    ),
-                }),
-                Some(d) => match d.center_m {
-                    None => skipped.push(Skipped {
-                        id: p.id.clone(),
+                });
+                continue;
+            };
+            for d in records {
+                let arm = match &d.fixture {
+                    None => Some(0),
+                    Some(name) => rig.arm_index(name),
+                };
+                let id = match &d.fixture {
+                    Some(f) if rig.n_arms() > 1 => format!("{}:{f}", p.id),
+                    _ => p.id.clone(),
+                };
+                let Some(arm) = arm else {
+                    skipped.push(Skipped {
+                        id,
+                        reason: format!(
+                            "the detection's fixture `{}` is not an arm of the robot",
+                            d.fixture.as_deref().unwrap_or("")
+                        ),
+                    });
+                    continue;
+                };
+                match (d.found, d.center_m) {
+                    (false, _) => skipped.push(Skipped {
+                        id,
+                        reason: format!(
+                            "ball not found: {}",
+                            d.reason.as_deref().unwrap_or("no reason given")
+                        ),
+                    }),
+                    (true, None) => skipped.push(Skipped {
+                        id,
                         reason: "detection marked found but has no center_m".into(),
                     }),
-                    Some(c) => obs.push(Observation {
-                        id: p.id.clone(),
-                        arm: 0,
+                    (true, Some(c)) => obs.push(Observation {
+                        id,
+                        arm,
                         radius: d.radius_m.map(|[r, s]| (r, s)),
-                        q_arm,
-                        q_head,
+                        q_arm: q_arms.get(arm).cloned().unwrap_or_default(),
+                        q_head: q_head.clone(),
                         measured: Vector3::from(c),
                         covariance: d.covariance_m2.map(|m| Matrix3::from_fn(|r, c| m[r][c])),
                     }),
-                },
+                }
             }
         }
         (obs, skipped)

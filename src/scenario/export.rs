@@ -121,6 +121,7 @@ pub fn write_datasets(
                 };
                 PoseRecord {
                     id: f.pose.id.clone(),
+                    q_arms: Default::default(),
                     q_arm: f.pose.reading_arm.clone(),
                     q_head: f.pose.reading_head.clone(),
                     depth_png: png,
