@@ -1151,3 +1151,55 @@ fn detect_runs_the_finder_once_per_fixture_in_view() {
         );
     }
 }
+
+/// `handeye fk` on a two-armed robot: `--chain` takes the arm's name, `--fixture` says whose ball
+/// `--arm` moves, and leaving it out is an error that says so.
+#[test]
+fn fk_names_the_arm() {
+    let b = load("robonaut_unit_b.json");
+    let robot_path = format!("{}/robots/robonaut_unit_b.json", env!("CARGO_MANIFEST_DIR"));
+    let q = "-10,80,0,60,0,0,0";
+    let out = cli(&[
+        "fk",
+        "--robot",
+        &robot_path,
+        "--fixture",
+        "left",
+        "--arm",
+        q,
+        "--head",
+        "0,0,0",
+        "--deg",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let qa: Vec<f64> = q
+        .split(',')
+        .map(|s| s.parse::<f64>().unwrap().to_radians())
+        .collect();
+    let ours = b
+        .rig
+        .fixture_in_eye_of(b.params(None).unwrap(), 1, &qa, &[0.0; 3])
+        .unwrap();
+    for k in 0..3 {
+        assert!((v["fixture_in_eye_m"][k].as_f64().unwrap() - ours[k]).abs() < 1e-12);
+    }
+    let out = cli(&[
+        "fk",
+        "--robot",
+        &robot_path,
+        "--chain",
+        "left",
+        "--joints",
+        "0,0,0,0,0,0,0",
+    ]);
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stdout).contains("\"chain\": \"left\""));
+    let out = cli(&["fk", "--robot", &robot_path, "--arm", q, "--head", "0,0,0"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--fixture NAME"));
+}

@@ -101,6 +101,8 @@ fn worst_difference(c: &Case, f: [f64; 3], n: usize) -> f64 {
         fixture: f,
         radius: 0.03,
         name: None,
+        more_arms: Vec::new(),
+        arm_name: None,
     };
     let path = urdf_path(c.file);
     let v = import_urdf(&path, &spec).unwrap_or_else(|e| panic!("{}: {e}", c.file));
@@ -219,6 +221,8 @@ fn the_panda_becomes_frankas_published_table() {
         fixture: [0.0, 0.0, 0.1],
         radius: 0.03,
         name: None,
+        more_arms: Vec::new(),
+        arm_name: None,
     };
     let v = import_urdf(&urdf_path("panda.urdf"), &spec).unwrap();
     let rows = &v["parameter_sets"]["nominal"]["arm"];
@@ -268,6 +272,8 @@ fn the_awkward_cases_follow_the_stated_conventions() {
         fixture: [0.0; 3],
         radius: 0.03,
         name: None,
+        more_arms: Vec::new(),
+        arm_name: None,
     };
     let v = import_urdf(&urdf_path("synthetic.urdf"), &spec).unwrap();
     let rows = &v["parameter_sets"]["nominal"]["arm"];
@@ -470,4 +476,64 @@ fn the_cli_writes_a_robot_file_that_loads_and_calibrates_like_any_other_robot() 
     let after = cal["train"]["after"]["mean"].as_f64().unwrap();
     assert!(before > 1e-3 && after < 1e-6, "{before} -> {after}");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Baxter with both arms and the head from its URDF: every arm's ball, in the body frame, where the
+/// URDF's own chain puts it (urdf-rs and nalgebra isometries, not the conversion), and the camera.
+#[test]
+fn baxter_imports_with_both_arms_and_the_head() {
+    let spec = UrdfSpec {
+        base: "base".into(),
+        tip: "right_hand_link".into(),
+        head: Some(HeadSpec {
+            base: "base".into(),
+            tip: "head".into(),
+            camera: "head_camera_link".into(),
+        }),
+        fixture: [0.0, -0.08, 0.12],
+        radius: 0.03,
+        name: None,
+        more_arms: vec![("left".into(), "left_hand_link".into())],
+        arm_name: Some("right".into()),
+    };
+    let path = urdf_path("baxter.urdf");
+    let v = import_urdf(&path, &spec).unwrap();
+    let robot = Robot::from_json(&v.to_string(), "baxter.urdf").unwrap();
+    let rig = &robot.rig;
+    assert_eq!(rig.n_arms(), 2);
+    assert!(
+        rig.param_index("left.theta1").is_some() && rig.param_index("right_fixture.z").is_some()
+    );
+    let u = urdf_rs::read_file(&path).unwrap();
+    let params = robot.params(None).unwrap();
+    let mut rng = StdRng::seed_from_u64(2027);
+    let mut worst: f64 = 0.0;
+    for _ in 0..200 {
+        let mut named = BTreeMap::new();
+        let mut qs = Vec::new();
+        for c in rig.chains() {
+            let q: Vec<f64> = rig
+                .joints(c)
+                .iter()
+                .map(|j| {
+                    let x = rng.random_range(j.lower..=j.upper);
+                    named.insert(j.name.clone(), x);
+                    x
+                })
+                .collect();
+            qs.push(q);
+        }
+        for (name, tip) in [("right", "right_hand_link"), ("left", "left_hand_link")] {
+            let k = rig.arm_index(name).unwrap();
+            let ours = rig.fixture_in_body_of(params, k, &qs[k]).unwrap();
+            let theirs =
+                urdf_pose(&u, "base", tip, &named) * Point3::from(Vector3::new(0.0, -0.08, 0.12));
+            worst = worst.max((ours - theirs.coords).norm());
+        }
+        let cam = rig.camera_pose(params, qs.last().unwrap()).unwrap();
+        let theirs = urdf_pose(&u, "base", "head_camera_link", &named);
+        worst = worst.max((cam.pos - theirs.translation.vector).norm());
+    }
+    eprintln!("Baxter, both arms and the head: worst {worst:.2e} m over 200 configurations");
+    assert!(worst < 1e-9, "{worst:e} m");
 }

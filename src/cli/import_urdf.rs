@@ -11,7 +11,8 @@ use std::process::ExitCode;
 #[derive(clap::Args, Debug)]
 #[command(after_help = "Examples:\n  \
 handeye import-urdf fixtures/urdf/panda.urdf --base panda_link0 --tip panda_link8 \\\n    --fixture 0,0,0.1 --radius 0.03 --out robots/panda.json\n  \
-handeye import-urdf fixtures/urdf/baxter.urdf --base base --tip right_hand \\\n    --head-base base --head-tip head --camera-link head_camera_link --out robots/baxter_right.json\n\n\
+handeye import-urdf fixtures/urdf/baxter.urdf --base base --tip right_hand_link \\\n    --head-base base --head-tip head --camera-link head_camera_link --out robots/baxter_right.json\n  \
+handeye import-urdf fixtures/urdf/baxter.urdf --base base --arms right=right_hand_link,left=left_hand_link \\\n    --head-base base --head-tip head --camera-link head_camera_link --out robots/baxter.json\n\n\
 The robot file is in metres and radians. Fixed joints are merged; each joint's zero position becomes its \
 theta (revolute) or d (prismatic) offset; parallel axes get d = 0. The written file's forward kinematics \
 equal the URDF's: the import checks 50 configurations within the limits and fails above 1e-9 m. \
@@ -23,8 +24,13 @@ pub struct ImportUrdfArgs {
     #[arg(long)]
     base: String,
     /// The arm's last link (hand, flange or tool).
-    #[arg(long)]
-    tip: String,
+    #[arg(long, required_unless_present = "arms", conflicts_with = "arms")]
+    tip: Option<String>,
+    /// Several arms sharing --base and the head, as NAME=TIP_LINK,... (e.g.
+    /// `right=right_hand_link,left=left_hand_link`): the file gets `arms` (in name order), each with the ball at
+    /// --fixture in its tip link.
+    #[arg(long, value_delimiter = ',')]
+    arms: Option<Vec<String>>,
     /// The head (neck) chain's base link, fixed to --base.
     #[arg(long, requires_all = ["head_tip", "camera_link"])]
     head_base: Option<String>,
@@ -63,9 +69,28 @@ pub fn run(args: ImportUrdfArgs) -> CliResult {
                 args.fixture
             ))
         })?;
+    let arms: Vec<(String, String)> = match &args.arms {
+        None => Vec::new(),
+        Some(list) => list
+            .iter()
+            .map(|a| {
+                a.split_once('=')
+                    .map(|(n, t)| (n.trim().to_string(), t.trim().to_string()))
+                    .filter(|(n, t)| !n.is_empty() && !t.is_empty())
+                    .ok_or_else(|| anyhow::Error::msg(format!("--arms `{a}`: give NAME=TIP_LINK")))
+            })
+            .collect::<Result<_, _>>()?,
+    };
+    let (tip, arm_name, more_arms) = match (&args.tip, arms.split_first()) {
+        (Some(t), _) => (t.clone(), None, Vec::new()),
+        (None, Some(((n, t), rest))) => (t.clone(), Some(n.clone()), rest.to_vec()),
+        (None, None) => return Err(anyhow::Error::msg("give --tip or --arms")),
+    };
     let spec = UrdfSpec {
         base: args.base.clone(),
-        tip: args.tip.clone(),
+        tip,
+        more_arms,
+        arm_name,
         head: args.head_base.clone().map(|b| HeadSpec {
             base: b,
             tip: args.head_tip.clone().expect("clap requires it"),
@@ -94,11 +119,21 @@ pub fn run(args: ImportUrdfArgs) -> CliResult {
             .collect::<Vec<_>>()
             .join(", ")
     };
+    let arms = (0..robot.rig.n_arms())
+        .map(|k| {
+            let c = crate::robot::ChainId::Arm(k);
+            format!(
+                "{} {} joint(s) ({})",
+                robot.rig.chain_name(c),
+                robot.rig.joints(c).len(),
+                names(c)
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("; ");
     emit(&format!(
-        "wrote {}: arm {} joint(s) ({}), head {} joint(s){}\n",
+        "wrote {}: {arms}, head {} joint(s){}\n",
         args.out.display(),
-        robot.rig.joints(crate::robot::ChainId::Arm(0)).len(),
-        names(crate::robot::ChainId::Arm(0)),
         robot.rig.joints(crate::robot::ChainId::Head).len(),
         if robot.rig.joints(crate::robot::ChainId::Head).is_empty() {
             String::new()

@@ -47,6 +47,21 @@ pub struct UrdfSpec {
     pub radius: f64,
     /// The robot file's name (default: the URDF's robot name).
     pub name: Option<String>,
+    /// Further arms sharing the base and the head, as (name, tip link), each holding a ball at
+    /// `fixture` in its tip link: then the file has `arms`, the first named `arm_name`.
+    pub more_arms: Vec<(String, String)>,
+    /// The first arm's name when there are several (default `arm`).
+    pub arm_name: Option<String>,
+}
+
+impl UrdfSpec {
+    /// Every arm as (name, tip link), the first from `tip`.
+    pub fn arms(&self) -> Vec<(String, String)> {
+        let first = self.arm_name.clone().unwrap_or_else(|| "arm".into());
+        std::iter::once((first, self.tip.clone()))
+            .chain(self.more_arms.iter().cloned())
+            .collect()
+    }
 }
 
 /// The head chain of a [`UrdfSpec`].
@@ -510,14 +525,24 @@ fn fk_difference(
             }
             (q, by_name)
         };
-        let (qa, na) = draw(super::ChainId::Arm(0));
+        let several = spec.arms().len() > 1;
+        for (k, (name, tip)) in spec.arms().iter().enumerate() {
+            // A file's `arms` come in name order (a JSON object's): find each by its name.
+            let k = if several {
+                rig.arm_index(name)
+                    .ok_or_else(|| format!("internal: arm `{name}` missing"))?
+            } else {
+                k
+            };
+            let (qa, na) = draw(super::ChainId::Arm(k));
+            let ours = rig
+                .fixture_in_body_of(params, k, &qa)
+                .map_err(|e| e.to_string())?;
+            let theirs = urdf_link_pose(urdf, &spec.base, tip, &na)?
+                .transform_point(&Vector3::from(spec.fixture));
+            worst = worst.max((ours - theirs).norm());
+        }
         let (qh, nh) = draw(super::ChainId::Head);
-        let ours = rig
-            .fixture_in_body(params, &qa)
-            .map_err(|e| e.to_string())?;
-        let theirs = urdf_link_pose(urdf, &spec.base, &spec.tip, &na)?
-            .transform_point(&Vector3::from(spec.fixture));
-        worst = worst.max((ours - theirs).norm());
         if let Some(h) = &spec.head {
             let cam = rig.camera_pose(params, &qh).map_err(|e| e.to_string())?;
             let head = fixed_between(urdf, &spec.base, &h.base)?
@@ -548,17 +573,30 @@ fn build(path: &Path, spec: &UrdfSpec) -> Result<Value, UrdfImportError> {
             spec.radius
         )));
     }
-    let arm = convert(&urdf, &spec.base, &spec.tip).map_err(err)?;
-    if arm.rows.is_empty() {
-        return Err(err(format!(
-            "no moving joint between `{}` and `{}`: nothing to calibrate",
-            spec.base, spec.tip
-        )));
+    let mut arms = Vec::new();
+    for (name, tip) in spec.arms() {
+        let arm = convert(&urdf, &spec.base, &tip).map_err(err)?;
+        if arm.rows.is_empty() {
+            return Err(err(format!(
+                "no moving joint between `{}` and `{tip}`: nothing to calibrate",
+                spec.base
+            )));
+        }
+        let ball = arm
+            .last
+            .inverse()
+            .transform_point(&arm.tip.transform_point(&Vector3::from(spec.fixture)));
+        let fixture = json!({
+            "point": [ball.x, ball.y, ball.z],
+            "radius": spec.radius,
+            "rationale": format!("The ball at ({}, {}, {}) m in the tip link `{tip}`, carried into the last DH frame.", spec.fixture[0], spec.fixture[1], spec.fixture[2]),
+        });
+        let arm_json = json!({
+            "mount": mount_json(&arm.mount, &format!("Frame 0 of the arm chain `{}` -> `{tip}` in the base link `{}`: on the first joint's axis, from the URDF.", spec.base, spec.base)),
+            "joints": arm.joints,
+        });
+        arms.push((name, tip, arm_json, fixture, rows_json(&arm.rows)));
     }
-    let ball = arm
-        .last
-        .inverse()
-        .transform_point(&arm.tip.transform_point(&Vector3::from(spec.fixture)));
     let file_name = path
         .file_name()
         .map(|f| f.to_string_lossy().to_string())
@@ -598,30 +636,40 @@ fn build(path: &Path, spec: &UrdfSpec) -> Result<Value, UrdfImportError> {
         }
     };
     let name = spec.name.clone().unwrap_or_else(|| urdf.name.clone());
-    Ok(json!({
+    let arm_note = arms
+        .iter()
+        .map(|(n, tip, ..)| format!("arm `{n}` `{}` -> `{tip}`", spec.base))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let mut v = json!({
         "name": name,
         "description": format!(
-            "Imported by handeye import-urdf from {file_name} (robot `{}`): arm `{}` -> `{}`, {}. Modified DH built on the joint axes at zero joint positions: fixed joints merged, zero positions as theta (d) offsets, parallel axes with d = 0, intersecting axes with x = z_j x z_j+1.",
-            urdf.name, spec.base, spec.tip, head_note
+            "Imported by handeye import-urdf from {file_name} (robot `{}`): {arm_note}, {}. Modified DH built on the joint axes at zero joint positions: fixed joints merged, zero positions as theta (d) offsets, parallel axes with d = 0, intersecting axes with x = z_j x z_j+1.",
+            urdf.name, head_note
         ),
         "units": {"length": "m", "angle": "rad"},
-        "arm": {
-            "mount": mount_json(&arm.mount, &format!("Frame 0 of the arm chain in the base link `{}`: on the first joint's axis, from the URDF.", spec.base)),
-            "joints": arm.joints,
-        },
         "head": head_json,
-        "fixture": {
-            "point": [ball.x, ball.y, ball.z],
-            "radius": spec.radius,
-            "rationale": format!("The ball at ({}, {}, {}) m in the tip link `{}`, carried into the last DH frame.", spec.fixture[0], spec.fixture[1], spec.fixture[2], spec.tip),
-        },
         "default_set": "nominal",
         "parameter_sets": {
             "nominal": {
                 "source": format!("{file_name}, converted by handeye import-urdf"),
-                "arm": rows_json(&arm.rows),
                 "head": rows_json(&head_rows),
             }
         }
-    }))
+    });
+    if arms.len() == 1 {
+        let (_, _, arm_json, fixture, rows) = arms.remove(0);
+        v["arm"] = arm_json;
+        v["fixture"] = fixture;
+        v["parameter_sets"]["nominal"]["arm"] = rows;
+    } else {
+        let mut map = serde_json::Map::new();
+        for (n, _, mut arm_json, fixture, rows) in arms {
+            arm_json["fixture"] = fixture;
+            map.insert(n.clone(), arm_json);
+            v["parameter_sets"]["nominal"][n.as_str()] = rows;
+        }
+        v["arms"] = Value::Object(map);
+    }
+    Ok(v)
 }
