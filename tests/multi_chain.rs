@@ -485,18 +485,22 @@ fn a_cross_chain_dependency_is_named() {
     .iter()
     .map(|s| s.to_string())
     .collect();
-    let free = FreeSet::from_names(&b, &names, &Extras::default()).unwrap();
-    let problem = Problem::new(
-        &b.rig,
-        model.clone(),
-        free.clone(),
-        &obs,
-        Weighting::Isotropic { sigma: 0.001 },
-        Loss::L2,
-        None,
-    );
-    let lin = problem.linearize(&free.values(model), &mut b.rig.jacobian_buffer());
-    let id = identify::analyse(&b, &free, &lin.jacobian);
+    // The identifiability analysis at the model, on `obs`, of the named parameters.
+    let analyse = |names: &[String], obs: &[Observation]| {
+        let free = FreeSet::from_names(&b, names, &Extras::default()).unwrap();
+        let problem = Problem::new(
+            &b.rig,
+            model.clone(),
+            free.clone(),
+            obs,
+            Weighting::Isotropic { sigma: 0.001 },
+            Loss::L2,
+            None,
+        );
+        let lin = problem.linearize(&free.values(model), &mut b.rig.jacobian_buffer());
+        identify::analyse(&b, &free, &lin.jacobian)
+    };
+    let id = analyse(&names, &obs);
     let cross = id
         .null_directions
         .iter()
@@ -517,18 +521,7 @@ fn a_cross_chain_dependency_is_named() {
         .filter(|n| !n.starts_with("left"))
         .cloned()
         .collect();
-    let free1 = FreeSet::from_names(&b, &names1, &Extras::default()).unwrap();
-    let p1 = Problem::new(
-        &b.rig,
-        model.clone(),
-        free1.clone(),
-        &one,
-        Weighting::Isotropic { sigma: 0.001 },
-        Loss::L2,
-        None,
-    );
-    let l1 = p1.linearize(&free1.values(model), &mut b.rig.jacobian_buffer());
-    let id1 = identify::analyse(&b, &free1, &l1.jacobian);
+    let id1 = analyse(&names1, &one);
     assert!(
         id1.null_directions
             .iter()
@@ -784,6 +777,32 @@ fn the_measurement_study_passes_and_finds_both_knees() {
     );
 }
 
+/// Writes `dir/dataset.json` for robot `robot` (readings in radians and metres).
+fn save_dataset(
+    dir: &std::path::Path,
+    robot: &str,
+    camera: Option<handeye::io::dataset::CameraRecord>,
+    poses: Vec<handeye::io::PoseRecord>,
+) {
+    handeye::io::Dataset {
+        dir: dir.to_path_buf(),
+        index: handeye::io::DatasetIndex {
+            format: handeye::io::dataset::DATASET_FORMAT.into(),
+            robot: robot.into(),
+            description: None,
+            units: handeye::robot::Units {
+                length: handeye::robot::LengthUnit::M,
+                angle: handeye::robot::AngleUnit::Rad,
+            },
+            camera,
+            fixture_radius_m: None,
+            poses,
+        },
+    }
+    .save()
+    .unwrap();
+}
+
 fn cli(args: &[&str]) -> std::process::Output {
     std::process::Command::new(env!("CARGO_BIN_EXE_handeye"))
         .args(args)
@@ -797,7 +816,7 @@ fn cli(args: &[&str]) -> std::process::Output {
 /// `fixture`, and a two-arm pose with only `q_arm`, are errors naming why.
 #[test]
 fn two_armed_data_files_calibrate_and_export() {
-    use handeye::io::{Dataset, DatasetIndex, DetectionRecord, DetectionsFile, PoseRecord};
+    use handeye::io::{Dataset, DetectionRecord, DetectionsFile, PoseRecord};
     let b = load("robonaut_unit_b.json");
     let rig = &b.rig;
     let model = b.params(None).unwrap();
@@ -962,23 +981,7 @@ fn two_armed_data_files_calibrate_and_export() {
     let n_dets = dets.len();
     let ds_dir = dir.join("ds");
     std::fs::create_dir_all(&ds_dir).unwrap();
-    Dataset {
-        dir: ds_dir.clone(),
-        index: DatasetIndex {
-            format: handeye::io::dataset::DATASET_FORMAT.into(),
-            robot: rig.name().into(),
-            description: None,
-            units: handeye::robot::Units {
-                length: handeye::robot::LengthUnit::M,
-                angle: handeye::robot::AngleUnit::Rad,
-            },
-            camera: None,
-            fixture_radius_m: None,
-            poses,
-        },
-    }
-    .save()
-    .unwrap();
+    save_dataset(&ds_dir, rig.name(), None, poses);
     handeye::io::write_json(
         &ds_dir.join("detections.json"),
         &DetectionsFile {
@@ -1050,7 +1053,7 @@ fn two_armed_data_files_calibrate_and_export() {
 #[test]
 fn detect_runs_the_finder_once_per_fixture_in_view() {
     use handeye::depth::DepthMap;
-    use handeye::io::{Dataset, DatasetIndex, PoseRecord};
+    use handeye::io::PoseRecord;
     let b = load("robonaut_unit_b.json");
     let rig = &b.rig;
     let p = b.params(None).unwrap();
@@ -1101,30 +1104,19 @@ fn detect_runs_the_finder_once_per_fixture_in_view() {
     let mut q_arms = indexmap::IndexMap::new();
     q_arms.insert("right".to_string(), qr.clone());
     q_arms.insert("left".to_string(), ql.clone());
-    Dataset {
-        dir: dir.clone(),
-        index: DatasetIndex {
-            format: handeye::io::dataset::DATASET_FORMAT.into(),
-            robot: rig.name().into(),
-            description: None,
-            units: handeye::robot::Units {
-                length: handeye::robot::LengthUnit::M,
-                angle: handeye::robot::AngleUnit::Rad,
-            },
-            camera: Some(handeye::io::dataset::CameraRecord::from_stereo(&st)),
-            fixture_radius_m: None,
-            poses: vec![PoseRecord {
-                id: "p0".into(),
-                q_arm: Vec::new(),
-                q_arms,
-                q_head: qh.clone(),
-                depth_png: None,
-                depth_tiff: Some("depth/p0.tiff".into()),
-            }],
-        },
-    }
-    .save()
-    .unwrap();
+    save_dataset(
+        &dir,
+        rig.name(),
+        Some(handeye::io::dataset::CameraRecord::from_stereo(&st)),
+        vec![PoseRecord {
+            id: "p0".into(),
+            q_arm: Vec::new(),
+            q_arms,
+            q_head: qh.clone(),
+            depth_png: None,
+            depth_tiff: Some("depth/p0.tiff".into()),
+        }],
+    );
     let robot_path = format!("{}/robots/robonaut_unit_b.json", env!("CARGO_MANIFEST_DIR"));
     let run = cli(&["detect", "--robot", &robot_path, dir.to_str().unwrap()]);
     assert!(

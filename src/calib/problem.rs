@@ -140,6 +140,26 @@ pub struct Prior {
     pub sigma: Vec<f64>,
 }
 
+/// A known-radius row: observation `obs` measured the ball's radius `measured` (m) with standard
+/// deviation `sd`; the ball's radius is `known`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct RadiusRow {
+    obs: usize,
+    known: f64,
+    measured: f64,
+    sd: f64,
+}
+
+impl RadiusRow {
+    /// The whitened residual at kinematic prediction `kin` (eye frame) and its derivatives with
+    /// respect to `kin.z`, the baseline error and the disparity offset.
+    fn at(&self, rig: &Rig, p: &Params, kin: &Vector3<f64>) -> (f64, f64, f64, f64) {
+        let (r, d_z, d_e, d_delta) = rig.stereo_apparent_radius(p, kin, self.known);
+        let w = 1.0 / self.sd;
+        ((r - self.measured) * w, d_z * w, d_e * w, d_delta * w)
+    }
+}
+
 /// The least-squares problem: a rig, a start parameter set that is never edited, the free variables,
 /// and the observations.
 pub struct Problem<'a> {
@@ -154,8 +174,8 @@ pub struct Problem<'a> {
     whiten: Vec<Matrix3<f64>>,
     loss: Loss,
     prior: Option<Prior>,
-    /// With the known radius in use: per radius row, (observation, known radius, sd).
-    radius_rows: Vec<(usize, f64, f64)>,
+    /// With the known radius in use: one per observation with a measured radius, in order.
+    radius_rows: Vec<RadiusRow>,
     /// The free variables that are the stereo slots (baseline error, disparity offset).
     stereo_vars: [Option<usize>; 2],
 }
@@ -210,10 +230,16 @@ impl<'a> Problem<'a> {
             .iter()
             .enumerate()
             .filter_map(|(i, o)| {
-                let (r, sd) = o.radius?;
+                let (measured, sd) = o.radius?;
                 let known = *radii.get(o.arm)?;
-                (r.is_finite() && sd.is_finite() && sd > 0.0 && known > 0.0)
-                    .then_some((i, known, sd))
+                (measured.is_finite() && sd.is_finite() && sd > 0.0 && known > 0.0).then_some(
+                    RadiusRow {
+                        obs: i,
+                        known,
+                        measured,
+                        sd,
+                    },
+                )
             })
             .collect();
         self
@@ -274,40 +300,43 @@ impl<'a> Problem<'a> {
 
     /// Per observation, the prediction error `P_pred - P_meas` (eye frame, m, not whitened).
     pub fn errors(&self, x: &[f64]) -> Vec<Vector3<f64>> {
+        self.predict(x).0
+    }
+
+    /// One pass of the kinematics at `x`: per observation the prediction error (through the stereo
+    /// slots), and the whitened radius rows from the same predictions.
+    fn predict(&self, x: &[f64]) -> (Vec<Vector3<f64>>, Vec<f64>) {
         let p = self.params(x);
         let nan = Vector3::repeat(f64::NAN);
         let Ok(prep) = self.rig.prepare(&p) else {
-            return vec![nan; self.obs.len()];
+            return (
+                vec![nan; self.obs.len()],
+                vec![f64::NAN; self.radius_rows.len()],
+            );
         };
-        self.obs
+        let kin: Vec<Option<Vector3<f64>>> = self
+            .poses
             .iter()
-            .zip(&self.poses)
-            .map(|(o, pose)| match pose {
-                Some(pose) => prep.measured_at(pose) - o.measured,
+            .map(|pose| pose.as_ref().map(|pose| prep.fixture_in_eye_at(pose)))
+            .collect();
+        let errors = self
+            .obs
+            .iter()
+            .zip(&kin)
+            .map(|(o, k)| match k {
+                Some(k) => self.rig.stereo_apparent(&p, k).0 - o.measured,
                 None => nan,
             })
-            .collect()
-    }
-
-    /// The radius rows at `x` (whitened), in order.
-    fn radius_residuals(&self, p: &Params) -> Vec<f64> {
-        if self.radius_rows.is_empty() {
-            return Vec::new();
-        }
-        let Ok(prep) = self.rig.prepare(p) else {
-            return vec![f64::NAN; self.radius_rows.len()];
-        };
-        self.radius_rows
+            .collect();
+        let radius = self
+            .radius_rows
             .iter()
-            .map(|&(i, known, sd)| match &self.poses[i] {
-                Some(pose) => {
-                    let kin = prep.fixture_in_eye_at(pose);
-                    let (r, ..) = self.rig.stereo_apparent_radius(p, &kin, known);
-                    (r - self.obs[i].radius.map(|v| v.0).unwrap_or(f64::NAN)) / sd
-                }
+            .map(|row| match &kin[row.obs] {
+                Some(k) => row.at(self.rig, &p, k).0,
                 None => f64::NAN,
             })
-            .collect()
+            .collect();
+        (errors, radius)
     }
 
     /// The paper's objective: the sum of the distances between predicted and measured positions, m.
@@ -317,11 +346,22 @@ impl<'a> Problem<'a> {
 
     /// The residual vector at `x`.
     pub fn residuals(&self, x: &[f64]) -> DVector<f64> {
-        self.residuals_from_errors(x, &self.errors(x))
+        let (errors, radius) = self.predict(x);
+        self.assemble(x, &errors, &radius)
     }
 
     /// The residual vector at `x` from the prediction errors there.
     pub fn residuals_from_errors(&self, x: &[f64], errors: &[Vector3<f64>]) -> DVector<f64> {
+        let radius = if self.radius_rows.is_empty() {
+            Vec::new()
+        } else {
+            self.predict(x).1
+        };
+        self.assemble(x, errors, &radius)
+    }
+
+    /// The residual vector from the prediction errors and the whitened radius rows at `x`.
+    fn assemble(&self, x: &[f64], errors: &[Vector3<f64>], radius: &[f64]) -> DVector<f64> {
         let mut r = DVector::zeros(self.n_residuals());
         for (i, e) in errors.iter().enumerate() {
             let w = self.whiten[i] * e;
@@ -329,12 +369,8 @@ impl<'a> Problem<'a> {
             r.fixed_rows_mut::<3>(3 * i).copy_from(&(w * g));
         }
         let base = 3 * self.obs.len();
-        for (k, v) in self
-            .radius_residuals(&self.params(x))
-            .into_iter()
-            .enumerate()
-        {
-            r[base + k] = v;
+        for (k, v) in radius.iter().enumerate() {
+            r[base + k] = *v;
         }
         self.prior_rows(x, &mut r, None);
         r
@@ -394,7 +430,11 @@ impl<'a> Problem<'a> {
         for (i, (o, pose)) in self.obs.iter().zip(&self.poses).enumerate() {
             let Some(pose) = pose else {
                 r.fixed_rows_mut::<3>(3 * i).fill(f64::NAN);
-                if self.radius_rows.get(radius_row).is_some_and(|rr| rr.0 == i) {
+                if self
+                    .radius_rows
+                    .get(radius_row)
+                    .is_some_and(|rr| rr.obs == i)
+                {
                     r[radius_base + radius_row] = f64::NAN;
                     radius_row += 1;
                 }
@@ -406,16 +446,16 @@ impl<'a> Problem<'a> {
             for v in self.stereo_vars.iter().flatten() {
                 block.column_mut(*v).fill(0.0);
             }
-            if let Some(&(_, known, sd)) = self.radius_rows.get(radius_row).filter(|rr| rr.0 == i) {
-                let (ra, d_z, d_e, d_delta) = self.rig.stereo_apparent_radius(&p, &kin, known);
+            if let Some(rr) = self.radius_rows.get(radius_row).filter(|rr| rr.obs == i) {
+                let (res, d_z, d_e, d_delta) = rr.at(self.rig, &p, &kin);
                 let row = radius_base + radius_row;
-                r[row] = (ra - o.radius.map(|v| v.0).unwrap_or(f64::NAN)) / sd;
+                r[row] = res;
                 for c in 0..n {
-                    j[(row, c)] = d_z * block[(2, c)] / sd;
+                    j[(row, c)] = d_z * block[(2, c)];
                 }
                 for (k, d) in [d_e, d_delta].into_iter().enumerate() {
                     if let Some(v) = self.stereo_vars[k] {
-                        j[(row, v)] = d / sd;
+                        j[(row, v)] = d;
                     }
                 }
                 radius_row += 1;

@@ -79,8 +79,12 @@ pub fn detect_dataset(
                     .rig
                     .fixture_in_eye_of(params, arm, qa, &qh)
                     .map_err(|e| e.to_string());
-                let r = robot.fixture_radii.get(arm).copied().unwrap_or(radius);
-                let r = if several { r } else { radius };
+                // One arm: the dataset's radius if it gives one; several: each arm's own.
+                let r = if several {
+                    robot.fixture_radii[arm]
+                } else {
+                    radius
+                };
                 if several
                     && !prediction
                         .as_ref()

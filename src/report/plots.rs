@@ -66,13 +66,7 @@ pub fn residuals_svg(
                 .label(which)
                 .legend(move |(x, y)| Circle::new((x + 8, y), 4, color.filled()));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .draw()
-            .map_err(&e)?;
+        legend(&mut chart).map_err(err::<String>(path))?;
         root.present().map_err(&e)?;
     }
     crate::io::write_atomic(path, buf.as_bytes())
@@ -162,13 +156,7 @@ pub fn sweep_svg(path: &Path, title: &str, sw: &SweepSummary) -> Result<(), crat
             .map_err(&e)?
             .label("paper (Table 6; baseline at 0)")
             .legend(|(x, y)| TriangleMarker::new((x + 8, y), 6, RED_.filled()));
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .draw()
-            .map_err(&e)?;
+        legend(&mut chart).map_err(err::<String>(path))?;
         root.present().map_err(&e)?;
     }
     crate::io::write_atomic(path, buf.as_bytes())
@@ -183,15 +171,7 @@ pub fn planned_vs_random_svg(
     names: &[String],
 ) -> Result<(), crate::io::IoError> {
     let e = err(path);
-    let series: Vec<(&str, &[crate::scenario::summary::SweepRowSummary])> =
-        std::iter::once(("random draws (mean over draws)", sw.rows.as_slice()))
-            .chain(
-                sw.variants
-                    .iter()
-                    .filter(|(n, _)| names.contains(n))
-                    .map(|(n, r)| (n.as_str(), r.as_slice())),
-            )
-            .collect();
+    let series = curves(sw, "random draws (mean over draws)", names);
     let max_n = sw.rows.iter().map(|r| r.train_size).max().unwrap_or(1) as f64;
     let top = series
         .iter()
@@ -228,13 +208,7 @@ pub fn planned_vs_random_svg(
             draw_curve(&mut chart, rows, dx, c, name.to_string(), 4)
                 .map_err(err::<String>(path))?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .draw()
-            .map_err(&e)?;
+        legend(&mut chart).map_err(err::<String>(path))?;
         root.present().map_err(&e)?;
     }
     crate::io::write_atomic(path, buf.as_bytes())
@@ -252,15 +226,7 @@ pub fn curves_svg(
     within: f64,
 ) -> Result<(), crate::io::IoError> {
     let e = err(path);
-    let series: Vec<(&str, &[crate::scenario::summary::SweepRowSummary])> =
-        std::iter::once((main_name, sw.rows.as_slice()))
-            .chain(
-                sw.variants
-                    .iter()
-                    .filter(|(n, _)| names.contains(n))
-                    .map(|(n, r)| (n.as_str(), r.as_slice())),
-            )
-            .collect();
+    let series = curves(sw, main_name, names);
     let max_n = sw.rows.iter().map(|r| r.train_size).max().unwrap_or(1) as f64;
     let min_n = sw
         .rows
@@ -331,13 +297,7 @@ pub fn curves_svg(
                     .map_err(&e)?;
             }
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .draw()
-            .map_err(&e)?;
+        legend(&mut chart).map_err(err::<String>(path))?;
         root.present().map_err(&e)?;
     }
     crate::io::write_atomic(path, buf.as_bytes())
@@ -381,4 +341,35 @@ where
         .draw_series(pts.iter().map(|&p| Circle::new(p, dot, c.filled())))
         .map_err(e)?;
     Ok(())
+}
+
+/// The sweep's own rows under `main`, then each variant named in `names`.
+fn curves<'s>(
+    sw: &'s SweepSummary,
+    main: &'s str,
+    names: &[String],
+) -> Vec<(&'s str, &'s [crate::scenario::summary::SweepRowSummary])> {
+    std::iter::once((main, sw.rows.as_slice()))
+        .chain(
+            sw.variants
+                .iter()
+                .filter(|(n, _)| names.contains(n))
+                .map(|(n, r)| (n.as_str(), r.as_slice())),
+        )
+        .collect()
+}
+
+/// The legend every plot here has: upper right, on a white box with a black border.
+fn legend<'a, DB, CT>(chart: &mut ChartContext<'a, DB, CT>) -> Result<(), String>
+where
+    DB: DrawingBackend + 'a,
+    CT: CoordTranslate,
+{
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|x| x.to_string())
 }

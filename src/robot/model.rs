@@ -216,7 +216,7 @@ impl Rig {
         }
         let mut seen = std::collections::BTreeSet::new();
         let mut arm_names = std::collections::BTreeSet::new();
-        for (an, joints) in &arms {
+        for (an, _) in &arms {
             let ok = !an.is_empty()
                 && an.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
                 && !["head", "camera", "stereo", "fixture"].contains(&an.as_str());
@@ -229,16 +229,8 @@ impl Rig {
             if !arm_names.insert(an.clone()) {
                 return Err(format!("arm name `{an}` is used twice"));
             }
-            for j in joints {
-                if j.name.trim().is_empty() {
-                    return Err("a joint has an empty name".into());
-                }
-                if !seen.insert(j.name.clone()) {
-                    return Err(format!("joint name `{}` is used twice", j.name));
-                }
-            }
         }
-        for j in &head {
+        for j in arms.iter().flat_map(|(_, js)| js).chain(&head) {
             if j.name.trim().is_empty() {
                 return Err("a joint has an empty name".into());
             }
@@ -584,13 +576,10 @@ impl Rig {
         nalgebra::Vector3<f64>,
         nalgebra::Vector3<f64>,
     ) {
-        let e = params[self.stereo_offset];
-        let delta = params[self.stereo_offset + 1];
-        let inv_fb = 1.0 / self.stereo_fb;
-        if e == 0.0 && delta == 0.0 {
+        let (h, delta, inv_fb) = self.stereo_depth_factor(params, p.z);
+        if params[self.stereo_offset] == 0.0 && delta == 0.0 {
             return (*p, nalgebra::Matrix3::identity(), -p, -p * (p.z * inv_fb));
         }
-        let h = 1.0 + e + delta * p.z * inv_fb;
         let seen = p / h;
         let mut d_p = nalgebra::Matrix3::identity() / h;
         let dz = -p * (delta * inv_fb / (h * h));
@@ -598,6 +587,15 @@ impl Rig {
             d_p[(r, 2)] += dz[r];
         }
         (seen, d_p, -p / (h * h), -p * (p.z * inv_fb / (h * h)))
+    }
+
+    /// The stereo slots' depth factor `h = 1 + e + delta z / (f B)` at depth `z` (a point is seen at
+    /// `z / h`), with `delta` and `1 / (f B)`.
+    fn stereo_depth_factor(&self, params: &Params, z: f64) -> (f64, f64, f64) {
+        let e = params[self.stereo_offset];
+        let delta = params[self.stereo_offset + 1];
+        let inv_fb = 1.0 / self.stereo_fb;
+        (1.0 + e + delta * z * inv_fb, delta, inv_fb)
     }
 
     /// The radius a ball of radius `r` at `p` (left optical frame) appears to have to a head whose
@@ -609,10 +607,7 @@ impl Rig {
         p: &nalgebra::Vector3<f64>,
         r: f64,
     ) -> (f64, f64, f64, f64) {
-        let e = params[self.stereo_offset];
-        let delta = params[self.stereo_offset + 1];
-        let inv_fb = 1.0 / self.stereo_fb;
-        let h = 1.0 + e + delta * p.z * inv_fb;
+        let (h, delta, inv_fb) = self.stereo_depth_factor(params, p.z);
         let seen = r / h;
         let dh = -r / (h * h);
         (seen, dh * delta * inv_fb, dh, dh * p.z * inv_fb)
