@@ -48,7 +48,7 @@ fn bench(c: &mut Criterion) {
     let r = robot.fixture_radius();
     let seeds: Vec<Vector3<f64>> = frames
         .iter()
-        .map(|f| f.pose.fixture_eye + Vector3::new(0.09, -0.08, 0.09))
+        .map(|f| f.pose.fixture_eye() + Vector3::new(0.09, -0.08, 0.09))
         .collect();
     let mut g = c.benchmark_group("find_ball");
     for preset in [Preset::Default, Preset::Paper] {

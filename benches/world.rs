@@ -38,9 +38,9 @@ fn bench(c: &mut Criterion) {
         .update(
             &robot,
             &truth,
-            &pose.physical_arm,
+            pose.physical_arm(),
             &pose.physical_head,
-            &pose.grasp_offset,
+            &pose.grasp_offset(),
         )
         .unwrap();
     let stereo = robot.stereo.unwrap();
@@ -81,9 +81,9 @@ fn bench(c: &mut Criterion) {
                     .update(
                         &robot,
                         &truth,
-                        &p.physical_arm,
+                        p.physical_arm(),
                         &p.physical_head,
-                        &p.grasp_offset,
+                        &p.grasp_offset(),
                     )
                     .unwrap();
                 let cam = robot.rig.camera_pose(&truth, &p.physical_head).unwrap();

@@ -254,7 +254,7 @@ fn robust_to_a_distractor_links_floor_and_a_15_cm_seed_error() {
         .par_iter()
         .enumerate()
         .map(|(i, f)| {
-            let truth = f.pose.fixture_eye;
+            let truth = f.pose.fixture_eye();
             let seed = truth + direction(i as u64) * 0.15;
             let d = find_ball(f.depth.as_ref().unwrap(), &st.intrinsics, r, &seed, &fcfg).unwrap();
             // The world places the distractor wherever the fixture itself is seen (here: always,
@@ -299,7 +299,7 @@ fn robust_to_a_distractor_links_floor_and_a_15_cm_seed_error() {
         .enumerate()
         .filter(|(i, _)| i % 20 == 0)
         .map(|(i, f)| {
-            let truth = f.pose.fixture_eye;
+            let truth = f.pose.fixture_eye();
             let seed = truth + direction(i as u64) * 0.15;
             let d = find_ball(f.depth.as_ref().unwrap(), &st.intrinsics, r, &seed, &pcfg).unwrap();
             d.center().map(|c| (c - truth).norm())

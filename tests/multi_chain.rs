@@ -231,6 +231,13 @@ fn multi_arm_files_round_trip() {
     }
     assert_eq!(again.ties, b.ties);
     assert_eq!(again.fixture_radii, b.fixture_radii);
+    // Each arm's hand: the left's own (the right's mirrored), the right's the file's.
+    assert_eq!(again.end_effectors, b.end_effectors);
+    let grip_side = |r: &Robot, arm: usize| match &r.end_effector(arm).hand {
+        handeye::robot::Hand::Gripping { palm_center, .. } => palm_center.y,
+        _ => f64::NAN,
+    };
+    assert!(grip_side(&b, 0) > 0.0 && (grip_side(&b, 1) + grip_side(&b, 0)).abs() < 1e-12);
     // A one-arm file still writes `arm`, not `arms`.
     let a = load("robonaut_unit_a.json");
     let text = a.to_json();
@@ -290,6 +297,10 @@ fn bad_multi_arm_files_are_errors_naming_the_field() {
         (
             "calibration.ties[0].param",
             Box::new(|v| v["calibration"]["ties"][0]["param"] = "arm.a2".into()),
+        ),
+        (
+            "arms.left.end_effector.handle_radius",
+            Box::new(|v| v["arms"]["left"]["end_effector"]["handle_radius"] = (-1.0).into()),
         ),
     ];
     for (field, edit) in cases {
@@ -1194,4 +1205,275 @@ fn fk_names_the_arm() {
     let out = cli(&["fk", "--robot", &robot_path, "--arm", q, "--head", "0,0,0"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--fixture NAME"));
+}
+
+/// The rendered world with two arms: every pose moves both arms within their limits and looks at
+/// one arm's ball, the right's on even poses and the left's on odd ones; that ball is in view and
+/// rendered where it truly is; the other arm's ball is rendered too (where it is in view, its
+/// centre pixel shows it or something in front of it, never the background behind it); the same
+/// seed gives the same frames.
+#[test]
+fn the_two_armed_world_moves_both_arms_and_looks_at_each_in_turn() {
+    use handeye::sim::{World, WorldConfig};
+    let b = load("robonaut_unit_b.json");
+    // The robot knows its kinematics here (model = truth, no unmodeled error), so the ball it
+    // looks at is where it believes.
+    let truth = b.params(Some("full_ds1")).unwrap().clone();
+    let model = truth.clone();
+    let world = World::new(&b, WorldConfig::default()).unwrap();
+    let k = b.stereo.unwrap().intrinsics;
+    let (frames, _) = world
+        .generate(&truth, &model, 40, 3, "two arms", true, None)
+        .unwrap();
+    let (again, _) = world
+        .generate(&truth, &model, 40, 3, "two arms", true, None)
+        .unwrap();
+    // The same seed, the same frames (depth maps compared bit for bit: NaN marks no match).
+    for (f, g) in frames.iter().zip(&again) {
+        assert_eq!(f.pose, g.pose);
+        let bits = |m: &handeye::depth::DepthMap| -> Vec<u32> {
+            m.data.iter().map(|z| z.to_bits()).collect()
+        };
+        assert_eq!(
+            bits(f.depth.as_ref().unwrap()),
+            bits(g.depth.as_ref().unwrap())
+        );
+    }
+    let depth_at = |map: &handeye::depth::DepthMap, p: &Vector3<f64>| -> f64 {
+        let (u, v) = k.project(p).unwrap();
+        // The median of the 5 x 5 pixels about the centre (the stereo noise is a few mm).
+        let mut z: Vec<f64> = (-2..=2)
+            .flat_map(|du| (-2..=2).map(move |dv| (du, dv)))
+            .map(|(du, dv)| map.get(u as i64 + du, v as i64 + dv) as f64)
+            .filter(|z| z.is_finite())
+            .collect();
+        z.sort_by(f64::total_cmp);
+        z.get(z.len() / 2).copied().unwrap_or(f64::NAN)
+    };
+    let mut others_seen = 0;
+    for (i, f) in frames.iter().enumerate() {
+        let p = &f.pose;
+        assert_eq!(p.target, i % 2, "pose {i}");
+        assert_eq!(p.arms.len(), 2);
+        for (a, arm) in p.arms.iter().enumerate() {
+            for (q, j) in arm.reading.iter().zip(b.rig.joints(ChainId::Arm(a))) {
+                // Readings are the commanded angles plus the joint noise (0.6 deg by default,
+                // under 6 standard deviations here).
+                assert!(
+                    *q >= j.lower - 0.06 && *q <= j.upper + 0.06,
+                    "pose {i} arm {a}"
+                );
+            }
+        }
+        let map = f.depth.as_ref().unwrap();
+        let eye = p.fixture_eye();
+        let r = b.fixture_radii[p.target];
+        assert!(
+            k.sphere_inside(&eye, r, 0.0),
+            "pose {i}: the ball looked at is in view"
+        );
+        let z = depth_at(map, &eye);
+        assert!(
+            (z - (eye.z - r)).abs() < 0.02,
+            "pose {i}: depth {z} at the ball's centre, its near side at {}",
+            eye.z - r
+        );
+        let other = &p.arms[1 - p.target];
+        let o = other.fixture_eye;
+        if k.sphere_inside(&o, r, 0.0) {
+            let z = depth_at(map, &o);
+            assert!(
+                z < o.z - r + 0.02,
+                "pose {i}: depth {z} at the other ball's centre, its near side at {}",
+                o.z - r
+            );
+            others_seen += 1;
+        }
+    }
+    eprintln!("the other arm's ball in view in {others_seen} of 40 poses");
+    assert!(
+        others_seen > 0,
+        "no pose of this seed shows the other arm's ball"
+    );
+}
+
+/// The two-arm scenario: simultaneous daily calibration of both arms and the neck is no worse on
+/// either arm's held-out workspace than the sequential one (the scenario's own `no_worse_than`
+/// checks and its baseline), and it knows the shared neck better.
+#[test]
+fn the_both_arms_scenario_passes_and_knows_the_neck_better() {
+    let m = env!("CARGO_MANIFEST_DIR");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_handeye"))
+        .args(["suite", "-q"])
+        .arg(format!("{m}/scenarios/studies/robonaut_both_arms.json"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        text.matches("no worse than Sequential: left").count(),
+        2,
+        "{text}"
+    );
+    // The several-chains table's last column: the neck's free angles' median sd over seeds.
+    let neck_sd = |exp: &str| -> f64 {
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&format!("| {exp} | Daily")) && l.contains("| right |"))
+            .unwrap_or_else(|| panic!("no row of {exp}: {text}"));
+        let last = line.trim_end_matches('|').rsplit('|').next().unwrap();
+        last.split_whitespace().next().unwrap().parse().unwrap()
+    };
+    let (sim, seq) = (neck_sd("Simultaneous"), neck_sd("Sequential: right"));
+    assert!(sim < seq, "neck sd {sim} simultaneous vs {seq} sequential");
+    assert!(text.contains("all 1 scenario(s) pass"), "{text}");
+}
+
+/// Baxter from its URDF, both arms and the head in the rendered world: full calibration of every
+/// chain at once reaches the floor on either arm's held-out poses and is consistent with the truth;
+/// the BallFinder is unbiased and at its bound; the baseline holds.
+#[test]
+fn the_baxter_scenario_passes() {
+    let m = env!("CARGO_MANIFEST_DIR");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_handeye"))
+        .args(["suite", "-q"])
+        .arg(format!("{m}/scenarios/studies/baxter_both_arms.json"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for arm in ["right", "left"] {
+        assert!(
+            text.contains(&format!(
+                "| theory | Full / Full / held_out_1 / {arm} | held-out whitened error / floor"
+            )),
+            "{text}"
+        );
+    }
+    assert!(
+        text.contains("| theory | Full: calibration | NEES"),
+        "{text}"
+    );
+    assert!(text.contains("all 1 scenario(s) pass"), "{text}");
+}
+
+/// The committed robots/baxter.json is what robots/make_baxter.sh's import gives today: each
+/// arm's ball and the camera agree to 1e-9 m over 100 configurations.
+#[test]
+fn the_committed_baxter_file_is_the_urdfs_import() {
+    let m = env!("CARGO_MANIFEST_DIR");
+    let dir = std::env::temp_dir().join(format!("handeye-baxter-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fresh_path = dir.join("baxter.json");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_handeye"))
+        .args(["import-urdf", &format!("{m}/fixtures/urdf/baxter.urdf")])
+        .args([
+            "--base",
+            "base",
+            "--arms",
+            "right=right_hand_link,left=left_hand_link",
+        ])
+        .args([
+            "--head-base",
+            "base",
+            "--head-tip",
+            "head",
+            "--camera-link",
+            "head_camera_link",
+        ])
+        .args([
+            "--fixture",
+            "0,0,0.1",
+            "--radius",
+            "0.04",
+            "--name",
+            "baxter",
+            "--out",
+        ])
+        .arg(&fresh_path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let fresh = Robot::load(&fresh_path).unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+    let committed = load("baxter.json");
+    assert!(committed.stereo.is_some());
+    let (pf, pc) = (fresh.params(None).unwrap(), committed.params(None).unwrap());
+    let mut rng = StdRng::seed_from_u64(5);
+    let mut worst: f64 = 0.0;
+    for _ in 0..100 {
+        let qh = random_q(&committed, ChainId::Head, &mut rng);
+        let cam = |r: &Robot, p: &Params| r.rig.camera_pose(p, &qh).unwrap().pos;
+        worst = worst.max((cam(&fresh, pf) - cam(&committed, pc)).norm());
+        for arm in 0..2 {
+            let qa = random_q(&committed, ChainId::Arm(arm), &mut rng);
+            let ball = |r: &Robot, p: &Params| r.rig.fixture_in_body_of(p, arm, &qa).unwrap();
+            worst = worst.max((ball(&fresh, pf) - ball(&committed, pc)).norm());
+        }
+    }
+    assert!(worst < 1e-9, "worst {worst:e} m");
+}
+
+/// A two-arm scenario's bad arm names and comparisons are errors naming the field.
+#[test]
+fn bad_two_arm_scenarios_are_errors_naming_the_field() {
+    use handeye::scenario::{Scenario, ScenarioFile};
+    let path = std::path::PathBuf::from(format!(
+        "{}/scenarios/studies/robonaut_both_arms.json",
+        env!("CARGO_MANIFEST_DIR")
+    ));
+    let good: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    type Edit = Box<dyn Fn(&mut serde_json::Value)>;
+    let cases: Vec<(&str, &str, Edit)> = vec![
+        (
+            "experiments[0].rows[0].arm",
+            "not an arm",
+            Box::new(|v| v["experiments"][0]["rows"][0]["arm"] = "middle".into()),
+        ),
+        (
+            "experiments[1].calibrate.arms",
+            "not an arm",
+            Box::new(|v| v["experiments"][1]["calibrate"]["arms"] = serde_json::json!(["head"])),
+        ),
+        (
+            "experiments[0].rows[4].compare_with",
+            "no experiment `Sequential`",
+            Box::new(|v| v["experiments"][0]["rows"][4]["compare_with"] = "Sequential".into()),
+        ),
+        (
+            "experiments[0].rows[4].compare_with",
+            "missing",
+            Box::new(|v| {
+                v["experiments"][0]["rows"][4]
+                    .as_object_mut()
+                    .unwrap()
+                    .remove("compare_with");
+            }),
+        ),
+        (
+            "experiments[0].rows[4].compare_with",
+            "only `no_worse_than`",
+            Box::new(|v| v["experiments"][0]["rows"][4]["expect"] = serde_json::json!([])),
+        ),
+    ];
+    for (field, what, edit) in cases {
+        let mut v = good.clone();
+        edit(&mut v);
+        let file: ScenarioFile = serde_json::from_value(v).unwrap();
+        let e = Scenario::resolve(file, &path).err().unwrap().to_string();
+        assert!(e.contains(field) && e.contains(what), "{field}: {e}");
+    }
 }

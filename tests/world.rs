@@ -319,7 +319,7 @@ fn active_vision_keeps_the_ball_near_the_image_centre() {
         let offs: Vec<f64> = frames
             .iter()
             .map(|f| {
-                let (u, v) = k.project(&f.pose.fixture_eye).unwrap();
+                let (u, v) = k.project(&f.pose.fixture_eye()).unwrap();
                 ((u - k.cx).powi(2) + (v - k.cy).powi(2)).sqrt()
             })
             .collect();

@@ -123,6 +123,33 @@ pub fn table(s: &ScenarioSummary) -> String {
              the head share does not cancel there); DH length error: every non-zero d and a against the truth.\n",
         );
     }
+    if s.rows.iter().any(|r| r.arm.is_some()) {
+        out.push_str(
+            "\nSeveral chains, each arm on its own held-out poses, against the truth:\n\n\
+             | Exp. | DH set | arm | workspace error (truth), cm | workspace floor (truth), cm | neck's free angles' sd (est.), deg |\n\
+             |---|---|---|---|---|---|\n",
+        );
+        for r in s.rows.iter().filter(|r| r.arm.is_some()) {
+            let _ = writeln!(
+                out,
+                "| {} | {} | {} | {} | {} | {} |",
+                r.experiment,
+                r.label,
+                r.arm.as_deref().unwrap_or("-"),
+                cm(&r.workspace_mm),
+                cm(&r.workspace_floor_mm),
+                r.head_sd_deg
+                    .as_ref()
+                    .map(|m| m.show(1.0, 4))
+                    .unwrap_or_else(|| "-".into()),
+            );
+        }
+        out.push_str(
+            "\nworkspace floor: the true parameters on the same poses (joint noise, compliance and grasp only); \
+             neck sd: the mean standard deviation the calibration gives the head's free angles, the certainty \
+             of the parameters the arms share.\n",
+        );
+    }
     if let Some(sw) = &s.sweep {
         out.push('\n');
         out.push_str(&sweep_table(sw.title.as_deref().unwrap_or("Table 6"), sw));

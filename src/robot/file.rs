@@ -131,8 +131,9 @@ pub struct Robot {
     pub units: Units,
     /// Each arm's fixture (ball) radius, m, in arm order.
     pub fixture_radii: Vec<f64>,
-    /// The hand and the fixture's handle and guard, as geometry for a simulated scene.
-    pub end_effector: super::end_effector::EndEffector,
+    /// Each arm's hand and the fixture's handle and guard, as geometry for a simulated scene, in
+    /// arm order (see [`Robot::end_effector`]).
+    pub end_effectors: Vec<super::end_effector::EndEffector>,
     /// The stereo head, if the file describes one (robots whose vision already gives 3-D points
     /// need none).
     pub stereo: Option<Stereo>,
@@ -230,6 +231,10 @@ struct RawArm {
     /// Only in `arms`: each arm's fixture (a one-arm file has it at the top level).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     fixture: Option<RawFixture>,
+    /// Only in `arms`: this arm's hand, where it differs from the top-level `end_effector` (a
+    /// mirrored arm holds its fixture in a mirrored hand).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    end_effector: Option<super::end_effector::RawEndEffector>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -348,6 +353,7 @@ struct RawTie {
 #[derive(Clone, Debug, Default)]
 struct RawNotes {
     end_effector: Option<super::end_effector::RawEndEffector>,
+    arm_end_effectors: Vec<Option<super::end_effector::RawEndEffector>>,
     joint_notes: BTreeMap<String, String>,
     mount_rationale: BTreeMap<String, String>,
     fixture_rationale: Vec<Option<String>>,
@@ -539,7 +545,6 @@ impl Robot {
             }
             radii.push(radius);
         }
-        let fo = rig.fixture_offset();
 
         let stereo = match &raw.stereo {
             None => None,
@@ -666,15 +671,30 @@ impl Robot {
         }
         notes.fixture_rationale = arms.iter().map(|a| a.3.rationale.clone()).collect();
         notes.named_arms = named_arms;
-        let end_effector = match &raw.end_effector {
-            Some(e) => e.resolve(ls).map_err(|(f, m)| cx.invalid(&f, m))?,
-            None => super::end_effector::EndEffector::default_for(&Vector3::new(
-                nominal[fo],
-                nominal[fo + 1],
-                nominal[fo + 2],
-            )),
-        };
+        // Each arm's hand: its own, else the file's, else the default about its fixture.
+        let mut end_effectors = Vec::new();
+        for (k, (_, path, arm, _, _)) in arms.iter().enumerate() {
+            if arm.end_effector.is_some() && !named_arms {
+                return Err(cx.invalid(
+                    "arm.end_effector",
+                    "a one-arm file gives its hand at the top level (`end_effector`)",
+                ));
+            }
+            let fo = rig.fixture_offset_of(k);
+            end_effectors.push(match (&arm.end_effector, &raw.end_effector) {
+                (Some(e), _) => e
+                    .resolve(ls)
+                    .map_err(|(f, m)| cx.invalid(format!("{path}.{f}"), m))?,
+                (None, Some(e)) => e.resolve(ls).map_err(|(f, m)| cx.invalid(&f, m))?,
+                (None, None) => super::end_effector::EndEffector::default_for(&Vector3::new(
+                    nominal[fo],
+                    nominal[fo + 1],
+                    nominal[fo + 2],
+                )),
+            });
+        }
         notes.end_effector = raw.end_effector.clone();
+        notes.arm_end_effectors = arms.iter().map(|a| a.2.end_effector.clone()).collect();
         notes.calibration_rationale = raw.calibration.rationale.clone();
         notes.stereo_rationale = raw.stereo.as_ref().and_then(|s| s.rationale.clone());
         notes.tie_notes = raw
@@ -689,7 +709,7 @@ impl Robot {
             description: raw.description,
             units,
             fixture_radii: radii,
-            end_effector,
+            end_effectors,
             stereo,
             sets,
             default_set: raw.default_set,
@@ -704,6 +724,13 @@ impl Robot {
     /// Arm 0's fixture (ball) radius, m (the only one of a one-arm robot).
     pub fn fixture_radius(&self) -> f64 {
         self.fixture_radii[0]
+    }
+
+    /// Arm `arm`'s hand and fixture geometry (arm 0's for an index past the last arm).
+    pub fn end_effector(&self, arm: usize) -> &super::end_effector::EndEffector {
+        self.end_effectors
+            .get(arm)
+            .unwrap_or(&self.end_effectors[0])
     }
 
     /// A parameter set by name (`None`: the file's default set).
@@ -815,6 +842,7 @@ impl Robot {
             joints: rig.joints(ChainId::Arm(k)).iter().map(raw_joint).collect(),
             mount: raw_mount(MountId::Arm(k)),
             fixture: with_fixture.then(|| raw_fixture(k)),
+            end_effector: self.raw_notes.arm_end_effectors.get(k).cloned().flatten(),
         };
         let raw = RawRobot {
             name: rig.name().to_string(),

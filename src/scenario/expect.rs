@@ -229,6 +229,31 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
                 }
                 // A sweep's expectation: nothing to judge on a row.
                 Expect::PlannedVsRandom => {}
+                Expect::NoWorseThan => {
+                    let other = spec.compare_with.as_deref().and_then(|e| {
+                        s.rows
+                            .iter()
+                            .find(|o| o.experiment == e && o.test == row.test && o.arm == row.arm)
+                    });
+                    match other {
+                        Some(o) => out.push(paired_no_worse(
+                            subject.clone(),
+                            "workspace error - compared row's, mm",
+                            &row.workspace_mm,
+                            &o.workspace_mm,
+                            &format!("no worse than {} on the held-out workspace", o.experiment),
+                        )),
+                        None => out.push(Check {
+                            pass: false,
+                            ..skipped(
+                                Kind::Theory,
+                                subject.clone(),
+                                "workspace error - compared row's, mm",
+                                "no row of `compare_with` with the same test set and arm",
+                            )
+                        }),
+                    }
+                }
                 Expect::FloorBound => match (&row.floor_ratio, row.floor_ratio_expected) {
                     (Some(r), Some(e)) => out.push(mean_bound(
                         subject.clone(),
@@ -371,7 +396,10 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
 
 /// `Exp. 1 / Full (Tbl. 3) / DS1`.
 pub fn row_subject(row: &super::summary::RowSummary) -> String {
-    format!("{} / {} / {}", row.experiment, row.label, row.test)
+    match &row.arm {
+        Some(a) => format!("{} / {} / {} / {a}", row.experiment, row.label, row.test),
+        None => format!("{} / {} / {}", row.experiment, row.label, row.test),
+    }
 }
 
 /// The finder is unbiased along the ray to first order: the seeds' mean bias within
@@ -500,6 +528,40 @@ pub fn regression_check(
     }
 }
 
+/// `a` no worse than `b`, paired over seeds: the mean of `a - b` at most `t(n-1, 0.99)` standard
+/// errors plus 1 % of `b`'s mean.
+fn paired_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str) -> Check {
+    let per_seed =
+        |s: &Stat| -> Vec<f64> { s.values.iter().map(|v| v.unwrap_or(f64::NAN)).collect() };
+    let d: Vec<f64> = per_seed(a)
+        .iter()
+        .zip(&per_seed(b))
+        .map(|(x, y)| x - y)
+        .filter(|v| v.is_finite())
+        .collect();
+    let n = d.len();
+    if n < 2 {
+        return skipped(Kind::Theory, subject, metric, "one seed: no standard error");
+    }
+    let m = d.iter().sum::<f64>() / n as f64;
+    let sd = (d.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
+    let slack = t_quantile(n - 1, 0.99) * sd / (n as f64).sqrt() + 0.01 * b.mean;
+    Check {
+        kind: Kind::Theory,
+        subject,
+        metric: metric.into(),
+        value: m,
+        lo: f64::NEG_INFINITY,
+        hi: slack,
+        rule: format!(
+            "{what}: paired mean difference {m:+.3} mm <= {slack:.3} mm (t(n-1, 0.99) standard errors of {n} seeds, plus 1 % of {:.2} mm)",
+            b.mean
+        ),
+        pass: m <= slack,
+        note: None,
+    }
+}
+
 /// The `planned_vs_random` checks of a sweep (see [`Expect::PlannedVsRandom`]).
 fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) -> Vec<Check> {
     let mut out = Vec::new();
@@ -516,42 +578,13 @@ fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) ->
         |s: &Stat| -> Vec<f64> { s.values.iter().map(|v| v.unwrap_or(f64::NAN)).collect() };
     for (name, rows) in planned {
         for (r, p) in sw.rows.iter().zip(rows) {
-            let (a, b) = (per_seed(&p.mean_error_mm), per_seed(&r.mean_error_mm));
-            let d: Vec<f64> = a
-                .iter()
-                .zip(&b)
-                .map(|(x, y)| x - y)
-                .filter(|v| v.is_finite())
-                .collect();
-            let n = d.len();
-            let subject = format!("sweep: {} training poses, {name}", r.train_size);
-            if n < 2 {
-                out.push(skipped(
-                    Kind::Theory,
-                    subject,
-                    "planned - random, mm",
-                    "one seed: no standard error",
-                ));
-                continue;
-            }
-            let m = d.iter().sum::<f64>() / n as f64;
-            let sd = (d.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
-            let slack =
-                t_quantile(n - 1, 0.99) * sd / (n as f64).sqrt() + 0.01 * r.mean_error_mm.mean;
-            out.push(Check {
-                kind: Kind::Theory,
-                subject,
-                metric: "planned - random mean error, mm".into(),
-                value: m,
-                lo: f64::NEG_INFINITY,
-                hi: slack,
-                rule: format!(
-                    "the planned set no worse than random draws: paired mean difference {m:+.3} mm <= {slack:.3} mm (t(n-1, 0.99) standard errors of {n} seeds, plus 1 % of {:.2} mm)",
-                    r.mean_error_mm.mean
-                ),
-                pass: m <= slack,
-                note: None,
-            });
+            out.push(paired_no_worse(
+                format!("sweep: {} training poses, {name}", r.train_size),
+                "planned - random mean error, mm",
+                &p.mean_error_mm,
+                &r.mean_error_mm,
+                "the planned set no worse than random draws",
+            ));
         }
         let at = |rows: &[super::summary::SweepRowSummary], k: usize| {
             rows.iter()

@@ -16,6 +16,9 @@ pub const TRUTH_FORMAT: &str = "handeye-truth/1";
 #[derive(Serialize)]
 struct TruthPose<'a> {
     id: &'a str,
+    /// The arm the neck looked at (the arm of the fields below), on a robot with several arms.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    arm: Option<&'a str>,
     physical_arm_rad: &'a [f64],
     physical_head_rad: &'a [f64],
     grasp_offset_m: [f64; 3],
@@ -119,10 +122,30 @@ pub fn write_datasets(
                     ),
                     None => (None, None),
                 };
+                let rig = &sc.robot.rig;
+                let several = rig.n_arms() > 1;
                 PoseRecord {
                     id: f.pose.id.clone(),
-                    q_arms: Default::default(),
-                    q_arm: f.pose.reading_arm.clone(),
+                    q_arms: if several {
+                        f.pose
+                            .arms
+                            .iter()
+                            .enumerate()
+                            .map(|(k, a)| {
+                                (
+                                    rig.chain_name(crate::robot::ChainId::Arm(k)).to_string(),
+                                    a.reading.clone(),
+                                )
+                            })
+                            .collect()
+                    } else {
+                        Default::default()
+                    },
+                    q_arm: if several {
+                        Vec::new()
+                    } else {
+                        f.pose.reading_arm().to_vec()
+                    },
                     q_head: f.pose.reading_head.clone(),
                     depth_png: png,
                     depth_tiff: tiff,
@@ -171,17 +194,22 @@ pub fn write_datasets(
                 .iter()
                 .map(|f| TruthPose {
                     id: &f.pose.id,
-                    physical_arm_rad: &f.pose.physical_arm,
+                    arm: (sc.robot.rig.n_arms() > 1).then(|| {
+                        sc.robot
+                            .rig
+                            .chain_name(crate::robot::ChainId::Arm(f.pose.target))
+                    }),
+                    physical_arm_rad: f.pose.physical_arm(),
                     physical_head_rad: &f.pose.physical_head,
                     grasp_offset_m: [
-                        f.pose.grasp_offset.x,
-                        f.pose.grasp_offset.y,
-                        f.pose.grasp_offset.z,
+                        f.pose.grasp_offset().x,
+                        f.pose.grasp_offset().y,
+                        f.pose.grasp_offset().z,
                     ],
                     fixture_eye_m: [
-                        f.pose.fixture_eye.x,
-                        f.pose.fixture_eye.y,
-                        f.pose.fixture_eye.z,
+                        f.pose.fixture_eye().x,
+                        f.pose.fixture_eye().y,
+                        f.pose.fixture_eye().z,
                     ],
                 })
                 .collect(),

@@ -365,6 +365,10 @@ pub struct CalibrateSpec {
     /// stereo head's depth scale when `extras.stereo` frees it.
     #[serde(default)]
     pub use_radius: bool,
+    /// Train on these arms' balls only (their names; none: every ball). With `extras.chains`
+    /// this is one step of a sequential calibration: `right` with the head, then `left` alone.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub arms: Vec<String>,
 }
 
 fn yes() -> bool {
@@ -405,6 +409,14 @@ pub struct RowSpec {
     /// The DH set label for the table, e.g. `As-Designed (Tbl. 2)`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub label: Option<String>,
+    /// On a robot with several arms: evaluate this arm's balls only (its observations in the
+    /// test set, and the held-out poses that looked at it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arm: Option<String>,
+    /// For `no_worse_than`: the experiment whose row of the same test set and arm this row is
+    /// compared with.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub compare_with: Option<String>,
 }
 
 /// A check on a row, over the scenario's seeds.
@@ -423,6 +435,12 @@ pub enum Expect {
     /// one-sided 99 % t bound plus 1 %), and 20 planned poses come within 10 % of 60 random ones
     /// (where both sizes are swept).
     PlannedVsRandom,
+    /// Theory: on the held-out workspace poses, this row's calibration is no worse than the row
+    /// of experiment `compare_with` with the same test set and arm: the seeds' paired mean
+    /// difference is at most a one-sided 99 % t bound of its standard error plus 1 % of the other
+    /// row's mean (the rule of `planned_vs_random`). For a calibration that is at least as good
+    /// by design, such as several chains at once against one after the other.
+    NoWorseThan,
 }
 
 /// A training-set-size sweep (Table 6).

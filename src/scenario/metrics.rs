@@ -22,8 +22,10 @@ pub fn workspace_error(robot: &Robot, params: &Params, poses: &[SimPose]) -> f64
     let d: f64 = poses
         .iter()
         .map(|p| {
-            prep.fixture_in_eye(&p.reading_arm, &p.reading_head)
-                .map(|e| (e - p.fixture_eye).norm())
+            robot
+                .rig
+                .prepare_pose_of(p.target, p.reading_arm(), &p.reading_head)
+                .map(|pose| (prep.fixture_in_eye_at(&pose) - p.fixture_eye()).norm())
                 .unwrap_or(f64::NAN)
         })
         .sum();
@@ -47,10 +49,10 @@ pub fn workspace_body_error(
     let d: f64 = poses
         .iter()
         .map(|p| {
-            let model = prep.fixture_in_body(&p.reading_arm);
+            let model = prep.fixture_in_body_of(p.target, p.reading_arm());
             let cam = true_prep.camera_pose(&p.physical_head);
             match (model, cam) {
-                (Ok(m), Ok(c)) => (m - c.transform_point(&p.fixture_eye)).norm(),
+                (Ok(m), Ok(c)) => (m - c.transform_point(&p.fixture_eye())).norm(),
                 _ => f64::NAN,
             }
         })
@@ -173,8 +175,9 @@ pub fn finder_errors(
     let per: Vec<FrameError> = obs
         .par_iter()
         .filter_map(|o| {
-            let f = frames.get(o.id.as_str())?;
-            let truth = f.pose.fixture_eye;
+            // A robot with several arms names its observations `POSE:ARM`.
+            let f = frames.get(o.id.split(':').next().unwrap_or(&o.id))?;
+            let truth = f.pose.arms.get(o.arm)?.fixture_eye;
             let app = calib_error.apparent(&stereo, &truth);
             let e = o.measured - app;
             let ray = app.normalize();
@@ -182,7 +185,7 @@ pub fn finder_errors(
             let e1 = Vector3::y().cross(&ray).normalize();
             let e2 = ray.cross(&e1);
             let bound = f.depth.as_ref().and_then(|map| {
-                let r = sc.robot.fixture_radius() * app.z / truth.z;
+                let r = sc.robot.fixture_radii[o.arm] * app.z / truth.z;
                 let (c, n) = crate::detect::crb::ls_covariance(
                     map,
                     &k,

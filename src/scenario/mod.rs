@@ -411,6 +411,21 @@ impl Scenario {
                     _ => Err(bad(f, "give exactly one of `set` and `result_of`".into())),
                 }
             };
+        let arm_name = |f: &str, a: &str| -> Result<usize, ScenarioError> {
+            robot.rig.arm_index(a).ok_or_else(|| {
+                bad(
+                    f,
+                    format!(
+                        "`{a}` is not an arm of {} (its arms: {})",
+                        robot.rig.name(),
+                        (0..robot.rig.n_arms())
+                            .map(|k| robot.rig.chain_name(crate::robot::ChainId::Arm(k)))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                )
+            })
+        };
         let check_cal = |f: &str, c: &CalibrateSpec| -> Result<(), ScenarioError> {
             dataset(&format!("{f}.train"), &c.train)?;
             for (n, v) in [
@@ -429,6 +444,9 @@ impl Scenario {
                     f,
                     "give both prior_mm and prior_deg, or neither".into(),
                 ));
+            }
+            for a in &c.arms {
+                arm_name(&format!("{f}.arms"), a)?;
             }
             Ok(())
         };
@@ -458,6 +476,42 @@ impl Scenario {
             for (j, r) in e.rows.iter().enumerate() {
                 let rf = format!("{f}.rows[{j}]");
                 dataset(&format!("{rf}.test"), &r.test)?;
+                if let Some(a) = &r.arm {
+                    arm_name(&format!("{rf}.arm"), a)?;
+                }
+                match (&r.compare_with, r.expect.contains(&Expect::NoWorseThan)) {
+                    (Some(other), true) => {
+                        let row =
+                            file.experiments
+                                .iter()
+                                .find(|x| &x.name == other)
+                                .and_then(|x| {
+                                    x.rows.iter().find(|o| o.test == r.test && o.arm == r.arm)
+                                });
+                        if row.is_none() {
+                            return Err(bad(
+                                &format!("{rf}.compare_with"),
+                                format!(
+                                    "no experiment `{other}` with a row on {} of the same arm",
+                                    r.test
+                                ),
+                            ));
+                        }
+                    }
+                    (None, true) => {
+                        return Err(bad(
+                            &format!("{rf}.compare_with"),
+                            "missing: `no_worse_than` names the experiment to compare with".into(),
+                        ))
+                    }
+                    (Some(_), false) => {
+                        return Err(bad(
+                            &format!("{rf}.compare_with"),
+                            "only `no_worse_than` compares rows: add it to `expect`".into(),
+                        ))
+                    }
+                    (None, false) => {}
+                }
                 in_time(&format!("{rf}.test"), &r.test, i)?;
                 if r.evaluate == Evaluate::Result && e.calibrate.is_none() {
                     return Err(bad(
@@ -802,8 +856,13 @@ pub fn model_mismatch(robot: &Robot, model: &Params, data: &SimDataset) -> f64 {
         .map(|f| {
             robot
                 .rig
-                .fixture_in_eye(model, &f.pose.reading_arm, &f.pose.reading_head)
-                .map(|p| (p - f.pose.fixture_eye).norm())
+                .fixture_in_eye_of(
+                    model,
+                    f.pose.target,
+                    f.pose.reading_arm(),
+                    &f.pose.reading_head,
+                )
+                .map(|p| (p - f.pose.fixture_eye()).norm())
                 .unwrap_or(f64::NAN)
         })
         .collect();

@@ -21,7 +21,7 @@ use crate::calib::{
     calibrate, evaluate, CalibOptions, Calibration, Loss, Observation, PriorSpec, Selection,
 };
 use crate::detect::{measure_frame, FinderConfig};
-use crate::robot::{Params, Robot};
+use crate::robot::{ChainId, Params, Robot};
 use crate::sim::{SimPose, World};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -102,6 +102,11 @@ pub struct RowResult {
     /// The stereo head's estimated baseline error (true over calibrated, minus 1), when the
     /// calibration freed it.
     pub stereo_baseline_error: Option<f64>,
+    /// The arm the row evaluates, when it names one.
+    pub arm: Option<String>,
+    /// For a result row whose calibration freed head parameters: their mean standard deviation
+    /// (angles, deg), the shared neck's certainty.
+    pub head_sd_deg: Option<f64>,
     /// For a result row on held-out data: its whitened error over the floor's.
     pub floor_ratio: Option<FloorRatio>,
     /// For a result row: the model error (per axis) the calibration estimated, mm.
@@ -113,7 +118,8 @@ pub struct RowResult {
 /// How the BallFinder did on a dataset's frames.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct DetectionSummary {
-    /// Frames.
+    /// Balls looked for: one per frame on a one-arm robot; on one with several arms, each
+    /// frame's ball looked at and every other the model put in view.
     pub frames: usize,
     /// Balls found.
     pub found: usize,
@@ -271,7 +277,10 @@ pub fn finder_of(sc: &Scenario, dataset: &str) -> FinderConfig {
 
 /// Measures every frame of a dataset: the BallFinder on each depth map, seeded where
 /// `seed_params` (what the robot believed) predicts the ball; for `measurement: points`, the true
-/// centre plus the world's point noise. A frame without its depth map is an error.
+/// centre plus the world's point noise. A frame without its depth map is an error. On a robot with
+/// several arms, each frame measures the ball the robot looked at and every other arm's ball that
+/// `seed_params` puts in view (the same range and margins the poses were chosen with), each an
+/// observation `POSE:ARM`.
 pub fn measure(
     sc: &Scenario,
     data: &SimDataset,
@@ -288,59 +297,93 @@ pub fn measure(
     let stereo = robot
         .stereo
         .ok_or_else(|| invalid("the robot file has no `stereo` section".into()))?;
-    let (k, r) = faults.finder_view(&stereo.intrinsics, robot.fixture_radius());
-    let results: Vec<Result<Result<Observation, String>, String>> = data
-        .frames
-        .par_iter()
-        .enumerate()
-        .map(|(i, f)| {
-            let p = &f.pose;
-            let mut obs = Observation {
-                id: p.id.clone(),
-                arm: 0,
-                radius: None,
-                q_arm: p.reading_arm.clone(),
-                q_head: p.reading_head.clone(),
-                measured: nalgebra::Vector3::repeat(f64::NAN),
-                covariance: None,
-            };
-            match sc.file.measurement {
-                Measurement::Depth => {
-                    let map = f
-                        .depth
-                        .as_ref()
-                        .ok_or_else(|| format!("frame {} has no depth map to measure", p.id))?;
-                    let prediction = robot
-                        .rig
-                        .fixture_in_eye(seed_params, &p.reading_arm, &p.reading_head)
-                        .map_err(|e| e.to_string());
-                    Ok(measure_frame(map, &k, r, prediction, finder).map(|found| {
-                        obs.measured = faults.finder_output(found.center);
-                        obs.covariance = found.covariance;
-                        obs.radius = found.radius;
-                        obs
+    let n_arms = robot.rig.n_arms();
+    let pose_opts = sc.file.world.poses.options();
+    type Measured = Result<Vec<Result<Observation, String>>, String>;
+    let results: Vec<Measured> =
+        data.frames
+            .par_iter()
+            .enumerate()
+            .map(|(i, f)| {
+                let p = &f.pose;
+                // The balls to measure: the one looked at, then the others the model puts in view.
+                let arms: Vec<usize> = std::iter::once(p.target)
+                    .chain((0..n_arms).filter(|&a| {
+                        a != p.target
+                            && crate::sim::poses::rejection_of(
+                                robot,
+                                &stereo,
+                                seed_params,
+                                a,
+                                &p.arms[a].reading,
+                                &p.reading_head,
+                                &pose_opts,
+                            )
+                            .is_none()
                     }))
+                    .collect();
+                let mut out = Vec::new();
+                for arm in arms {
+                    let a = &p.arms[arm];
+                    let mut obs = Observation {
+                        id: if n_arms == 1 {
+                            p.id.clone()
+                        } else {
+                            format!("{}:{}", p.id, robot.rig.chain_name(ChainId::Arm(arm)))
+                        },
+                        arm,
+                        radius: None,
+                        q_arm: a.reading.clone(),
+                        q_head: p.reading_head.clone(),
+                        measured: nalgebra::Vector3::repeat(f64::NAN),
+                        covariance: None,
+                    };
+                    match sc.file.measurement {
+                        Measurement::Depth => {
+                            let map = f.depth.as_ref().ok_or_else(|| {
+                                format!("frame {} has no depth map to measure", p.id)
+                            })?;
+                            let (k, r) =
+                                faults.finder_view(&stereo.intrinsics, robot.fixture_radii[arm]);
+                            let prediction = robot
+                                .rig
+                                .fixture_in_eye_of(seed_params, arm, &a.reading, &p.reading_head)
+                                .map_err(|e| e.to_string());
+                            out.push(measure_frame(map, &k, r, prediction, finder).map(|found| {
+                                obs.measured = faults.finder_output(found.center);
+                                obs.covariance = found.covariance;
+                                obs.radius = found.radius;
+                                obs
+                            }));
+                        }
+                        Measurement::Points => {
+                            let noise = sc.point_noise();
+                            // Arm 0's stream is the one-arm robot's; further arms have their own.
+                            let stream = if arm == 0 {
+                                format!("{}/points", data.name)
+                            } else {
+                                format!("{}/points/{arm}", data.name)
+                            };
+                            let mut rr = rng::stream(sc.seed, &stream, i as u64);
+                            let (m, cov) = noise.sample(&a.fixture_eye, &mut rr);
+                            obs.measured = m;
+                            obs.covariance = Some(cov);
+                            out.push(Ok(obs));
+                        }
+                    }
                 }
-                Measurement::Points => {
-                    let noise = sc.point_noise();
-                    let mut rr = rng::stream(sc.seed, &format!("{}/points", data.name), i as u64);
-                    let (m, cov) = noise.sample(&p.fixture_eye, &mut rr);
-                    obs.measured = m;
-                    obs.covariance = Some(cov);
-                    Ok(Ok(obs))
-                }
-            }
-        })
-        .collect();
-    let mut summary = DetectionSummary {
-        frames: results.len(),
-        ..Default::default()
-    };
+                Ok(out)
+            })
+            .collect();
+    let mut summary = DetectionSummary::default();
     let mut obs = Vec::new();
     for r in results {
-        match r.map_err(invalid)? {
-            Ok(o) => obs.push(o),
-            Err(reason) => *summary.not_found.entry(reason).or_default() += 1,
+        for one in r.map_err(invalid)? {
+            summary.frames += 1;
+            match one {
+                Ok(o) => obs.push(o),
+                Err(reason) => *summary.not_found.entry(reason).or_default() += 1,
+            }
         }
     }
     summary.found = obs.len();
@@ -516,6 +559,22 @@ impl Timeline<'_> {
         let cal = match &e.calibrate {
             Some(c) => {
                 let train = self.dataset(format!("experiments[{ei}].calibrate.train"), &c.train)?;
+                let arms: Vec<usize> = c
+                    .arms
+                    .iter()
+                    .filter_map(|a| sc.robot.rig.arm_index(a))
+                    .collect();
+                let kept: Vec<Observation>;
+                let train = if arms.is_empty() {
+                    train
+                } else {
+                    kept = train
+                        .iter()
+                        .filter(|o| arms.contains(&o.arm))
+                        .cloned()
+                        .collect();
+                    &kept
+                };
                 let (robot, o) = calibration_setup(sc, c, self.opts.faults, self.opts.weighting)
                     .map_err(|m| self.invalid(format!("experiments[{ei}].calibrate"), m))?;
                 let cal =
@@ -540,6 +599,25 @@ impl Timeline<'_> {
         for (j, row) in e.rows.iter().enumerate() {
             let field = format!("experiments[{ei}].rows[{j}].test");
             let test = self.dataset(field, &row.test)?;
+            // A row of one arm: that arm's balls and the held-out poses that looked at it.
+            let arm = row.arm.as_deref().and_then(|a| sc.robot.rig.arm_index(a));
+            let kept_test: Vec<Observation>;
+            let test = match arm {
+                Some(a) => {
+                    kept_test = test.iter().filter(|o| o.arm == a).cloned().collect();
+                    &kept_test[..]
+                }
+                None => test,
+            };
+            let kept_ws: Vec<SimPose>;
+            let ws = &self.data.workspace[&row.test];
+            let ws = match arm {
+                Some(a) => {
+                    kept_ws = ws.iter().filter(|p| p.target == a).cloned().collect();
+                    &kept_ws[..]
+                }
+                None => &ws[..],
+            };
             let ds = &self.data.datasets[&row.test];
             let truth = &sc.days[&ds.day];
             let (params, evaluated) = match row.evaluate {
@@ -568,7 +646,6 @@ impl Timeline<'_> {
             };
             let (stats, _) = evaluate(&sc.robot, params, test);
             let (floor, _) = evaluate(&sc.robot, truth, test);
-            let ws = &self.data.workspace[&row.test];
             let floor_ratio = match (&cal, row.evaluate) {
                 (Some(cal), Evaluate::Result)
                     if row.expect.contains(&super::Expect::FloorBound) =>
@@ -600,6 +677,21 @@ impl Timeline<'_> {
                         .iter()
                         .find(|f| f.name == "stereo.baseline_error")
                         .map(|f| f.value),
+                    _ => None,
+                },
+                arm: row.arm.clone(),
+                head_sd_deg: match (&cal, row.evaluate) {
+                    (Some(c), Evaluate::Result) => {
+                        let sd: Vec<f64> = c
+                            .free
+                            .iter()
+                            .filter(|f| {
+                                f.name.starts_with("head.theta") || f.name.starts_with("head.alpha")
+                            })
+                            .map(|f| f.std.to_degrees())
+                            .collect();
+                        (!sd.is_empty()).then(|| sd.iter().sum::<f64>() / sd.len() as f64)
+                    }
                     _ => None,
                 },
                 floor_ratio,
@@ -863,7 +955,7 @@ impl SweepDraws<'_> {
         let cands: Vec<crate::plan::Candidate> = frames
             .iter()
             .map(|f| crate::plan::Candidate {
-                q_arm: f.pose.reading_arm.clone(),
+                q_arm: f.pose.reading_arm().to_vec(),
                 q_head: f.pose.reading_head.clone(),
             })
             .collect();

@@ -141,6 +141,10 @@ pub struct RowSummary {
     pub length_error_mm: Stat,
     /// The estimated stereo baseline error, for rows whose calibration freed it.
     pub stereo_baseline_error: Option<Stat>,
+    /// The arm the row evaluates, when it names one.
+    pub arm: Option<String>,
+    /// The head's free angles' mean standard deviation, deg, for result rows that freed them.
+    pub head_sd_deg: Option<Stat>,
     /// Held-out whitened error over the floor's, for rows that ask for the theory check.
     pub floor_ratio: Option<Stat>,
     /// What theory expects of it (the mean over seeds of sqrt(1 + p / (N - p - 1))).
@@ -353,6 +357,11 @@ pub fn summarize(
                 stereo_baseline_error: r0.stereo_baseline_error.is_some().then(|| {
                     stat(&|r: &SeedReport| r.rows.get(i).and_then(|x| x.stereo_baseline_error))
                 }),
+                arm: r0.arm.clone(),
+                head_sd_deg: r0
+                    .head_sd_deg
+                    .is_some()
+                    .then(|| stat(&|r: &SeedReport| r.rows.get(i).and_then(|x| x.head_sd_deg))),
                 floor_ratio: ratio,
                 floor_ratio_expected: expected,
                 model_error_mm: r0

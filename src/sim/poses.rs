@@ -76,59 +76,101 @@ pub fn rejection(
     pose: &Pose,
     opts: &PoseOptions,
 ) -> Option<String> {
-    let ball = match robot.rig.fixture_in_eye(truth, &pose.q_arm, &pose.q_head) {
-        Ok(b) => b,
-        Err(e) => return Some(e.to_string()),
-    };
+    rejection_of(robot, stereo, truth, 0, &pose.q_arm, &pose.q_head, opts)
+}
+
+/// Why arm `arm`'s ball at readings `q_arm`, `q_head` is not in view by `params`: outside the
+/// stereo range, or not fully inside either image (None: in view).
+pub fn rejection_of(
+    robot: &Robot,
+    stereo: &Stereo,
+    params: &Params,
+    arm: usize,
+    q_arm: &[f64],
+    q_head: &[f64],
+    opts: &PoseOptions,
+) -> Option<String> {
+    match robot.rig.fixture_in_eye_of(params, arm, q_arm, q_head) {
+        Ok(ball) => in_view(stereo, &ball, robot.fixture_radii[arm], opts),
+        Err(e) => Some(e.to_string()),
+    }
+}
+
+/// Why a ball of radius `radius` centred at `ball` (left camera frame) is not in view: outside
+/// the stereo range, or not fully inside either image with the margin (None: in view). The one
+/// check behind every pose's choice, the world's and the planner's.
+pub fn in_view(
+    stereo: &Stereo,
+    ball: &nalgebra::Vector3<f64>,
+    radius: f64,
+    opts: &PoseOptions,
+) -> Option<String> {
     if ball.z < opts.min_range || ball.z > opts.max_range {
         return Some(format!(
-            "ball at depth {:.3} m is outside the stereo range",
+            "ball outside the stereo range: at depth {:.2} m",
             ball.z
         ));
     }
     let k = &stereo.intrinsics;
-    if !k.sphere_inside(&ball, robot.fixture_radius(), opts.margin_px) {
+    if !k.sphere_inside(ball, radius, opts.margin_px) {
         return Some("ball not fully inside the left image".into());
     }
-    if !k.sphere_inside(
-        &stereo.to_right(&ball),
-        robot.fixture_radius(),
-        opts.margin_px,
-    ) {
+    if !k.sphere_inside(&stereo.to_right(ball), radius, opts.margin_px) {
         return Some("ball not fully inside the right image".into());
     }
     None
 }
 
 /// One candidate pose: arm readings uniform within the limits, the neck servoed to where `model`
-/// predicts the fixture, plus the servo's jitter. Draws from `r` only.
+/// predicts the fixture, plus the servo's jitter. Draws from `r` only. A robot with several arms
+/// draws every arm's readings (see [`sample_candidate_arms`]) and returns arm 0's.
 pub fn sample_candidate<R: rand::Rng + ?Sized>(
     robot: &Robot,
     model: &Params,
     opts: &PoseOptions,
     r: &mut R,
 ) -> Result<Pose, String> {
+    let (mut arms, q_head) = sample_candidate_arms(robot, model, 0, opts, r)?;
+    Ok(Pose {
+        q_arm: arms.swap_remove(0),
+        q_head,
+    })
+}
+
+/// One candidate pose of every arm: each arm's readings uniform within its limits (arm 0's drawn
+/// first), the neck servoed to where `model` predicts arm `target`'s fixture, plus the servo's
+/// jitter. Returns each arm's readings and the head's. Draws from `r` only.
+pub fn sample_candidate_arms<R: rand::Rng + ?Sized>(
+    robot: &Robot,
+    model: &Params,
+    target: usize,
+    opts: &PoseOptions,
+    r: &mut R,
+) -> Result<(Vec<Vec<f64>>, Vec<f64>), String> {
     let rig = &robot.rig;
-    let q_arm: Vec<f64> = rig
-        .joints(ChainId::Arm(0))
-        .iter()
-        .map(|j| {
-            if j.upper > j.lower {
-                r.random_range(j.lower..=j.upper)
-            } else {
-                j.lower
-            }
+    let q_arms: Vec<Vec<f64>> = (0..rig.n_arms())
+        .map(|k| {
+            rig.joints(ChainId::Arm(k))
+                .iter()
+                .map(|j| {
+                    if j.upper > j.lower {
+                        r.random_range(j.lower..=j.upper)
+                    } else {
+                        j.lower
+                    }
+                })
+                .collect()
         })
         .collect();
     let heads = rig.joints(ChainId::Head);
     if heads.is_empty() {
-        return Ok(Pose {
-            q_arm,
-            q_head: Vec::new(),
-        });
+        return Ok((q_arms, Vec::new()));
     }
+    let q_target = q_arms
+        .get(target)
+        .ok_or_else(|| format!("the robot has no arm {target}"))?;
     let target = rig
-        .fixture_in_body(model, &q_arm)
+        .fixture_in_body_of(model, target, q_target)
         .map_err(|e| e.to_string())?;
     let start: Vec<f64> = heads
         .iter()
@@ -147,7 +189,7 @@ pub fn sample_candidate<R: rand::Rng + ?Sized>(
             *v = (*v + jitter).clamp(j.lower, j.upper);
         }
     }
-    Ok(Pose { q_arm, q_head: q })
+    Ok((q_arms, q))
 }
 
 /// Generates pose `index` of a set: readings drawn from stream (`seed`, `stream`, `index`) so each

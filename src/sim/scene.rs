@@ -183,18 +183,39 @@ enum Attach {
 pub enum ItemKind {
     /// A chain's link (1-based) or the mount-to-first-joint segment (0).
     Link(ChainId, usize),
-    /// The hand.
-    Hand,
-    /// The calibration ball.
-    FixtureBall,
-    /// The fixture's handle or guard.
-    FixturePart,
+    /// Arm k's hand.
+    Hand(usize),
+    /// The calibration ball arm k holds.
+    FixtureBall(usize),
+    /// The handle or guard of arm k's fixture.
+    FixturePart(usize),
     /// The chest.
     Body,
     /// The floor.
     Floor,
     /// A clutter item (index in the scene config).
     Clutter(usize),
+}
+
+impl ItemKind {
+    /// The arm a hand, a fixture or an arm link belongs to.
+    fn arm(self) -> Option<usize> {
+        match self {
+            ItemKind::Link(ChainId::Arm(k), _)
+            | ItemKind::Hand(k)
+            | ItemKind::FixtureBall(k)
+            | ItemKind::FixturePart(k) => Some(k),
+            _ => None,
+        }
+    }
+
+    /// A hand or the fixture it holds.
+    fn in_hand(self) -> bool {
+        matches!(
+            self,
+            ItemKind::Hand(_) | ItemKind::FixtureBall(_) | ItemKind::FixturePart(_)
+        )
+    }
 }
 
 struct Item {
@@ -213,7 +234,10 @@ pub struct Scene {
     items: Vec<Item>,
     /// Pairs (item indices) allowed to touch: structurally adjacent parts.
     allowed: Vec<(usize, usize)>,
-    fixture_ball: usize,
+    /// Each arm's ball (item index).
+    fixture_balls: Vec<usize>,
+    /// Each arm's name in reports (empty for a one-arm robot: "hand", "arm link 3").
+    arm_names: Vec<String>,
     texture: TextureConfig,
 }
 
@@ -325,7 +349,8 @@ fn builder(shape: SharedShape, index: usize) -> Collider {
 }
 
 impl Scene {
-    /// Builds the scene for a robot with its true parameters `truth` (link lengths come from them).
+    /// Builds the scene for a robot with its true parameters `truth` (link lengths come from them):
+    /// every chain's links, each arm's hand, fixture and ball.
     pub fn new(robot: &Robot, truth: &Params, cfg: &SceneConfig) -> Result<Scene, String> {
         cfg.validate()?;
         let rig = &robot.rig;
@@ -346,8 +371,9 @@ impl Scene {
                 index
             };
         // Links: from each frame's origin to the next one's (at zero readings; the segment of a
-        // revolute link does not depend on its joint).
-        for chain in [ChainId::Arm(0), ChainId::Head] {
+        // revolute link does not depend on its joint). Arms first, in order, then the head.
+        let chains = rig.chains();
+        for &chain in &chains {
             let n = rig.joints(chain).len();
             let zero = vec![0.0; n];
             let frames = prep.link_frames(chain, &zero).map_err(|e| e.to_string())?;
@@ -367,109 +393,112 @@ impl Scene {
                 );
             }
         }
-        let n_arm = rig.joints(ChainId::Arm(0)).len();
-        let hand = Attach::Link(ChainId::Arm(0), n_arm);
-        // The end effector (hand frame): the hand or turret, the handle from the grip to the ball,
-        // the guard around it, the ball.
-        let ee = &robot.end_effector;
-        let pe = truth.fixture(rig);
-        let radius = robot.fixture_radius();
-        match &ee.hand {
-            Hand::Ball { radius } => {
-                add(
-                    &mut world,
-                    SharedShape::ball(*radius),
-                    ItemKind::Hand,
-                    hand,
-                    Frame::identity(),
-                    None,
-                );
-            }
-            Hand::Turret {
-                center,
-                radius,
-                half_height,
-            } => {
-                // A cylinder's axis is its local y: turn it onto the hand frame's z.
-                let mut f = frame_at(*center);
-                f.rot = nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0);
-                add(
-                    &mut world,
-                    SharedShape::cylinder(*half_height, *radius),
-                    ItemKind::Hand,
-                    hand,
-                    f,
-                    None,
-                );
-            }
-            Hand::Gripping {
-                grip,
-                palm_center,
-                palm_half_extents: h,
-                finger_radius,
-                fingers,
-                finger_spacing,
-            } => {
-                add(
-                    &mut world,
-                    SharedShape::cuboid(h.x, h.y, h.z),
-                    ItemKind::Hand,
-                    hand,
-                    frame_at(*palm_center),
-                    None,
-                );
-                for (a, b) in finger_segments(
-                    grip,
-                    &(pe - grip),
-                    palm_center,
-                    ee.handle_radius + finger_radius,
-                    *fingers,
-                    *finger_spacing,
-                ) {
+        let mut fixture_balls = Vec::new();
+        for arm in 0..rig.n_arms() {
+            let n_arm = rig.joints(ChainId::Arm(arm)).len();
+            let hand = Attach::Link(ChainId::Arm(arm), n_arm);
+            // The end effector (hand frame): the hand or turret, the handle from the grip to the
+            // ball, the guard around it, the ball.
+            let ee = robot.end_effector(arm);
+            let pe = truth.fixture_of(rig, arm);
+            let radius = robot.fixture_radii[arm];
+            match &ee.hand {
+                Hand::Ball { radius } => {
                     add(
                         &mut world,
-                        SharedShape::capsule(to_pvec(&a), to_pvec(&b), *finger_radius),
-                        ItemKind::Hand,
+                        SharedShape::ball(*radius),
+                        ItemKind::Hand(arm),
                         hand,
                         Frame::identity(),
                         None,
                     );
                 }
+                Hand::Turret {
+                    center,
+                    radius,
+                    half_height,
+                } => {
+                    // A cylinder's axis is its local y: turn it onto the hand frame's z.
+                    let mut f = frame_at(*center);
+                    f.rot = nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0);
+                    add(
+                        &mut world,
+                        SharedShape::cylinder(*half_height, *radius),
+                        ItemKind::Hand(arm),
+                        hand,
+                        f,
+                        None,
+                    );
+                }
+                Hand::Gripping {
+                    grip,
+                    palm_center,
+                    palm_half_extents: h,
+                    finger_radius,
+                    fingers,
+                    finger_spacing,
+                } => {
+                    add(
+                        &mut world,
+                        SharedShape::cuboid(h.x, h.y, h.z),
+                        ItemKind::Hand(arm),
+                        hand,
+                        frame_at(*palm_center),
+                        None,
+                    );
+                    for (a, b) in finger_segments(
+                        grip,
+                        &(pe - grip),
+                        palm_center,
+                        ee.handle_radius + finger_radius,
+                        *fingers,
+                        *finger_spacing,
+                    ) {
+                        add(
+                            &mut world,
+                            SharedShape::capsule(to_pvec(&a), to_pvec(&b), *finger_radius),
+                            ItemKind::Hand(arm),
+                            hand,
+                            Frame::identity(),
+                            None,
+                        );
+                    }
+                }
             }
-        }
-        let fixture_ball = add(
-            &mut world,
-            SharedShape::ball(radius),
-            ItemKind::FixtureBall,
-            hand,
-            frame_at(pe),
-            None,
-        );
-        let grip = ee.grip();
-        let len = (pe - grip).norm();
-        if len > radius + 1e-3 {
-            let axis = (pe - grip) / len;
-            let a = grip - axis * ee.handle_behind_grip();
-            let b = pe - axis * (radius * 0.5);
-            add(
+            fixture_balls.push(add(
                 &mut world,
-                SharedShape::capsule(to_pvec(&a), to_pvec(&b), ee.handle_radius),
-                ItemKind::FixturePart,
+                SharedShape::ball(radius),
+                ItemKind::FixtureBall(arm),
                 hand,
-                Frame::identity(),
+                frame_at(pe),
                 None,
-            );
-            // A cylinder's axis is its local y: turn it onto the handle.
-            let mut guard = frame_z_along(grip + axis * ee.guard_from_grip, axis);
-            guard.rot *= nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0);
-            add(
-                &mut world,
-                SharedShape::cylinder(ee.guard_thickness / 2.0, ee.guard_radius),
-                ItemKind::FixturePart,
-                hand,
-                guard,
-                None,
-            );
+            ));
+            let grip = ee.grip();
+            let len = (pe - grip).norm();
+            if len > radius + 1e-3 {
+                let axis = (pe - grip) / len;
+                let a = grip - axis * ee.handle_behind_grip();
+                let b = pe - axis * (radius * 0.5);
+                add(
+                    &mut world,
+                    SharedShape::capsule(to_pvec(&a), to_pvec(&b), ee.handle_radius),
+                    ItemKind::FixturePart(arm),
+                    hand,
+                    Frame::identity(),
+                    None,
+                );
+                // A cylinder's axis is its local y: turn it onto the handle.
+                let mut guard = frame_z_along(grip + axis * ee.guard_from_grip, axis);
+                guard.rot *= nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0);
+                add(
+                    &mut world,
+                    SharedShape::cylinder(ee.guard_thickness / 2.0, ee.guard_radius),
+                    ItemKind::FixturePart(arm),
+                    hand,
+                    guard,
+                    None,
+                );
+            }
         }
         if let Some(b) = &cfg.body {
             let h = b.half_extents_m;
@@ -509,34 +538,61 @@ impl Scene {
                 None,
             );
         }
+        let arm_names = if rig.n_arms() == 1 {
+            vec![String::new()]
+        } else {
+            (0..rig.n_arms())
+                .map(|k| rig.chain_name(ChainId::Arm(k)).to_string())
+                .collect()
+        };
         let mut scene = Scene {
             world,
             items,
             allowed: Vec::new(),
-            fixture_ball,
+            fixture_balls,
+            arm_names,
             texture: cfg.texture,
         };
         // Structural contacts: parts that touch at zero readings (a joint's neighbours overlap
         // within the capsules' radius, the shoulder segment runs inside the chest, the hand holds the
         // fixture) never count as collisions.
-        let za = vec![0.0; n_arm];
+        let zeros: Vec<Vec<f64>> = (0..rig.n_arms())
+            .map(|k| vec![0.0; rig.joints(ChainId::Arm(k)).len()])
+            .collect();
         let zh = vec![0.0; rig.joints(ChainId::Head).len()];
-        scene.update(robot, truth, &za, &zh, &Vector3::zeros())?;
+        let za: Vec<&[f64]> = zeros.iter().map(|v| v.as_slice()).collect();
+        scene.update_arms(
+            robot,
+            truth,
+            &za,
+            &zh,
+            &vec![Vector3::zeros(); rig.n_arms()],
+        )?;
         let mut allowed = scene.touching_pairs(&[]);
-        // Each chain's links that have a shape, in order; the arm's last two hold the wrist.
-        let chain_links: [Vec<usize>; 2] = [ChainId::Arm(0), ChainId::Head].map(|c| {
-            let mut v: Vec<usize> = scene
-                .items
+        // Each chain's links that have a shape, in order; an arm's last two hold its wrist.
+        let chain_links: Vec<Vec<usize>> = chains
+            .iter()
+            .map(|&c| {
+                let mut v: Vec<usize> = scene
+                    .items
+                    .iter()
+                    .filter_map(|it| match it.kind {
+                        ItemKind::Link(ch, l) if ch == c => Some(l),
+                        _ => None,
+                    })
+                    .collect();
+                v.sort_unstable();
+                v
+            })
+            .collect();
+        let shaped = |c: ChainId| &chain_links[chains.iter().position(|&x| x == c).unwrap_or(0)];
+        let wrist = |arm: usize, l: usize| {
+            shaped(ChainId::Arm(arm))
                 .iter()
-                .filter_map(|it| match it.kind {
-                    ItemKind::Link(ch, l) if ch == c => Some(l),
-                    _ => None,
-                })
-                .collect();
-            v.sort_unstable();
-            v
-        });
-        let wrist_links: Vec<usize> = chain_links[0].iter().rev().take(2).copied().collect();
+                .rev()
+                .take(2)
+                .any(|&w| w == l)
+        };
         let link_index = |k: ItemKind| match k {
             ItemKind::Link(c, l) => Some((c, l)),
             _ => None,
@@ -548,7 +604,7 @@ impl Scene {
                 let adjacent = match (link_index(a.kind), link_index(b.kind)) {
                     (Some((ca, la)), Some((cb, lb))) => {
                         ca == cb && {
-                            let shaped = &chain_links[if ca == ChainId::Arm(0) { 0 } else { 1 }];
+                            let shaped = shaped(ca);
                             let (x, y) = (
                                 shaped.iter().position(|&l| l == la),
                                 shaped.iter().position(|&l| l == lb),
@@ -558,21 +614,21 @@ impl Scene {
                     }
                     _ => false,
                 };
-                let fixture_in_hand = matches!(
-                    (a.kind, b.kind),
-                    (
-                        ItemKind::Hand | ItemKind::FixturePart | ItemKind::FixtureBall,
-                        ItemKind::Hand | ItemKind::FixturePart | ItemKind::FixtureBall
-                    )
-                ) || (matches!(a.kind, ItemKind::Link(ChainId::Arm(_), l) if l == n_arm)
-                    && matches!(
-                        b.kind,
-                        ItemKind::Hand | ItemKind::FixturePart | ItemKind::FixtureBall
-                    ));
+                let same_arm = a.kind.arm().is_some() && a.kind.arm() == b.kind.arm();
+                let last_link = |k: ItemKind| match k {
+                    ItemKind::Link(ChainId::Arm(arm), l) => {
+                        l == rig.joints(ChainId::Arm(arm)).len()
+                    }
+                    _ => false,
+                };
+                let fixture_in_hand = same_arm
+                    && ((a.kind.in_hand() && b.kind.in_hand())
+                        || (last_link(a.kind) && b.kind.in_hand()));
                 // The wrist's housing lets the hand pass the last links before it (the forearm's
                 // end): the simple shapes here would touch where the real parts do not.
-                let hand_at_wrist = b.kind == ItemKind::Hand
-                    && matches!(a.kind, ItemKind::Link(ChainId::Arm(_), l) if wrist_links.contains(&l));
+                let hand_at_wrist = same_arm
+                    && matches!(b.kind, ItemKind::Hand(_))
+                    && matches!(a.kind, ItemKind::Link(ChainId::Arm(arm), l) if wrist(arm, l));
                 // The neck's links are one head housing: they never collide with each other.
                 let neck = matches!(
                     (a.kind, b.kind),
@@ -593,7 +649,9 @@ impl Scene {
     }
 
     /// Moves every part to the pose of the true robot at physical joint angles `q_arm`, `q_head`
-    /// (the fixture shifted by `grasp_offset` in the hand frame), and refreshes collision detection.
+    /// (the fixture shifted by `grasp_offset` in the hand frame), and refreshes collision
+    /// detection. A robot with several arms: arm 0 there, the others at zero readings (see
+    /// [`Scene::update_arms`]).
     pub fn update(
         &mut self,
         robot: &Robot,
@@ -603,30 +661,64 @@ impl Scene {
         grasp_offset: &Vector3<f64>,
     ) -> Result<(), String> {
         let rig = &robot.rig;
+        let zeros: Vec<Vec<f64>> = (1..rig.n_arms())
+            .map(|k| vec![0.0; rig.joints(ChainId::Arm(k)).len()])
+            .collect();
+        let mut qs: Vec<&[f64]> = vec![q_arm];
+        qs.extend(zeros.iter().map(|v| v.as_slice()));
+        let mut grasps = vec![Vector3::zeros(); rig.n_arms()];
+        grasps[0] = *grasp_offset;
+        self.update_arms(robot, truth, &qs, q_head, &grasps)
+    }
+
+    /// Moves every part to the pose of the true robot at each arm's physical joint angles
+    /// `q_arms[k]` and the head's `q_head` (arm k's fixture shifted by `grasp_offsets[k]` in its
+    /// hand frame), and refreshes collision detection.
+    pub fn update_arms(
+        &mut self,
+        robot: &Robot,
+        truth: &Params,
+        q_arms: &[&[f64]],
+        q_head: &[f64],
+        grasp_offsets: &[Vector3<f64>],
+    ) -> Result<(), String> {
+        let rig = &robot.rig;
+        if q_arms.len() != rig.n_arms() || grasp_offsets.len() != rig.n_arms() {
+            return Err(format!(
+                "the scene needs readings and a grasp for each of the robot's {} arms, got {} and {}",
+                rig.n_arms(),
+                q_arms.len(),
+                grasp_offsets.len()
+            ));
+        }
         let prep = rig.prepare(truth).map_err(|e| e.to_string())?;
-        let arm = prep
-            .link_frames(ChainId::Arm(0), q_arm)
-            .map_err(|e| e.to_string())?;
+        let mut arms = Vec::with_capacity(q_arms.len());
+        for (k, q) in q_arms.iter().enumerate() {
+            arms.push(
+                prep.link_frames(ChainId::Arm(k), q)
+                    .map_err(|e| e.to_string())?,
+            );
+        }
         let head = prep
             .link_frames(ChainId::Head, q_head)
             .map_err(|e| e.to_string())?;
         for it in &self.items {
-            let base = match it.attach {
-                Attach::Body => Frame::identity(),
-                Attach::Link(ChainId::Arm(_), k) => arm[k],
-                Attach::Link(ChainId::Head, k) => head[k],
+            let frames = match it.attach {
+                Attach::Body => None,
+                Attach::Link(ChainId::Arm(a), _) => Some(&arms[a]),
+                Attach::Link(ChainId::Head, _) => Some(&head),
+            };
+            let base = match (it.attach, frames) {
+                (Attach::Link(_, k), Some(f)) => f[k],
+                _ => Frame::identity(),
             };
             let mut local = it.local;
-            if matches!(it.kind, ItemKind::FixtureBall | ItemKind::FixturePart) {
-                local.pos += grasp_offset;
+            if let ItemKind::FixtureBall(a) | ItemKind::FixturePart(a) = it.kind {
+                local.pos += grasp_offsets[a];
             }
             // A prismatic joint changes its link's length: follow it.
-            if let (Some(seg0), Attach::Link(chain, k)) = (it.segment, it.attach) {
-                let frames = if chain == ChainId::Arm(0) {
-                    &arm
-                } else {
-                    &head
-                };
+            if let (Some(seg0), Attach::Link(_, k), Some(frames)) = (it.segment, it.attach, frames)
+            {
                 let seg = frames[k].inverse().compose(&frames[k + 1]).pos;
                 if (seg - seg0).norm() > 1e-9 {
                     if let Some(co) = self.world.colliders.get_mut(it.handle) {
@@ -717,23 +809,44 @@ impl Scene {
     }
 
     fn name(&self, i: usize) -> String {
+        let arm = |k: usize, what: &str| {
+            let n = self.arm_names.get(k).map(String::as_str).unwrap_or("");
+            if n.is_empty() {
+                what.to_string()
+            } else {
+                format!("{n} {what}")
+            }
+        };
         match self.items[i].kind {
-            ItemKind::Link(c, k) => format!(
-                "{} link {k}",
-                if c == ChainId::Head { "head" } else { "arm" }
-            ),
-            ItemKind::Hand => "hand".into(),
-            ItemKind::FixtureBall => "ball".into(),
-            ItemKind::FixturePart => "fixture".into(),
+            ItemKind::Link(ChainId::Head, k) => format!("head link {k}"),
+            ItemKind::Link(ChainId::Arm(a), k) => {
+                let n = self.arm_names.get(a).map(String::as_str).unwrap_or("");
+                format!("{} link {k}", if n.is_empty() { "arm" } else { n })
+            }
+            ItemKind::Hand(a) => arm(a, "hand"),
+            ItemKind::FixtureBall(a) => arm(a, "ball"),
+            ItemKind::FixturePart(a) => arm(a, "fixture"),
             ItemKind::Body => "body".into(),
             ItemKind::Floor => "floor".into(),
             ItemKind::Clutter(k) => format!("clutter {k}"),
         }
     }
 
-    /// Whether something hides the fixture ball (centre `ball`, body frame, radius `r`) from a camera
-    /// at `eye` (body frame): rays to the centre and to 8 points of the ball's visible cap.
+    /// Whether something hides arm 0's fixture ball (centre `ball`, body frame, radius `r`) from a
+    /// camera at `eye` (body frame): rays to the centre and to 8 points of the ball's visible cap.
     pub fn ball_occluded(&self, eye: &Vector3<f64>, ball: &Vector3<f64>, r: f64) -> Option<String> {
+        self.ball_occluded_of(0, eye, ball, r)
+    }
+
+    /// [`Scene::ball_occluded`] for arm `arm`'s ball (another arm's ball may hide it).
+    pub fn ball_occluded_of(
+        &self,
+        arm: usize,
+        eye: &Vector3<f64>,
+        ball: &Vector3<f64>,
+        r: f64,
+    ) -> Option<String> {
+        let own = self.fixture_balls.get(arm).copied();
         let to_eye = (eye - ball).normalize();
         let basis = frame_z_along(*ball, to_eye);
         let mut targets = vec![ball + to_eye * r];
@@ -751,7 +864,7 @@ impl Scene {
             let dist = d.norm();
             let ray = Ray::new(to_pvec(eye), to_pvec(&(d / dist)));
             for (i, it) in self.items.iter().enumerate() {
-                if i == self.fixture_ball {
+                if Some(i) == own {
                     continue;
                 }
                 let Some(co) = self.world.colliders.get(it.handle) else {
@@ -772,9 +885,9 @@ impl Scene {
         let t = &self.texture;
         let x = match kind {
             ItemKind::Link(..) => t.links,
-            ItemKind::Hand => t.hand,
-            ItemKind::FixtureBall => t.ball,
-            ItemKind::FixturePart => t.fixture_parts,
+            ItemKind::Hand(_) => t.hand,
+            ItemKind::FixtureBall(_) => t.ball,
+            ItemKind::FixturePart(_) => t.fixture_parts,
             ItemKind::Body => t.body,
             ItemKind::Floor => t.floor,
             ItemKind::Clutter(_) => t.clutter,

@@ -115,19 +115,19 @@ impl Unmodeled {
     }
 }
 
-/// What one pose's unmodeled errors make of its joint angles and fixture.
+/// What one pose's unmodeled errors make of its joint angles and fixtures.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PoseTruth {
-    /// Readings the robot reports (quantised, noisy).
-    pub reading_arm: Vec<f64>,
-    /// See `reading_arm`.
+    /// Each arm's readings the robot reports (quantised, noisy), in arm order.
+    pub reading_arms: Vec<Vec<f64>>,
+    /// The head's readings.
     pub reading_head: Vec<f64>,
-    /// Physical joint angles (encoder angle plus compliance deflection).
-    pub physical_arm: Vec<f64>,
-    /// See `physical_arm`.
+    /// Each arm's physical joint angles (encoder angle plus compliance deflection).
+    pub physical_arms: Vec<Vec<f64>>,
+    /// The head's physical joint angles.
     pub physical_head: Vec<f64>,
-    /// The fixture's offset from its nominal place in the hand frame this pose, m.
-    pub grasp_offset: Vector3<f64>,
+    /// Each arm's fixture offset from its nominal place in its hand frame this pose, m.
+    pub grasp_offsets: Vec<Vector3<f64>>,
 }
 
 fn read<R: Rng + ?Sized>(e: f64, step: f64, noise: &Normal<f64>, r: &mut R) -> f64 {
@@ -139,53 +139,73 @@ fn read<R: Rng + ?Sized>(e: f64, step: f64, noise: &Normal<f64>, r: &mut R) -> f
     q + noise.sample(r)
 }
 
-/// Applies the errors to encoder angles `enc_arm`, `enc_head` (the joints' true angles relative to
-/// their encoders' zeros), with the true parameters `truth`.
+/// Applies the errors to encoder angles `enc_arms` (one slice per arm, in arm order) and
+/// `enc_head` (the joints' true angles relative to their encoders' zeros), with the true
+/// parameters `truth`. Draws arm 0's readings, the head's, arm 0's grasp, then each further arm's
+/// readings and grasp: a one-arm robot's draws are those of one arm alone.
 pub fn apply<R: Rng + ?Sized>(
     u: &Unmodeled,
     robot: &Robot,
     truth: &Params,
-    enc_arm: &[f64],
+    enc_arms: &[&[f64]],
     enc_head: &[f64],
     r: &mut R,
 ) -> Result<PoseTruth, String> {
     let noise = Normal::new(0.0, u.joint_noise_deg.to_radians()).map_err(|e| e.to_string())?;
     let step = u.encoder_step_deg.to_radians();
-    let reading_arm: Vec<f64> = enc_arm.iter().map(|&e| read(e, step, &noise, r)).collect();
-    let reading_head: Vec<f64> = enc_head.iter().map(|&e| read(e, step, &noise, r)).collect();
     let grasp = Normal::new(0.0, u.grasp_sigma_mm / 1000.0).map_err(|e| e.to_string())?;
-    let grasp_offset = Vector3::new(grasp.sample(r), grasp.sample(r), grasp.sample(r));
-    let mut physical_arm = enc_arm.to_vec();
-    if u.compliance_deg_per_nm > 0.0 {
-        let deflection = gravity_deflection(u, robot, truth, enc_arm)?;
-        for (q, d) in physical_arm.iter_mut().zip(deflection) {
-            *q += d;
+    let mut reading_arms = Vec::with_capacity(enc_arms.len());
+    let mut grasp_offsets = Vec::with_capacity(enc_arms.len());
+    let mut reading_head = Vec::new();
+    for (k, enc) in enc_arms.iter().enumerate() {
+        reading_arms.push(enc.iter().map(|&e| read(e, step, &noise, r)).collect());
+        if k == 0 {
+            reading_head = enc_head.iter().map(|&e| read(e, step, &noise, r)).collect();
         }
+        grasp_offsets.push(Vector3::new(
+            grasp.sample(r),
+            grasp.sample(r),
+            grasp.sample(r),
+        ));
+    }
+    let mut physical_arms = Vec::with_capacity(enc_arms.len());
+    for (k, enc) in enc_arms.iter().enumerate() {
+        let mut physical = enc.to_vec();
+        if u.compliance_deg_per_nm > 0.0 {
+            let deflection = gravity_deflection(u, robot, truth, k, enc)?;
+            for (q, d) in physical.iter_mut().zip(deflection) {
+                *q += d;
+            }
+        }
+        physical_arms.push(physical);
     }
     Ok(PoseTruth {
-        reading_arm,
+        reading_arms,
         reading_head,
-        physical_arm,
+        physical_arms,
         physical_head: enc_head.to_vec(),
-        grasp_offset,
+        grasp_offsets,
     })
 }
 
-/// Per arm joint, the deflection (rad) of a compliant joint under the gravity torque of the links
-/// beyond it (mass per metre at their midpoints) and the payload at the fixture. Gravity is the body
-/// frame's -z.
+/// Per joint of arm `arm`, the deflection (rad) of a compliant joint under the gravity torque of
+/// the links beyond it (mass per metre at their midpoints) and the payload at the fixture. Gravity
+/// is the body frame's -z.
 pub fn gravity_deflection(
     u: &Unmodeled,
     robot: &Robot,
     truth: &Params,
+    arm: usize,
     q_arm: &[f64],
 ) -> Result<Vec<f64>, String> {
     let rig = &robot.rig;
     let prep = rig.prepare(truth).map_err(|e| e.to_string())?;
     let frames = prep
-        .link_frames(ChainId::Arm(0), q_arm)
+        .link_frames(ChainId::Arm(arm), q_arm)
         .map_err(|e| e.to_string())?;
-    let fixture = prep.fixture_in_body(q_arm).map_err(|e| e.to_string())?;
+    let fixture = prep
+        .fixture_in_body_of(arm, q_arm)
+        .map_err(|e| e.to_string())?;
     let g = Vector3::new(0.0, 0.0, -9.81);
     let n = q_arm.len();
     let c = u.compliance_deg_per_nm.to_radians();

@@ -4,7 +4,7 @@
 //! errors, and renders the depth maps the stereo head would deliver, whether or not the real ball
 //! ended up in view.
 
-use super::poses::{sample_candidate, PoseOptions};
+use super::poses::{in_view, sample_candidate_arms, PoseOptions};
 use super::render::{render_into, TrueDepth};
 use super::scene::{ClutterItem, Scene, SceneConfig};
 use crate::base::rng;
@@ -56,7 +56,8 @@ impl Default for PoseConfig {
 }
 
 impl PoseConfig {
-    fn options(&self) -> PoseOptions {
+    /// The pose rules as the samplers take them (angles in rad).
+    pub fn options(&self) -> PoseOptions {
         PoseOptions {
             aim_jitter: self.aim_jitter_deg.to_radians(),
             min_range: self.min_range_m,
@@ -178,23 +179,35 @@ pub enum SimError {
     },
 }
 
-/// One simulated pose: what the robot logs and what the world knows.
+/// One arm in a simulated pose: what the robot logs of it and what the world knows.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ArmTruth {
+    /// Reported readings (rad).
+    pub reading: Vec<f64>,
+    /// Physical joint angles (rad).
+    pub physical: Vec<f64>,
+    /// The fixture's offset in the hand this pose, m.
+    pub grasp_offset: Vector3<f64>,
+    /// The true fixture centre in the left camera's optical frame, m (wherever it is: in view or
+    /// not).
+    pub fixture_eye: Vector3<f64>,
+}
+
+/// One simulated pose: what the robot logs and what the world knows, for every arm. The neck was
+/// aimed at arm `target`'s ball; the accessors without an arm (`reading_arm`, `fixture_eye`, ...)
+/// are that arm's.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SimPose {
     /// Pose id.
     pub id: String,
-    /// Reported arm readings (rad).
-    pub reading_arm: Vec<f64>,
+    /// The arm whose ball the robot looked at (0 for a one-arm robot).
+    pub target: usize,
+    /// Every arm, in arm order.
+    pub arms: Vec<ArmTruth>,
     /// Reported head readings (rad).
     pub reading_head: Vec<f64>,
-    /// Physical arm joint angles (rad).
-    pub physical_arm: Vec<f64>,
     /// Physical head joint angles (rad).
     pub physical_head: Vec<f64>,
-    /// The fixture's offset in the hand this pose, m.
-    pub grasp_offset: Vector3<f64>,
-    /// The true fixture centre in the left camera's optical frame, m.
-    pub fixture_eye: Vector3<f64>,
     /// The distractor ball's centre in the same frame, m, when the world has one and the pose was
     /// rendered.
     pub distractor_eye: Option<Vector3<f64>>,
@@ -203,25 +216,74 @@ pub struct SimPose {
 }
 
 impl SimPose {
-    /// A pose from what the unmodeled errors made of its readings, with the true fixture `eye`
-    /// (no distractor placed yet).
+    /// A pose from what the unmodeled errors made of its readings, with each arm's true fixture
+    /// `eyes` (no distractor placed yet).
     fn new(
         id: String,
+        target: usize,
         pt: super::unmodeled::PoseTruth,
-        eye: Vector3<f64>,
+        eyes: Vec<Vector3<f64>>,
         attempts: usize,
     ) -> SimPose {
+        let arms = pt
+            .reading_arms
+            .into_iter()
+            .zip(pt.physical_arms)
+            .zip(pt.grasp_offsets)
+            .zip(eyes)
+            .map(
+                |(((reading, physical), grasp_offset), fixture_eye)| ArmTruth {
+                    reading,
+                    physical,
+                    grasp_offset,
+                    fixture_eye,
+                },
+            )
+            .collect();
         SimPose {
             id,
-            reading_arm: pt.reading_arm,
+            target,
+            arms,
             reading_head: pt.reading_head,
-            physical_arm: pt.physical_arm,
             physical_head: pt.physical_head,
-            grasp_offset: pt.grasp_offset,
-            fixture_eye: eye,
             distractor_eye: None,
             attempts,
         }
+    }
+
+    /// The target arm.
+    pub fn arm(&self) -> &ArmTruth {
+        &self.arms[self.target]
+    }
+
+    /// The target arm's reported readings (rad).
+    pub fn reading_arm(&self) -> &[f64] {
+        &self.arm().reading
+    }
+
+    /// The target arm's physical joint angles (rad).
+    pub fn physical_arm(&self) -> &[f64] {
+        &self.arm().physical
+    }
+
+    /// The target arm's fixture offset in its hand, m.
+    pub fn grasp_offset(&self) -> Vector3<f64> {
+        self.arm().grasp_offset
+    }
+
+    /// The target arm's true fixture centre in the left camera's optical frame, m.
+    pub fn fixture_eye(&self) -> Vector3<f64> {
+        self.arm().fixture_eye
+    }
+
+    /// Every arm's physical joint angles, for [`Scene::update_arms`].
+    pub fn physical_arms(&self) -> Vec<&[f64]> {
+        self.arms.iter().map(|a| a.physical.as_slice()).collect()
+    }
+
+    /// Every arm's grasp offset, for [`Scene::update_arms`].
+    pub fn grasp_offsets(&self) -> Vec<Vector3<f64>> {
+        self.arms.iter().map(|a| a.grasp_offset).collect()
     }
 }
 
@@ -391,6 +453,7 @@ impl<'a> World<'a> {
 
     /// The frames of given readings (prerecorded configurations): no sampling, no aiming, no
     /// rejection; a pose whose ball is not in view is still returned (its depth map shows why).
+    /// One-arm robots only (a log's pose holds one arm's readings).
     pub fn replay(
         &self,
         truth: &Params,
@@ -399,25 +462,32 @@ impl<'a> World<'a> {
         stream: &str,
         render_depth: bool,
     ) -> Result<Vec<SimFrame>, SimError> {
+        if self.robot.rig.n_arms() != 1 {
+            return Err(SimError::Config(format!(
+                "{}: prerecorded poses replay one arm's readings, and this robot has {} arms",
+                self.robot.origin,
+                self.robot.rig.n_arms()
+            )));
+        }
         let mut scene = Scene::new(self.robot, truth, &self.scene_cfg).map_err(SimError::Config)?;
         let mut out = Vec::new();
         let mut bufs = Buffers::default();
         for (i, (id, qa, qh)) in poses.iter().enumerate() {
             let mut r = rng::stream(seed, stream, i as u64);
-            let pt = apply(&self.cfg.unmodeled, self.robot, truth, qa, qh, &mut r)
+            let pt = apply(&self.cfg.unmodeled, self.robot, truth, &[qa], qh, &mut r)
                 .map_err(|e| SimError::Config(format!("pose {id}: {e}")))?;
-            let eye = self
-                .true_fixture_eye(truth, &pt.physical_arm, &pt.physical_head, &pt.grasp_offset)
+            let eyes = self
+                .true_fixture_eyes(truth, &pt)
                 .map_err(|e| SimError::Config(format!("pose {id}: {e}")))?;
-            let mut pose = SimPose::new(id.clone(), pt, eye, 1);
+            let mut pose = SimPose::new(id.clone(), 0, pt, eyes, 1);
             let depth = if render_depth {
                 scene
-                    .update(
+                    .update_arms(
                         self.robot,
                         truth,
-                        &pose.physical_arm,
+                        &pose.physical_arms(),
                         &pose.physical_head,
-                        &pose.grasp_offset,
+                        &pose.grasp_offsets(),
                     )
                     .map_err(SimError::Config)?;
                 self.place_distractor(&mut scene, truth, &mut pose, seed, stream, i)?;
@@ -430,28 +500,34 @@ impl<'a> World<'a> {
         Ok(out)
     }
 
-    fn true_fixture_eye(
+    /// Every arm's true fixture centre in the eye frame at the pose's physical angles, each shifted
+    /// by its grasp offset.
+    fn true_fixture_eyes(
         &self,
         truth: &Params,
-        q_arm: &[f64],
-        q_head: &[f64],
-        grasp: &Vector3<f64>,
-    ) -> Result<Vector3<f64>, String> {
+        pt: &super::unmodeled::PoseTruth,
+    ) -> Result<Vec<Vector3<f64>>, String> {
+        let rig = &self.robot.rig;
         let mut p = truth.clone();
-        let f0 = self.robot.rig.fixture_offset();
-        for k in 0..3 {
-            p[f0 + k] += grasp[k];
+        for (arm, g) in pt.grasp_offsets.iter().enumerate() {
+            let f0 = rig.fixture_offset_of(arm);
+            for k in 0..3 {
+                p[f0 + k] += g[k];
+            }
         }
-        self.robot
-            .rig
-            .fixture_in_eye(&p, q_arm, q_head)
-            .map_err(|e| e.to_string())
+        (0..rig.n_arms())
+            .map(|arm| {
+                rig.fixture_in_eye_of(&p, arm, &pt.physical_arms[arm], &pt.physical_head)
+                    .map_err(|e| e.to_string())
+            })
+            .collect()
     }
 
     /// Pose `i`: candidates drawn until the robot's model (`model`, and `believed`, its scene)
-    /// says the ball is in range and fully inside both images, the arm collides with nothing and
+    /// says the ball is in range and fully inside both images, the arms collide with nothing and
     /// nothing hides the ball; then the true robot (`truth`, `scene`) moves there and, with
-    /// `render_depth`, its depth map is rendered, wherever the real ball ended up.
+    /// `render_depth`, its depth map is rendered, wherever the real ball ended up. A robot with
+    /// several arms moves them all and looks at arm `i mod n`'s ball.
     #[allow(clippy::too_many_arguments)]
     fn one(
         &self,
@@ -466,18 +542,19 @@ impl<'a> World<'a> {
     ) -> Result<SimFrame, SimError> {
         let robot = self.robot;
         let opts = self.cfg.poses.options();
-        let k = &self.stereo.intrinsics;
-        let radius = robot.fixture_radius();
+        let target = i % robot.rig.n_arms();
+        let radius = robot.fixture_radii[target];
         let mut r = rng::stream(seed, stream, i as u64);
         let mut local = Rejections::default();
         let pc = &self.cfg.poses;
-        let no_grasp = Vector3::zeros();
+        let no_grasp = vec![Vector3::zeros(); robot.rig.n_arms()];
         for attempt in 1..=opts.max_attempts {
             let mut reject = |why: String| {
                 local.add(&why);
                 rejections.add(&why);
             };
-            let cand = match sample_candidate(robot, model, &opts, &mut r) {
+            let (q_arms, q_head) = match sample_candidate_arms(robot, model, target, &opts, &mut r)
+            {
                 Ok(c) => c,
                 Err(e) => {
                     reject(e);
@@ -485,31 +562,24 @@ impl<'a> World<'a> {
                 }
             };
             // What the robot believes about the commanded pose.
-            let eye = match robot.rig.fixture_in_eye(model, &cand.q_arm, &cand.q_head) {
+            let eye = match robot
+                .rig
+                .fixture_in_eye_of(model, target, &q_arms[target], &q_head)
+            {
                 Ok(e) => e,
                 Err(e) => {
                     reject(e.to_string());
                     continue;
                 }
             };
-            if eye.z < opts.min_range || eye.z > opts.max_range {
-                reject(format!(
-                    "ball outside the stereo range: at depth {:.2} m",
-                    eye.z
-                ));
+            if let Some(why) = in_view(&self.stereo, &eye, radius, &opts) {
+                reject(why);
                 continue;
             }
-            if !k.sphere_inside(&eye, radius, opts.margin_px) {
-                reject("ball not fully inside the left image".into());
-                continue;
-            }
-            if !k.sphere_inside(&self.stereo.to_right(&eye), radius, opts.margin_px) {
-                reject("ball not fully inside the right image".into());
-                continue;
-            }
+            let qs: Vec<&[f64]> = q_arms.iter().map(|q| q.as_slice()).collect();
             if pc.check_collisions || pc.check_occlusion {
                 believed
-                    .update(robot, model, &cand.q_arm, &cand.q_head, &no_grasp)
+                    .update_arms(robot, model, &qs, &q_head, &no_grasp)
                     .map_err(SimError::Config)?;
             }
             if pc.check_collisions {
@@ -521,40 +591,33 @@ impl<'a> World<'a> {
             if pc.check_occlusion {
                 let cam = robot
                     .rig
-                    .camera_pose(model, &cand.q_head)
+                    .camera_pose(model, &q_head)
                     .map_err(|e| SimError::Config(e.to_string()))?;
                 let ball_body = cam.transform_point(&eye);
                 let right = cam.transform_point(&Vector3::new(self.stereo.baseline, 0.0, 0.0));
                 if let Some(why) = believed
-                    .ball_occluded(&cam.pos, &ball_body, radius)
-                    .or_else(|| believed.ball_occluded(&right, &ball_body, radius))
+                    .ball_occluded_of(target, &cam.pos, &ball_body, radius)
+                    .or_else(|| believed.ball_occluded_of(target, &right, &ball_body, radius))
                 {
                     reject(format!("occluded: {why}"));
                     continue;
                 }
             }
             // The robot moves there: the truth decides what its joints and the ball really do.
-            let pt = apply(
-                &self.cfg.unmodeled,
-                robot,
-                truth,
-                &cand.q_arm,
-                &cand.q_head,
-                &mut r,
-            )
-            .map_err(SimError::Config)?;
-            let eye = self
-                .true_fixture_eye(truth, &pt.physical_arm, &pt.physical_head, &pt.grasp_offset)
+            let pt = apply(&self.cfg.unmodeled, robot, truth, &qs, &q_head, &mut r)
+                .map_err(SimError::Config)?;
+            let eyes = self
+                .true_fixture_eyes(truth, &pt)
                 .map_err(|e| SimError::Config(format!("{stream} pose {i}: {e}")))?;
-            let mut pose = SimPose::new(format!("{i:04}"), pt, eye, attempt);
+            let mut pose = SimPose::new(format!("{i:04}"), target, pt, eyes, attempt);
             let depth = if render_depth {
                 scene
-                    .update(
+                    .update_arms(
                         robot,
                         truth,
-                        &pose.physical_arm,
+                        &pose.physical_arms(),
                         &pose.physical_head,
-                        &pose.grasp_offset,
+                        &pose.grasp_offsets(),
                     )
                     .map_err(SimError::Config)?;
                 self.place_distractor(scene, truth, &mut pose, seed, stream, i)?;
@@ -587,12 +650,13 @@ impl<'a> World<'a> {
         };
         // Its own stream, so adding a distractor changes nothing else about the world.
         let mut r = rng::stream(seed, &format!("{stream}/distractor"), i as u64);
-        let view = pose.fixture_eye.normalize();
+        let fixture_eye = pose.fixture_eye();
+        let view = fixture_eye.normalize();
         let e1 = view.cross(&Vector3::x()).normalize();
         let e2 = view.cross(&e1);
         let phi = r.random_range(0.0..std::f64::consts::TAU);
         let dist = d.min_distance_m + (d.max_distance_m - d.min_distance_m) * r.random::<f64>();
-        let eye = pose.fixture_eye + (e1 * phi.cos() + e2 * phi.sin()) * dist;
+        let eye = fixture_eye + (e1 * phi.cos() + e2 * phi.sin()) * dist;
         let cam = self
             .robot
             .rig
@@ -605,14 +669,18 @@ impl<'a> World<'a> {
         // (Parked first: the scene still holds the last frame's distractor.)
         scene.move_clutter(k, &Vector3::from(PARKED));
         let k_int = &self.stereo.intrinsics;
-        let r = self.robot.fixture_radius();
+        let r = self.robot.fixture_radii[pose.target];
         let margin = self.cfg.poses.margin_px;
-        let ball_body = cam.transform_point(&pose.fixture_eye);
+        let ball_body = cam.transform_point(&fixture_eye);
         let right = cam.transform_point(&Vector3::new(self.stereo.baseline, 0.0, 0.0));
-        let seen = k_int.sphere_inside(&pose.fixture_eye, r, margin)
-            && k_int.sphere_inside(&self.stereo.to_right(&pose.fixture_eye), r, margin)
-            && scene.ball_occluded(&cam.pos, &ball_body, r).is_none()
-            && scene.ball_occluded(&right, &ball_body, r).is_none();
+        let seen = k_int.sphere_inside(&fixture_eye, r, margin)
+            && k_int.sphere_inside(&self.stereo.to_right(&fixture_eye), r, margin)
+            && scene
+                .ball_occluded_of(pose.target, &cam.pos, &ball_body, r)
+                .is_none()
+            && scene
+                .ball_occluded_of(pose.target, &right, &ball_body, r)
+                .is_none();
         if seen {
             scene.move_clutter(k, &cam.transform_point(&eye));
             pose.distractor_eye = Some(eye);
