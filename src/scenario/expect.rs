@@ -236,9 +236,9 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
                             .find(|o| o.experiment == e && o.test == row.test && o.arm == row.arm)
                     });
                     match other {
-                        Some(o) => out.push(paired_no_worse(
+                        Some(o) => out.push(ratio_no_worse(
                             subject.clone(),
-                            "workspace error - compared row's, mm",
+                            "workspace error / compared row's",
                             &row.workspace_mm,
                             &o.workspace_mm,
                             &format!("no worse than {} on the held-out workspace", o.experiment),
@@ -248,7 +248,7 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
                             ..skipped(
                                 Kind::Theory,
                                 subject.clone(),
-                                "workspace error - compared row's, mm",
+                                "workspace error / compared row's",
                                 "no row of `compare_with` with the same test set and arm",
                             )
                         }),
@@ -562,6 +562,45 @@ fn paired_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str
     }
 }
 
+/// `a` no worse than `b` relative to it, paired over seeds: the mean of `ln(a / b)` at most
+/// `t(n-1, 0.99)` standard errors plus `ln(1.01)`. Scale-free: a seed whose world makes both
+/// errors large weighs no more than one whose world makes them small, so a change that worsens
+/// every seed by the same fraction stands out against the seeds' spread.
+fn ratio_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str) -> Check {
+    let lr: Vec<f64> = a
+        .values
+        .iter()
+        .zip(&b.values)
+        .filter_map(|(x, y)| match (x, y) {
+            (Some(x), Some(y)) if *x > 0.0 && *y > 0.0 => Some((x / y).ln()),
+            _ => None,
+        })
+        .filter(|v| v.is_finite())
+        .collect();
+    let n = lr.len();
+    if n < 2 {
+        return skipped(Kind::Theory, subject, metric, "one seed: no standard error");
+    }
+    let m = lr.iter().sum::<f64>() / n as f64;
+    let sd = (lr.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
+    let slack = t_quantile(n - 1, 0.99) * sd / (n as f64).sqrt() + 1.01f64.ln();
+    Check {
+        kind: Kind::Theory,
+        subject,
+        metric: metric.into(),
+        value: m.exp(),
+        lo: 0.0,
+        hi: slack.exp(),
+        rule: format!(
+            "{what}: paired geometric mean ratio {:.4} <= {:.4} (exp of t(n-1, 0.99) standard errors of {n} seeds' log ratios, plus 1 %)",
+            m.exp(),
+            slack.exp()
+        ),
+        pass: m <= slack,
+        note: None,
+    }
+}
+
 /// The `planned_vs_random` checks of a sweep (see [`Expect::PlannedVsRandom`]).
 fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) -> Vec<Check> {
     let mut out = Vec::new();
@@ -622,4 +661,33 @@ fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) ->
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stat(v: &[f64]) -> Stat {
+        Stat::of(v.iter().copied())
+    }
+
+    /// The ratio check passes on equal errors, fails on errors 5 % worse on every seed even when
+    /// the seeds' levels differ thirtyfold (where a difference in mm would drown in that spread),
+    /// and is skipped with one seed.
+    #[test]
+    fn the_ratio_check_sees_a_fraction_through_the_seeds_spread() {
+        let b = [5.0, 10.0, 20.0, 40.0, 80.0, 160.0, 10.0, 20.0];
+        let wobble = [1.002, 0.998, 1.001, 0.999, 1.003, 0.997, 1.0, 1.001];
+        let same: Vec<f64> = b.iter().zip(&wobble).map(|(x, w)| x * w).collect();
+        let worse: Vec<f64> = same.iter().map(|x| x * 1.05).collect();
+        let c = ratio_no_worse("s".into(), "m", &stat(&same), &stat(&b), "w");
+        assert!(c.pass && (c.value - 1.0).abs() < 0.01, "{c:?}");
+        let c = ratio_no_worse("s".into(), "m", &stat(&worse), &stat(&b), "w");
+        assert!(!c.pass && (c.value - 1.05).abs() < 0.01, "{c:?}");
+        // The same 5 % as millimetres, paired: the difference's spread hides it.
+        let d = paired_no_worse("s".into(), "m", &stat(&worse), &stat(&b), "w");
+        assert!(d.pass, "{d:?}");
+        let c = ratio_no_worse("s".into(), "m", &stat(&[1.0]), &stat(&[1.0]), "w");
+        assert!(c.pass && c.note.is_some());
+    }
 }

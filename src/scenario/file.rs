@@ -436,10 +436,10 @@ pub enum Expect {
     /// (where both sizes are swept).
     PlannedVsRandom,
     /// Theory: on the held-out workspace poses, this row's calibration is no worse than the row
-    /// of experiment `compare_with` with the same test set and arm: the seeds' paired mean
-    /// difference is at most a one-sided 99 % t bound of its standard error plus 1 % of the other
-    /// row's mean (the rule of `planned_vs_random`). For a calibration that is at least as good
-    /// by design, such as several chains at once against one after the other.
+    /// of experiment `compare_with` with the same test set and arm, relative to it: the seeds'
+    /// paired mean log ratio of the two workspace errors is at most a one-sided 99 % t bound of
+    /// its standard error plus ln(1.01). For a calibration that is at least as good by design,
+    /// such as several chains at once against one after the other.
     NoWorseThan,
 }
 
