@@ -754,20 +754,7 @@ fn the_stereo_head_in_the_loop_study() {
 /// the full one (the README quotes both sizes).
 #[test]
 fn the_measurement_study_passes_and_finds_both_knees() {
-    let m = env!("CARGO_MANIFEST_DIR");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_handeye"))
-        .args(["suite", "-q"])
-        .arg(format!(
-            "{m}/scenarios/studies/robonaut_measurement_study.json"
-        ))
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = suite("robonaut_measurement_study");
     let knee = |curve: &str| -> usize {
         let line = text
             .lines()
@@ -786,6 +773,24 @@ fn the_measurement_study_passes_and_finds_both_knees() {
         text.contains("regression:") && text.contains("all 1 scenario(s) pass"),
         "{text}"
     );
+}
+
+/// `handeye suite -q` on `scenarios/studies/NAME.json`: its standard output, asserting that it
+/// exits 0 (every expectation passes).
+fn suite(name: &str) -> String {
+    let m = env!("CARGO_MANIFEST_DIR");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_handeye"))
+        .args(["suite", "-q"])
+        .arg(format!("{m}/scenarios/studies/{name}.json"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    text
 }
 
 /// Writes `dir/dataset.json` for robot `robot` (readings in radians and metres).
@@ -1302,18 +1307,7 @@ fn the_two_armed_world_moves_both_arms_and_looks_at_each_in_turn() {
 /// checks and its baseline), and it knows the shared neck better.
 #[test]
 fn the_both_arms_scenario_passes_and_knows_the_neck_better() {
-    let m = env!("CARGO_MANIFEST_DIR");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_handeye"))
-        .args(["suite", "-q"])
-        .arg(format!("{m}/scenarios/studies/robonaut_both_arms.json"))
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = suite("robonaut_both_arms");
     assert_eq!(
         text.matches("no worse than Sequential: left").count(),
         2,
@@ -1338,18 +1332,7 @@ fn the_both_arms_scenario_passes_and_knows_the_neck_better() {
 /// the BallFinder is unbiased and at its bound; the baseline holds.
 #[test]
 fn the_baxter_scenario_passes() {
-    let m = env!("CARGO_MANIFEST_DIR");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_handeye"))
-        .args(["suite", "-q"])
-        .arg(format!("{m}/scenarios/studies/baxter_both_arms.json"))
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = suite("baxter_both_arms");
     for arm in ["right", "left"] {
         assert!(
             text.contains(&format!(

@@ -528,24 +528,32 @@ pub fn regression_check(
     }
 }
 
-/// `a` no worse than `b`, paired over seeds: the mean of `a - b` at most `t(n-1, 0.99)` standard
-/// errors plus 1 % of `b`'s mean.
-fn paired_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str) -> Check {
-    let per_seed =
-        |s: &Stat| -> Vec<f64> { s.values.iter().map(|v| v.unwrap_or(f64::NAN)).collect() };
-    let d: Vec<f64> = per_seed(a)
+/// Over the seeds where both have a value, `f(a, b)`'s mean, `t(n-1, 0.99)` standard errors of it,
+/// and the number of seeds; None below 2 seeds.
+fn paired(a: &Stat, b: &Stat, f: impl Fn(f64, f64) -> f64) -> Option<(f64, f64, usize)> {
+    let d: Vec<f64> = a
+        .values
         .iter()
-        .zip(&per_seed(b))
-        .map(|(x, y)| x - y)
+        .zip(&b.values)
+        .filter_map(|(x, y)| Some(f((*x)?, (*y)?)))
         .filter(|v| v.is_finite())
         .collect();
     let n = d.len();
     if n < 2 {
-        return skipped(Kind::Theory, subject, metric, "one seed: no standard error");
+        return None;
     }
     let m = d.iter().sum::<f64>() / n as f64;
     let sd = (d.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
-    let slack = t_quantile(n - 1, 0.99) * sd / (n as f64).sqrt() + 0.01 * b.mean;
+    Some((m, t_quantile(n - 1, 0.99) * sd / (n as f64).sqrt(), n))
+}
+
+/// `a` no worse than `b`, paired over seeds: the mean of `a - b` at most `t(n-1, 0.99)` standard
+/// errors plus 1 % of `b`'s mean.
+fn paired_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str) -> Check {
+    let Some((m, t_se, n)) = paired(a, b, |x, y| x - y) else {
+        return skipped(Kind::Theory, subject, metric, "one seed: no standard error");
+    };
+    let slack = t_se + 0.01 * b.mean;
     Check {
         kind: Kind::Theory,
         subject,
@@ -567,23 +575,11 @@ fn paired_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str
 /// errors large weighs no more than one whose world makes them small, so a change that worsens
 /// every seed by the same fraction stands out against the seeds' spread.
 fn ratio_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str) -> Check {
-    let lr: Vec<f64> = a
-        .values
-        .iter()
-        .zip(&b.values)
-        .filter_map(|(x, y)| match (x, y) {
-            (Some(x), Some(y)) if *x > 0.0 && *y > 0.0 => Some((x / y).ln()),
-            _ => None,
-        })
-        .filter(|v| v.is_finite())
-        .collect();
-    let n = lr.len();
-    if n < 2 {
+    // A non-positive error has no logarithm: NaN, left out like a missing seed.
+    let Some((m, t_se, n)) = paired(a, b, |x, y| (x / y).ln()) else {
         return skipped(Kind::Theory, subject, metric, "one seed: no standard error");
-    }
-    let m = lr.iter().sum::<f64>() / n as f64;
-    let sd = (lr.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
-    let slack = t_quantile(n - 1, 0.99) * sd / (n as f64).sqrt() + 1.01f64.ln();
+    };
+    let slack = t_se + 1.01f64.ln();
     Check {
         kind: Kind::Theory,
         subject,
@@ -613,8 +609,6 @@ fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) ->
                 .any(|v| &v.name == name && v.planned.is_some())
         })
         .collect();
-    let per_seed =
-        |s: &Stat| -> Vec<f64> { s.values.iter().map(|v| v.unwrap_or(f64::NAN)).collect() };
     for (name, rows) in planned {
         for (r, p) in sw.rows.iter().zip(rows) {
             out.push(paired_no_worse(
@@ -631,18 +625,7 @@ fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) ->
                 .map(|r| r.mean_error_mm.clone())
         };
         if let (Some(p20), Some(r60)) = (at(rows, 20), at(&sw.rows, 60)) {
-            let (a, b) = (per_seed(&p20), per_seed(&r60));
-            let d: Vec<f64> = a
-                .iter()
-                .zip(&b)
-                .map(|(x, y)| x - 1.1 * y)
-                .filter(|v| v.is_finite())
-                .collect();
-            let n = d.len();
-            if n >= 2 {
-                let m = d.iter().sum::<f64>() / n as f64;
-                let sd = (d.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
-                let slack = t_quantile(n - 1, 0.99) * sd / (n as f64).sqrt();
+            if let Some((m, slack, n)) = paired(&p20, &r60, |x, y| x - 1.1 * y) {
                 out.push(Check {
                     kind: Kind::Theory,
                     subject: format!("sweep: 20 planned ({name}) against 60 random"),
