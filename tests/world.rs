@@ -493,3 +493,35 @@ fn the_paper_check_the_tables_reproduce_table_1s_before_mismatches() {
         );
     }
 }
+
+/// The BallFinder's errors against the truth join each observation to its frame by the
+/// observation's whole id, so a one-arm dataset whose pose ids contain `:` (timestamps, say) is
+/// still judged: every found ball is compared.
+#[test]
+fn finder_errors_join_ids_that_contain_a_colon() {
+    use handeye::scenario::{metrics::finder_errors, run, Scenario, SimDataset};
+    use std::sync::Arc;
+    let sc = Scenario::load(std::path::Path::new(&root("scenarios/jpl_table6.json"))).unwrap();
+    let world = sc.world().unwrap();
+    let spec = &sc.file.datasets[0];
+    let model = sc.robot.params(None).unwrap().clone();
+    let mut spec = spec.clone();
+    spec.poses = 6;
+    let data = sc.capture(&world, &spec, &model, true, &|_, _| {}).unwrap();
+    let frames = data
+        .frames
+        .iter()
+        .map(|f| {
+            let mut f = (**f).clone();
+            f.pose.id = format!("2026-12-17T10:{}", f.pose.id);
+            Arc::new(f)
+        })
+        .collect();
+    let data = SimDataset { frames, ..data };
+    let faults = Default::default();
+    let (obs, _) = run::measure(&sc, &data, &model, &run::finder_config(&sc), &faults).unwrap();
+    assert!(obs.iter().all(|o| o.id.starts_with("2026-12-17T10:")));
+    let e = finder_errors(&sc, &data, &obs).expect("the finder's errors");
+    assert_eq!(e.found, obs.len());
+    assert!(e.found > 0);
+}

@@ -133,7 +133,7 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
                 )
             })
         };
-        let mut id = cell(id_col);
+        let id = cell(id_col);
         let arm = match fixture_col {
             None => 0,
             Some(c) => {
@@ -151,9 +151,7 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
                 }
             }
         };
-        if several {
-            id = format!("{id}:{}", robot.rig.chain_name(ChainId::Arm(arm)));
-        }
+        let id = robot.rig.observation_id(&id, arm);
         let (mut qa, mut qh) = (Vec::new(), Vec::new());
         for &(chain, c, scale) in &joint_cols {
             match chain {

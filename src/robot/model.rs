@@ -430,6 +430,25 @@ impl Rig {
         }
     }
 
+    /// The id of the observation of arm `arm`'s ball at pose `pose`: the pose's own id on a
+    /// one-arm rig, `POSE:ARM` (the arm's name) on a rig with several.
+    ///
+    /// ```
+    /// # use handeye::robot::{Joint, JointKind, Rig};
+    /// let j = |n: &str| Joint { name: n.into(), kind: JointKind::Revolute, lower: -1.0, upper: 1.0 };
+    /// let one = Rig::new("one", vec![j("q1")], vec![]).unwrap();
+    /// assert_eq!(one.observation_id("t:07", 0), "t:07");
+    /// let two = Rig::with_arms("two", vec![("right".into(), vec![j("r1")]), ("left".into(), vec![j("l1")])], vec![]).unwrap();
+    /// assert_eq!(two.observation_id("0003", 1), "0003:left");
+    /// ```
+    pub fn observation_id(&self, pose: &str, arm: usize) -> String {
+        if self.n_arms() == 1 {
+            pose.to_string()
+        } else {
+            format!("{pose}:{}", self.chain_name(ChainId::Arm(arm)))
+        }
+    }
+
     /// The arm of a name, if the rig has it.
     pub fn arm_index(&self, name: &str) -> Option<usize> {
         self.arms.iter().position(|a| a.name == name)

@@ -167,16 +167,19 @@ pub fn finder_errors(
     let white = |z: f64| z * z * world.stereo.quantization_px / 12f64.sqrt() / fb;
     let max_incidence = super::run::finder_config(sc).max_incidence_deg;
     let calib_error = world.unmodeled.effective().stereo;
-    let frames: BTreeMap<&str, &crate::sim::SimFrame> = data
+    // Each frame under the id of every observation it can give (`POSE:ARM` with several arms).
+    let rig = &sc.robot.rig;
+    let frames: BTreeMap<String, &crate::sim::SimFrame> = data
         .frames
         .iter()
-        .map(|f| (f.pose.id.as_str(), f.as_ref()))
+        .flat_map(|f| {
+            (0..rig.n_arms()).map(move |a| (rig.observation_id(&f.pose.id, a), f.as_ref()))
+        })
         .collect();
     let per: Vec<FrameError> = obs
         .par_iter()
         .filter_map(|o| {
-            // A robot with several arms names its observations `POSE:ARM`.
-            let f = frames.get(o.id.split(':').next().unwrap_or(&o.id))?;
+            let f = frames.get(&o.id)?;
             let truth = f.pose.arms.get(o.arm)?.fixture_eye;
             let app = calib_error.apparent(&stereo, &truth);
             let e = o.measured - app;

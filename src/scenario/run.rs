@@ -21,7 +21,7 @@ use crate::calib::{
     calibrate, evaluate, CalibOptions, Calibration, Loss, Observation, PriorSpec, Selection,
 };
 use crate::detect::{measure_frame, FinderConfig};
-use crate::robot::{ChainId, Params, Robot};
+use crate::robot::{Params, Robot};
 use crate::sim::{SimPose, World};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -326,11 +326,7 @@ pub fn measure(
                 for arm in arms {
                     let a = &p.arms[arm];
                     let mut obs = Observation {
-                        id: if n_arms == 1 {
-                            p.id.clone()
-                        } else {
-                            format!("{}:{}", p.id, robot.rig.chain_name(ChainId::Arm(arm)))
-                        },
+                        id: robot.rig.observation_id(&p.id, arm),
                         arm,
                         radius: None,
                         q_arm: a.reading.clone(),
