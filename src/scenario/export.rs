@@ -111,6 +111,8 @@ pub fn write_datasets(
                 ),
             );
         }
+        let rig = &sc.robot.rig;
+        let several = rig.n_arms() > 1;
         let poses: Vec<PoseRecord> = ds
             .frames
             .iter()
@@ -122,8 +124,6 @@ pub fn write_datasets(
                     ),
                     None => (None, None),
                 };
-                let rig = &sc.robot.rig;
-                let several = rig.n_arms() > 1;
                 PoseRecord {
                     id: f.pose.id.clone(),
                     q_arms: if several {
@@ -194,11 +194,7 @@ pub fn write_datasets(
                 .iter()
                 .map(|f| TruthPose {
                     id: &f.pose.id,
-                    arm: (sc.robot.rig.n_arms() > 1).then(|| {
-                        sc.robot
-                            .rig
-                            .chain_name(crate::robot::ChainId::Arm(f.pose.target))
-                    }),
+                    arm: several.then(|| rig.chain_name(crate::robot::ChainId::Arm(f.pose.target))),
                     physical_arm_rad: f.pose.physical_arm(),
                     physical_head_rad: &f.pose.physical_head,
                     grasp_offset_m: [

@@ -556,18 +556,10 @@ impl Scene {
         // Structural contacts: parts that touch at zero readings (a joint's neighbours overlap
         // within the capsules' radius, the shoulder segment runs inside the chest, the hand holds the
         // fixture) never count as collisions.
-        let zeros: Vec<Vec<f64>> = (0..rig.n_arms())
-            .map(|k| vec![0.0; rig.joints(ChainId::Arm(k)).len()])
-            .collect();
+        // (`update` puts every arm but arm 0 at zero readings too.)
+        let za = vec![0.0; rig.joints(ChainId::Arm(0)).len()];
         let zh = vec![0.0; rig.joints(ChainId::Head).len()];
-        let za: Vec<&[f64]> = zeros.iter().map(|v| v.as_slice()).collect();
-        scene.update_arms(
-            robot,
-            truth,
-            &za,
-            &zh,
-            &vec![Vector3::zeros(); rig.n_arms()],
-        )?;
+        scene.update(robot, truth, &za, &zh, &Vector3::zeros())?;
         let mut allowed = scene.touching_pairs(&[]);
         // Each chain's links that have a shape, in order; an arm's last two hold its wrist.
         let chain_links: Vec<Vec<usize>> = chains

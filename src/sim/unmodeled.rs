@@ -155,6 +155,7 @@ pub fn apply<R: Rng + ?Sized>(
     let step = u.encoder_step_deg.to_radians();
     let grasp = Normal::new(0.0, u.grasp_sigma_mm / 1000.0).map_err(|e| e.to_string())?;
     let mut reading_arms = Vec::with_capacity(enc_arms.len());
+    let mut physical_arms = Vec::with_capacity(enc_arms.len());
     let mut grasp_offsets = Vec::with_capacity(enc_arms.len());
     let mut reading_head = Vec::new();
     for (k, enc) in enc_arms.iter().enumerate() {
@@ -167,9 +168,7 @@ pub fn apply<R: Rng + ?Sized>(
             grasp.sample(r),
             grasp.sample(r),
         ));
-    }
-    let mut physical_arms = Vec::with_capacity(enc_arms.len());
-    for (k, enc) in enc_arms.iter().enumerate() {
+        // The compliance draws nothing.
         let mut physical = enc.to_vec();
         if u.compliance_deg_per_nm > 0.0 {
             let deflection = gravity_deflection(u, robot, truth, k, enc)?;
