@@ -779,11 +779,7 @@ fn the_measurement_study_passes_and_finds_both_knees() {
 /// exits 0 (every expectation passes).
 fn suite(name: &str) -> String {
     let m = env!("CARGO_MANIFEST_DIR");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_handeye"))
-        .args(["suite", "-q"])
-        .arg(format!("{m}/scenarios/studies/{name}.json"))
-        .output()
-        .unwrap();
+    let out = cli(&["suite", "-q", &format!("{m}/scenarios/studies/{name}.json")]);
     let text = String::from_utf8_lossy(&out.stdout).into_owned();
     assert!(
         out.status.success(),
@@ -1356,34 +1352,29 @@ fn the_committed_baxter_file_is_the_urdfs_import() {
     let dir = std::env::temp_dir().join(format!("handeye-baxter-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let fresh_path = dir.join("baxter.json");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_handeye"))
-        .args(["import-urdf", &format!("{m}/fixtures/urdf/baxter.urdf")])
-        .args([
-            "--base",
-            "base",
-            "--arms",
-            "right=right_hand_link,left=left_hand_link",
-        ])
-        .args([
-            "--head-base",
-            "base",
-            "--head-tip",
-            "head",
-            "--camera-link",
-            "head_camera_link",
-        ])
-        .args([
-            "--fixture",
-            "0,0,0.1",
-            "--radius",
-            "0.04",
-            "--name",
-            "baxter",
-            "--out",
-        ])
-        .arg(&fresh_path)
-        .output()
-        .unwrap();
+    let urdf = format!("{m}/fixtures/urdf/baxter.urdf");
+    let out = cli(&[
+        "import-urdf",
+        &urdf,
+        "--base",
+        "base",
+        "--arms",
+        "right=right_hand_link,left=left_hand_link",
+        "--head-base",
+        "base",
+        "--head-tip",
+        "head",
+        "--camera-link",
+        "head_camera_link",
+        "--fixture",
+        "0,0,0.1",
+        "--radius",
+        "0.04",
+        "--name",
+        "baxter",
+        "--out",
+        fresh_path.to_str().unwrap(),
+    ]);
     assert!(
         out.status.success(),
         "{}",
