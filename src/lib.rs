@@ -20,3 +20,4 @@ pub mod report;
 pub mod robot;
 pub mod scenario;
 pub mod sim;
+pub mod stereo;

@@ -10,27 +10,30 @@ const ALLOWED: &[(&str, &[&str])] = &[
     ("base", &[]),
     ("robot", &["base"]),
     ("depth", &["base", "robot"]),
-    ("io", &["base", "robot", "depth"]),
-    ("sim", &["base", "robot", "depth"]),
+    ("stereo", &["base", "robot", "depth"]),
+    ("io", &["base", "robot", "depth", "stereo"]),
+    ("sim", &["base", "robot", "depth", "stereo"]),
     ("detect", &["base", "robot", "depth", "io"]),
     ("calib", &["base", "robot"]),
     ("plan", &["base", "robot", "depth", "sim", "calib"]),
     (
         "scenario",
         &[
-            "base", "robot", "depth", "io", "sim", "detect", "calib", "plan",
+            "base", "robot", "depth", "stereo", "io", "sim", "detect", "calib", "plan",
         ],
     ),
     (
         "report",
         &[
-            "base", "robot", "depth", "io", "sim", "detect", "calib", "plan", "scenario",
+            "base", "robot", "depth", "stereo", "io", "sim", "detect", "calib", "plan",
+            "scenario",
         ],
     ),
     (
         "cli",
         &[
-            "base", "robot", "depth", "io", "sim", "detect", "calib", "plan", "scenario", "report",
+            "base", "robot", "depth", "stereo", "io", "sim", "detect", "calib", "plan",
+            "scenario", "report",
         ],
     ),
 ];

@@ -15,6 +15,7 @@ mod import_urdf;
 mod plan;
 mod progress;
 mod simulate;
+mod stereo;
 mod suite;
 
 use clap::{Parser, Subcommand};
@@ -89,6 +90,8 @@ enum Command {
     ImportBag(import_bag::ImportBagArgs),
     /// Convert a URDF's chain (and optionally its head and camera) into a modified-DH robot file.
     ImportUrdf(import_urdf::ImportUrdfArgs),
+    /// Match a rectified stereo pair (semi-global block matching, as OpenCV's StereoSGBM).
+    Stereo(stereo::StereoArgs),
     /// Fit one scale of a scenario's world (its error budget, or its truth) to one paper value.
     FitBudget(suite::FitBudgetArgs),
 }
@@ -122,6 +125,7 @@ pub fn main() -> ExitCode {
         Command::ImportUrdf(a) => import_urdf::run(a),
         Command::ImportBag(a) => import_bag::run(a),
         Command::Plan(a) => plan::run(a),
+        Command::Stereo(a) => stereo::run(a),
     };
     match result {
         Ok(code) => code,

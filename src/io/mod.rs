@@ -6,6 +6,7 @@ pub mod csv_log;
 pub mod dataset;
 pub mod depth_image;
 pub mod ply;
+pub mod stereo_image;
 pub mod urdf;
 
 pub use atomic::write_atomic;

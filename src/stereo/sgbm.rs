@@ -1,0 +1,644 @@
+//! Semi-global block matching, as OpenCV's `StereoSGBM` computes it in its default mode
+//! (`MODE_SGBM`): the steps and their integer arithmetic follow OpenCV's documented behaviour, so
+//! the output can be compared with OpenCV's pixel for pixel.
+//!
+//! For every left pixel `x` and disparity `d` (the right pixel `x - d`):
+//! 1. **Pixel cost** (Birchfield and Tomasi, "A pixel dissimilarity measure that is insensitive to
+//!    image sampling", PAMI 1998), on two channels: the horizontal Sobel derivative clipped to
+//!    `[-cap, cap]` and shifted by `cap`, and the intensity; each pixel's value is compared with
+//!    the interval spanned by its neighbour's half-pixel interpolations, and the intensity term is
+//!    divided by 4.
+//! 2. **Block sum** over `block_size x block_size` pixels (borders replicated).
+//! 3. **Aggregation** along five paths (left to right, the three from the row above, right to left;
+//!    Hirschmuller, "Stereo processing by semiglobal matching and mutual information", PAMI 2008):
+//!    `L(p, d) = C(p, d) + min(L(p-r, d), L(p-r, d +- 1) + P1, min_k L(p-r, k) + P2) - min_k L(p-r, k)`,
+//!    summed into `S(p, d)` (saturating at `i16::MAX`).
+//! 4. **Winner take all** with the uniqueness margin (no other disparity, more than one away, within
+//!    `uniqueness_ratio` percent of the best), a parabola through the best cost and its neighbours
+//!    for 1/16 px, and the **left-right check** against the right image's own winners.
+//! 5. A **3x3 median** and the **speckle filter** (connected regions of at most
+//!    `speckle_window_size` pixels whose neighbours differ by at most `speckle_range` are removed).
+
+use super::image::GrayImage;
+use super::post::{filter_speckles, median3};
+use super::StereoError;
+use serde::{Deserialize, Serialize};
+
+/// Disparities are in 1/16 px, as OpenCV's matchers report them.
+pub const DISP_SCALE: i32 = 16;
+const DISP_SHIFT: i32 = 4;
+const MAX_COST: i16 = i16::MAX;
+
+/// The matcher's settings, named and defaulted as `cv2.StereoSGBM_create` takes them. Defaults: the
+/// settings of the stereo head this project measured against OpenCV (a 9 px block, OpenCV's
+/// recommended `P1 = 8 x block^2` and `P2 = 32 x block^2` for one channel, its sample's
+/// `preFilterCap` 63, uniqueness 10 %, speckle window 100 px of range 2, the left-right check at 1
+/// px), searching 64 disparities from 0.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct SgbmParams {
+    /// The smallest disparity searched, px.
+    pub min_disparity: i32,
+    /// How many disparities are searched (a positive multiple of 16).
+    pub num_disparities: i32,
+    /// The matched block's side, px (odd).
+    pub block_size: i32,
+    /// The penalty for a disparity change of one pixel between neighbours.
+    pub p1: i32,
+    /// The penalty for a larger change (at least `p1 + 1`).
+    pub p2: i32,
+    /// The largest allowed difference between the left and the right image's disparities, px
+    /// (OpenCV: 0 or less means 1).
+    pub disp12_max_diff: i32,
+    /// The derivative's clipping value (OpenCV: at least 15, made odd).
+    pub pre_filter_cap: i32,
+    /// The margin, percent, by which the best cost must beat every other disparity more than one
+    /// away.
+    pub uniqueness_ratio: i32,
+    /// The largest connected region removed as a speckle, px (0: no speckle filter).
+    pub speckle_window_size: i32,
+    /// The largest disparity difference, px, inside a connected region.
+    pub speckle_range: i32,
+}
+
+impl Default for SgbmParams {
+    fn default() -> Self {
+        SgbmParams {
+            min_disparity: 0,
+            num_disparities: 64,
+            block_size: 9,
+            p1: 8 * 81,
+            p2: 32 * 81,
+            disp12_max_diff: 1,
+            pre_filter_cap: 63,
+            uniqueness_ratio: 10,
+            speckle_window_size: 100,
+            speckle_range: 2,
+        }
+    }
+}
+
+/// The values OpenCV actually uses (its substitutions for zero or out-of-range settings).
+struct Effective {
+    min_d: i32,
+    max_d: i32,
+    half: usize,
+    ftzero: i16,
+    p1: i16,
+    p2: i16,
+    uniqueness: i32,
+    disp12: i32,
+}
+
+impl SgbmParams {
+    /// Checks every value; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.num_disparities <= 0 || self.num_disparities % 16 != 0 {
+            return Err(format!(
+                "num_disparities = {}: must be a positive multiple of 16",
+                self.num_disparities
+            ));
+        }
+        if self.block_size < 1 || self.block_size % 2 == 0 {
+            return Err(format!(
+                "block_size = {}: must be odd and at least 1",
+                self.block_size
+            ));
+        }
+        if !(0..100).contains(&self.uniqueness_ratio) {
+            return Err(format!(
+                "uniqueness_ratio = {}: must be a percentage in [0, 100)",
+                self.uniqueness_ratio
+            ));
+        }
+        if self.p1 < 0 || self.p2 < 0 || self.speckle_window_size < 0 || self.speckle_range < 0 {
+            return Err("p1, p2, speckle_window_size and speckle_range must be >= 0".into());
+        }
+        if self.min_disparity.abs() > 4096 || self.num_disparities > 4096 {
+            return Err(format!(
+                "disparity range [{}, {}): at most 4096 px",
+                self.min_disparity,
+                self.min_disparity + self.num_disparities
+            ));
+        }
+        // The block's cost sum and P2 must fit the 16-bit costs OpenCV uses.
+        let e = self.effective();
+        let per_pixel = 2 * e.ftzero as i64 + 255 / 4;
+        let block = (2 * e.half as i64 + 1).pow(2);
+        if per_pixel * block + e.p2 as i64 > i16::MAX as i64 {
+            return Err(format!(
+                "block_size = {} with pre_filter_cap = {} and p2 = {}: the block's cost overflows \
+                 the matcher's 16-bit costs (as it would in OpenCV); use a smaller block or cap",
+                self.block_size, self.pre_filter_cap, self.p2
+            ));
+        }
+        Ok(())
+    }
+
+    fn effective(&self) -> Effective {
+        let block = if self.block_size > 0 {
+            self.block_size
+        } else {
+            5
+        };
+        let p1 = if self.p1 > 0 { self.p1 } else { 2 };
+        let p2 = (if self.p2 > 0 { self.p2 } else { 5 }).max(p1 + 1);
+        Effective {
+            min_d: self.min_disparity,
+            max_d: self.min_disparity + self.num_disparities,
+            half: (block / 2) as usize,
+            ftzero: (self.pre_filter_cap.max(15) | 1).min(1023) as i16,
+            p1: p1.min(i16::MAX as i32) as i16,
+            p2: p2.min(i16::MAX as i32) as i16,
+            uniqueness: if self.uniqueness_ratio >= 0 {
+                self.uniqueness_ratio
+            } else {
+                10
+            },
+            disp12: if self.disp12_max_diff > 0 {
+                self.disp12_max_diff
+            } else {
+                1
+            },
+        }
+    }
+}
+
+/// A disparity map in 1/16 px ([`DISP_SCALE`]), row-major, `invalid` (`(min_disparity - 1) x 16`)
+/// where the matcher found none: what `StereoSGBM::compute` returns.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Disparity {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// Disparities, 1/16 px.
+    pub data: Vec<i16>,
+    /// The value that marks no disparity.
+    pub invalid: i16,
+}
+
+impl Disparity {
+    /// The disparity at `(x, y)` in pixels, if there is one.
+    pub fn get_px(&self, x: usize, y: usize) -> Option<f64> {
+        let d = *self.data.get(y * self.width + x)?;
+        (x < self.width && d != self.invalid).then(|| d as f64 / DISP_SCALE as f64)
+    }
+
+    /// Pixels with a disparity.
+    pub fn valid_count(&self) -> usize {
+        self.data.iter().filter(|&&d| d != self.invalid).count()
+    }
+}
+
+fn check_pair(left: &GrayImage, right: &GrayImage) -> Result<(), StereoError> {
+    left.check()
+        .map_err(|m| StereoError::Size(format!("left image: {m}")))?;
+    right
+        .check()
+        .map_err(|m| StereoError::Size(format!("right image: {m}")))?;
+    if left.width != right.width || left.height != right.height {
+        return Err(StereoError::Size(format!(
+            "the left image is {}x{} and the right {}x{}: a rectified pair has one size",
+            left.width, left.height, right.width, right.height
+        )));
+    }
+    Ok(())
+}
+
+/// The disparity map of a rectified pair, as `cv2.StereoSGBM_create(...).compute(left, right)`
+/// returns it: the matcher's winners ([`raw_disparity`]), a 3x3 median and the speckle filter.
+pub fn sgbm(
+    left: &GrayImage,
+    right: &GrayImage,
+    params: &SgbmParams,
+) -> Result<Disparity, StereoError> {
+    let mut d = raw_disparity(left, right, params)?;
+    median3(&mut d);
+    if params.speckle_window_size > 0 {
+        filter_speckles(
+            &mut d,
+            params.speckle_window_size as usize,
+            DISP_SCALE * params.speckle_range,
+        );
+    }
+    Ok(d)
+}
+
+/// Per-row buffers of the pixel cost.
+struct CostRow {
+    /// Left: clipped derivative and intensity, by column.
+    left: [Vec<i16>; 2],
+    /// Right, reversed (index `w - 1 - x`): the value, and the minimum and maximum over its
+    /// half-pixel neighbourhood.
+    right: [Vec<i16>; 2],
+    right_lo: Vec<i16>,
+    right_hi: Vec<i16>,
+}
+
+/// The clipped, shifted horizontal Sobel derivative of row `y` (borders: the shift alone).
+fn derivative(img: &GrayImage, y: usize, ftzero: i16, out: &mut [i16]) {
+    let w = img.width;
+    let h = img.height;
+    let row = img.row(y);
+    let up = img.row(if y > 0 { y - 1 } else { y });
+    let down = img.row(if y + 1 < h { y + 1 } else { y });
+    let cap = ftzero as i32;
+    out[0] = ftzero;
+    if w > 1 {
+        out[w - 1] = ftzero;
+    }
+    for x in 1..w.saturating_sub(1) {
+        let g = (row[x + 1] as i32 - row[x - 1] as i32) * 2 + up[x + 1] as i32 - up[x - 1] as i32
+            + down[x + 1] as i32
+            - down[x - 1] as i32;
+        out[x] = (g.clamp(-cap, cap) + cap) as i16;
+    }
+}
+
+impl CostRow {
+    fn new(w: usize) -> CostRow {
+        CostRow {
+            left: [vec![0; w], vec![0; w]],
+            right: [vec![0; w], vec![0; w]],
+            right_lo: vec![0; w],
+            right_hi: vec![0; w],
+        }
+    }
+
+    /// The Birchfield-Tomasi cost of row `y`, `cost[(x - min_x1) * D + (d - min_d)]` for the
+    /// columns `[min_x1, max_x1)`.
+    #[allow(clippy::too_many_arguments)]
+    fn compute(
+        &mut self,
+        left: &GrayImage,
+        right: &GrayImage,
+        y: usize,
+        e: &Effective,
+        min_x1: usize,
+        max_x1: usize,
+        cost: &mut [i16],
+    ) {
+        let w = left.width;
+        let dn = (e.max_d - e.min_d) as usize;
+        derivative(left, y, e.ftzero, &mut self.left[0]);
+        let mut rd = std::mem::take(&mut self.right[0]);
+        derivative(right, y, e.ftzero, &mut self.right_lo);
+        for x in 0..w {
+            rd[w - 1 - x] = self.right_lo[x];
+        }
+        self.right[0] = rd;
+        // The intensity channel (the borders carry the derivative's shift, as in OpenCV).
+        let (lrow, rrow) = (left.row(y), right.row(y));
+        for x in 0..w {
+            let border = x == 0 || x + 1 == w;
+            self.left[1][x] = if border { e.ftzero } else { lrow[x] as i16 };
+            self.right[1][w - 1 - x] = if border { e.ftzero } else { rrow[x] as i16 };
+        }
+        cost.fill(0);
+        for c in 0..2 {
+            let shift = if c == 0 { 0 } else { 2 };
+            let p2 = &self.right[c];
+            for x in 0..w {
+                let v = p2[x];
+                let vl = if x > 0 { (v + p2[x - 1]) / 2 } else { v };
+                let vr = if x + 1 < w { (v + p2[x + 1]) / 2 } else { v };
+                self.right_lo[x] = vl.min(vr).min(v);
+                self.right_hi[x] = vl.max(vr).max(v);
+            }
+            let p1 = &self.left[c];
+            for x in min_x1..max_x1 {
+                let u = p1[x];
+                let ul = if x > 0 { (u + p1[x - 1]) / 2 } else { u };
+                let ur = if x + 1 < w { (u + p1[x + 1]) / 2 } else { u };
+                let u0 = ul.min(ur).min(u);
+                let u1 = ul.max(ur).max(u);
+                // Right pixel x - d sits at reversed index w - 1 - x + d.
+                let base = (w as i32 - 1 - x as i32 + e.min_d) as usize;
+                let v = &p2[base..base + dn];
+                let v0 = &self.right_lo[base..base + dn];
+                let v1 = &self.right_hi[base..base + dn];
+                let out = &mut cost[(x - min_x1) * dn..(x - min_x1 + 1) * dn];
+                for i in 0..dn {
+                    let c0 = (u - v1[i]).max(v0[i] - u).max(0);
+                    let c1 = (v[i] - u1).max(u0 - v[i]).max(0);
+                    out[i] += c0.min(c1) >> shift;
+                }
+            }
+        }
+    }
+}
+
+/// One step of a path: `out[d] = c[d] + min(prev[d], prev[d +- 1] + p1, delta) - delta` over the
+/// interior of `prev` (`prev[0]` and `prev[D + 1]` hold `MAX_COST`); returns the minimum of `out`.
+#[inline(always)]
+fn path_step(c: &[i16], prev: &[i16], delta: i16, p1: i16, out: &mut [i16]) -> i16 {
+    let n = c.len();
+    let (lo, mid, hi) = (&prev[0..n], &prev[1..n + 1], &prev[2..n + 2]);
+    let out = &mut out[..n];
+    let mut m = MAX_COST;
+    for i in 0..n {
+        let v = mid[i]
+            .min(lo[i].saturating_add(p1))
+            .min(hi[i].saturating_add(p1))
+            .min(delta);
+        let l = c[i].wrapping_add(v.wrapping_sub(delta));
+        out[i] = l;
+        m = m.min(l);
+    }
+    m
+}
+
+/// `s[d] = sat(s[d] + l[d])`.
+#[inline(always)]
+fn accumulate(s: &mut [i16], l: &[i16]) {
+    for (a, b) in s.iter_mut().zip(l) {
+        *a = a.saturating_add(*b);
+    }
+}
+
+/// The matcher's winners before the median and the speckle filter (OpenCV's
+/// `computeDisparitySGBM`).
+pub fn raw_disparity(
+    left: &GrayImage,
+    right: &GrayImage,
+    params: &SgbmParams,
+) -> Result<Disparity, StereoError> {
+    check_pair(left, right)?;
+    params.validate().map_err(StereoError::Params)?;
+    let e = params.effective();
+    let (w, h) = (left.width, left.height);
+    let invalid = ((e.min_d - 1) * DISP_SCALE) as i16;
+    let mut out = Disparity {
+        width: w,
+        height: h,
+        data: vec![invalid; w * h],
+        invalid,
+    };
+    let min_x1 = e.max_d.max(0) as usize;
+    let max_x1 = (w as i32 + e.min_d.min(0)).max(0) as usize;
+    if min_x1 >= max_x1 || h == 0 {
+        return Ok(out);
+    }
+    let width1 = max_x1 - min_x1;
+    let dn = (e.max_d - e.min_d) as usize;
+    let stride = dn + 2; // a path's slot: MAX_COST, D costs, MAX_COST
+    let (p1, p2) = (e.p1, e.p2);
+
+    // Block sums: horizontal sums of each row's pixel costs in a ring of 2 half + 2 rows, their
+    // vertical running sum (plus P2, which saves a subtraction per path) is C.
+    let nrows = 2 * e.half + 2;
+    let mut pix = vec![0i16; width1 * dn];
+    let mut ring = vec![0i16; nrows * width1 * dn];
+    let mut cost_row = CostRow::new(w);
+    let mut hsum_row = |k: usize, ring: &mut [i16], pix: &mut [i16]| {
+        cost_row.compute(left, right, k, &e, min_x1, max_x1, pix);
+        let slot = &mut ring[(k % nrows) * width1 * dn..(k % nrows + 1) * width1 * dn];
+        let last = width1 - 1;
+        let at = |x: usize| x.min(last) * dn;
+        let (first, rest) = slot.split_at_mut(dn);
+        for i in 0..dn {
+            let mut s = pix[i] as i32 * (e.half as i32 + 1);
+            for j in 1..=e.half {
+                s += pix[at(j) + i] as i32;
+            }
+            first[i] = s as i16;
+        }
+        let mut prev: &[i16] = first;
+        for (x, cur) in rest.chunks_exact_mut(dn).enumerate() {
+            let x = x + 1;
+            let add = &pix[at(x + e.half)..at(x + e.half) + dn];
+            let from = if x > e.half { x - e.half - 1 } else { 0 };
+            let sub = &pix[at(from)..at(from) + dn];
+            for i in 0..dn {
+                cur[i] = prev[i].wrapping_add(add[i]).wrapping_sub(sub[i]);
+            }
+            prev = cur;
+        }
+    };
+    let mut c = vec![p2; width1 * dn];
+
+    // Paths: slots x + 1 for x in [0, width1), borders 0 and width1 + 1 (zero costs, zero minima).
+    let slots = width1 + 2;
+    let fresh = || {
+        let mut v = vec![0i16; slots * stride];
+        for s in v.chunks_exact_mut(stride) {
+            s[0] = MAX_COST;
+            s[stride - 1] = MAX_COST;
+        }
+        v
+    };
+    // Direction 0 (left to right in the row) and directions 1-3 (from the row above: up-left,
+    // up, up-right), for the previous and the current row; right to left needs only x + 1.
+    let mut l0 = fresh();
+    let mut prev123 = [fresh(), fresh(), fresh()];
+    let mut cur123 = [fresh(), fresh(), fresh()];
+    let mut min_prev = [vec![0i16; slots], vec![0i16; slots], vec![0i16; slots]];
+    let mut min_cur = [vec![0i16; slots], vec![0i16; slots], vec![0i16; slots]];
+    let mut min0 = vec![0i16; slots];
+    let mut r_prev = vec![0i16; stride];
+    r_prev[0] = MAX_COST;
+    r_prev[stride - 1] = MAX_COST;
+    let mut r_cur = r_prev.clone();
+    let mut s = vec![0i16; width1 * dn];
+    let mut disp2 = vec![0i16; w];
+    let mut disp2cost = vec![0i16; w];
+    let uniq = 100 - e.uniqueness;
+
+    for y in 0..h {
+        // C for this row.
+        if y == 0 {
+            for k in 0..=e.half {
+                if k < h {
+                    hsum_row(k, &mut ring, &mut pix);
+                }
+                let src = (k.min(h - 1) % nrows) * width1 * dn;
+                let scale = if k == 0 { e.half as i16 + 1 } else { 1 };
+                for (a, &b) in c.iter_mut().zip(&ring[src..src + width1 * dn]) {
+                    *a = a.wrapping_add(b.wrapping_mul(scale));
+                }
+            }
+        } else {
+            let k = y + e.half;
+            if k < h {
+                hsum_row(k, &mut ring, &mut pix);
+            }
+            let add = (k.min(h - 1) % nrows) * width1 * dn;
+            let sub = ((y as i64 - e.half as i64 - 1).max(0) as usize % nrows) * width1 * dn;
+            for i in 0..width1 * dn {
+                c[i] = c[i].wrapping_add(ring[add + i]).wrapping_sub(ring[sub + i]);
+            }
+        }
+        s.fill(0);
+
+        // Forward: left to right, and the three paths from the row above.
+        for x in 0..width1 {
+            let slot = x + 1;
+            let cx = &c[x * dn..(x + 1) * dn];
+            let sx = &mut s[x * dn..(x + 1) * dn];
+            {
+                let (before, after) = l0.split_at_mut(slot * stride);
+                let prev = &before[(slot - 1) * stride..];
+                let delta = min0[slot - 1].saturating_add(p2);
+                let m = path_step(cx, prev, delta, p1, &mut after[1..stride - 1]);
+                min0[slot] = m;
+                accumulate(sx, &after[1..stride - 1]);
+            }
+            for (k, from) in [slot - 1, slot, slot + 1].into_iter().enumerate() {
+                let prev = &prev123[k][from * stride..(from + 1) * stride];
+                let delta = min_prev[k][from].saturating_add(p2);
+                let out = &mut cur123[k][slot * stride + 1..(slot + 1) * stride - 1];
+                min_cur[k][slot] = path_step(cx, prev, delta, p1, out);
+                accumulate(sx, out);
+            }
+        }
+
+        // Backward: right to left, the winner, uniqueness, sub-pixel, the right image's winners.
+        let row = &mut out.data[y * w..(y + 1) * w];
+        disp2.fill(invalid);
+        disp2cost.fill(MAX_COST);
+        r_prev[1..stride - 1].fill(0);
+        let mut r_min = 0i16;
+        for x in (0..width1).rev() {
+            let cx = &c[x * dn..(x + 1) * dn];
+            let delta = r_min.saturating_add(p2);
+            r_min = path_step(cx, &r_prev, delta, p1, &mut r_cur[1..stride - 1]);
+            let sx = &mut s[x * dn..(x + 1) * dn];
+            accumulate(sx, &r_cur[1..stride - 1]);
+            std::mem::swap(&mut r_prev, &mut r_cur);
+            let mut min_s = MAX_COST;
+            let mut best: i32 = -1;
+            for (d, &v) in sx.iter().enumerate() {
+                if v < min_s {
+                    min_s = v;
+                    best = d as i32;
+                }
+            }
+            let ambiguous = sx.iter().enumerate().any(|(d, &v)| {
+                (v as i32) * uniq < (min_s as i32) * 100 && (best - d as i32).abs() > 1
+            });
+            if ambiguous || best < 0 {
+                continue;
+            }
+            let d = best as usize;
+            let x2 = (x + min_x1) as i32 - best - e.min_d;
+            if (0..w as i32).contains(&x2) && disp2cost[x2 as usize] > min_s {
+                disp2cost[x2 as usize] = min_s;
+                disp2[x2 as usize] = (best + e.min_d) as i16;
+            }
+            let d16 = if 0 < d && d + 1 < dn {
+                let (a, b, m) = (sx[d - 1] as i32, sx[d + 1] as i32, sx[d] as i32);
+                let denom2 = (a + b - 2 * m).max(1);
+                d as i32 * DISP_SCALE + ((a - b) * DISP_SCALE + denom2) / (denom2 * 2)
+            } else {
+                d as i32 * DISP_SCALE
+            };
+            row[x + min_x1] = (d16 + e.min_d * DISP_SCALE) as i16;
+        }
+        // Left-right check: rounding the disparity down and up, at least one of the right image's
+        // winners there must agree within disp12.
+        for x in min_x1..max_x1 {
+            let d1 = row[x] as i32;
+            if d1 == invalid as i32 {
+                continue;
+            }
+            let lo = d1 >> DISP_SHIFT;
+            let hi = (d1 + DISP_SCALE - 1) >> DISP_SHIFT;
+            let bad = |dd: i32| {
+                let xx = x as i32 - dd;
+                (0..w as i32).contains(&xx) && {
+                    let d2 = disp2[xx as usize] as i32;
+                    d2 >= e.min_d && (d2 - dd).abs() > e.disp12
+                }
+            };
+            if bad(lo) && bad(hi) {
+                row[x] = invalid;
+            }
+        }
+
+        std::mem::swap(&mut prev123, &mut cur123);
+        std::mem::swap(&mut min_prev, &mut min_cur);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn texture(w: usize, h: usize, shift: i64) -> GrayImage {
+        GrayImage::from_fn(w, h, |x, y| {
+            let x = x as i64 + shift;
+            let y = y as i64;
+            (((x * 7919 + y * 104_729) % 211 + (x * x + 3 * y) % 37).rem_euclid(256)) as u8
+        })
+    }
+
+    #[test]
+    fn a_shifted_texture_gives_its_shift_everywhere_it_can() {
+        let (w, h) = (120, 50);
+        let p = SgbmParams {
+            num_disparities: 32,
+            block_size: 5,
+            ..SgbmParams::default()
+        };
+        for shift in [3, 11, 20] {
+            let d = sgbm(&texture(w, h, 0), &texture(w, h, shift), &p).unwrap();
+            let mut right = 0;
+            let mut total = 0;
+            for y in 3..h - 3 {
+                for x in 40..w - 3 {
+                    total += 1;
+                    if d.get_px(x, y) == Some(shift as f64) {
+                        right += 1;
+                    }
+                }
+            }
+            assert!(right * 100 >= total * 99, "shift {shift}: {right} of {total}");
+            // Never matched: the leftmost num_disparities columns.
+            assert!((0..32).all(|x| d.get_px(x, 25).is_none()));
+        }
+    }
+
+    #[test]
+    fn flat_images_give_no_depth() {
+        // OpenCV 5.0 gives disparity 0 on every pixel it matches of a flat pair (the image's end
+        // columns, which carry the derivative's shift in both images, are the only feature, and
+        // the paths carry it across): never a finite depth.
+        let img = GrayImage::from_fn(200, 30, |_, _| 128);
+        let d = sgbm(&img, &img, &SgbmParams::default()).unwrap();
+        assert_eq!(d.valid_count(), 136 * 30, "OpenCV matches these 4080 pixels");
+        assert!(d.data.iter().all(|&v| v == 0 || v == d.invalid));
+        let z = super::super::disparity_to_depth(&d, 500.0, 0.1);
+        assert_eq!(z.valid_count(), 0);
+    }
+
+    #[test]
+    fn bad_inputs_are_errors() {
+        let a = GrayImage::new(40, 20);
+        let b = GrayImage::new(41, 20);
+        assert!(matches!(
+            sgbm(&a, &b, &SgbmParams::default()),
+            Err(StereoError::Size(_))
+        ));
+        for p in [
+            SgbmParams {
+                num_disparities: 20,
+                ..SgbmParams::default()
+            },
+            SgbmParams {
+                block_size: 4,
+                ..SgbmParams::default()
+            },
+            SgbmParams {
+                block_size: 31,
+                ..SgbmParams::default()
+            },
+        ] {
+            assert!(matches!(sgbm(&a, &a, &p), Err(StereoError::Params(_))), "{p:?}");
+        }
+        // Narrower than the search range: no disparity anywhere, no panic.
+        let d = sgbm(&a, &a, &SgbmParams::default()).unwrap();
+        assert_eq!(d.valid_count(), 0);
+    }
+}
