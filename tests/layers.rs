@@ -25,15 +25,14 @@ const ALLOWED: &[(&str, &[&str])] = &[
     (
         "report",
         &[
-            "base", "robot", "depth", "stereo", "io", "sim", "detect", "calib", "plan",
-            "scenario",
+            "base", "robot", "depth", "stereo", "io", "sim", "detect", "calib", "plan", "scenario",
         ],
     ),
     (
         "cli",
         &[
-            "base", "robot", "depth", "stereo", "io", "sim", "detect", "calib", "plan",
-            "scenario", "report",
+            "base", "robot", "depth", "stereo", "io", "sim", "detect", "calib", "plan", "scenario",
+            "report",
         ],
     ),
 ];

@@ -705,7 +705,7 @@ impl Scenario {
                     spec.prerecorded_deg,
                 )?;
                 world
-                    .replay(truth, &log.poses, self.seed, &spec.name, render)
+                    .replay(truth, aim, &log.poses, self.seed, &spec.name, render)
                     .map_err(sim_err)?
             }
             None => {

@@ -3,7 +3,9 @@
 //! Every random quantity is drawn from a stream derived from the scenario seed ([`crate::base::rng::stream`]), so
 //! the same files and seed give the same numbers on every run and at any thread count.
 
+pub mod matcher;
 pub mod noise;
+pub mod photo;
 pub mod poses;
 pub mod raycast;
 pub mod render;

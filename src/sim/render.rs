@@ -5,7 +5,7 @@
 //! parallel; the result does not depend on the thread count.
 
 use super::raycast::{CapsuleCast, CylinderCast};
-use super::scene::{from_pvec, to_pvec, Scene};
+use super::scene::{from_pvec, to_pvec, ItemKind, Scene};
 use crate::robot::{Frame, Intrinsics};
 use nalgebra::{Matrix3, Vector3};
 use parry3d_f64::query::{Ray, RayCast};
@@ -470,6 +470,356 @@ pub fn render(scene: &Scene, cam: &Frame, k: &Intrinsics, max_range: f64) -> Tru
     out
 }
 
+/// A camera's view of the scene, prepared once per frame: where each collider can appear in the
+/// image, the order to cast in, each collider's rays in its own frame and how its surface normal
+/// follows from a hit. Rows are then cast independently ([`View::cast_row`]).
+pub(crate) struct View<'s> {
+    k: Intrinsics,
+    colliders: Vec<&'s rapier3d_f64::geometry::Collider>,
+    /// Each collider's kind (for textures).
+    pub(crate) kinds: Vec<ItemKind>,
+    weak: Vec<bool>,
+    covers: Vec<Cover>,
+    zmin: Vec<f64>,
+    normals: Vec<NormalRule>,
+    order: Vec<usize>,
+    /// Per collider: `M = R_co^T R_cam` and the camera's origin in the collider frame.
+    local: Vec<(Matrix3<f64>, Vector3<f64>)>,
+    /// Constant normals seen in the camera frame.
+    cam_normals: Vec<Vector3<f64>>,
+    /// Per collider: its rotation into the body frame.
+    rot: Vec<Matrix3<f64>>,
+    /// Per collider: a closed-form cast from the camera's origin, where there is one.
+    fast: Vec<FastCast>,
+}
+
+/// A single ray's cast against one collider from the camera's origin.
+enum FastCast {
+    Capsule(CapsuleCast),
+    Cylinder(CylinderCast),
+    /// Anything else: parry's `cast_local_ray`.
+    Parry,
+}
+
+impl<'s> View<'s> {
+    pub(crate) fn new(scene: &'s Scene, cam: &Frame, k: &Intrinsics) -> View<'s> {
+        let mut colliders = Vec::new();
+        let mut kinds = Vec::new();
+        let mut weak = Vec::new();
+        for (c, kind) in scene.colliders() {
+            colliders.push(c);
+            kinds.push(kind);
+            weak.push(scene.weak_texture(kind));
+        }
+        let covers: Vec<Cover> = colliders.iter().map(|co| cover(co, cam, k)).collect();
+        // Cast order: bounded shapes nearest first, each skipping pixels that already hold a hit
+        // nearer than anything of it can be; half-spaces (floors) last and only where nothing was
+        // hit: the side of a floor the camera is on is convex, so a floor never hides an object
+        // standing on it.
+        let zmin: Vec<f64> = colliders
+            .iter()
+            .map(|co| {
+                let a = co.compute_aabb();
+                if !(a.mins.is_finite() && a.maxs.is_finite()) || (a.maxs - a.mins).length() > 1e4 {
+                    return f64::INFINITY; // unbounded: cast last, see `Span::unbounded`
+                }
+                // The nearest z-depth over the box's corners bounds the shape's from below.
+                (0..8)
+                    .map(|c| {
+                        cam.inverse_transform_point(&Vector3::new(
+                            if c & 1 == 0 { a.mins.x } else { a.maxs.x },
+                            if c & 2 == 0 { a.mins.y } else { a.maxs.y },
+                            if c & 4 == 0 { a.mins.z } else { a.maxs.z },
+                        ))
+                        .z
+                    })
+                    .fold(f64::INFINITY, f64::min)
+                    .max(0.0)
+            })
+            .collect();
+        // How each collider's surface normal follows from a hit point (collider frame).
+        let normals: Vec<NormalRule> = colliders
+            .iter()
+            .map(|co| {
+                let sh = co.shape();
+                if let Some(hs) = sh.as_halfspace() {
+                    NormalRule::Constant(from_pvec(hs.normal))
+                } else if sh.as_ball().is_some() {
+                    NormalRule::Ball
+                } else if let Some(c) = sh.as_capsule() {
+                    let a = from_pvec(c.segment.a);
+                    let b = from_pvec(c.segment.b);
+                    let ab = b - a;
+                    NormalRule::Capsule(a, ab, 1.0 / ab.norm_squared().max(1e-300))
+                } else if let Some(c) = sh.as_cylinder() {
+                    NormalRule::Cylinder(c.half_height, c.radius)
+                } else {
+                    NormalRule::Parry
+                }
+            })
+            .collect();
+        let mut order: Vec<usize> = (0..colliders.len()).collect();
+        order.sort_by(|&a, &b| zmin[a].total_cmp(&zmin[b]).then(a.cmp(&b)));
+        // Per collider: the camera's rays in the collider's own frame. A pixel's ray direction in
+        // the camera frame is (x', y', 1); in the collider frame it is M (x', y', 1) with
+        // M = R_co^T R_cam, from the origin R_co^T (c - t_co): a per-row base plus x' times M's
+        // first column.
+        let mut rot = Vec::with_capacity(colliders.len());
+        let local: Vec<(Matrix3<f64>, Vector3<f64>)> = colliders
+            .iter()
+            .map(|co| {
+                let p = co.position();
+                let r = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                    p.rotation.w,
+                    p.rotation.x,
+                    p.rotation.y,
+                    p.rotation.z,
+                ))
+                .to_rotation_matrix()
+                .into_inner();
+                rot.push(r);
+                let t = from_pvec(p.translation);
+                (r.transpose() * cam.rot, r.transpose() * (cam.pos - t))
+            })
+            .collect();
+        // Constant normals seen in the camera frame: n_cam = M^T n_local.
+        let cam_normals: Vec<Vector3<f64>> = normals
+            .iter()
+            .zip(&local)
+            .map(|(r, (m, _))| match r {
+                NormalRule::Constant(n) => m.transpose() * n,
+                _ => Vector3::zeros(),
+            })
+            .collect();
+        let fast = colliders
+            .iter()
+            .zip(&local)
+            .map(|(co, (_, o))| {
+                let sh = co.shape();
+                if let Some(c) = sh.as_capsule() {
+                    FastCast::Capsule(CapsuleCast::new(
+                        *o,
+                        from_pvec(c.segment.a),
+                        from_pvec(c.segment.b),
+                        c.radius,
+                    ))
+                } else if let Some(c) = sh.as_cylinder() {
+                    FastCast::Cylinder(CylinderCast::new(*o, c.half_height, c.radius))
+                } else {
+                    FastCast::Parry
+                }
+            })
+            .collect();
+        View {
+            fast,
+            k: *k,
+            colliders,
+            kinds,
+            weak,
+            covers,
+            zmin,
+            normals,
+            order,
+            local,
+            cam_normals,
+            rot,
+        }
+    }
+
+    /// The nearest hit of every pixel of row `v`: `best[u]` its z-depth (`max_range` where none),
+    /// `who[u]` the collider (`usize::MAX` where none).
+    pub(crate) fn cast_row(
+        &self,
+        v: usize,
+        max_range: f64,
+        best: &mut [f64],
+        who: &mut [usize],
+        spans: &mut Vec<(usize, usize)>,
+    ) {
+        let k = &self.k;
+        let w = k.width as usize;
+        best.fill(max_range);
+        who.fill(usize::MAX);
+        let yv = (v as f64 - k.cy) / k.fy;
+        for &index in &self.order {
+            let c = &self.covers[index];
+            cover_intervals(c, v, w, spans);
+            if spans.is_empty() {
+                continue;
+            }
+            let shape = self.colliders[index].shape();
+            let (m, o) = &self.local[index];
+            let base = m * Vector3::new(0.0, yv, 1.0);
+            let col0 = m.column(0).into_owned() / k.fx;
+            let unbounded = self.zmin[index].is_infinite();
+            let span = Span {
+                origin: to_pvec(o),
+                base: base - col0 * k.cx,
+                step: col0,
+                index,
+                zmin: if unbounded { 0.0 } else { self.zmin[index] },
+                unbounded,
+            };
+            // The common shapes by their concrete type (the cast inlines into the loop); others
+            // through the trait object.
+            match shape.shape_type() {
+                ShapeType::HalfSpace => {
+                    span.cast_halfspace(shape.as_halfspace().expect("half-space"), spans, best, who)
+                }
+                ShapeType::Capsule => {
+                    let c = shape.as_capsule().expect("capsule");
+                    let cast = CapsuleCast::new(
+                        *o,
+                        from_pvec(c.segment.a),
+                        from_pvec(c.segment.b),
+                        c.radius,
+                    );
+                    span.cast_convex(spans, best, who, |d| cast.cast(d))
+                }
+                ShapeType::Cylinder => {
+                    let c = shape.as_cylinder().expect("cylinder");
+                    let cast = CylinderCast::new(*o, c.half_height, c.radius);
+                    span.cast_convex(spans, best, who, |d| cast.cast(d))
+                }
+                ShapeType::Ball => {
+                    let ball = shape.as_ball().expect("ball");
+                    span.cast_convex(spans, best, who, |d| {
+                        ball.cast_local_ray(&Ray::new(span.origin, to_pvec(d)), f64::MAX, true)
+                    })
+                }
+                ShapeType::Cuboid => {
+                    let cuboid = shape.as_cuboid().expect("cuboid");
+                    span.cast_convex(spans, best, who, |d| {
+                        cuboid.cast_local_ray(&Ray::new(span.origin, to_pvec(d)), f64::MAX, true)
+                    })
+                }
+                _ => span.cast_dyn(shape, spans, best, who),
+            }
+        }
+    }
+
+    /// The surface normal of collider `i` where the ray of camera direction `dc = (x', y', 1)`
+    /// hits it at z-depth `t`, in the collider frame (None where it is not finite).
+    fn normal(&self, i: usize, dc: &Vector3<f64>, t: f64) -> Option<Vector3<f64>> {
+        let (m, o) = &self.local[i];
+        let d = m * dc;
+        let n = match &self.normals[i] {
+            NormalRule::Constant(n) => Some(*n),
+            NormalRule::Ball => Some((o + d * t).normalize()),
+            NormalRule::Capsule(a, ab, inv) => {
+                let p = o + d * t;
+                let s = ((p - a).dot(ab) * inv).clamp(0.0, 1.0);
+                Some((p - (a + ab * s)).normalize())
+            }
+            NormalRule::Cylinder(hh, r) => {
+                let p = o + d * t;
+                let radial = (p.x * p.x + p.z * p.z).sqrt();
+                Some(if (p.y.abs() - hh).abs() < (radial - r).abs() {
+                    Vector3::new(0.0, p.y.signum(), 0.0)
+                } else {
+                    Vector3::new(p.x, 0.0, p.z) / radial
+                })
+            }
+            NormalRule::Parry => {
+                let ray = Ray::new(to_pvec(o), to_pvec(&d));
+                self.colliders[i]
+                    .shape()
+                    .cast_local_ray_and_get_normal(&ray, t * (1.0 + 1e-9) + 1e-12, true)
+                    .map(|hit| from_pvec(hit.normal))
+            }
+        };
+        n.filter(|n| n.iter().all(|v| v.is_finite()))
+    }
+
+    /// |cos| of the angle between the surface normal and the ray at pixel `(u, v)`'s hit of
+    /// collider `i` at z-depth `t` (0 where the normal is unknown).
+    fn cos_incidence(&self, i: usize, u: usize, yv: f64, t: f64) -> f32 {
+        let k = &self.k;
+        let dc = Vector3::new((u as f64 - k.cx) / k.fx, yv, 1.0);
+        if let NormalRule::Constant(_) = &self.normals[i] {
+            return (self.cam_normals[i].dot(&dc) / dc.norm()).abs() as f32;
+        }
+        let d = self.local[i].0 * dc;
+        match self.normal(i, &dc, t) {
+            Some(n) => (n.dot(&d) / d.norm()).abs() as f32,
+            None => 0.0,
+        }
+    }
+
+    /// What a ray of camera direction `dc` sees at collider `i`, z-depth `t`: the point in the
+    /// collider's frame (where its texture lives) and the surface normal in the body frame (zero
+    /// where unknown).
+    pub(crate) fn surface(
+        &self,
+        i: usize,
+        dc: &Vector3<f64>,
+        t: f64,
+    ) -> (Vector3<f64>, Vector3<f64>) {
+        let (m, o) = &self.local[i];
+        let p = o + (m * dc) * t;
+        let n = self
+            .normal(i, dc, t)
+            .map(|n| self.rot[i] * n)
+            .unwrap_or_else(Vector3::zeros);
+        (p, n)
+    }
+
+    /// The colliders whose cover holds pixel `(u, v)`, in cast order (the only ones its sub-pixel
+    /// rays can hit).
+    pub(crate) fn candidates(
+        &self,
+        u: usize,
+        v: usize,
+        spans: &mut Vec<(usize, usize)>,
+        out: &mut Vec<usize>,
+    ) {
+        let w = self.k.width as usize;
+        out.clear();
+        for &index in &self.order {
+            cover_intervals(&self.covers[index], v, w, spans);
+            if spans.iter().any(|&(a, b)| a <= u && u < b) {
+                out.push(index);
+            }
+        }
+    }
+
+    /// The nearest hit among `candidates` of the single ray of camera direction `dc`, within
+    /// `max_range` of z-depth.
+    pub(crate) fn cast_ray(
+        &self,
+        dc: &Vector3<f64>,
+        candidates: &[usize],
+        max_range: f64,
+    ) -> Option<(f64, usize)> {
+        let mut best: Option<(f64, usize)> = None;
+        for &index in candidates {
+            let (m, o) = &self.local[index];
+            let d = m * dc;
+            let limit = best.map_or(max_range, |b| b.0);
+            let hit = match &self.fast[index] {
+                FastCast::Capsule(c) => c.cast(&d),
+                FastCast::Cylinder(c) => c.cast(&d),
+                FastCast::Parry => self.colliders[index].shape().cast_local_ray(
+                    &Ray::new(to_pvec(o), to_pvec(&d)),
+                    limit,
+                    true,
+                ),
+            };
+            if let Some(t) = hit {
+                if t < limit {
+                    best = Some((t, index));
+                }
+            }
+        }
+        best
+    }
+
+    /// Whether collider `i`'s surface is weakly textured.
+    pub(crate) fn weak(&self, i: usize) -> bool {
+        self.weak[i]
+    }
+}
+
 /// [`render`] into an existing buffer (reused from frame to frame).
 pub fn render_into(
     scene: &Scene,
@@ -479,86 +829,7 @@ pub fn render_into(
     out: &mut TrueDepth,
 ) {
     let (w, h) = (k.width as usize, k.height as usize);
-    let (colliders, weak): (Vec<_>, Vec<bool>) = scene
-        .colliders()
-        .map(|(c, kind)| (c, scene.weak_texture(kind)))
-        .unzip();
-    let covers: Vec<Cover> = colliders.iter().map(|co| cover(co, cam, k)).collect();
-    // Cast order: bounded shapes nearest first, each skipping pixels that already hold a hit nearer
-    // than anything of it can be; half-spaces (floors) last and only where nothing was hit: the side
-    // of a floor the camera is on is convex, so a floor never hides an object standing on it.
-    let zmin: Vec<f64> = colliders
-        .iter()
-        .map(|co| {
-            let a = co.compute_aabb();
-            if !(a.mins.is_finite() && a.maxs.is_finite()) || (a.maxs - a.mins).length() > 1e4 {
-                return f64::INFINITY; // unbounded: cast last, see `Span::unbounded`
-            }
-            // The nearest z-depth over the box's corners bounds the shape's from below.
-            (0..8)
-                .map(|c| {
-                    cam.inverse_transform_point(&Vector3::new(
-                        if c & 1 == 0 { a.mins.x } else { a.maxs.x },
-                        if c & 2 == 0 { a.mins.y } else { a.maxs.y },
-                        if c & 4 == 0 { a.mins.z } else { a.maxs.z },
-                    ))
-                    .z
-                })
-                .fold(f64::INFINITY, f64::min)
-                .max(0.0)
-        })
-        .collect();
-    // How each collider's surface normal follows from a hit point (collider frame).
-    let normals: Vec<NormalRule> = colliders
-        .iter()
-        .map(|co| {
-            let sh = co.shape();
-            if let Some(hs) = sh.as_halfspace() {
-                NormalRule::Constant(from_pvec(hs.normal))
-            } else if sh.as_ball().is_some() {
-                NormalRule::Ball
-            } else if let Some(c) = sh.as_capsule() {
-                let a = from_pvec(c.segment.a);
-                let b = from_pvec(c.segment.b);
-                let ab = b - a;
-                NormalRule::Capsule(a, ab, 1.0 / ab.norm_squared().max(1e-300))
-            } else if let Some(c) = sh.as_cylinder() {
-                NormalRule::Cylinder(c.half_height, c.radius)
-            } else {
-                NormalRule::Parry
-            }
-        })
-        .collect();
-    let mut order: Vec<usize> = (0..colliders.len()).collect();
-    order.sort_by(|&a, &b| zmin[a].total_cmp(&zmin[b]).then(a.cmp(&b)));
-    // Per collider: the camera's rays in the collider's own frame. A pixel's ray direction in the
-    // camera frame is (x', y', 1); in the collider frame it is M (x', y', 1) with M = R_co^T R_cam,
-    // from the origin R_co^T (c - t_co): a per-row base plus x' times M's first column.
-    let local: Vec<(Matrix3<f64>, Vector3<f64>)> = colliders
-        .iter()
-        .map(|co| {
-            let p = co.position();
-            let r = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-                p.rotation.w,
-                p.rotation.x,
-                p.rotation.y,
-                p.rotation.z,
-            ))
-            .to_rotation_matrix()
-            .into_inner();
-            let t = from_pvec(p.translation);
-            (r.transpose() * cam.rot, r.transpose() * (cam.pos - t))
-        })
-        .collect();
-    // Constant normals seen in the camera frame: n_cam = M^T n_local.
-    let cam_normals: Vec<Vector3<f64>> = normals
-        .iter()
-        .zip(&local)
-        .map(|(r, (m, _))| match r {
-            NormalRule::Constant(n) => m.transpose() * n,
-            _ => Vector3::zeros(),
-        })
-        .collect();
+    let view = View::new(scene, cam, k);
     out.width = k.width;
     out.height = k.height;
     out.z.resize(w * h, f32::NAN);
@@ -576,113 +847,18 @@ pub fn render_into(
             let mut best = vec![max_range; w];
             let mut who = vec![usize::MAX; w];
             let mut spans = Vec::new();
+            view.cast_row(v, max_range, &mut best, &mut who, &mut spans);
             let yv = (v as f64 - k.cy) / k.fy;
-            for &index in &order {
-                let c = &covers[index];
-                cover_intervals(c, v, w, &mut spans);
-                if spans.is_empty() {
-                    continue;
-                }
-                let shape = colliders[index].shape();
-                let (m, o) = &local[index];
-                let base = m * Vector3::new(0.0, yv, 1.0);
-                let col0 = m.column(0).into_owned() / k.fx;
-                let unbounded = zmin[index].is_infinite();
-                let span = Span {
-                    origin: to_pvec(o),
-                    base: base - col0 * k.cx,
-                    step: col0,
-                    index,
-                    zmin: if unbounded { 0.0 } else { zmin[index] },
-                    unbounded,
-                };
-                // The common shapes by their concrete type (the cast inlines into the loop); others
-                // through the trait object.
-                match shape.shape_type() {
-                    ShapeType::HalfSpace => span.cast_halfspace(
-                        shape.as_halfspace().expect("half-space"),
-                        &spans,
-                        &mut best,
-                        &mut who,
-                    ),
-                    ShapeType::Capsule => {
-                        let c = shape.as_capsule().expect("capsule");
-                        let cast = CapsuleCast::new(
-                            *o,
-                            from_pvec(c.segment.a),
-                            from_pvec(c.segment.b),
-                            c.radius,
-                        );
-                        span.cast_convex(&spans, &mut best, &mut who, |d| cast.cast(d))
-                    }
-                    ShapeType::Cylinder => {
-                        let c = shape.as_cylinder().expect("cylinder");
-                        let cast = CylinderCast::new(*o, c.half_height, c.radius);
-                        span.cast_convex(&spans, &mut best, &mut who, |d| cast.cast(d))
-                    }
-                    ShapeType::Ball => {
-                        let ball = shape.as_ball().expect("ball");
-                        span.cast_convex(&spans, &mut best, &mut who, |d| {
-                            ball.cast_local_ray(&Ray::new(span.origin, to_pvec(d)), f64::MAX, true)
-                        })
-                    }
-                    ShapeType::Cuboid => {
-                        let cuboid = shape.as_cuboid().expect("cuboid");
-                        span.cast_convex(&spans, &mut best, &mut who, |d| {
-                            cuboid.cast_local_ray(
-                                &Ray::new(span.origin, to_pvec(d)),
-                                f64::MAX,
-                                true,
-                            )
-                        })
-                    }
-                    _ => span.cast_dyn(shape, &spans, &mut best, &mut who),
-                }
-            }
             // The surface normal of the winning hit only, by a rule resolved per collider.
             for u in 0..w {
                 let i = who[u];
                 if i == usize::MAX {
                     continue;
                 }
-                wrow[u] = weak[i];
-                let (m, o) = &local[i];
-                let d = m * Vector3::new((u as f64 - k.cx) / k.fx, yv, 1.0);
+                wrow[u] = view.weak[i];
                 let t = best[u];
                 zrow[u] = t as f32;
-                if let NormalRule::Constant(_) = &normals[i] {
-                    let dc = Vector3::new((u as f64 - k.cx) / k.fx, yv, 1.0);
-                    crow[u] = (cam_normals[i].dot(&dc) / dc.norm()).abs() as f32;
-                    continue;
-                }
-                let n = match &normals[i] {
-                    NormalRule::Constant(n) => Some(*n),
-                    NormalRule::Ball => Some((o + d * t).normalize()),
-                    NormalRule::Capsule(a, ab, inv) => {
-                        let p = o + d * t;
-                        let s = ((p - a).dot(ab) * inv).clamp(0.0, 1.0);
-                        Some((p - (a + ab * s)).normalize())
-                    }
-                    NormalRule::Cylinder(hh, r) => {
-                        let p = o + d * t;
-                        let radial = (p.x * p.x + p.z * p.z).sqrt();
-                        Some(if (p.y.abs() - hh).abs() < (radial - r).abs() {
-                            Vector3::new(0.0, p.y.signum(), 0.0)
-                        } else {
-                            Vector3::new(p.x, 0.0, p.z) / radial
-                        })
-                    }
-                    NormalRule::Parry => {
-                        let ray = Ray::new(to_pvec(o), to_pvec(&d));
-                        colliders[i]
-                            .shape()
-                            .cast_local_ray_and_get_normal(&ray, t * (1.0 + 1e-9) + 1e-12, true)
-                            .map(|hit| from_pvec(hit.normal))
-                    }
-                };
-                if let Some(n) = n.filter(|n| n.iter().all(|v| v.is_finite())) {
-                    crow[u] = (n.dot(&d) / d.norm()).abs() as f32;
-                }
+                crow[u] = view.cos_incidence(i, u, yv, t);
             }
         });
 }

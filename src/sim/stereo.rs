@@ -18,12 +18,33 @@ use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-/// The stereo matcher's behaviour. Defaults: a typical block matcher on good texture
+/// How the world's stereo head computes depth.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum StereoModel {
+    /// A statistical model of a block matcher applied to the ideal depth (fast; its settings are
+    /// this struct's other fields).
+    #[default]
+    Statistical,
+    /// Both cameras' images rendered and matched by semi-global block matching (OpenCV's
+    /// StereoSGBM): the depth a real head computes (`matcher` holds its settings).
+    Matcher,
+}
+
+/// The stereo head: which model computes its depth, and each model's settings. The statistical
+/// model's defaults: a typical block matcher on good texture
 /// (sub-pixel disparity noise of 0.05-0.1 px on good texture, 0.2-0.3 px on weak texture; a 9 px
 /// window; disparities in 1/16 px steps, as OpenCV's StereoBM and StereoSGBM report them).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct StereoNoise {
+    /// How depth is computed: `statistical` (the fields below) or `matcher` (rendered images and
+    /// semi-global block matching, with `matcher`'s settings).
+    pub model: StereoModel,
+    /// The rendered head's matcher and cameras (used by `model: matcher`).
+    pub matcher: super::matcher::MatcherConfig,
     /// Standard deviation of the disparity noise, px (0 = none).
     pub disparity_sigma_px: f64,
     /// Matcher window, px: the noise is correlated over it and the fattening spreads half of it.
@@ -61,6 +82,8 @@ pub struct StereoNoise {
 impl Default for StereoNoise {
     fn default() -> Self {
         StereoNoise {
+            model: StereoModel::Statistical,
+            matcher: super::matcher::MatcherConfig::default(),
             disparity_sigma_px: 0.08,
             window_px: 9,
             quantization_px: 1.0 / 16.0,
@@ -102,6 +125,9 @@ impl StereoNoise {
                 Err(format!("{n} = {v}: must be a non-negative number"))
             }
         };
+        self.matcher
+            .validate()
+            .map_err(|m| format!("matcher.{m}"))?;
         nonneg("disparity_sigma_px", self.disparity_sigma_px)?;
         nonneg("quantization_px", self.quantization_px)?;
         nonneg("fattening_px", self.fattening_px)?;

@@ -12,7 +12,7 @@ use rand::RngExt;
 
 /// Where the distractor waits while poses are checked: far outside any view.
 const PARKED: [f64; 3] = [1.0e4, 1.0e4, 1.0e4];
-use super::stereo::{corrupt_into, Scratch, StereoNoise};
+use super::stereo::{corrupt_into, Scratch, StereoModel, StereoNoise};
 use super::unmodeled::{apply, Unmodeled};
 use crate::depth::DepthMap;
 use crate::robot::{Params, Robot, Stereo};
@@ -453,10 +453,12 @@ impl<'a> World<'a> {
 
     /// The frames of given readings (prerecorded configurations): no sampling, no aiming, no
     /// rejection; a pose whose ball is not in view is still returned (its depth map shows why).
+    /// `model` is what the robot believes (the rendered head matches where it predicts the ball).
     /// One-arm robots only (a log's pose holds one arm's readings).
     pub fn replay(
         &self,
         truth: &Params,
+        model: &Params,
         poses: &[(String, Vec<f64>, Vec<f64>)],
         seed: u64,
         stream: &str,
@@ -491,11 +493,76 @@ impl<'a> World<'a> {
                     )
                     .map_err(SimError::Config)?;
                 self.place_distractor(&mut scene, truth, &mut pose, seed, stream, i)?;
-                Some(self.render(&scene, truth, &pose, seed, stream, i, &mut bufs))
+                Some(self.render(&scene, (truth, model), &pose, seed, stream, i, &mut bufs)?)
             } else {
                 None
             };
             out.push(SimFrame { pose, depth });
+        }
+        Ok(out)
+    }
+
+    /// The rendered head's full record of poses already generated (pose `index` of `stream`, as
+    /// [`World::generate`] numbered them): both cameras' shots with what each pixel truly sees,
+    /// the disparities and the depth map, exactly as the world rendered them. For checks and
+    /// figures; the world's own frames keep only the depth map.
+    pub fn matched_frames(
+        &self,
+        truth: &Params,
+        model: &Params,
+        poses: &[(usize, SimPose)],
+        seed: u64,
+        stream: &str,
+    ) -> Result<Vec<super::matcher::Matched>, SimError> {
+        let mut scene = Scene::new(self.robot, truth, &self.scene_cfg).map_err(SimError::Config)?;
+        let cfg = &self.cfg.stereo.matcher;
+        let k = &self.stereo.intrinsics;
+        let err = &self.cfg.unmodeled.stereo;
+        let mut out = Vec::with_capacity(poses.len());
+        for (i, pose) in poses {
+            let mut pose = pose.clone();
+            scene
+                .update_arms(
+                    self.robot,
+                    truth,
+                    &pose.physical_arms(),
+                    &pose.physical_head,
+                    &pose.grasp_offsets(),
+                )
+                .map_err(SimError::Config)?;
+            self.place_distractor(&mut scene, truth, &mut pose, seed, stream, *i)?;
+            let cam = self
+                .robot
+                .rig
+                .camera_pose(truth, &pose.physical_head)
+                .map_err(|e| SimError::Config(e.to_string()))?;
+            let right = super::matcher::right_camera(
+                &cam,
+                &self.stereo,
+                err.baseline_scale,
+                err.right_yaw_deg.to_radians(),
+            );
+            let seeds = self.predicted_balls(model, &pose);
+            let roi =
+                super::matcher::roi(&self.stereo, &seeds, cfg).unwrap_or(super::matcher::Roi {
+                    crop: super::photo::Crop::full(k),
+                    min_disparity: cfg.sgbm.min_disparity,
+                    num_disparities: cfg.sgbm.num_disparities,
+                });
+            let frame_id = rng::mix(rng::stream_key(stream) ^ rng::mix(*i as u64));
+            out.push(
+                super::matcher::match_frame(
+                    &scene,
+                    &cam,
+                    &right,
+                    &self.stereo,
+                    roi,
+                    cfg,
+                    (seed, frame_id),
+                    true,
+                )
+                .map_err(|m| SimError::Config(format!("pose {}: stereo matcher: {m}", pose.id)))?,
+            );
         }
         Ok(out)
     }
@@ -621,7 +688,7 @@ impl<'a> World<'a> {
                     )
                     .map_err(SimError::Config)?;
                 self.place_distractor(scene, truth, &mut pose, seed, stream, i)?;
-                Some(self.render(scene, truth, &pose, seed, stream, i, bufs))
+                Some(self.render(scene, (truth, model), &pose, seed, stream, i, bufs)?)
             } else {
                 None
             };
@@ -690,23 +757,28 @@ impl<'a> World<'a> {
         Ok(())
     }
 
-    /// The depth map of a pose the scene is already at.
+    /// The depth map of a pose the scene is already at, as the head's stereo model computes it
+    /// (`model`, the robot's belief, says where the rendered head matches).
     #[allow(clippy::too_many_arguments)]
     fn render(
         &self,
         scene: &Scene,
-        truth: &Params,
+        (truth, model): (&Params, &Params),
         pose: &SimPose,
         seed: u64,
         stream: &str,
         i: usize,
         bufs: &mut Buffers,
-    ) -> DepthMap {
+    ) -> Result<DepthMap, SimError> {
         let cam = self
             .robot
             .rig
             .camera_pose(truth, &pose.physical_head)
             .expect("checked when the pose was accepted");
+        let frame_id = rng::mix(rng::stream_key(stream) ^ rng::mix(i as u64));
+        if self.cfg.stereo.model == StereoModel::Matcher {
+            return self.matched(scene, model, pose, &cam, seed, frame_id);
+        }
         let max_range = self.stereo.intrinsics.fx * self.stereo.baseline
             / self.cfg.stereo.min_disparity_px.max(1e-3);
         render_into(
@@ -716,7 +788,6 @@ impl<'a> World<'a> {
             max_range.min(100.0),
             &mut bufs.ideal,
         );
-        let frame_id = rng::mix(rng::stream_key(stream) ^ rng::mix(i as u64));
         let mut out = DepthMap::empty(0, 0);
         corrupt_into(
             &bufs.ideal,
@@ -728,6 +799,60 @@ impl<'a> World<'a> {
             &mut bufs.scratch,
             &mut out,
         );
-        out
+        Ok(out)
+    }
+
+    /// Where the robot's model predicts each arm's ball in the left camera at the pose's readings:
+    /// the target's always, the others' where the model puts them in view.
+    pub fn predicted_balls(&self, model: &Params, pose: &SimPose) -> Vec<Vector3<f64>> {
+        let rig = &self.robot.rig;
+        let opts = self.cfg.poses.options();
+        (0..rig.n_arms())
+            .filter_map(|arm| {
+                let p = rig
+                    .fixture_in_eye_of(model, arm, &pose.arms[arm].reading, &pose.reading_head)
+                    .ok()?;
+                let r = self.robot.fixture_radii[arm];
+                (arm == pose.target || in_view(&self.stereo, &p, r, &opts).is_none()).then_some(p)
+            })
+            .collect()
+    }
+
+    /// The rendered head's depth map of a pose: both cameras' crops around where the model predicts
+    /// the balls, matched.
+    fn matched(
+        &self,
+        scene: &Scene,
+        model: &Params,
+        pose: &SimPose,
+        cam: &crate::robot::Frame,
+        seed: u64,
+        frame_id: u64,
+    ) -> Result<DepthMap, SimError> {
+        let k = &self.stereo.intrinsics;
+        let cfg = &self.cfg.stereo.matcher;
+        let seeds = self.predicted_balls(model, pose);
+        let Some(roi) = super::matcher::roi(&self.stereo, &seeds, cfg) else {
+            return Ok(DepthMap::empty(k.width, k.height));
+        };
+        let err = &self.cfg.unmodeled.stereo;
+        let right = super::matcher::right_camera(
+            cam,
+            &self.stereo,
+            err.baseline_scale,
+            err.right_yaw_deg.to_radians(),
+        );
+        super::matcher::match_frame(
+            scene,
+            cam,
+            &right,
+            &self.stereo,
+            roi,
+            cfg,
+            (seed, frame_id),
+            false,
+        )
+        .map(|m| m.depth)
+        .map_err(|m| SimError::Config(format!("pose {}: stereo matcher: {m}", pose.id)))
     }
 }

@@ -319,10 +319,10 @@ impl CostRow {
                 let v0 = &self.right_lo[base..base + dn];
                 let v1 = &self.right_hi[base..base + dn];
                 let out = &mut cost[(x - min_x1) * dn..(x - min_x1 + 1) * dn];
-                for i in 0..dn {
-                    let c0 = (u - v1[i]).max(v0[i] - u).max(0);
-                    let c1 = (v[i] - u1).max(u0 - v[i]).max(0);
-                    out[i] += c0.min(c1) >> shift;
+                for (((o, &v), &v0), &v1) in out.iter_mut().zip(v).zip(v0).zip(v1) {
+                    let c0 = (u - v1).max(v0 - u).max(0);
+                    let c1 = (v - u1).max(u0 - v).max(0);
+                    *o += c0.min(c1) >> shift;
                 }
             }
         }
@@ -330,31 +330,88 @@ impl CostRow {
 }
 
 /// One step of a path: `out[d] = c[d] + min(prev[d], prev[d +- 1] + p1, delta) - delta` over the
-/// interior of `prev` (`prev[0]` and `prev[D + 1]` hold `MAX_COST`); returns the minimum of `out`.
+/// interior of `prev` (`prev[0]` and `prev[D + 1]` hold `MAX_COST`).
 #[inline(always)]
-fn path_step(c: &[i16], prev: &[i16], delta: i16, p1: i16, out: &mut [i16]) -> i16 {
+fn path_cost(c: i16, lo: i16, mid: i16, hi: i16, delta: i16, p1: i16) -> i16 {
+    let v = mid
+        .min(lo.saturating_add(p1))
+        .min(hi.saturating_add(p1))
+        .min(delta);
+    c.wrapping_add(v.wrapping_sub(delta))
+}
+
+/// The four forward paths at one pixel (left to right, and from the row above: up-left, up,
+/// up-right), fused: each path's costs into `out[k]`, their saturating sum into `s`; returns each
+/// path's minimum.
+#[inline(always)]
+fn forward4(
+    c: &[i16],
+    prev: [&[i16]; 4],
+    delta: [i16; 4],
+    p1: i16,
+    out: [&mut [i16]; 4],
+    s: &mut [i16],
+) -> [i16; 4] {
     let n = c.len();
-    let (lo, mid, hi) = (&prev[0..n], &prev[1..n + 1], &prev[2..n + 2]);
-    let out = &mut out[..n];
-    let mut m = MAX_COST;
+    let [a, b, cc, d] = prev;
+    let (a, b, cc, d) = (&a[..n + 2], &b[..n + 2], &cc[..n + 2], &d[..n + 2]);
+    let [o0, o1, o2, o3] = out;
+    let (o0, o1, o2, o3, s) = (
+        &mut o0[..n],
+        &mut o1[..n],
+        &mut o2[..n],
+        &mut o3[..n],
+        &mut s[..n],
+    );
+    let mut m = [MAX_COST; 4];
     for i in 0..n {
-        let v = mid[i]
-            .min(lo[i].saturating_add(p1))
-            .min(hi[i].saturating_add(p1))
-            .min(delta);
-        let l = c[i].wrapping_add(v.wrapping_sub(delta));
-        out[i] = l;
-        m = m.min(l);
+        let ci = c[i];
+        let l0 = path_cost(ci, a[i], a[i + 1], a[i + 2], delta[0], p1);
+        let l1 = path_cost(ci, b[i], b[i + 1], b[i + 2], delta[1], p1);
+        let l2 = path_cost(ci, cc[i], cc[i + 1], cc[i + 2], delta[2], p1);
+        let l3 = path_cost(ci, d[i], d[i + 1], d[i + 2], delta[3], p1);
+        o0[i] = l0;
+        o1[i] = l1;
+        o2[i] = l2;
+        o3[i] = l3;
+        m[0] = m[0].min(l0);
+        m[1] = m[1].min(l1);
+        m[2] = m[2].min(l2);
+        m[3] = m[3].min(l3);
+        s[i] = l0.saturating_add(l1).saturating_add(l2).saturating_add(l3);
     }
     m
 }
 
-/// `s[d] = sat(s[d] + l[d])`.
+/// Slot `i` of a row of path costs.
 #[inline(always)]
-fn accumulate(s: &mut [i16], l: &[i16]) {
-    for (a, b) in s.iter_mut().zip(l) {
-        *a = a.saturating_add(*b);
+fn slot_of(v: &[i16], i: usize, stride: usize) -> &[i16] {
+    &v[i * stride..(i + 1) * stride]
+}
+
+/// The right-to-left path at one pixel, added into `s`; returns the path's minimum and the
+/// smallest total cost.
+#[inline(always)]
+fn backward(
+    c: &[i16],
+    prev: &[i16],
+    delta: i16,
+    p1: i16,
+    out: &mut [i16],
+    s: &mut [i16],
+) -> (i16, i16) {
+    let n = c.len();
+    let (prev, out, s) = (&prev[..n + 2], &mut out[..n], &mut s[..n]);
+    let (mut m, mut ms) = (MAX_COST, MAX_COST);
+    for i in 0..n {
+        let l = path_cost(c[i], prev[i], prev[i + 1], prev[i + 2], delta, p1);
+        out[i] = l;
+        m = m.min(l);
+        let t = s[i].saturating_add(l);
+        s[i] = t;
+        ms = ms.min(t);
     }
+    (m, ms)
 }
 
 /// The matcher's winners before the median and the speckle filter (OpenCV's
@@ -410,8 +467,8 @@ pub fn raw_disparity(
             let add = &pix[at(x + e.half)..at(x + e.half) + dn];
             let from = if x > e.half { x - e.half - 1 } else { 0 };
             let sub = &pix[at(from)..at(from) + dn];
-            for i in 0..dn {
-                cur[i] = prev[i].wrapping_add(add[i]).wrapping_sub(sub[i]);
+            for (((o, &p), &a), &b) in cur.iter_mut().zip(prev).zip(add).zip(sub) {
+                *o = p.wrapping_add(a).wrapping_sub(b);
             }
             prev = cur;
         }
@@ -465,32 +522,49 @@ pub fn raw_disparity(
             }
             let add = (k.min(h - 1) % nrows) * width1 * dn;
             let sub = ((y as i64 - e.half as i64 - 1).max(0) as usize % nrows) * width1 * dn;
-            for i in 0..width1 * dn {
-                c[i] = c[i].wrapping_add(ring[add + i]).wrapping_sub(ring[sub + i]);
+            let (ra, rs) = (&ring[add..add + width1 * dn], &ring[sub..sub + width1 * dn]);
+            for ((ci, &a), &b) in c.iter_mut().zip(ra).zip(rs) {
+                *ci = ci.wrapping_add(a).wrapping_sub(b);
             }
         }
         s.fill(0);
 
         // Forward: left to right, and the three paths from the row above.
+        let [c1, c2, c3] = &mut cur123;
+        let [q1, q2, q3] = &prev123;
         for x in 0..width1 {
             let slot = x + 1;
-            let cx = &c[x * dn..(x + 1) * dn];
-            let sx = &mut s[x * dn..(x + 1) * dn];
-            {
-                let (before, after) = l0.split_at_mut(slot * stride);
-                let prev = &before[(slot - 1) * stride..];
-                let delta = min0[slot - 1].saturating_add(p2);
-                let m = path_step(cx, prev, delta, p1, &mut after[1..stride - 1]);
-                min0[slot] = m;
-                accumulate(sx, &after[1..stride - 1]);
-            }
-            for (k, from) in [slot - 1, slot, slot + 1].into_iter().enumerate() {
-                let prev = &prev123[k][from * stride..(from + 1) * stride];
-                let delta = min_prev[k][from].saturating_add(p2);
-                let out = &mut cur123[k][slot * stride + 1..(slot + 1) * stride - 1];
-                min_cur[k][slot] = path_step(cx, prev, delta, p1, out);
-                accumulate(sx, out);
-            }
+            let (before, after) = l0.split_at_mut(slot * stride);
+            let prev = [
+                &before[(slot - 1) * stride..],
+                slot_of(q1, slot - 1, stride),
+                slot_of(q2, slot, stride),
+                slot_of(q3, slot + 1, stride),
+            ];
+            let delta = [
+                min0[slot - 1].saturating_add(p2),
+                min_prev[0][slot - 1].saturating_add(p2),
+                min_prev[1][slot].saturating_add(p2),
+                min_prev[2][slot + 1].saturating_add(p2),
+            ];
+            let interior = slot * stride + 1..(slot + 1) * stride - 1;
+            let m = forward4(
+                &c[x * dn..(x + 1) * dn],
+                prev,
+                delta,
+                p1,
+                [
+                    &mut after[1..stride - 1],
+                    &mut c1[interior.clone()],
+                    &mut c2[interior.clone()],
+                    &mut c3[interior],
+                ],
+                &mut s[x * dn..(x + 1) * dn],
+            );
+            min0[slot] = m[0];
+            min_cur[0][slot] = m[1];
+            min_cur[1][slot] = m[2];
+            min_cur[2][slot] = m[3];
         }
 
         // Backward: right to left, the winner, uniqueness, sub-pixel, the right image's winners.
@@ -502,25 +576,25 @@ pub fn raw_disparity(
         for x in (0..width1).rev() {
             let cx = &c[x * dn..(x + 1) * dn];
             let delta = r_min.saturating_add(p2);
-            r_min = path_step(cx, &r_prev, delta, p1, &mut r_cur[1..stride - 1]);
             let sx = &mut s[x * dn..(x + 1) * dn];
-            accumulate(sx, &r_cur[1..stride - 1]);
+            let (m, min_s) = backward(cx, &r_prev, delta, p1, &mut r_cur[1..stride - 1], sx);
+            r_min = m;
             std::mem::swap(&mut r_prev, &mut r_cur);
-            let mut min_s = MAX_COST;
-            let mut best: i32 = -1;
-            for (d, &v) in sx.iter().enumerate() {
-                if v < min_s {
-                    min_s = v;
-                    best = d as i32;
-                }
-            }
-            let ambiguous = sx.iter().enumerate().any(|(d, &v)| {
-                (v as i32) * uniq < (min_s as i32) * 100 && (best - d as i32).abs() > 1
-            });
-            if ambiguous || best < 0 {
+            // The first smallest cost (none when every cost saturated, as in OpenCV), and the
+            // smallest more than one disparity away from it: too close to it is ambiguous.
+            if min_s == MAX_COST {
                 continue;
             }
-            let d = best as usize;
+            let d = sx.iter().position(|&v| v == min_s).unwrap_or(0);
+            let best = d as i32;
+            let rival = sx[..d.saturating_sub(1)]
+                .iter()
+                .chain(sx.get(d + 2..).unwrap_or(&[]))
+                .copied()
+                .fold(MAX_COST, i16::min);
+            if (rival as i32) * uniq < (min_s as i32) * 100 {
+                continue;
+            }
             let x2 = (x + min_x1) as i32 - best - e.min_d;
             if (0..w as i32).contains(&x2) && disp2cost[x2 as usize] > min_s {
                 disp2cost[x2 as usize] = min_s;
@@ -537,8 +611,8 @@ pub fn raw_disparity(
         }
         // Left-right check: rounding the disparity down and up, at least one of the right image's
         // winners there must agree within disp12.
-        for x in min_x1..max_x1 {
-            let d1 = row[x] as i32;
+        for (x, px) in row.iter_mut().enumerate().take(max_x1).skip(min_x1) {
+            let d1 = *px as i32;
             if d1 == invalid as i32 {
                 continue;
             }
@@ -552,7 +626,7 @@ pub fn raw_disparity(
                 }
             };
             if bad(lo) && bad(hi) {
-                row[x] = invalid;
+                *px = invalid;
             }
         }
 
@@ -594,7 +668,10 @@ mod tests {
                     }
                 }
             }
-            assert!(right * 100 >= total * 99, "shift {shift}: {right} of {total}");
+            assert!(
+                right * 100 >= total * 99,
+                "shift {shift}: {right} of {total}"
+            );
             // Never matched: the leftmost num_disparities columns.
             assert!((0..32).all(|x| d.get_px(x, 25).is_none()));
         }
@@ -607,7 +684,11 @@ mod tests {
         // the paths carry it across): never a finite depth.
         let img = GrayImage::from_fn(200, 30, |_, _| 128);
         let d = sgbm(&img, &img, &SgbmParams::default()).unwrap();
-        assert_eq!(d.valid_count(), 136 * 30, "OpenCV matches these 4080 pixels");
+        assert_eq!(
+            d.valid_count(),
+            136 * 30,
+            "OpenCV matches these 4080 pixels"
+        );
         assert!(d.data.iter().all(|&v| v == 0 || v == d.invalid));
         let z = super::super::disparity_to_depth(&d, 500.0, 0.1);
         assert_eq!(z.valid_count(), 0);
@@ -635,7 +716,10 @@ mod tests {
                 ..SgbmParams::default()
             },
         ] {
-            assert!(matches!(sgbm(&a, &a, &p), Err(StereoError::Params(_))), "{p:?}");
+            assert!(
+                matches!(sgbm(&a, &a, &p), Err(StereoError::Params(_))),
+                "{p:?}"
+            );
         }
         // Narrower than the search range: no disparity anywhere, no panic.
         let d = sgbm(&a, &a, &SgbmParams::default()).unwrap();
