@@ -188,3 +188,26 @@ fn study_the_finder_on_matcher_depth() {
     let res = study("scenarios/robonaut_ideal.json", "DS1", 1, 40, |_| {});
     summary("ideal world, DS1, seed 1", &res);
 }
+
+#[test]
+#[ignore]
+fn print_pose_depths() {
+    let sc = Scenario::load(std::path::Path::new(&root(
+        "scenarios/robonaut_table1.json",
+    )))
+    .unwrap();
+    let world = sc.world().unwrap();
+    let truth = sc.days["day1"].clone();
+    let aim = sc.robot.params(Some("as_designed")).unwrap().clone();
+    let (frames, _) = world
+        .generate(&truth, &aim, 67, 1, "DS1", false, None)
+        .unwrap();
+    let mut z: Vec<f64> = frames.iter().map(|f| f.pose.fixture_eye().z).collect();
+    z.sort_by(f64::total_cmp);
+    println!(
+        "{:?}",
+        z.iter()
+            .map(|v| (v * 100.0).round() / 100.0)
+            .collect::<Vec<_>>()
+    );
+}

@@ -30,6 +30,15 @@ pub enum Hand {
         /// Their spacing along the handle, m.
         finger_spacing: f64,
     },
+    /// A gloved fist around the handle: an ellipsoid, axis-aligned in the hand frame, centred
+    /// where the handle's axis passes through it (a rounded hand, which a ball finder sees as a
+    /// large smooth blob beside the ball).
+    Glove {
+        /// Its centre, where the handle passes through, m (hand frame).
+        center: Vector3<f64>,
+        /// Its semi-axes along the hand frame's x, y and z, m.
+        semi_axes: Vector3<f64>,
+    },
     /// An instrument turret: a cylinder about the hand frame's z axis.
     Turret {
         /// Its centre, m (hand frame).
@@ -74,6 +83,7 @@ impl EndEffector {
     pub fn grip(&self) -> Vector3<f64> {
         match &self.hand {
             Hand::Gripping { grip, .. } => *grip,
+            Hand::Glove { center, .. } => *center,
             _ => Vector3::zeros(),
         }
     }
@@ -118,6 +128,10 @@ pub(crate) enum RawHand {
         finger_radius: f64,
         fingers: usize,
         finger_spacing: f64,
+    },
+    Glove {
+        center: [f64; 3],
+        semi_axes: [f64; 3],
     },
     Turret {
         center: [f64; 3],
@@ -177,6 +191,14 @@ impl RawEndEffector {
                     finger_spacing: pos("hand.finger_spacing", *finger_spacing)?,
                 }
             }
+            RawHand::Glove { center, semi_axes } => Hand::Glove {
+                center: point("hand.center", *center)?,
+                semi_axes: Vector3::new(
+                    pos("hand.semi_axes", semi_axes[0])?,
+                    pos("hand.semi_axes", semi_axes[1])?,
+                    pos("hand.semi_axes", semi_axes[2])?,
+                ),
+            },
             RawHand::Turret {
                 center,
                 radius,

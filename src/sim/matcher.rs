@@ -22,16 +22,15 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct MatcherConfig {
-    /// The matcher (OpenCV's StereoSGBM settings). Its disparity range is chosen per frame from
-    /// the depths of the region matched, unless `full_frame`.
+    /// The matcher (OpenCV's StereoSGBM settings). Its disparity range is the head's: from
+    /// `min_disparity` on, at most `num_disparities`, and per frame no further than the nearest
+    /// depth of the region matched needs (unless `full_frame`).
     pub sgbm: SgbmParams,
     /// Match the whole image with `sgbm`'s own disparity range (slow: for checks).
     pub full_frame: bool,
     /// Around each ball the model puts in view, the matcher covers a sphere of this radius, m (the
     /// finder's prune radius).
     pub roi_radius_m: f64,
-    /// The largest disparity searched, px.
-    pub max_disparity_px: i32,
     /// How the cameras see the scene.
     pub imaging: Imaging,
 }
@@ -39,10 +38,14 @@ pub struct MatcherConfig {
 impl Default for MatcherConfig {
     fn default() -> Self {
         MatcherConfig {
-            sgbm: SgbmParams::default(),
+            // A VGA head's usual search: 128 disparities from 0 (Robonaut's: every depth beyond
+            // 0.28 m).
+            sgbm: SgbmParams {
+                num_disparities: 128,
+                ..SgbmParams::default()
+            },
             full_frame: false,
             roi_radius_m: 0.25,
-            max_disparity_px: 256,
             imaging: Imaging::default(),
         }
     }
@@ -59,12 +62,6 @@ impl MatcherConfig {
             return Err(format!(
                 "roi_radius_m = {}: must be positive",
                 self.roi_radius_m
-            ));
-        }
-        if !(16..=4096).contains(&self.max_disparity_px) {
-            return Err(format!(
-                "max_disparity_px = {}: must be in 16..=4096",
-                self.max_disparity_px
             ));
         }
         Ok(())
@@ -96,9 +93,9 @@ pub fn roi(stereo: &Stereo, seeds: &[Vector3<f64>], cfg: &MatcherConfig) -> Opti
     }
     let fb = k.fx * stereo.baseline;
     let r = cfg.roi_radius_m;
-    let max_d = cfg.max_disparity_px as f64;
+    let max_d = (cfg.sgbm.min_disparity + cfg.sgbm.num_disparities) as f64;
     let (mut u0, mut u1, mut v0, mut v1) = (i64::MAX, i64::MIN, i64::MAX, i64::MIN);
-    let (mut d_lo, mut d_hi) = (f64::INFINITY, 0.0f64);
+    let mut d_hi = 0.0f64;
     for c in seeds
         .iter()
         .filter(|c| c.z > 0.0 && c.iter().all(|v| v.is_finite()))
@@ -122,15 +119,17 @@ pub fn roi(stereo: &Stereo, seeds: &[Vector3<f64>], cfg: &MatcherConfig) -> Opti
         u1 = u1.max(b);
         v0 = v0.min(p);
         v1 = v1.max(q);
-        d_lo = d_lo.min(fb / (c.z + r));
         d_hi = d_hi.max(if near <= 1e-3 { max_d } else { fb / near });
     }
     if u0 == i64::MAX {
         return None;
     }
-    let min_disparity = (d_lo.floor() as i32 - 1).max(0);
-    let span = (d_hi.min(max_d).ceil() as i32 + 1 - min_disparity).max(1);
-    let num_disparities = ((span + 15) / 16 * 16).min(cfg.max_disparity_px.max(16));
+    // The head's range from its start, cut above the nearest depth the sphere holds (plus 2 px):
+    // what lies beyond it in depth is matched as the head matches it, so nothing the finder sees
+    // is out of range but what is nearer than its sphere.
+    let min_disparity = cfg.sgbm.min_disparity;
+    let span = (d_hi.min(max_d).ceil() as i32 + 2 - min_disparity).max(1);
+    let num_disparities = ((span + 15) / 16 * 16).min(cfg.sgbm.num_disparities);
     // The block's margin around the sphere's rectangle, and the search range to its left (the
     // matcher matches no column left of num + min disparity within its image).
     let margin = cfg.sgbm.block_size as i64 / 2 + 3;

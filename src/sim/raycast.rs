@@ -179,6 +179,53 @@ impl CylinderCast {
     }
 }
 
+/// Rays from one origin against a solid ellipsoid centred at the frame's origin with semi-axes
+/// along its axes: scaled by the semi-axes it is the unit ball.
+#[derive(Clone, Copy, Debug)]
+pub struct EllipsoidCast {
+    inv: Vector3<f64>,
+    o: Vector3<f64>,
+    /// |o'|^2 - 1.
+    c: f64,
+}
+
+impl EllipsoidCast {
+    /// Casts from `origin` (in the ellipsoid's frame) against semi-axes `semi_axes`.
+    pub fn new(origin: Vector3<f64>, semi_axes: Vector3<f64>) -> EllipsoidCast {
+        let inv = semi_axes.map(|a| 1.0 / a);
+        let o = origin.component_mul(&inv);
+        EllipsoidCast {
+            inv,
+            o,
+            c: o.norm_squared() - 1.0,
+        }
+    }
+
+    /// The time of impact of the ray `origin + t d`, `t >= 0`, or None.
+    ///
+    /// ```
+    /// use handeye::sim::raycast::EllipsoidCast;
+    /// use nalgebra::Vector3;
+    /// // Semi-axes 0.1, 0.2, 0.3, seen along -y from 1 m: the surface at y = 0.2.
+    /// let e = EllipsoidCast::new(Vector3::new(0.0, 1.0, 0.0), Vector3::new(0.1, 0.2, 0.3));
+    /// assert!((e.cast(&Vector3::new(0.0, -1.0, 0.0)).unwrap() - 0.8).abs() < 1e-15);
+    /// assert!(e.cast(&Vector3::new(1.0, 0.0, 0.0)).is_none());
+    /// ```
+    #[inline]
+    pub fn cast(&self, d: &Vector3<f64>) -> Option<f64> {
+        if self.c <= 0.0 {
+            return Some(0.0);
+        }
+        let d = d.component_mul(&self.inv);
+        let (a, b) = (d.norm_squared(), self.o.dot(&d));
+        let h = b * b - a * self.c;
+        if h < 0.0 || b >= 0.0 {
+            return None;
+        }
+        Some((-b - h.sqrt()) / a)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -4,7 +4,7 @@
 //! collider, in the collider's own frame (`cast_local_ray`). Rows are independent and run in
 //! parallel; the result does not depend on the thread count.
 
-use super::raycast::{CapsuleCast, CylinderCast};
+use super::raycast::{CapsuleCast, CylinderCast, EllipsoidCast};
 use super::scene::{from_pvec, to_pvec, ItemKind, Scene};
 use crate::robot::{Frame, Intrinsics};
 use nalgebra::{Matrix3, Vector3};
@@ -332,6 +332,9 @@ enum NormalRule {
     /// A cylinder along local y (half height, radius): a cap's normal or the radial one, whichever
     /// surface the point lies nearer.
     Cylinder(f64, f64),
+    /// An ellipsoid about the origin (the inverse squared semi-axes): the gradient of its
+    /// quadric.
+    Ellipsoid(Vector3<f64>),
     /// Anything else: ask parry.
     Parry,
 }
@@ -497,6 +500,7 @@ pub(crate) struct View<'s> {
 enum FastCast {
     Capsule(CapsuleCast),
     Cylinder(CylinderCast),
+    Ellipsoid(EllipsoidCast),
     /// Anything else: parry's `cast_local_ray`.
     Parry,
 }
@@ -506,10 +510,12 @@ impl<'s> View<'s> {
         let mut colliders = Vec::new();
         let mut kinds = Vec::new();
         let mut weak = Vec::new();
-        for (c, kind) in scene.colliders() {
+        let mut ellipsoids = Vec::new();
+        for (c, kind, e) in scene.colliders() {
             colliders.push(c);
             kinds.push(kind);
             weak.push(scene.weak_texture(kind));
+            ellipsoids.push(e);
         }
         let covers: Vec<Cover> = colliders.iter().map(|co| cover(co, cam, k)).collect();
         // Cast order: bounded shapes nearest first, each skipping pixels that already hold a hit
@@ -540,9 +546,12 @@ impl<'s> View<'s> {
         // How each collider's surface normal follows from a hit point (collider frame).
         let normals: Vec<NormalRule> = colliders
             .iter()
-            .map(|co| {
+            .zip(&ellipsoids)
+            .map(|(co, e)| {
                 let sh = co.shape();
-                if let Some(hs) = sh.as_halfspace() {
+                if let Some(e) = e {
+                    NormalRule::Ellipsoid(e.map(|a| 1.0 / (a * a)))
+                } else if let Some(hs) = sh.as_halfspace() {
                     NormalRule::Constant(from_pvec(hs.normal))
                 } else if sh.as_ball().is_some() {
                     NormalRule::Ball
@@ -594,9 +603,12 @@ impl<'s> View<'s> {
         let fast = colliders
             .iter()
             .zip(&local)
-            .map(|(co, (_, o))| {
+            .zip(&ellipsoids)
+            .map(|((co, (_, o)), e)| {
                 let sh = co.shape();
-                if let Some(c) = sh.as_capsule() {
+                if let Some(e) = e {
+                    FastCast::Ellipsoid(EllipsoidCast::new(*o, *e))
+                } else if let Some(c) = sh.as_capsule() {
                     FastCast::Capsule(CapsuleCast::new(
                         *o,
                         from_pvec(c.segment.a),
@@ -662,6 +674,10 @@ impl<'s> View<'s> {
             };
             // The common shapes by their concrete type (the cast inlines into the loop); others
             // through the trait object.
+            if let FastCast::Ellipsoid(cast) = &self.fast[index] {
+                span.cast_convex(spans, best, who, |d| cast.cast(d));
+                continue;
+            }
             match shape.shape_type() {
                 ShapeType::HalfSpace => {
                     span.cast_halfspace(shape.as_halfspace().expect("half-space"), spans, best, who)
@@ -706,6 +722,7 @@ impl<'s> View<'s> {
         let n = match &self.normals[i] {
             NormalRule::Constant(n) => Some(*n),
             NormalRule::Ball => Some((o + d * t).normalize()),
+            NormalRule::Ellipsoid(inv2) => Some((o + d * t).component_mul(inv2).normalize()),
             NormalRule::Capsule(a, ab, inv) => {
                 let p = o + d * t;
                 let s = ((p - a).dot(ab) * inv).clamp(0.0, 1.0);
@@ -799,6 +816,7 @@ impl<'s> View<'s> {
             let hit = match &self.fast[index] {
                 FastCast::Capsule(c) => c.cast(&d),
                 FastCast::Cylinder(c) => c.cast(&d),
+                FastCast::Ellipsoid(c) => c.cast(&d),
                 FastCast::Parry => self.colliders[index].shape().cast_local_ray(
                     &Ray::new(to_pvec(o), to_pvec(&d)),
                     limit,

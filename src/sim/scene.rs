@@ -226,6 +226,9 @@ struct Item {
     local: Frame,
     /// For links: the segment end in the attachment frame (None for others).
     segment: Option<Vector3<f64>>,
+    /// An ellipsoid's semi-axes, when the collider is its convex hull: the renderer draws the
+    /// ellipsoid itself.
+    ellipsoid: Option<Vector3<f64>>,
 }
 
 /// The scene at the pose of the last [`Scene::update`].
@@ -357,6 +360,7 @@ impl Scene {
         let prep = rig.prepare(truth).map_err(|e| e.to_string())?;
         let mut world = PhysicsWorld::new();
         let mut items: Vec<Item> = Vec::new();
+        let mut ellipsoids: Vec<(usize, Vector3<f64>)> = Vec::new();
         let mut add =
             |world: &mut PhysicsWorld, shape: SharedShape, kind, attach, local, segment| {
                 let index = items.len();
@@ -367,6 +371,7 @@ impl Scene {
                     attach,
                     local,
                     segment,
+                    ellipsoid: None,
                 });
                 index
             };
@@ -412,6 +417,33 @@ impl Scene {
                         Frame::identity(),
                         None,
                     );
+                }
+                Hand::Glove { center, semi_axes } => {
+                    // The ellipsoid as the convex hull of 32 x 16 points on it (within 0.5 % of
+                    // its semi-axes between them).
+                    let mut pts = Vec::new();
+                    for i in 0..=16 {
+                        let th = std::f64::consts::PI * i as f64 / 16.0;
+                        for j in 0..32 {
+                            let ph = std::f64::consts::TAU * j as f64 / 32.0;
+                            pts.push(PVec::new(
+                                semi_axes.x * th.sin() * ph.cos(),
+                                semi_axes.y * th.sin() * ph.sin(),
+                                semi_axes.z * th.cos(),
+                            ));
+                        }
+                    }
+                    let hull = SharedShape::convex_hull(&pts)
+                        .ok_or_else(|| "the glove's convex hull is degenerate".to_string())?;
+                    let i = add(
+                        &mut world,
+                        hull,
+                        ItemKind::Hand(arm),
+                        hand,
+                        frame_at(*center),
+                        None,
+                    );
+                    ellipsoids.push((i, *semi_axes));
                 }
                 Hand::Turret {
                     center,
@@ -537,6 +569,9 @@ impl Scene {
                 frame_at(Vector3::from(center)),
                 None,
             );
+        }
+        for (i, e) in ellipsoids {
+            items[i].ellipsoid = Some(e);
         }
         let arm_names = if rig.n_arms() == 1 {
             vec![String::new()]
@@ -889,10 +924,17 @@ impl Scene {
 
     /// The colliders the camera can see, with their kinds: everything but the head's own links
     /// (the head's housing hides them from its cameras; they still take part in collision checks).
-    pub(crate) fn colliders(&self) -> impl Iterator<Item = (&Collider, ItemKind)> + '_ {
+    pub(crate) fn colliders(
+        &self,
+    ) -> impl Iterator<Item = (&Collider, ItemKind, Option<Vector3<f64>>)> + '_ {
         self.items
             .iter()
             .filter(|it| !matches!(it.kind, ItemKind::Link(ChainId::Head, _)))
-            .filter_map(|it| self.world.colliders.get(it.handle).map(|c| (c, it.kind)))
+            .filter_map(|it| {
+                self.world
+                    .colliders
+                    .get(it.handle)
+                    .map(|c| (c, it.kind, it.ellipsoid))
+            })
     }
 }

@@ -514,34 +514,13 @@ impl<'a> World<'a> {
         seed: u64,
         stream: &str,
     ) -> Result<Vec<super::matcher::Matched>, SimError> {
-        let mut scene = Scene::new(self.robot, truth, &self.scene_cfg).map_err(SimError::Config)?;
+        let mut scene = self.scene(truth)?;
         let cfg = &self.cfg.stereo.matcher;
         let k = &self.stereo.intrinsics;
-        let err = &self.cfg.unmodeled.stereo;
         let mut out = Vec::with_capacity(poses.len());
         for (i, pose) in poses {
             let mut pose = pose.clone();
-            scene
-                .update_arms(
-                    self.robot,
-                    truth,
-                    &pose.physical_arms(),
-                    &pose.physical_head,
-                    &pose.grasp_offsets(),
-                )
-                .map_err(SimError::Config)?;
-            self.place_distractor(&mut scene, truth, &mut pose, seed, stream, *i)?;
-            let cam = self
-                .robot
-                .rig
-                .camera_pose(truth, &pose.physical_head)
-                .map_err(|e| SimError::Config(e.to_string()))?;
-            let right = super::matcher::right_camera(
-                &cam,
-                &self.stereo,
-                err.baseline_scale,
-                err.right_yaw_deg.to_radians(),
-            );
+            let (cam, right) = self.stage(&mut scene, truth, &mut pose, seed, stream, *i)?;
             let seeds = self.predicted_balls(model, &pose);
             let roi =
                 super::matcher::roi(&self.stereo, &seeds, cfg).unwrap_or(super::matcher::Roi {
@@ -565,6 +544,48 @@ impl<'a> World<'a> {
             );
         }
         Ok(out)
+    }
+
+    /// Puts `scene` (built from `truth`) at a pose already generated (pose `index` of `stream`):
+    /// every arm, the distractor (recorded in `pose`); returns the true left and right cameras.
+    pub fn stage(
+        &self,
+        scene: &mut Scene,
+        truth: &Params,
+        pose: &mut SimPose,
+        seed: u64,
+        stream: &str,
+        index: usize,
+    ) -> Result<(crate::robot::Frame, crate::robot::Frame), SimError> {
+        scene
+            .update_arms(
+                self.robot,
+                truth,
+                &pose.physical_arms(),
+                &pose.physical_head,
+                &pose.grasp_offsets(),
+            )
+            .map_err(SimError::Config)?;
+        self.place_distractor(scene, truth, pose, seed, stream, index)?;
+        let cam = self
+            .robot
+            .rig
+            .camera_pose(truth, &pose.physical_head)
+            .map_err(|e| SimError::Config(e.to_string()))?;
+        let err = &self.cfg.unmodeled.stereo;
+        let right = super::matcher::right_camera(
+            &cam,
+            &self.stereo,
+            err.baseline_scale,
+            err.right_yaw_deg.to_radians(),
+        );
+        Ok((cam, right))
+    }
+
+    /// A scene of the true robot `truth` with the world's objects (the distractor included), for
+    /// [`World::stage`].
+    pub fn scene(&self, truth: &Params) -> Result<Scene, SimError> {
+        Scene::new(self.robot, truth, &self.scene_cfg).map_err(SimError::Config)
     }
 
     /// Every arm's true fixture centre in the eye frame at the pose's physical angles, each shifted
