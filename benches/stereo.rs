@@ -36,7 +36,10 @@ fn bench(c: &mut Criterion) {
         .generate(&truth, &model, 8, 1, "bench", false, None)
         .unwrap();
     let stereo = robot.stereo.unwrap();
-    let mcfg = MatcherConfig::default();
+    let mut mcfg = MatcherConfig::default();
+    if std::env::var("NO_EDGES").is_ok() {
+        mcfg.imaging.edge_samples = 1;
+    }
     // The pose whose crop is the median of the eight.
     let mut by_size: Vec<_> = frames
         .iter()

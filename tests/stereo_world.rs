@@ -38,10 +38,24 @@ fn study(
     n: usize,
     edit: impl Fn(&mut WorldConfig),
 ) -> Vec<FrameResult> {
+    study_with(scenario, dataset, seed, n, edit, None)
+}
+
+fn study_with(
+    scenario: &str,
+    dataset: &str,
+    seed: u64,
+    n: usize,
+    edit: impl Fn(&mut WorldConfig),
+    robot: Option<handeye::robot::Robot>,
+) -> Vec<FrameResult> {
     let mut sc = Scenario::load(std::path::Path::new(&root(scenario)))
         .unwrap()
         .for_seed(seed)
         .unwrap();
+    if let Some(r) = robot {
+        sc.robot = r;
+    }
     edit(&mut sc.file.world);
     sc.file.world.stereo.model = StereoModel::Matcher;
     let world = sc.world().unwrap();
@@ -69,6 +83,23 @@ fn study(
         .zip(&matched)
         .map(|((_, pose), m)| judge(&world, &aim, pose, m))
         .collect()
+}
+
+/// Robonaut with a gloved fist (an ellipsoid of semi-axes 4.5, 6 and 3.5 cm about the grip)
+/// instead of its hand.
+fn gloved() -> handeye::robot::Robot {
+    let mut file: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(root("robots/robonaut_unit_a.json")).unwrap(),
+    )
+    .unwrap();
+    file["end_effector"]["hand"] = serde_json::json!({
+        "type": "glove", "center": [-9.5, 1.5, 0.0], "semi_axes": [4.5, 6.0, 3.5]
+    });
+    let path = std::env::temp_dir().join(format!("robonaut_glove_{}.json", std::process::id()));
+    std::fs::write(&path, file.to_string()).unwrap();
+    let robot = handeye::robot::Robot::load(&path).unwrap();
+    std::fs::remove_file(&path).ok();
+    robot
 }
 
 fn judge(world: &World, aim: &Params, pose: &SimPose, m: &Matched) -> FrameResult {
@@ -107,7 +138,13 @@ fn judge(world: &World, aim: &Params, pose: &SimPose, m: &Matched) -> FrameResul
             }
         }
     }
-    let cfg = FinderConfig::for_camera(&stereo);
+    let mut cfg = FinderConfig::for_camera(&stereo);
+    if let Ok(f) = std::env::var("FLATTENING") {
+        cfg.flattening = f.parse().unwrap();
+    }
+    if let Ok(f) = std::env::var("LAG") {
+        cfg.vertical_lag_px = f.parse().unwrap();
+    }
     let reference = fit::refine(&truth_map, &k, r, &apparent, &cfg).map(|f| f.center);
     let seed = robot
         .rig
@@ -117,6 +154,23 @@ fn judge(world: &World, aim: &Params, pose: &SimPose, m: &Matched) -> FrameResul
         Detection::Found { ball, .. } => Ok((ball.center, ball.covariance.unwrap())),
         Detection::NotFound { reason, .. } => Err(reason),
     };
+    if found == Err(NotFound::AmbiguousPeak) && std::env::var("EXPLAIN").is_ok() {
+        println!("{} ambiguous (truth at {:.3?}):", pose.id, apparent);
+        for c in handeye::detect::explain(&m.depth, &k, r, &seed, &cfg).unwrap() {
+            let f = &c.fit;
+            let cont = fit::continuation(&m.depth, &k, &f.center, r, 6.5, None);
+            println!(
+                "  {:6.1} mm from the truth: continuation {cont:.2}, votes {:.1}, support {:.2}, radius {:.2} +- {:.2} mm, {:.0} independent, {:?}",
+                (f.center - apparent).norm() * 1e3,
+                c.votes,
+                f.support,
+                f.free_radius.0 * 1e3,
+                f.free_radius.1 * 1e3,
+                f.independent,
+                f.quality
+            );
+        }
+    }
     FrameResult {
         visible: seen as f64 / silhouette.max(1) as f64,
         found,
@@ -160,6 +214,71 @@ fn summary(name: &str, res: &[FrameResult]) {
         .iter()
         .filter_map(|r| r.found.as_ref().err().map(|e| format!("{e:?}")))
         .collect();
+    if std::env::var("PERFRAME").is_ok() {
+        for r in &vis {
+            if let Ok((c, cov)) = &r.found {
+                let e = c - r.apparent;
+                let ray = r.apparent.normalize();
+                let nees = (e.transpose() * cov.try_inverse().unwrap() * e)[(0, 0)];
+                let e1 = Vector3::y().cross(&ray).normalize();
+                let e2 = ray.cross(&e1);
+                println!(
+                    "  y shift {:+.2} px, x shift {:+.2} px; z {:.2} visible {:.2}: error {:.2} mm (along {:+.2}), NEES {:.1}, sd along {:.2} mm",
+                    e.dot(&e2) * 525.0 / r.apparent.z,
+                    e.dot(&e1) * 525.0 / r.apparent.z,
+                    r.apparent.z,
+                    r.visible,
+                    e.norm() * 1e3,
+                    e.dot(&ray) * 1e3,
+                    nees,
+                    (ray.transpose() * cov * ray)[(0, 0)].sqrt() * 1e3
+                );
+            }
+        }
+    }
+    if std::env::var("COMPONENTS").is_ok() {
+        // RMS error along and across the ray against the covariance's own sd there.
+        let (mut ea, mut ex, mut sa, mut sx, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for r in &vis {
+            if let Ok((c, cov)) = &r.found {
+                let ray = r.apparent.normalize();
+                let e = c - r.apparent;
+                let along = e.dot(&ray);
+                ea += along * along;
+                ex += (e - ray * along).norm_squared() / 2.0;
+                sa += (ray.transpose() * cov * ray)[(0, 0)];
+                sx += (cov.trace() - (ray.transpose() * cov * ray)[(0, 0)]) / 2.0;
+                n += 1.0;
+            }
+        }
+        let (mut mx, mut my, mut rx, mut ry) = (0.0, 0.0, 0.0, 0.0);
+        for r in &vis {
+            if let Ok((c, _)) = &r.found {
+                let ray = r.apparent.normalize();
+                let e1 = Vector3::y().cross(&ray).normalize();
+                let e2 = ray.cross(&e1);
+                let e = c - r.apparent;
+                mx += e.dot(&e1);
+                my += e.dot(&e2);
+                rx += e.dot(&e1).powi(2);
+                ry += e.dot(&e2).powi(2);
+            }
+        }
+        println!(
+            "  across: image x mean {:+.2} mm RMS {:.2}, image y mean {:+.2} mm RMS {:.2}",
+            mx / n * 1e3,
+            (rx / n).sqrt() * 1e3,
+            my / n * 1e3,
+            (ry / n).sqrt() * 1e3
+        );
+        println!(
+            "  along: RMS error {:.2} mm, claimed {:.2} mm; across (per axis): {:.2} mm, claimed {:.2} mm",
+            (ea / n).sqrt() * 1e3,
+            (sa / n).sqrt() * 1e3,
+            (ex / n).sqrt() * 1e3,
+            (sx / n).sqrt() * 1e3
+        );
+    }
     println!(
         "{name}: {} frames, {} with >= 80 % of the ball in view, found {found}; median error {:.2} mm \
          (reference fit on the ball's true pixels {:.2} mm), mean along the ray {:+.2} mm (reference {:+.2}); \
@@ -185,8 +304,28 @@ fn study_the_finder_on_matcher_depth() {
     let res = study("scenarios/robonaut_table1.json", "DS1", 1, 40, |_| {});
     println!("{:.1} s", t.elapsed().as_secs_f64());
     summary("Table 1 world, DS1, seed 1", &res);
+    let calibrated = |w: &mut WorldConfig| {
+        w.unmodeled.stereo = Default::default();
+        if let Ok(a) = std::env::var("AMBIENT") {
+            w.stereo.matcher.imaging.ambient = a.parse().unwrap();
+        }
+    };
+    let res = study("scenarios/robonaut_table1.json", "DS1", 1, 40, calibrated);
+    summary("Table 1 world, head as calibrated, DS1, seed 1", &res);
     let res = study("scenarios/robonaut_ideal.json", "DS1", 1, 40, |_| {});
     summary("ideal world, DS1, seed 1", &res);
+    let res = study_with(
+        "scenarios/robonaut_table1.json",
+        "DS1",
+        1,
+        40,
+        calibrated,
+        Some(gloved()),
+    );
+    summary(
+        "Table 1 world, head as calibrated, gloved hand, DS1, seed 1",
+        &res,
+    );
 }
 
 #[test]
@@ -210,4 +349,167 @@ fn print_pose_depths() {
             .map(|v| (v * 100.0).round() / 100.0)
             .collect::<Vec<_>>()
     );
+}
+
+/// Prints the matcher's disparity error on a textured fronto-parallel plane against the true
+/// disparity's fraction: the pixel locking and the noise the statistical model is refitted to
+/// (`cargo test --release --test stereo_world measure_locking -- --ignored --nocapture`).
+#[test]
+#[ignore]
+fn measure_locking() {
+    use handeye::robot::Frame;
+    use handeye::sim::photo::{shoot, Crop, Imaging};
+    use handeye::sim::scene::{ClutterItem, Scene, SceneConfig};
+    use handeye::stereo::{sgbm, SgbmParams};
+    use nalgebra::Matrix3;
+    let robot = handeye::robot::Robot::load(root("robots/robonaut_unit_a.json")).unwrap();
+    let stereo = robot.stereo.unwrap();
+    let k = stereo.intrinsics;
+    let fb = k.fx * stereo.baseline;
+    let truth = robot.params(None).unwrap().clone();
+    let cam = Frame {
+        rot: Matrix3::from_columns(&[
+            Vector3::new(0.0, -1.0, 0.0),
+            Vector3::new(0.0, 0.0, -1.0),
+            Vector3::new(1.0, 0.0, 0.0),
+        ]),
+        pos: Vector3::new(6.0, 6.0, 6.0),
+    };
+    let right = Frame {
+        pos: cam.pos + cam.rot * Vector3::new(stereo.baseline, 0.0, 0.0),
+        ..cam
+    };
+    let imaging = Imaging {
+        light_direction: [-1.0, 0.2, 0.3],
+        ..Imaging::default()
+    };
+    let weak = std::env::var("WEAK").is_ok();
+    let mut rows = Vec::new();
+    for i in 0..80 {
+        let d_true = 36.0 + i as f64 * 0.2618;
+        let z = fb / d_true;
+        let mut cfg = SceneConfig {
+            clutter: vec![ClutterItem::Box {
+                center_m: [6.0 + z + 0.005, 6.0, 6.0],
+                half_extents_m: [0.005, 1.0, 1.0],
+            }],
+            ..SceneConfig::default()
+        };
+        if weak {
+            cfg.texture.clutter = handeye::sim::scene::Texture::Weak;
+        }
+        let scene = Scene::new(&robot, &truth, &cfg).unwrap();
+        let sg = SgbmParams {
+            num_disparities: 64,
+            ..SgbmParams::default()
+        };
+        let crop = Crop {
+            u0: 320 - 100 - 64,
+            v0: 240 - 60,
+            width: 200 + 64,
+            height: 120,
+        };
+        let l = shoot(&scene, &cam, &k, crop, &imaging, 100.0, (i as u64, 1, 0));
+        let r = shoot(&scene, &right, &k, crop, &imaging, 100.0, (i as u64, 1, 1));
+        let d = sgbm(&l.image, &r.image, &sg).unwrap();
+        let mut errs = Vec::new();
+        let mut n = 0;
+        for v in 10..110 {
+            for u in 74..254 {
+                n += 1;
+                if let Some(x) = d.get_px(u, v) {
+                    errs.push(x - d_true);
+                }
+            }
+        }
+        let valid = errs.len() as f64 / n as f64;
+        errs.sort_by(f64::total_cmp);
+        let med = errs[errs.len() / 2];
+        let mut dev: Vec<f64> = errs.iter().map(|e| (e - med).abs()).collect();
+        dev.sort_by(f64::total_cmp);
+        let sd = 1.4826 * dev[dev.len() / 2];
+        rows.push((d_true.fract(), med, sd, valid));
+    }
+    let (mut ss, mut sc, mut n) = (0.0, 0.0, 0.0);
+    for (phi, med, _, _) in &rows {
+        let w = std::f64::consts::TAU * phi;
+        ss += med * w.sin();
+        sc += med * w.cos();
+        n += 1.0;
+    }
+    let sds: Vec<f64> = rows.iter().map(|r| r.2).collect();
+    for (phi, med, sd, valid) in &rows {
+        println!("{phi:.3} {med:+.4} {sd:.4} {valid:.3}");
+    }
+    println!(
+        "bias = {:+.4} sin(2 pi phi) {:+.4} cos(2 pi phi) + {:+.4}; median sd {:.4} px",
+        2.0 * ss / n,
+        2.0 * sc / n,
+        rows.iter().map(|r| r.1).sum::<f64>() / n,
+        median(sds)
+    );
+}
+
+/// Prints the candidates of frames where the finder took the distractor for the fixture
+/// (`cargo test --release --test stereo_world explain_wrong_balls -- --ignored --nocapture`).
+#[test]
+#[ignore]
+fn explain_wrong_balls() {
+    let sc = Scenario::load(std::path::Path::new(&root(
+        "scenarios/robonaut_distractor_same_radius.json",
+    )))
+    .unwrap();
+    for seed in 1..=3 {
+        let sc = sc.for_seed(seed).unwrap();
+        let world = sc.world().unwrap();
+        let truth = sc.days["day1"].clone();
+        let aim = sc.robot.params(Some("as_designed")).unwrap().clone();
+        let (frames, _) = world
+            .generate(&truth, &aim, 67, seed, "DS1", true, None)
+            .unwrap();
+        let stereo = *world.stereo();
+        let k = stereo.intrinsics;
+        let cfg = handeye::scenario::run::finder_config(&sc);
+        for f in &frames {
+            let pose = &f.pose;
+            let Some(d) = pose.distractor_eye else {
+                continue;
+            };
+            let r = sc.robot.fixture_radii[0];
+            let seedp = sc
+                .robot
+                .rig
+                .fixture_in_eye_of(&aim, 0, pose.reading_arm(), &pose.reading_head)
+                .unwrap();
+            let map = f.depth.as_ref().unwrap();
+            if let Ok(Detection::Found { ball, .. }) = find_ball(map, &k, r, &seedp, &cfg) {
+                let app = world.cfg.stereo.apparent(
+                    &world.cfg.unmodeled.stereo,
+                    &stereo,
+                    &pose.fixture_eye(),
+                );
+                let dd = world
+                    .cfg
+                    .stereo
+                    .apparent(&world.cfg.unmodeled.stereo, &stereo, &d);
+                if (ball.center - dd).norm() < (ball.center - app).norm() {
+                    println!("seed {seed} pose {}: wrong ball", pose.id);
+                    for c in handeye::detect::explain(map, &k, r, &seedp, &cfg).unwrap() {
+                        let f = &c.fit;
+                        println!(
+                            "  {:6.1} mm from the fixture, {:6.1} from the distractor: support {:.2}, radius {:.2} +- {:.2} mm, {:.0} independent, {:?}, continuation {:.2}",
+                            (f.center - app).norm() * 1e3,
+                            (f.center - dd).norm() * 1e3,
+                            f.support,
+                            f.free_radius.0 * 1e3,
+                            f.free_radius.1 * 1e3,
+                            f.independent,
+                            f.quality,
+                            fit::continuation(map, &k, &f.center, r, 6.5, None),
+                        );
+                    }
+                }
+            }
+        }
+    }
 }

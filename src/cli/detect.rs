@@ -48,15 +48,21 @@ pub fn run(args: DetectArgs) -> CliResult {
     let robot = Robot::load(&args.robot)?;
     let (params, name) = start_params(&robot, args.start.as_deref())?;
     let ds = Dataset::load(&args.dataset)?;
-    let window = args
-        .matcher_window_px
-        .or(ds.index.camera.and_then(|c| c.matcher_window_px))
-        .or(robot.stereo.and_then(|s| s.matcher_window_px))
-        .unwrap_or(1.0);
+    // The camera as the dataset describes it (else the robot file): its matcher's window and
+    // software, which the finder models; a window given here overrides it.
+    let camera = ds
+        .index
+        .camera
+        .map(|c| c.stereo())
+        .or(robot.stereo)
+        .map(|s| FinderConfig::for_camera(&s))
+        .unwrap_or_default();
     let cfg = FinderConfig {
         preset: args.preset,
-        noise_correlation_px: window,
-        ..FinderConfig::default()
+        noise_correlation_px: args
+            .matcher_window_px
+            .unwrap_or(camera.noise_correlation_px),
+        ..camera
     };
     cfg.validate()
         .map_err(|m| anyhow::Error::msg(format!("finder: {m}")))?;

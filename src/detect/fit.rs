@@ -41,6 +41,66 @@ pub struct Fit {
     pub sigma_1m: f64,
 }
 
+/// How much of the ring just outside the silhouette of the ball `(c, r)` shows a surface at the
+/// ball's rim depth (within `r / 2` of its centre's depth): the ring from `gap` px beyond the
+/// silhouette (half the matcher's window and two pixels: the foreground's fattening) to 6 px
+/// further. About 0 for a ball before its background (more where the hand or the handle joins
+/// it), most of the ring for a patch of a larger smooth surface (a rounded hand) that a sphere of
+/// the radius was fitted to: a ball has a silhouette, a patch of a surface does not. Pixels on the
+/// ball `other` (centre, radius: another candidate beside this one) are left out: a ball next to
+/// another is still a ball.
+pub fn continuation(
+    map: &DepthMap,
+    k: &Intrinsics,
+    c: &Vector3<f64>,
+    r: f64,
+    gap: f64,
+    other: Option<(&Vector3<f64>, f64)>,
+) -> f64 {
+    if c.z <= r {
+        return f64::NAN;
+    }
+    let Some((uc, vc)) = k.project(c) else {
+        return f64::NAN;
+    };
+    let rho = k.fx * r / (c.z * c.z - r * r).sqrt();
+    let (inner, outer) = (rho + gap, rho + gap + 6.0);
+    let (w, h) = (map.width as i64, map.height as i64);
+    let (u0, u1) = (
+        ((uc - outer).floor() as i64).max(0),
+        ((uc + outer).ceil() as i64).min(w - 1),
+    );
+    let (v0, v1) = (
+        ((vc - outer).floor() as i64).max(0),
+        ((vc + outer).ceil() as i64).min(h - 1),
+    );
+    let (mut ring, mut on) = (0usize, 0usize);
+    for v in v0..=v1 {
+        for u in u0..=u1 {
+            let d2 = (u as f64 - uc).powi(2) + (v as f64 - vc).powi(2);
+            if d2 < inner * inner || d2 > outer * outer {
+                continue;
+            }
+            let z = map.data[(v * w + u) as usize] as f64;
+            if let Some((o, ro)) = other {
+                let p = k.ray(u as f64, v as f64) * z;
+                if z.is_finite() && (p - o).norm() <= 1.3 * ro {
+                    continue;
+                }
+            }
+            ring += 1;
+            if z.is_finite() && (z - c.z).abs() <= 0.5 * r {
+                on += 1;
+            }
+        }
+    }
+    if ring == 0 {
+        f64::NAN
+    } else {
+        on as f64 / ring as f64
+    }
+}
+
 /// The support (see [`Fit::support`]) of the ball `(c, r)` among `rays` with depth noise
 /// `s z^2`.
 fn support_of(
@@ -78,7 +138,7 @@ pub fn support_with(
     subsample: bool,
     cfg: &FinderConfig,
 ) -> f64 {
-    let rays = gather(map, k, &f.center, r, subsample);
+    let rays = gather(map, k, &f.center, r, subsample, cfg.vertical_lag_px);
     let cos_min = cfg.max_incidence_deg.to_radians().cos();
     let density = if subsample { 0.25 } else { 1.0 };
     let expected =
@@ -142,6 +202,66 @@ fn ray_sphere_with(
     Some((t, grad, cos))
 }
 
+/// What a block matcher reports of a sphere: each pixel gets about the mean disparity over its
+/// window, so a curved surface comes out flatter than it is (nearer than the truth where it
+/// curves away, which on a ball facing the camera moves its fitted centre away from the camera).
+/// To second order the window's mean of the disparity `g = f B / t` is
+/// `g + kappa lap(g)` with `kappa = (w^2 - 1) / 24` (a `w x w` window's variance `(w^2 - 1) / 12`
+/// per axis, halved), the Laplacian over pixels; `f B` cancels in the depth
+/// `1 / (1/t + kappa lap(1/t))`. `kappa = 0` is a pixel-wise sensor.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Model {
+    kappa: f64,
+    /// One pixel along x and along y, as a change of the ray `(x', y', 1)`.
+    ex: Vector3<f64>,
+    ey: Vector3<f64>,
+}
+
+impl Model {
+    pub(crate) fn new(k: &Intrinsics, cfg: &FinderConfig) -> Model {
+        let w = cfg.noise_correlation_px;
+        Model {
+            kappa: cfg.flattening * (w * w - 1.0).max(0.0) / 24.0,
+            ex: Vector3::new(1.0 / k.fx, 0.0, 0.0),
+            ey: Vector3::new(0.0, 1.0 / k.fy, 0.0),
+        }
+    }
+
+    /// The smallest cosine of incidence the fit uses on the ball `(c, r)`: the configured limit.
+    /// (Keeping every pixel whose window crosses the silhouette out as well, where the window
+    /// mixes the ball with what lies behind it, was measured on the matcher's depth and is worse:
+    /// more lateral error and outliers from the few pixels left.)
+    pub(crate) fn cos_min(
+        &self,
+        k: &Intrinsics,
+        c: &Vector3<f64>,
+        r: f64,
+        cfg: &FinderConfig,
+    ) -> f64 {
+        let limit = cfg.max_incidence_deg.to_radians().cos();
+        let _ = (k, c, r, self.kappa);
+        limit
+    }
+
+    /// The depth the matcher reports along `rd` for the ball `(c, r)`, its gradient in `c` (the
+    /// plain sphere's: the correction's own is of second order) and the cosine of incidence;
+    /// None where the ray or one of its neighbours misses the ball.
+    #[inline]
+    fn predict(&self, rd: &RayDepth, c: &Vector3<f64>, r: f64) -> Option<(f64, Vector3<f64>, f64)> {
+        let (t, g, cos) = rd.sphere(c, r)?;
+        if self.kappa == 0.0 {
+            return Some((t, g, cos));
+        }
+        let inv = |a: Vector3<f64>| ray_sphere(&a, c, r).map(|(t, _, _)| 1.0 / t);
+        let lap = inv(rd.a + self.ex)?
+            + inv(rd.a - self.ex)?
+            + inv(rd.a + self.ey)?
+            + inv(rd.a - self.ey)?
+            - 4.0 / t;
+        Some((1.0 / (1.0 / t + self.kappa * lap), g, cos))
+    }
+}
+
 /// The weighted normal equations `J^T W J`, `J^T W e` of a centre fit, accumulated ray by ray
 /// (the upper triangle only: six sums instead of nine).
 #[derive(Default)]
@@ -181,13 +301,15 @@ impl Normal {
 }
 
 /// The pixels near the ball `(c, r)` (within the silhouette of a slightly larger ball); with
-/// `sub_only`, only those of the subsample (even rows and columns).
+/// `sub_only`, only those of the subsample (even rows and columns); each pixel's ray `lag` rows
+/// above its own.
 pub(crate) fn gather(
     map: &DepthMap,
     k: &Intrinsics,
     c: &Vector3<f64>,
     r: f64,
     sub_only: bool,
+    lag: f64,
 ) -> Vec<RayDepth> {
     let (u0, u1, v0, v1) = super::region::sphere_bounds(k, c, r * 1.2 + 0.005);
     let step: u32 = if sub_only { 2 } else { 1 };
@@ -202,7 +324,9 @@ pub(crate) fn gather(
         for u in (u0..u1).step_by(step as usize) {
             let z = row[u as usize] as f64;
             if z.is_finite() && z > 0.0 {
-                let a = k.ray(u as f64, v as f64);
+                // The matcher reports at row v what it saw `lag` rows above (see
+                // `FinderConfig::vertical_lag_px`).
+                let a = k.ray(u as f64, v as f64 - lag);
                 let aa = a.dot(&a);
                 out.push(RayDepth {
                     a,
@@ -267,9 +391,10 @@ fn refine_on(
     subsample: bool,
     checks: bool,
 ) -> Option<Fit> {
-    let rays = gather(map, k, c0, r, subsample);
+    let rays = gather(map, k, c0, r, subsample, cfg.vertical_lag_px);
     let density = if subsample { 0.25 } else { 1.0 };
-    let cos_min = cfg.max_incidence_deg.to_radians().cos();
+    let model = Model::new(k, cfg);
+    let cos_min = model.cos_min(k, c0, r, cfg);
     let mut c = *c0;
     // Depth noise grows as z^2: weights 1 / (s z^2)^2 with s estimated robustly (or given).
     let given = cfg.sigma_z_at_1m_m;
@@ -294,8 +419,8 @@ fn refine_on(
                 .iter()
                 .copied()
                 .filter(|&i| {
-                    rays[i]
-                        .sphere(&c, r)
+                    model
+                        .predict(&rays[i], &c, r)
                         .is_some_and(|(_, _, cos)| cos >= cos_min)
                 })
                 .collect();
@@ -319,7 +444,7 @@ fn refine_on(
         let mut count = 0usize;
         for i in candidates {
             let rd = &rays[i];
-            if let Some((t, g, cos)) = rd.sphere(&c, r) {
+            if let Some((t, g, cos)) = model.predict(rd, &c, r) {
                 let e = rd.z - t;
                 if iter >= RESELECT || (cos >= cos_min && e.abs() <= gate) {
                     count += 1;
@@ -381,7 +506,7 @@ fn refine_on(
     let mut rows: Vec<(f64, Vector3<f64>, f64)> = Vec::new();
     for &i in &chosen {
         let rd = &rays[i];
-        if let Some((t, g, _)) = rd.sphere(&c, r) {
+        if let Some((t, g, _)) = model.predict(rd, &c, r) {
             rows.push((rd.z - t, g, rd.z * rd.z));
         }
     }
@@ -403,7 +528,7 @@ fn refine_on(
     let (support, free_radius) = if checks {
         (
             support_of(&rays, &c, r, s, cos_min, expected),
-            free_radius_fit(&rays, &chosen, &c, r, s, cfg),
+            free_radius_fit(&rays, &chosen, &c, r, s, &model, cfg),
         )
     } else {
         (f64::NAN, (f64::NAN, f64::NAN))
@@ -435,6 +560,7 @@ fn free_radius_fit(
     c0: &Vector3<f64>,
     r0: f64,
     s: f64,
+    model: &Model,
     cfg: &FinderConfig,
 ) -> (f64, f64) {
     let (mut c, mut r) = (*c0, r0);
@@ -451,8 +577,11 @@ fn free_radius_fit(
                 continue;
             }
             let sq = disc.sqrt();
-            let t = (b - sq) / aa;
             let g = (rd.a - (rd.a * b - c * aa) / sq) / aa;
+            // The depth as the matcher reports it (the flattening at this radius).
+            let Some((t, _, _)) = model.predict(rd, &c, r) else {
+                continue;
+            };
             let jr = nalgebra::Vector4::new(g.x, g.y, g.z, -r / sq);
             let sigma = s * rd.z * rd.z;
             let e = rd.z - t;

@@ -59,6 +59,17 @@ pub enum Preset {
     Default,
 }
 
+/// OpenCV's StereoSGBM (MODE_SGBM, 9 px block, P1 = 8 x 81, P2 = 32 x 81) as the fit models it:
+/// the share of a uniform window's second moment its flattening of a curved surface has, and how
+/// far down the image it carries a surface (its paths come from above, never from below).
+/// Measured once on its output (the project's matcher is OpenCV's bit for bit) on Table 1's world
+/// with the head as calibrated, seed 1, 40 poses of DS1: the values that leave the fitted centre
+/// unbiased along the ray and in the image's y; every other seed, world and hand is a prediction
+/// (`tests/stereo_world.rs`).
+pub const SGBM_FLATTENING: f64 = 0.5;
+/// See [`SGBM_FLATTENING`].
+pub const SGBM_VERTICAL_LAG_PX: f64 = 0.65;
+
 /// BallFinder settings. Lengths in metres.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
@@ -105,11 +116,31 @@ pub struct FinderConfig {
     /// check makes the detection ambiguous from this fraction of the winner's support on: two
     /// balls of the fixture's radius.
     pub ball_rival_ratio: f64,
+    /// A rival counts as a ball of the fixture's radius only when its pixels, where they can
+    /// measure a radius at all, measure it to this fraction of the radius (standard deviation):
+    /// a ball's own is 0.8-3.5 % in full view on a real matcher's depth; a patch of a hand or a
+    /// rounded glove measures 9 % to several times the radius: any radius fits it.
+    pub rival_radius_sd: f64,
+    /// A rival counts as a ball only with a silhouette: at most this share of the ring just
+    /// outside its rim ([`fit::continuation`]) at its rim's depth. The ball in its hand: 0 to
+    /// 0.35 (where the handle and the hand join it); a patch of a rounded hand: 0.3 to 0.75.
+    pub rival_max_continuation: f64,
     /// The fit uses pixels whose surface normal is within this angle of the viewing ray, deg
     /// (the limb is where mixed pixels and grazing dropouts are).
     pub max_incidence_deg: f64,
     /// The robust loss's scale (Cauchy), in standard deviations of the depth noise.
     pub robust_k: f64,
+    /// The depth comes from a block matcher, which reports each pixel about a weighted mean of
+    /// the disparity over its window (`noise_correlation_px`): curved surfaces come out flatter,
+    /// and the fit models it (see `fit::Model`). This is the weighting's second moment as a share
+    /// of a uniform window's (1: a box-filter block matcher; 0: no flattening, a pixel-wise
+    /// sensor).
+    pub flattening: f64,
+    /// A matcher whose paths run down the image but not up (OpenCV's StereoSGBM in its default
+    /// MODE_SGBM: left to right, right to left and the three from the row above) carries each
+    /// row's disparity a little way down: the surface it reports sits this many pixels below the
+    /// true one. The fit reads each pixel as seen along the ray this far above it.
+    pub vertical_lag_px: f64,
     /// The stereo matcher's window, px: its noise is correlated over it, so the centre's covariance
     /// grows by its square (N pixels carry the information of N / window^2 independent ones).
     pub noise_correlation_px: f64,
@@ -135,6 +166,10 @@ impl Default for FinderConfig {
             radius_tolerance: 0.015,
             ambiguity_ratio: 0.8,
             ball_rival_ratio: 0.4,
+            rival_radius_sd: 0.08,
+            flattening: 0.0,
+            vertical_lag_px: 0.0,
+            rival_max_continuation: 0.5,
             max_incidence_deg: 70.0,
             robust_k: 3.0,
             noise_correlation_px: 1.0,
@@ -148,8 +183,17 @@ impl FinderConfig {
     /// from the camera's description (1 px when unknown); the depth noise level is estimated from
     /// each fit's residuals, never given.
     pub fn for_camera(stereo: &crate::robot::Stereo) -> FinderConfig {
+        let (flattening, vertical_lag_px) = match stereo.matcher {
+            Some(crate::robot::StereoMatcher::OpencvSgbm) => {
+                (SGBM_FLATTENING, SGBM_VERTICAL_LAG_PX)
+            }
+            Some(crate::robot::StereoMatcher::BlockMatching) => (1.0, 0.0),
+            None => (0.0, 0.0),
+        };
         FinderConfig {
             noise_correlation_px: stereo.matcher_window_px.unwrap_or(1.0),
+            flattening,
+            vertical_lag_px,
             ..FinderConfig::default()
         }
     }
@@ -181,6 +225,25 @@ impl FinderConfig {
             return Err(format!(
                 "min_region_fraction = {}: must be in [0, 1]",
                 self.min_region_fraction
+            ));
+        }
+        pos("rival_radius_sd", self.rival_radius_sd)?;
+        if !(self.vertical_lag_px.is_finite() && self.vertical_lag_px.abs() <= 5.0) {
+            return Err(format!(
+                "vertical_lag_px = {}: must be within +-5 px",
+                self.vertical_lag_px
+            ));
+        }
+        if !(self.flattening.is_finite() && self.flattening >= 0.0) {
+            return Err(format!(
+                "flattening = {}: must be a non-negative share",
+                self.flattening
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.rival_max_continuation) {
+            return Err(format!(
+                "rival_max_continuation = {}: must be in [0, 1]",
+                self.rival_max_continuation
             ));
         }
         if !(self.ball_rival_ratio > 0.0 && self.ball_rival_ratio <= 1.0) {
@@ -398,14 +461,74 @@ const MAX_CELLS_PER_AXIS: f64 = 200.0;
 /// Expected ball pixels from which the default finder screens its candidates on a subsample.
 const SCREEN_MIN_PIXELS: f64 = 1000.0;
 
-/// Finds the ball of radius `radius` (m) in `map`, seeded at `seed` (camera frame, m).
-pub fn find_ball(
+/// The default finder's candidates: the Hough peaks, each fitted (screened on a subsample for a
+/// big ball), their supports compared at one noise level. Each fit comes with the index of its
+/// peak in the returned peaks; a detection instead when no candidate could be fitted.
+fn candidate_fits(
+    map: &DepthMap,
+    k: &Intrinsics,
+    radius: f64,
+    acc: &hough::Accumulator,
+    expected: f64,
+    cfg: &FinderConfig,
+) -> Result<Candidates, Box<Detection>> {
+    let cands = acc.candidates(cfg.candidates, cfg.candidate_fraction, radius);
+    if cands.is_empty() {
+        return Err(Box::new(Detection::not_found(NotFound::NoVotes, 0.0, None)));
+    }
+    // Fit every candidate; the ball is the one whose sphere the depth map supports best.
+    // A big ball's candidates are screened on a subsample, and the winner gets the full fit
+    // later; a small one's (few pixels: cheap, and a subsample would be too thin) are fitted in
+    // full.
+    let subsample = expected >= SCREEN_MIN_PIXELS;
+    let mut fits: Vec<(fit::Fit, usize)> = cands
+        .iter()
+        .enumerate()
+        .filter_map(|(i, p)| {
+            let f = if subsample {
+                fit::screen(map, k, radius, &p.refined, cfg)
+            } else {
+                fit::refine(map, k, radius, &p.refined, cfg)
+            };
+            f.map(|f| (f, i))
+        })
+        .collect();
+    if fits.is_empty() {
+        return Err(Box::new(Detection::not_found(
+            NotFound::FitDiverged,
+            cands[0].votes,
+            Some(cands[0].refined),
+        )));
+    }
+    // Without a given noise level each fit estimated its own, and a poor fit's is larger, which
+    // widens its own tolerance: compare the candidates at the smallest (the ball's).
+    if cfg.sigma_z_at_1m_m == 0.0 && fits.len() > 1 {
+        let s = fits
+            .iter()
+            .map(|(f, _)| f.sigma_1m)
+            .fold(f64::INFINITY, f64::min);
+        for (f, _) in fits.iter_mut() {
+            f.support = fit::support_with(map, k, radius, f, s, subsample, cfg);
+        }
+    }
+    Ok(Candidates { fits, peaks: cands })
+}
+
+/// The Hough peaks and the fits of those that could be fitted (each with its peak's index).
+struct Candidates {
+    fits: Vec<(fit::Fit, usize)>,
+    peaks: Vec<hough::Peak>,
+}
+
+/// The finder's inputs, checked: a positive radius, a map of the camera's size, a seed in front
+/// of it, a valid configuration and an accumulator of bounded size.
+fn check_inputs(
     map: &DepthMap,
     k: &Intrinsics,
     radius: f64,
     seed: &Vector3<f64>,
     cfg: &FinderConfig,
-) -> Result<Detection, FindError> {
+) -> Result<(), FindError> {
     if !(radius.is_finite() && radius > 0.0) {
         return Err(FindError::Radius(radius));
     }
@@ -436,6 +559,71 @@ pub fn find_ball(
         )));
     }
 
+    Ok(())
+}
+
+/// One of the default finder's candidates, for diagnosis (see [`explain`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Candidate {
+    /// The Hough peak it was fitted from, m.
+    pub peak: Vector3<f64>,
+    /// Its votes.
+    pub votes: f64,
+    /// The fit (screened on a subsample for a big ball).
+    pub fit: fit::Fit,
+}
+
+/// The default finder's candidates in `map` and how each fitted: why a frame was found
+/// ambiguous, or which surface the finder took for the ball. Empty where the finder stops
+/// before fitting (nothing near the seed, no region, no votes).
+pub fn explain(
+    map: &DepthMap,
+    k: &Intrinsics,
+    radius: f64,
+    seed: &Vector3<f64>,
+    cfg: &FinderConfig,
+) -> Result<Vec<Candidate>, FindError> {
+    check_inputs(map, k, radius, seed, cfg)?;
+    let expected = region::expected_pixels(k, radius, seed.norm());
+    let stride = if expected >= SCREEN_MIN_PIXELS {
+        cfg.vote_stride
+    } else {
+        1
+    };
+    let pts = region::prune(map, k, seed, cfg.prune_radius_m, stride);
+    let kept = region::large_regions(
+        &pts,
+        cfg.continuity_m,
+        cfg.min_region_fraction * expected,
+        stride,
+    );
+    if kept.is_empty() {
+        return Ok(Vec::new());
+    }
+    let acc = hough::vote_directed(&pts, &kept, map, k, seed, radius, stride, cfg);
+    Ok(match candidate_fits(map, k, radius, &acc, expected, cfg) {
+        Ok(c) => c
+            .fits
+            .into_iter()
+            .map(|(fit, i)| Candidate {
+                peak: c.peaks[i].refined,
+                votes: c.peaks[i].votes,
+                fit,
+            })
+            .collect(),
+        Err(_) => Vec::new(),
+    })
+}
+
+/// Finds the ball of radius `radius` (m) in `map`, seeded at `seed` (camera frame, m).
+pub fn find_ball(
+    map: &DepthMap,
+    k: &Intrinsics,
+    radius: f64,
+    seed: &Vector3<f64>,
+    cfg: &FinderConfig,
+) -> Result<Detection, FindError> {
+    check_inputs(map, k, radius, seed, cfg)?;
     // The paper's finder looks at every pixel; the default votes with every `vote_stride`-th row
     // and column (the fit then uses every pixel near each candidate).
     let expected = region::expected_pixels(k, radius, seed.norm());
@@ -486,43 +674,13 @@ pub fn find_ball(
             },
         });
     }
-    let cands = acc.candidates(cfg.candidates, cfg.candidate_fraction, radius);
-    if cands.is_empty() {
-        return Ok(Detection::not_found(NotFound::NoVotes, 0.0, None));
-    }
-    // Fit every candidate; the ball is the one whose sphere the depth map supports best.
-    // A big ball's candidates are screened on a subsample, and the winner gets the full fit
-    // below; a small one's (few pixels: cheap, and a subsample would be too thin) are fitted in full.
+    let Candidates { fits, peaks } = match candidate_fits(map, k, radius, &acc, expected, cfg) {
+        Ok(x) => x,
+        Err(d) => return Ok(*d),
+    };
+    let mut fits: Vec<(fit::Fit, &hough::Peak)> =
+        fits.into_iter().map(|(f, i)| (f, &peaks[i])).collect();
     let subsample = expected >= SCREEN_MIN_PIXELS;
-    let mut fits: Vec<(fit::Fit, &hough::Peak)> = cands
-        .iter()
-        .filter_map(|p| {
-            let f = if subsample {
-                fit::screen(map, k, radius, &p.refined, cfg)
-            } else {
-                fit::refine(map, k, radius, &p.refined, cfg)
-            };
-            f.map(|f| (f, p))
-        })
-        .collect();
-    if fits.is_empty() {
-        return Ok(Detection::not_found(
-            NotFound::FitDiverged,
-            cands[0].votes,
-            Some(cands[0].refined),
-        ));
-    }
-    // Without a given noise level each fit estimated its own, and a poor fit's is larger, which
-    // widens its own tolerance: compare the candidates at the smallest (the ball's).
-    if cfg.sigma_z_at_1m_m == 0.0 && fits.len() > 1 {
-        let s = fits
-            .iter()
-            .map(|(f, _)| f.sigma_1m)
-            .fold(f64::INFINITY, f64::min);
-        for (f, _) in fits.iter_mut() {
-            f.support = fit::support_with(map, k, radius, f, s, subsample, cfg);
-        }
-    }
     // How many standard deviations the free radius is off (0 when it cannot be estimated, or
     // when the pixels carry fewer than 10 independent measurements: the matcher's correlated noise
     // then makes the radius's Gaussian error model unreliable).
@@ -542,8 +700,8 @@ pub fn find_ball(
     if fits.is_empty() {
         return Ok(Detection::not_found(
             NotFound::WrongRadius,
-            cands[0].votes,
-            Some(cands[0].refined),
+            peaks[0].votes,
+            Some(peaks[0].refined),
         ));
     }
     fits.sort_by(|a, b| b.0.support.total_cmp(&a.0.support));
@@ -553,16 +711,29 @@ pub fn find_ball(
         && best.free_radius.1.is_finite()
         && best.free_radius.1 > 0.0)
         .then_some(best.free_radius);
-    // Ambiguous: a distant rival that is as convincing a ball of this radius, or one whose radius
-    // is measurably the ball's (enough independent pixels) with a fair share of the winner's
-    // support: two balls of the radius, and no depth map can say which is the fixture (a partly
-    // hidden fixture can look less like a ball than a stray one in full view).
+    // Ambiguous: a distant rival that is a ball of this radius too: one with a silhouette (its
+    // surface does not continue past its rim, as a patch of a rounded hand's does) that is as
+    // convincing, or whose radius is measured precisely and is the ball's, with a fair share of
+    // the winner's support. Two balls of the radius, and no depth map can say which is the
+    // fixture (a partly hidden fixture can look less like a ball than a stray one in full view).
+    let gap = cfg.noise_correlation_px / 2.0 + 2.0;
     let rival = fits[1..].iter().find(|(f, _)| {
+        let silhouette = || {
+            fit::continuation(map, k, &f.center, radius, gap, Some((&best.center, radius)))
+                <= cfg.rival_max_continuation
+        };
+        // Where the pixels can measure a radius, it must be measured well enough to be one.
+        let measured = f.independent < 10.0 || f.free_radius.1 <= cfg.rival_radius_sd * radius;
         (f.center - best.center).norm() > radius
             && ((f.support >= cfg.ambiguity_ratio * best.support
                 && f.quality == Quality::Good
-                && radius_z(f) <= 2.0)
-                || (f.independent >= 10.0 && f.support >= cfg.ball_rival_ratio * best.support))
+                && radius_z(f) <= 2.0
+                && measured
+                && silhouette())
+                || (f.independent >= 10.0
+                    && f.support >= cfg.ball_rival_ratio * best.support
+                    && f.free_radius.1 <= cfg.rival_radius_sd * radius
+                    && silhouette()))
     });
     if rival.is_some() {
         return Ok(Detection::not_found(

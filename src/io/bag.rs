@@ -501,6 +501,7 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
         cy: k[5],
         baseline_m: baseline,
         matcher_window_px: robot.stereo.and_then(|s| s.matcher_window_px),
+        matcher: robot.stereo.and_then(|s| s.matcher),
     };
     // Pair.
     images.sort_by(|a, b| a.0.total_cmp(&b.0));

@@ -45,6 +45,9 @@ pub struct CameraRecord {
     /// The stereo matcher's window, px, if known (its depth noise is correlated over it).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub matcher_window_px: Option<f64>,
+    /// The stereo software, if known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub matcher: Option<crate::robot::StereoMatcher>,
 }
 
 impl CameraRecord {
@@ -60,6 +63,7 @@ impl CameraRecord {
             cy: k.cy,
             baseline_m: s.baseline,
             matcher_window_px: s.matcher_window_px,
+            matcher: s.matcher,
         }
     }
 
@@ -76,6 +80,7 @@ impl CameraRecord {
             },
             baseline: self.baseline_m,
             matcher_window_px: self.matcher_window_px,
+            matcher: self.matcher,
         }
     }
 }

@@ -93,6 +93,18 @@ impl Intrinsics {
     }
 }
 
+/// The stereo software that computes a head's depth, where known: the BallFinder models what it
+/// does to a curved surface (see `detect::FinderConfig::for_camera`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StereoMatcher {
+    /// OpenCV's StereoSGBM in its default mode (MODE_SGBM: five paths, none from below), with
+    /// the settings this project measured it with (a 9 px block, P1 = 8 x 81, P2 = 32 x 81).
+    OpencvSgbm,
+    /// A plain block matcher (a box window over the block, no paths).
+    BlockMatching,
+}
+
 /// A rectified stereo pair: both cameras share the intrinsics; the right camera sits `baseline`
 /// metres along the left camera's +x axis. Depth maps live in the left camera's optical frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -105,6 +117,8 @@ pub struct Stereo {
     /// read from its configuration or datasheet. Its depth noise is correlated over the window,
     /// which the BallFinder's covariance accounts for.
     pub matcher_window_px: Option<f64>,
+    /// The stereo software, if known (`matcher` in robot files and datasets).
+    pub matcher: Option<StereoMatcher>,
 }
 
 impl Stereo {

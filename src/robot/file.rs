@@ -287,6 +287,8 @@ struct RawStereo {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     matcher_window_px: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    matcher: Option<super::camera::StereoMatcher>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     rationale: Option<String>,
 }
 
@@ -560,6 +562,7 @@ impl Robot {
                     },
                     baseline: st.baseline * ls,
                     matcher_window_px: st.matcher_window_px,
+                    matcher: st.matcher,
                 };
                 stereo.validate().map_err(|m| cx.invalid("stereo", m))?;
                 Some(stereo)
@@ -875,6 +878,7 @@ impl Robot {
                 cy: st.intrinsics.cy,
                 baseline: st.baseline / units.length.to_si(),
                 matcher_window_px: st.matcher_window_px,
+                matcher: st.matcher,
                 rationale: self.raw_notes.stereo_rationale.clone(),
             }),
             default_set: self.default_set.clone(),

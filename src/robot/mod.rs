@@ -14,7 +14,7 @@ mod kinematics;
 mod model;
 pub mod urdf_import;
 
-pub use camera::{Intrinsics, Stereo};
+pub use camera::{Intrinsics, Stereo, StereoMatcher};
 pub use end_effector::{EndEffector, Hand};
 pub use file::{AngleUnit, LengthUnit, ParamSet, Robot, RobotFileError, Tie, TieRelation, Units};
 pub use frame::{perpendicular_pair, Axis, Elementary, Frame};

@@ -55,7 +55,14 @@ pub fn write_datasets(
             ))
         })
     };
-    let stereo = sc.robot.stereo.as_ref().map(CameraRecord::from_stereo);
+    // The camera as its user would describe it: the robot file's, running the software the
+    // world's stereo model is.
+    let stereo = sc.robot.stereo.as_ref().map(|s| {
+        CameraRecord::from_stereo(&crate::robot::Stereo {
+            matcher: sc.file.world.stereo.software(),
+            ..*s
+        })
+    });
     // Where each frame's depth files were written first (splits reuse them).
     let mut written: BTreeMap<*const crate::sim::SimFrame, (String, String)> = BTreeMap::new();
     let mut dirs = Vec::new();

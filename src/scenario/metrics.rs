@@ -181,13 +181,15 @@ pub fn finder_errors(
         .filter_map(|o| {
             let f = frames.get(&o.id)?;
             let truth = f.pose.arms.get(o.arm)?.fixture_eye;
-            let app = calib_error.apparent(&stereo, &truth);
+            let app = world.stereo.apparent(&calib_error, &stereo, &truth);
             let e = o.measured - app;
             let ray = app.normalize();
             // Across the ray: x right, y down in the image, both perpendicular to the ray.
             let e1 = Vector3::y().cross(&ray).normalize();
             let e2 = ray.cross(&e1);
-            let bound = f.depth.as_ref().and_then(|map| {
+            // The bound needs the noise model the depth was made with: the statistical one's.
+            let statistical = world.stereo.model == crate::sim::stereo::StereoModel::Statistical;
+            let bound = f.depth.as_ref().filter(|_| statistical).and_then(|map| {
                 let r = sc.robot.fixture_radii[o.arm] * app.z / truth.z;
                 let (c, n) = crate::detect::crb::ls_covariance(
                     map,
@@ -203,7 +205,7 @@ pub fn finder_errors(
                 c.try_inverse().map(|inv| (inv, ray))
             });
             let wrong = f.pose.distractor_eye.map(|d| {
-                let d = calib_error.apparent(&stereo, &d);
+                let d = world.stereo.apparent(&calib_error, &stereo, &d);
                 (o.measured - d).norm() < (o.measured - app).norm()
             });
             Some(FrameError {

@@ -260,7 +260,11 @@ impl RunOptions<'_> {
 pub fn finder_config(sc: &Scenario) -> FinderConfig {
     match (&sc.file.finder, &sc.robot.stereo) {
         (Some(f), _) => f.clone(),
-        (None, Some(stereo)) => FinderConfig::for_camera(stereo),
+        (None, Some(stereo)) => FinderConfig::for_camera(&crate::robot::Stereo {
+            // The simulated head's software: the world's stereo model.
+            matcher: sc.file.world.stereo.software(),
+            ..*stereo
+        }),
         (None, None) => FinderConfig::default(),
     }
 }

@@ -174,8 +174,8 @@ pub struct Matched {
     pub roi: Roi,
     /// The left and right shots of the crop (with `keep`).
     pub shots: Option<(Shot, Shot)>,
-    /// The disparities of the crop (with `keep`).
-    pub disparity: Option<Disparity>,
+    /// The disparities of the crop.
+    pub disparity: Disparity,
 }
 
 /// Renders and matches one frame: `left` and `right` the true cameras, `stereo` the head's own
@@ -253,17 +253,25 @@ pub fn match_frame(
         ..cfg.sgbm.clone()
     };
     let disp = sgbm(&ls.image, &rs.image, &params).map_err(|e| e.to_string())?;
-    let z = disparity_to_depth(&disp, k.fx, stereo.baseline);
+    Ok(Matched {
+        depth: depth_of(&disp, roi, stereo),
+        roi,
+        shots: keep.then_some((ls, rs)),
+        disparity: disp,
+    })
+}
+
+/// The full-size depth map of a crop's disparities (NaN outside the crop), with the head's own
+/// calibration.
+pub fn depth_of(disp: &Disparity, roi: Roi, stereo: &Stereo) -> DepthMap {
+    let k = &stereo.intrinsics;
+    let crop = roi.crop;
+    let z = disparity_to_depth(disp, k.fx, stereo.baseline);
     let mut depth = DepthMap::empty(k.width, k.height);
     for v in 0..crop.height {
         let dst = (crop.v0 + v) * k.width as usize + crop.u0;
         depth.data[dst..dst + crop.width]
             .copy_from_slice(&z.data[v * crop.width..(v + 1) * crop.width]);
     }
-    Ok(Matched {
-        depth,
-        roi,
-        shots: keep.then_some((ls, rs)),
-        disparity: keep.then_some(disp),
-    })
+    depth
 }

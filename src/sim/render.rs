@@ -774,10 +774,18 @@ impl<'s> View<'s> {
     ) -> (Vector3<f64>, Vector3<f64>) {
         let (m, o) = &self.local[i];
         let p = o + (m * dc) * t;
-        let n = self
-            .normal(i, dc, t)
-            .map(|n| self.rot[i] * n)
-            .unwrap_or_else(Vector3::zeros);
+        // A ball's and a capsule's normal from the point on the surface over the radius (no
+        // square root: the point is on the surface to rounding); others by their rule.
+        let shape = self.colliders[i].shape();
+        let n = match (&self.normals[i], shape.as_ball(), shape.as_capsule()) {
+            (NormalRule::Ball, Some(b), _) => Some(p / b.radius),
+            (NormalRule::Capsule(a, ab, inv), _, Some(c)) => {
+                let s = ((p - a).dot(ab) * inv).clamp(0.0, 1.0);
+                Some((p - (a + ab * s)) / c.radius)
+            }
+            _ => self.normal(i, dc, t),
+        };
+        let n = n.map(|n| self.rot[i] * n).unwrap_or_else(Vector3::zeros);
         (p, n)
     }
 

@@ -47,6 +47,16 @@ pub struct StereoNoise {
     pub matcher: super::matcher::MatcherConfig,
     /// Standard deviation of the disparity noise, px (0 = none).
     pub disparity_sigma_px: f64,
+    /// Emulating a semi-global block matcher (see [`StereoNoise::opencv_sgbm`]): the true
+    /// disparity is averaged over the window with this share of a uniform window's second moment
+    /// before anything else, within continuous surfaces (0: none).
+    pub flattening: f64,
+    /// Emulating a matcher whose paths come only from above: the disparity field is carried this
+    /// many pixels down the image (0: none).
+    pub vertical_lag_px: f64,
+    /// Emulating the parabola sub-pixel interpolation's pull toward whole pixels: the offset from
+    /// the nearest whole disparity shrinks by this share (0: none).
+    pub pixel_locking: f64,
     /// Matcher window, px: the noise is correlated over it and the fattening spreads half of it.
     pub window_px: usize,
     /// Disparity quantisation step, px (0 = none; 1/16 is common).
@@ -85,6 +95,9 @@ impl Default for StereoNoise {
             model: StereoModel::Statistical,
             matcher: super::matcher::MatcherConfig::default(),
             disparity_sigma_px: 0.08,
+            flattening: 0.0,
+            vertical_lag_px: 0.0,
+            pixel_locking: 0.0,
             window_px: 9,
             quantization_px: 1.0 / 16.0,
             grazing_max_deg: 80.0,
@@ -129,6 +142,19 @@ impl StereoNoise {
             .validate()
             .map_err(|m| format!("matcher.{m}"))?;
         nonneg("disparity_sigma_px", self.disparity_sigma_px)?;
+        nonneg("flattening", self.flattening)?;
+        if !(0.0..1.0).contains(&self.pixel_locking) {
+            return Err(format!(
+                "pixel_locking = {}: must be a share in [0, 1)",
+                self.pixel_locking
+            ));
+        }
+        if !(self.vertical_lag_px.is_finite() && self.vertical_lag_px.abs() <= 5.0) {
+            return Err(format!(
+                "vertical_lag_px = {}: must be within +-5 px",
+                self.vertical_lag_px
+            ));
+        }
         nonneg("quantization_px", self.quantization_px)?;
         nonneg("fattening_px", self.fattening_px)?;
         nonneg("edge_jump_px", self.edge_jump_px)?;
@@ -171,6 +197,32 @@ impl StereoNoise {
         Ok(())
     }
 
+    /// The stereo software this head is, as its user would describe it: OpenCV's StereoSGBM for
+    /// the rendered head and for a statistical model that emulates it, none for a plain
+    /// statistical model. The BallFinder models what the software does (`detect`'s
+    /// `FinderConfig::for_camera`).
+    pub fn software(&self) -> Option<crate::robot::StereoMatcher> {
+        let emulates =
+            self.flattening > 0.0 || self.vertical_lag_px != 0.0 || self.pixel_locking > 0.0;
+        (self.model == StereoModel::Matcher || emulates)
+            .then_some(crate::robot::StereoMatcher::OpencvSgbm)
+    }
+
+    /// Where this head's depth map shows a point `p` of the left optical frame, given its
+    /// calibration error: the first-order mapping for the statistical model (which applies it
+    /// so), the exact one of the rendered cameras for the matcher.
+    pub fn apparent(
+        &self,
+        calib: &StereoCalibrationError,
+        stereo: &Stereo,
+        p: &Vector3<f64>,
+    ) -> Vector3<f64> {
+        match self.model {
+            StereoModel::Statistical => calib.apparent(stereo, p),
+            StereoModel::Matcher => calib.apparent_exact(stereo, p),
+        }
+    }
+
     /// The depth noise this matcher gives at depth `z` for a camera with `f B` (px m): the first-order
     /// `z^2 sigma_d / (f B)`, with the quantisation's `q^2 / 12` added to the disparity variance.
     pub fn depth_sigma(&self, z: f64, fb: f64) -> f64 {
@@ -208,6 +260,22 @@ impl StereoCalibrationError {
         let fb = f * stereo.baseline;
         let d = fb * self.baseline_scale / p.z + f * self.right_yaw_deg.to_radians().tan();
         p * (fb / d / p.z)
+    }
+
+    /// Where the rendered head (its right camera truly `baseline_scale` times the baseline along
+    /// the left's x and turned `right_yaw_deg` about its y axis, see
+    /// [`super::matcher::right_camera`]) sees `p`, computing depth with its nominal calibration:
+    /// on `p`'s pixel ray at the depth `f B / d`, with `d` the disparity the true cameras give.
+    /// To first order in the yaw this is [`StereoCalibrationError::apparent`]; exactly, the
+    /// disparity offset grows with the pixel's distance from the image centre (by `1 + x'^2`).
+    pub fn apparent_exact(&self, stereo: &Stereo, p: &Vector3<f64>) -> Vector3<f64> {
+        let k = &stereo.intrinsics;
+        let (s, c) = self.right_yaw_deg.to_radians().sin_cos();
+        let t = p - Vector3::new(stereo.baseline * self.baseline_scale, 0.0, 0.0);
+        // R_y(yaw)^T t.
+        let q = Vector3::new(c * t.x - s * t.z, t.y, s * t.x + c * t.z);
+        let d = k.fx * (p.x / p.z - q.x / q.z);
+        p * (k.fx * stereo.baseline / d / p.z)
     }
 
     /// Whether the head is exactly as calibrated.

@@ -351,6 +351,8 @@ pub struct World<'a> {
     stereo: Stereo,
     /// The scene's configuration: the world's, plus the distractor as the last clutter item.
     scene_cfg: SceneConfig,
+    /// The rendered head's frames on disk, when asked for (`HANDEYE_FRAME_CACHE`).
+    cache: Option<super::frame_cache::FrameCache>,
 }
 
 impl<'a> World<'a> {
@@ -367,6 +369,11 @@ impl<'a> World<'a> {
         stereo
             .validate()
             .map_err(|m| SimError::Config(format!("{}: stereo: {m}", robot.origin)))?;
+        // The simulated head runs the software the world's stereo model is.
+        let stereo = Stereo {
+            matcher: cfg.stereo.software(),
+            ..stereo
+        };
         let mut scene_cfg = cfg.scene.clone();
         if let Some(d) = &cfg.distractor {
             scene_cfg.clutter.push(ClutterItem::Ball {
@@ -374,11 +381,19 @@ impl<'a> World<'a> {
                 radius_m: d.radius_m,
             });
         }
+        let cache = (cfg.stereo.model == StereoModel::Matcher)
+            .then(|| {
+                super::frame_cache::FrameCache::from_env(&format!(
+                    "{robot:?}\n{cfg:?}\n{scene_cfg:?}"
+                ))
+            })
+            .flatten();
         Ok(World {
             robot,
             cfg,
             stereo,
             scene_cfg,
+            cache,
         })
     }
 
@@ -798,7 +813,7 @@ impl<'a> World<'a> {
             .expect("checked when the pose was accepted");
         let frame_id = rng::mix(rng::stream_key(stream) ^ rng::mix(i as u64));
         if self.cfg.stereo.model == StereoModel::Matcher {
-            return self.matched(scene, model, pose, &cam, seed, frame_id);
+            return self.matched(scene, (truth, model), pose, &cam, seed, frame_id);
         }
         let max_range = self.stereo.intrinsics.fx * self.stereo.baseline
             / self.cfg.stereo.min_disparity_px.max(1e-3);
@@ -844,7 +859,7 @@ impl<'a> World<'a> {
     fn matched(
         &self,
         scene: &Scene,
-        model: &Params,
+        (truth, model): (&Params, &Params),
         pose: &SimPose,
         cam: &crate::robot::Frame,
         seed: u64,
@@ -856,6 +871,16 @@ impl<'a> World<'a> {
         let Some(roi) = super::matcher::roi(&self.stereo, &seeds, cfg) else {
             return Ok(DepthMap::empty(k.width, k.height));
         };
+        let key = self
+            .cache
+            .as_ref()
+            .map(|_| format!("{truth:?}\n{model:?}\n{pose:?}\n{seed}\n{frame_id}"));
+        let invalid = ((roi.min_disparity - 1) * crate::stereo::DISP_SCALE) as i16;
+        if let (Some(c), Some(key)) = (&self.cache, &key) {
+            if let Some(d) = c.load(key, roi.crop.width, roi.crop.height, invalid) {
+                return Ok(super::matcher::depth_of(&d, roi, &self.stereo));
+            }
+        }
         let err = &self.cfg.unmodeled.stereo;
         let right = super::matcher::right_camera(
             cam,
@@ -863,7 +888,7 @@ impl<'a> World<'a> {
             err.baseline_scale,
             err.right_yaw_deg.to_radians(),
         );
-        super::matcher::match_frame(
+        let m = super::matcher::match_frame(
             scene,
             cam,
             &right,
@@ -873,7 +898,10 @@ impl<'a> World<'a> {
             (seed, frame_id),
             false,
         )
-        .map(|m| m.depth)
-        .map_err(|m| SimError::Config(format!("pose {}: stereo matcher: {m}", pose.id)))
+        .map_err(|m| SimError::Config(format!("pose {}: stereo matcher: {m}", pose.id)))?;
+        if let (Some(c), Some(key)) = (&self.cache, &key) {
+            c.store(key, &m.disparity);
+        }
+        Ok(m.depth)
     }
 }

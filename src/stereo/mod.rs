@@ -28,6 +28,7 @@
 //! ```
 
 pub mod image;
+pub mod png;
 mod post;
 mod sgbm;
 

@@ -237,6 +237,7 @@ struct CostRow {
 }
 
 /// The clipped, shifted horizontal Sobel derivative of row `y` (borders: the shift alone).
+#[inline(always)]
 fn derivative(img: &GrayImage, y: usize, ftzero: i16, out: &mut [i16]) {
     let w = img.width;
     let h = img.height;
@@ -269,6 +270,7 @@ impl CostRow {
     /// The Birchfield-Tomasi cost of row `y`, `cost[(x - min_x1) * D + (d - min_d)]` for the
     /// columns `[min_x1, max_x1)`.
     #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
     fn compute(
         &mut self,
         left: &GrayImage,
@@ -415,7 +417,9 @@ fn backward(
 }
 
 /// The matcher's winners before the median and the speckle filter (OpenCV's
-/// `computeDisparitySGBM`).
+/// `computeDisparitySGBM`). On x86-64 CPUs with AVX2 the same code is compiled for it (sixteen
+/// 16-bit lanes instead of eight): integer arithmetic, so the disparities are the same bit for
+/// bit either way.
 pub fn raw_disparity(
     left: &GrayImage,
     right: &GrayImage,
@@ -423,6 +427,23 @@ pub fn raw_disparity(
 ) -> Result<Disparity, StereoError> {
     check_pair(left, right)?;
     params.validate().map_err(StereoError::Params)?;
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        return Ok(unsafe { raw_avx2(left, right, params) });
+    }
+    Ok(raw_impl(left, right, params))
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn raw_avx2(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Disparity {
+    raw_impl(left, right, params)
+}
+
+/// [`raw_disparity`]'s body, inlined into each instruction set's entry.
+#[inline(always)]
+fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Disparity {
     let e = params.effective();
     let (w, h) = (left.width, left.height);
     let invalid = ((e.min_d - 1) * DISP_SCALE) as i16;
@@ -435,7 +456,7 @@ pub fn raw_disparity(
     let min_x1 = e.max_d.max(0) as usize;
     let max_x1 = (w as i32 + e.min_d.min(0)).max(0) as usize;
     if min_x1 >= max_x1 || h == 0 {
-        return Ok(out);
+        return out;
     }
     let width1 = max_x1 - min_x1;
     let dn = (e.max_d - e.min_d) as usize;
@@ -585,13 +606,26 @@ pub fn raw_disparity(
             if min_s == MAX_COST {
                 continue;
             }
-            let d = sx.iter().position(|&v| v == min_s).unwrap_or(0);
-            let best = d as i32;
-            let rival = sx[..d.saturating_sub(1)]
+            // The first index of the minimum: the smallest of (cost << 16 | index), one
+            // vectorised reduction instead of a search that exits at a hard-to-predict place.
+            let d = (sx
                 .iter()
-                .chain(sx.get(d + 2..).unwrap_or(&[]))
+                .zip(0i32..)
+                .map(|(&v, i)| ((v as i32) << 16) | i)
+                .fold(i32::MAX, i32::min)
+                & 0xFFFF) as usize;
+            let best = d as i32;
+            let low = sx[..d.saturating_sub(1)]
+                .iter()
                 .copied()
                 .fold(MAX_COST, i16::min);
+            let high = sx
+                .get(d + 2..)
+                .unwrap_or(&[])
+                .iter()
+                .copied()
+                .fold(MAX_COST, i16::min);
+            let rival = low.min(high);
             if (rival as i32) * uniq < (min_s as i32) * 100 {
                 continue;
             }
@@ -633,7 +667,7 @@ pub fn raw_disparity(
         std::mem::swap(&mut prev123, &mut cur123);
         std::mem::swap(&mut min_prev, &mut min_cur);
     }
-    Ok(out)
+    out
 }
 
 #[cfg(test)]
