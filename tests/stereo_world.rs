@@ -18,7 +18,7 @@ fn root(p: &str) -> String {
 /// One frame's outcome.
 #[derive(Debug)]
 struct FrameResult {
-    /// Share of the ball's silhouette the left camera sees.
+    /// Share of the ball's silhouette the camera that sees less of it sees.
     visible: f64,
     /// The finder's answer: centre and covariance, or why not.
     found: Result<(Vector3<f64>, nalgebra::Matrix3<f64>), NotFound>,
@@ -28,6 +28,11 @@ struct FrameResult {
     reference: Option<Vector3<f64>>,
     /// Pixels of the crop matched.
     pixels: usize,
+    /// The distractor as the depth map shows it, where there is one in view.
+    distractor: Option<Vector3<f64>>,
+    /// The plain known-radius fit on the ball's true pixels (no model of the matcher): the
+    /// reference the finder is held to.
+    plain_reference: Option<Vector3<f64>>,
 }
 
 /// The frames of `n` poses of a scenario's dataset, rendered and matched, and the finder on each.
@@ -78,10 +83,9 @@ fn study_with(
     let matched = world
         .matched_frames(&truth, &aim, &poses, seed, &spec.name)
         .unwrap();
-    poses
+    matched
         .iter()
-        .zip(&matched)
-        .map(|((_, pose), m)| judge(&world, &aim, pose, m))
+        .map(|(pose, m)| judge(&world, &aim, pose, m))
         .collect()
 }
 
@@ -112,7 +116,7 @@ fn judge(world: &World, aim: &Params, pose: &SimPose, m: &Matched) -> FrameResul
         .unmodeled
         .stereo
         .apparent(&stereo, &pose.fixture_eye());
-    let (left, _) = m.shots.as_ref().unwrap();
+    let (left, right) = m.shots.as_ref().unwrap();
     let crop = m.roi.crop;
     // The ball's silhouette (pixels whose ray meets the true ball) against the pixels that see it.
     let c = pose.fixture_eye();
@@ -138,6 +142,28 @@ fn judge(world: &World, aim: &Params, pose: &SimPose, m: &Matched) -> FrameResul
             }
         }
     }
+    // The right camera's share of its own silhouette of the ball.
+    let cr = stereo.to_right(&c);
+    let cr = if world.cfg.unmodeled.stereo.is_none() {
+        cr
+    } else {
+        c
+    };
+    let (mut sil_r, mut seen_r) = (0usize, 0usize);
+    for v in 0..crop.height {
+        for u in 0..crop.width {
+            let a = k.ray((u + crop.u0) as f64, (v + crop.v0) as f64);
+            let (aa, b, cc) = (a.dot(&a), a.dot(&cr), cr.dot(&cr) - r * r);
+            if b * b - aa * cc <= 0.0 {
+                continue;
+            }
+            sil_r += 1;
+            if right.item[v * crop.width + u] == Some(ItemKind::FixtureBall(pose.target)) {
+                seen_r += 1;
+            }
+        }
+    }
+    let visible_right = seen_r as f64 / sil_r.max(1) as f64;
     let mut cfg = FinderConfig::for_camera(&stereo);
     if let Ok(f) = std::env::var("FLATTENING") {
         cfg.flattening = f.parse().unwrap();
@@ -146,6 +172,18 @@ fn judge(world: &World, aim: &Params, pose: &SimPose, m: &Matched) -> FrameResul
         cfg.vertical_lag_px = f.parse().unwrap();
     }
     let reference = fit::refine(&truth_map, &k, r, &apparent, &cfg).map(|f| f.center);
+    let plain = FinderConfig {
+        flattening: 0.0,
+        vertical_lag_px: 0.0,
+        ..cfg.clone()
+    };
+    let plain_reference = fit::refine(&truth_map, &k, r, &apparent, &plain).map(|f| f.center);
+    let distractor = pose.distractor_eye.map(|d| {
+        world
+            .cfg
+            .stereo
+            .apparent(&world.cfg.unmodeled.stereo, &stereo, &d)
+    });
     let seed = robot
         .rig
         .fixture_in_eye_of(aim, pose.target, pose.reading_arm(), &pose.reading_head)
@@ -154,13 +192,13 @@ fn judge(world: &World, aim: &Params, pose: &SimPose, m: &Matched) -> FrameResul
         Detection::Found { ball, .. } => Ok((ball.center, ball.covariance.unwrap())),
         Detection::NotFound { reason, .. } => Err(reason),
     };
-    if found == Err(NotFound::AmbiguousPeak) && std::env::var("EXPLAIN").is_ok() {
+    let wrong = matches!(&found, Ok((c, _)) if (c - apparent).norm() > r);
+    if (wrong || found == Err(NotFound::AmbiguousPeak)) && std::env::var("EXPLAIN").is_ok() {
         println!("{} ambiguous (truth at {:.3?}):", pose.id, apparent);
         for c in handeye::detect::explain(&m.depth, &k, r, &seed, &cfg).unwrap() {
             let f = &c.fit;
-            let cont = fit::continuation(&m.depth, &k, &f.center, r, 6.5, None);
             println!(
-                "  {:6.1} mm from the truth: continuation {cont:.2}, votes {:.1}, support {:.2}, radius {:.2} +- {:.2} mm, {:.0} independent, {:?}",
+                "  {:6.1} mm from the truth: votes {:.1}, support {:.2}, radius {:.2} +- {:.2} mm, {:.0} independent, {:?}",
                 (f.center - apparent).norm() * 1e3,
                 c.votes,
                 f.support,
@@ -172,11 +210,13 @@ fn judge(world: &World, aim: &Params, pose: &SimPose, m: &Matched) -> FrameResul
         }
     }
     FrameResult {
-        visible: seen as f64 / silhouette.max(1) as f64,
+        visible: (seen as f64 / silhouette.max(1) as f64).min(visible_right),
         found,
         apparent,
         reference,
         pixels: crop.width * crop.height,
+        distractor,
+        plain_reference,
     }
 }
 
@@ -497,7 +537,7 @@ fn explain_wrong_balls() {
                     for c in handeye::detect::explain(map, &k, r, &seedp, &cfg).unwrap() {
                         let f = &c.fit;
                         println!(
-                            "  {:6.1} mm from the fixture, {:6.1} from the distractor: support {:.2}, radius {:.2} +- {:.2} mm, {:.0} independent, {:?}, continuation {:.2}",
+                            "  {:6.1} mm from the fixture, {:6.1} from the distractor: support {:.2}, radius {:.2} +- {:.2} mm, {:.0} independent, {:?}",
                             (f.center - app).norm() * 1e3,
                             (f.center - dd).norm() * 1e3,
                             f.support,
@@ -505,11 +545,193 @@ fn explain_wrong_balls() {
                             f.free_radius.1 * 1e3,
                             f.independent,
                             f.quality,
-                            fit::continuation(map, &k, &f.center, r, 6.5, None),
                         );
                     }
                 }
             }
+        }
+    }
+}
+
+/// What the finder must do on a real matcher's depth (the frames of seeds 2 and 3: the matcher
+/// constants were measured on seed 1): found where at least 80 % of the ball is in view, never
+/// the wrong ball, ambiguous only beside another ball of its radius, within 1.2 times the error of
+/// a plain known-radius fit on exactly the ball's true pixels, unbiased along the ray to 0.5 mm,
+/// and its covariance honest (the NEES of the frames in its 99 % chi-square interval).
+fn check(name: &str, res: &[FrameResult], same_radius_rival: bool) {
+    let vis: Vec<&FrameResult> = res.iter().filter(|r| r.visible >= 0.8).collect();
+    assert!(
+        vis.len() >= res.len() * 3 / 4,
+        "{name}: {} of {} frames in view",
+        vis.len(),
+        res.len()
+    );
+    let r = 0.0381;
+    let mut errors = Vec::new();
+    let mut plain = Vec::new();
+    let (mut along, mut found, mut ambiguous, mut beside) = (0.0, 0usize, 0usize, 0usize);
+    let mut nees = Vec::new();
+    for f in &vis {
+        if let Some(c) = f.plain_reference {
+            plain.push((c - f.apparent).norm());
+        }
+        if f.distractor.is_some() {
+            beside += 1;
+        }
+        match &f.found {
+            Ok((c, cov)) => {
+                let e = c - f.apparent;
+                assert!(
+                    e.norm() < r,
+                    "{name}: a centre {:.1} mm off: the wrong ball",
+                    e.norm() * 1e3
+                );
+                found += 1;
+                errors.push(e.norm());
+                along += e.dot(&f.apparent.normalize());
+                nees.push((e.transpose() * cov.try_inverse().unwrap() * e)[(0, 0)]);
+            }
+            Err(NotFound::AmbiguousPeak) => {
+                assert!(
+                    same_radius_rival && f.distractor.is_some(),
+                    "{name}: ambiguous without a ball of the fixture's radius in view"
+                );
+                ambiguous += 1;
+            }
+            Err(other) => panic!("{name}: not found ({other:?}) with the ball in view"),
+        }
+    }
+    if same_radius_rival {
+        // Beside a ball of its own radius the finder says so (in about half the frames the
+        // statistical world's same scenario gives) instead of guessing.
+        assert!(
+            ambiguous * 5 >= beside,
+            "{name}: ambiguous in {ambiguous} of {beside} frames with the rival in view"
+        );
+        return;
+    }
+    assert!(
+        found * 100 >= vis.len() * 95,
+        "{name}: found {found} of {}",
+        vis.len()
+    );
+    let (m, mp) = (median(errors.clone()), median(plain));
+    assert!(
+        m <= 1.2 * mp,
+        "{name}: median error {:.2} mm against the plain fit's {:.2}",
+        m * 1e3,
+        mp * 1e3
+    );
+    let bias = along / found as f64;
+    assert!(
+        bias.abs() <= 5e-4,
+        "{name}: bias along the ray {:+.2} mm",
+        bias * 1e3
+    );
+    // The covariance is honest when each frame's NEES follows chi-square with 3 degrees of
+    // freedom: its median over the frames lies in the 99 % interval of a sample median of that
+    // many (the k-th order statistic of n uniforms is Beta(k, n + 1 - k)), and no more than 5 %
+    // of frames are gross (beyond the 99.9 % point, 16.27): the matcher's own failures, which no
+    // covariance describes and a calibration's outlier rejection takes out.
+    use statrs::distribution::{Beta, ChiSquared, ContinuousCDF};
+    let chi = ChiSquared::new(3.0).unwrap();
+    let n = nees.len();
+    let kth = (n + 1) as f64 / 2.0;
+    let order = Beta::new(kth, n as f64 + 1.0 - kth).unwrap();
+    let (lo, hi) = (
+        chi.inverse_cdf(order.inverse_cdf(0.005)),
+        chi.inverse_cdf(order.inverse_cdf(0.995)),
+    );
+    let gross = nees.iter().filter(|&&x| x > chi.inverse_cdf(0.999)).count();
+    let med_nees = median(nees.clone());
+    println!(
+        "{name}: found {found} of {}, median error {:.2} mm (plain fit on the true pixels {:.2}), bias {:+.2} mm, median NEES {med_nees:.2} in {lo:.2}-{hi:.2}, {gross} gross",
+        vis.len(),
+        m * 1e3,
+        mp * 1e3,
+        bias * 1e3
+    );
+    assert!(
+        (lo..=hi).contains(&med_nees),
+        "{name}: median NEES {med_nees:.2} outside {lo:.2}-{hi:.2}"
+    );
+    assert!(gross * 20 <= n, "{name}: {gross} of {n} frames gross");
+}
+
+#[test]
+fn the_finder_survives_a_real_matcher() {
+    let calibrated = |w: &mut WorldConfig| w.unmodeled.stereo = Default::default();
+    let (mut hand, mut glove) = (Vec::new(), Vec::new());
+    for seed in [2, 3] {
+        hand.extend(study(
+            "scenarios/robonaut_table1.json",
+            "DS1",
+            seed,
+            40,
+            calibrated,
+        ));
+        glove.extend(study_with(
+            "scenarios/robonaut_table1.json",
+            "DS1",
+            seed,
+            40,
+            calibrated,
+            Some(gloved()),
+        ));
+    }
+    check("the hand, seeds 2-3", &hand, false);
+    check("a gloved fist, seeds 2-3", &glove, false);
+    let res = study(
+        "scenarios/robonaut_distractor_same_radius.json",
+        "DS1",
+        2,
+        40,
+        calibrated,
+    );
+    check("a second ball of the fixture's radius, seed 2", &res, true);
+}
+
+#[test]
+#[ignore]
+fn study_seed() {
+    let seed: u64 = std::env::var("SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(2);
+    let calibrated = |w: &mut WorldConfig| w.unmodeled.stereo = Default::default();
+    let res = study(
+        "scenarios/robonaut_table1.json",
+        "DS1",
+        seed,
+        40,
+        calibrated,
+    );
+    summary(&format!("hand, seed {seed}"), &res);
+    let res = study_with(
+        "scenarios/robonaut_table1.json",
+        "DS1",
+        seed,
+        40,
+        calibrated,
+        Some(gloved()),
+    );
+    summary(&format!("glove, seed {seed}"), &res);
+}
+
+#[test]
+#[ignore]
+fn study_distractor() {
+    let calibrated = |w: &mut WorldConfig| w.unmodeled.stereo = Default::default();
+    let res = study(
+        "scenarios/robonaut_distractor_same_radius.json",
+        "DS1",
+        2,
+        40,
+        calibrated,
+    );
+    for r in &res {
+        if r.found == Err(NotFound::AmbiguousPeak) && r.distractor.is_none() {
+            println!("ambiguous with no distractor: visible {:.2}", r.visible);
         }
     }
 }

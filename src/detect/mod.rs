@@ -116,15 +116,17 @@ pub struct FinderConfig {
     /// check makes the detection ambiguous from this fraction of the winner's support on: two
     /// balls of the fixture's radius.
     pub ball_rival_ratio: f64,
-    /// A rival counts as a ball of the fixture's radius only when its pixels, where they can
-    /// measure a radius at all, measure it to this fraction of the radius (standard deviation):
-    /// a ball's own is 0.8-3.5 % in full view on a real matcher's depth; a patch of a hand or a
-    /// rounded glove measures 9 % to several times the radius: any radius fits it.
+    /// A candidate counts as a ball (to win, or to make the frame ambiguous) when it measures its
+    /// radius to this fraction of it (standard deviation), or has the Hough votes of one
+    /// (`rival_votes_ratio`):
+    /// a ball measures 0.8-3.5 % in full view on a real matcher's depth, up to 10 % far away or
+    /// partly hidden; a patch of a hand or a rounded glove 9 % to several times the radius, and
+    /// 30-60 % of the ball's votes.
     pub rival_radius_sd: f64,
-    /// A rival counts as a ball only with a silhouette: at most this share of the ring just
-    /// outside its rim ([`fit::continuation`]) at its rim's depth. The ball in its hand: 0 to
-    /// 0.35 (where the handle and the hand join it); a patch of a rounded hand: 0.3 to 0.75.
-    pub rival_max_continuation: f64,
+    /// A candidate that measures no radius to `rival_radius_sd` is a ball only with at least this
+    /// share of the most Hough votes any candidate gathered (and a radius measured to three times
+    /// that).
+    pub rival_votes_ratio: f64,
     /// The fit uses pixels whose surface normal is within this angle of the viewing ray, deg
     /// (the limb is where mixed pixels and grazing dropouts are).
     pub max_incidence_deg: f64,
@@ -169,7 +171,7 @@ impl Default for FinderConfig {
             rival_radius_sd: 0.08,
             flattening: 0.0,
             vertical_lag_px: 0.0,
-            rival_max_continuation: 0.5,
+            rival_votes_ratio: 0.65,
             max_incidence_deg: 70.0,
             robust_k: 3.0,
             noise_correlation_px: 1.0,
@@ -240,10 +242,10 @@ impl FinderConfig {
                 self.flattening
             ));
         }
-        if !(0.0..=1.0).contains(&self.rival_max_continuation) {
+        if !(self.rival_votes_ratio > 0.0 && self.rival_votes_ratio <= 1.0) {
             return Err(format!(
-                "rival_max_continuation = {}: must be in [0, 1]",
-                self.rival_max_continuation
+                "rival_votes_ratio = {}: must be in (0, 1]",
+                self.rival_votes_ratio
             ));
         }
         if !(self.ball_rival_ratio > 0.0 && self.ball_rival_ratio <= 1.0) {
@@ -696,6 +698,19 @@ pub fn find_ball(
             0.0
         }
     };
+    // A ball: its radius where the pixels can measure one, and a radius measured to
+    // `rival_radius_sd` or the Hough votes of one (`rival_votes_ratio` of the most any candidate
+    // has, with a radius measured to three times that). A patch of a larger rounded surface (a
+    // gloved hand) fits a sphere of the radius too, but measures no radius and gathers few votes:
+    // its normals point at no one centre.
+    let max_votes = fits.iter().map(|(_, p)| p.votes).fold(0.0, f64::max);
+    let ball_like = |f: &fit::Fit, p: &hough::Peak| {
+        let sd = f.free_radius.1;
+        f.independent < 10.0
+            || sd <= cfg.rival_radius_sd * radius
+            || (p.votes >= cfg.rival_votes_ratio * max_votes
+                && sd <= 3.0 * cfg.rival_radius_sd * radius)
+    };
     fits.retain(|(f, _)| radius_z(f) <= 3.5);
     if fits.is_empty() {
         return Ok(Detection::not_found(
@@ -704,36 +719,31 @@ pub fn find_ball(
             Some(peaks[0].refined),
         ));
     }
-    fits.sort_by(|a, b| b.0.support.total_cmp(&a.0.support));
+    // The winner: the best supported of the candidates that are balls (all of them when none
+    // is).
+    fits.sort_by(|a, b| {
+        (ball_like(&b.0, b.1) as u8)
+            .cmp(&(ball_like(&a.0, a.1) as u8))
+            .then(b.0.support.total_cmp(&a.0.support))
+    });
     let (best, peak) = &fits[0];
     let free_radius = (best.independent >= 10.0
         && best.free_radius.0.is_finite()
         && best.free_radius.1.is_finite()
         && best.free_radius.1 > 0.0)
         .then_some(best.free_radius);
-    // Ambiguous: a distant rival that is a ball of this radius too: one with a silhouette (its
-    // surface does not continue past its rim, as a patch of a rounded hand's does) that is as
-    // convincing, or whose radius is measured precisely and is the ball's, with a fair share of
-    // the winner's support. Two balls of the radius, and no depth map can say which is the
-    // fixture (a partly hidden fixture can look less like a ball than a stray one in full view).
-    let gap = cfg.noise_correlation_px / 2.0 + 2.0;
-    let rival = fits[1..].iter().find(|(f, _)| {
-        let silhouette = || {
-            fit::continuation(map, k, &f.center, radius, gap, Some((&best.center, radius)))
-                <= cfg.rival_max_continuation
-        };
-        // Where the pixels can measure a radius, it must be measured well enough to be one.
-        let measured = f.independent < 10.0 || f.free_radius.1 <= cfg.rival_radius_sd * radius;
+    // Ambiguous: a distant rival that is a ball of this radius too (see `ball_like`): as
+    // convincing a ball, or one whose radius is measurably the ball's (enough independent pixels)
+    // with a fair share of the winner's support: two balls of the radius, and no depth map can
+    // say which is the fixture (a partly hidden fixture can look less like a ball than a stray
+    // one in full view).
+    let rival = fits[1..].iter().find(|(f, p)| {
         (f.center - best.center).norm() > radius
+            && ball_like(f, p)
             && ((f.support >= cfg.ambiguity_ratio * best.support
                 && f.quality == Quality::Good
-                && radius_z(f) <= 2.0
-                && measured
-                && silhouette())
-                || (f.independent >= 10.0
-                    && f.support >= cfg.ball_rival_ratio * best.support
-                    && f.free_radius.1 <= cfg.rival_radius_sd * radius
-                    && silhouette()))
+                && radius_z(f) <= 2.0)
+                || (f.independent >= 10.0 && f.support >= cfg.ball_rival_ratio * best.support))
     });
     if rival.is_some() {
         return Ok(Detection::not_found(

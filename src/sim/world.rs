@@ -519,8 +519,9 @@ impl<'a> World<'a> {
 
     /// The rendered head's full record of poses already generated (pose `index` of `stream`, as
     /// [`World::generate`] numbered them): both cameras' shots with what each pixel truly sees,
-    /// the disparities and the depth map, exactly as the world rendered them. For checks and
-    /// figures; the world's own frames keep only the depth map.
+    /// the disparities and the depth map, exactly as the world rendered them, each with its pose
+    /// as staged (the distractor placed). For checks and figures; the world's own frames keep only
+    /// the depth map.
     pub fn matched_frames(
         &self,
         truth: &Params,
@@ -528,7 +529,7 @@ impl<'a> World<'a> {
         poses: &[(usize, SimPose)],
         seed: u64,
         stream: &str,
-    ) -> Result<Vec<super::matcher::Matched>, SimError> {
+    ) -> Result<Vec<(SimPose, super::matcher::Matched)>, SimError> {
         let mut scene = self.scene(truth)?;
         let cfg = &self.cfg.stereo.matcher;
         let k = &self.stereo.intrinsics;
@@ -544,19 +545,18 @@ impl<'a> World<'a> {
                     num_disparities: cfg.sgbm.num_disparities,
                 });
             let frame_id = rng::mix(rng::stream_key(stream) ^ rng::mix(*i as u64));
-            out.push(
-                super::matcher::match_frame(
-                    &scene,
-                    &cam,
-                    &right,
-                    &self.stereo,
-                    roi,
-                    cfg,
-                    (seed, frame_id),
-                    true,
-                )
-                .map_err(|m| SimError::Config(format!("pose {}: stereo matcher: {m}", pose.id)))?,
-            );
+            let m = super::matcher::match_frame(
+                &scene,
+                &cam,
+                &right,
+                &self.stereo,
+                roi,
+                cfg,
+                (seed, frame_id),
+                true,
+            )
+            .map_err(|m| SimError::Config(format!("pose {}: stereo matcher: {m}", pose.id)))?;
+            out.push((pose, m));
         }
         Ok(out)
     }
