@@ -192,13 +192,18 @@ fn judge(world: &World, aim: &Params, pose: &SimPose, m: &Matched) -> FrameResul
         Detection::Found { ball, .. } => Ok((ball.center, ball.covariance.unwrap())),
         Detection::NotFound { reason, .. } => Err(reason),
     };
-    let wrong = matches!(&found, Ok((c, _)) if (c - apparent).norm() > r);
+    let wrong = matches!(&found, Ok((c, _)) if (c - apparent).norm() > 0.02);
     if (wrong || found == Err(NotFound::AmbiguousPeak)) && std::env::var("EXPLAIN").is_ok() {
-        println!("{} ambiguous (truth at {:.3?}):", pose.id, apparent);
+        let what = match &found {
+            Ok((c, _)) => format!("found {:.1} mm off", (c - apparent).norm() * 1e3),
+            Err(_) => "ambiguous".into(),
+        };
+        println!("{} {what} (truth at {:.3?}):", pose.id, apparent);
         for c in handeye::detect::explain(&m.depth, &k, r, &seed, &cfg).unwrap() {
             let f = &c.fit;
+            let cont = fit::continuation(&m.depth, &k, &f.center, r, 6.5, None);
             println!(
-                "  {:6.1} mm from the truth: votes {:.1}, support {:.2}, radius {:.2} +- {:.2} mm, {:.0} independent, {:?}",
+                "  {:6.1} mm from the truth: continuation {cont:.2}, votes {:.1}, support {:.2}, radius {:.2} +- {:.2} mm, {:.0} independent, {:?}",
                 (f.center - apparent).norm() * 1e3,
                 c.votes,
                 f.support,
@@ -250,6 +255,11 @@ fn summary(name: &str, res: &[FrameResult]) {
             ref_along.push((c - r.apparent).dot(&ray) * 1e3);
         }
     }
+    let wrong = vis
+        .iter()
+        .filter(|r| matches!(&r.found, Ok((c, _)) if (c - r.apparent).norm() > 0.02))
+        .count();
+    println!("{name}: {wrong} wrong balls");
     let reasons: Vec<String> = vis
         .iter()
         .filter_map(|r| r.found.as_ref().err().map(|e| format!("{e:?}")))
@@ -733,5 +743,14 @@ fn study_distractor() {
         if r.found == Err(NotFound::AmbiguousPeak) && r.distractor.is_none() {
             println!("ambiguous with no distractor: visible {:.2}", r.visible);
         }
+    }
+}
+
+#[test]
+#[ignore]
+fn study_jpl() {
+    for seed in 1..=8 {
+        let res = study("scenarios/jpl_table6.json", "pool", seed, 100, |_| {});
+        summary(&format!("JPL, pool, seed {seed}"), &res);
     }
 }

@@ -41,6 +41,66 @@ pub struct Fit {
     pub sigma_1m: f64,
 }
 
+/// How much of the ring just outside the silhouette of the ball `(c, r)` shows a surface at the
+/// ball's rim depth (within `r / 2` of its centre's depth): the ring from `gap` px beyond the
+/// silhouette (half the matcher's window and two pixels: the foreground's fattening) to 6 px
+/// further. About 0 for a ball before its background (more where the hand or the handle joins
+/// it), most of the ring for a patch of a larger smooth surface (a rounded hand) that a sphere of
+/// the radius was fitted to: a ball has a silhouette, a patch of a surface does not. Pixels on the
+/// ball `other` (centre, radius: another candidate beside this one) are left out: a ball next to
+/// another is still a ball.
+pub fn continuation(
+    map: &DepthMap,
+    k: &Intrinsics,
+    c: &Vector3<f64>,
+    r: f64,
+    gap: f64,
+    other: Option<(&Vector3<f64>, f64)>,
+) -> f64 {
+    if c.z <= r {
+        return f64::NAN;
+    }
+    let Some((uc, vc)) = k.project(c) else {
+        return f64::NAN;
+    };
+    let rho = k.fx * r / (c.z * c.z - r * r).sqrt();
+    let (inner, outer) = (rho + gap, rho + gap + 6.0);
+    let (w, h) = (map.width as i64, map.height as i64);
+    let (u0, u1) = (
+        ((uc - outer).floor() as i64).max(0),
+        ((uc + outer).ceil() as i64).min(w - 1),
+    );
+    let (v0, v1) = (
+        ((vc - outer).floor() as i64).max(0),
+        ((vc + outer).ceil() as i64).min(h - 1),
+    );
+    let (mut ring, mut on) = (0usize, 0usize);
+    for v in v0..=v1 {
+        for u in u0..=u1 {
+            let d2 = (u as f64 - uc).powi(2) + (v as f64 - vc).powi(2);
+            if d2 < inner * inner || d2 > outer * outer {
+                continue;
+            }
+            let z = map.data[(v * w + u) as usize] as f64;
+            if let Some((o, ro)) = other {
+                let p = k.ray(u as f64, v as f64) * z;
+                if z.is_finite() && (p - o).norm() <= 1.3 * ro {
+                    continue;
+                }
+            }
+            ring += 1;
+            if z.is_finite() && (z - c.z).abs() <= 0.5 * r {
+                on += 1;
+            }
+        }
+    }
+    if ring == 0 {
+        f64::NAN
+    } else {
+        on as f64 / ring as f64
+    }
+}
+
 /// The support (see [`Fit::support`]) of the ball `(c, r)` among `rays` with depth noise
 /// `s z^2`.
 fn support_of(

@@ -127,6 +127,10 @@ pub struct FinderConfig {
     /// share of the most Hough votes any candidate gathered (and a radius measured to three times
     /// that).
     pub rival_votes_ratio: f64,
+    /// A candidate too small to measure a radius (fewer than 10 independent measurements) is a
+    /// ball only with a silhouette: at most this share of the ring just outside its rim at its
+    /// rim's depth ([`fit::continuation`]).
+    pub rival_max_continuation: f64,
     /// The fit uses pixels whose surface normal is within this angle of the viewing ray, deg
     /// (the limb is where mixed pixels and grazing dropouts are).
     pub max_incidence_deg: f64,
@@ -172,6 +176,7 @@ impl Default for FinderConfig {
             flattening: 0.0,
             vertical_lag_px: 0.0,
             rival_votes_ratio: 0.65,
+            rival_max_continuation: 0.5,
             max_incidence_deg: 70.0,
             robust_k: 3.0,
             noise_correlation_px: 1.0,
@@ -240,6 +245,12 @@ impl FinderConfig {
             return Err(format!(
                 "flattening = {}: must be a non-negative share",
                 self.flattening
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.rival_max_continuation) {
+            return Err(format!(
+                "rival_max_continuation = {}: must be in [0, 1]",
+                self.rival_max_continuation
             ));
         }
         if !(self.rival_votes_ratio > 0.0 && self.rival_votes_ratio <= 1.0) {
@@ -703,11 +714,19 @@ pub fn find_ball(
     // has, with a radius measured to three times that). A patch of a larger rounded surface (a
     // gloved hand) fits a sphere of the radius too, but measures no radius and gathers few votes:
     // its normals point at no one centre.
+    // Where the pixels carry too few independent measurements to tell a radius (a small ball far
+    // away), a ball is what has a silhouette: the ring just outside its rim does not show a
+    // surface at its rim's depth, as a patch of a larger one (a turret's edge, a link's end
+    // rounded by the matcher's window) does.
     let max_votes = fits.iter().map(|(_, p)| p.votes).fold(0.0, f64::max);
+    let gap = cfg.noise_correlation_px / 2.0 + 2.0;
     let ball_like = |f: &fit::Fit, p: &hough::Peak| {
         let sd = f.free_radius.1;
-        f.independent < 10.0
-            || sd <= cfg.rival_radius_sd * radius
+        if f.independent < 10.0 {
+            return fit::continuation(map, k, &f.center, radius, gap, None)
+                <= cfg.rival_max_continuation;
+        }
+        sd <= cfg.rival_radius_sd * radius
             || (p.votes >= cfg.rival_votes_ratio * max_votes
                 && sd <= 3.0 * cfg.rival_radius_sd * radius)
     };
@@ -719,13 +738,11 @@ pub fn find_ball(
             Some(peaks[0].refined),
         ));
     }
-    // The winner: the best supported of the candidates that are balls (all of them when none
-    // is).
-    fits.sort_by(|a, b| {
-        (ball_like(&b.0, b.1) as u8)
-            .cmp(&(ball_like(&a.0, a.1) as u8))
-            .then(b.0.support.total_cmp(&a.0.support))
-    });
+    // The winner: the best supported, its support weighed by its share of the most Hough votes
+    // (a ball both shows its cap and has its normals meet: a patch of a larger surface may fit as
+    // well but gathers few votes).
+    let score = |f: &fit::Fit, p: &hough::Peak| f.support * p.votes / max_votes.max(1e-12);
+    fits.sort_by(|a, b| score(&b.0, b.1).total_cmp(&score(&a.0, a.1)));
     let (best, peak) = &fits[0];
     let free_radius = (best.independent >= 10.0
         && best.free_radius.0.is_finite()
