@@ -690,6 +690,45 @@ fn the_finder_survives_a_real_matcher() {
         ));
     }
     check("the hand, seeds 2-3", &hand, false);
+    // The statistical model refitted to the matcher says what the matcher's depth does to the
+    // finder, on the same poses: its median error within 30 %, its bias within 0.3 mm, both found.
+    let (m, b, _, f) = statistical(
+        "scenarios/robonaut_table1.json",
+        "DS1",
+        &[2, 3],
+        40,
+        &handeye::sim::stereo::StereoNoise::opencv_sgbm(),
+    );
+    let vis: Vec<&FrameResult> = hand.iter().filter(|r| r.visible >= 0.8).collect();
+    let errs: Vec<f64> = vis
+        .iter()
+        .filter_map(|r| r.found.as_ref().ok().map(|(c, _)| (c - r.apparent).norm()))
+        .collect();
+    let bias = vis
+        .iter()
+        .filter_map(|r| {
+            r.found
+                .as_ref()
+                .ok()
+                .map(|(c, _)| (c - r.apparent).dot(&r.apparent.normalize()))
+        })
+        .sum::<f64>()
+        / errs.len() as f64;
+    let mm = median(errs);
+    println!(
+        "the statistical model, seeds 2-3: median error {:.2} mm (matcher {:.2}), bias {:+.2} mm (matcher {:+.2}), found {:.0} %",
+        m * 1e3,
+        mm * 1e3,
+        b * 1e3,
+        bias * 1e3,
+        f * 100.0
+    );
+    assert!(
+        (m / mm - 1.0).abs() <= 0.3,
+        "statistical {m} against the matcher's {mm}"
+    );
+    assert!((b - bias).abs() <= 3e-4, "bias {b} against {bias}");
+    assert!(f >= 0.95);
     check("a gloved fist, seeds 2-3", &glove, false);
     let res = study(
         "scenarios/robonaut_distractor_same_radius.json",
@@ -753,4 +792,229 @@ fn study_jpl() {
         let res = study("scenarios/jpl_table6.json", "pool", seed, 100, |_| {});
         summary(&format!("JPL, pool, seed {seed}"), &res);
     }
+}
+
+/// The finder's errors on the statistical model's depth (the same poses as `study`): median error,
+/// mean bias along the ray, median NEES, found share.
+fn statistical(
+    scenario: &str,
+    dataset: &str,
+    seeds: &[u64],
+    n: usize,
+    noise: &handeye::sim::stereo::StereoNoise,
+) -> (f64, f64, f64, f64) {
+    let (mut errs, mut along, mut nees, mut found, mut total) = (Vec::new(), 0.0, Vec::new(), 0, 0);
+    for &seed in seeds {
+        let mut sc = Scenario::load(std::path::Path::new(&root(scenario)))
+            .unwrap()
+            .for_seed(seed)
+            .unwrap();
+        sc.file.world.unmodeled.stereo = Default::default();
+        sc.file.world.stereo = noise.clone();
+        let world = sc.world().unwrap();
+        let spec = sc
+            .file
+            .datasets
+            .iter()
+            .find(|d| d.name == dataset)
+            .unwrap()
+            .clone();
+        let truth = sc.days[&spec.day].clone();
+        let AimWith::Set(set) = &spec.aim_with else {
+            panic!()
+        };
+        let aim = sc.robot.params(Some(set)).unwrap().clone();
+        let (frames, _) = world
+            .generate(&truth, &aim, n, seed, &spec.name, true, None)
+            .unwrap();
+        let stereo = *world.stereo();
+        let k = stereo.intrinsics;
+        let cfg = FinderConfig::for_camera(&stereo);
+        for f in &frames {
+            let pose = &f.pose;
+            let r = sc.robot.fixture_radii[0];
+            let seedp = sc
+                .robot
+                .rig
+                .fixture_in_eye_of(&aim, 0, pose.reading_arm(), &pose.reading_head)
+                .unwrap();
+            total += 1;
+            if let Ok(Detection::Found { ball, .. }) =
+                find_ball(f.depth.as_ref().unwrap(), &k, r, &seedp, &cfg)
+            {
+                let c = pose.fixture_eye();
+                let e = ball.center - c;
+                if e.norm() > r {
+                    continue;
+                }
+                found += 1;
+                errs.push(e.norm());
+                along += e.dot(&c.normalize());
+                nees.push(
+                    (e.transpose() * ball.covariance.unwrap().try_inverse().unwrap() * e)[(0, 0)],
+                );
+            }
+        }
+    }
+    (
+        median(errs),
+        along / found as f64,
+        median(nees),
+        found as f64 / total as f64,
+    )
+}
+
+#[test]
+#[ignore]
+fn study_statistical() {
+    let sigma: f64 = std::env::var("SIGMA")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0.08);
+    let noise = handeye::sim::stereo::StereoNoise {
+        disparity_sigma_px: sigma,
+        ..handeye::sim::stereo::StereoNoise::opencv_sgbm()
+    };
+    let (m, b, nees, f) = statistical("scenarios/robonaut_table1.json", "DS1", &[1], 40, &noise);
+    println!("statistical sigma {sigma}: median error {:.2} mm, bias {:+.2} mm, median NEES {nees:.2}, found {:.0} %", m * 1e3, b * 1e3, f * 100.0);
+}
+
+/// Writes the README's figure of the rendered head (`fixtures/readme/stereo_head.png`): one pose of
+/// Table 1's world, the left and right images of the crop the head matches, the matcher's depth,
+/// and that depth with the true ball (white), the model's prediction (blue) and the finder's ball
+/// (red) (`cargo test --release --test stereo_world write_readme_figure -- --ignored`).
+#[test]
+#[ignore]
+fn write_readme_figure() {
+    use handeye::report::figures::Rgb;
+    let sc = Scenario::load(std::path::Path::new(&root(
+        "scenarios/robonaut_table1.json",
+    )))
+    .unwrap();
+    let world = sc.world().unwrap();
+    let truth = sc.days["day1"].clone();
+    let aim = sc.robot.params(Some("as_designed")).unwrap().clone();
+    let (frames, _) = world
+        .generate(&truth, &aim, 8, 1, "DS1", false, None)
+        .unwrap();
+    let poses: Vec<(usize, SimPose)> = frames.into_iter().map(|f| f.pose).enumerate().collect();
+    let matched = world
+        .matched_frames(&truth, &aim, &poses[3..4], 1, "DS1")
+        .unwrap();
+    let (pose, m) = &matched[0];
+    let (l, r) = m.shots.as_ref().unwrap();
+    let stereo = *world.stereo();
+    let k = stereo.intrinsics;
+    let crop = m.roi.crop;
+    let kc = handeye::sim::photo::Crop::intrinsics(&crop, &k);
+    let radius = sc.robot.fixture_radii[0];
+    let seed = sc
+        .robot
+        .rig
+        .fixture_in_eye_of(&aim, 0, pose.reading_arm(), &pose.reading_head)
+        .unwrap();
+    let cfg = FinderConfig::for_camera(&stereo);
+    let found = find_ball(&m.depth, &k, radius, &seed, &cfg).unwrap();
+    let app = world
+        .cfg
+        .stereo
+        .apparent(&world.cfg.unmodeled.stereo, &stereo, &pose.fixture_eye());
+    // The depth of the crop alone.
+    let mut depth = handeye::depth::DepthMap::empty(crop.width as u32, crop.height as u32);
+    for v in 0..crop.height {
+        for u in 0..crop.width {
+            depth.data[v * crop.width + u] =
+                m.depth.data[(v + crop.v0) * k.width as usize + u + crop.u0];
+        }
+    }
+    let (mut dimg, _) = Rgb::from_depth_around(&depth, Some(app.z));
+    let plain = Rgb::from_depth_around(&depth, Some(app.z)).0;
+    dimg.ball(&kc, &app, radius, [255, 255, 255]);
+    dimg.ball(&kc, &seed, radius, [60, 120, 255]);
+    if let Some(c) = found.center() {
+        dimg.ball(&kc, &c, radius, [255, 40, 40]);
+    }
+    let (w, h) = (crop.width, crop.height);
+    let mut out = Rgb::new(2 * w as u32 + 4, 2 * h as u32 + 4);
+    let grey = |img: &handeye::stereo::GrayImage, out: &mut Rgb, ox: usize, oy: usize| {
+        for v in 0..h {
+            for u in 0..w {
+                let g = img.data[v * w + u];
+                out.put((u + ox) as i64, (v + oy) as i64, [g, g, g]);
+            }
+        }
+    };
+    grey(&l.image, &mut out, 0, 0);
+    grey(&r.image, &mut out, w + 4, 0);
+    for (img, ox) in [(&plain, 0), (&dimg, w + 4)] {
+        for v in 0..h {
+            for u in 0..w {
+                let i = (v * w + u) * 3;
+                out.put(
+                    (u + ox) as i64,
+                    (v + h + 4) as i64,
+                    [img.data[i], img.data[i + 1], img.data[i + 2]],
+                );
+            }
+        }
+    }
+    out.write_png(&std::path::PathBuf::from(root(
+        "fixtures/readme/stereo_head.png",
+    )))
+    .unwrap();
+    println!(
+        "pose {}: crop {}x{} at ({}, {}), disparities {}..{}, ball at {:.3} m, found {:.2} mm off",
+        pose.id,
+        w,
+        h,
+        crop.u0,
+        crop.v0,
+        m.roi.min_disparity,
+        m.roi.min_disparity + m.roi.num_disparities,
+        app.z,
+        found.center().map_or(f64::NAN, |c| (c - app).norm() * 1e3)
+    );
+}
+
+/// The frame cache returns the frames themselves: a world rendered with the cache, again from it,
+/// and without it give the same depth maps to the bit.
+#[test]
+fn cached_frames_are_the_frames() {
+    let dir = std::env::temp_dir().join(format!("handeye-cache-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut sc = Scenario::load(std::path::Path::new(&root(
+        "scenarios/robonaut_table1.json",
+    )))
+    .unwrap();
+    sc.file.world.stereo.model = StereoModel::Matcher;
+    let truth = sc.days["day1"].clone();
+    let aim = sc.robot.params(Some("as_designed")).unwrap().clone();
+    let run = |cache: bool| {
+        let world = sc
+            .world()
+            .unwrap()
+            .with_frame_cache(cache.then(|| dir.clone()));
+        let (frames, _) = world
+            .generate(&truth, &aim, 4, 7, "DS1", true, None)
+            .unwrap();
+        frames
+            .into_iter()
+            .map(|f| {
+                f.depth
+                    .unwrap()
+                    .data
+                    .iter()
+                    .map(|z| z.to_bits())
+                    .collect::<Vec<u32>>()
+            })
+            .collect::<Vec<_>>()
+    };
+    let fresh = run(false);
+    let stored = run(true);
+    let files = std::fs::read_dir(&dir).unwrap().count();
+    let read = run(true);
+    assert_eq!(files, 4, "one file per frame");
+    assert_eq!(fresh, stored);
+    assert_eq!(fresh, read);
+    std::fs::remove_dir_all(&dir).ok();
 }

@@ -172,14 +172,22 @@ pub fn table(s: &ScenarioSummary) -> String {
             };
             let _ = writeln!(
                 out,
-                "| {name} | {:.1} % | {} | {} | {} / {:.3} | {} | {:.1} % | {} | {} | {missed} |",
+                "| {name} | {:.1} % | {} | {} | {} / {:.3} | {} | {} | {} | {} | {missed} |",
                 d.found_fraction.median * 100.0,
                 d.median_mm.show(1.0, 3),
                 d.p95_mm.show(1.0, 3),
                 d.bias_along_mm.show(1.0, 3),
                 d.bias_across_mm.median,
-                d.bound_ratio.show(1.0, 2),
-                d.gross_fraction.mean * 100.0,
+                if d.bound_ratio.median.is_finite() {
+                    d.bound_ratio.show(1.0, 2)
+                } else {
+                    "-".into()
+                },
+                if d.gross_fraction.mean.is_finite() {
+                    format!("{:.1} %", d.gross_fraction.mean * 100.0)
+                } else {
+                    "-".into()
+                },
                 d.wrong_ball_fraction
                     .as_ref()
                     .map(|w| format!("{:.1} %", w.mean * 100.0))
@@ -191,7 +199,8 @@ pub fn table(s: &ScenarioSummary) -> String {
             "\nErrors are against the ball as the depth map shows it (the true ball seen through the \
              stereo head's own calibration error; robust: medians over frames); x bound: over the \
              covariance a known-radius fit attains under the world's true noise (1 = at the bound); \
-             gross: more than 10 of its standard deviations off; wrong ball: nearer a distractor than \
+             gross: more than 10 of its standard deviations off (both - for the rendered head, whose noise \
+             has no closed form); wrong ball: nearer a distractor than \
              the fixture (both means over seeds); the last but one column against the true centre, the \
              stereo head's error included.\n",
         );

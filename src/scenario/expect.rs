@@ -320,6 +320,16 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
                 for (name, d) in &s.detection {
                     let subject = format!("BallFinder on {name}");
                     out.push(bias_check(subject.clone(), d));
+                    if d.bound_ratio.n() == 0 {
+                        out.push(skipped(
+                            Kind::Theory,
+                            subject,
+                            "error over the bound",
+                            "no closed-form bound: the rendered head's depth noise is the matcher's, \
+                             not a model's (stereo.model: matcher)",
+                        ));
+                        continue;
+                    }
                     out.push(mean_bound(
                         subject,
                         "error over the bound",

@@ -51,7 +51,14 @@ impl FrameCache {
     /// The cache of a world described by `identity`, when `HANDEYE_FRAME_CACHE` names a
     /// directory (created if missing); None otherwise.
     pub(crate) fn from_env(identity: &str) -> Option<FrameCache> {
-        let dir = PathBuf::from(std::env::var_os("HANDEYE_FRAME_CACHE")?);
+        FrameCache::in_dir(
+            PathBuf::from(std::env::var_os("HANDEYE_FRAME_CACHE")?),
+            identity,
+        )
+    }
+
+    /// The cache of a world described by `identity` in `dir` (created if missing).
+    pub(crate) fn in_dir(dir: PathBuf, identity: &str) -> Option<FrameCache> {
         std::fs::create_dir_all(&dir).ok()?;
         Some(FrameCache {
             dir,

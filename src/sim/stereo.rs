@@ -116,6 +116,23 @@ impl Default for StereoNoise {
 }
 
 impl StereoNoise {
+    /// The statistical model refitted to the rendered head's matcher (OpenCV's StereoSGBM,
+    /// MODE_SGBM, a 9 px block; `tests/stereo_world.rs` checks the finder sees the same on both):
+    /// its flattening of curved surfaces and its downward carry (the finder's constants, measured
+    /// on its output), its pull of the sub-pixel disparity halfway toward the nearest whole one
+    /// (measured on a textured plane at 80 distances: the reported offset from the nearest whole
+    /// disparity is about half the true one), and the disparity noise on a ball's texture that,
+    /// with these, gives the finder the matcher's median error (fitted on Table 1's world, seed 1).
+    pub fn opencv_sgbm() -> StereoNoise {
+        StereoNoise {
+            flattening: 0.5,
+            vertical_lag_px: 0.65,
+            pixel_locking: 0.5,
+            disparity_sigma_px: 0.12,
+            ..StereoNoise::default()
+        }
+    }
+
     /// An ideal matcher: exact disparity everywhere the right camera sees.
     pub fn ideal() -> StereoNoise {
         StereoNoise {
@@ -312,6 +329,78 @@ pub struct Scratch {
     edges: Vec<usize>,
 }
 
+/// A semi-global block matcher's effects on the true disparity `d` (rows of `w`), as measured on
+/// OpenCV's StereoSGBM (see [`StereoNoise::opencv_sgbm`]): each pixel the Gaussian-weighted mean
+/// over the window of the neighbours on its own surface (within `edge_jump_px`), with the
+/// second moment `flattening` times a uniform window's; then the field carried
+/// `vertical_lag_px` rows down (linear between rows, within a surface).
+fn emulate_surfaces(d: &mut [f32], w: usize, h: usize, noise: &StereoNoise) {
+    let half = (noise.window_px / 2) as i64;
+    let jump = noise.edge_jump_px as f32;
+    if noise.flattening > 0.0 && half > 0 {
+        let wpx = noise.window_px as f64;
+        let var = noise.flattening * (wpx * wpx - 1.0) / 12.0;
+        let weights: Vec<f32> = (-half..=half)
+            .map(|k| (-(k * k) as f64 / (2.0 * var)).exp() as f32)
+            .collect();
+        let pass =
+            |src: &[f32], dst: &mut [f32], stride: usize, len: usize, lines: usize, step: usize| {
+                for line in 0..lines {
+                    for i in 0..len {
+                        let at = |j: i64| src[line * step + j as usize * stride];
+                        let c = at(i as i64);
+                        if !c.is_finite() {
+                            dst[line * step + i * stride] = c;
+                            continue;
+                        }
+                        let (mut sum, mut wsum) = (0.0f32, 0.0f32);
+                        for (k, wk) in (-half..=half).zip(&weights) {
+                            let j = i as i64 + k;
+                            if j < 0 || j >= len as i64 {
+                                continue;
+                            }
+                            let x = at(j);
+                            if x.is_finite() && (x - c).abs() <= jump {
+                                sum += wk * x;
+                                wsum += wk;
+                            }
+                        }
+                        dst[line * step + i * stride] = sum / wsum;
+                    }
+                }
+            };
+        let mut tmp = vec![0f32; d.len()];
+        pass(d, &mut tmp, 1, w, h, w); // along rows
+        pass(&tmp, d, w, h, w, 1); // along columns
+    }
+    let lag = noise.vertical_lag_px as f32;
+    if lag != 0.0 {
+        let n = lag.floor() as i64;
+        let f = lag - n as f32;
+        let src = d.to_vec();
+        for v in 0..h as i64 {
+            for u in 0..w {
+                let at = |vv: i64| {
+                    if vv < 0 || vv >= h as i64 {
+                        f32::NAN
+                    } else {
+                        src[vv as usize * w + u]
+                    }
+                };
+                let (c, a, b) = (at(v), at(v - n), at(v - n - 1));
+                if c.is_finite()
+                    && a.is_finite()
+                    && b.is_finite()
+                    && (a - c).abs() <= jump
+                    && (b - c).abs() <= jump
+                {
+                    d[v as usize * w + u] = (1.0 - f) * a + f * b;
+                }
+            }
+        }
+    }
+}
+
 /// The depth map the stereo head reports for an ideal frame `truth` (see [`corrupt_into`]).
 pub fn corrupt(
     truth: &TrueDepth,
@@ -392,6 +481,10 @@ pub fn corrupt_into(
                         }
                     }
                 });
+
+            // 1b. A semi-global block matcher's effects on surfaces (when emulated): the window's
+            // mean over continuous surfaces (flattening), and the field carried down the image.
+            emulate_surfaces(d, w, h, noise);
 
             // 2. Foreground fattening at depth edges: the edge pixels (a 4-neighbour farther by more than
             // the jump) are found in parallel; each edge's disparity then spreads over its neighbourhood in a
@@ -572,6 +665,7 @@ pub fn corrupt_into(
     // 4. Noise, calibration error, quantisation, dropouts, speckle, range; back to depth with the
     // nominal calibration.
     let q = noise.quantization_px as f32;
+    let locking = noise.pixel_locking as f32;
     let cos_max = noise.grazing_max_deg.to_radians().cos() as f32 - 1e-6;
     let (dmin, dmax) = (noise.min_disparity_px as f32, noise.max_disparity_px as f32);
     let (p_drop, p_speckle) = (noise.dropout_rate as f32, noise.speckle_rate as f32);
@@ -619,6 +713,11 @@ pub fn corrupt_into(
                     di += n[i] * weak_scale + yaw_px;
                 } else {
                     di += n[i] + yaw_px;
+                }
+                if locking > 0.0 && di > 0.0 {
+                    // The parabola's pull toward the nearest whole disparity.
+                    let whole = round_pos(di);
+                    di = whole + (di - whole) * (1.0 - locking);
                 }
                 if q > 0.0 && di > 0.0 {
                     di = round_pos(di / q) * q;

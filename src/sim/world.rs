@@ -381,20 +381,34 @@ impl<'a> World<'a> {
                 radius_m: d.radius_m,
             });
         }
-        let cache = (cfg.stereo.model == StereoModel::Matcher)
-            .then(|| {
-                super::frame_cache::FrameCache::from_env(&format!(
-                    "{robot:?}\n{cfg:?}\n{scene_cfg:?}"
-                ))
-            })
-            .flatten();
-        Ok(World {
+        let mut world = World {
             robot,
             cfg,
             stereo,
             scene_cfg,
-            cache,
-        })
+            cache: None,
+        };
+        world.cache = world
+            .identity()
+            .and_then(|id| super::frame_cache::FrameCache::from_env(&id));
+        Ok(world)
+    }
+
+    /// What the rendered head's frames depend on besides the pose (None for the statistical
+    /// model, which caches nothing).
+    fn identity(&self) -> Option<String> {
+        (self.cfg.stereo.model == StereoModel::Matcher)
+            .then(|| format!("{:?}\n{:?}\n{:?}", self.robot, self.cfg, self.scene_cfg))
+    }
+
+    /// The world with its rendered head's frames cached in `dir` (see `HANDEYE_FRAME_CACHE`,
+    /// which `World::new` reads), or not cached (None).
+    pub fn with_frame_cache(mut self, dir: Option<std::path::PathBuf>) -> World<'a> {
+        self.cache = match (dir, self.identity()) {
+            (Some(d), Some(id)) => super::frame_cache::FrameCache::in_dir(d, &id),
+            _ => None,
+        };
+        self
     }
 
     /// The stereo head.

@@ -26,9 +26,16 @@ pub fn handeye_on_threads(args: &[&str], threads: &str) -> Output {
         .expect("the binary runs")
 }
 
+/// The binary with `args`, run from the repository root. The rendered head's frames are cached
+/// for the test run (`HANDEYE_FRAME_CACHE` in cargo's scratch directory for tests): the suite runs
+/// many times on the same frames, and a cached frame is the frame itself (its key is every input
+/// and the executable; `tests/stereo_world.rs` checks a cached run equals a fresh one).
 fn command(args: &[&str]) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_handeye"));
-    c.args(args).current_dir(env!("CARGO_MANIFEST_DIR"));
+    c.args(args).current_dir(env!("CARGO_MANIFEST_DIR")).env(
+        "HANDEYE_FRAME_CACHE",
+        std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("frame-cache"),
+    );
     c
 }
 
