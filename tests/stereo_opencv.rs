@@ -383,6 +383,9 @@ fn render_pairs(out: &Path) {
         let mut sc = Scenario::load(&root("scenarios/robonaut_table1.json")).unwrap();
         sc.robot = robot.clone();
         sc.file.world.unmodeled.stereo = StereoCalibrationError::default();
+        // The budget's scale the pairs were rendered with (Table 1's before its refit to the
+        // rendered head): pinned, so refitting the scenario leaves the committed pairs valid.
+        sc.file.world.unmodeled.scale = 1.112;
         let world = sc.world().unwrap();
         let truth = sc.days["day1"].clone();
         let aim = robot.params(Some("as_designed")).unwrap().clone();
