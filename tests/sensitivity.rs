@@ -2,15 +2,59 @@
 //! (sensitive), and it passes on world seeds other than its own (specific: no false alarms).
 //!
 //! Each defect is seeded into the real binary with the hidden `--inject-fault` flag, one at a
-//! time, and the whole default suite is run on its default seeds against the committed baselines.
+//! time, and bundled scenarios are run on their default seeds against the committed baselines: a
+//! defect of the finder or of the calibration on Tables 1 and 6 and the ideal world (the
+//! scenarios that measure the finder and the calibration against theory and the paper), a defect
+//! of the world on the Robonaut scenarios whose depth is the statistical model's, which carry
+//! Table 1's error budget (the rendered head's scenarios would render every frame again for each
+//! such defect, minutes of CI apiece). The whole default suite on other seeds is the specificity
+//! test.
 
 mod common;
 
 use common::{assert_ok, handeye};
 
-/// Runs the default suite with one defect; it must exit 1 and name a failed expectation.
+/// The scenarios a defect of the finder or of the calibration is run on.
+const FINDER_AND_CALIBRATION: [&str; 3] = [
+    "scenarios/robonaut_table1.json",
+    "scenarios/jpl_table6.json",
+    "scenarios/robonaut_ideal.json",
+];
+
+/// The rendered head's scenarios once, unchanged, before any defect: they pass, and they fill the
+/// test run's cache of rendered frames (`tests/common`), which every defect of the finder or the
+/// calibration then reads instead of rendering the same frames again in parallel.
+fn warm() {
+    static WARM: std::sync::OnceLock<()> = std::sync::OnceLock::new();
+    WARM.get_or_init(|| {
+        assert_ok(&handeye(&[
+            "suite",
+            "-q",
+            FINDER_AND_CALIBRATION[0],
+            FINDER_AND_CALIBRATION[1],
+        ]))
+    });
+}
+
+/// The Robonaut scenarios in the statistical stereo model's world with Table 1's error budget.
+const STATISTICAL_BUDGET: [&str; 3] = [
+    "scenarios/robonaut_distractor.json",
+    "scenarios/robonaut_distractor_same_radius.json",
+    "scenarios/robonaut_paper_pipeline.json",
+];
+
+/// Runs the finder's and the calibration's scenarios with one defect; it must exit 1 and name a
+/// failed expectation.
 fn fails_with(fault: &str) {
-    let out = handeye(&["suite", "-q", "--inject-fault", fault]);
+    warm();
+    fails_on(fault, &FINDER_AND_CALIBRATION);
+}
+
+/// Runs the suite on `paths` with one defect; it must exit 1 and name a failed expectation.
+fn fails_on(fault: &str, paths: &[&str]) {
+    let mut args = vec!["suite", "-q", "--inject-fault", fault];
+    args.extend_from_slice(paths);
+    let out = handeye(&args);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(
         out.status.code(),
@@ -63,19 +107,19 @@ fn a_parameter_left_out_of_a_mode_fails() {
 /// The world's joint compliance changed by half.
 #[test]
 fn the_compliance_changed_by_half_fails() {
-    fails_with("compliance-scale=1.5");
+    fails_on("compliance-scale=1.5", &STATISTICAL_BUDGET);
 }
 
 /// The world's joint reading noise changed by half.
 #[test]
 fn the_joint_noise_changed_by_half_fails() {
-    fails_with("joint-noise-scale=1.5");
+    fails_on("joint-noise-scale=1.5", &STATISTICAL_BUDGET);
 }
 
 /// The world's grasp variation changed by half.
 #[test]
 fn the_grasp_variation_changed_by_half_fails() {
-    fails_with("grasp-scale=1.5");
+    fails_on("grasp-scale=1.5", &STATISTICAL_BUDGET);
 }
 
 /// Sixteen world seeds none of the bundled scenarios uses: every expectation still holds (the

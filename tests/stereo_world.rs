@@ -1018,3 +1018,88 @@ fn cached_frames_are_the_frames() {
     assert_eq!(fresh, read);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Where the finder's covariance falls short on matcher depth: for the ideal world's frames (no
+/// stereo error, no unmodeled error), each found centre's error split along the ray and across
+/// it, each against its share of the covariance, and the along-ray excess as a disparity error
+/// common to the whole ball (`sigma_d = (e_a^2 - u'Cu) (f B / z^2)^2`, its mean and median)
+/// (`cargo test --release --test stereo_world nees_decomposition -- --ignored --nocapture`).
+#[test]
+#[ignore]
+fn nees_decomposition() {
+    for seed in [1u64, 2] {
+        let res = study(
+            "scenarios/studies/robonaut_ideal_matcher.json",
+            "DS1",
+            seed,
+            67,
+            |_| {},
+        );
+        let sc = Scenario::load(std::path::Path::new(&root(
+            "scenarios/studies/robonaut_ideal_matcher.json",
+        )))
+        .unwrap();
+        let world = sc.world().unwrap();
+        let st = *world.stereo();
+        let fb = st.intrinsics.fx * st.baseline;
+        let (mut nees, mut along, mut across, mut excess) = (vec![], vec![], vec![], vec![]);
+        let mut errs: Vec<Vector3<f64>> = vec![];
+        let mut pix: Vec<(f64, f64)> = vec![];
+        for f in res.iter().filter(|r| r.visible >= 0.8) {
+            let Ok((c, cov)) = &f.found else { continue };
+            let e = c - f.apparent;
+            let u = f.apparent.normalize();
+            let ea = e.dot(&u);
+            let va = (u.transpose() * cov * u)[(0, 0)];
+            let ep = e - u * ea;
+            let vp = cov.trace() - va;
+            nees.push((e.transpose() * cov.try_inverse().unwrap() * e)[(0, 0)]);
+            along.push(ea * ea / va);
+            across.push(ep.norm_squared() / vp);
+            let z = f.apparent.norm();
+            excess.push((ea * ea - va) * (fb / (z * z)).powi(2));
+            errs.push(e);
+            // The error as an image offset (px): across the ray, over the depth.
+            let zc = f.apparent.z;
+            pix.push((
+                st.intrinsics.fx * (c.x / c.z - f.apparent.x / zc),
+                st.intrinsics.fy * (c.y / c.z - f.apparent.y / zc),
+            ));
+        }
+        // The mean error in the camera frame (x right, y down, z forward) and in pixels, with
+        // standard errors: a systematic offset the calibration cannot average away.
+        let n = errs.len() as f64;
+        let m: Vector3<f64> = errs.iter().sum::<Vector3<f64>>() / n;
+        let se: Vector3<f64> = errs
+            .iter()
+            .map(|e| (e - m).component_mul(&(e - m)))
+            .sum::<Vector3<f64>>()
+            .map(|v| (v / (n - 1.0) / n).sqrt());
+        let (mu, mv) = (
+            pix.iter().map(|p| p.0).sum::<f64>() / n,
+            pix.iter().map(|p| p.1).sum::<f64>() / n,
+        );
+        let (su, sv) = (
+            (pix.iter().map(|p| (p.0 - mu).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt(),
+            (pix.iter().map(|p| (p.1 - mv).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt(),
+        );
+        println!(
+            "seed {seed}: mean error x {:+.3} +- {:.3}, y {:+.3} +- {:.3}, z {:+.3} +- {:.3} mm; in the image u {:+.3} +- {:.3}, v {:+.3} +- {:.3} px",
+            m.x * 1e3, se.x * 1e3, m.y * 1e3, se.y * 1e3, m.z * 1e3, se.z * 1e3, mu, su, mv, sv
+        );
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        println!(
+            "seed {seed}: {} frames; NEES mean {:.2} median {:.2} (chi2(3): 3, 2.37); along-ray e^2/var mean {:.2} median {:.2} (1, 0.45); across e^2/var mean {:.2} median {:.2} (1, ~0.69); common disparity excess: mean {:.4} px^2 (sd {:.3} px), median {:.4} px^2",
+            nees.len(),
+            mean(&nees),
+            median(nees.clone()),
+            mean(&along),
+            median(along.clone()),
+            mean(&across),
+            median(across.clone()),
+            mean(&excess),
+            mean(&excess).max(0.0).sqrt(),
+            median(excess.clone()),
+        );
+    }
+}
