@@ -64,29 +64,45 @@ fn study_with(
     edit(&mut sc.file.world);
     sc.file.world.stereo.model = StereoModel::Matcher;
     let world = sc.world().unwrap();
-    let spec = sc
-        .file
-        .datasets
-        .iter()
-        .find(|d| d.name == dataset)
-        .unwrap()
-        .clone();
-    let truth = sc.days[&spec.day].clone();
-    let AimWith::Set(set) = &spec.aim_with else {
-        panic!("{dataset} is aimed with another experiment's result");
-    };
-    let aim = sc.robot.params(Some(set)).unwrap().clone();
+    let (truth, aim) = truth_and_aim(&sc, dataset);
     let (frames, _) = world
-        .generate(&truth, &aim, n, seed, &spec.name, false, None)
+        .generate(&truth, &aim, n, seed, dataset, false, None)
         .unwrap();
     let poses: Vec<(usize, SimPose)> = frames.into_iter().map(|f| f.pose).enumerate().collect();
     let matched = world
-        .matched_frames(&truth, &aim, &poses, seed, &spec.name)
+        .matched_frames(&truth, &aim, &poses, seed, dataset)
         .unwrap();
     matched
         .iter()
         .map(|(pose, m)| judge(&world, &aim, pose, m))
         .collect()
+}
+
+/// A dataset's day's truth and the parameter set it is aimed with.
+fn truth_and_aim(sc: &Scenario, dataset: &str) -> (Params, Params) {
+    let spec = sc.file.datasets.iter().find(|d| d.name == dataset).unwrap();
+    let AimWith::Set(set) = &spec.aim_with else {
+        panic!("{dataset} is aimed with another experiment's result");
+    };
+    (
+        sc.days[&spec.day].clone(),
+        sc.robot.params(Some(set)).unwrap().clone(),
+    )
+}
+
+/// Table 1's scenario, day 1's truth and the as-designed set DS1 is aimed with.
+fn table1_day1() -> (Scenario, Params, Params) {
+    let sc = Scenario::load(std::path::Path::new(&root(
+        "scenarios/robonaut_table1.json",
+    )))
+    .unwrap();
+    let (truth, aim) = truth_and_aim(&sc, "DS1");
+    (sc, truth, aim)
+}
+
+/// The NEES of an error `e` under the covariance `cov`.
+fn nees(e: &Vector3<f64>, cov: &nalgebra::Matrix3<f64>) -> f64 {
+    (e.transpose() * cov.try_inverse().unwrap() * e)[(0, 0)]
 }
 
 /// Robonaut with a gloved fist (an ellipsoid of semi-axes 4.5, 6 and 3.5 cm about the grip)
@@ -248,7 +264,7 @@ fn summary(name: &str, res: &[FrameResult]) {
             let e = c - r.apparent;
             errs.push(e.norm() * 1e3);
             along.push(e.dot(&ray) * 1e3);
-            nees += (e.transpose() * cov.try_inverse().unwrap() * e)[(0, 0)];
+            nees += self::nees(&e, cov);
         }
         if let Some(c) = r.reference {
             refs.push((c - r.apparent).norm() * 1e3);
@@ -269,7 +285,7 @@ fn summary(name: &str, res: &[FrameResult]) {
             if let Ok((c, cov)) = &r.found {
                 let e = c - r.apparent;
                 let ray = r.apparent.normalize();
-                let nees = (e.transpose() * cov.try_inverse().unwrap() * e)[(0, 0)];
+                let nees = self::nees(&e, cov);
                 let e1 = Vector3::y().cross(&ray).normalize();
                 let e2 = ray.cross(&e1);
                 println!(
@@ -381,13 +397,8 @@ fn study_the_finder_on_matcher_depth() {
 #[test]
 #[ignore]
 fn print_pose_depths() {
-    let sc = Scenario::load(std::path::Path::new(&root(
-        "scenarios/robonaut_table1.json",
-    )))
-    .unwrap();
+    let (sc, truth, aim) = table1_day1();
     let world = sc.world().unwrap();
-    let truth = sc.days["day1"].clone();
-    let aim = sc.robot.params(Some("as_designed")).unwrap().clone();
     let (frames, _) = world
         .generate(&truth, &aim, 67, 1, "DS1", false, None)
         .unwrap();
@@ -599,7 +610,7 @@ fn check(name: &str, res: &[FrameResult], same_radius_rival: bool) {
                 found += 1;
                 errors.push(e.norm());
                 along += e.dot(&f.apparent.normalize());
-                nees.push((e.transpose() * cov.try_inverse().unwrap() * e)[(0, 0)]);
+                nees.push(self::nees(&e, cov));
             }
             Err(NotFound::AmbiguousPeak) => {
                 assert!(
@@ -812,20 +823,9 @@ fn statistical(
         sc.file.world.unmodeled.stereo = Default::default();
         sc.file.world.stereo = noise.clone();
         let world = sc.world().unwrap();
-        let spec = sc
-            .file
-            .datasets
-            .iter()
-            .find(|d| d.name == dataset)
-            .unwrap()
-            .clone();
-        let truth = sc.days[&spec.day].clone();
-        let AimWith::Set(set) = &spec.aim_with else {
-            panic!()
-        };
-        let aim = sc.robot.params(Some(set)).unwrap().clone();
+        let (truth, aim) = truth_and_aim(&sc, dataset);
         let (frames, _) = world
-            .generate(&truth, &aim, n, seed, &spec.name, true, None)
+            .generate(&truth, &aim, n, seed, dataset, true, None)
             .unwrap();
         let stereo = *world.stereo();
         let k = stereo.intrinsics;
@@ -850,9 +850,7 @@ fn statistical(
                 found += 1;
                 errs.push(e.norm());
                 along += e.dot(&c.normalize());
-                nees.push(
-                    (e.transpose() * ball.covariance.unwrap().try_inverse().unwrap() * e)[(0, 0)],
-                );
+                nees.push(self::nees(&e, &ball.covariance.unwrap()));
             }
         }
     }
@@ -887,13 +885,8 @@ fn study_statistical() {
 #[ignore]
 fn write_readme_figure() {
     use handeye::report::figures::Rgb;
-    let sc = Scenario::load(std::path::Path::new(&root(
-        "scenarios/robonaut_table1.json",
-    )))
-    .unwrap();
+    let (sc, truth, aim) = table1_day1();
     let world = sc.world().unwrap();
-    let truth = sc.days["day1"].clone();
-    let aim = sc.robot.params(Some("as_designed")).unwrap().clone();
     let (frames, _) = world
         .generate(&truth, &aim, 8, 1, "DS1", false, None)
         .unwrap();
@@ -982,13 +975,8 @@ fn write_readme_figure() {
 fn cached_frames_are_the_frames() {
     let dir = std::env::temp_dir().join(format!("handeye-cache-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let mut sc = Scenario::load(std::path::Path::new(&root(
-        "scenarios/robonaut_table1.json",
-    )))
-    .unwrap();
+    let (mut sc, truth, aim) = table1_day1();
     sc.file.world.stereo.model = StereoModel::Matcher;
-    let truth = sc.days["day1"].clone();
-    let aim = sc.robot.params(Some("as_designed")).unwrap().clone();
     let run = |cache: bool| {
         let world = sc
             .world()
@@ -1027,21 +1015,12 @@ fn cached_frames_are_the_frames() {
 #[test]
 #[ignore]
 fn nees_decomposition() {
+    let file = "scenarios/studies/robonaut_ideal_matcher.json";
+    let sc = Scenario::load(std::path::Path::new(&root(file))).unwrap();
+    let st = *sc.world().unwrap().stereo();
+    let fb = st.intrinsics.fx * st.baseline;
     for seed in [1u64, 2] {
-        let res = study(
-            "scenarios/studies/robonaut_ideal_matcher.json",
-            "DS1",
-            seed,
-            67,
-            |_| {},
-        );
-        let sc = Scenario::load(std::path::Path::new(&root(
-            "scenarios/studies/robonaut_ideal_matcher.json",
-        )))
-        .unwrap();
-        let world = sc.world().unwrap();
-        let st = *world.stereo();
-        let fb = st.intrinsics.fx * st.baseline;
+        let res = study(file, "DS1", seed, 67, |_| {});
         let (mut nees, mut along, mut across, mut excess) = (vec![], vec![], vec![], vec![]);
         let mut errs: Vec<Vector3<f64>> = vec![];
         let mut pix: Vec<(f64, f64)> = vec![];
@@ -1053,7 +1032,7 @@ fn nees_decomposition() {
             let va = (u.transpose() * cov * u)[(0, 0)];
             let ep = e - u * ea;
             let vp = cov.trace() - va;
-            nees.push((e.transpose() * cov.try_inverse().unwrap() * e)[(0, 0)]);
+            nees.push(self::nees(&e, cov));
             along.push(ea * ea / va);
             across.push(ep.norm_squared() / vp);
             let z = f.apparent.norm();
