@@ -1082,3 +1082,109 @@ fn nees_decomposition() {
         );
     }
 }
+
+/// The world renders and matches only the rectangle of the pixels whose point lies in the
+/// finder's prune sphere (`culled_roi`), not the whole image as a real head does. What that may
+/// change is what any crop changes near its edges (the block sums and the paths start there, the
+/// speckle filter sees regions cut). On 40 of Table 1's day-1 frames (the head calibrated, so that
+/// the finder's error is its own), against the whole image matched with the same settings: the
+/// finder's answer is the same wherever it fails (and why), and where it is found the crop's
+/// moves of its centre add at most 1 % to the finder's error variance (their RMS at most a tenth
+/// of the finder's RMS error against the apparent ball) and shift its mean along the ray by at
+/// most a tenth of the 0.5 mm bias the finder is allowed on matcher depth.
+#[test]
+fn the_culled_crop_matches_as_the_whole_image_does() {
+    use handeye::base::rng;
+    use handeye::sim::matcher::{culled_roi, full_roi, match_frame, roi};
+    let (mut sc, truth, aim) = table1_day1();
+    sc.file.world.stereo.model = StereoModel::Matcher;
+    sc.file.world.unmodeled.stereo = Default::default();
+    let world = sc.world().unwrap();
+    let seed = 1;
+    let (frames, _) = world
+        .generate(&truth, &aim, 40, seed, "DS1", false, None)
+        .unwrap();
+    let mut scene = world.scene(&truth).unwrap();
+    let cfg = &world.cfg.stereo.matcher;
+    let stereo = *world.stereo();
+    let k = stereo.intrinsics;
+    let finder = FinderConfig::for_camera(&stereo);
+    let (mut area, mut area_culled, mut sizes) = (0usize, 0usize, Vec::new());
+    let (mut moves, mut along, mut errors) = (Vec::new(), 0.0, Vec::new());
+    for (i, f) in frames.into_iter().enumerate() {
+        let mut pose = f.pose;
+        let (cam, right) = world
+            .stage(&mut scene, &truth, &mut pose, seed, "DS1", i)
+            .unwrap();
+        let seeds = world.predicted_balls(&aim, &pose);
+        let frame_id = rng::mix(rng::stream_key("DS1") ^ rng::mix(i as u64));
+        let depth = |r| {
+            match_frame(
+                &scene,
+                &cam,
+                &right,
+                &stereo,
+                r,
+                cfg,
+                (seed, frame_id),
+                false,
+            )
+            .unwrap()
+            .depth
+        };
+        let culled = culled_roi(&scene, &cam, &stereo, &seeds, cfg).unwrap();
+        area += roi(&stereo, &seeds, cfg).map_or(0, |r| r.crop.width * r.crop.height);
+        area_culled += culled.crop.width * culled.crop.height;
+        sizes.push((culled.crop.width, culled.crop.height));
+        let target = world
+            .robot
+            .rig
+            .fixture_in_eye_of(&aim, pose.target, pose.reading_arm(), &pose.reading_head)
+            .unwrap();
+        let r = world.robot.fixture_radii[pose.target];
+        let answer =
+            |d: &handeye::depth::DepthMap| match find_ball(d, &k, r, &target, &finder).unwrap() {
+                Detection::Found { ball, .. } => Ok(ball.center),
+                Detection::NotFound { reason, .. } => Err(reason),
+            };
+        let apparent = world
+            .cfg
+            .unmodeled
+            .stereo
+            .apparent(&stereo, &pose.fixture_eye());
+        match (
+            answer(&depth(full_roi(&stereo, cfg))),
+            answer(&depth(culled)),
+        ) {
+            (Ok(a), Ok(b)) => {
+                moves.push((a - b).norm());
+                along += (b - a).dot(&a.normalize());
+                errors.push((a - apparent).norm());
+            }
+            (a, b) => assert_eq!(
+                a.err(),
+                b.err(),
+                "pose {}: the finder's answer changed with the crop",
+                pose.id
+            ),
+        }
+    }
+    let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+    let along = along / moves.len() as f64;
+    println!(
+        "{} frames found: the culled crop is {:.0} % of the sphere's rectangle (median {} x {} px); the finder's \
+         centre moves against the whole image: median {:.4} mm, largest {:.3} mm, RMS {:.3} mm \
+         (its own RMS error {:.2} mm), mean along the ray {along:+.4e} m",
+        moves.len(),
+        100.0 * area_culled as f64 / area as f64,
+        median(sizes.iter().map(|s| s.0 as f64).collect()),
+        median(sizes.iter().map(|s| s.1 as f64).collect()),
+        median(moves.clone()) * 1e3,
+        moves.iter().cloned().fold(0.0, f64::max) * 1e3,
+        rms(&moves) * 1e3,
+        rms(&errors) * 1e3,
+    );
+    assert!(moves.len() >= 36, "found on {} of 40", moves.len());
+    assert!(rms(&moves) <= 0.1 * rms(&errors));
+    assert!(along.abs() <= 0.05e-3);
+}

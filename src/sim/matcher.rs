@@ -3,28 +3,30 @@
 //! StereoSGBM), the disparities turned into depth with the head's own (nominal) calibration.
 //!
 //! Only where the finder will look is rendered and matched: around each ball the robot's model
-//! puts in view, the sphere of `roi_radius_m` (the finder's prune radius), its image rectangle
-//! plus the matcher's block, and the disparities of its depths (never the truth's: the robot
-//! chooses what to match from what it believes). A matcher run on a crop differs from one on the
-//! whole image only near the crop's edges (block sums and paths start there); the crop keeps a
-//! block's margin around the sphere's rectangle, and `tests/stereo_world.rs` measures what is
-//! left of the difference on the ball.
+//! puts in view (the robot's belief, not the truth: the finder prunes around it), the sphere of
+//! `roi_radius_m` (the finder's prune radius); within its image rectangle, only the rectangle of
+//! the pixels whose point lies in that sphere ([`culled_roi`]: the room, the floor and the body
+//! far behind the ball are dropped unseen), plus the matcher's block and a run-in for its paths,
+//! over the head's whole disparity range. A matcher run on a crop differs from one on the whole
+//! image only near the crop's edges (block sums and paths start there, the speckle filter sees
+//! regions cut); `tests/stereo_world.rs` holds the finder's answers on the crop to those on the
+//! whole image.
 
 use super::photo::{shoot, Crop, Imaging, Shot};
+use super::render::View;
 use super::scene::Scene;
 use crate::depth::DepthMap;
 use crate::robot::{Frame, Stereo};
 use crate::stereo::{disparity_to_depth, sgbm, Disparity, SgbmParams};
 use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// The rendered stereo head: its matcher's settings, where it matches, how its cameras see.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct MatcherConfig {
-    /// The matcher (OpenCV's StereoSGBM settings). Its disparity range is the head's: from
-    /// `min_disparity` on, at most `num_disparities`, and per frame no further than the nearest
-    /// depth of the region matched needs (unless `full_frame`).
+    /// The matcher (OpenCV's StereoSGBM settings), its disparity range the head's on every frame.
     pub sgbm: SgbmParams,
     /// Match the whole image with `sgbm`'s own disparity range (slow: for checks).
     pub full_frame: bool,
@@ -80,22 +82,46 @@ pub struct Roi {
 }
 
 /// The region to match for balls the model predicts at `seeds` (left optical frame), or None
-/// when none is in front of the camera.
+/// when none is in front of the camera: each seed's sphere of `roi_radius_m`, its image rectangle
+/// with the matcher's margins. [`culled_roi`] matches less for the same depth where it matters.
 pub fn roi(stereo: &Stereo, seeds: &[Vector3<f64>], cfg: &MatcherConfig) -> Option<Roi> {
+    if cfg.full_frame {
+        return Some(full_roi(stereo, cfg));
+    }
+    let need = sphere_need(stereo, seeds, cfg)?;
+    with_margins(stereo, &need, cfg, 0)
+}
+
+/// The whole image with the head's own disparity range.
+pub fn full_roi(stereo: &Stereo, cfg: &MatcherConfig) -> Roi {
+    Roi {
+        crop: Crop::full(&stereo.intrinsics),
+        min_disparity: cfg.sgbm.min_disparity,
+        num_disparities: cfg.sgbm.num_disparities,
+    }
+}
+
+/// Pixels (columns `u0..u1`, rows `v0..v1`, not yet clipped to the image) whose depth the finder
+/// may use.
+#[derive(Clone, Copy, Debug)]
+struct Need {
+    u0: i64,
+    u1: i64,
+    v0: i64,
+    v1: i64,
+}
+
+/// The rectangle of the seeds' spheres in the image.
+fn sphere_need(stereo: &Stereo, seeds: &[Vector3<f64>], cfg: &MatcherConfig) -> Option<Need> {
     let k = &stereo.intrinsics;
     let (w, h) = (k.width as i64, k.height as i64);
-    if cfg.full_frame {
-        return Some(Roi {
-            crop: Crop::full(k),
-            min_disparity: cfg.sgbm.min_disparity,
-            num_disparities: cfg.sgbm.num_disparities,
-        });
-    }
-    let fb = k.fx * stereo.baseline;
     let r = cfg.roi_radius_m;
-    let max_d = (cfg.sgbm.min_disparity + cfg.sgbm.num_disparities) as f64;
-    let (mut u0, mut u1, mut v0, mut v1) = (i64::MAX, i64::MIN, i64::MAX, i64::MIN);
-    let mut d_hi = 0.0f64;
+    let mut need = Need {
+        u0: i64::MAX,
+        u1: i64::MIN,
+        v0: i64::MAX,
+        v1: i64::MIN,
+    };
     for c in seeds
         .iter()
         .filter(|c| c.z > 0.0 && c.iter().all(|v| v.is_finite()))
@@ -115,29 +141,29 @@ pub fn roi(stereo: &Stereo, seeds: &[Vector3<f64>], cfg: &MatcherConfig) -> Opti
             let (p, q) = ext(c.y, k.fy, k.cy);
             (a, b, p, q)
         };
-        u0 = u0.min(a);
-        u1 = u1.max(b);
-        v0 = v0.min(p);
-        v1 = v1.max(q);
-        d_hi = d_hi.max(if near <= 1e-3 { max_d } else { fb / near });
+        need.u0 = need.u0.min(a);
+        need.u1 = need.u1.max(b);
+        need.v0 = need.v0.min(p);
+        need.v1 = need.v1.max(q);
     }
-    if u0 == i64::MAX {
-        return None;
-    }
-    // The head's range from its start, cut above the nearest depth the sphere holds (plus 2 px):
-    // what lies beyond it in depth is matched as the head matches it, so nothing the finder sees
-    // is out of range but what is nearer than its sphere.
-    let min_disparity = cfg.sgbm.min_disparity;
-    let span = (d_hi.min(max_d).ceil() as i32 + 2 - min_disparity).max(1);
-    let num_disparities = ((span + 15) / 16 * 16).min(cfg.sgbm.num_disparities);
-    // The block's margin around the sphere's rectangle, and the search range to its left (the
-    // matcher matches no column left of num + min disparity within its image).
-    let margin = cfg.sgbm.block_size as i64 / 2 + 3;
+    (need.u0 != i64::MAX).then_some(need)
+}
+
+/// The crop and disparities that match `need`: the head's whole range (a range cut to the
+/// spheres' depths changes what the paths' minima and the uniqueness test see: on one of 16 of
+/// Table 1's frames it moved the finder's centre by 0.9 mm), the block's margin (plus `run_in`
+/// px) around the rectangle, and the search range to its left (the matcher matches no column
+/// left of num + min disparity within its image).
+fn with_margins(stereo: &Stereo, need: &Need, cfg: &MatcherConfig, run_in: i64) -> Option<Roi> {
+    let k = &stereo.intrinsics;
+    let (w, h) = (k.width as i64, k.height as i64);
+    let (min_disparity, num_disparities) = (cfg.sgbm.min_disparity, cfg.sgbm.num_disparities);
+    let margin = cfg.sgbm.block_size as i64 / 2 + 3 + run_in;
     let max_disp = (min_disparity + num_disparities) as i64;
-    let cu0 = (u0 - margin - max_disp).clamp(0, w);
-    let cu1 = (u1 + margin).clamp(0, w);
-    let cv0 = (v0 - margin).clamp(0, h);
-    let cv1 = (v1 + margin).clamp(0, h);
+    let cu0 = (need.u0 - margin - max_disp).clamp(0, w);
+    let cu1 = (need.u1 + margin).clamp(0, w);
+    let cv0 = (need.v0 - margin).clamp(0, h);
+    let cv1 = (need.v1 + margin).clamp(0, h);
     if cu1 <= cu0 || cv1 <= cv0 {
         return None;
     }
@@ -151,6 +177,104 @@ pub fn roi(stereo: &Stereo, seeds: &[Vector3<f64>], cfg: &MatcherConfig) -> Opti
         min_disparity,
         num_disparities,
     })
+}
+
+/// How far a pixel's true point may lie outside a seed's sphere and still be kept by
+/// [`culled_roi`]: the head's depth is not the truth (a baseline off by a few per cent, a yawed
+/// right camera: a few per cent of the range), so 4 % of the seed's range plus 2 cm.
+fn cull_slack(seed: &Vector3<f64>) -> f64 {
+    0.04 * seed.z + 0.02
+}
+
+/// Rows between the culling rays (every pixel of each such row is cast).
+const CULL_ROW_STRIDE: usize = 2;
+
+/// Pixels beyond the block's margin kept around what the finder can use, for the matcher's paths
+/// to run in (they start afresh at a crop's edge) and its speckle filter to see the regions it
+/// judges (a region cut by the edge looks smaller). 24 px: on 40 of Table 1's frames the finder's
+/// largest move against the whole image is 0.43 mm at 8, 24 and 48 px alike (one frame), its
+/// median 0.005 mm; `tests/stereo_world.rs` holds it to the whole image.
+pub const CULL_RUN_IN_PX: i64 = 24;
+
+/// The region [`roi`] gives, cut to where the finder can use the depth: the rectangle of the
+/// pixels whose point (the scene as the left camera `cam` truly sees it) lies within a seed's
+/// sphere (plus [`cull_slack`]), with the block's margin and [`CULL_RUN_IN_PX`] for the matcher's
+/// paths. The finder keeps only depth within its prune sphere, so the rest of the sphere's
+/// rectangle (the room, the floor, the body far behind) is neither rendered nor matched; what
+/// changes is only what a matcher's crop always changes near its edges, measured on the ball in
+/// `tests/stereo_world.rs`. The truth is read here only to skip work of the world's own renderer;
+/// nothing of it reaches the robot's side but the depth the head would have matched. None: no
+/// pixel's point is near a seed (the finder would find nothing there).
+pub fn culled_roi(
+    scene: &Scene,
+    cam: &Frame,
+    stereo: &Stereo,
+    seeds: &[Vector3<f64>],
+    cfg: &MatcherConfig,
+) -> Option<Roi> {
+    if cfg.full_frame {
+        return Some(full_roi(stereo, cfg));
+    }
+    let need = sphere_need(stereo, seeds, cfg)?;
+    let k = &stereo.intrinsics;
+    let (w, h) = (k.width as i64, k.height as i64);
+    let rect = Crop {
+        u0: need.u0.clamp(0, w) as usize,
+        v0: need.v0.clamp(0, h) as usize,
+        width: (need.u1.clamp(0, w) - need.u0.clamp(0, w)).max(0) as usize,
+        height: (need.v1.clamp(0, h) - need.v0.clamp(0, h)).max(0) as usize,
+    };
+    if rect.width == 0 || rect.height == 0 {
+        return None;
+    }
+    let kc = rect.intrinsics(k);
+    let view = View::new(scene, cam, &kc);
+    let max_range = 100.0;
+    let reach: Vec<(Vector3<f64>, f64)> = seeds
+        .iter()
+        .filter(|c| c.z > 0.0 && c.iter().all(|v| v.is_finite()))
+        .map(|c| (*c, (cfg.roi_radius_m + cull_slack(c)).powi(2)))
+        .collect();
+    let rows: Vec<usize> = (0..rect.height).step_by(CULL_ROW_STRIDE).collect();
+    let spans: Vec<Option<(usize, usize, usize)>> = rows
+        .par_iter()
+        .map_init(
+            || (vec![0.0; rect.width], vec![0; rect.width], Vec::new()),
+            |(t, who, spans), &v| {
+                view.cast_row(v, max_range, t, who, spans);
+                let y = (v as f64 - kc.cy) / kc.fy;
+                let near = |u: usize| {
+                    who[u] != usize::MAX && {
+                        let p = Vector3::new((u as f64 - kc.cx) / kc.fx, y, 1.0) * t[u];
+                        reach.iter().any(|(c, r2)| (p - c).norm_squared() <= *r2)
+                    }
+                };
+                let first = (0..rect.width).find(|&u| near(u))?;
+                let last = (first..rect.width).rev().find(|&u| near(u))?;
+                Some((v, first, last))
+            },
+        )
+        .collect();
+    let mut cut: Option<Need> = None;
+    for (v, a, b) in spans.into_iter().flatten() {
+        let (v, a, b) = (
+            (v + rect.v0) as i64,
+            (a + rect.u0) as i64,
+            (b + rect.u0) as i64,
+        );
+        let stride = CULL_ROW_STRIDE as i64;
+        let c = cut.get_or_insert(Need {
+            u0: a,
+            u1: b + 1,
+            v0: v - stride + 1,
+            v1: v + stride,
+        });
+        c.u0 = c.u0.min(a);
+        c.u1 = c.u1.max(b + 1);
+        c.v0 = c.v0.min(v - stride + 1);
+        c.v1 = c.v1.max(v + stride);
+    }
+    with_margins(stereo, &cut?, cfg, CULL_RUN_IN_PX)
 }
 
 /// The true right camera: `baseline_scale` times the calibrated baseline along the left's x, turned

@@ -546,18 +546,13 @@ impl<'a> World<'a> {
     ) -> Result<Vec<(SimPose, super::matcher::Matched)>, SimError> {
         let mut scene = self.scene(truth)?;
         let cfg = &self.cfg.stereo.matcher;
-        let k = &self.stereo.intrinsics;
         let mut out = Vec::with_capacity(poses.len());
         for (i, pose) in poses {
             let mut pose = pose.clone();
             let (cam, right) = self.stage(&mut scene, truth, &mut pose, seed, stream, *i)?;
             let seeds = self.predicted_balls(model, &pose);
-            let roi =
-                super::matcher::roi(&self.stereo, &seeds, cfg).unwrap_or(super::matcher::Roi {
-                    crop: super::photo::Crop::full(k),
-                    min_disparity: cfg.sgbm.min_disparity,
-                    num_disparities: cfg.sgbm.num_disparities,
-                });
+            let roi = super::matcher::culled_roi(&scene, &cam, &self.stereo, &seeds, cfg)
+                .unwrap_or_else(|| super::matcher::full_roi(&self.stereo, cfg));
             let frame_id = rng::mix(rng::stream_key(stream) ^ rng::mix(*i as u64));
             let m = super::matcher::match_frame(
                 &scene,
@@ -882,7 +877,7 @@ impl<'a> World<'a> {
         let k = &self.stereo.intrinsics;
         let cfg = &self.cfg.stereo.matcher;
         let seeds = self.predicted_balls(model, pose);
-        let Some(roi) = super::matcher::roi(&self.stereo, &seeds, cfg) else {
+        let Some(roi) = super::matcher::culled_roi(scene, cam, &self.stereo, &seeds, cfg) else {
             return Ok(DepthMap::empty(k.width, k.height));
         };
         let key = self
