@@ -687,7 +687,8 @@ fn the_stereo_head_in_the_loop_study() {
     let m = env!("CARGO_MANIFEST_DIR");
     let dir = std::env::temp_dir().join(format!("handeye_stereo_{}", std::process::id()));
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_handeye"))
-        .args(["run", "-q", "--out"])
+        // The study has no regression baseline yet: that check is not judged.
+        .args(["run", "-q", "--allow-unjudged", "--out"])
         .arg(&dir)
         .arg(format!(
             "{m}/scenarios/studies/robonaut_stereo_in_the_loop.json"

@@ -72,13 +72,9 @@ fn the_bundled_suite_passes_every_check_over_its_seeds() {
             "{}: {regression} regression checks",
             s["name"]
         );
-        assert!(
-            checks.iter().all(|c| c["pass"] == true
-                && c["note"]
-                    != "no baseline file: write one with `handeye suite --update-baseline`"),
-            "{}",
-            s["name"]
-        );
+        // Every check judged, and it holds: none passes by default.
+        let open: Vec<&Value> = checks.iter().filter(|c| c["verdict"] != "pass").collect();
+        assert!(open.is_empty(), "{}: {open:?}", s["name"]);
     }
     // Table 1: the rows, what they evaluate, per-seed values, and a paper check on each.
     let t1 = by_name("robonaut_table1");
@@ -144,7 +140,7 @@ fn the_bundled_suite_passes_every_check_over_its_seeds() {
         .unwrap();
     assert!(same
         .iter()
-        .any(|c| c["metric"] == "wrong ball" && c["value"] == 0.0 && c["pass"] == true));
+        .any(|c| c["metric"] == "wrong ball" && c["value"] == 0.0 && c["verdict"] == "pass"));
     // Table 6: the baseline and every size with its paper check.
     let sw = &by_name("jpl_table6")["sweep"];
     let sizes: Vec<u64> = sw["rows"]
@@ -212,8 +208,36 @@ fn small_jpl(dir: &Path, tweak: impl FnOnce(&mut Value)) -> PathBuf {
 #[test]
 fn a_failed_expectation_exits_1_and_shows_in_junit() {
     let dir = tempdir("fail");
-    // Write a baseline for the small scenario, then judge it: every regression check holds.
+    // Without a baseline the regression is not judged: not a pass. Exit 1, the reason in the
+    // output and in JUnit as skipped; `--allow-unjudged` lets it through, still saying so.
     let p = small_jpl(&dir, |_| {});
+    let junit = dir.join("unjudged.xml");
+    let out = handeye(&[
+        "suite",
+        p.to_str().unwrap(),
+        "-q",
+        "--junit",
+        junit.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("1 check(s) not judged") && err.contains("no baseline file"),
+        "{err}"
+    );
+    assert!(!String::from_utf8_lossy(&out.stdout).contains("scenario(s) pass"));
+    let xml = std::fs::read_to_string(&junit).unwrap();
+    assert_eq!(
+        xml.matches("<skipped message=\"not judged: no baseline file")
+            .count(),
+        1,
+        "{xml}"
+    );
+    assert_eq!(xml.matches("<failure").count(), 0, "{xml}");
+    let out = handeye(&["suite", p.to_str().unwrap(), "-q", "--allow-unjudged"]);
+    assert_ok(&out);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("1 not judged"));
+    // Write a baseline for the small scenario, then judge it: every regression check holds.
     let out = handeye(&["suite", p.to_str().unwrap(), "-q", "--update-baseline"]);
     assert!(dir.join("baselines/small_jpl.json").exists());
     assert_ok(&out);
@@ -242,7 +266,8 @@ fn a_failed_expectation_exits_1_and_shows_in_junit() {
     assert_eq!(xml.matches("<failure").count(), 1, "{xml}");
     assert!(String::from_utf8_lossy(&out.stdout).contains("**FAIL**"));
 
-    // A world knob changed by half fails the regression against the baseline.
+    // A world knob doubled (the joint noise 0.3 deg for 0.15) fails the regression against the
+    // baseline: worse, not stale.
     let p = small_jpl(&dir, |v| {
         v["world"]["unmodeled"]["joint_noise_deg"] = 0.3.into()
     });
@@ -250,6 +275,21 @@ fn a_failed_expectation_exits_1_and_shows_in_junit() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("regression"), "{err}");
+    assert!(!err.contains("baseline is stale"), "{err}");
+
+    // A world made kinder (its unmodeled errors at half their scale) improves beyond the
+    // baseline's tolerance: that fails as a stale baseline, with the command that rewrites it (an
+    // unexplained improvement is as suspect as a regression: a metric computed wrong reads as one).
+    let p = small_jpl(&dir, |v| v["world"]["unmodeled"]["scale"] = 0.7.into());
+    let out = handeye(&["suite", p.to_str().unwrap(), "-q"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("the baseline is stale")
+            && err.contains(&format!("handeye suite {} --update-baseline", p.display())),
+        "{err}"
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("**IMPROVED**"));
 
     // A baseline that names a metric the run does not have is out of date, and says so.
     let p = small_jpl(&dir, |v| v["sweep"]["sizes"] = serde_json::json!([1, 5]));
@@ -348,7 +388,8 @@ fn run_sweep_and_schema() {
         "--out",
         out_dir.to_str().unwrap(),
     ]);
-    assert!(out.status.code().is_some_and(|c| c <= 1));
+    // No baseline for this copy: not judged, so `run` exits 1 and its report says why.
+    assert_eq!(out.status.code(), Some(1));
     for f in ["report.json", "report.md", "table6.svg"] {
         assert!(out_dir.join(f).exists(), "{f}");
     }
@@ -457,8 +498,22 @@ fn the_cli_on_simulated_files_gives_the_suites_rows() {
         "--json",
         json.to_str().unwrap(),
     ]);
-    assert!(out.status.code().is_some_and(|c| c <= 1));
+    // One seed judges no prediction interval: Table 1's seven paper checks are not judged, not
+    // passed, and the suite exits 1 saying so.
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not judged"));
     let v: Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let paper: Vec<&Value> = v["scenarios"][0]["checks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["kind"] == "paper")
+        .collect();
+    assert_eq!(paper.len(), 7);
+    assert!(paper.iter().all(|c| c["verdict"] == "not_judged"
+        && c["note"]
+            .as_str()
+            .is_some_and(|n| n.starts_with("one seed"))));
     let suite: Vec<f64> = v["scenarios"][0]["rows"]
         .as_array()
         .unwrap()

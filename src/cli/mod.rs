@@ -1,8 +1,10 @@
 //! The command-line interface. `src/main.rs` only calls [`main`]; every subcommand is a function here
 //! over the library, so the CLI can be tested in-process.
 //!
-//! Exit codes: 0 success, 1 a check failed (a suite expectation), 2 bad input or a run that could not
-//! be carried out (the message on stderr says which file or field and how to fix it).
+//! Exit codes: 0 success, 1 a check failed (a suite expectation; an improvement beyond a baseline's
+//! tolerance, which makes it stale; or a check not judged, unless `--allow-unjudged`), 2 bad input or
+//! a run that could not be carried out (the message on stderr says which file or field and how to fix
+//! it).
 
 mod calibrate;
 mod data;

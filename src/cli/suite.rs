@@ -4,7 +4,7 @@
 use super::progress::Progress;
 use super::{emit, CliResult};
 use crate::io::write_atomic;
-use crate::report::suite::{failures, junit, sweep_table, table};
+use crate::report::suite::{failures, junit, sweep_table, table, unjudged};
 use crate::scenario::baseline::{path_for, Baseline};
 use crate::scenario::faults::Faults;
 use crate::scenario::run::RunOptions;
@@ -22,10 +22,13 @@ seed), a list 3,5,8, or a range 101-116 (default: the scenario's own `seeds`)";
     after_help = "Runs the whole pipeline of every scenario on each of its world seeds: the simulated \
 robot's depth maps, the BallFinder on each, the calibrations, the evaluations against the paper and \
 against the truth. Prints each scenario's table (the median over seeds and the spread) and its checks: \
-paper plausibility, theory, and regression against scenarios/baselines/NAME.json. Exits 1 if a check \
-fails, 2 on bad input.\n\n\
+paper plausibility, theory, and regression against scenarios/baselines/NAME.json. Each check is pass, \
+improved (better than the baseline beyond its tolerance: the baseline is stale, review and rewrite it), \
+fail, or not judged (one seed, no baseline, no bound: the reason is printed). Exits 1 if a check fails \
+or is improved, or if one is not judged (unless --allow-unjudged), 2 on bad input.\n\n\
 Examples:\n  handeye suite\n  handeye suite scenarios/robonaut_table1.json --seeds 3 --json out/suite.json --junit out/suite.xml\n  \
 handeye suite --seeds 101-116                 # other seeds than the bundled ones: no false alarms\n  \
+handeye suite --seeds 1 --allow-unjudged      # a smoke run: one seed judges no interval\n  \
 handeye suite --update-baseline --seeds 1-32  # rewrite the baselines (review their diff)"
 )]
 pub struct SuiteArgs {
@@ -46,6 +49,10 @@ pub struct SuiteArgs {
     /// Seed a defect (testing the suite's sensitivity only): NAME=VALUE, e.g. finder-bias-mm=1.
     #[arg(long, hide = true)]
     inject_fault: Vec<String>,
+    /// Exit 0 even when checks could not be judged (one seed, no baseline): they are still
+    /// printed and counted as not judged, never as passes.
+    #[arg(long)]
+    allow_unjudged: bool,
     /// Every calibration's weighting instead of the default (to compare them; the baselines hold
     /// the default's): `estimated` (the finder's covariance plus a model error estimated with the
     /// parameters, the default), `finder` (the finder's covariance alone), `isotropic:MM`.
@@ -214,18 +221,47 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
     if let Some(p) = &args.junit {
         write_atomic(p, junit(&reports).as_bytes())?;
     }
-    let failed = failures(&reports);
-    if failed.is_empty() {
-        emit(&format!("all {} scenario(s) pass\n", reports.len()))?;
-        Ok(ExitCode::SUCCESS)
-    } else {
+    verdict(&reports, args.allow_unjudged)
+}
+
+/// The exit code of judged reports: 1 if a check failed (or is improved: a stale baseline), else
+/// 1 if one was not judged and `allow_unjudged` is not given, else 0. Prints which and why.
+fn verdict(reports: &[ScenarioSummary], allow_unjudged: bool) -> CliResult {
+    let failed = failures(reports);
+    let open = unjudged(reports);
+    if !open.is_empty() {
+        eprintln!(
+            "{} check(s) not judged (not passes){}:\n  {}",
+            open.len(),
+            if allow_unjudged {
+                ", let through by --allow-unjudged"
+            } else {
+                "; give more seeds or a baseline, or --allow-unjudged to let them through"
+            },
+            open.join("\n  ")
+        );
+    }
+    if !failed.is_empty() {
         eprintln!(
             "{} expectation(s) failed:\n  {}",
             failed.len(),
             failed.join("\n  ")
         );
-        Ok(ExitCode::from(1))
+        return Ok(ExitCode::from(1));
     }
+    if !open.is_empty() && !allow_unjudged {
+        return Ok(ExitCode::from(1));
+    }
+    if open.is_empty() {
+        emit(&format!("all {} scenario(s) pass\n", reports.len()))?;
+    } else {
+        emit(&format!(
+            "no check of {} scenario(s) failed; {} not judged\n",
+            reports.len(),
+            open.len()
+        ))?;
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Arguments of `handeye run`.
@@ -250,6 +286,9 @@ pub struct RunArgs {
     /// `isotropic:MM` (as `handeye suite --weighting`).
     #[arg(long)]
     weighting: Option<String>,
+    /// Exit 0 even when checks could not be judged (as `handeye suite --allow-unjudged`).
+    #[arg(long)]
+    allow_unjudged: bool,
     /// No progress output.
     #[arg(long, short)]
     quiet: bool,
@@ -300,11 +339,7 @@ pub fn run_one(args: RunArgs) -> CliResult {
         table(&r),
         out.display()
     ))?;
-    Ok(if r.pass() {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(1)
-    })
+    verdict(std::slice::from_ref(&r), args.allow_unjudged)
 }
 
 /// Arguments of `handeye sweep`.

@@ -2,7 +2,7 @@
 //! the truth, every check with its rule) and its JUnit XML.
 
 use crate::io::xml_escape;
-use crate::scenario::expect::{Check, Kind};
+use crate::scenario::expect::{Check, Kind, Verdict};
 use crate::scenario::run::Evaluated;
 use crate::scenario::summary::{spread_name, ScenarioSummary, Stat, SweepSummary};
 use std::fmt::Write;
@@ -227,15 +227,26 @@ pub fn checks_table(checks: &[Check]) -> String {
     let mut out = String::new();
     let shown: Vec<&Check> = checks
         .iter()
-        .filter(|c| c.kind != Kind::Regression || !c.pass || c.note.is_some())
+        .filter(|c| c.kind != Kind::Regression || !c.passed())
         .collect();
     if !shown.is_empty() {
         out.push_str("| expectation | subject | metric | rule | |\n|---|---|---|---|---|\n");
         for c in shown {
-            let status = match (c.pass, &c.note) {
-                (false, _) => "**FAIL**".to_string(),
-                (true, Some(n)) => n.clone(),
-                (true, None) => "pass".into(),
+            let status = match (c.verdict, &c.note) {
+                (Verdict::Pass, _) => "pass".to_string(),
+                (Verdict::Fail, _) => "**FAIL**".to_string(),
+                (Verdict::Improved, n) => {
+                    format!(
+                        "**IMPROVED** ({})",
+                        n.as_deref().unwrap_or("baseline stale")
+                    )
+                }
+                (Verdict::NotJudged, n) => {
+                    format!(
+                        "**NOT JUDGED**: {}",
+                        n.as_deref().unwrap_or("no reason given")
+                    )
+                }
             };
             let _ = writeln!(
                 out,
@@ -257,20 +268,28 @@ pub fn checks_table(checks: &[Check]) -> String {
             }
         }
     }
-    let judged =
-        |c: &&Check| !c.pass || c.note.as_deref().is_none_or(|n| n.starts_with("improved"));
     let reg: Vec<&Check> = checks
         .iter()
-        .filter(|c| c.kind == Kind::Regression)
-        .filter(judged)
+        .filter(|c| c.kind == Kind::Regression && !c.unjudged())
         .collect();
     if !reg.is_empty() {
-        let ok = reg.iter().filter(|c| c.pass).count();
-        let better = reg.iter().filter(|c| c.pass && c.note.is_some()).count();
+        let ok = reg.iter().filter(|c| c.passed()).count();
+        let better = reg
+            .iter()
+            .filter(|c| c.verdict == Verdict::Improved)
+            .count();
         let _ = writeln!(
             out,
-            "regression: {ok} of {} metrics within the baseline's tolerance ({better} improved)",
+            "regression: {ok} of {} metrics within the baseline's tolerance ({better} improved beyond it: a stale baseline fails)",
             reg.len()
+        );
+    }
+    let unjudged = checks.iter().filter(|c| c.unjudged()).count();
+    if unjudged > 0 {
+        let _ = writeln!(
+            out,
+            "not judged: {unjudged} of {} checks (not a pass: see each one's reason)",
+            checks.len()
         );
     }
     out
@@ -361,17 +380,8 @@ pub fn junit(reports: &[ScenarioSummary]) -> String {
         "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<testsuites name=\"handeye suite\">\n",
     );
     for r in reports {
-        let failures = r.checks.iter().filter(|c| !c.pass).count();
-        let skipped = r
-            .checks
-            .iter()
-            .filter(|c| {
-                c.pass
-                    && c.note
-                        .as_deref()
-                        .is_some_and(|n| !n.starts_with("improved"))
-            })
-            .count();
+        let failures = r.checks.iter().filter(|c| c.failed()).count();
+        let skipped = r.checks.iter().filter(|c| c.unjudged()).count();
         let _ = writeln!(
             s,
             "  <testsuite name=\"{}\" tests=\"{}\" failures=\"{failures}\" skipped=\"{skipped}\" time=\"{:.3}\">",
@@ -387,22 +397,26 @@ pub fn junit(reports: &[ScenarioSummary]) -> String {
                 xml_escape(&r.name),
                 xml_escape(&name)
             );
-            match (c.pass, &c.note) {
-                (false, _) => {
+            let message = |c: &Check| match &c.note {
+                Some(n) if c.verdict == Verdict::Improved => format!("{}: {n}", c.rule),
+                _ => c.rule.clone(),
+            };
+            match c.verdict {
+                Verdict::Fail | Verdict::Improved => {
                     let _ = write!(
                         s,
                         ">\n      <failure message=\"{}\"/>\n    </testcase>\n",
-                        xml_escape(&c.rule)
+                        xml_escape(&message(c))
                     );
                 }
-                (true, Some(n)) if !n.starts_with("improved") => {
+                Verdict::NotJudged => {
                     let _ = write!(
                         s,
-                        ">\n      <skipped message=\"{}\"/>\n    </testcase>\n",
-                        xml_escape(n)
+                        ">\n      <skipped message=\"not judged: {}\"/>\n    </testcase>\n",
+                        xml_escape(c.note.as_deref().unwrap_or(""))
                     );
                 }
-                _ => s.push_str("/>\n"),
+                Verdict::Pass => s.push_str("/>\n"),
             }
         }
         s.push_str("  </testsuite>\n");
@@ -416,14 +430,36 @@ pub fn failures(reports: &[ScenarioSummary]) -> Vec<String> {
     reports
         .iter()
         .flat_map(|r| {
-            r.checks.iter().filter(|c| !c.pass).map(move |c| {
+            r.checks.iter().filter(|c| c.failed()).map(move |c| {
+                let why = match (&c.verdict, &c.note) {
+                    (Verdict::Improved, Some(n)) => format!("{}; {n}", c.rule),
+                    _ => c.rule.clone(),
+                };
+                format!(
+                    "{}: {} {} :: {} ({why})",
+                    r.name,
+                    c.kind.as_str(),
+                    c.subject,
+                    c.metric,
+                )
+            })
+        })
+        .collect()
+}
+
+/// The checks not judged as `scenario: subject :: metric (why)` lines.
+pub fn unjudged(reports: &[ScenarioSummary]) -> Vec<String> {
+    reports
+        .iter()
+        .flat_map(|r| {
+            r.checks.iter().filter(|c| c.unjudged()).map(move |c| {
                 format!(
                     "{}: {} {} :: {} ({})",
                     r.name,
                     c.kind.as_str(),
                     c.subject,
                     c.metric,
-                    c.rule
+                    c.note.as_deref().unwrap_or("no reason given")
                 )
             })
         })

@@ -290,7 +290,7 @@ fn missing(subject: &str, metric: &str, why: &str) -> Check {
         rule: format!(
             "{why}: the baseline is out of date; run `handeye suite --update-baseline` and review its diff"
         ),
-        pass: false,
+        verdict: super::expect::Verdict::Fail,
         note: None,
     }
 }

@@ -10,7 +10,10 @@
 //!   Cramer-Rao bound, a calibration whose NEES follows its chi-square law.
 //! - **regression**: every metric against the committed baseline of the same scenario
 //!   ([`super::baseline`]): worse than the baseline's mean by more than its sampling tolerance
-//!   fails, better by more is printed as an improvement.
+//!   fails, and so does better by more (the baseline is stale: an unexplained improvement is as
+//!   suspect as a regression, and is reviewed and rewritten).
+//!
+//! Each check's [`Verdict`] is pass, improved, fail or not judged; only pass lets a run through.
 
 use super::baseline::{Baseline, Worse};
 use super::summary::{ScenarioSummary, Stat};
@@ -54,11 +57,51 @@ impl Kind {
                  a property the design guarantees (no wrong ball)"
             }
             Kind::Regression => {
-                "the committed baseline's mean, worse by at most t(n_b-1, 1 - 0.01/m) x sd_b \
-                 sqrt(1/n_b + 1/n) + 1 % (m metrics in the scenario: all of them together false-alarm \
-                 with probability at most 1 % when nothing changed; 1 % is below any change worth \
-                 calling a regression and above harmless numerical noise)"
+                "the committed baseline's mean, worse or better by at most t(n_b-1, 1 - 0.005/m) x \
+                 sd_b sqrt(1/n_b + 1/n) + 1 % (m metrics in the scenario: all of them together, both \
+                 ways, false-alarm with probability at most 1 % when nothing changed; 1 % is below any \
+                 change worth calling a regression and above harmless numerical noise); better by more \
+                 fails as a stale baseline, to be reviewed and rewritten"
             }
+        }
+    }
+}
+
+/// What became of an expectation. Only `Pass` lets a run through: an improvement beyond the
+/// baseline's tolerance means the baseline is stale (a metric computed wrong reads as one too), and
+/// a check that could not be judged is not a pass (`suite --allow-unjudged` lets those through,
+/// said as such).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    /// Judged, and it holds.
+    Pass,
+    /// Better than the committed baseline by more than its tolerance: the baseline is stale and
+    /// must be reviewed and rewritten; fails the run.
+    Improved,
+    /// Judged, and it does not hold.
+    Fail,
+    /// Could not be judged (the note says why: one seed, no baseline, no bound).
+    NotJudged,
+}
+
+impl Verdict {
+    /// Pass if `holds`, else fail.
+    pub fn of(holds: bool) -> Verdict {
+        if holds {
+            Verdict::Pass
+        } else {
+            Verdict::Fail
+        }
+    }
+
+    /// The verdict as the tables print it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Verdict::Pass => "pass",
+            Verdict::Improved => "improved",
+            Verdict::Fail => "fail",
+            Verdict::NotJudged => "not judged",
         }
     }
 }
@@ -80,10 +123,28 @@ pub struct Check {
     pub hi: f64,
     /// The rule with its numbers, in words.
     pub rule: String,
-    /// Whether it holds.
-    pub pass: bool,
-    /// `improved`, or why it was not judged.
+    /// Pass, improved (the baseline stale), fail, or not judged.
+    pub verdict: Verdict,
+    /// For an improvement, by how much and the command that rewrites the baseline; for a check not
+    /// judged, why.
     pub note: Option<String>,
+}
+
+impl Check {
+    /// Judged, and it holds.
+    pub fn passed(&self) -> bool {
+        self.verdict == Verdict::Pass
+    }
+
+    /// Judged, and it fails the run (a failure, or an improvement that makes the baseline stale).
+    pub fn failed(&self) -> bool {
+        matches!(self.verdict, Verdict::Fail | Verdict::Improved)
+    }
+
+    /// Not judged (the note says why).
+    pub fn unjudged(&self) -> bool {
+        self.verdict == Verdict::NotJudged
+    }
 }
 
 /// Student's t quantile with `df` degrees of freedom (the normal's for df = infinity).
@@ -100,7 +161,8 @@ pub fn chi2_quantile(dof: usize, p: f64) -> f64 {
         .unwrap_or(f64::NAN)
 }
 
-fn skipped(kind: Kind, subject: String, metric: &str, why: &str) -> Check {
+/// A check that could not be judged, and why.
+fn not_judged(kind: Kind, subject: String, metric: &str, why: &str) -> Check {
     Check {
         kind,
         subject,
@@ -109,7 +171,7 @@ fn skipped(kind: Kind, subject: String, metric: &str, why: &str) -> Check {
         lo: f64::NAN,
         hi: f64::NAN,
         rule: String::new(),
-        pass: true,
+        verdict: Verdict::NotJudged,
         note: Some(why.into()),
     }
 }
@@ -131,7 +193,7 @@ fn paper_check_of(
     what: &str,
 ) -> Check {
     if n < 2 {
-        return skipped(
+        return not_judged(
             Kind::Paper,
             subject,
             metric,
@@ -159,7 +221,7 @@ fn paper_check_of(
             "paper {paper:.2} in the 99 % prediction interval {lo:.2}-{hi:.2} of {n} seeds{what} (mean {:.2}, sd {:.2})",
             s.mean, s.sd
         ),
-        pass: paper >= lo && paper <= hi,
+        verdict: Verdict::of(paper >= lo && paper <= hi),
         note: None,
     }
 }
@@ -175,7 +237,7 @@ fn mean_bound(
 ) -> Check {
     let n = s.n();
     if n < 2 {
-        return skipped(Kind::Theory, subject, metric, "one seed: no standard error");
+        return not_judged(Kind::Theory, subject, metric, "one seed: no standard error");
     }
     let slack = t_quantile(n - 1, 0.999) * s.se();
     let (lo, hi, pass) = if upper {
@@ -196,7 +258,7 @@ fn mean_bound(
             if upper { "<=" } else { ">=" },
             if upper { "+" } else { "-" }
         ),
-        pass,
+        verdict: Verdict::of(pass),
         note: None,
     }
 }
@@ -217,16 +279,20 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
         let subject = row_subject(row);
         for x in &spec.expect {
             match x {
-                Expect::Paper => {
-                    if let Some(p) = row.paper_mm {
-                        out.push(paper_check(
-                            subject.clone(),
-                            "mean_error_mm",
-                            p,
-                            &row.mean_error_mm,
-                        ));
-                    }
-                }
+                Expect::Paper => match row.paper_mm {
+                    Some(p) => out.push(paper_check(
+                        subject.clone(),
+                        "mean_error_mm",
+                        p,
+                        &row.mean_error_mm,
+                    )),
+                    None => out.push(not_judged(
+                        Kind::Paper,
+                        subject.clone(),
+                        "mean_error_mm",
+                        "the row has no paper_mm to judge",
+                    )),
+                },
                 // A sweep's expectation: nothing to judge on a row.
                 Expect::PlannedVsRandom => {}
                 Expect::NoWorseThan => {
@@ -244,8 +310,8 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
                             &format!("no worse than {} on the held-out workspace", o.experiment),
                         )),
                         None => out.push(Check {
-                            pass: false,
-                            ..skipped(
+                            verdict: Verdict::Fail,
+                            ..not_judged(
                                 Kind::Theory,
                                 subject.clone(),
                                 "workspace error / compared row's",
@@ -263,7 +329,7 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
                         true,
                         "sqrt(1 + p/(N-p-1)) =",
                     )),
-                    _ => out.push(skipped(
+                    _ => out.push(not_judged(
                         Kind::Theory,
                         subject.clone(),
                         "held-out whitened error / floor",
@@ -275,13 +341,20 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
     }
     if let (Some(sw), Some(spec)) = (&s.sweep, &sc.file.sweep) {
         if spec.expect.contains(&Expect::Paper) {
-            if let Some(p) = sw.baseline_paper_mm {
-                out.push(paper_check(
-                    format!("sweep baseline on {}", sw.test),
+            let subject = format!("sweep baseline on {}", sw.test);
+            match sw.baseline_paper_mm {
+                Some(p) => out.push(paper_check(
+                    subject,
                     "mean_error_mm",
                     p,
                     &sw.baseline_mean_error_mm,
-                ));
+                )),
+                None => out.push(not_judged(
+                    Kind::Paper,
+                    subject,
+                    "mean_error_mm",
+                    "the sweep has no baseline_paper_mm to judge",
+                )),
             }
             // The paper drew one training set per size: its value is one draw, whose spread is
             // the draws' within a seed plus the seeds' between them.
@@ -321,7 +394,7 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
                     let subject = format!("BallFinder on {name}");
                     out.push(bias_check(subject.clone(), d));
                     if d.bound_ratio.n() == 0 {
-                        out.push(skipped(
+                        out.push(not_judged(
                             Kind::Theory,
                             subject,
                             "error over the bound",
@@ -344,7 +417,18 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
                 for (name, d) in &s.detection {
                     let paper =
                         super::run::finder_of(sc, name).preset == crate::detect::Preset::Paper;
-                    let Some(w) = d.wrong_ball_fraction.as_ref().filter(|_| !paper) else {
+                    // The expectation is about a finder that can answer "ambiguous": the paper's
+                    // always answers, so its datasets are not its subject.
+                    if paper {
+                        continue;
+                    }
+                    let Some(w) = d.wrong_ball_fraction.as_ref() else {
+                        out.push(not_judged(
+                            Kind::Theory,
+                            format!("BallFinder on {name}"),
+                            "wrong ball",
+                            "no distractor in view to be wrong about",
+                        ));
                         continue;
                     };
                     let found: f64 = d
@@ -372,7 +456,7 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
                             wrong.round(),
                             found.round()
                         ),
-                        pass: wrong.round() == 0.0,
+                        verdict: Verdict::of(wrong.round() == 0.0),
                         note: None,
                     });
                 }
@@ -382,7 +466,7 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
                     out.push(nees_check(format!("{exp}: calibration"), n));
                 }
                 if s.nees.is_empty() {
-                    out.push(skipped(
+                    out.push(not_judged(
                         Kind::Theory,
                         "calibrations".into(),
                         "NEES",
@@ -393,8 +477,13 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
         }
     }
     match baseline {
-        Some(b) => out.extend(b.compare(s)),
-        None => out.push(skipped(
+        Some(b) => out.extend(b.compare(s).into_iter().map(|mut c| {
+            if let Some(n) = c.note.as_mut() {
+                *n = n.replace("SCENARIO", &sc.path.display().to_string());
+            }
+            c
+        })),
+        None => out.push(not_judged(
             Kind::Regression,
             s.name.clone(),
             "baseline",
@@ -419,7 +508,7 @@ fn bias_check(subject: String, d: &super::summary::FinderSummary) -> Check {
     let s = &d.bias_along_mm;
     let n = s.n();
     if n < 2 {
-        return skipped(Kind::Theory, subject, "bias along the ray, mm", "one seed");
+        return not_judged(Kind::Theory, subject, "bias along the ray, mm", "one seed");
     }
     let second = d.second_order_mm.mean;
     let slack = t_quantile(n - 1, 0.9995) * s.se();
@@ -435,7 +524,7 @@ fn bias_check(subject: String, d: &super::summary::FinderSummary) -> Check {
             "unbiased to first order: mean {:.4} mm within +-({slack:.4} + {second:.4}) mm (t(n-1, 0.9995) standard errors of {n} seeds, plus sigma_z^2 / r)",
             s.mean
         ),
-        pass: s.mean.abs() <= half,
+        verdict: Verdict::of(s.mean.abs() <= half),
         note: None,
     }
 }
@@ -452,7 +541,7 @@ fn nees_check(subject: String, n: &super::summary::NeesSummary) -> Check {
         .map(|(_, d)| *d)
         .sum();
     if dof == 0 {
-        return skipped(Kind::Theory, subject, "NEES", "no degrees of freedom");
+        return not_judged(Kind::Theory, subject, "NEES", "no degrees of freedom");
     }
     let (lo, hi) = (chi2_quantile(dof, 0.0005), chi2_quantile(dof, 0.9995));
     Check {
@@ -467,7 +556,7 @@ fn nees_check(subject: String, n: &super::summary::NeesSummary) -> Check {
             n.value.n(),
             total / dof as f64
         ),
-        pass: total >= lo && total <= hi,
+        verdict: Verdict::of(total >= lo && total <= hi),
         note: None,
     }
 }
@@ -491,11 +580,12 @@ pub fn regression_check(
             lo: f64::NAN,
             hi: f64::NAN,
             rule: "the run gives no value where the baseline has one".into(),
-            pass: false,
+            verdict: Verdict::of(false),
             note: None,
         };
     }
-    let alpha = 0.01 / m.max(1) as f64;
+    // Two-sided: each direction at half the level.
+    let alpha = 0.005 / m.max(1) as f64;
     let t = if base.n > 1 {
         t_quantile(base.n - 1, 1.0 - alpha)
     } else {
@@ -533,8 +623,20 @@ pub fn regression_check(
                 Worse::Away => "farther from zero",
             }
         ),
-        pass: delta <= tol,
-        note: (delta < -tol).then(|| format!("improved by {:.4}", -delta)),
+        verdict: if delta > tol {
+            Verdict::Fail
+        } else if delta < -tol {
+            Verdict::Improved
+        } else {
+            Verdict::Pass
+        },
+        note: (delta < -tol).then(|| {
+            format!(
+                "improved by {:.4}: the baseline is stale; review the change, then rewrite it with \
+                 `handeye suite SCENARIO --update-baseline`",
+                -delta
+            )
+        }),
     }
 }
 
@@ -561,7 +663,7 @@ fn paired(a: &Stat, b: &Stat, f: impl Fn(f64, f64) -> f64) -> Option<(f64, f64, 
 /// errors plus 1 % of `b`'s mean.
 fn paired_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str) -> Check {
     let Some((m, t_se, n)) = paired(a, b, |x, y| x - y) else {
-        return skipped(Kind::Theory, subject, metric, "one seed: no standard error");
+        return not_judged(Kind::Theory, subject, metric, "one seed: no standard error");
     };
     let slack = t_se + 0.01 * b.mean;
     Check {
@@ -575,7 +677,7 @@ fn paired_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str
             "{what}: paired mean difference {m:+.3} mm <= {slack:.3} mm (t(n-1, 0.99) standard errors of {n} seeds, plus 1 % of {:.2} mm)",
             b.mean
         ),
-        pass: m <= slack,
+        verdict: Verdict::of(m <= slack),
         note: None,
     }
 }
@@ -587,7 +689,7 @@ fn paired_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str
 fn ratio_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str) -> Check {
     // A non-positive error has no logarithm: NaN, left out like a missing seed.
     let Some((m, t_se, n)) = paired(a, b, |x, y| (x / y).ln()) else {
-        return skipped(Kind::Theory, subject, metric, "one seed: no standard error");
+        return not_judged(Kind::Theory, subject, metric, "one seed: no standard error");
     };
     let slack = t_se + 1.01f64.ln();
     Check {
@@ -602,7 +704,7 @@ fn ratio_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str)
             m.exp(),
             slack.exp()
         ),
-        pass: m <= slack,
+        verdict: Verdict::of(m <= slack),
         note: None,
     }
 }
@@ -634,12 +736,32 @@ fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) ->
                 .find(|r| r.train_size == k)
                 .map(|r| r.mean_error_mm.clone())
         };
-        if let (Some(p20), Some(r60)) = (at(rows, 20), at(&sw.rows, 60)) {
-            if let Some((m, slack, n)) = paired(&p20, &r60, |x, y| x - 1.1 * y) {
+        let subject = format!("sweep: 20 planned ({name}) against 60 random");
+        let metric = "planned(20) - 1.1 x random(60), mm";
+        let (Some(p20), Some(r60)) = (at(rows, 20), at(&sw.rows, 60)) else {
+            out.push(not_judged(
+                Kind::Theory,
+                subject,
+                metric,
+                "the sweep has no 20 planned or no 60 random poses",
+            ));
+            continue;
+        };
+        {
+            let Some((m, slack, n)) = paired(&p20, &r60, |x, y| x - 1.1 * y) else {
+                out.push(not_judged(
+                    Kind::Theory,
+                    subject,
+                    metric,
+                    "one seed: no standard error",
+                ));
+                continue;
+            };
+            {
                 out.push(Check {
                     kind: Kind::Theory,
-                    subject: format!("sweep: 20 planned ({name}) against 60 random"),
-                    metric: "planned(20) - 1.1 x random(60), mm".into(),
+                    subject,
+                    metric: metric.into(),
                     value: m,
                     lo: f64::NEG_INFINITY,
                     hi: slack,
@@ -647,7 +769,7 @@ fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) ->
                         "20 planned poses within 10 % of 60 random: paired mean {:.3} - 1.1 x {:.3} = {m:+.3} mm <= {slack:.3} mm (t(n-1, 0.99) standard errors of {n} seeds)",
                         p20.mean, r60.mean
                     ),
-                    pass: m <= slack,
+                    verdict: Verdict::of(m <= slack),
                     note: None,
                 });
             }
@@ -666,7 +788,7 @@ mod tests {
 
     /// The ratio check passes on equal errors, fails on errors 5 % worse on every seed even when
     /// the seeds' levels differ thirtyfold (where a difference in mm would drown in that spread),
-    /// and is skipped with one seed.
+    /// and is not judged with one seed.
     #[test]
     fn the_ratio_check_sees_a_fraction_through_the_seeds_spread() {
         let b = [5.0, 10.0, 20.0, 40.0, 80.0, 160.0, 10.0, 20.0];
@@ -674,13 +796,13 @@ mod tests {
         let same: Vec<f64> = b.iter().zip(&wobble).map(|(x, w)| x * w).collect();
         let worse: Vec<f64> = same.iter().map(|x| x * 1.05).collect();
         let c = ratio_no_worse("s".into(), "m", &stat(&same), &stat(&b), "w");
-        assert!(c.pass && (c.value - 1.0).abs() < 0.01, "{c:?}");
+        assert!(c.passed() && (c.value - 1.0).abs() < 0.01, "{c:?}");
         let c = ratio_no_worse("s".into(), "m", &stat(&worse), &stat(&b), "w");
-        assert!(!c.pass && (c.value - 1.05).abs() < 0.01, "{c:?}");
+        assert!(c.failed() && (c.value - 1.05).abs() < 0.01, "{c:?}");
         // The same 5 % as millimetres, paired: the difference's spread hides it.
         let d = paired_no_worse("s".into(), "m", &stat(&worse), &stat(&b), "w");
-        assert!(d.pass, "{d:?}");
+        assert!(d.passed(), "{d:?}");
         let c = ratio_no_worse("s".into(), "m", &stat(&[1.0]), &stat(&[1.0]), "w");
-        assert!(c.pass && c.note.is_some());
+        assert!(c.unjudged() && !c.failed() && c.note.is_some());
     }
 }

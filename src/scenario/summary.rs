@@ -267,9 +267,19 @@ pub struct ScenarioSummary {
 }
 
 impl ScenarioSummary {
-    /// Whether every expectation holds.
+    /// Whether every expectation was judged and holds.
     pub fn pass(&self) -> bool {
-        self.checks.iter().all(|c| c.pass)
+        self.checks.iter().all(|c| c.passed())
+    }
+
+    /// Whether an expectation failed (a stale baseline included).
+    pub fn failed(&self) -> bool {
+        self.checks.iter().any(|c| c.failed())
+    }
+
+    /// The checks that could not be judged.
+    pub fn unjudged(&self) -> usize {
+        self.checks.iter().filter(|c| c.unjudged()).count()
     }
 }
 
