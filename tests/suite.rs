@@ -237,10 +237,42 @@ fn a_failed_expectation_exits_1_and_shows_in_junit() {
     let out = handeye(&["suite", p.to_str().unwrap(), "-q", "--allow-unjudged"]);
     assert_ok(&out);
     assert!(String::from_utf8_lossy(&out.stdout).contains("1 not judged"));
+    // A baseline holds the product's own numbers: one written with a seeded defect or another
+    // weighting is refused before anything runs (exit 2), and nothing is written.
+    for extra in [
+        ["--inject-fault", "finder-bias-mm=1"],
+        ["--weighting", "finder"],
+    ] {
+        let out = handeye(&[
+            "suite",
+            p.to_str().unwrap(),
+            "-q",
+            "--update-baseline",
+            extra[0],
+            extra[1],
+        ]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(
+            err.contains(&format!("--update-baseline with {}", extra[0])),
+            "{err}"
+        );
+        assert!(!dir.join("baselines/small_jpl.json").exists());
+    }
     // Write a baseline for the small scenario, then judge it: every regression check holds.
     let out = handeye(&["suite", p.to_str().unwrap(), "-q", "--update-baseline"]);
-    assert!(dir.join("baselines/small_jpl.json").exists());
     assert_ok(&out);
+    let written: Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("baselines/small_jpl.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(
+        written["written_by"],
+        format!(
+            "handeye suite {} --update-baseline --seeds 1-6",
+            p.display()
+        )
+    );
     let out = handeye(&["suite", p.to_str().unwrap(), "-q"]);
     assert_ok(&out);
 

@@ -181,6 +181,17 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
         .collect::<Result<_, _>>()?;
     let faults = faults_of(&args.inject_fault)?;
     let weighting = args.weighting.as_deref().map(parse_weighting).transpose()?;
+    if args.update_baseline && (faults.any() || weighting.is_some()) {
+        return Err(anyhow::Error::msg(format!(
+            "--update-baseline with {}: a baseline holds the product's own numbers under its \
+             defaults; run it without that option",
+            if faults.any() {
+                "--inject-fault"
+            } else {
+                "--weighting"
+            }
+        )));
+    }
     if faults.any() {
         eprintln!("warning: defects seeded on purpose: {faults:?}");
     }
@@ -201,10 +212,12 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
         if args.update_baseline {
             let path = path_for(&sc.path, &sc.file.name);
             let cmd = format!(
-                "handeye suite --update-baseline --seeds {}",
+                "handeye suite {} --update-baseline --seeds {}",
+                sc.path.display(),
                 crate::report::suite::seeds_spec(&r.seeds)
             );
-            let b = Baseline::from_summary(&r, &cmd);
+            let b = Baseline::from_summary(&r, &cmd)
+                .with_commit_of(sc.path.parent().unwrap_or(std::path::Path::new(".")));
             b.save(&path)?;
             r.checks = crate::scenario::expect::judge(sc, &r, Some(&b));
             eprintln!("wrote {} ({} metrics)", path.display(), b.metrics.len());

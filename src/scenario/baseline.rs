@@ -51,6 +51,10 @@ pub struct Baseline {
     pub seeds: Vec<u64>,
     /// How it was written.
     pub written_by: String,
+    /// The commit of the repository holding the scenario when it was written (`+dirty`: with
+    /// changes not committed), when git could say.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub commit: Option<String>,
     /// Every metric by `subject :: metric`.
     pub metrics: BTreeMap<String, BaseStat>,
 }
@@ -206,8 +210,34 @@ impl Baseline {
             scenario: s.name.clone(),
             seeds: s.seeds.clone(),
             written_by: written_by.into(),
+            commit: None,
             metrics,
         }
+    }
+
+    /// This baseline with the commit of the git repository holding `dir` (None: not in one, or no
+    /// git).
+    pub fn with_commit_of(mut self, dir: &Path) -> Baseline {
+        let git = |args: &[&str]| {
+            std::process::Command::new("git")
+                .arg("-C")
+                .arg(dir)
+                .args(args)
+                .output()
+                .ok()
+                .filter(|o| o.status.success())
+                .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        };
+        self.commit = git(&["rev-parse", "HEAD"]).map(|head| {
+            let dirty = git(&["status", "--porcelain", "--untracked-files=no"])
+                .is_some_and(|s| !s.is_empty());
+            if dirty {
+                format!("{head}+dirty")
+            } else {
+                head
+            }
+        });
+        self
     }
 
     /// Reads a baseline (None when the file does not exist).
@@ -242,6 +272,9 @@ impl Baseline {
         text.push_str(&format!("  \"scenario\": {},\n", line(&self.scenario)));
         text.push_str(&format!("  \"seeds\": {},\n", line(&self.seeds)));
         text.push_str(&format!("  \"written_by\": {},\n", line(&self.written_by)));
+        if let Some(c) = &self.commit {
+            text.push_str(&format!("  \"commit\": {},\n", line(c)));
+        }
         text.push_str("  \"metrics\": {\n");
         let n = self.metrics.len();
         for (i, (k, m)) in self.metrics.iter().enumerate() {
