@@ -687,8 +687,7 @@ fn the_stereo_head_in_the_loop_study() {
     let m = env!("CARGO_MANIFEST_DIR");
     let dir = std::env::temp_dir().join(format!("handeye_stereo_{}", std::process::id()));
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_handeye"))
-        // The study has no regression baseline yet: that check is not judged.
-        .args(["run", "-q", "--allow-unjudged", "--out"])
+        .args(["run", "-q", "--out"])
         .arg(&dir)
         .arg(format!(
             "{m}/scenarios/studies/robonaut_stereo_in_the_loop.json"

@@ -316,15 +316,11 @@ fn planned_poses_calibrate_no_worse_than_random_ones_in_both_studies() {
         "-q",
         &format!("{m}/scenarios/studies/robonaut_planned_vs_random.json"),
         &format!("{m}/scenarios/studies/jpl_planned_vs_random.json"),
-        // Neither study has a regression baseline yet: that one check each is not judged.
-        "--allow-unjudged",
     ]);
     assert_ok(&out);
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        text.contains("no check of 2 scenario(s) failed; 2 not judged"),
-        "{text}"
-    );
+    // Every check judged (each study against its baseline), none failed.
+    assert!(text.contains("all 2 scenario(s) pass"), "{text}");
     assert!(
         text.contains("20 planned poses within 10 % of 60 random"),
         "{text}"
