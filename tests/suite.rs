@@ -205,6 +205,19 @@ fn small_jpl(dir: &Path, tweak: impl FnOnce(&mut Value)) -> PathBuf {
     p
 }
 
+/// `handeye suite SCENARIO -q EXTRA...`, which must exit with `code`: its stdout and stderr.
+fn suite_exits(p: &Path, extra: &[&str], code: i32) -> (String, String) {
+    let mut args = vec!["suite", p.to_str().unwrap(), "-q"];
+    args.extend_from_slice(extra);
+    let out = handeye(&args);
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    );
+    assert_eq!(out.status.code(), Some(code), "{stderr}");
+    (stdout, stderr)
+}
+
 #[test]
 fn a_failed_expectation_exits_1_and_shows_in_junit() {
     let dir = tempdir("fail");
@@ -212,20 +225,12 @@ fn a_failed_expectation_exits_1_and_shows_in_junit() {
     // output and in JUnit as skipped; `--allow-unjudged` lets it through, still saying so.
     let p = small_jpl(&dir, |_| {});
     let junit = dir.join("unjudged.xml");
-    let out = handeye(&[
-        "suite",
-        p.to_str().unwrap(),
-        "-q",
-        "--junit",
-        junit.to_str().unwrap(),
-    ]);
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{err}");
+    let (out, err) = suite_exits(&p, &["--junit", junit.to_str().unwrap()], 1);
     assert!(
         err.contains("1 check(s) not judged") && err.contains("no baseline file"),
         "{err}"
     );
-    assert!(!String::from_utf8_lossy(&out.stdout).contains("scenario(s) pass"));
+    assert!(!out.contains("scenario(s) pass"));
     let xml = std::fs::read_to_string(&junit).unwrap();
     assert_eq!(
         xml.matches("<skipped message=\"not judged: no baseline file")
@@ -234,25 +239,15 @@ fn a_failed_expectation_exits_1_and_shows_in_junit() {
         "{xml}"
     );
     assert_eq!(xml.matches("<failure").count(), 0, "{xml}");
-    let out = handeye(&["suite", p.to_str().unwrap(), "-q", "--allow-unjudged"]);
-    assert_ok(&out);
-    assert!(String::from_utf8_lossy(&out.stdout).contains("1 not judged"));
+    let (out, _) = suite_exits(&p, &["--allow-unjudged"], 0);
+    assert!(out.contains("1 not judged"));
     // A baseline holds the product's own numbers: one written with a seeded defect or another
     // weighting is refused before anything runs (exit 2), and nothing is written.
     for extra in [
         ["--inject-fault", "finder-bias-mm=1"],
         ["--weighting", "finder"],
     ] {
-        let out = handeye(&[
-            "suite",
-            p.to_str().unwrap(),
-            "-q",
-            "--update-baseline",
-            extra[0],
-            extra[1],
-        ]);
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{err}");
+        let (_, err) = suite_exits(&p, &["--update-baseline", extra[0], extra[1]], 2);
         assert!(
             err.contains(&format!("--update-baseline with {}", extra[0])),
             "{err}"
@@ -260,8 +255,7 @@ fn a_failed_expectation_exits_1_and_shows_in_junit() {
         assert!(!dir.join("baselines/small_jpl.json").exists());
     }
     // Write a baseline for the small scenario, then judge it: every regression check holds.
-    let out = handeye(&["suite", p.to_str().unwrap(), "-q", "--update-baseline"]);
-    assert_ok(&out);
+    suite_exits(&p, &["--update-baseline"], 0);
     let written: Value = serde_json::from_str(
         &std::fs::read_to_string(dir.join("baselines/small_jpl.json")).unwrap(),
     )
@@ -273,39 +267,28 @@ fn a_failed_expectation_exits_1_and_shows_in_junit() {
             p.display()
         )
     );
-    let out = handeye(&["suite", p.to_str().unwrap(), "-q"]);
-    assert_ok(&out);
+    suite_exits(&p, &[], 0);
 
     // A paper value of 0.1 mm from 10 poses is no draw of this world: the paper check fails.
     let p = small_jpl(&dir, |v| {
         v["sweep"]["paper_mm"] = serde_json::json!([5.26, 0.1])
     });
     let junit = dir.join("j.xml");
-    let out = handeye(&[
-        "suite",
-        p.to_str().unwrap(),
-        "-q",
-        "--junit",
-        junit.to_str().unwrap(),
-    ]);
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{err}");
+    let (out, err) = suite_exits(&p, &["--junit", junit.to_str().unwrap()], 1);
     assert!(
         err.contains("1 expectation(s) failed") && err.contains("sweep: 10 training poses"),
         "{err}"
     );
     let xml = std::fs::read_to_string(&junit).unwrap();
     assert_eq!(xml.matches("<failure").count(), 1, "{xml}");
-    assert!(String::from_utf8_lossy(&out.stdout).contains("**FAIL**"));
+    assert!(out.contains("**FAIL**"));
 
     // A world knob doubled (the joint noise 0.3 deg for 0.15) fails the regression against the
     // baseline: worse, not stale.
     let p = small_jpl(&dir, |v| {
         v["world"]["unmodeled"]["joint_noise_deg"] = 0.3.into()
     });
-    let out = handeye(&["suite", p.to_str().unwrap(), "-q"]);
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{err}");
+    let (_, err) = suite_exits(&p, &[], 1);
     assert!(err.contains("regression"), "{err}");
     assert!(!err.contains("baseline is stale"), "{err}");
 
@@ -313,21 +296,17 @@ fn a_failed_expectation_exits_1_and_shows_in_junit() {
     // baseline's tolerance: that fails as a stale baseline, with the command that rewrites it (an
     // unexplained improvement is as suspect as a regression: a metric computed wrong reads as one).
     let p = small_jpl(&dir, |v| v["world"]["unmodeled"]["scale"] = 0.7.into());
-    let out = handeye(&["suite", p.to_str().unwrap(), "-q"]);
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{err}");
+    let (out, err) = suite_exits(&p, &[], 1);
     assert!(
         err.contains("the baseline is stale")
             && err.contains(&format!("handeye suite {} --update-baseline", p.display())),
         "{err}"
     );
-    assert!(String::from_utf8_lossy(&out.stdout).contains("**IMPROVED**"));
+    assert!(out.contains("**IMPROVED**"));
 
     // A baseline that names a metric the run does not have is out of date, and says so.
     let p = small_jpl(&dir, |v| v["sweep"]["sizes"] = serde_json::json!([1, 5]));
-    let out = handeye(&["suite", p.to_str().unwrap(), "-q"]);
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{err}");
+    let (_, err) = suite_exits(&p, &[], 1);
     assert!(err.contains("--update-baseline"), "{err}");
 }
 

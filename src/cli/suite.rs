@@ -212,8 +212,8 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
         if args.update_baseline {
             let path = path_for(&sc.path, &sc.file.name);
             let cmd = format!(
-                "handeye suite {} --update-baseline --seeds {}",
-                sc.path.display(),
+                "{} --seeds {}",
+                crate::scenario::baseline::rewrite_command(&sc.path),
                 crate::report::suite::seeds_spec(&r.seeds)
             );
             let b = Baseline::from_summary(&r, &cmd)

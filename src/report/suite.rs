@@ -241,12 +241,7 @@ pub fn checks_table(checks: &[Check]) -> String {
                         n.as_deref().unwrap_or("baseline stale")
                     )
                 }
-                (Verdict::NotJudged, n) => {
-                    format!(
-                        "**NOT JUDGED**: {}",
-                        n.as_deref().unwrap_or("no reason given")
-                    )
-                }
+                (Verdict::NotJudged, _) => format!("**NOT JUDGED**: {}", c.why()),
             };
             let _ = writeln!(
                 out,
@@ -397,23 +392,19 @@ pub fn junit(reports: &[ScenarioSummary]) -> String {
                 xml_escape(&r.name),
                 xml_escape(&name)
             );
-            let message = |c: &Check| match &c.note {
-                Some(n) if c.verdict == Verdict::Improved => format!("{}: {n}", c.rule),
-                _ => c.rule.clone(),
-            };
             match c.verdict {
                 Verdict::Fail | Verdict::Improved => {
                     let _ = write!(
                         s,
                         ">\n      <failure message=\"{}\"/>\n    </testcase>\n",
-                        xml_escape(&message(c))
+                        xml_escape(&c.why())
                     );
                 }
                 Verdict::NotJudged => {
                     let _ = write!(
                         s,
                         ">\n      <skipped message=\"not judged: {}\"/>\n    </testcase>\n",
-                        xml_escape(c.note.as_deref().unwrap_or(""))
+                        xml_escape(&c.why())
                     );
                 }
                 Verdict::Pass => s.push_str("/>\n"),
@@ -425,41 +416,29 @@ pub fn junit(reports: &[ScenarioSummary]) -> String {
     s
 }
 
-/// The failed checks as `scenario: subject :: metric (rule)` lines.
+/// The failed checks (a stale baseline included) as `scenario: kind subject :: metric (why)` lines.
 pub fn failures(reports: &[ScenarioSummary]) -> Vec<String> {
-    reports
-        .iter()
-        .flat_map(|r| {
-            r.checks.iter().filter(|c| c.failed()).map(move |c| {
-                let why = match (&c.verdict, &c.note) {
-                    (Verdict::Improved, Some(n)) => format!("{}; {n}", c.rule),
-                    _ => c.rule.clone(),
-                };
-                format!(
-                    "{}: {} {} :: {} ({why})",
-                    r.name,
-                    c.kind.as_str(),
-                    c.subject,
-                    c.metric,
-                )
-            })
-        })
-        .collect()
+    lines(reports, Check::failed)
 }
 
-/// The checks not judged as `scenario: subject :: metric (why)` lines.
+/// The checks not judged as `scenario: kind subject :: metric (why)` lines.
 pub fn unjudged(reports: &[ScenarioSummary]) -> Vec<String> {
+    lines(reports, Check::unjudged)
+}
+
+/// The checks `pick` picks as `scenario: kind subject :: metric (why)` lines.
+fn lines(reports: &[ScenarioSummary], pick: fn(&Check) -> bool) -> Vec<String> {
     reports
         .iter()
         .flat_map(|r| {
-            r.checks.iter().filter(|c| c.unjudged()).map(move |c| {
+            r.checks.iter().filter(|c| pick(c)).map(move |c| {
                 format!(
                     "{}: {} {} :: {} ({})",
                     r.name,
                     c.kind.as_str(),
                     c.subject,
                     c.metric,
-                    c.note.as_deref().unwrap_or("no reason given")
+                    c.why()
                 )
             })
         })

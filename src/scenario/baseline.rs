@@ -68,6 +68,11 @@ pub fn path_for(scenario_file: &Path, name: &str) -> PathBuf {
         .join(format!("{name}.json"))
 }
 
+/// The command that rewrites the baseline of the scenario file `scenario` (its diff then reviewed).
+pub fn rewrite_command(scenario: &Path) -> String {
+    format!("handeye suite {} --update-baseline", scenario.display())
+}
+
 /// The metrics of a summary the regression checks: every row's paper metric and truth metrics,
 /// every dataset's BallFinder figures, the sweep's. `(subject, metric, values, which way worse)`.
 pub fn metrics_of(s: &ScenarioSummary) -> Vec<(String, &'static str, &Stat, Worse)> {
@@ -291,7 +296,8 @@ impl Baseline {
 
     /// The regression checks of a summary against this baseline: one per metric of either; a
     /// metric only one of them has fails (the baseline is out of date: update and review it).
-    pub fn compare(&self, s: &ScenarioSummary) -> Vec<Check> {
+    /// `rewrite` is the command that rewrites it ([`rewrite_command`]), quoted where one must.
+    pub fn compare(&self, s: &ScenarioSummary, rewrite: &str) -> Vec<Check> {
         let current = metrics_of(s);
         let m = current.len().max(self.metrics.len());
         let mut out = Vec::new();
@@ -300,19 +306,37 @@ impl Baseline {
             let k = key(subject, metric);
             seen.insert(k.clone());
             match self.metrics.get(&k) {
-                Some(b) => out.push(regression_check(subject.clone(), metric, st, b, *worse, m)),
-                None => out.push(missing(subject, metric, "the baseline has no such metric")),
+                Some(b) => out.push(regression_check(
+                    subject.clone(),
+                    metric,
+                    st,
+                    b,
+                    *worse,
+                    m,
+                    rewrite,
+                )),
+                None => out.push(missing(
+                    subject,
+                    metric,
+                    "the baseline has no such metric",
+                    rewrite,
+                )),
             }
         }
         for k in self.metrics.keys().filter(|k| !seen.contains(*k)) {
             let (subject, metric) = k.split_once(" :: ").unwrap_or((k, ""));
-            out.push(missing(subject, metric, "the run gives no such metric"));
+            out.push(missing(
+                subject,
+                metric,
+                "the run gives no such metric",
+                rewrite,
+            ));
         }
         out
     }
 }
 
-fn missing(subject: &str, metric: &str, why: &str) -> Check {
+fn missing(subject: &str, metric: &str, why: &str, rewrite: &str) -> Check {
     Check {
         kind: super::expect::Kind::Regression,
         subject: subject.into(),
@@ -320,9 +344,7 @@ fn missing(subject: &str, metric: &str, why: &str) -> Check {
         value: f64::NAN,
         lo: f64::NAN,
         hi: f64::NAN,
-        rule: format!(
-            "{why}: the baseline is out of date; run `handeye suite --update-baseline` and review its diff"
-        ),
+        rule: format!("{why}: the baseline is out of date; run `{rewrite}` and review its diff"),
         verdict: super::expect::Verdict::Fail,
         note: None,
     }

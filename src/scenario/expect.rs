@@ -94,16 +94,6 @@ impl Verdict {
             Verdict::Fail
         }
     }
-
-    /// The verdict as the tables print it.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Verdict::Pass => "pass",
-            Verdict::Improved => "improved",
-            Verdict::Fail => "fail",
-            Verdict::NotJudged => "not judged",
-        }
-    }
 }
 
 /// One expectation, judged.
@@ -144,6 +134,16 @@ impl Check {
     /// Not judged (the note says why).
     pub fn unjudged(&self) -> bool {
         self.verdict == Verdict::NotJudged
+    }
+
+    /// What a report says of it: the rule with its numbers, and for an improvement the note (by
+    /// how much, and how to rewrite the stale baseline); for a check not judged, the reason.
+    pub fn why(&self) -> String {
+        match (self.verdict, &self.note) {
+            (Verdict::Improved, Some(n)) => format!("{}; {n}", self.rule),
+            (Verdict::NotJudged, n) => n.as_deref().unwrap_or("no reason given").to_string(),
+            _ => self.rule.clone(),
+        }
     }
 }
 
@@ -476,18 +476,14 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
             }
         }
     }
+    let rewrite = super::baseline::rewrite_command(&sc.path);
     match baseline {
-        Some(b) => out.extend(b.compare(s).into_iter().map(|mut c| {
-            if let Some(n) = c.note.as_mut() {
-                *n = n.replace("SCENARIO", &sc.path.display().to_string());
-            }
-            c
-        })),
+        Some(b) => out.extend(b.compare(s, &rewrite)),
         None => out.push(not_judged(
             Kind::Regression,
             s.name.clone(),
             "baseline",
-            "no baseline file: write one with `handeye suite --update-baseline`",
+            &format!("no baseline file: write one with `{rewrite}`"),
         )),
     }
     out
@@ -561,7 +557,8 @@ fn nees_check(subject: String, n: &super::summary::NeesSummary) -> Check {
     }
 }
 
-/// The regression check of one metric: `current` against the baseline's `base`.
+/// The regression check of one metric: `current` against the baseline's `base`, one of `m` in the
+/// scenario; `rewrite` is the command that rewrites a stale baseline.
 pub fn regression_check(
     subject: String,
     metric: &str,
@@ -569,6 +566,7 @@ pub fn regression_check(
     base: &super::baseline::BaseStat,
     worse: Worse,
     m: usize,
+    rewrite: &str,
 ) -> Check {
     let n = current.n();
     if n == 0 {
@@ -580,7 +578,7 @@ pub fn regression_check(
             lo: f64::NAN,
             hi: f64::NAN,
             rule: "the run gives no value where the baseline has one".into(),
-            verdict: Verdict::of(false),
+            verdict: Verdict::Fail,
             note: None,
         };
     }
@@ -633,7 +631,7 @@ pub fn regression_check(
         note: (delta < -tol).then(|| {
             format!(
                 "improved by {:.4}: the baseline is stale; review the change, then rewrite it with \
-                 `handeye suite SCENARIO --update-baseline`",
+                 `{rewrite}`",
                 -delta
             )
         }),
@@ -747,33 +745,29 @@ fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) ->
             ));
             continue;
         };
-        {
-            let Some((m, slack, n)) = paired(&p20, &r60, |x, y| x - 1.1 * y) else {
-                out.push(not_judged(
-                    Kind::Theory,
-                    subject,
-                    metric,
-                    "one seed: no standard error",
-                ));
-                continue;
-            };
-            {
-                out.push(Check {
-                    kind: Kind::Theory,
-                    subject,
-                    metric: metric.into(),
-                    value: m,
-                    lo: f64::NEG_INFINITY,
-                    hi: slack,
-                    rule: format!(
-                        "20 planned poses within 10 % of 60 random: paired mean {:.3} - 1.1 x {:.3} = {m:+.3} mm <= {slack:.3} mm (t(n-1, 0.99) standard errors of {n} seeds)",
-                        p20.mean, r60.mean
-                    ),
-                    verdict: Verdict::of(m <= slack),
-                    note: None,
-                });
-            }
-        }
+        let Some((m, slack, n)) = paired(&p20, &r60, |x, y| x - 1.1 * y) else {
+            out.push(not_judged(
+                Kind::Theory,
+                subject,
+                metric,
+                "one seed: no standard error",
+            ));
+            continue;
+        };
+        out.push(Check {
+            kind: Kind::Theory,
+            subject,
+            metric: metric.into(),
+            value: m,
+            lo: f64::NEG_INFINITY,
+            hi: slack,
+            rule: format!(
+                "20 planned poses within 10 % of 60 random: paired mean {:.3} - 1.1 x {:.3} = {m:+.3} mm <= {slack:.3} mm (t(n-1, 0.99) standard errors of {n} seeds)",
+                p20.mean, r60.mean
+            ),
+            verdict: Verdict::of(m <= slack),
+            note: None,
+        });
     }
     out
 }

@@ -271,16 +271,6 @@ impl ScenarioSummary {
     pub fn pass(&self) -> bool {
         self.checks.iter().all(|c| c.passed())
     }
-
-    /// Whether an expectation failed (a stale baseline included).
-    pub fn failed(&self) -> bool {
-        self.checks.iter().any(|c| c.failed())
-    }
-
-    /// The checks that could not be judged.
-    pub fn unjudged(&self) -> usize {
-        self.checks.iter().filter(|c| c.unjudged()).count()
-    }
 }
 
 /// A sweep's rows over seeds: its own (`variant` None) or a variant's; `first` the first seed's.

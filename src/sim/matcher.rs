@@ -111,21 +111,46 @@ struct Need {
     v1: i64,
 }
 
-/// The rectangle of the seeds' spheres in the image.
-fn sphere_need(stereo: &Stereo, seeds: &[Vector3<f64>], cfg: &MatcherConfig) -> Option<Need> {
-    let k = &stereo.intrinsics;
-    let (w, h) = (k.width as i64, k.height as i64);
-    let r = cfg.roi_radius_m;
-    let mut need = Need {
+impl Need {
+    /// No pixel yet.
+    const NONE: Need = Need {
         u0: i64::MAX,
         u1: i64::MIN,
         v0: i64::MAX,
         v1: i64::MIN,
     };
-    for c in seeds
+
+    /// This and the columns `u0..u1` of rows `v0..v1`.
+    fn include(&mut self, u0: i64, u1: i64, v0: i64, v1: i64) {
+        self.u0 = self.u0.min(u0);
+        self.u1 = self.u1.max(u1);
+        self.v0 = self.v0.min(v0);
+        self.v1 = self.v1.max(v1);
+    }
+
+    /// Some pixel, or None.
+    fn some(self) -> Option<Need> {
+        (self.u0 != i64::MAX).then_some(self)
+    }
+}
+
+/// Nothing beyond this z-depth is hit, m (the scene's room lies within it).
+const MAX_RANGE_M: f64 = 100.0;
+
+/// The seeds a camera can see at all: in front of it, every coordinate finite.
+fn usable(seeds: &[Vector3<f64>]) -> impl Iterator<Item = &Vector3<f64>> {
+    seeds
         .iter()
         .filter(|c| c.z > 0.0 && c.iter().all(|v| v.is_finite()))
-    {
+}
+
+/// The rectangle of the seeds' spheres in the image.
+fn sphere_need(stereo: &Stereo, seeds: &[Vector3<f64>], cfg: &MatcherConfig) -> Option<Need> {
+    let k = &stereo.intrinsics;
+    let (w, h) = (k.width as i64, k.height as i64);
+    let r = cfg.roi_radius_m;
+    let mut need = Need::NONE;
+    for c in usable(seeds) {
         let near = c.z - r;
         let (a, b, p, q) = if near <= 1e-3 {
             (0, w, 0, h)
@@ -141,12 +166,9 @@ fn sphere_need(stereo: &Stereo, seeds: &[Vector3<f64>], cfg: &MatcherConfig) -> 
             let (p, q) = ext(c.y, k.fy, k.cy);
             (a, b, p, q)
         };
-        need.u0 = need.u0.min(a);
-        need.u1 = need.u1.max(b);
-        need.v0 = need.v0.min(p);
-        need.v1 = need.v1.max(q);
+        need.include(a, b, p, q);
     }
-    (need.u0 != i64::MAX).then_some(need)
+    need.some()
 }
 
 /// The crop and disparities that match `need`: the head's whole range (a range cut to the
@@ -229,10 +251,7 @@ pub fn culled_roi(
     }
     let kc = rect.intrinsics(k);
     let view = View::new(scene, cam, &kc);
-    let max_range = 100.0;
-    let reach: Vec<(Vector3<f64>, f64)> = seeds
-        .iter()
-        .filter(|c| c.z > 0.0 && c.iter().all(|v| v.is_finite()))
+    let reach: Vec<(Vector3<f64>, f64)> = usable(seeds)
         .map(|c| (*c, (cfg.roi_radius_m + cull_slack(c)).powi(2)))
         .collect();
     let rows: Vec<usize> = (0..rect.height).step_by(CULL_ROW_STRIDE).collect();
@@ -241,7 +260,7 @@ pub fn culled_roi(
         .map_init(
             || (vec![0.0; rect.width], vec![0; rect.width], Vec::new()),
             |(t, who, spans), &v| {
-                view.cast_row(v, max_range, t, who, spans);
+                view.cast_row(v, MAX_RANGE_M, t, who, spans);
                 let y = (v as f64 - kc.cy) / kc.fy;
                 let near = |u: usize| {
                     who[u] != usize::MAX && {
@@ -255,26 +274,19 @@ pub fn culled_roi(
             },
         )
         .collect();
-    let mut cut: Option<Need> = None;
+    // Each cast row stands for the rows up to the next one cast, and those before it since the
+    // last.
+    let stride = CULL_ROW_STRIDE as i64;
+    let mut cut = Need::NONE;
     for (v, a, b) in spans.into_iter().flatten() {
         let (v, a, b) = (
             (v + rect.v0) as i64,
             (a + rect.u0) as i64,
             (b + rect.u0) as i64,
         );
-        let stride = CULL_ROW_STRIDE as i64;
-        let c = cut.get_or_insert(Need {
-            u0: a,
-            u1: b + 1,
-            v0: v - stride + 1,
-            v1: v + stride,
-        });
-        c.u0 = c.u0.min(a);
-        c.u1 = c.u1.max(b + 1);
-        c.v0 = c.v0.min(v - stride + 1);
-        c.v1 = c.v1.max(v + stride);
+        cut.include(a, b + 1, v - stride + 1, v + stride);
     }
-    with_margins(stereo, &cut?, cfg, CULL_RUN_IN_PX)
+    with_margins(stereo, &cut.some()?, cfg, CULL_RUN_IN_PX)
 }
 
 /// The true right camera: `baseline_scale` times the calibrated baseline along the left's x, turned
@@ -329,7 +341,6 @@ pub fn match_frame(
         width: to - from,
         ..crop
     };
-    let max_range = 100.0;
     let (ls, rs) = rayon::join(
         || {
             shoot(
@@ -338,7 +349,7 @@ pub fn match_frame(
                 k,
                 part(left_from, crop.width),
                 &cfg.imaging,
-                max_range,
+                MAX_RANGE_M,
                 (noise.0, noise.1, 0),
             )
         },
@@ -349,7 +360,7 @@ pub fn match_frame(
                 k,
                 part(0, right_to),
                 &cfg.imaging,
-                max_range,
+                MAX_RANGE_M,
                 (noise.0, noise.1, 1),
             )
         },
