@@ -21,6 +21,9 @@ pub enum Worse {
     Lower,
     /// A bias: farther from zero is worse.
     Away,
+    /// An estimate or a count (a model error, an uncertainty, a number of poses): a move either
+    /// way beyond the tolerance is a change to review, never an improvement.
+    Either,
 }
 
 /// A metric's statistics in the baseline.
@@ -73,105 +76,109 @@ pub fn rewrite_command(scenario: &Path) -> String {
     format!("handeye suite {} --update-baseline", scenario.display())
 }
 
-/// The metrics of a summary the regression checks: every row's paper metric and truth metrics,
-/// every dataset's BallFinder figures, the sweep's. `(subject, metric, values, which way worse)`.
+/// The metrics of a summary the regression checks: every metric of every row (the paper's, the
+/// truth's, the calibration's estimates), every dataset's BallFinder figures, every calibration's
+/// NEES, and the sweep's curve and every variant's. `(subject, metric, values, which way worse)`.
 pub fn metrics_of(s: &ScenarioSummary) -> Vec<(String, &'static str, &Stat, Worse)> {
+    use Worse::{Away, Either, Higher, Lower};
     let mut out = Vec::new();
+    fn add<'a>(
+        out: &mut Vec<(String, &'static str, &'a Stat, Worse)>,
+        subject: &str,
+        metrics: impl IntoIterator<Item = (&'static str, &'a Stat, Worse)>,
+    ) {
+        out.extend(
+            metrics
+                .into_iter()
+                .map(|(m, st, w)| (subject.to_string(), m, st, w)),
+        );
+    }
     for r in &s.rows {
         let subject = super::expect::row_subject(r);
-        out.push((
-            subject.clone(),
-            "mean_error_mm",
-            &r.mean_error_mm,
-            Worse::Higher,
-        ));
-        out.push((subject.clone(), "floor_mm", &r.floor_mm, Worse::Higher));
-        out.push((
-            subject.clone(),
-            "workspace_mm",
-            &r.workspace_mm,
-            Worse::Higher,
-        ));
-        out.push((
-            subject.clone(),
-            "workspace_floor_mm",
-            &r.workspace_floor_mm,
-            Worse::Higher,
-        ));
+        add(
+            &mut out,
+            &subject,
+            [
+                ("poses", &r.poses, Either),
+                ("mean_error_mm", &r.mean_error_mm, Higher),
+                ("floor_mm", &r.floor_mm, Higher),
+                ("workspace_mm", &r.workspace_mm, Higher),
+                ("workspace_floor_mm", &r.workspace_floor_mm, Higher),
+                ("workspace_body_mm", &r.workspace_body_mm, Higher),
+                ("length_error_mm", &r.length_error_mm, Higher),
+            ],
+        );
+        let estimates = [
+            ("stereo_baseline_error", &r.stereo_baseline_error),
+            ("head_sd_deg", &r.head_sd_deg),
+            ("floor_ratio", &r.floor_ratio),
+            ("model_error_mm", &r.model_error_mm),
+        ];
+        add(
+            &mut out,
+            &subject,
+            estimates
+                .into_iter()
+                .filter_map(|(m, st)| st.as_ref().map(|st| (m, st, Either))),
+        );
     }
     for (name, d) in &s.detection {
         let subject = format!("BallFinder on {name}");
-        out.push((
-            subject.clone(),
-            "found_fraction",
-            &d.found_fraction,
-            Worse::Lower,
-        ));
-        out.push((subject.clone(), "median_mm", &d.median_mm, Worse::Higher));
-        out.push((subject.clone(), "p95_mm", &d.p95_mm, Worse::Higher));
-        out.push((
-            subject.clone(),
-            "bias_along_mm",
-            &d.bias_along_mm,
-            Worse::Away,
-        ));
-        out.push((
-            subject.clone(),
-            "sd_along_mm",
-            &d.sd_along_mm,
-            Worse::Higher,
-        ));
-        out.push((
-            subject.clone(),
-            "bias_across_mm",
-            &d.bias_across_mm,
-            Worse::Higher,
-        ));
-        out.push((
-            subject.clone(),
-            "bound_ratio",
-            &d.bound_ratio,
-            Worse::Higher,
-        ));
-        out.push((
-            subject.clone(),
-            "gross_fraction",
-            &d.gross_fraction,
-            Worse::Higher,
-        ));
-        out.push((
-            subject.clone(),
-            "median_total_mm",
-            &d.median_total_mm,
-            Worse::Higher,
-        ));
+        add(
+            &mut out,
+            &subject,
+            [
+                ("frames", &d.frames, Either),
+                ("found_fraction", &d.found_fraction, Lower),
+                ("median_mm", &d.median_mm, Higher),
+                ("p95_mm", &d.p95_mm, Higher),
+                ("bias_along_mm", &d.bias_along_mm, Away),
+                ("sd_along_mm", &d.sd_along_mm, Higher),
+                ("bias_across_mm", &d.bias_across_mm, Higher),
+                ("bound_ratio", &d.bound_ratio, Higher),
+                ("gross_fraction", &d.gross_fraction, Higher),
+                ("median_total_mm", &d.median_total_mm, Higher),
+                ("second_order_mm", &d.second_order_mm, Either),
+            ],
+        );
         if let Some(w) = &d.wrong_ball_fraction {
-            out.push((subject, "wrong_ball_fraction", w, Worse::Higher));
+            add(&mut out, &subject, [("wrong_ball_fraction", w, Higher)]);
         }
     }
+    for (name, n) in &s.nees {
+        add(
+            &mut out,
+            &format!("NEES of {name}"),
+            [("nees", &n.value, Either)],
+        );
+    }
     if let Some(sw) = &s.sweep {
-        let subject = format!("sweep baseline on {}", sw.test);
-        out.push((
-            subject.clone(),
-            "mean_error_mm",
-            &sw.baseline_mean_error_mm,
-            Worse::Higher,
-        ));
-        out.push((
-            subject,
-            "workspace_mm",
-            &sw.baseline_workspace_mm,
-            Worse::Higher,
-        ));
-        for r in &sw.rows {
-            let subject = format!("sweep: {} training poses", r.train_size);
-            out.push((
-                subject.clone(),
-                "mean_error_mm",
-                &r.mean_error_mm,
-                Worse::Higher,
-            ));
-            out.push((subject, "workspace_mm", &r.workspace_mm, Worse::Higher));
+        add(
+            &mut out,
+            &format!("sweep baseline on {}", sw.test),
+            [
+                ("mean_error_mm", &sw.baseline_mean_error_mm, Higher),
+                ("workspace_mm", &sw.baseline_workspace_mm, Higher),
+            ],
+        );
+        let curves = std::iter::once((None, &sw.rows))
+            .chain(sw.variants.iter().map(|(v, rows)| (Some(v), rows)));
+        for (variant, rows) in curves {
+            for r in rows {
+                let subject = match variant {
+                    None => format!("sweep: {} training poses", r.train_size),
+                    Some(v) => format!("sweep {v}: {} training poses", r.train_size),
+                };
+                add(
+                    &mut out,
+                    &subject,
+                    [
+                        ("mean_error_mm", &r.mean_error_mm, Higher),
+                        ("draw_std_mm", &r.draw_std_mm, Either),
+                        ("workspace_mm", &r.workspace_mm, Higher),
+                    ],
+                );
+            }
         }
     }
     // A metric no seed could give (e.g. the bound without depth maps) is not a metric.

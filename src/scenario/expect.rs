@@ -592,16 +592,24 @@ pub fn regression_check(
     let tol =
         t * base.sd * (1.0 / base.n.max(1) as f64 + 1.0 / n as f64).sqrt() + 0.01 * base.mean.abs();
     let cur = current.mean;
-    // How much worse than the baseline (negative: better).
+    // How much worse than the baseline (negative: better; an estimate is never better, only off).
     let delta = match worse {
         Worse::Higher => cur - base.mean,
         Worse::Lower => base.mean - cur,
         Worse::Away => cur.abs() - base.mean.abs(),
+        Worse::Either => (cur - base.mean).abs(),
     };
+    // The interval that passes, both sides.
     let (lo, hi) = match worse {
-        Worse::Higher => (f64::NEG_INFINITY, base.mean + tol),
-        Worse::Lower => (base.mean - tol, f64::INFINITY),
-        Worse::Away => (-(base.mean.abs() + tol), base.mean.abs() + tol),
+        Worse::Away => {
+            let (a, b) = ((base.mean.abs() - tol).max(0.0), base.mean.abs() + tol);
+            if base.mean < 0.0 {
+                (-b, -a)
+            } else {
+                (a, b)
+            }
+        }
+        _ => (base.mean - tol, base.mean + tol),
     };
     Check {
         kind: Kind::Regression,
@@ -611,14 +619,15 @@ pub fn regression_check(
         lo,
         hi,
         rule: format!(
-            "mean {cur:.4} vs baseline {:.4} ({} seeds, sd {:.4}): {} by at most {tol:.4}",
+            "mean {cur:.4} vs baseline {:.4} ({} seeds, sd {:.4}): within {tol:.4} of it ({})",
             base.mean,
             base.n,
             base.sd,
             match worse {
-                Worse::Higher => "higher",
-                Worse::Lower => "lower",
-                Worse::Away => "farther from zero",
+                Worse::Higher => "higher is worse, lower the baseline stale",
+                Worse::Lower => "lower is worse, higher the baseline stale",
+                Worse::Away => "farther from zero is worse, nearer the baseline stale",
+                Worse::Either => "an estimate: off either way is a change",
             }
         ),
         verdict: if delta > tol {
