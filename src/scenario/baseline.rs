@@ -228,7 +228,7 @@ impl Baseline {
     }
 
     /// This baseline with the commit of the git repository holding `dir` (None: not in one, or no
-    /// git).
+    /// git), `+dirty` when files other than baselines have changes not committed.
     pub fn with_commit_of(mut self, dir: &Path) -> Baseline {
         let git = |args: &[&str]| {
             std::process::Command::new("git")
@@ -241,8 +241,12 @@ impl Baseline {
                 .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
         };
         self.commit = git(&["rev-parse", "HEAD"]).map(|head| {
-            let dirty = git(&["status", "--porcelain", "--untracked-files=no"])
-                .is_some_and(|s| !s.is_empty());
+            // Changes to baselines are not the code's: a run that rewrites several writes one
+            // after the other.
+            let dirty = git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| {
+                s.lines()
+                    .any(|l| !l.contains("/baselines/") && !l.contains(" baselines/"))
+            });
             if dirty {
                 format!("{head}+dirty")
             } else {

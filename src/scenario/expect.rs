@@ -60,8 +60,10 @@ impl Kind {
                 "the committed baseline's mean, worse or better by at most t(n_b-1, 1 - 0.005/m) x \
                  sd_b sqrt(1/n_b + 1/n) + 1 % (m metrics in the scenario: all of them together, both \
                  ways, false-alarm with probability at most 1 % when nothing changed; 1 % is below any \
-                 change worth calling a regression and above harmless numerical noise); better by more \
-                 fails as a stale baseline, to be reviewed and rewritten"
+                 change worth calling a regression and above harmless numerical noise) + 1e-6 (the \
+                 rounding of values zero in theory); better by more fails as a stale baseline, to be \
+                 reviewed and rewritten; an estimate (a model error, an uncertainty, a count) off \
+                 either way fails"
             }
         }
     }
@@ -589,8 +591,11 @@ pub fn regression_check(
     } else {
         0.0
     };
-    let tol =
-        t * base.sd * (1.0 / base.n.max(1) as f64 + 1.0 / n as f64).sqrt() + 0.01 * base.mean.abs();
+    // The sampling tolerance, 1 % of the value, and 1e-6 for values that are zero in theory (a
+    // truth row's own error) and differ only by rounding.
+    let tol = t * base.sd * (1.0 / base.n.max(1) as f64 + 1.0 / n as f64).sqrt()
+        + 0.01 * base.mean.abs()
+        + 1e-6;
     let cur = current.mean;
     // How much worse than the baseline (negative: better; an estimate is never better, only off).
     let delta = match worse {
