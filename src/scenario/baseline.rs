@@ -78,7 +78,7 @@ pub fn rewrite_command(scenario: &Path) -> String {
 
 /// The metrics of a summary the regression checks: every metric of every row (the paper's, the
 /// truth's, the calibration's estimates), every dataset's BallFinder figures, every calibration's
-/// NEES, and the sweep's curve and every variant's. `(subject, metric, values, which way worse)`.
+/// NEES, and the sweep's curve and every variant's (each size's mean and workspace error). `(subject, metric, values, which way worse)`.
 pub fn metrics_of(s: &ScenarioSummary) -> Vec<(String, &'static str, &Stat, Worse)> {
     use Worse::{Away, Either, Higher, Lower};
     let mut out = Vec::new();
@@ -169,12 +169,14 @@ pub fn metrics_of(s: &ScenarioSummary) -> Vec<(String, &'static str, &Stat, Wors
                     None => format!("sweep: {} training poses", r.train_size),
                     Some(v) => format!("sweep {v}: {} training poses", r.train_size),
                 };
+                // Not the draws' spread within a seed (`draw_std_mm`, printed): one draw far off
+                // moves it, so it has no normal law over seeds (a t-test on it false-alarms on
+                // other seeds); the mean it spreads around is judged.
                 add(
                     &mut out,
                     &subject,
                     [
                         ("mean_error_mm", &r.mean_error_mm, Higher),
-                        ("draw_std_mm", &r.draw_std_mm, Either),
                         ("workspace_mm", &r.workspace_mm, Higher),
                     ],
                 );
