@@ -1,18 +1,26 @@
 //! The suite as evidence: it fails on every class of defect a regression test must catch
-//! (sensitive), and it passes on world seeds other than its own (specific: no false alarms).
+//! (sensitive), and names the check that catches each; it passes on world seeds other than its own
+//! (specific: no false alarms).
 //!
-//! Each defect is seeded into the real binary with the hidden `--inject-fault` flag, one at a
-//! time, and bundled scenarios are run on their default seeds against the committed baselines: a
-//! defect of the finder or of the calibration on Tables 1 and 6 and the ideal world (the
-//! scenarios that measure the finder and the calibration against theory and the paper), a defect
-//! of the world on the Robonaut scenarios whose depth is the statistical model's, which carry
-//! Table 1's error budget (the rendered head's scenarios would render every frame again for each
-//! such defect, minutes of CI apiece). The whole default suite on other seeds is the specificity
-//! test.
+//! A defect of the code (what the BallFinder is told or reports, the calibration's model, a truth
+//! metric) is seeded into the real binary with `--inject-fault`, which only a build with the
+//! `fault-injection` feature has (this test's `required-features`; the product has neither the
+//! flag nor a hook). A defect of the world (an error source larger, or switched off) is an edit of
+//! a copy of the scenario file, judged against the bundled scenario's own baseline. Each defect is
+//! run alone on bundled scenarios' default seeds: a defect of the finder, the calibration or the
+//! truth metric on Tables 1 and 6 and the ideal world (the scenarios that measure the finder and
+//! the calibration against theory and the paper), a defect of the world on the Robonaut scenarios
+//! whose depth is the statistical model's, which carry Table 1's error budget (the rendered head's
+//! scenarios would render every frame again for each such defect, minutes of CI apiece). The
+//! suite must exit 1 and the check meant to catch the defect must be among those failed: a world
+//! made kinder or a truth metric wrong in the good direction must fail as an improvement (the
+//! baseline stale), not pass. The whole default suite on other seeds is the specificity test.
 
 mod common;
 
-use common::{assert_ok, handeye};
+use common::{assert_ok, handeye, root, tempdir};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
 
 /// The scenarios a defect of the finder or of the calibration is run on.
 const FINDER_AND_CALIBRATION: [&str; 3] = [
@@ -38,54 +46,185 @@ fn warm() {
 
 /// The Robonaut scenarios in the statistical stereo model's world with Table 1's error budget.
 const STATISTICAL_BUDGET: [&str; 3] = [
-    "scenarios/robonaut_distractor.json",
-    "scenarios/robonaut_distractor_same_radius.json",
-    "scenarios/robonaut_paper_pipeline.json",
+    "robonaut_distractor",
+    "robonaut_distractor_same_radius",
+    "robonaut_paper_pipeline",
 ];
 
-/// Runs the finder's and the calibration's scenarios with one defect; it must exit 1 and name a
-/// failed expectation.
-fn fails_with(fault: &str) {
-    warm();
-    fails_on(fault, &FINDER_AND_CALIBRATION);
+/// The check meant to catch a defect: its kind, a part of its subject, its metric, and its
+/// verdict (`fail`, or `improved` for a defect that makes things look better).
+struct Catcher {
+    kind: &'static str,
+    subject: &'static str,
+    metric: &'static str,
+    verdict: &'static str,
 }
 
-/// Runs the suite on `paths` with one defect; it must exit 1 and name a failed expectation.
-fn fails_on(fault: &str, paths: &[&str]) {
-    let mut args = vec!["suite", "-q", "--inject-fault", fault];
-    args.extend_from_slice(paths);
+const fn caught(
+    kind: &'static str,
+    subject: &'static str,
+    metric: &'static str,
+    verdict: &'static str,
+) -> Catcher {
+    Catcher {
+        kind,
+        subject,
+        metric,
+        verdict,
+    }
+}
+
+/// Runs the suite on `paths` with `extra` arguments; it must exit 1, and every one of `expect`
+/// must match a check that did not pass. Prints the checks that did not pass.
+fn fails_on(what: &str, extra: &[&str], paths: &[String], expect: &[Catcher]) {
+    let dir = tempdir(&what.replace(|c: char| !c.is_ascii_alphanumeric(), "_"));
+    let json = dir.join("suite.json");
+    let mut args = vec!["suite", "-q", "--json", json.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    args.extend(paths.iter().map(String::as_str));
     let out = handeye(&args);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(
         out.status.code(),
         Some(1),
-        "the suite did not fail with {fault}:\n{err}"
+        "the suite did not fail with {what}:\n{err}"
     );
-    assert!(err.contains("expectation(s) failed"), "{fault}: {err}");
-    eprintln!(
-        "{fault}: {}",
-        err.lines()
-            .find(|l| l.contains("expectation(s) failed"))
-            .unwrap_or("")
-    );
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let bad: Vec<(String, &Value)> = v["scenarios"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|s| {
+            let name = s["name"].as_str().unwrap().to_string();
+            s["checks"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(|c| c["verdict"] != "pass" && c["verdict"] != "not_judged")
+                .map(move |c| (name.clone(), c))
+        })
+        .collect();
+    let line = |(s, c): &(String, &Value)| {
+        format!(
+            "{s}: {} {} {} {} = {:.4}",
+            c["verdict"].as_str().unwrap_or(""),
+            c["kind"].as_str().unwrap_or(""),
+            c["subject"].as_str().unwrap_or(""),
+            c["metric"].as_str().unwrap_or(""),
+            c["value"].as_f64().unwrap_or(f64::NAN)
+        )
+    };
+    let listed: Vec<String> = bad.iter().map(line).collect();
+    eprintln!("{what}: {} checks did not pass", bad.len());
+    for e in expect {
+        let hits: Vec<&String> = bad
+            .iter()
+            .zip(&listed)
+            .filter(|((_, c), _)| {
+                c["kind"] == e.kind
+                    && c["metric"] == e.metric
+                    && c["verdict"] == e.verdict
+                    && c["subject"].as_str().unwrap_or("").contains(e.subject)
+            })
+            .map(|(_, l)| l)
+            .collect();
+        assert!(
+            !hits.is_empty(),
+            "{what}: no {} {} check of `{}` on `{}`; the checks that did not pass:\n{}",
+            e.verdict,
+            e.kind,
+            e.metric,
+            e.subject,
+            listed.join("\n")
+        );
+        eprintln!("  caught by {}", hits[0]);
+    }
+}
+
+/// A defect of the code, seeded with `--inject-fault`, on the finder's and the calibration's
+/// scenarios.
+fn code_fault(fault: &str, expect: &[Catcher]) {
+    warm();
+    let paths: Vec<String> = FINDER_AND_CALIBRATION
+        .iter()
+        .map(|p| p.to_string())
+        .collect();
+    fails_on(fault, &["--inject-fault", fault], &paths, expect);
+}
+
+/// A copy of the bundled scenario `name` in `dir`, edited by `edit`, with its robot file named by
+/// its absolute path and the bundled baseline beside it: the edited world is judged against the
+/// bundled scenario's numbers.
+fn edited_copy(dir: &Path, name: &str, edit: &dyn Fn(&mut Value)) -> PathBuf {
+    let text = std::fs::read_to_string(root(&format!("scenarios/{name}.json"))).unwrap();
+    let mut v: Value = serde_json::from_str(&text).unwrap();
+    let robot = v["robot"].as_str().unwrap().to_string();
+    v["robot"] = Value::from(root(&format!("scenarios/{robot}")));
+    edit(&mut v);
+    let p = dir.join(format!("{name}.json"));
+    std::fs::write(&p, serde_json::to_string_pretty(&v).unwrap()).unwrap();
+    std::fs::create_dir_all(dir.join("baselines")).unwrap();
+    std::fs::copy(
+        root(&format!("scenarios/baselines/{name}.json")),
+        dir.join(format!("baselines/{name}.json")),
+    )
+    .unwrap();
+    p
+}
+
+/// A defect of the world: `knob` of `world.unmodeled` set to `f(its value)` in copies of the
+/// statistical-budget scenarios. Its signature is the floor: what the true parameters themselves
+/// get on held-out poses (`workspace_floor_mm`), which no defect of the code can move.
+fn world_fault(what: &str, knob: &str, f: fn(f64) -> f64, expect: &[Catcher]) {
+    let dir = tempdir(&format!("world-{knob}"));
+    let paths: Vec<String> = STATISTICAL_BUDGET
+        .iter()
+        .map(|name| {
+            edited_copy(&dir, name, &|v| {
+                let u = &mut v["world"]["unmodeled"][knob];
+                let was = u.as_f64().unwrap_or_else(|| panic!("{name}: no {knob}"));
+                *u = Value::from(f(was));
+            })
+            .display()
+            .to_string()
+        })
+        .collect();
+    fails_on(what, &[], &paths, expect);
 }
 
 /// A BallFinder that reports every centre 1 mm too far along the view ray.
 #[test]
 fn a_finder_biased_along_the_ray_by_1_mm_fails() {
-    fails_with("finder-bias-mm=1");
+    code_fault(
+        "finder-bias-mm=1",
+        &[
+            caught("regression", "BallFinder on", "bias_along_mm", "fail"),
+            caught("theory", "BallFinder on", "bias along the ray, mm", "fail"),
+        ],
+    );
 }
 
 /// A BallFinder that fits a ball 1 % larger than the fixture.
 #[test]
 fn a_finder_radius_1_percent_off_fails() {
-    fails_with("finder-radius-scale=1.01");
+    code_fault(
+        "finder-radius-scale=1.01",
+        &[caught(
+            "regression",
+            "BallFinder on",
+            "bias_along_mm",
+            "fail",
+        )],
+    );
 }
 
-/// The finder's back-projection with a focal length 0.5 % off: a scale error of every centre.
+/// The robot file the finder reads with a focal length 0.5 % off: a scale error of every centre.
 #[test]
 fn a_focal_length_half_a_percent_off_fails() {
-    fails_with("finder-focal-scale=1.005");
+    code_fault(
+        "finder-focal-scale=1.005",
+        &[caught("regression", "BallFinder on", "median_mm", "fail")],
+    );
 }
 
 /// The calibration with the elbow's tie (Robonaut's `a4 = -a3`, the robot file's second) of the
@@ -95,31 +234,103 @@ fn a_focal_length_half_a_percent_off_fails() {
 /// aimed, an error rather than a failed expectation.)
 #[test]
 fn a_tie_of_the_wrong_sign_fails() {
-    fails_with("flip-tie=1");
+    code_fault(
+        "flip-tie=1",
+        &[caught("regression", "Full", "workspace_mm", "fail")],
+    );
 }
 
 /// A parameter (the shoulder's joint offset) left out of every calibration mode.
 #[test]
 fn a_parameter_left_out_of_a_mode_fails() {
-    fails_with("leave-out=arm.theta2");
+    code_fault(
+        "leave-out=arm.theta2",
+        &[caught("regression", "", "workspace_mm", "fail")],
+    );
+}
+
+/// The truth metric `workspace_mm` computed a fifth too small: wrong in the good direction, a
+/// calibration that looks better than it is. It must fail as an improvement (the baseline stale),
+/// not pass.
+#[test]
+fn a_truth_metric_wrong_in_the_good_direction_fails() {
+    code_fault(
+        "workspace-scale=0.8",
+        &[caught("regression", "", "workspace_mm", "improved")],
+    );
 }
 
 /// The world's joint compliance changed by half.
 #[test]
 fn the_compliance_changed_by_half_fails() {
-    fails_on("compliance-scale=1.5", &STATISTICAL_BUDGET);
+    world_fault(
+        "compliance x1.5",
+        "compliance_deg_per_nm",
+        |x| 1.5 * x,
+        &[caught("regression", "", "workspace_floor_mm", "fail")],
+    );
 }
 
 /// The world's joint reading noise changed by half.
 #[test]
 fn the_joint_noise_changed_by_half_fails() {
-    fails_on("joint-noise-scale=1.5", &STATISTICAL_BUDGET);
+    world_fault(
+        "joint noise x1.5",
+        "joint_noise_deg",
+        |x| 1.5 * x,
+        &[caught("regression", "", "mean_error_mm", "fail")],
+    );
 }
 
 /// The world's grasp variation changed by half.
 #[test]
 fn the_grasp_variation_changed_by_half_fails() {
-    fails_on("grasp-scale=1.5", &STATISTICAL_BUDGET);
+    world_fault(
+        "grasp x1.5",
+        "grasp_sigma_mm",
+        |x| 1.5 * x,
+        &[caught("regression", "", "mean_error_mm", "fail")],
+    );
+}
+
+/// A world made kinder: its joint compliance silently switched off. Every error it leaves out
+/// makes the calibration look better than the robot's would be; it must fail as an improvement.
+#[test]
+fn a_world_made_kinder_fails() {
+    world_fault(
+        "compliance off",
+        "compliance_deg_per_nm",
+        |_| 0.0,
+        &[caught("regression", "", "workspace_floor_mm", "improved")],
+    );
+}
+
+/// A baseline holds the product's own numbers: one written with a seeded defect is refused before
+/// anything runs (exit 2), and nothing is written; a defect the flag does not know is an error
+/// naming it.
+#[test]
+fn a_baseline_is_never_written_with_a_defect() {
+    let dir = tempdir("no-baseline");
+    let p = edited_copy(&dir, "jpl_table6", &|_| {});
+    std::fs::remove_file(dir.join("baselines/jpl_table6.json")).unwrap();
+    let out = handeye(&[
+        "suite",
+        "-q",
+        p.to_str().unwrap(),
+        "--update-baseline",
+        "--inject-fault",
+        "finder-bias-mm=1",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--update-baseline with --inject-fault"),
+        "{err}"
+    );
+    assert!(!dir.join("baselines/jpl_table6.json").exists());
+    let out = handeye(&["suite", "-q", "--inject-fault", "gremlins=1"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("gremlins"));
 }
 
 /// Sixteen world seeds none of the bundled scenarios uses: every expectation still holds (the

@@ -241,19 +241,12 @@ fn a_failed_expectation_exits_1_and_shows_in_junit() {
     assert_eq!(xml.matches("<failure").count(), 0, "{xml}");
     let (out, _) = suite_exits(&p, &["--allow-unjudged"], 0);
     assert!(out.contains("1 not judged"));
-    // A baseline holds the product's own numbers: one written with a seeded defect or another
-    // weighting is refused before anything runs (exit 2), and nothing is written.
-    for extra in [
-        ["--inject-fault", "finder-bias-mm=1"],
-        ["--weighting", "finder"],
-    ] {
-        let (_, err) = suite_exits(&p, &["--update-baseline", extra[0], extra[1]], 2);
-        assert!(
-            err.contains(&format!("--update-baseline with {}", extra[0])),
-            "{err}"
-        );
-        assert!(!dir.join("baselines/small_jpl.json").exists());
-    }
+    // A baseline holds the product's own numbers: one written with another weighting is refused
+    // before anything runs (exit 2), and nothing is written (with a seeded defect:
+    // tests/sensitivity.rs; the product has no such flag).
+    let (_, err) = suite_exits(&p, &["--update-baseline", "--weighting", "finder"], 2);
+    assert!(err.contains("--update-baseline with --weighting"), "{err}");
+    assert!(!dir.join("baselines/small_jpl.json").exists());
     // Write a baseline for the small scenario, then judge it: every regression check holds.
     suite_exits(&p, &["--update-baseline"], 0);
     let written: Value = serde_json::from_str(
@@ -373,10 +366,6 @@ fn bad_scenarios_are_errors_naming_the_field() {
         (vec!["suite", "no/such/dir", "-q"], "no/such/dir"),
         (vec!["suite", "-q", "--seeds", "0"], "--seeds"),
         (vec!["suite", "-q", "--seeds", "9-3"], "--seeds"),
-        (
-            vec!["suite", "-q", "--inject-fault", "gremlins=1"],
-            "gremlins",
-        ),
     ] {
         let out = handeye(&args);
         assert_eq!(out.status.code(), Some(2), "{args:?}");

@@ -2,7 +2,6 @@
 
 use super::progress::Progress;
 use super::{emit, CliResult};
-use crate::scenario::faults::Faults;
 use crate::scenario::run::{run_keeping_data, RunOptions};
 use crate::scenario::{export::write_datasets, model_mismatch, Measurement, Scenario};
 use std::path::PathBuf;
@@ -50,10 +49,8 @@ pub fn run(args: SimulateArgs) -> CliResult {
     let t0 = std::time::Instant::now();
     let p = |n: &str, i: usize, t: usize| progress.update(n, i, t);
     let opts = RunOptions {
-        faults: &Faults::default(),
         progress: &p,
-        sweep: None,
-        weighting: None,
+        ..RunOptions::quiet()
     };
     let (_, data) = run_keeping_data(&sc, &opts)?;
     let sim_s = t0.elapsed().as_secs_f64();

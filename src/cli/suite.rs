@@ -6,6 +6,7 @@ use super::{emit, CliResult};
 use crate::io::write_atomic;
 use crate::report::suite::{failures, junit, sweep_table, table, unjudged};
 use crate::scenario::baseline::{path_for, Baseline};
+#[cfg(feature = "fault-injection")]
 use crate::scenario::faults::Faults;
 use crate::scenario::run::RunOptions;
 use crate::scenario::summary::ScenarioSummary;
@@ -46,8 +47,10 @@ pub struct SuiteArgs {
     /// snapshot's); the other checks are still judged.
     #[arg(long)]
     update_baseline: bool,
-    /// Seed a defect (testing the suite's sensitivity only): NAME=VALUE, e.g. finder-bias-mm=1.
-    #[arg(long, hide = true)]
+    /// Seed a defect (the sensitivity test's; only in a build with the `fault-injection` feature):
+    /// NAME=VALUE, e.g. finder-bias-mm=1.
+    #[cfg(feature = "fault-injection")]
+    #[arg(long)]
     inject_fault: Vec<String>,
     /// Exit 0 even when checks could not be judged (one seed, no baseline): they are still
     /// printed and counted as not judged, never as passes.
@@ -154,6 +157,7 @@ pub fn parse_weighting(s: &str) -> anyhow::Result<crate::calib::Weighting> {
     }
 }
 
+#[cfg(feature = "fault-injection")]
 fn faults_of(specs: &[String]) -> anyhow::Result<Faults> {
     let mut f = Faults::default();
     for s in specs {
@@ -179,20 +183,26 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
         .iter()
         .map(|sc| parse_seeds(args.seeds.as_deref(), sc))
         .collect::<Result<_, _>>()?;
-    let faults = faults_of(&args.inject_fault)?;
     let weighting = args.weighting.as_deref().map(parse_weighting).transpose()?;
-    if args.update_baseline && (faults.any() || weighting.is_some()) {
+    #[cfg(feature = "fault-injection")]
+    let faults = faults_of(&args.inject_fault)?;
+    #[cfg(feature = "fault-injection")]
+    let seeded = faults.any();
+    #[cfg(not(feature = "fault-injection"))]
+    let seeded = false;
+    if args.update_baseline && (seeded || weighting.is_some()) {
         return Err(anyhow::Error::msg(format!(
             "--update-baseline with {}: a baseline holds the product's own numbers under its \
              defaults; run it without that option",
-            if faults.any() {
+            if seeded {
                 "--inject-fault"
             } else {
                 "--weighting"
             }
         )));
     }
-    if faults.any() {
+    #[cfg(feature = "fault-injection")]
+    if seeded {
         eprintln!("warning: defects seeded on purpose: {faults:?}");
     }
     let progress = Progress::new(args.quiet);
@@ -201,6 +211,7 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
         let name = sc.file.name.clone();
         let p = |n: &str, i: usize, t: usize| progress.update(&format!("{name}: {n}"), i, t);
         let opts = RunOptions {
+            #[cfg(feature = "fault-injection")]
             faults: &faults,
             progress: &p,
             sweep: None,
@@ -321,10 +332,9 @@ pub fn run_one(args: RunArgs) -> CliResult {
     let progress = Progress::new(args.quiet);
     let p = |n: &str, i: usize, t: usize| progress.update(n, i, t);
     let opts = RunOptions {
-        faults: &Faults::default(),
         progress: &p,
-        sweep: None,
         weighting,
+        ..RunOptions::quiet()
     };
     let (r, data) =
         run_seeds(&sc, &seeds, &opts, true).map_err(|e| anyhow::Error::msg(e.to_string()))?;
@@ -403,10 +413,9 @@ pub fn run_sweep_cmd(args: SweepArgs) -> CliResult {
     let progress = Progress::new(args.quiet);
     let p = |n: &str, i: usize, t: usize| progress.update(n, i, t);
     let opts = RunOptions {
-        faults: &Faults::default(),
         progress: &p,
         sweep: Some((&sizes, trials)),
-        weighting: None,
+        ..RunOptions::quiet()
     };
     let (r, _) = run_seeds(&sc, &seeds, &opts, false)
         .map_err(|e| anyhow::Error::msg(format!("{}: sweep: {e}", args.scenario.display())))?;
@@ -481,10 +490,8 @@ pub fn run_fit_budget(args: FitBudgetArgs) -> CliResult {
     let progress = Progress::new(args.quiet);
     let p = |n: &str, i: usize, t: usize| progress.update(n, i, t);
     let opts = RunOptions {
-        faults: &Faults::default(),
         progress: &p,
-        sweep: None,
-        weighting: None,
+        ..RunOptions::quiet()
     };
     let fit = crate::scenario::fit::fit_scale(
         &sc,

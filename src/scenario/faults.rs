@@ -1,11 +1,18 @@
 //! Defects seeded on purpose, to show that the suite fails on them (its sensitivity, the evidence
-//! rules' "a regression test must fail on a regression"). Never part of a scenario file: a run
-//! takes them from [`super::run::RunOptions`], and the CLI only from the hidden `--inject-fault`
-//! flag of `handeye suite`, which the sensitivity tests use.
+//! rules' "a regression test must fail on a regression"). Compiled only with the
+//! `fault-injection` cargo feature: the product (`cargo build --release`, `cargo install`) has
+//! neither this module nor the `--inject-fault` flag of `handeye suite` that sets it, and the
+//! runner's path holds no hook. The sensitivity test (`tests/sensitivity.rs`,
+//! `required-features = ["fault-injection"]`) builds with it.
+//!
+//! These are defects of the code: of what the BallFinder is told or reports, of the calibration's
+//! model, of a truth metric. A defect of the world (an error source larger, smaller or switched
+//! off) is a scenario edit instead, and the test makes it in a copy of the scenario file.
 
-use crate::robot::{Intrinsics, Robot, TieRelation};
-use crate::sim::WorldConfig;
-use nalgebra::Vector3;
+use super::run::RowResult;
+use super::Scenario;
+use crate::calib::{CalibOptions, Observation, Selection};
+use crate::robot::{Robot, TieRelation};
 
 /// The defects of one run (none by default).
 #[derive(Clone, Debug, PartialEq)]
@@ -14,18 +21,15 @@ pub struct Faults {
     pub finder_bias_along_ray_m: f64,
     /// The BallFinder told a ball radius this many times the fixture's.
     pub finder_radius_scale: f64,
-    /// The BallFinder's back-projection with focal lengths this many times the camera's.
+    /// The robot file the finder reads with focal lengths this many times the camera's.
     pub finder_focal_scale: f64,
     /// The calibration's robot with this tie (index into the robot file's ties) of the wrong sign.
     pub flip_tie: Option<usize>,
     /// This parameter left out of every calibration mode.
     pub leave_out: Option<String>,
-    /// World knobs scaled: joint compliance, joint reading noise, grasp variation.
-    pub compliance_scale: f64,
-    /// See `compliance_scale`.
-    pub joint_noise_scale: f64,
-    /// See `compliance_scale`.
-    pub grasp_scale: f64,
+    /// The truth metric `workspace_mm` of every row computed this many times too large (below 1:
+    /// wrong in the good direction, a world that looks better than it is).
+    pub workspace_scale: f64,
 }
 
 impl Default for Faults {
@@ -36,21 +40,22 @@ impl Default for Faults {
             finder_focal_scale: 1.0,
             flip_tie: None,
             leave_out: None,
-            compliance_scale: 1.0,
-            joint_noise_scale: 1.0,
-            grasp_scale: 1.0,
+            workspace_scale: 1.0,
         }
     }
 }
 
+const NAMES: &str = "finder-bias-mm, finder-radius-scale, finder-focal-scale, flip-tie, \
+                     leave-out, workspace-scale";
+
 impl Faults {
     /// Parses one `--inject-fault` value (`finder-bias-mm=1`, `finder-radius-scale=1.01`,
-    /// `finder-focal-scale=1.005`, `flip-tie=0`, `leave-out=arm.theta1`, `compliance-scale=1.5`,
-    /// `joint-noise-scale=1.5`, `grasp-scale=1.5`) into `self`.
+    /// `finder-focal-scale=1.005`, `flip-tie=0`, `leave-out=arm.theta1`, `workspace-scale=0.97`)
+    /// into `self`.
     pub fn add(&mut self, spec: &str) -> Result<(), String> {
         let (k, v) = spec
             .split_once('=')
-            .ok_or_else(|| format!("fault `{spec}`: give NAME=VALUE"))?;
+            .ok_or_else(|| format!("fault `{spec}`: give NAME=VALUE (one of {NAMES})"))?;
         let num = || {
             v.parse::<f64>()
                 .ok()
@@ -68,15 +73,8 @@ impl Faults {
                 )
             }
             "leave-out" => self.leave_out = Some(v.to_string()),
-            "compliance-scale" => self.compliance_scale = num()?,
-            "joint-noise-scale" => self.joint_noise_scale = num()?,
-            "grasp-scale" => self.grasp_scale = num()?,
-            _ => {
-                return Err(format!(
-                "fault `{k}`: not one of finder-bias-mm, finder-radius-scale, finder-focal-scale, \
-                     flip-tie, leave-out, compliance-scale, joint-noise-scale, grasp-scale"
-            ))
-            }
+            "workspace-scale" => self.workspace_scale = num()?,
+            _ => return Err(format!("fault `{k}`: not one of {NAMES}")),
         }
         Ok(())
     }
@@ -86,48 +84,56 @@ impl Faults {
         *self != Faults::default()
     }
 
-    /// The world with its knobs scaled.
-    pub fn world(&self, w: &WorldConfig) -> WorldConfig {
-        let mut w = w.clone();
-        w.unmodeled.compliance_deg_per_nm *= self.compliance_scale;
-        w.unmodeled.joint_noise_deg *= self.joint_noise_scale;
-        w.unmodeled.grasp_sigma_mm *= self.grasp_scale;
-        w
-    }
-
-    /// The intrinsics and radius the BallFinder is told.
-    pub fn finder_view(&self, k: &Intrinsics, radius: f64) -> (Intrinsics, f64) {
-        let mut k = *k;
-        k.fx *= self.finder_focal_scale;
-        k.fy *= self.finder_focal_scale;
-        (k, radius * self.finder_radius_scale)
-    }
-
-    /// A found centre as the defective finder reports it.
-    pub fn finder_output(&self, c: Vector3<f64>) -> Vector3<f64> {
-        if self.finder_bias_along_ray_m == 0.0 {
-            return c;
+    /// The scenario as the measuring step reads it: its robot file's focal lengths and fixture
+    /// radii scaled (None: no such defect; the world renders with the true ones either way).
+    pub fn measured_with(&self, sc: &Scenario) -> Option<Scenario> {
+        if self.finder_focal_scale == 1.0 && self.finder_radius_scale == 1.0 {
+            return None;
         }
-        c + c.normalize() * self.finder_bias_along_ray_m
+        let mut s = sc.clone();
+        if let Some(st) = s.robot.stereo.as_mut() {
+            st.intrinsics.fx *= self.finder_focal_scale;
+            st.intrinsics.fy *= self.finder_focal_scale;
+        }
+        for r in &mut s.robot.fixture_radii {
+            *r *= self.finder_radius_scale;
+        }
+        Some(s)
     }
 
-    /// The robot the calibration works with (the world keeps the true one). A robot without that
-    /// tie is left as it is (the defect does not apply to it).
-    pub fn calibration_robot(&self, robot: &Robot) -> Result<Robot, String> {
-        let mut r = robot.clone();
-        if let Some(t) = self.flip_tie.and_then(|k| r.ties.get_mut(k)) {
+    /// The found centres as a biased finder reports them.
+    pub fn report(&self, obs: &mut [Observation]) {
+        if self.finder_bias_along_ray_m == 0.0 {
+            return;
+        }
+        for o in obs {
+            o.measured += o.measured.normalize() * self.finder_bias_along_ray_m;
+        }
+    }
+
+    /// The calibration's robot and options with the defects of the model: a tie of the wrong
+    /// sign, a parameter left out of the mode (each where the robot has it; the world keeps the
+    /// true robot).
+    pub fn calibration(&self, robot: &mut Robot, opts: &mut CalibOptions) {
+        if let Some(t) = self.flip_tie.and_then(|k| robot.ties.get_mut(k)) {
             t.relation = match t.relation {
                 TieRelation::Equal => TieRelation::Opposite,
                 TieRelation::Opposite => TieRelation::Equal,
             };
         }
-        Ok(r)
+        let left_out = self
+            .leave_out
+            .clone()
+            .filter(|n| robot.rig.param_index(n).is_some());
+        if let (Some(p), Selection::Mode { extras, .. }) = (left_out, &mut opts.selection) {
+            extras.remove.push(p);
+        }
     }
 
-    /// The parameter to leave out of a calibration of `robot`, if it has it.
-    pub fn left_out(&self, robot: &Robot) -> Option<String> {
-        self.leave_out
-            .clone()
-            .filter(|n| robot.rig.param_index(n).is_some())
+    /// The rows as a defective truth metric computes them.
+    pub fn rows(&self, rows: &mut [RowResult]) {
+        for r in rows {
+            r.workspace_mm *= self.workspace_scale;
+        }
     }
 }

@@ -5,6 +5,7 @@
 pub mod baseline;
 pub mod expect;
 pub mod export;
+#[cfg(feature = "fault-injection")]
 pub mod faults;
 pub mod file;
 pub mod fit;
@@ -820,6 +821,7 @@ pub fn run_seeds(
         let progress =
             |stage: &str, d: usize, t: usize| (opts.progress)(&format!("{tag}: {stage}"), d, t);
         let o = run::RunOptions {
+            #[cfg(feature = "fault-injection")]
             faults: opts.faults,
             progress: &progress,
             sweep: opts.sweep,

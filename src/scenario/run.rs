@@ -11,6 +11,7 @@
 //! Data flows one way: scenario -> world -> depth maps -> detections -> observations -> calibration
 //! -> evaluation -> [`SeedReport`].
 
+#[cfg(feature = "fault-injection")]
 use super::faults::Faults;
 use super::metrics::{self, FinderErrors, Nees};
 use super::{
@@ -232,7 +233,8 @@ pub struct RunData {
 
 /// How to run.
 pub struct RunOptions<'a> {
-    /// Defects seeded on purpose (none in normal runs).
+    /// Defects seeded on purpose (none in normal runs; only with the `fault-injection` feature).
+    #[cfg(feature = "fault-injection")]
     pub faults: &'a Faults,
     /// `progress(stage, done, total)` for long stages.
     pub progress: &'a (dyn Fn(&str, usize, usize) + Sync),
@@ -243,10 +245,12 @@ pub struct RunOptions<'a> {
 }
 
 impl RunOptions<'_> {
-    /// No faults, no progress.
+    /// No progress, the defaults (and no faults).
     pub fn quiet() -> RunOptions<'static> {
+        #[cfg(feature = "fault-injection")]
         static NONE: std::sync::OnceLock<Faults> = std::sync::OnceLock::new();
         RunOptions {
+            #[cfg(feature = "fault-injection")]
             faults: NONE.get_or_init(Faults::default),
             progress: &|_, _, _| {},
             sweep: None,
@@ -290,7 +294,6 @@ pub fn measure(
     data: &SimDataset,
     seed_params: &Params,
     finder: &FinderConfig,
-    faults: &Faults,
 ) -> Result<(Vec<Observation>, DetectionSummary), ScenarioError> {
     let robot = &sc.robot;
     let invalid = |m: String| ScenarioError::Invalid {
@@ -343,14 +346,13 @@ pub fn measure(
                             let map = f.depth.as_ref().ok_or_else(|| {
                                 format!("frame {} has no depth map to measure", p.id)
                             })?;
-                            let (k, r) =
-                                faults.finder_view(&stereo.intrinsics, robot.fixture_radii[arm]);
+                            let (k, r) = (&stereo.intrinsics, robot.fixture_radii[arm]);
                             let prediction = robot
                                 .rig
                                 .fixture_in_eye_of(seed_params, arm, &a.reading, &p.reading_head)
                                 .map_err(|e| e.to_string());
-                            out.push(measure_frame(map, &k, r, prediction, finder).map(|found| {
-                                obs.measured = faults.finder_output(found.center);
+                            out.push(measure_frame(map, k, r, prediction, finder).map(|found| {
+                                obs.measured = found.center;
                                 obs.covariance = found.covariance;
                                 obs.radius = found.radius;
                                 obs
@@ -419,25 +421,21 @@ pub fn options(spec: &CalibrateSpec) -> CalibOptions {
 }
 
 /// The robot and options a `calibrate` step runs with: the scenario's robot and [`options`] (with
-/// `weighting` instead of the default, if given), with the defects of `faults` (a wrong tie, a
-/// parameter left out) where they apply.
+/// the run's weighting instead of the default, if given).
 fn calibration_setup(
     sc: &Scenario,
     spec: &CalibrateSpec,
-    faults: &Faults,
-    weighting: Option<crate::calib::Weighting>,
-) -> Result<(Robot, CalibOptions), String> {
-    let robot = faults.calibration_robot(&sc.robot)?;
+    run: &RunOptions,
+) -> (Robot, CalibOptions) {
+    #[cfg_attr(not(feature = "fault-injection"), allow(unused_mut))]
+    let mut robot = sc.robot.clone();
     let mut opts = options(spec);
-    if let Some(w) = weighting {
+    if let Some(w) = run.weighting {
         opts.weighting = w;
     }
-    if let (Some(p), Selection::Mode { extras, .. }) =
-        (faults.left_out(&sc.robot), &mut opts.selection)
-    {
-        extras.remove.push(p);
-    }
-    Ok((robot, opts))
+    #[cfg(feature = "fault-injection")]
+    run.faults.calibration(&mut robot, &mut opts);
+    (robot, opts)
 }
 
 /// The start of an experiment or sweep: a set of the robot file, or an earlier experiment's
@@ -523,7 +521,15 @@ impl Timeline<'_> {
                 measured.push((part, self.finder.clone()));
             }
             for (part, finder) in measured {
-                let (obs, mut summary) = measure(sc, &part, &aim, &finder, self.opts.faults)?;
+                #[cfg(feature = "fault-injection")]
+                let (obs, mut summary) = {
+                    let told = self.opts.faults.measured_with(sc);
+                    let (mut obs, s) = measure(told.as_ref().unwrap_or(sc), &part, &aim, &finder)?;
+                    self.opts.faults.report(&mut obs);
+                    (obs, s)
+                };
+                #[cfg(not(feature = "fault-injection"))]
+                let (obs, mut summary) = measure(sc, &part, &aim, &finder)?;
                 if sc.file.measurement == Measurement::Depth {
                     summary.errors = metrics::finder_errors(sc, &part, &obs);
                 }
@@ -575,8 +581,7 @@ impl Timeline<'_> {
                         .collect();
                     &kept
                 };
-                let (robot, o) = calibration_setup(sc, c, self.opts.faults, self.opts.weighting)
-                    .map_err(|m| self.invalid(format!("experiments[{ei}].calibrate"), m))?;
+                let (robot, o) = calibration_setup(sc, c, self.opts);
                 let cal =
                     calibrate(&robot, &start, &start_name, train, &o, None).map_err(|err| {
                         self.invalid(
@@ -729,15 +734,6 @@ pub fn run_keeping_data(
     opts: &RunOptions,
 ) -> Result<(SeedReport, RunData), ScenarioError> {
     let t0 = std::time::Instant::now();
-    let faulty;
-    let sc = if opts.faults.any() {
-        let mut s = sc.clone();
-        s.file.world = opts.faults.world(&s.file.world);
-        faulty = s;
-        &faulty
-    } else {
-        sc
-    };
     let mut tl = Timeline {
         sc,
         world: sc.world()?,
@@ -752,6 +748,8 @@ pub fn run_keeping_data(
         tl.capture_ready()?;
         rows.extend(tl.run_experiment(ei)?);
     }
+    #[cfg(feature = "fault-injection")]
+    opts.faults.rows(&mut rows);
     tl.capture_ready()?;
     let sweep = match &sc.file.sweep {
         Some(spec) => {
@@ -810,7 +808,7 @@ pub fn run_sweep(
         ));
     }
     let (base, _) = evaluate(&sc.robot, start, test);
-    let (robot, copts) = calibration_setup(sc, &spec.calibrate, opts.faults, opts.weighting)?;
+    let (robot, copts) = calibration_setup(sc, &spec.calibrate, opts);
     let draws = SweepDraws {
         sc,
         spec,
