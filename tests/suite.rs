@@ -692,3 +692,45 @@ fn a_simulated_dataset_on_disk_is_detected_and_calibrated_like_a_real_one() {
         "{text}"
     );
 }
+
+/// The theory checks hold on any seeds, not only the bundled ones: the ideal world's (the fit's
+/// held-out error over its floor, the finder's bias and bound, the calibration's NEES against its
+/// chi-square law) on three disjoint sets of sixteen seeds. (Before the finder reported its
+/// covariance by the sandwich over its own pixels, the NEES ratio was 0.98, 0.78 and 0.67 on these
+/// sets and the last failed: the finder claimed about 35 % too much variance.)
+#[test]
+fn the_theory_checks_hold_on_three_disjoint_seed_sets() {
+    for seeds in ["1-16", "101-116", "301-316"] {
+        let dir = tempdir(&format!("theory-{seeds}"));
+        let json = dir.join("suite.json");
+        let out = handeye(&[
+            "suite",
+            "-q",
+            "scenarios/robonaut_ideal.json",
+            "--seeds",
+            seeds,
+            "--json",
+            json.to_str().unwrap(),
+        ]);
+        assert!(
+            matches!(out.status.code(), Some(0 | 1)),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let checks = v["scenarios"][0]["checks"].as_array().unwrap();
+        let theory: Vec<&Value> = checks.iter().filter(|c| c["kind"] == "theory").collect();
+        assert!(
+            theory.iter().any(|c| c["metric"] == "NEES") && theory.len() >= 10,
+            "seeds {seeds}: {} theory checks",
+            theory.len()
+        );
+        for c in theory {
+            assert_eq!(
+                c["verdict"], "pass",
+                "seeds {seeds}: {} {}: {}",
+                c["subject"], c["metric"], c["rule"]
+            );
+        }
+    }
+}

@@ -98,9 +98,37 @@ pub fn ls_covariance(
     if n == 0 {
         return None;
     }
-    // The correlated part: rho is the autocorrelation of a w x w box, so
-    // sum_ij h_i h_j^T rho_ij = (1 / w^2) sum_k S_k S_k^T, where S_k sums h = c g / s^2 over the
-    // window at k (every window position that overlaps the pixels): separable running sums.
+    // The correlated part: rho is the autocorrelation of a w x w box.
+    let px: Vec<(i64, i64, Vector3<f64>)> = cells
+        .iter()
+        .enumerate()
+        .filter_map(|(i, c)| c.map(|(g, sd)| ((i % cw) as i64, (i / cw) as i64, g * sd)))
+        .collect();
+    let b = white_part + box_correlated_sum(&px, window);
+    let ai = a.try_inverse()?;
+    Some((ai * b * ai, n))
+}
+
+/// `sum_ij h_i h_j^T rho_ij` over pixels `(u, v, h_i)` (each pixel at most once), with
+/// `rho = (w - |du|)(w - |dv|) / w^2` the autocorrelation of white noise averaged over a w x w
+/// box: `(1 / w^2) sum_k S_k S_k^T`, where `S_k` sums h over the window at k (every window position
+/// that overlaps the pixels), by separable running sums over the pixels' bounding box.
+pub(crate) fn box_correlated_sum(px: &[(i64, i64, Vector3<f64>)], window: usize) -> Matrix3<f64> {
+    let mut b = Matrix3::zeros();
+    if px.is_empty() {
+        return b;
+    }
+    let (u0, v0) = px
+        .iter()
+        .fold((i64::MAX, i64::MAX), |(u, v), p| (u.min(p.0), v.min(p.1)));
+    let (u1, v1) = px
+        .iter()
+        .fold((i64::MIN, i64::MIN), |(u, v), p| (u.max(p.0), v.max(p.1)));
+    let (cw, ch) = ((u1 - u0 + 1) as usize, (v1 - v0 + 1) as usize);
+    let mut cells = vec![Vector3::zeros(); cw * ch];
+    for (u, v, h) in px {
+        cells[(v - v0) as usize * cw + (u - u0) as usize] += h;
+    }
     let w = window.max(1);
     let (gw_, gh_) = (cw + w - 1, ch + w - 1);
     let mut rows = vec![Vector3::zeros(); gw_ * ch];
@@ -108,19 +136,14 @@ pub fn ls_covariance(
         let mut acc = Vector3::zeros();
         for x in 0..gw_ {
             if x < cw {
-                if let Some((g, c)) = cells[y * cw + x] {
-                    acc += g * c;
-                }
+                acc += cells[y * cw + x];
             }
             if x >= w && x - w < cw {
-                if let Some((g, c)) = cells[y * cw + x - w] {
-                    acc -= g * c;
-                }
+                acc -= cells[y * cw + x - w];
             }
             rows[y * gw_ + x] = acc;
         }
     }
-    let mut b = white_part;
     for x in 0..gw_ {
         let mut acc = Vector3::zeros();
         for y in 0..gh_ {
@@ -133,8 +156,7 @@ pub fn ls_covariance(
             b += acc * acc.transpose() / (w * w) as f64;
         }
     }
-    let ai = a.try_inverse()?;
-    Some((ai * b * ai, n))
+    b
 }
 
 #[cfg(test)]

@@ -154,6 +154,8 @@ pub(crate) struct RayDepth {
     pub aa: f64,
     pub inv_len: f64,
     pub z: f64,
+    /// Its pixel (column, row) in the map.
+    pub px: (u32, u32),
     /// On the coarser grid the fit uses while its centre is still moving: even rows and columns
     /// of the full map, or every fourth of a subsample's.
     pub coarse: bool,
@@ -333,6 +335,7 @@ pub(crate) fn gather(
                     aa,
                     inv_len: 1.0 / aa.sqrt(),
                     z,
+                    px: (u, v),
                     coarse: u % (2 * step) == 0 && v % (2 * step) == 0,
                 });
             }
@@ -520,7 +523,12 @@ fn refine_on(
         f += g * g.transpose() / (sigma * sigma);
         ss += e * e;
     }
-    let cov = f.try_inverse()? * cfg.noise_correlation_px.powi(2);
+    let cov = if subsample {
+        // Screening only ranks candidates: the N / w^2 rule.
+        f.try_inverse()? * cfg.noise_correlation_px.powi(2)
+    } else {
+        fit_covariance(&rays, &chosen, &model, &c, r, s, &f, cfg)?
+    };
     let rms = (ss / rows.len() as f64).sqrt();
     // Trust: enough of the visible cap, and residuals like the noise.
     let expected =
@@ -549,6 +557,45 @@ fn refine_on(
         independent: rows.len() as f64 / cfg.noise_correlation_px.powi(2),
         sigma_1m: s,
     })
+}
+
+/// The covariance of the known-radius fit's centre under noise correlated over the matcher's
+/// window (`noise_correlation_px` times `correlation_scale`, w): the sandwich `A^-1 B A^-1` over the fit's pixels
+/// ([`super::crb::ls_covariance`]'s, with the scale the fit measured), times
+/// `N / (N - tr(A^-1 B))`. The `N / w^2` rule, `A^-1 w^2`, counts every pixel with a whole window
+/// of correlated neighbours inside the cap; on a ball a few windows across, most windows cross
+/// its rim and the rule overstates the variance. And the residuals' scale `s` is measured after
+/// the fit has absorbed part of the noise: `E[sum r^2] = s^2 (N - tr(A^-1 B))` for N pixels, so
+/// the scale is raised by that share (for white noise, the familiar N / (N - 3)). None if
+/// singular or if the fit absorbed nearly everything (fewer than 2 independent pixels' worth left).
+#[allow(clippy::too_many_arguments)]
+fn fit_covariance(
+    rays: &[RayDepth],
+    chosen: &[usize],
+    model: &Model,
+    c: &Vector3<f64>,
+    r: f64,
+    s: f64,
+    a: &Matrix3<f64>,
+    cfg: &FinderConfig,
+) -> Option<Matrix3<f64>> {
+    let px: Vec<(i64, i64, Vector3<f64>)> = chosen
+        .iter()
+        .filter_map(|&i| {
+            let rd = &rays[i];
+            let (_, g, _) = model.predict(rd, c, r)?;
+            Some((rd.px.0 as i64, rd.px.1 as i64, g / (s * rd.z * rd.z)))
+        })
+        .collect();
+    let n = px.len() as f64;
+    let w = ((cfg.noise_correlation_px * cfg.correlation_scale).round() as usize).max(1);
+    let b = super::crb::box_correlated_sum(&px, w);
+    let ai = a.try_inverse()?;
+    let absorbed = (ai * b).trace();
+    if n - absorbed < 2.0 {
+        return None;
+    }
+    Some(ai * b * ai * (n / (n - absorbed)))
 }
 
 /// A few robust Gauss-Newton steps over centre and radius from the known-radius solution, on its

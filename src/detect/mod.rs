@@ -69,6 +69,13 @@ pub enum Preset {
 pub const SGBM_FLATTENING: f64 = 0.5;
 /// See [`SGBM_FLATTENING`].
 pub const SGBM_VERTICAL_LAG_PX: f64 = 0.65;
+/// OpenCV's StereoSGBM correlates its errors farther than its block: its paths carry each
+/// pixel's cost along whole rows and diagonals. The finder's covariance takes its window this
+/// many times the block (`FinderConfig::correlation_scale`). Measured once, on the ideal world
+/// with the rendered head (`scenarios/studies/robonaut_ideal_matcher.json`), seed 1, DS1: 1.1 (a
+/// 10 px box for the 9 px block) leaves the error over the reported covariance at 1.02 (1.12 with
+/// the block's own 9 px, 0.93 with 11 px).
+pub const SGBM_CORRELATION_SCALE: f64 = 1.1;
 
 /// BallFinder settings. Lengths in metres.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
@@ -150,6 +157,10 @@ pub struct FinderConfig {
     /// The stereo matcher's window, px: its noise is correlated over it, so the centre's covariance
     /// grows by its square (N pixels carry the information of N / window^2 independent ones).
     pub noise_correlation_px: f64,
+    /// The reported covariance takes the noise correlated over a box of this many times
+    /// `noise_correlation_px` (1: a block matcher's own window; more for a matcher whose errors
+    /// spread farther, [`SGBM_CORRELATION_SCALE`]).
+    pub correlation_scale: f64,
     /// Depth noise at 1 m, m: `sigma_z(z) = sigma_z_1m z^2` (for weights and the reported
     /// covariance when too few pixels estimate it); 0 = estimate from the residuals.
     pub sigma_z_at_1m_m: f64,
@@ -180,6 +191,7 @@ impl Default for FinderConfig {
             max_incidence_deg: 70.0,
             robust_k: 3.0,
             noise_correlation_px: 1.0,
+            correlation_scale: 1.0,
             sigma_z_at_1m_m: 0.0,
         }
     }
@@ -190,17 +202,20 @@ impl FinderConfig {
     /// from the camera's description (1 px when unknown); the depth noise level is estimated from
     /// each fit's residuals, never given.
     pub fn for_camera(stereo: &crate::robot::Stereo) -> FinderConfig {
-        let (flattening, vertical_lag_px) = match stereo.matcher {
-            Some(crate::robot::StereoMatcher::OpencvSgbm) => {
-                (SGBM_FLATTENING, SGBM_VERTICAL_LAG_PX)
-            }
-            Some(crate::robot::StereoMatcher::BlockMatching) => (1.0, 0.0),
-            None => (0.0, 0.0),
+        let (flattening, vertical_lag_px, correlation_scale) = match stereo.matcher {
+            Some(crate::robot::StereoMatcher::OpencvSgbm) => (
+                SGBM_FLATTENING,
+                SGBM_VERTICAL_LAG_PX,
+                SGBM_CORRELATION_SCALE,
+            ),
+            Some(crate::robot::StereoMatcher::BlockMatching) => (1.0, 0.0, 1.0),
+            None => (0.0, 0.0, 1.0),
         };
         FinderConfig {
             noise_correlation_px: stereo.matcher_window_px.unwrap_or(1.0),
             flattening,
             vertical_lag_px,
+            correlation_scale,
             ..FinderConfig::default()
         }
     }
@@ -227,6 +242,7 @@ impl FinderConfig {
         pos("cell_m", self.cell_m)?;
         pos("robust_k", self.robust_k)?;
         pos("noise_correlation_px", self.noise_correlation_px)?;
+        pos("correlation_scale", self.correlation_scale)?;
         pos("radius_tolerance", self.radius_tolerance)?;
         if !(0.0..=1.0).contains(&self.min_region_fraction) {
             return Err(format!(

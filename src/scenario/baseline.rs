@@ -136,6 +136,7 @@ pub fn metrics_of(s: &ScenarioSummary) -> Vec<(String, &'static str, &Stat, Wors
                 ("sd_along_mm", &d.sd_along_mm, Higher),
                 ("bias_across_mm", &d.bias_across_mm, Higher),
                 ("bound_ratio", &d.bound_ratio, Higher),
+                ("reported_ratio", &d.reported_ratio, Either),
                 ("gross_fraction", &d.gross_fraction, Higher),
                 ("median_total_mm", &d.median_total_mm, Higher),
                 ("second_order_mm", &d.second_order_mm, Either),

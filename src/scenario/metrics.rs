@@ -107,6 +107,10 @@ pub struct FinderErrors {
     /// noise and quantisation, [`crate::detect::crb::ls_covariance`]) and 2.366 the median of a
     /// chi-square of 3 degrees of freedom: 1 for a finder at the bound.
     pub bound_ratio: f64,
+    /// The error over the covariance the finder itself reported, `sqrt(median(e^T C^-1 e) /
+    /// 2.366)`: 1 for an honest one, below 1 for one that claims too much uncertainty (its
+    /// calibration then weighs the data too little and its NEES runs low), above for too little.
+    pub reported_ratio: f64,
     /// Fraction of the found centres more than 10 of their bound's standard deviations off
     /// (`e^T C^-1 e > 100`, the dataset's median bias along the rays taken out first): a partly
     /// hidden ball, a wrong object.
@@ -151,6 +155,8 @@ struct FrameError {
     z: f64,
     /// Whether it is nearer the distractor than the fixture (None without one).
     wrong: Option<bool>,
+    /// `e^T C^-1 e` with C the covariance the finder reported (None without one).
+    reported: Option<f64>,
 }
 
 /// The finder's errors on a dataset's found centres.
@@ -216,6 +222,10 @@ pub fn finder_errors(
                 bound,
                 z: app.z,
                 wrong,
+                reported: o
+                    .covariance
+                    .and_then(|c| c.try_inverse())
+                    .map(|inv| (e.transpose() * inv * e)[0]),
             })
         })
         .collect();
@@ -264,6 +274,14 @@ pub fn finder_errors(
             f64::NAN
         } else {
             (median(whitened.clone()) / CHI2_3_MEDIAN).sqrt()
+        },
+        reported_ratio: {
+            let r: Vec<f64> = per.iter().filter_map(|p| p.reported).collect();
+            if r.is_empty() {
+                f64::NAN
+            } else {
+                (median(r) / CHI2_3_MEDIAN).sqrt()
+            }
         },
         gross_fraction: fraction(&gross, 100.0),
         median_total_mm: median(per.iter().map(|p| p.total).collect()) * 1e3,

@@ -176,6 +176,8 @@ pub struct FinderSummary {
     pub bias_across_mm: Stat,
     /// The truth: error over the bound (1 = at the bound).
     pub bound_ratio: Stat,
+    /// The truth: error over the finder's own reported covariance (1 = honest).
+    pub reported_ratio: Stat,
     /// The truth: fraction of found centres more than 10 bound standard deviations off.
     pub gross_fraction: Stat,
     /// The truth: median distance from the true centre (stereo head's calibration error
@@ -402,6 +404,7 @@ pub fn summarize(
                     sd_along_mm: e(&|x| x.sd_along_mm),
                     bias_across_mm: e(&|x| x.bias_across_mm),
                     bound_ratio: e(&|x| x.bound_ratio),
+                    reported_ratio: e(&|x| x.reported_ratio),
                     gross_fraction: e(&|x| x.gross_fraction),
                     median_total_mm: e(&|x| x.median_total_mm),
                     second_order_mm: e(&|x| x.second_order_mm),
