@@ -204,7 +204,8 @@ fn the_default_finder_reaches_the_cramer_rao_bound_without_bias() {
             if bias.abs() >= 0.2 {
                 failures.push(format!("{tag}: bias along the ray {bias:+.2} sd"));
             }
-            // The covariance the finder reports is the bound's (it computes it the same way).
+            // The covariance the finder reports (the sandwich over its pixels, with the noise
+            // level given here) is near the error it makes.
             let rep = s.reported_along / s.sd_along;
             if !(0.7..=2.2).contains(&rep) {
                 failures.push(format!("{tag}: reported sd / actual sd = {rep:.2}"));

@@ -245,7 +245,7 @@ fn a_tie_of_the_wrong_sign_fails() {
 fn a_parameter_left_out_of_a_mode_fails() {
     code_fault(
         "leave-out=arm.theta2",
-        &[caught("regression", "", "workspace_mm", "fail")],
+        &[caught("regression", "Full", "workspace_mm", "fail")],
     );
 }
 

@@ -693,7 +693,7 @@ fn a_simulated_dataset_on_disk_is_detected_and_calibrated_like_a_real_one() {
     );
 }
 
-/// The theory checks hold on any seeds, not only the bundled ones: the ideal world's (the fit's
+/// The theory checks hold on other seeds than the bundled ones (1-8): the ideal world's (the fit's
 /// held-out error over its floor, the finder's bias and bound, the calibration's NEES against its
 /// chi-square law) on three disjoint sets of sixteen seeds. (Before the finder reported its
 /// covariance by the sandwich over its own pixels, the NEES ratio was 0.98, 0.78 and 0.67 on these

@@ -30,8 +30,9 @@ pub struct DetectArgs {
     /// The paper's finder or the default.
     #[arg(long, value_enum, default_value = "default")]
     preset: Preset,
-    /// The stereo matcher's window, px (its noise is correlated over it, which scales the
-    /// reported covariance; default: the dataset's camera record, else the robot file's, else 1).
+    /// The stereo matcher's window, px (its noise is correlated over it: the reported covariance
+    /// assumes a box of this size; default: the dataset's camera record, else the robot file's,
+    /// else 1; at most 64).
     #[arg(long)]
     matcher_window_px: Option<f64>,
     /// Where to write detections.json (default: the dataset directory).

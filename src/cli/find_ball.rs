@@ -37,7 +37,8 @@ pub struct FindBallArgs {
     /// The paper's finder or the default.
     #[arg(long, value_enum, default_value = "default")]
     preset: Preset,
-    /// The stereo matcher's window, px (its noise correlation; scales the reported covariance).
+    /// The stereo matcher's window, px (its noise is correlated over it: the reported covariance
+    /// assumes a box of this size; at most 64).
     #[arg(long, default_value_t = 1.0)]
     matcher_window_px: f64,
     /// Print JSON.

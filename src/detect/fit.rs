@@ -505,7 +505,7 @@ fn refine_on(
     if !converged {
         return None;
     }
-    // Covariance at the solution: (J^T W J)^-1 from the final rows, times the noise correlation.
+    // The covariance at the solution, from the final rows (`fit_covariance`).
     let mut rows: Vec<(f64, Vector3<f64>, f64)> = Vec::new();
     for &i in &chosen {
         let rd = &rays[i];
@@ -527,7 +527,12 @@ fn refine_on(
         // Screening only ranks candidates: the N / w^2 rule.
         f.try_inverse()? * cfg.noise_correlation_px.powi(2)
     } else {
-        fit_covariance(&rays, &chosen, &model, &c, r, s, &f, cfg)?
+        // A fit whose pixels barely span one window (the sandwich singular, or nearly all its
+        // noise absorbed) keeps the rule rather than being dropped.
+        match fit_covariance(&rays, &chosen, &model, &c, r, s, given == 0.0, &f, cfg) {
+            Some(cov) => cov,
+            None => f.try_inverse()? * cfg.noise_correlation_px.powi(2),
+        }
     };
     let rms = (ss / rows.len() as f64).sqrt();
     // Trust: enough of the visible cap, and residuals like the noise.
@@ -566,8 +571,9 @@ fn refine_on(
 /// of correlated neighbours inside the cap; on a ball a few windows across, most windows cross
 /// its rim and the rule overstates the variance. And the residuals' scale `s` is measured after
 /// the fit has absorbed part of the noise: `E[sum r^2] = s^2 (N - tr(A^-1 B))` for N pixels, so
-/// the scale is raised by that share (for white noise, the familiar N / (N - 3)). None if
-/// singular or if the fit absorbed nearly everything (fewer than 2 independent pixels' worth left).
+/// the scale is raised by that share (for white noise, the familiar N / (N - 3)) when it was
+/// `estimated` (a given noise level absorbs nothing). None if singular or if the fit absorbed
+/// nearly everything (fewer than 2 independent pixels' worth left).
 #[allow(clippy::too_many_arguments)]
 fn fit_covariance(
     rays: &[RayDepth],
@@ -576,6 +582,7 @@ fn fit_covariance(
     c: &Vector3<f64>,
     r: f64,
     s: f64,
+    estimated: bool,
     a: &Matrix3<f64>,
     cfg: &FinderConfig,
 ) -> Option<Matrix3<f64>> {
@@ -595,7 +602,7 @@ fn fit_covariance(
     if n - absorbed < 2.0 {
         return None;
     }
-    Some(ai * b * ai * (n / (n - absorbed)))
+    Some(ai * b * ai * if estimated { n / (n - absorbed) } else { 1.0 })
 }
 
 /// A few robust Gauss-Newton steps over centre and radius from the known-radius solution, on its

@@ -154,8 +154,9 @@ pub struct FinderConfig {
     /// row's disparity a little way down: the surface it reports sits this many pixels below the
     /// true one. The fit reads each pixel as seen along the ray this far above it.
     pub vertical_lag_px: f64,
-    /// The stereo matcher's window, px: its noise is correlated over it, so the centre's covariance
-    /// grows by its square (N pixels carry the information of N / window^2 independent ones).
+    /// The stereo matcher's window, px: its noise is correlated over it (the flattening model's
+    /// window, and with `correlation_scale` the box the reported covariance's sandwich assumes;
+    /// roughly, N pixels carry the information of N / window^2 independent ones).
     pub noise_correlation_px: f64,
     /// The reported covariance takes the noise correlated over a box of this many times
     /// `noise_correlation_px` (1: a block matcher's own window; more for a matcher whose errors
@@ -243,6 +244,13 @@ impl FinderConfig {
         pos("robust_k", self.robust_k)?;
         pos("noise_correlation_px", self.noise_correlation_px)?;
         pos("correlation_scale", self.correlation_scale)?;
+        if self.noise_correlation_px * self.correlation_scale > 64.0 {
+            return Err(format!(
+                "noise_correlation_px x correlation_scale = {}: at most 64 px (no stereo matcher \
+                 correlates its errors farther)",
+                self.noise_correlation_px * self.correlation_scale
+            ));
+        }
         pos("radius_tolerance", self.radius_tolerance)?;
         if !(0.0..=1.0).contains(&self.min_region_fraction) {
             return Err(format!(

@@ -55,7 +55,7 @@ pub struct Baseline {
     /// How it was written.
     pub written_by: String,
     /// The commit of the repository holding the scenario when it was written (`+dirty`: with
-    /// changes not committed), when git could say.
+    /// changes not committed to files other than baselines), when git could say.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub commit: Option<String>,
     /// Every metric by `subject :: metric`.
@@ -247,8 +247,14 @@ impl Baseline {
             // Changes to baselines are not the code's: a run that rewrites several writes one
             // after the other.
             let dirty = git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| {
-                s.lines()
-                    .any(|l| !l.contains("/baselines/") && !l.contains(" baselines/"))
+                s.lines().any(|l| {
+                    // "XY path" (a rename, "XY from -> to", always counts).
+                    let path = l.get(3..).unwrap_or(l);
+                    let baseline = !path.contains(" -> ")
+                        && path.ends_with(".json")
+                        && path.rsplit('/').nth(1) == Some("baselines");
+                    !baseline
+                })
             });
             if dirty {
                 format!("{head}+dirty")

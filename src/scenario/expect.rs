@@ -606,14 +606,8 @@ pub fn regression_check(
     };
     // The interval that passes, both sides.
     let (lo, hi) = match worse {
-        Worse::Away => {
-            let (a, b) = ((base.mean.abs() - tol).max(0.0), base.mean.abs() + tol);
-            if base.mean < 0.0 {
-                (-b, -a)
-            } else {
-                (a, b)
-            }
-        }
+        // Only the distance from zero is judged (a bias of either sign, within |baseline| + tol).
+        Worse::Away => (-(base.mean.abs() + tol), base.mean.abs() + tol),
         _ => (base.mean - tol, base.mean + tol),
     };
     Check {

@@ -27,7 +27,7 @@ pub struct Faults {
     pub flip_tie: Option<usize>,
     /// This parameter left out of every calibration mode.
     pub leave_out: Option<String>,
-    /// The truth metric `workspace_mm` of every row computed this many times too large (below 1:
+    /// The truth metric `workspace_mm` of every experiment's row computed this many times too large (below 1:
     /// wrong in the good direction, a world that looks better than it is).
     pub workspace_scale: f64,
 }
