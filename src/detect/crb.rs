@@ -67,9 +67,8 @@ pub fn ls_covariance(
 ) -> Option<(Matrix3<f64>, usize)> {
     let cos_min = max_incidence_deg.to_radians().cos();
     let (u0, u1, v0, v1) = super::region::sphere_bounds(k, c, r);
-    let (cw, ch) = ((u1 - u0) as usize, (v1 - v0) as usize);
-    // Per pixel of the box: (g / s^2, correlated sd), or none.
-    let mut cells: Vec<Option<(Vector3<f64>, f64)>> = vec![None; cw * ch];
+    // Per pixel used: its place and `c g / s^2` (its correlated part's weight).
+    let mut px: Vec<(i64, i64, Vector3<f64>)> = Vec::new();
     let mut a = Matrix3::zeros();
     let mut white_part = Matrix3::zeros();
     let mut n = 0;
@@ -91,7 +90,7 @@ pub fn ls_covariance(
             a += g * g.transpose() / s2;
             let gw = g / s2;
             white_part += gw * gw.transpose() * (sq * sq);
-            cells[(v - v0) as usize * cw + (u - u0) as usize] = Some((gw, sc));
+            px.push((u as i64, v as i64, gw * sc));
             n += 1;
         }
     }
@@ -99,11 +98,6 @@ pub fn ls_covariance(
         return None;
     }
     // The correlated part: rho is the autocorrelation of a w x w box.
-    let px: Vec<(i64, i64, Vector3<f64>)> = cells
-        .iter()
-        .enumerate()
-        .filter_map(|(i, c)| c.map(|(g, sd)| ((i % cw) as i64, (i / cw) as i64, g * sd)))
-        .collect();
     let b = white_part + box_correlated_sum(&px, window);
     let ai = a.try_inverse()?;
     Some((ai * b * ai, n))

@@ -506,11 +506,11 @@ fn refine_on(
         return None;
     }
     // The covariance at the solution, from the final rows (`fit_covariance`).
-    let mut rows: Vec<(f64, Vector3<f64>, f64)> = Vec::new();
+    let mut rows: Vec<FitRow> = Vec::new();
     for &i in &chosen {
         let rd = &rays[i];
         if let Some((t, g, _)) = model.predict(rd, &c, r) {
-            rows.push((rd.z - t, g, rd.z * rd.z));
+            rows.push((rd.z - t, g, rd.z * rd.z, rd.px));
         }
     }
     if rows.len() < 10 {
@@ -518,7 +518,7 @@ fn refine_on(
     }
     let mut f = Matrix3::zeros();
     let mut ss = 0.0;
-    for (e, g, z2) in &rows {
+    for (e, g, z2, _) in &rows {
         let sigma = s * z2;
         f += g * g.transpose() / (sigma * sigma);
         ss += e * e;
@@ -529,7 +529,7 @@ fn refine_on(
     } else {
         // A fit whose pixels barely span one window (the sandwich singular, or nearly all its
         // noise absorbed) keeps the rule rather than being dropped.
-        match fit_covariance(&rays, &chosen, &model, &c, r, s, given == 0.0, &f, cfg) {
+        match fit_covariance(&rows, s, given == 0.0, &f, cfg) {
             Some(cov) => cov,
             None => f.try_inverse()? * cfg.noise_correlation_px.powi(2),
         }
@@ -564,6 +564,10 @@ fn refine_on(
     })
 }
 
+/// One pixel of a fit at its solution: residual along the ray, the depth's gradient in the
+/// centre, z^2, and the pixel (column, row).
+type FitRow = (f64, Vector3<f64>, f64, (u32, u32));
+
 /// The covariance of the known-radius fit's centre under noise correlated over the matcher's
 /// window (`noise_correlation_px` times `correlation_scale`, w): the sandwich `A^-1 B A^-1` over the fit's pixels
 /// ([`super::crb::ls_covariance`]'s, with the scale the fit measured), times
@@ -574,25 +578,17 @@ fn refine_on(
 /// the scale is raised by that share (for white noise, the familiar N / (N - 3)) when it was
 /// `estimated` (a given noise level absorbs nothing). None if singular or if the fit absorbed
 /// nearly everything (fewer than 2 independent pixels' worth left).
-#[allow(clippy::too_many_arguments)]
+/// `rows` are the fit's and `a` their information matrix.
 fn fit_covariance(
-    rays: &[RayDepth],
-    chosen: &[usize],
-    model: &Model,
-    c: &Vector3<f64>,
-    r: f64,
+    rows: &[FitRow],
     s: f64,
     estimated: bool,
     a: &Matrix3<f64>,
     cfg: &FinderConfig,
 ) -> Option<Matrix3<f64>> {
-    let px: Vec<(i64, i64, Vector3<f64>)> = chosen
+    let px: Vec<(i64, i64, Vector3<f64>)> = rows
         .iter()
-        .filter_map(|&i| {
-            let rd = &rays[i];
-            let (_, g, _) = model.predict(rd, c, r)?;
-            Some((rd.px.0 as i64, rd.px.1 as i64, g / (s * rd.z * rd.z)))
-        })
+        .map(|(_, g, z2, (u, v))| (*u as i64, *v as i64, g / (s * z2)))
         .collect();
     let n = px.len() as f64;
     let w = ((cfg.noise_correlation_px * cfg.correlation_scale).round() as usize).max(1);

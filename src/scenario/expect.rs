@@ -672,18 +672,29 @@ fn paired_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str
         return not_judged(Kind::Theory, subject, metric, "one seed: no standard error");
     };
     let slack = t_se + 0.01 * b.mean;
+    theory_at_most(
+        subject,
+        metric,
+        m,
+        slack,
+        format!(
+            "{what}: paired mean difference {m:+.3} mm <= {slack:.3} mm (t(n-1, 0.99) standard errors of {n} seeds, plus 1 % of {:.2} mm)",
+            b.mean
+        ),
+    )
+}
+
+/// A theory check that `value` is at most `hi`, as `rule` says.
+fn theory_at_most(subject: String, metric: &str, value: f64, hi: f64, rule: String) -> Check {
     Check {
         kind: Kind::Theory,
         subject,
         metric: metric.into(),
-        value: m,
+        value,
         lo: f64::NEG_INFINITY,
-        hi: slack,
-        rule: format!(
-            "{what}: paired mean difference {m:+.3} mm <= {slack:.3} mm (t(n-1, 0.99) standard errors of {n} seeds, plus 1 % of {:.2} mm)",
-            b.mean
-        ),
-        verdict: Verdict::of(m <= slack),
+        hi,
+        rule,
+        verdict: Verdict::of(value <= hi),
         note: None,
     }
 }
@@ -762,20 +773,16 @@ fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) ->
             ));
             continue;
         };
-        out.push(Check {
-            kind: Kind::Theory,
+        out.push(theory_at_most(
             subject,
-            metric: metric.into(),
-            value: m,
-            lo: f64::NEG_INFINITY,
-            hi: slack,
-            rule: format!(
+            metric,
+            m,
+            slack,
+            format!(
                 "20 planned poses within 10 % of 60 random: paired mean {:.3} - 1.1 x {:.3} = {m:+.3} mm <= {slack:.3} mm (t(n-1, 0.99) standard errors of {n} seeds)",
                 p20.mean, r60.mean
             ),
-            verdict: Verdict::of(m <= slack),
-            note: None,
-        });
+        ));
     }
     out
 }
