@@ -33,6 +33,7 @@ fn day2(n: usize, seed: u64) -> (Robot, Vec<Observation>) {
     let noise = PointNoise {
         lateral: 0.0005,
         along_ray: 0.002,
+        range_power: 0.0,
     };
     let obs = point_observations(&robot, &truth, &poses, &noise, seed, "n");
     (robot, obs)

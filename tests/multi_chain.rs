@@ -19,6 +19,7 @@ fn load(name: &str) -> Robot {
 const NOISE: PointNoise = PointNoise {
     lateral: 0.0005,
     along_ray: 0.002,
+    range_power: 0.0,
 };
 
 /// Uniform readings within a chain's limits.

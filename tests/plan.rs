@@ -6,8 +6,8 @@ mod common;
 
 use common::{assert_fails, assert_ok, handeye, ok_json, tempdir};
 use handeye::plan::{
-    criterion_of, greedy, order_for_travel, path_length, reject, sample_candidates, Candidate,
-    Criterion,
+    criterion_of, greedy, greedy_robust, order_for_travel, path_length, reject, sample_candidates,
+    Candidate, Criterion, NoiseFit, NoiseSource,
 };
 use handeye::robot::{ChainId, Robot};
 use handeye::sim::poses::PoseOptions;
@@ -92,6 +92,111 @@ fn greedy_d_optimal_takes_the_best_block_first_and_beats_random_choices() {
         better >= 195,
         "planned log det {planned} beats only {better} of 200 random sets"
     );
+}
+
+/// Scored under one model, the robust greedy is the plain greedy, pose for pose, for every
+/// criterion. Under two (the second: half the candidates ten times noisier, which the first does
+/// not know), it gives up a little of the first model's criterion for much of the second's.
+#[test]
+fn the_robust_greedy_is_the_plain_one_for_one_model_and_guards_the_models_it_is_told() {
+    let a = blocks(60, 6, 11);
+    for c in [
+        Criterion::D,
+        Criterion::A,
+        Criterion::E,
+        Criterion::O1,
+        Criterion::O4,
+    ] {
+        let base = DMatrix::zeros(6, 6);
+        assert_eq!(
+            greedy_robust(&[&a], 12, c, &base),
+            greedy(&a, 12, c),
+            "{c:?}"
+        );
+    }
+    let b: Vec<DMatrix<f64>> = a
+        .iter()
+        .enumerate()
+        .map(|(i, m)| if i % 2 == 0 { m * 0.1 } else { m.clone() })
+        .collect();
+    let logdet = |blocks: &[DMatrix<f64>], set: &[usize]| info(blocks, set).determinant().ln();
+    let plain = greedy(&a, 12, Criterion::D);
+    let robust = greedy_robust(&[&a, &b], 12, Criterion::D, &DMatrix::zeros(6, 6));
+    let (pa, pb) = (logdet(&a, &plain), logdet(&b, &plain));
+    let (ra, rb) = (logdet(&a, &robust), logdet(&b, &robust));
+    eprintln!("plain: {pa:.3} / {pb:.3}; robust: {ra:.3} / {rb:.3}");
+    // The plain choice is the better one for the model it knows, the robust one for the other,
+    // and the robust one wins on the two together (the sum of the logs it maximises).
+    assert!(pa >= ra, "{pa} < {ra}");
+    assert!(
+        rb > pb + 1.0,
+        "robust {rb} against plain {pb} under the second model"
+    );
+    assert!(ra + rb > pa + pb);
+}
+
+/// The noise model fitted to a sensor's measurements is that sensor's: exactly from the
+/// covariances it reports; from the residuals of the true model within sampling error (600
+/// poses at 0.57-1.80 m: the fitted standard deviation at 1 m has a standard error of about 5 %
+/// and the range power one of about 0.18, so the bounds are three to four of them; measured:
+/// 1.9 % and 0.19 off along the ray, 5.8 % and 0.12 across).
+#[test]
+fn a_noise_model_fitted_to_a_sensors_measurements_is_that_sensors_law() {
+    use handeye::sim::noise::PointNoise;
+    let robot = Robot::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/robots/ur5e_fixed_camera.json"
+    ))
+    .unwrap();
+    let truth = robot.params(None).unwrap();
+    let sensor = PointNoise {
+        lateral: 0.0003,
+        along_ray: 0.0015,
+        range_power: 2.0,
+    };
+    let (cands, _) =
+        sample_candidates(&robot, truth, 600, 3, &PoseOptions::default(), false).unwrap();
+    let mut r = StdRng::seed_from_u64(9);
+    let mut with_cov = Vec::new();
+    for (i, c) in cands.iter().enumerate() {
+        let p = robot
+            .rig
+            .fixture_in_eye(truth, &c.q_arm, &c.q_head)
+            .unwrap();
+        let (m, cov) = sensor.sample(&p, &mut r);
+        with_cov.push(handeye::base::Observation {
+            id: format!("{i}"),
+            arm: 0,
+            radius: None,
+            q_arm: c.q_arm.clone(),
+            q_head: c.q_head.clone(),
+            measured: m,
+            covariance: Some(cov),
+        });
+    }
+    let f = NoiseFit::from_covariances(&with_cov).unwrap();
+    eprintln!("from covariances: {f:?}");
+    assert_eq!(f.source, NoiseSource::Covariances);
+    // The law holds at the measured point, the covariance's at the true one: a 1e-3 relative
+    // difference in range at most.
+    assert!((f.along_at_1m_m / 0.0015 - 1.0).abs() < 0.01, "{f:?}");
+    assert!((f.across_at_1m_m / 0.0003 - 1.0).abs() < 0.01, "{f:?}");
+    assert!((f.along_power - 2.0).abs() < 0.02 && (f.across_power - 2.0).abs() < 0.02);
+    let bare: Vec<_> = with_cov
+        .into_iter()
+        .map(|mut o| {
+            o.covariance = None;
+            o
+        })
+        .collect();
+    assert!(NoiseFit::from_covariances(&bare).is_err());
+    let f = NoiseFit::from_residuals(&robot, truth, &bare, 0.0).unwrap();
+    eprintln!("from residuals: {f:?}");
+    assert_eq!(f.source, NoiseSource::Residuals);
+    assert!((f.along_at_1m_m / 0.0015 - 1.0).abs() < 0.2, "{f:?}");
+    assert!((f.across_at_1m_m / 0.0003 - 1.0).abs() < 0.2, "{f:?}");
+    assert!((f.along_power - 2.0).abs() < 0.6, "{f:?}");
+    assert!((f.across_power - 2.0).abs() < 0.6, "{f:?}");
 }
 
 #[test]
@@ -330,4 +435,102 @@ fn planned_poses_calibrate_no_worse_than_random_ones_in_both_studies() {
             .count(),
         9
     );
+}
+
+/// `plan` takes its measurement model from the last session: the model error of the `--start`
+/// result, and with `--noise-from` the noise fitted to that session's data (here a CSV log
+/// without covariances: its residuals under the result, which hold the model error already).
+/// Without the result such a log has nothing to fit, and the error says what to give.
+#[test]
+fn plan_takes_its_measurement_model_from_the_last_calibration_and_its_data() {
+    let m = env!("CARGO_MANIFEST_DIR");
+    let dir = tempdir("plan_noise_from");
+    let robot = format!("{m}/fixtures/panda_mdh.json");
+    let log = format!("{m}/fixtures/panda_log.csv");
+    let result = dir.join("result.json");
+    assert_ok(&handeye(&[
+        "calibrate",
+        "--robot",
+        &robot,
+        "--data",
+        &log,
+        "--deg",
+        "--mode",
+        "full",
+        "--camera-mount",
+        "--out",
+        result.to_str().unwrap(),
+    ]));
+    // The log's residuals are what its 2 mm fallback noise explains (a model error of 0): give
+    // the result a model error to read.
+    let mut cal: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&result).unwrap()).unwrap();
+    let model = 0.0042;
+    cal["model_error_sigma_m"] = serde_json::Value::from(model);
+    std::fs::write(&result, serde_json::to_string(&cal).unwrap()).unwrap();
+    let out = dir.join("poses.csv");
+    let plan = |extra: &[&str]| {
+        let mut a = vec![
+            "plan",
+            "--robot",
+            &robot,
+            "--mode",
+            "daily",
+            "--poses",
+            "8",
+            "--candidates",
+            "200",
+            "--deg",
+            "--json",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        a.extend_from_slice(extra);
+        handeye(&a)
+    };
+    let start = ["--start", result.to_str().unwrap()];
+    let v = ok_json(&plan(&start));
+    assert_eq!(v["measurement"]["model_sigma_m"].as_f64(), Some(model));
+    assert!(v["measurement"]["fitted"].is_null());
+    assert_eq!(v["measurement"]["robust_factor"].as_f64(), Some(3.0));
+    let v = ok_json(&plan(&[&start[..], &["--noise-from", &log]].concat()));
+    let fit = &v["measurement"]["fitted"];
+    assert_eq!(fit["source"], "residuals", "{v}");
+    assert_eq!(fit["measurements"].as_u64(), Some(40), "{fit}");
+    assert!(fit["along_at_1m_m"].as_f64().unwrap() > 0.0);
+    assert_eq!(v["measurement"]["model_sigma_m"].as_f64(), Some(0.0));
+    // --model-sigma-mm overrides; --robust 1 scores the assumed model alone.
+    let v = ok_json(&plan(
+        &[&start[..], &["--model-sigma-mm", "2", "--robust", "1"]].concat(),
+    ));
+    assert_eq!(v["measurement"]["model_sigma_m"].as_f64(), Some(0.002));
+    assert_eq!(v["measurement"]["robust_factor"].as_f64(), Some(1.0));
+    assert_fails(
+        &plan(&["--noise-from", &log]),
+        &["give that result as --start"],
+    );
+    assert_fails(&plan(&["--robust", "0.5"]), &["--robust 0.5"]);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The planner on a robot and a sensor it was not written for (a UR5e with a fixed camera whose
+/// noise grows with the square of the range and is 5 times larger along the ray than across, its
+/// measurement model taken from an earlier session's data): the study passes every check on its
+/// 32 seeds, 20 planned poses within 10 % of 60 random ones among them.
+#[test]
+fn the_planner_holds_on_a_robot_and_a_sensor_it_was_not_written_for() {
+    let m = env!("CARGO_MANIFEST_DIR");
+    let out = handeye(&[
+        "suite",
+        "-q",
+        &format!("{m}/scenarios/studies/ur5e_planned_mismatched_noise.json"),
+    ]);
+    assert_ok(&out);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("all 1 scenario(s) pass"), "{text}");
+    assert!(
+        text.contains("20 planned poses within 10 % of 60 random"),
+        "{text}"
+    );
+    assert!(text.contains("standard errors of 32 seeds"), "{text}");
 }

@@ -14,7 +14,10 @@
 //! scenarios would render every frame again for each such defect, minutes of CI apiece). The
 //! suite must exit 1 and the check meant to catch the defect must be among those failed: a world
 //! made kinder or a truth metric wrong in the good direction must fail as an improvement (the
-//! baseline stale), not pass. The whole default suite on other seeds is the specificity test.
+//! baseline stale), not pass. A defect of the planner (a measurement model that is not the
+//! sensor's) is an edit of a planned-against-random study's variant, caught by its
+//! `planned_vs_random` theory checks. The whole default suite on other seeds is the specificity
+//! test.
 
 mod common;
 
@@ -75,8 +78,9 @@ const fn caught(
 }
 
 /// Runs the suite on `paths` with `extra` arguments; it must exit 1, and every one of `expect`
-/// must match a check that did not pass. Prints the checks that did not pass.
-fn fails_on(what: &str, extra: &[&str], paths: &[String], expect: &[Catcher]) {
+/// must match a check that did not pass. Prints the checks that did not pass; returns the run's
+/// JSON.
+fn fails_on(what: &str, extra: &[&str], paths: &[String], expect: &[Catcher]) -> Value {
     let dir = tempdir(&what.replace(|c: char| !c.is_ascii_alphanumeric(), "_"));
     let json = dir.join("suite.json");
     let mut args = vec!["suite", "-q", "--json", json.to_str().unwrap()];
@@ -139,6 +143,7 @@ fn fails_on(what: &str, extra: &[&str], paths: &[String], expect: &[Catcher]) {
         );
         eprintln!("  caught by {}", hits[0]);
     }
+    v
 }
 
 /// A defect of the code, seeded with `--inject-fault`, on the finder's and the calibration's
@@ -152,21 +157,25 @@ fn code_fault(fault: &str, expect: &[Catcher]) {
     fails_on(fault, &["--inject-fault", fault], &paths, expect);
 }
 
-/// A copy of the bundled scenario `name` in `dir`, edited by `edit`, with its robot file named by
-/// its absolute path and the bundled baseline beside it: the edited world is judged against the
+/// A copy of the bundled scenario `name` (under `scenarios/`, e.g. `robonaut_ideal` or
+/// `studies/jpl_planned_vs_random`) in `dir`, edited by `edit`, with its robot file named by its
+/// absolute path and the bundled baseline beside it: the edited world is judged against the
 /// bundled scenario's numbers.
 fn edited_copy(dir: &Path, name: &str, edit: &dyn Fn(&mut Value)) -> PathBuf {
-    let text = std::fs::read_to_string(root(&format!("scenarios/{name}.json"))).unwrap();
+    let file = root(&format!("scenarios/{name}.json"));
+    let text = std::fs::read_to_string(&file).unwrap();
     let mut v: Value = serde_json::from_str(&text).unwrap();
     let robot = v["robot"].as_str().unwrap().to_string();
-    v["robot"] = Value::from(root(&format!("scenarios/{robot}")));
+    let from = Path::new(&file).parent().unwrap();
+    v["robot"] = Value::from(from.join(robot).display().to_string());
     edit(&mut v);
-    let p = dir.join(format!("{name}.json"));
+    let stem = Path::new(name).file_name().unwrap().to_str().unwrap();
+    let p = dir.join(format!("{stem}.json"));
     std::fs::write(&p, serde_json::to_string_pretty(&v).unwrap()).unwrap();
     std::fs::create_dir_all(dir.join("baselines")).unwrap();
     std::fs::copy(
-        root(&format!("scenarios/baselines/{name}.json")),
-        dir.join(format!("baselines/{name}.json")),
+        from.join(format!("baselines/{stem}.json")),
+        dir.join(format!("baselines/{stem}.json")),
     )
     .unwrap();
     p
@@ -303,6 +312,81 @@ fn a_world_made_kinder_fails() {
         |_| 0.0,
         &[caught("regression", "", "workspace_floor_mm", "improved")],
     );
+}
+
+/// The verdicts of the checks of `v` (a suite's JSON) whose subject contains `subject`.
+fn verdicts_of<'a>(v: &'a Value, subject: &str) -> Vec<&'a str> {
+    v["scenarios"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|s| s["checks"].as_array().unwrap())
+        .filter(|c| c["subject"].as_str().unwrap_or("").contains(subject))
+        .map(|c| c["verdict"].as_str().unwrap_or(""))
+        .collect()
+}
+
+/// The planner written for its default sensor, on one that is not: the UR5e study's planned
+/// variant without the measurement model from the earlier session (the stereo sphere-fit model
+/// assumed) and scored under that model alone, as the planner was before it took its model from
+/// data. It plans worse than random draws at 15 and 20 poses, and its 20 poses miss 1.1 x 60
+/// random, on the study's 128 seeds.
+#[test]
+fn a_planner_that_assumes_its_default_sensor_fails() {
+    let dir = tempdir("planner-default-sensor");
+    let p = edited_copy(&dir, "studies/ur5e_planned_mismatched_noise", &|v| {
+        let var = &mut v["sweep"]["variants"][0];
+        var.as_object_mut().unwrap().remove("planned_noise_from");
+        var["planned_robust"] = Value::from(1.0);
+    });
+    fails_on(
+        "the default sensor's planner",
+        &[],
+        &[p.display().to_string()],
+        &[
+            caught(
+                "theory",
+                "20 training poses, planned",
+                "planned - random mean error, mm",
+                "fail",
+            ),
+            caught("theory", "20 planned (", "planned(20) / random(60)", "fail"),
+        ],
+    );
+}
+
+/// The planner regression of the Robonaut study: its model error left out
+/// (`planned_model_sigma_mm: 0`), so it plans for the finder's noise alone (the ball near the
+/// cameras) where 12 mm of model error dominates. Its 20 poses come to 1.15 x 60 random; the check
+/// needs more seeds than the rendered study's CI time allows to tell that from 1.10 (on 32 it
+/// passes by 0.0004), so the study runs here on 128 seeds with its depth maps replaced by points
+/// (the same world and error budget, no rendering: 90 s). The planner as bundled (12 mm) passes
+/// the same run.
+#[test]
+fn a_planner_without_its_model_error_fails() {
+    let dir = tempdir("planner-no-model-error");
+    let p = edited_copy(&dir, "studies/robonaut_planned_vs_random", &|v| {
+        v["measurement"] = Value::from("points");
+        let bundled = v["sweep"]["variants"][0].clone();
+        assert_eq!(bundled["planned_model_sigma_mm"].as_f64(), Some(12.0));
+        let mut none = bundled.clone();
+        none["name"] = Value::from("planned without model error");
+        none["planned_model_sigma_mm"] = Value::from(0.0);
+        v["sweep"]["variants"] = Value::from(vec![bundled, none]);
+    });
+    let v = fails_on(
+        "no model error in the plan",
+        &["--seeds", "1-128"],
+        &[p.display().to_string()],
+        &[caught(
+            "theory",
+            "20 planned (planned without model error)",
+            "planned(20) / random(60)",
+            "fail",
+        )],
+    );
+    let bundled = verdicts_of(&v, "20 planned (planned (D-optimal, 12.0 mm model error))");
+    assert_eq!(bundled, ["pass"], "the bundled planner on the same run");
 }
 
 /// A baseline holds the product's own numbers: one written with a seeded defect is refused before

@@ -30,6 +30,7 @@ pub fn observations(
     let noise = PointNoise {
         lateral: noise,
         along_ray: 4.0 * noise,
+        range_power: 0.0,
     };
     point_observations(robot, truth, &poses, &noise, 7, "bench-noise")
 }
@@ -49,6 +50,7 @@ pub fn observations_per_arm(
     let noise = PointNoise {
         lateral: noise,
         along_ray: 4.0 * noise,
+        range_power: 0.0,
     };
     let mut rng = StdRng::seed_from_u64(7);
     let q_in = |chain: ChainId, rng: &mut StdRng| -> Vec<f64> {

@@ -14,7 +14,8 @@ use std::process::ExitCode;
 #[derive(clap::Args, Debug)]
 #[command(after_help = "Examples:\n  \
 handeye plan --robot robots/jpl_modular_5dof.json --mode full --poses 20 --out poses.csv\n  \
-handeye plan --robot fixtures/panda_mdh.json --mode full --camera-mount --fixture --poses 30 \\\n    --candidates 4000 --criterion d --deg --out panda_poses.csv\n\n\
+handeye plan --robot fixtures/panda_mdh.json --mode full --camera-mount --fixture --poses 30 \\\n    --candidates 4000 --criterion d --deg --out panda_poses.csv\n  \
+handeye plan --robot fixtures/panda_mdh.json --start last.json --noise-from fixtures/panda_log.csv --deg \\\n    --mode daily --poses 20 --out poses.csv   # the measurement model from the last session\n\n\
 The CSV has `id` and one column per joint (the arm's, then the head's, aimed), radians or degrees with --deg: \
 the CSV log format without x,y,z. Run the poses, fill in the measured ball (or record a bag and import it), \
 and give the file to `calibrate`. Candidates are judged by the start model only: the ball in view in both \
@@ -50,7 +51,7 @@ pub struct PlanArgs {
     /// d (D-optimal, default), a, e, o1 or o4.
     #[arg(long, default_value = "d")]
     criterion: String,
-    /// Joint columns in degrees (output, and --from input).
+    /// Joint columns in degrees (output, and the --from and --noise-from CSV input).
     #[arg(long)]
     deg: bool,
     /// Skip the collision and occlusion checks (the ball in view is still required).
@@ -61,9 +62,23 @@ pub struct PlanArgs {
     #[arg(long)]
     prior: Option<String>,
     /// An isotropic model error added to the measurement model, mm: the model error your last
-    /// calibration reported (the errors the kinematic model does not describe).
-    #[arg(long, default_value_t = 0.0)]
-    model_sigma_mm: f64,
+    /// calibration reported (the errors the kinematic model does not describe). Default: the
+    /// `model_error_sigma_m` of the --start result file, else 0.
+    #[arg(long)]
+    model_sigma_mm: Option<f64>,
+    /// Fit the measurement noise to the data of an earlier session (a dataset directory or a CSV
+    /// log, as `calibrate --data`): along and across the view ray as powers of the range, from
+    /// the covariances the finder reported, or, for measurements without any, from the residuals
+    /// of the --start result (the calibration that data went into). Default: the stereo
+    /// sphere-fit model of the robot file's head.
+    #[arg(long)]
+    noise_from: Option<PathBuf>,
+    /// How far off the measurement model may be: candidates are scored under the models this
+    /// factor spans (each noise term this many times larger, all of it larger and smaller, the
+    /// range dependence a power off) and the poses good under all of them chosen; 1: the assumed
+    /// model alone.
+    #[arg(long, default_value_t = crate::plan::DEFAULT_ROBUST_FACTOR)]
+    robust: f64,
     /// Seed of the candidates.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -131,6 +146,104 @@ fn read_candidates(robot: &Robot, path: &PathBuf, deg: bool) -> anyhow::Result<V
         out.push(c);
     }
     Ok(out)
+}
+
+/// What a calibration result file says about its fit: its model error (m) and its effective
+/// parameter count, where it is a result file.
+fn result_fit(start: Option<&str>) -> anyhow::Result<Option<(Option<f64>, f64)>> {
+    let Some(path) = start.filter(|s| s.ends_with(".json")) else {
+        return Ok(None);
+    };
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| anyhow::Error::msg(format!("{path}: cannot read: {e}")))?;
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| anyhow::Error::msg(format!("{path}: not JSON: {e}")))?;
+    let model = v["model_error_sigma_m"]
+        .as_f64()
+        .filter(|m| m.is_finite() && *m >= 0.0);
+    let eff = v["effective_parameters"].as_f64().unwrap_or(0.0);
+    Ok(Some((model, eff)))
+}
+
+/// The measurement model `plan` assumes, from the options (see [`PlanArgs`]).
+fn measurement_model(
+    args: &PlanArgs,
+    robot: &Robot,
+    start: &crate::robot::Params,
+) -> anyhow::Result<MeasurementModel> {
+    if !(args.robust.is_finite() && args.robust >= 1.0) {
+        return Err(anyhow::Error::msg(format!(
+            "--robust {}: must be at least 1 (1: the assumed model alone)",
+            args.robust
+        )));
+    }
+    if let Some(m) = args.model_sigma_mm {
+        if !(m.is_finite() && m >= 0.0) {
+            return Err(anyhow::Error::msg(format!(
+                "--model-sigma-mm {m}: must be a non-negative number of mm"
+            )));
+        }
+    }
+    let fit = result_fit(args.start.as_deref())?;
+    let mut m = MeasurementModel {
+        robust_factor: args.robust,
+        model_sigma_m: fit.and_then(|f| f.0).unwrap_or(0.0),
+        ..MeasurementModel::default()
+    };
+    if let Some(path) = &args.noise_from {
+        let (obs, _) = super::data::load_observations(robot, path, args.deg, start)?;
+        let err = |e: String| anyhow::Error::msg(format!("--noise-from {}: {e}", path.display()));
+        if obs.iter().any(|o| o.covariance.is_some()) {
+            m.fitted = Some(crate::plan::NoiseFit::from_covariances(&obs).map_err(err)?);
+        } else {
+            let Some((_, eff)) = fit else {
+                return Err(err(
+                    "its measurements carry no covariances, so the noise is fitted to the residuals of the calibration they went into: give that result as --start RESULT.json".into(),
+                ));
+            };
+            m.fitted =
+                Some(crate::plan::NoiseFit::from_residuals(robot, start, &obs, eff).map_err(err)?);
+            // The residuals hold the model error already.
+            m.model_sigma_m = 0.0;
+        }
+    }
+    if let Some(mm) = args.model_sigma_mm {
+        m.model_sigma_m = mm / 1000.0;
+    }
+    Ok(m)
+}
+
+/// The measurement model in one line.
+fn describe(m: &MeasurementModel) -> String {
+    let noise = match &m.fitted {
+        Some(f) => format!(
+            "fitted to {} measurements' {} at {:.2}-{:.2} m: along the ray {:.3} mm x r^{:.2}, across {:.3} mm x r^{:.2} (r in m)",
+            f.measurements,
+            match f.source {
+                crate::plan::NoiseSource::Covariances => "covariances",
+                crate::plan::NoiseSource::Residuals => "residuals",
+            },
+            f.range_m[0],
+            f.range_m[1],
+            f.along_at_1m_m * 1e3,
+            f.along_power,
+            f.across_at_1m_m * 1e3,
+            f.across_power
+        ),
+        None => format!(
+            "the stereo sphere fit ({} px disparity noise)",
+            m.sigma_disparity_px
+        ),
+    };
+    let robust = if m.robust_factor > 1.0 {
+        format!("; scored under the models {}x off", m.robust_factor)
+    } else {
+        String::new()
+    };
+    format!(
+        "{noise}, plus {:.2} mm model error{robust}",
+        m.model_sigma_m * 1e3
+    )
 }
 
 /// Runs `handeye plan`.
@@ -201,14 +314,12 @@ pub fn run(args: PlanArgs) -> CliResult {
             !args.no_geometry_checks,
         )?,
     };
+    let measurement = measurement_model(&args, &robot, &start)?;
     let opts = PlanOptions {
         selection,
         poses: args.poses,
         criterion,
-        measurement: MeasurementModel {
-            model_sigma_m: args.model_sigma_mm / 1000.0,
-            ..MeasurementModel::default()
-        },
+        measurement,
         seed: args.seed,
         prior: args
             .prior
@@ -260,6 +371,7 @@ pub fn run(args: PlanArgs) -> CliResult {
     } else {
         emit(&format!(
             "wrote {}: {} poses from {} candidates ({} rejected by the start model `{start_name}`), {:?}-optimal: criterion {:.4}\n\
+             measurement model: {}\n\
              predicted error of the calibrated ball over the candidates (from the covariance): {:.3} mm RMS\n\
              free: {} ({} fixed as unidentifiable{}); rank {} of {}, condition {:.3e}\n\
              joint-space travel {:.2} rad (random order {:.2} rad); planned in {:.2} s\n",
@@ -269,6 +381,7 @@ pub fn run(args: PlanArgs) -> CliResult {
             rejected,
             p.criterion,
             p.criterion_value,
+            describe(&p.measurement),
             p.predicted_rms_m * 1e3,
             p.free.len(),
             p.fixed_unidentifiable.len(),

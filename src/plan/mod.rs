@@ -11,15 +11,20 @@
 //!    ties and identifiability handling as `calibrate`), under the measurement model of a
 //!    known-radius sphere fit to stereo depth: per-pixel depth noise `sigma_z = z^2 sigma_d / (f B)`
 //!    (`sigma_d` = 0.1 px), over the `N` pixels of the visible cap, `sigma_z / sqrt(N)` along the
-//!    ray and 1.54 times that across it (the bound for normals within 60 deg of the ray), plus an
-//!    optional isotropic model error. Directions the whole candidate pool cannot identify are
-//!    fixed, as the calibration would fix them.
+//!    ray and 1.54 times that across it (the bound for normals within 60 deg of the ray), or a
+//!    model fitted to data ([`NoiseFit`]: the finder's covariances or a calibration's residuals,
+//!    along and across the ray as powers of the range), plus the isotropic model error the last
+//!    calibration reported. Directions the whole candidate pool cannot identify are fixed, as the
+//!    calibration would fix them.
 //! 3. **The choice**, greedy: each step adds the candidate that most improves the criterion of the
 //!    information matrix `M = sum J_i^T J_i` (column-equilibrated, with a tiny ridge while `M` is
 //!    singular): `d` log det M (D-optimal, the default, by the determinant lemma), `a` -tr M^-1,
 //!    `e` the smallest eigenvalue, `o1` Borm and Menq's observability index (the geometric mean of
 //!    the singular values of the stacked Jacobian over sqrt(rows)), `o4` Nahvi and Hollerbach's noise
-//!    amplification index (sigma_min^2 / sigma_max).
+//!    amplification index (sigma_min^2 / sigma_max). Robust: the criterion is scored under a family
+//!    of measurement models around the assumed one (each noise term off by a factor of 3, the
+//!    range dependence off by a power; [`MeasurementModel::family`]) and the sum of its logs
+//!    maximised, so the poses stay good where the assumed model is wrong.
 //! 4. **Ordering**: nearest neighbour then 2-opt in joint space, against the same poses' random
 //!    order's path length.
 
@@ -29,6 +34,9 @@ use crate::robot::{ChainId, Params, Robot};
 use crate::sim::poses::{rejection, sample_candidate, Pose, PoseOptions};
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use serde::Serialize;
+
+mod noise;
+pub use noise::{MeasurementModel, NoiseFit, NoiseSource, Variation, DEFAULT_ROBUST_FACTOR};
 
 /// The criterion of the information matrix a plan maximises.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize)]
@@ -69,24 +77,6 @@ pub struct Candidate {
     pub q_head: Vec<f64>,
 }
 
-/// The measurement model the plan assumes.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct MeasurementModel {
-    /// Disparity noise per pixel, px.
-    pub sigma_disparity_px: f64,
-    /// An isotropic model error added to every measurement, m (0: the finder's noise alone).
-    pub model_sigma_m: f64,
-}
-
-impl Default for MeasurementModel {
-    fn default() -> Self {
-        MeasurementModel {
-            sigma_disparity_px: 0.1,
-            model_sigma_m: 0.0,
-        }
-    }
-}
-
 /// What a plan is asked for.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlanOptions {
@@ -114,6 +104,8 @@ pub struct Plan {
     pub criterion_value: f64,
     /// The criterion.
     pub criterion: Criterion,
+    /// The measurement model it assumed (scored under its family).
+    pub measurement: MeasurementModel,
     /// The predicted RMS error of the calibrated model's ball over the candidate pool, m: from the
     /// parameters' covariance under the measurement model (the noise of the measurements
     /// themselves not included).
@@ -257,26 +249,15 @@ pub fn reject(
     None
 }
 
-/// The covariance the plan assumes for a ball measured at `p` (eye frame).
+/// The covariance the plan assumes for a ball measured at `p` (eye frame): the assumed model of
+/// `m`'s family.
 pub fn measurement_covariance(
     robot: &Robot,
     stereo: &crate::robot::Stereo,
     m: &MeasurementModel,
     p: &Vector3<f64>,
 ) -> Matrix3<f64> {
-    let k = &stereo.intrinsics;
-    let f = 0.5 * (k.fx + k.fy);
-    let z = p.norm().max(1e-6);
-    let sigma_z = z * z * m.sigma_disparity_px / (f * stereo.baseline);
-    // Pixels of the cap whose normals are within 60 deg of the ray (sin^2 60 = 3/4 of the disc).
-    let disc = std::f64::consts::PI * (f * robot.fixture_radius() / z).powi(2);
-    let n = (0.75 * disc).max(1.0);
-    let along = sigma_z / n.sqrt();
-    let u = p / z;
-    let uu = u * u.transpose();
-    uu * along.powi(2)
-        + (Matrix3::identity() - uu) * (1.54 * along).powi(2)
-        + Matrix3::identity() * m.model_sigma_m.powi(2)
+    m.covariance_varied(robot, stereo, p, &Variation::NONE, 1.0)
 }
 
 /// The criterion of the (equilibrated) information matrix `m` built from `rows` Jacobian rows.
@@ -314,26 +295,54 @@ pub fn greedy_from(
     c: Criterion,
     base: &DMatrix<f64>,
 ) -> Vec<usize> {
-    let p = blocks.first().map_or(0, |b| b.ncols());
-    let scale = blocks.iter().map(|b| b.norm_squared()).sum::<f64>()
-        / (blocks.len().max(1) * p.max(1)) as f64;
-    // A ridge far below any direction the data inform: it only breaks ties while M is singular.
-    let ridge = 1e-9 * scale.max(1e-300);
-    let mut m = DMatrix::<f64>::identity(p, p) * ridge + base;
+    greedy_robust(&[blocks], n, c, base)
+}
+
+/// Greedy selection scored under several measurement models at once: `models[k][i]` is candidate
+/// `i`'s whitened block under model `k` (the same candidates, the same columns). Each step adds
+/// the candidate that most improves the sum over the models of the log of the criterion (for D,
+/// the sum of log det M_k; for A, of -ln tr M_k^-1): the choice good for every model, the
+/// geometric mean of their criteria. With one model it is the plain greedy choice.
+pub fn greedy_robust(
+    models: &[&[DMatrix<f64>]],
+    n: usize,
+    c: Criterion,
+    base: &DMatrix<f64>,
+) -> Vec<usize> {
+    let Some(first) = models.first() else {
+        return Vec::new();
+    };
+    let count = first.len();
+    let p = first.first().map_or(0, |b| b.ncols());
+    let mut ms: Vec<DMatrix<f64>> = models
+        .iter()
+        .map(|blocks| {
+            let scale = blocks.iter().map(|b| b.norm_squared()).sum::<f64>()
+                / (blocks.len().max(1) * p.max(1)) as f64;
+            // A ridge far below any direction the data inform: it only breaks ties while M is
+            // singular.
+            let ridge = 1e-9 * scale.max(1e-300);
+            DMatrix::<f64>::identity(p, p) * ridge + base
+        })
+        .collect();
     let mut chosen: Vec<usize> = Vec::new();
-    let mut taken = vec![false; blocks.len()];
-    for _ in 0..n.min(blocks.len()) {
-        let best = match c {
-            Criterion::D | Criterion::A => {
-                let Some(minv) = m.clone().cholesky().map(|ch| ch.inverse()) else {
-                    break;
-                };
-                (0..blocks.len())
-                    .filter(|&i| !taken[i])
-                    .map(|i| {
+    let mut taken = vec![false; count];
+    for _ in 0..n.min(count) {
+        // Per model, the gain of every candidate not taken; None: a model's M is singular.
+        let mut total = vec![0.0f64; count];
+        let mut stop = false;
+        for (blocks, m) in models.iter().zip(&ms) {
+            match c {
+                Criterion::D | Criterion::A => {
+                    let Some(minv) = m.clone().cholesky().map(|ch| ch.inverse()) else {
+                        stop = true;
+                        break;
+                    };
+                    let tr = minv.trace();
+                    for i in (0..count).filter(|&i| !taken[i]) {
                         let j = &blocks[i];
                         let s = DMatrix::<f64>::identity(3, 3) + j * &minv * j.transpose();
-                        let v = match c {
+                        total[i] += match c {
                             // det(M + J^T J) = det M det(I + J M^-1 J^T).
                             Criterion::D => s.clone().cholesky().map_or(f64::NEG_INFINITY, |ch| {
                                 2.0 * ch.l().diagonal().iter().map(|d| d.ln()).sum::<f64>()
@@ -341,28 +350,34 @@ pub fn greedy_from(
                             // tr M^-1 - tr (M + J^T J)^-1 = tr(M^-1 J^T S^-1 J M^-1).
                             _ => s.clone().cholesky().map_or(f64::NEG_INFINITY, |ch| {
                                 let a = j * &minv;
-                                (a.transpose() * ch.solve(&a)).trace()
+                                let drop = (a.transpose() * ch.solve(&a)).trace();
+                                tr.ln() - (tr - drop).max(1e-300 * tr).ln()
                             }),
                         };
-                        (i, v)
-                    })
-                    .max_by(|a, b| a.1.total_cmp(&b.1))
+                    }
+                }
+                _ => {
+                    let rows = 3 * (chosen.len() + 1);
+                    for i in (0..count).filter(|&i| !taken[i]) {
+                        let mi = m + blocks[i].transpose() * &blocks[i];
+                        total[i] += criterion_of(c, &mi, rows).max(1e-300).ln();
+                    }
+                }
             }
-            _ => {
-                let rows = 3 * (chosen.len() + 1);
-                (0..blocks.len())
-                    .filter(|&i| !taken[i])
-                    .map(|i| {
-                        let mi = &m + blocks[i].transpose() * &blocks[i];
-                        (i, criterion_of(c, &mi, rows))
-                    })
-                    .max_by(|a, b| a.1.total_cmp(&b.1))
-            }
-        };
+        }
+        if stop {
+            break;
+        }
+        let best = (0..count)
+            .filter(|&i| !taken[i])
+            .map(|i| (i, total[i]))
+            .max_by(|a, b| a.1.total_cmp(&b.1));
         let Some((i, _)) = best else { break };
         taken[i] = true;
         chosen.push(i);
-        m += blocks[i].transpose() * &blocks[i];
+        for (blocks, m) in models.iter().zip(ms.iter_mut()) {
+            *m += blocks[i].transpose() * &blocks[i];
+        }
     }
     chosen
 }
@@ -452,24 +467,37 @@ pub fn plan(
     }
     let rig = &robot.rig;
     // Zero-residual observations at the predictions, with the assumed covariance.
-    let obs: Vec<Observation> = cands
+    let balls: Vec<Vector3<f64>> = cands
         .iter()
         .enumerate()
         .map(|(i, c)| {
-            let p = rig
-                .fixture_in_eye(start, &c.q_arm, &c.q_head)
-                .map_err(|e| PlanError::Candidates(format!("candidate {i}: {e}")))?;
-            Ok(Observation {
+            rig.fixture_in_eye(start, &c.q_arm, &c.q_head)
+                .map_err(|e| PlanError::Candidates(format!("candidate {i}: {e}")))
+        })
+        .collect::<Result<_, PlanError>>()?;
+    let mut ranges: Vec<f64> = balls.iter().map(|b| b.norm()).collect();
+    ranges.sort_by(f64::total_cmp);
+    let r_ref = ranges[ranges.len() / 2];
+    let observations = |v: &Variation| -> Vec<Observation> {
+        cands
+            .iter()
+            .zip(&balls)
+            .enumerate()
+            .map(|(i, (c, p))| Observation {
                 id: format!("{i:04}"),
                 arm: 0,
                 radius: None,
                 q_arm: c.q_arm.clone(),
                 q_head: c.q_head.clone(),
-                measured: p,
-                covariance: Some(measurement_covariance(robot, stereo, &opts.measurement, &p)),
+                measured: *p,
+                covariance: Some(
+                    opts.measurement
+                        .covariance_varied(robot, stereo, p, v, r_ref),
+                ),
             })
-        })
-        .collect::<Result<_, PlanError>>()?;
+            .collect()
+    };
+    let obs = observations(&Variation::NONE);
     let free = match &opts.selection {
         Selection::Mode { mode, extras } => FreeSet::for_mode(robot, start, *mode, extras),
         Selection::Names { names, extras } => FreeSet::from_names(robot, names, extras),
@@ -478,12 +506,12 @@ pub fn plan(
     let weighting = Weighting::Covariance {
         fallback_sigma: 0.002,
     };
-    let jac = |free: &FreeSet| {
+    let jac_of = |free: &FreeSet, obs: &[Observation]| {
         let problem = Problem::new(
             rig,
             start.clone(),
             free.clone(),
-            &obs,
+            obs,
             weighting,
             Loss::L2,
             None,
@@ -491,6 +519,7 @@ pub fn plan(
         let mut buf = rig.jacobian_buffer();
         problem.linearize(&free.values(start), &mut buf).jacobian
     };
+    let jac = |free: &FreeSet| jac_of(free, &obs);
     // What the whole pool cannot identify is fixed, as calibrate would.
     let all = jac(&free);
     let pool_ident = crate::calib::identify::analyse(robot, &free, &all);
@@ -518,14 +547,24 @@ pub fn plan(
             }
         })
         .collect();
-    let blocks: Vec<DMatrix<f64>> = (0..cands.len())
-        .map(|i| {
-            let mut b = all.rows(3 * i, 3).into_owned();
-            for (k, s) in scale.iter().enumerate() {
-                b.column_mut(k).scale_mut(*s);
-            }
-            b
-        })
+    let blocks_of = |jac: &DMatrix<f64>| -> Vec<DMatrix<f64>> {
+        (0..cands.len())
+            .map(|i| {
+                let mut b = jac.rows(3 * i, 3).into_owned();
+                for (k, s) in scale.iter().enumerate() {
+                    b.column_mut(k).scale_mut(*s);
+                }
+                b
+            })
+            .collect()
+    };
+    let blocks = blocks_of(&all);
+    // The other members of the model family, in the same equilibrated units.
+    let family = opts.measurement.family();
+    let varied: Vec<Vec<DMatrix<f64>>> = family
+        .iter()
+        .skip(1)
+        .map(|v| blocks_of(&jac_of(&free, &observations(v))))
         .collect();
     // The prior's information in the same equilibrated units: S P S with P = diag(1 / sigma^2).
     let mut base = DMatrix::<f64>::zeros(p, p);
@@ -537,7 +576,9 @@ pub fn plan(
             }
         }
     }
-    let picked = greedy_from(&blocks, opts.poses, opts.criterion, &base);
+    let mut models: Vec<&[DMatrix<f64>]> = vec![&blocks];
+    models.extend(varied.iter().map(|b| b.as_slice()));
+    let picked = greedy_robust(&models, opts.poses, opts.criterion, &base);
     let mut info = base.clone();
     for &i in &picked {
         info += blocks[i].transpose() * &blocks[i];
@@ -587,6 +628,7 @@ pub fn plan(
         chosen,
         criterion_value,
         criterion: opts.criterion,
+        measurement: opts.measurement,
         predicted_rms_m,
         free: free.names(),
         fixed_unidentifiable: fixed,

@@ -754,7 +754,7 @@ fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) ->
                 .map(|r| r.mean_error_mm.clone())
         };
         let subject = format!("sweep: 20 planned ({name}) against 60 random");
-        let metric = "planned(20) - 1.1 x random(60), mm";
+        let metric = "planned(20) / random(60)";
         let (Some(p20), Some(r60)) = (at(rows, 20), at(&sw.rows, 60)) else {
             out.push(not_judged(
                 Kind::Theory,
@@ -764,7 +764,9 @@ fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) ->
             ));
             continue;
         };
-        let Some((m, slack, n)) = paired(&p20, &r60, |x, y| x - 1.1 * y) else {
+        // The log ratio: the level a seed's world sets (its test poses, its error budget) cancels,
+        // as it would not in a difference against 1.1 x random.
+        let Some((m, slack, n)) = paired(&p20, &r60, |x, y| (x / y).ln()) else {
             out.push(not_judged(
                 Kind::Theory,
                 subject,
@@ -773,16 +775,21 @@ fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) ->
             ));
             continue;
         };
-        out.push(theory_at_most(
+        let hi = (1.1f64.ln() + slack).exp();
+        let mut c = theory_at_most(
             subject,
             metric,
-            m,
-            slack,
+            m.exp(),
+            hi,
             format!(
-                "20 planned poses within 10 % of 60 random: paired mean {:.3} - 1.1 x {:.3} = {m:+.3} mm <= {slack:.3} mm (t(n-1, 0.99) standard errors of {n} seeds)",
-                p20.mean, r60.mean
+                "20 planned poses within 10 % of 60 random: paired geometric mean ratio {:.4} <= {hi:.4} (1.1 times exp of t(n-1, 0.99) standard errors of {n} seeds' log ratios; means {:.3} and {:.3} mm)",
+                m.exp(),
+                p20.mean,
+                r60.mean
             ),
-        ));
+        );
+        c.lo = 0.0;
+        out.push(c);
     }
     out
 }

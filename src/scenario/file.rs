@@ -45,9 +45,13 @@ pub struct ScenarioFile {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub finder: Option<crate::detect::FinderConfig>,
     /// For `measurement: points`: the measurement's standard deviations across and along the view
-    /// ray, mm.
+    /// ray, mm (at 1 m range where `point_noise_range_power` is not 0).
     #[serde(default = "point_noise")]
     pub point_noise_mm: [f64; 2],
+    /// For `measurement: points`: both standard deviations grow as the range to this power (0:
+    /// the same at every range; 2: as a stereo head's depth noise).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub point_noise_range_power: f64,
     /// Datasets the robot logs.
     pub datasets: Vec<DatasetSpec>,
     /// Datasets split at random into parts (the paper's DS2 -> DS2A + DS2B).
@@ -152,6 +156,10 @@ fn unit() -> f64 {
 
 fn is_unit(v: &f64) -> bool {
     *v == 1.0
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 /// One perturbation or several.
@@ -433,7 +441,8 @@ pub enum Expect {
     /// Theory of optimal design, for a sweep with a `planned` variant: at every size the planned
     /// training set calibrates no worse than the random draws' mean (paired over seeds, to a
     /// one-sided 99 % t bound plus 1 %), and 20 planned poses come within 10 % of 60 random ones
-    /// (where both sizes are swept).
+    /// (where both sizes are swept; the seeds' paired geometric mean ratio at most 1.1 times a
+    /// one-sided 99 % t bound of its log's standard error).
     PlannedVsRandom,
     /// Theory: on the held-out workspace poses, this row's calibration is no worse than the row
     /// of experiment `compare_with` with the same test set and arm, relative to it: the seeds'
@@ -507,9 +516,20 @@ pub struct SweepVariant {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub planned: Option<String>,
     /// The isotropic model error the planner's measurement model adds, mm (as `handeye plan
-    /// --model-sigma-mm`; default 0: the finder's noise alone).
+    /// --model-sigma-mm`; default 0: the finder's noise alone, or with `planned_noise_from` the
+    /// model error of that dataset's calibration).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub planned_model_sigma_mm: Option<f64>,
+    /// The planner's measurement model from the data of an earlier session, as `handeye plan
+    /// --noise-from`: this dataset's measurements (their reported covariances, or without any
+    /// the residuals of their calibration), calibrated with the sweep's calibration from its
+    /// start for the model error. Default: the stereo sphere-fit model.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub planned_noise_from: Option<String>,
+    /// The factor the planner's measurement model may be off by (as `handeye plan --robust`;
+    /// default 3; 1: the assumed model alone).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub planned_robust: Option<f64>,
     /// Calibrate with this mode instead of the sweep's (`daily`, `full`): the reduced and the
     /// full case over the same draws.
     #[serde(default, skip_serializing_if = "Option::is_none")]

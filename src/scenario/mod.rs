@@ -561,6 +561,25 @@ impl Scenario {
                 }
             }
         }
+        if file
+            .point_noise_mm
+            .iter()
+            .any(|v| !(v.is_finite() && *v >= 0.0))
+        {
+            return Err(bad(
+                "point_noise_mm",
+                format!(
+                    "{:?}: give two non-negative standard deviations, mm",
+                    file.point_noise_mm
+                ),
+            ));
+        }
+        if !file.point_noise_range_power.is_finite() {
+            return Err(bad(
+                "point_noise_range_power",
+                "must be a finite number".into(),
+            ));
+        }
         if let Some(s) = &file.sweep {
             check_start("sweep.start", &s.start, &calibrated)?;
             check_cal("sweep.calibrate", &s.calibrate)?;
@@ -589,6 +608,38 @@ impl Scenario {
                 }
                 if v.trials == Some(0) {
                     return Err(bad(&format!("{f}.trials"), "must be at least 1".into()));
+                }
+                let planned_only = [
+                    ("planned_noise_from", v.planned_noise_from.is_some()),
+                    ("planned_robust", v.planned_robust.is_some()),
+                    ("planned_model_sigma_mm", v.planned_model_sigma_mm.is_some()),
+                ];
+                for (field, given) in planned_only {
+                    if given && v.planned.is_none() {
+                        return Err(bad(
+                            &format!("{f}.{field}"),
+                            "applies to a planned variant: give `planned` too".into(),
+                        ));
+                    }
+                }
+                if let Some(d) = &v.planned_noise_from {
+                    dataset(&format!("{f}.planned_noise_from"), d)?;
+                }
+                if let Some(k) = v.planned_robust {
+                    if !(k.is_finite() && k >= 1.0) {
+                        return Err(bad(
+                            &format!("{f}.planned_robust"),
+                            format!("{k}: must be at least 1 (1: the assumed model alone)"),
+                        ));
+                    }
+                }
+                if let Some(m) = v.planned_model_sigma_mm {
+                    if !(m.is_finite() && m >= 0.0) {
+                        return Err(bad(
+                            &format!("{f}.planned_model_sigma_mm"),
+                            format!("{m}: must be a non-negative number of mm"),
+                        ));
+                    }
                 }
             }
             if s.expect.contains(&Expect::FloorBound) {
@@ -657,6 +708,7 @@ impl Scenario {
         crate::sim::noise::PointNoise {
             lateral: self.file.point_noise_mm[0] / 1000.0,
             along_ray: self.file.point_noise_mm[1] / 1000.0,
+            range_power: self.file.point_noise_range_power,
         }
     }
 

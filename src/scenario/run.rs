@@ -535,7 +535,10 @@ impl Timeline<'_> {
                 }
                 let n = part.name.clone();
                 self.data.observations.insert(n.clone(), obs);
-                self.detection.insert(n.clone(), summary);
+                // Points are not found by a finder: there is nothing to report of one.
+                if sc.file.measurement == Measurement::Depth {
+                    self.detection.insert(n.clone(), summary);
+                }
                 self.data.aimed_with.insert(n.clone(), aim.clone());
                 self.data.workspace.insert(n.clone(), workspace.clone());
                 self.data.datasets.insert(n, part);
@@ -870,10 +873,7 @@ pub fn run_sweep(
                     .get(&spec.calibrate.train)
                     .ok_or_else(|| missing(&spec.calibrate.train))?
                     .frames;
-                let m = crate::plan::MeasurementModel {
-                    model_sigma_m: v.planned_model_sigma_mm.unwrap_or(0.0) / 1000.0,
-                    ..Default::default()
-                };
+                let m = planner_model(&draws, v, &o, data)?;
                 draws.planned_rows(&o, criterion, m, frames)?
             }
             None => draws.rows(&o, v.trials.unwrap_or(trials), &done, total)?,
@@ -895,6 +895,63 @@ pub fn run_sweep(
         curve: format!("{} calibration", spec.calibrate.mode.as_str()),
         asymptote_within: spec.asymptote_within,
     })
+}
+
+/// The measurement model a planned variant's planner assumes: the stereo sphere-fit model, or,
+/// with `planned_noise_from`, the model fitted to that dataset (its measurements' covariances, or
+/// without any its calibration's residuals) with the model error of its calibration by `copts`
+/// from the sweep's start; `planned_model_sigma_mm` sets the model error over either.
+fn planner_model(
+    draws: &SweepDraws,
+    v: &super::SweepVariant,
+    copts: &CalibOptions,
+    data: &RunData,
+) -> Result<crate::plan::MeasurementModel, String> {
+    let mut m = crate::plan::MeasurementModel {
+        robust_factor: v
+            .planned_robust
+            .unwrap_or(crate::plan::DEFAULT_ROBUST_FACTOR),
+        ..Default::default()
+    };
+    if let Some(name) = &v.planned_noise_from {
+        let why = |e: String| {
+            format!(
+                "sweep variant `{}`: planned_noise_from `{name}`: {e}",
+                v.name
+            )
+        };
+        let earlier = data
+            .observations
+            .get(name)
+            .ok_or_else(|| why("the dataset is not captured".into()))?;
+        let cal = calibrate(
+            draws.robot,
+            draws.start,
+            draws.start_name,
+            earlier,
+            copts,
+            None,
+        )
+        .map_err(|e| why(e.to_string()))?;
+        if earlier.iter().any(|o| o.covariance.is_some()) {
+            m.fitted = Some(crate::plan::NoiseFit::from_covariances(earlier).map_err(why)?);
+            m.model_sigma_m = cal.model_error_sigma_m.unwrap_or(0.0);
+        } else {
+            m.fitted = Some(
+                crate::plan::NoiseFit::from_residuals(
+                    draws.robot,
+                    &cal.params.values,
+                    earlier,
+                    cal.effective_parameters,
+                )
+                .map_err(why)?,
+            );
+        }
+    }
+    if let Some(mm) = v.planned_model_sigma_mm {
+        m.model_sigma_m = mm / 1000.0;
+    }
+    Ok(m)
 }
 
 /// One calibration setting of a sweep over its sizes.

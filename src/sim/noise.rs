@@ -6,21 +6,30 @@ use nalgebra::{Matrix3, Vector3};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-/// Standard deviations of a measured point, m.
+/// Standard deviations of a measured point, m, at 1 m range; at range `r` (m) both are times
+/// `r^range_power` (0: the same at every range; 2: as a stereo head's depth noise).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PointNoise {
-    /// Across the view ray.
+    /// Across the view ray (per axis).
     pub lateral: f64,
     /// Along the view ray.
     pub along_ray: f64,
+    /// How both grow with the range.
+    pub range_power: f64,
 }
 
 impl PointNoise {
     /// The covariance of a measurement at `p` (eye frame).
     pub fn covariance(&self, p: &Vector3<f64>) -> Matrix3<f64> {
-        let u = p.normalize();
+        let r = p.norm();
+        let u = p / r;
         let uu = u * u.transpose();
-        uu * self.along_ray.powi(2) + (Matrix3::identity() - uu) * self.lateral.powi(2)
+        let g = if self.range_power == 0.0 {
+            1.0
+        } else {
+            r.powf(self.range_power)
+        };
+        (uu * self.along_ray.powi(2) + (Matrix3::identity() - uu) * self.lateral.powi(2)) * (g * g)
     }
 
     /// A noisy measurement of `p` and its covariance.
