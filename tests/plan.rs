@@ -516,7 +516,7 @@ fn plan_takes_its_measurement_model_from_the_last_calibration_and_its_data() {
 /// The planner on a robot and a sensor it was not written for (a UR5e with a fixed camera whose
 /// noise grows with the square of the range and is 5 times larger along the ray than across, its
 /// measurement model taken from an earlier session's data): the study passes every check on its
-/// 32 seeds, 20 planned poses within 10 % of 60 random ones among them.
+/// 128 seeds, 20 planned poses within 10 % of 60 random ones among them.
 #[test]
 fn the_planner_holds_on_a_robot_and_a_sensor_it_was_not_written_for() {
     let m = env!("CARGO_MANIFEST_DIR");
@@ -532,5 +532,44 @@ fn the_planner_holds_on_a_robot_and_a_sensor_it_was_not_written_for() {
         text.contains("20 planned poses within 10 % of 60 random"),
         "{text}"
     );
-    assert!(text.contains("standard errors of 32 seeds"), "{text}");
+    assert!(text.contains("standard errors of 128 seeds"), "{text}");
+}
+
+/// The greedy choice of k poses is the first k of its choice of more (what a planned sweep
+/// relies on to plan once for all its sizes), and the travel order holds the same poses.
+#[test]
+fn a_plan_of_fewer_poses_is_the_first_of_a_plan_of_more() {
+    use handeye::calib::{Extras, Mode, Selection};
+    use handeye::plan::{plan, PlanOptions};
+    let robot = Robot::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/robots/jpl_modular_5dof.json"
+    ))
+    .unwrap();
+    let start = robot.params(Some("nominal")).unwrap().clone();
+    let (cands, _) =
+        sample_candidates(&robot, &start, 300, 2, &PoseOptions::default(), false).unwrap();
+    let opts = |poses| PlanOptions {
+        selection: Selection::Mode {
+            mode: Mode::Full,
+            extras: Extras {
+                camera_mount: true,
+                ..Default::default()
+            },
+        },
+        poses,
+        criterion: Criterion::D,
+        measurement: Default::default(),
+        seed: 1,
+        prior: None,
+    };
+    let big = plan(&robot, &start, &cands, &opts(25)).unwrap();
+    let small = plan(&robot, &start, &cands, &opts(9)).unwrap();
+    assert_eq!(big.picked.len(), 25);
+    assert_eq!(&big.picked[..9], &small.picked[..]);
+    let mut a = small.chosen.clone();
+    let mut b = small.picked.clone();
+    a.sort();
+    b.sort();
+    assert_eq!(a, b);
 }

@@ -100,6 +100,9 @@ pub struct PlanOptions {
 pub struct Plan {
     /// Indices into the candidates, in travel order.
     pub chosen: Vec<usize>,
+    /// The same indices in the order the greedy choice took them: its first `k` are the plan of
+    /// `k` poses from the same candidates and options.
+    pub picked: Vec<usize>,
     /// The criterion's value at the chosen set.
     pub criterion_value: f64,
     /// The criterion.
@@ -623,6 +626,7 @@ pub fn plan(
         shuffled.swap(i, j);
     }
     Ok(Plan {
+        picked,
         path_length: path_length(cands, &chosen),
         random_order_path_length: path_length(cands, &shuffled),
         chosen,

@@ -1014,45 +1014,54 @@ impl SweepDraws<'_> {
                 q_head: f.pose.reading_head.clone(),
             })
             .collect();
-        let mut rows = Vec::new();
-        for &n in self.sizes {
-            let opts = crate::plan::PlanOptions {
-                selection: copts.selection.clone(),
-                poses: n.min(cands.len()),
-                criterion,
-                measurement,
-                seed: sc.seed,
-                prior: copts.prior,
-            };
-            let p = crate::plan::plan(self.robot, self.start, &cands, &opts)
-                .map_err(|e| format!("planned size {n}: {e}"))?;
-            let ids: Vec<&str> = p
-                .chosen
-                .iter()
-                .map(|&i| frames[i].pose.id.as_str())
-                .collect();
-            let train: Vec<Observation> = self
-                .pool
-                .iter()
-                .filter(|o| ids.contains(&o.id.as_str()))
-                .cloned()
-                .collect();
-            let (mean_mm, w_mm) = self
-                .judge(&train, copts)
-                .map_err(|e| format!("planned size {n}: {e}"))?;
-            let paper = self.paper_at(n);
-            rows.push(SweepRow {
-                train_size: n,
-                trials: 1,
-                mean_error_mm: mean_mm,
-                std_mm: 0.0,
-                min_mm: mean_mm,
-                max_mm: mean_mm,
-                workspace_mm: w_mm,
-                paper_mm: paper,
-            });
-        }
-        Ok(rows)
+        // One plan of the largest size: the greedy choice of n poses is its first n.
+        let largest = self
+            .sizes
+            .iter()
+            .copied()
+            .max()
+            .unwrap_or(0)
+            .min(cands.len());
+        let opts = crate::plan::PlanOptions {
+            selection: copts.selection.clone(),
+            poses: largest,
+            criterion,
+            measurement,
+            seed: sc.seed,
+            prior: copts.prior,
+        };
+        let p = crate::plan::plan(self.robot, self.start, &cands, &opts)
+            .map_err(|e| format!("planned size {largest}: {e}"))?;
+        let rows: Vec<Result<SweepRow, String>> = self
+            .sizes
+            .par_iter()
+            .map(|&n| {
+                let ids: Vec<&str> = p.picked[..n.min(p.picked.len())]
+                    .iter()
+                    .map(|&i| frames[i].pose.id.as_str())
+                    .collect();
+                let train: Vec<Observation> = self
+                    .pool
+                    .iter()
+                    .filter(|o| ids.contains(&o.id.as_str()))
+                    .cloned()
+                    .collect();
+                let (mean_mm, w_mm) = self
+                    .judge(&train, copts)
+                    .map_err(|e| format!("planned size {n}: {e}"))?;
+                Ok(SweepRow {
+                    train_size: n,
+                    trials: 1,
+                    mean_error_mm: mean_mm,
+                    std_mm: 0.0,
+                    min_mm: mean_mm,
+                    max_mm: mean_mm,
+                    workspace_mm: w_mm,
+                    paper_mm: self.paper_at(n),
+                })
+            })
+            .collect();
+        rows.into_iter().collect()
     }
 
     /// Per size, `trials` draws calibrated with `copts` (draw `t` of size `n` is the same training
