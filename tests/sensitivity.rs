@@ -329,8 +329,8 @@ fn verdicts_of<'a>(v: &'a Value, subject: &str) -> Vec<&'a str> {
 /// The planner written for its default sensor, on one that is not: the UR5e study's planned
 /// variant without the measurement model from the earlier session (the stereo sphere-fit model
 /// assumed) and scored under that model alone, as the planner was before it took its model from
-/// data. It plans worse than random draws at 15 and 20 poses, and its 20 poses miss 1.1 x 60
-/// random, on the study's 128 seeds.
+/// data. It plans worse than random draws at 20 poses (and 15, not run here), and its 20 poses miss
+/// 1.1 x 60 random, on the study's 128 seeds.
 #[test]
 fn a_planner_that_assumes_its_default_sensor_fails() {
     let dir = tempdir("planner-default-sensor");
@@ -338,6 +338,8 @@ fn a_planner_that_assumes_its_default_sensor_fails() {
         let var = &mut v["sweep"]["variants"][0];
         var.as_object_mut().unwrap().remove("planned_noise_from");
         var["planned_robust"] = Value::from(1.0);
+        // The sizes the catching checks judge, and no others: half the CI time.
+        v["sweep"]["sizes"] = serde_json::json!([20, 60]);
     });
     fails_on(
         "the default sensor's planner",
@@ -360,13 +362,17 @@ fn a_planner_that_assumes_its_default_sensor_fails() {
 /// cameras) where 12 mm of model error dominates. Its 20 poses come to 1.15 x 60 random; the check
 /// needs more seeds than the rendered study's CI time allows to tell that from 1.10 (on 32 it
 /// passes by 0.0004), so the study runs here on 128 seeds with its depth maps replaced by points
-/// (the same world and error budget, no rendering: 90 s). The planner as bundled (12 mm) passes
-/// the same run.
+/// (the same world and error budget, no rendering), on the sizes 20 and 60 with 10 random draws
+/// each. The planner as bundled (12 mm) passes the same run.
 #[test]
 fn a_planner_without_its_model_error_fails() {
     let dir = tempdir("planner-no-model-error");
     let p = edited_copy(&dir, "studies/robonaut_planned_vs_random", &|v| {
         v["measurement"] = Value::from("points");
+        // The sizes the 20-against-60 check judges, and 10 random draws per seed: a quarter of
+        // the CI time of the study's own 4 sizes x 20 draws.
+        v["sweep"]["sizes"] = serde_json::json!([20, 60]);
+        v["sweep"]["trials"] = Value::from(10);
         let bundled = v["sweep"]["variants"][0].clone();
         assert_eq!(bundled["planned_model_sigma_mm"].as_f64(), Some(12.0));
         let mut none = bundled.clone();
