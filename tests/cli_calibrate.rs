@@ -461,6 +461,26 @@ fn the_readme_csv_walkthrough_works_end_to_end() {
         report.contains("| before | 40 |") && report.contains("| after | 40 |"),
         "{report}"
     );
+    // The template's ball sits on joint 7's axis: a turn of joint 7 moves nothing, so its offset is
+    // fixed and said to be (not walked to 1e8 rad along a column of rounding noise), and every
+    // free parameter left has a finite uncertainty.
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(&result).unwrap()).unwrap();
+    let fixed: Vec<&str> = v["fixed_unidentifiable"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n.as_str().unwrap())
+        .collect();
+    assert!(fixed.contains(&"arm.theta7"), "{fixed:?}");
+    assert!(
+        report.contains("arm.theta7 does not move the predictions at all"),
+        "{report}"
+    );
+    for f in v["free"].as_array().unwrap() {
+        let sd = f["std"].as_f64().unwrap_or(f64::NAN);
+        assert!(sd.is_finite(), "{f}");
+        assert!(f["value"].as_f64().unwrap().abs() < 10.0, "{f}");
+    }
     let out = handeye(&[
         "export",
         "--robot",

@@ -103,6 +103,10 @@ type Dependency = (usize, Vec<(usize, f64)>);
 /// Relative size below which a column's part independent of the earlier columns counts as zero.
 const DEPENDENT_TOLERANCE: f64 = 1e-6;
 
+/// Size, relative to the largest column's, below which a column counts as zero (rounding: a
+/// parameter that moves nothing has a column of order 1e-16 of the others').
+const ZERO_COLUMN: f64 = 1e-9;
+
 /// Walks the columns in order (the free set's layout order: arm DH link by link, head DH, mounts,
 /// fixture), keeping each column that adds a new direction. Returns the kept indices and, for each
 /// dependent column, its coefficients on the kept ones (column-equilibrated units).
@@ -153,10 +157,16 @@ fn dependent_columns(jn: &DMatrix<f64>) -> (Vec<usize>, Vec<Dependency>) {
 pub fn analyse(robot: &Robot, free: &FreeSet, j: &DMatrix<f64>) -> Identifiability {
     let n = j.ncols();
     let mut jn = j.clone();
-    let mut norms = vec![0.0; n];
+    let mut norms: Vec<f64> = (0..n).map(|c| jn.column(c).norm()).collect();
+    // A column that is zero but for rounding (a joint whose axis passes through the ball: a turn of
+    // it moves nothing) would be scaled up to a unit column of rounding noise and pass for a new
+    // direction: it counts as zero.
+    let largest = norms.iter().copied().fold(0.0, f64::max);
     for (c, norm) in norms.iter_mut().enumerate() {
-        *norm = jn.column(c).norm();
-        if *norm > 0.0 {
+        if *norm <= ZERO_COLUMN * largest {
+            *norm = 0.0;
+            jn.column_mut(c).fill(0.0);
+        } else {
             jn.column_mut(c).scale_mut(1.0 / *norm);
         }
     }
