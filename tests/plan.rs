@@ -410,26 +410,37 @@ fn the_csv_has_the_robots_joint_columns_and_goes_to_calibrate_once_measured() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// Runs the planned-against-random studies `names` (of `scenarios/studies/`): every check judged
+/// (each study against its baseline) and none failed, the 20-against-60 check among them. Returns
+/// the suite's output.
+fn studies_pass(names: &[&str]) -> String {
+    let m = env!("CARGO_MANIFEST_DIR");
+    let paths: Vec<String> = names
+        .iter()
+        .map(|n| format!("{m}/scenarios/studies/{n}.json"))
+        .collect();
+    let mut args = vec!["suite", "-q"];
+    args.extend(paths.iter().map(String::as_str));
+    let out = handeye(&args);
+    assert_ok(&out);
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        text.contains(&format!("all {} scenario(s) pass", names.len())),
+        "{text}"
+    );
+    assert!(
+        text.contains("20 planned poses within 10 % of 60 random"),
+        "{text}"
+    );
+    text
+}
+
 /// The two planned-against-random studies pass their `planned_vs_random` expectations (paired over
 /// their eight seeds: planned no worse than the random mean at every size; 20 planned within
 /// 10 % of 60 random).
 #[test]
 fn planned_poses_calibrate_no_worse_than_random_ones_in_both_studies() {
-    let m = env!("CARGO_MANIFEST_DIR");
-    let out = handeye(&[
-        "suite",
-        "-q",
-        &format!("{m}/scenarios/studies/robonaut_planned_vs_random.json"),
-        &format!("{m}/scenarios/studies/jpl_planned_vs_random.json"),
-    ]);
-    assert_ok(&out);
-    let text = String::from_utf8_lossy(&out.stdout);
-    // Every check judged (each study against its baseline), none failed.
-    assert!(text.contains("all 2 scenario(s) pass"), "{text}");
-    assert!(
-        text.contains("20 planned poses within 10 % of 60 random"),
-        "{text}"
-    );
+    let text = studies_pass(&["robonaut_planned_vs_random", "jpl_planned_vs_random"]);
     assert_eq!(
         text.matches("the planned set no worse than random draws")
             .count(),
@@ -519,19 +530,7 @@ fn plan_takes_its_measurement_model_from_the_last_calibration_and_its_data() {
 /// 128 seeds, 20 planned poses within 10 % of 60 random ones among them.
 #[test]
 fn the_planner_holds_on_a_robot_and_a_sensor_it_was_not_written_for() {
-    let m = env!("CARGO_MANIFEST_DIR");
-    let out = handeye(&[
-        "suite",
-        "-q",
-        &format!("{m}/scenarios/studies/ur5e_planned_mismatched_noise.json"),
-    ]);
-    assert_ok(&out);
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("all 1 scenario(s) pass"), "{text}");
-    assert!(
-        text.contains("20 planned poses within 10 % of 60 random"),
-        "{text}"
-    );
+    let text = studies_pass(&["ur5e_planned_mismatched_noise"]);
     assert!(text.contains("standard errors of 128 seeds"), "{text}");
 }
 

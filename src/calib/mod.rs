@@ -50,7 +50,7 @@ pub use options::{CalibError, CalibOptions, PriorSpec, Selection, Unidentifiable
 pub use pipeline::calibrate;
 pub use problem::{Loss, Prior, Problem, Weighting};
 pub use result::{
-    load_params, Calibration, ErrorStats, FreeValue, NamedParams, Outlier, PoseResidual, Residuals,
-    ResultFileError,
+    load_fit, load_params, Calibration, ErrorStats, FreeValue, NamedParams, Outlier, PoseResidual,
+    Residuals, ResultFileError,
 };
 pub use solve::{NmObjective, SolveReport, SolverKind, SolverOptions};

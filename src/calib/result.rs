@@ -196,15 +196,34 @@ pub struct ResultFileError {
     pub message: String,
 }
 
+/// A result file's JSON.
+fn read_result(path: &std::path::Path) -> Result<serde_json::Value, ResultFileError> {
+    let err = |m: String| ResultFileError {
+        path: path.display().to_string(),
+        message: m,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
+    serde_json::from_str(&text).map_err(|e| err(format!("not valid JSON: {e}")))
+}
+
+/// What a calibration result (JSON) says of its fit: its model error, m (None where it has
+/// none, or a negative or non-finite one), and the parameters it fitted (0 where the file is
+/// older than the field).
+pub fn load_fit(path: &std::path::Path) -> Result<(Option<f64>, f64), ResultFileError> {
+    let v = read_result(path)?;
+    let model = v["model_error_sigma_m"]
+        .as_f64()
+        .filter(|m| m.is_finite() && *m >= 0.0);
+    Ok((model, v["effective_parameters"].as_f64().unwrap_or(0.0)))
+}
+
 /// Reads the `params` map of a calibration result (JSON) as a full parameter vector for `robot`.
 pub fn load_params(robot: &Robot, path: &std::path::Path) -> Result<Params, ResultFileError> {
     let err = |m: String| ResultFileError {
         path: path.display().to_string(),
         message: m,
     };
-    let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| err(format!("not valid JSON: {e}")))?;
+    let v = read_result(path)?;
     if let Some(name) = v.get("robot").and_then(|n| n.as_str()) {
         if name != robot.rig.name() {
             return Err(err(format!(

@@ -148,21 +148,13 @@ fn read_candidates(robot: &Robot, path: &PathBuf, deg: bool) -> anyhow::Result<V
     Ok(out)
 }
 
-/// What a calibration result file says about its fit: its model error (m) and its effective
-/// parameter count, where it is a result file.
+/// What the --start result file says about its fit (model error, effective parameters), where
+/// --start is a result file.
 fn result_fit(start: Option<&str>) -> anyhow::Result<Option<(Option<f64>, f64)>> {
-    let Some(path) = start.filter(|s| s.ends_with(".json")) else {
-        return Ok(None);
-    };
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| anyhow::Error::msg(format!("{path}: cannot read: {e}")))?;
-    let v: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| anyhow::Error::msg(format!("{path}: not JSON: {e}")))?;
-    let model = v["model_error_sigma_m"]
-        .as_f64()
-        .filter(|m| m.is_finite() && *m >= 0.0);
-    let eff = v["effective_parameters"].as_f64().unwrap_or(0.0);
-    Ok(Some((model, eff)))
+    match start.filter(|s| s.ends_with(".json")) {
+        Some(path) => Ok(Some(crate::calib::load_fit(std::path::Path::new(path))?)),
+        None => Ok(None),
+    }
 }
 
 /// The measurement model `plan` assumes, from the options (see [`PlanArgs`]).
@@ -171,12 +163,8 @@ fn measurement_model(
     robot: &Robot,
     start: &crate::robot::Params,
 ) -> anyhow::Result<MeasurementModel> {
-    if !(args.robust.is_finite() && args.robust >= 1.0) {
-        return Err(anyhow::Error::msg(format!(
-            "--robust {}: must be at least 1 (1: the assumed model alone)",
-            args.robust
-        )));
-    }
+    crate::plan::check_robust_factor(args.robust)
+        .map_err(|e| anyhow::Error::msg(format!("--robust {e}")))?;
     if let Some(m) = args.model_sigma_mm {
         if !(m.is_finite() && m >= 0.0) {
             return Err(anyhow::Error::msg(format!(
@@ -184,29 +172,26 @@ fn measurement_model(
             )));
         }
     }
-    let fit = result_fit(args.start.as_deref())?;
-    let mut m = MeasurementModel {
-        robust_factor: args.robust,
-        model_sigma_m: fit.and_then(|f| f.0).unwrap_or(0.0),
-        ..MeasurementModel::default()
-    };
-    if let Some(path) = &args.noise_from {
-        let (obs, _) = super::data::load_observations(robot, path, args.deg, start)?;
-        let err = |e: String| anyhow::Error::msg(format!("--noise-from {}: {e}", path.display()));
-        if obs.iter().any(|o| o.covariance.is_some()) {
-            m.fitted = Some(crate::plan::NoiseFit::from_covariances(&obs).map_err(err)?);
-        } else {
-            let Some((_, eff)) = fit else {
-                return Err(err(
-                    "its measurements carry no covariances, so the noise is fitted to the residuals of the calibration they went into: give that result as --start RESULT.json".into(),
-                ));
-            };
-            m.fitted =
-                Some(crate::plan::NoiseFit::from_residuals(robot, start, &obs, eff).map_err(err)?);
-            // The residuals hold the model error already.
-            m.model_sigma_m = 0.0;
+    let session =
+        result_fit(args.start.as_deref())?.map(|(model_error_m, effective_parameters)| {
+            crate::plan::SessionFit {
+                params: start,
+                model_error_m,
+                effective_parameters,
+            }
+        });
+    let mut m = match &args.noise_from {
+        None => MeasurementModel {
+            robust_factor: args.robust,
+            model_sigma_m: session.and_then(|s| s.model_error_m).unwrap_or(0.0),
+            ..MeasurementModel::default()
+        },
+        Some(path) => {
+            let (obs, _) = super::data::load_observations(robot, path, args.deg, start)?;
+            MeasurementModel::from_session(robot, &obs, session, args.robust)
+                .map_err(|e| anyhow::Error::msg(format!("--noise-from {}: {e}", path.display())))?
         }
-    }
+    };
     if let Some(mm) = args.model_sigma_mm {
         m.model_sigma_m = mm / 1000.0;
     }

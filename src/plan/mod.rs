@@ -36,7 +36,10 @@ use nalgebra::{DMatrix, Matrix3, Vector3};
 use serde::Serialize;
 
 mod noise;
-pub use noise::{MeasurementModel, NoiseFit, NoiseSource, Variation, DEFAULT_ROBUST_FACTOR};
+pub use noise::{
+    check_robust_factor, MeasurementModel, NoiseFit, NoiseSource, SessionFit, Variation,
+    DEFAULT_ROBUST_FACTOR,
+};
 
 /// The criterion of the information matrix a plan maximises.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize)]

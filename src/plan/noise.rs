@@ -223,7 +223,63 @@ impl Variation {
     };
 }
 
+/// The calibration a session's measurements went into.
+#[derive(Clone, Copy, Debug)]
+pub struct SessionFit<'a> {
+    /// Its parameters.
+    pub params: &'a Params,
+    /// Its model error, m (None: it estimated none).
+    pub model_error_m: Option<f64>,
+    /// The parameters it fitted (`effective_parameters` of its result).
+    pub effective_parameters: f64,
+}
+
+/// `f` as a factor a measurement model may be off by: at least 1 (1: the assumed model alone).
+pub fn check_robust_factor(f: f64) -> Result<(), String> {
+    if f.is_finite() && f >= 1.0 {
+        Ok(())
+    } else {
+        Err(format!(
+            "{f}: must be at least 1 (1: the assumed model alone)"
+        ))
+    }
+}
+
 impl MeasurementModel {
+    /// The model of an earlier session, scored under the family `robust_factor` spans: the noise
+    /// fitted to the covariances its measurements `obs` report, plus the model error of the
+    /// calibration they went into; or, for measurements without covariances, fitted to that
+    /// calibration's residuals, which hold the model error (none is added). Without covariances
+    /// and without the calibration there is nothing to fit: an error.
+    pub fn from_session(
+        robot: &Robot,
+        obs: &[Observation],
+        calibration: Option<SessionFit>,
+        robust_factor: f64,
+    ) -> Result<MeasurementModel, String> {
+        check_robust_factor(robust_factor)?;
+        let (fitted, model_sigma_m) = if obs.iter().any(|o| o.covariance.is_some()) {
+            (
+                NoiseFit::from_covariances(obs)?,
+                calibration.and_then(|c| c.model_error_m).unwrap_or(0.0),
+            )
+        } else {
+            let c = calibration.ok_or(
+                "its measurements carry no covariances, so the noise is fitted to the residuals of the calibration they went into: give that result as --start RESULT.json",
+            )?;
+            (
+                NoiseFit::from_residuals(robot, c.params, obs, c.effective_parameters)?,
+                0.0,
+            )
+        };
+        Ok(MeasurementModel {
+            model_sigma_m,
+            fitted: Some(fitted),
+            robust_factor,
+            ..MeasurementModel::default()
+        })
+    }
+
     /// The family a plan is scored under: the assumed model; along-ray noise `f` times larger;
     /// across-ray noise `f` times larger; both `f` times larger and `f` times smaller (against
     /// the model error and the prior); the range dependence one power steeper and one shallower.

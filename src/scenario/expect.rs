@@ -704,11 +704,29 @@ fn theory_at_most(subject: String, metric: &str, value: f64, hi: f64, rule: Stri
 /// errors large weighs no more than one whose world makes them small, so a change that worsens
 /// every seed by the same fraction stands out against the seeds' spread.
 fn ratio_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str) -> Check {
+    ratio_at_most(subject, metric, a, b, 1.01, |ratio, hi, n| {
+        format!(
+            "{what}: paired geometric mean ratio {ratio:.4} <= {hi:.4} (exp of t(n-1, 0.99) standard errors of {n} seeds' log ratios, plus 1 %)"
+        )
+    })
+}
+
+/// `a` at most `factor` times `b`, paired over seeds: the mean of `ln(a / b)` at most
+/// `ln(factor)` plus `t(n-1, 0.99)` standard errors. The value shown is the geometric mean ratio,
+/// the bound its `exp`; `rule(ratio, bound, seeds)` words the check. Not judged with one seed.
+fn ratio_at_most(
+    subject: String,
+    metric: &str,
+    a: &Stat,
+    b: &Stat,
+    factor: f64,
+    rule: impl FnOnce(f64, f64, usize) -> String,
+) -> Check {
     // A non-positive error has no logarithm: NaN, left out like a missing seed.
     let Some((m, t_se, n)) = paired(a, b, |x, y| (x / y).ln()) else {
         return not_judged(Kind::Theory, subject, metric, "one seed: no standard error");
     };
-    let slack = t_se + 1.01f64.ln();
+    let slack = t_se + factor.ln();
     Check {
         kind: Kind::Theory,
         subject,
@@ -716,11 +734,7 @@ fn ratio_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str)
         value: m.exp(),
         lo: 0.0,
         hi: slack.exp(),
-        rule: format!(
-            "{what}: paired geometric mean ratio {:.4} <= {:.4} (exp of t(n-1, 0.99) standard errors of {n} seeds' log ratios, plus 1 %)",
-            m.exp(),
-            slack.exp()
-        ),
+        rule: rule(m.exp(), slack.exp(), n),
         verdict: Verdict::of(m <= slack),
         note: None,
     }
@@ -766,30 +780,12 @@ fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) ->
         };
         // The log ratio: the level a seed's world sets (its test poses, its error budget) cancels,
         // as it would not in a difference against 1.1 x random.
-        let Some((m, slack, n)) = paired(&p20, &r60, |x, y| (x / y).ln()) else {
-            out.push(not_judged(
-                Kind::Theory,
-                subject,
-                metric,
-                "one seed: no standard error",
-            ));
-            continue;
-        };
-        let hi = (1.1f64.ln() + slack).exp();
-        let mut c = theory_at_most(
-            subject,
-            metric,
-            m.exp(),
-            hi,
+        out.push(ratio_at_most(subject, metric, &p20, &r60, 1.1, |ratio, hi, n| {
             format!(
-                "20 planned poses within 10 % of 60 random: paired geometric mean ratio {:.4} <= {hi:.4} (1.1 times exp of t(n-1, 0.99) standard errors of {n} seeds' log ratios; means {:.3} and {:.3} mm)",
-                m.exp(),
-                p20.mean,
-                r60.mean
-            ),
-        );
-        c.lo = 0.0;
-        out.push(c);
+                "20 planned poses within 10 % of 60 random: paired geometric mean ratio {ratio:.4} <= {hi:.4} (1.1 times exp of t(n-1, 0.99) standard errors of {n} seeds' log ratios; means {:.3} and {:.3} mm)",
+                p20.mean, r60.mean
+            )
+        }));
     }
     out
 }

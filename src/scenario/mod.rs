@@ -626,12 +626,8 @@ impl Scenario {
                     dataset(&format!("{f}.planned_noise_from"), d)?;
                 }
                 if let Some(k) = v.planned_robust {
-                    if !(k.is_finite() && k >= 1.0) {
-                        return Err(bad(
-                            &format!("{f}.planned_robust"),
-                            format!("{k}: must be at least 1 (1: the assumed model alone)"),
-                        ));
-                    }
+                    crate::plan::check_robust_factor(k)
+                        .map_err(|e| bad(&format!("{f}.planned_robust"), e))?;
                 }
                 if let Some(m) = v.planned_model_sigma_mm {
                     if !(m.is_finite() && m >= 0.0) {

@@ -907,47 +907,43 @@ fn planner_model(
     copts: &CalibOptions,
     data: &RunData,
 ) -> Result<crate::plan::MeasurementModel, String> {
-    let mut m = crate::plan::MeasurementModel {
-        robust_factor: v
-            .planned_robust
-            .unwrap_or(crate::plan::DEFAULT_ROBUST_FACTOR),
-        ..Default::default()
-    };
-    if let Some(name) = &v.planned_noise_from {
-        let why = |e: String| {
-            format!(
-                "sweep variant `{}`: planned_noise_from `{name}`: {e}",
-                v.name
-            )
-        };
-        let earlier = data
-            .observations
-            .get(name)
-            .ok_or_else(|| why("the dataset is not captured".into()))?;
-        let cal = calibrate(
-            draws.robot,
-            draws.start,
-            draws.start_name,
-            earlier,
-            copts,
-            None,
-        )
-        .map_err(|e| why(e.to_string()))?;
-        if earlier.iter().any(|o| o.covariance.is_some()) {
-            m.fitted = Some(crate::plan::NoiseFit::from_covariances(earlier).map_err(why)?);
-            m.model_sigma_m = cal.model_error_sigma_m.unwrap_or(0.0);
-        } else {
-            m.fitted = Some(
-                crate::plan::NoiseFit::from_residuals(
-                    draws.robot,
-                    &cal.params.values,
-                    earlier,
-                    cal.effective_parameters,
+    let robust = v
+        .planned_robust
+        .unwrap_or(crate::plan::DEFAULT_ROBUST_FACTOR);
+    let mut m = match &v.planned_noise_from {
+        None => crate::plan::MeasurementModel {
+            robust_factor: robust,
+            ..Default::default()
+        },
+        Some(name) => {
+            let why = |e: String| {
+                format!(
+                    "sweep variant `{}`: planned_noise_from `{name}`: {e}",
+                    v.name
                 )
-                .map_err(why)?,
-            );
+            };
+            let earlier = data
+                .observations
+                .get(name)
+                .ok_or_else(|| why("the dataset is not captured".into()))?;
+            let cal = calibrate(
+                draws.robot,
+                draws.start,
+                draws.start_name,
+                earlier,
+                copts,
+                None,
+            )
+            .map_err(|e| why(e.to_string()))?;
+            let session = crate::plan::SessionFit {
+                params: &cal.params.values,
+                model_error_m: cal.model_error_sigma_m,
+                effective_parameters: cal.effective_parameters,
+            };
+            crate::plan::MeasurementModel::from_session(draws.robot, earlier, Some(session), robust)
+                .map_err(why)?
         }
-    }
+    };
     if let Some(mm) = v.planned_model_sigma_mm {
         m.model_sigma_m = mm / 1000.0;
     }
