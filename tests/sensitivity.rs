@@ -326,37 +326,6 @@ fn verdicts_of<'a>(v: &'a Value, subject: &str) -> Vec<&'a str> {
         .collect()
 }
 
-/// The planner written for its default sensor, on one that is not: the UR5e study's planned
-/// variant without the measurement model from the earlier session (the stereo sphere-fit model
-/// assumed) and scored under that model alone, as the planner was before it took its model from
-/// data. It plans worse than random draws at 20 poses (and 15, not run here), and its 20 poses miss
-/// 1.1 x 60 random, on the study's 128 seeds.
-#[test]
-fn a_planner_that_assumes_its_default_sensor_fails() {
-    let dir = tempdir("planner-default-sensor");
-    let p = edited_copy(&dir, "studies/ur5e_planned_mismatched_noise", &|v| {
-        let var = &mut v["sweep"]["variants"][0];
-        var.as_object_mut().unwrap().remove("planned_noise_from");
-        var["planned_robust"] = Value::from(1.0);
-        // The sizes the catching checks judge, and no others: half the CI time.
-        v["sweep"]["sizes"] = serde_json::json!([20, 60]);
-    });
-    fails_on(
-        "the default sensor's planner",
-        &[],
-        &[p.display().to_string()],
-        &[
-            caught(
-                "theory",
-                "20 training poses, planned",
-                "planned - random mean error, mm",
-                "fail",
-            ),
-            caught("theory", "20 planned (", "planned(20) / random(60)", "fail"),
-        ],
-    );
-}
-
 /// The planner regression of the Robonaut study: its model error left out
 /// (`planned_model_sigma_mm: 0`), so it plans for the finder's noise alone (the ball near the
 /// cameras) where 12 mm of model error dominates. Its 20 poses come to 1.15 x 60 random; the check

@@ -37,7 +37,9 @@ pub struct ScenarioFile {
     #[serde(default)]
     pub world: WorldConfig,
     /// How the fixture is measured: `depth` (render depth maps and run the BallFinder on them, the
-    /// whole pipeline) or `points` (the true position plus stereo-like point noise; fast).
+    /// whole pipeline) or `points` (the true position plus stereo-like point noise; fast). A
+    /// point carries no covariance, as a tracker's log of points has none: calibration weights
+    /// it by the fallback sigma and the model error, and a planner fits its noise to residuals.
     #[serde(default)]
     pub measurement: Measurement,
     /// The BallFinder's settings (default: the default finder, told the world's stereo noise and

@@ -367,9 +367,11 @@ pub fn measure(
                                 format!("{}/points/{arm}", data.name)
                             };
                             let mut rr = rng::stream(sc.seed, &stream, i as u64);
-                            let (m, cov) = noise.sample(&a.fixture_eye, &mut rr);
+                            // The point alone, as a tracker's log holds it: the covariance the
+                            // noise was drawn from is the world's own law at the true point, which
+                            // nothing that calibrates or plans may read (evidence rule 1).
+                            let (m, _) = noise.sample(&a.fixture_eye, &mut rr);
                             obs.measured = m;
-                            obs.covariance = Some(cov);
                             out.push(Ok(obs));
                         }
                     }
