@@ -78,12 +78,21 @@ fn check(robot_file: &str, seed: u64) {
             .iter()
             .map(|j| r.random_range(j.lower..=j.upper.max(j.lower + 1e-9)))
             .collect();
+        // The robot file's joint names, prefixed by the chain only where arm and head share one.
+        let unique = arm.iter().all(|a| head.iter().all(|h| h.name != a.name));
+        let name = |chain: &str, j: &handeye::robot::Joint| {
+            if unique {
+                j.name.clone()
+            } else {
+                format!("{chain}_{}", j.name)
+            }
+        };
         let mut q = HashMap::new();
         for (j, v) in arm.iter().zip(&qa) {
-            q.insert(format!("arm_{}", j.name), *v);
+            q.insert(name("arm", j), *v);
         }
         for (j, v) in head.iter().zip(&qh) {
-            q.insert(format!("head_{}", j.name), *v);
+            q.insert(name("head", j), *v);
         }
         let cam = link_pose(&urdf, "camera_optical", &q);
         let fix = link_pose(&urdf, "fixture", &q);
@@ -197,10 +206,11 @@ fn a_two_armed_rig_exports_every_chain_to_urdf() {
     };
     for _ in 0..100 {
         let qs: Vec<Vec<f64>> = rig.chains().into_iter().map(&mut sample).collect();
+        // The robot file's joint names (its chains share none, so no prefix).
         let mut q = HashMap::new();
         for (c, v) in rig.chains().into_iter().zip(&qs) {
             for (j, x) in rig.joints(c).iter().zip(v) {
-                q.insert(format!("{}_{}", rig.chain_name(c), j.name), *x);
+                assert!(q.insert(j.name.clone(), *x).is_none(), "{} twice", j.name);
             }
         }
         let qh = qs.last().unwrap();
@@ -216,4 +226,41 @@ fn a_two_armed_rig_exports_every_chain_to_urdf() {
     }
     assert!(worst < 1e-9, "URDF and handeye differ by {worst:e} m");
     assert!(text.contains("\"left_base\"") && text.contains("\"right_fixture\""));
+}
+
+/// Exported angles are in (-180, 180] deg: a joint offset that ran round the circle during a
+/// search (here 7 and a half turns and 30 deg, and -200 deg) is written as the same rotation.
+#[test]
+fn exported_angles_are_wrapped_to_a_half_turn_either_way() {
+    let dir = common::tempdir("export_wrap");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(root("fixtures/panda_mdh.json")).unwrap())
+            .unwrap();
+    let mut spun = v["parameter_sets"]["nominal"].clone();
+    spun["arm"]["theta"][0] = (7.5 * 360.0 + 30.0).into();
+    spun["arm"]["theta"][6] = (-200.0).into();
+    v["parameter_sets"]["spun"] = spun;
+    let robot_file = dir.join("panda.json");
+    std::fs::write(&robot_file, v.to_string()).unwrap();
+    let out = dir.join("out.json");
+    let table = dir.join("table.md");
+    common::assert_ok(&common::handeye(&[
+        "export",
+        "--robot",
+        robot_file.to_str().unwrap(),
+        "--params",
+        "spun",
+        "--robot-out",
+        out.to_str().unwrap(),
+        "--table",
+        table.to_str().unwrap(),
+    ]));
+    let back: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let theta = &back["parameter_sets"]["calibrated"]["arm"]["theta"];
+    let (t1, t7) = (theta[0].as_f64().unwrap(), theta[6].as_f64().unwrap());
+    assert!((t1 - (-150.0)).abs() < 1e-9, "theta1 {t1}");
+    assert!((t7 - 160.0).abs() < 1e-9, "theta7 {t7}");
+    let md = std::fs::read_to_string(&table).unwrap();
+    assert!(!md.contains("2730") && !md.contains("-200"), "{md}");
 }

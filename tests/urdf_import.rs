@@ -537,3 +537,292 @@ fn baxter_imports_with_both_arms_and_the_head() {
     eprintln!("Baxter, both arms and the head: worst {worst:.2e} m over 200 configurations");
     assert!(worst < 1e-9, "{worst:e} m");
 }
+
+/// `export --urdf` of a robot file imported from a URDF: the URDF itself, rewritten. Under the
+/// original joint names, its ball and camera are where the calibrated robot file puts them (to
+/// 1e-9 m, on random configurations, chained independently here); every top-level element but the
+/// changed joints' `<origin>` keeps its bytes; the changed joints are exactly those whose origin
+/// the calibration moved.
+fn calibrated_urdf_round_trip(file: &str, spec: UrdfSpec, camera: Option<&str>, seed: u64) {
+    let path = urdf_path(file);
+    let mut v = import_urdf(&path, &spec).unwrap_or_else(|e| panic!("{file}: {e}"));
+    assert_eq!(
+        v["urdf"]["base"],
+        spec.base.as_str(),
+        "{file}: the import records its source"
+    );
+    v["urdf"]["file"] = path.display().to_string().into();
+    let robot = Robot::from_json(&v.to_string(), file).unwrap();
+    let rig = &robot.rig;
+    // A calibration: every length and angle slot moved (5 mm, 0.02 rad), the stereo head's own
+    // slots (no place in URDF) left alone.
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut params = robot.params(None).unwrap().clone();
+    let s0 = rig.stereo_offset();
+    for (i, info) in rig.layout().iter().enumerate() {
+        if i == s0 || i == s0 + 1 {
+            continue;
+        }
+        params.as_mut_slice()[i] += match info.kind {
+            handeye::robot::ParamKind::Length => rng.random_range(-0.005..0.005),
+            handeye::robot::ParamKind::Angle => rng.random_range(-0.02..0.02),
+            _ => 0.0,
+        };
+    }
+    let text = std::fs::read_to_string(&path).unwrap();
+    let src = robot.urdf.clone().unwrap();
+    let out = handeye::io::urdf_rewrite::rewrite_urdf(&robot, &params, &text, &src)
+        .unwrap_or_else(|e| panic!("{file}: {e}"));
+    let u = urdf_rs::read_from_string(&out.text).unwrap_or_else(|e| panic!("{file}: {e}"));
+    let several = spec.arms().len() > 1;
+    let mut worst: f64 = 0.0;
+    for _ in 0..50 {
+        let mut named = BTreeMap::new();
+        let mut qs = BTreeMap::new();
+        for c in rig.chains() {
+            let q: Vec<f64> = rig
+                .joints(c)
+                .iter()
+                .map(|j| {
+                    let x = rng.random_range(j.lower..=j.upper);
+                    named.insert(j.name.clone(), x);
+                    x
+                })
+                .collect();
+            qs.insert(format!("{c:?}"), q);
+        }
+        for (k, (name, _)) in spec.arms().iter().enumerate() {
+            let k = if several {
+                rig.arm_index(name).unwrap()
+            } else {
+                k
+            };
+            let ours = rig
+                .fixture_in_body_of(&params, k, &qs[&format!("{:?}", ChainId::Arm(k))])
+                .unwrap();
+            let link = if several {
+                format!("{name}_handeye_fixture")
+            } else {
+                "handeye_fixture".into()
+            };
+            let theirs = urdf_pose(&u, &spec.base, &link, &named) * Point3::origin();
+            worst = worst.max((ours - theirs.coords).norm());
+        }
+        if let Some(cam_link) = camera {
+            let cam = rig
+                .camera_pose(&params, &qs[&format!("{:?}", ChainId::Head)])
+                .unwrap();
+            let theirs = urdf_pose(&u, &spec.base, cam_link, &named);
+            for p in [Vector3::zeros(), Vector3::x(), Vector3::y(), Vector3::z()] {
+                let t = theirs * Point3::from(p);
+                worst = worst.max((cam.transform_point(&p) - t.coords).norm());
+            }
+        }
+    }
+    assert!(
+        worst < 1e-9,
+        "{file}: the rewritten URDF is {worst:e} m off the calibration"
+    );
+    // Every element kept, byte for byte; the changed joints differ in their origin alone.
+    let (a, b) = (
+        roxmltree::Document::parse(&text).unwrap(),
+        roxmltree::Document::parse(&out.text).unwrap(),
+    );
+    let tops = |d: &roxmltree::Document| -> Vec<(String, String)> {
+        let t = d.input_text();
+        d.root_element()
+            .children()
+            .filter(|n| n.is_element())
+            .map(|n| {
+                let mut s = t[n.range()].to_string();
+                // A joint's text without its origin element.
+                if let Some(o) = n.children().find(|c| c.has_tag_name("origin")) {
+                    let r = o.range();
+                    s = format!(
+                        "{}{}",
+                        &t[n.range().start..r.start],
+                        &t[r.end..n.range().end]
+                    );
+                }
+                (n.attribute("name").unwrap_or("").to_string(), s)
+            })
+            .collect()
+    };
+    let (ta, tb) = (tops(&a), tops(&b));
+    assert_eq!(
+        tb.len(),
+        ta.len() + 2 * out.added.len(),
+        "{file}: only the added links and joints are new"
+    );
+    let mut moved = Vec::new();
+    for (i, (name, s)) in ta.iter().enumerate() {
+        let whole = |d: &roxmltree::Document| {
+            let n = d
+                .root_element()
+                .children()
+                .filter(|n| n.is_element())
+                .nth(i)
+                .unwrap();
+            d.input_text()[n.range()].to_string()
+        };
+        if whole(&a) != whole(&b) {
+            moved.push(name.clone());
+            // The origin alone changed (a joint without one gets one: compare without it).
+            let stripped = tb[i].1.replace(char::is_whitespace, "");
+            assert_eq!(
+                stripped,
+                s.replace(char::is_whitespace, ""),
+                "{file}: joint `{name}` changed beyond its origin"
+            );
+        }
+    }
+    assert_eq!(
+        moved, out.changed,
+        "{file}: the joints reported changed are the ones that did"
+    );
+    assert!(!moved.is_empty());
+    let meshes = |t: &str| t.matches("<mesh").count();
+    assert_eq!(meshes(&text), meshes(&out.text), "{file}: every mesh kept");
+}
+
+#[test]
+fn the_calibrated_urdf_of_an_imported_robot_is_that_urdf_with_the_calibrated_origins() {
+    let arm = |base: &str, tip: &str, head: Option<(&str, &str, &str)>| UrdfSpec {
+        base: base.into(),
+        tip: tip.into(),
+        head: head.map(|(b, t, c)| HeadSpec {
+            base: b.into(),
+            tip: t.into(),
+            camera: c.into(),
+        }),
+        fixture: [0.01, -0.02, 0.1],
+        radius: 0.03,
+        name: None,
+        more_arms: Vec::new(),
+        arm_name: None,
+    };
+    calibrated_urdf_round_trip(
+        "panda.urdf",
+        arm("panda_link0", "panda_link8", None),
+        None,
+        1,
+    );
+    let mut baxter = arm(
+        "base",
+        "right_hand_link",
+        Some(("base", "head", "head_camera_link")),
+    );
+    baxter.more_arms = vec![("left".into(), "left_hand_link".into())];
+    baxter.arm_name = Some("right".into());
+    calibrated_urdf_round_trip("baxter.urdf", baxter, Some("head_camera_link"), 2);
+    calibrated_urdf_round_trip(
+        "tiago/tiago_48_hey5.urdf",
+        arm(
+            "torso_lift_link",
+            "arm_7_link",
+            Some(("torso_lift_link", "head_2_link", "xtion_optical_frame")),
+        ),
+        Some("xtion_optical_frame"),
+        3,
+    );
+}
+
+/// The CLI way: `import-urdf` records the URDF beside the robot file (relative to it), `export
+/// --urdf` rewrites that URDF (at the import's own parameters nothing moves: the document is the
+/// URDF plus the ball's and the fixed camera's frames), and `--robot-out` elsewhere keeps naming
+/// the same URDF.
+#[test]
+fn export_rewrites_the_urdf_the_robot_file_came_from() {
+    let dir = tempdir("urdf_rewrite_cli");
+    let robot_file = dir.join("robots/panda.json");
+    common::assert_ok(&handeye(&[
+        "import-urdf",
+        urdf_path("panda.urdf").to_str().unwrap(),
+        "--base",
+        "panda_link0",
+        "--tip",
+        "panda_link8",
+        "--fixture",
+        "0.02,0,0.1",
+        "--out",
+        robot_file.to_str().unwrap(),
+    ]));
+    let robot = Robot::load(&robot_file).unwrap();
+    let src = robot.urdf.clone().expect("the import records its URDF");
+    // Relative to the robot file's directory where the two share more than the root (not here:
+    // the test's files are in the temporary directory), else absolute: either way it resolves.
+    assert_eq!(
+        handeye::io::beside(&robot_file, &src.file)
+            .canonicalize()
+            .unwrap(),
+        urdf_path("panda.urdf").canonicalize().unwrap()
+    );
+    let urdf_out = dir.join("out/panda.urdf");
+    let moved = dir.join("elsewhere/deeper/panda.json");
+    for d in [&urdf_out, &moved] {
+        std::fs::create_dir_all(d.parent().unwrap()).unwrap();
+    }
+    let o = handeye(&[
+        "export",
+        "--robot",
+        robot_file.to_str().unwrap(),
+        "--params",
+        "nominal",
+        "--urdf",
+        urdf_out.to_str().unwrap(),
+        "--robot-out",
+        moved.to_str().unwrap(),
+    ]);
+    common::assert_ok(&o);
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert!(said.contains("origins of 0 joint(s)"), "{said}");
+    let original = std::fs::read_to_string(urdf_path("panda.urdf")).unwrap();
+    let written = std::fs::read_to_string(&urdf_out).unwrap();
+    let close = original.rfind("</robot>").unwrap();
+    assert_eq!(
+        &written[..close],
+        &original[..close],
+        "nothing before the added frames changed"
+    );
+    assert_eq!(
+        &written[written.len() - (original.len() - close)..],
+        &original[close..]
+    );
+    let added = &written[close..written.len() - (original.len() - close)];
+    assert!(
+        added.contains("<link name=\"handeye_fixture\"/>")
+            && added.contains("handeye_camera_optical"),
+        "{added}"
+    );
+    // The moved robot file names the same URDF, relative to where it now is.
+    let again = Robot::load(&moved).unwrap().urdf.unwrap();
+    let resolved = handeye::io::beside(&moved, &again.file);
+    assert_eq!(
+        resolved.canonicalize().unwrap(),
+        urdf_path("panda.urdf").canonicalize().unwrap(),
+        "{}",
+        again.file
+    );
+    // A robot file whose URDF is gone says which file it looked for.
+    let lost = dir.join("lost/panda.json");
+    std::fs::create_dir_all(lost.parent().unwrap()).unwrap();
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&robot_file).unwrap()).unwrap();
+    v["urdf"]["file"] = "gone/panda.urdf".into();
+    std::fs::write(&lost, v.to_string()).unwrap();
+    let o = handeye(&[
+        "export",
+        "--robot",
+        lost.to_str().unwrap(),
+        "--params",
+        "nominal",
+        "--urdf",
+        dir.join("x.urdf").to_str().unwrap(),
+    ]);
+    assert_ne!(o.status.code(), Some(0));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("cannot read the URDF it was imported from") && err.contains("urdf.file"),
+        "{err}"
+    );
+}

@@ -38,22 +38,61 @@ pub struct ExportArgs {
 /// Runs `handeye export`.
 pub fn run(args: ExportArgs) -> CliResult {
     let mut robot = Robot::load(&args.robot)?;
-    let (params, from) = start_params(&robot, Some(&args.params))?;
+    let (mut params, from) = start_params(&robot, Some(&args.params))?;
+    // Every angle in (-180, 180] deg: a turn more or less is the same rotation, and a joint offset
+    // that ran round the circle during the search reads as what it is.
+    let angles: Vec<usize> = robot
+        .rig
+        .layout()
+        .iter()
+        .enumerate()
+        .filter(|(_, i)| i.kind == crate::robot::ParamKind::Angle)
+        .map(|(k, _)| k)
+        .collect();
+    for k in angles {
+        params.as_mut_slice()[k] = crate::robot::wrap_angle(params[k]);
+    }
     if args.robot_out.is_none() && args.urdf.is_none() && args.table.is_none() {
         return Err(anyhow::Error::msg(
             "nothing to write: give --robot-out, --urdf and/or --table",
         ));
     }
     if let Some(p) = &args.urdf {
-        let name = robot.rig.name().to_string();
-        write_atomic(
-            p,
-            crate::io::urdf::to_urdf(&robot, &params, &name).as_bytes(),
-        )?;
-        emit(&format!(
-            "wrote {} (URDF, offsets folded into the joint origins)\n",
-            p.display()
-        ))?;
+        match &robot.urdf {
+            Some(src) => {
+                let from = crate::io::beside(&args.robot, &src.file);
+                let text = std::fs::read_to_string(&from).map_err(|e| {
+                    anyhow::Error::msg(format!(
+                        "{}: cannot read the URDF it was imported from (urdf.file `{}`, relative to the robot file): {e}",
+                        args.robot.display(),
+                        src.file
+                    ))
+                })?;
+                let out = crate::io::urdf_rewrite::rewrite_urdf(&robot, &params, &text, src)
+                    .map_err(|e| anyhow::Error::msg(format!("{}: {e}", from.display())))?;
+                write_atomic(p, out.text.as_bytes())?;
+                emit(&format!(
+                    "wrote {}: {} with the calibrated origins of {} joint(s) ({}), offsets folded in; every other element as it was; added {}\n",
+                    p.display(),
+                    from.display(),
+                    out.changed.len(),
+                    out.changed.join(", "),
+                    out.added.join(", ")
+                ))?;
+            }
+            None => {
+                let name = robot.rig.name().to_string();
+                write_atomic(
+                    p,
+                    crate::io::urdf::to_urdf(&robot, &params, &name).as_bytes(),
+                )?;
+                emit(&format!(
+                    "wrote {} (URDF of the robot file's chains, offsets folded into the joint origins; \
+                     a robot file imported from a URDF (import-urdf) gets that URDF rewritten instead)\n",
+                    p.display()
+                ))?;
+            }
+        }
         let s0 = robot.rig.stereo_offset();
         let (e, delta) = (params[s0], params[s0 + 1]);
         if e != 0.0 || delta != 0.0 {
@@ -86,6 +125,12 @@ pub fn run(args: ExportArgs) -> CliResult {
                 source: Some(format!("handeye calibration result {from}")),
             },
         );
+        if let Some(src) = &mut robot.urdf {
+            // The URDF named beside the file written, wherever that is.
+            let urdf = crate::io::beside(&args.robot, &src.file);
+            let dir = p.parent().unwrap_or(std::path::Path::new(""));
+            src.file = crate::io::relative_to(&urdf, dir).display().to_string();
+        }
         write_atomic(p, robot.to_json().as_bytes())?;
         // What was written must load back as the same numbers.
         let back = Robot::load(p)?;

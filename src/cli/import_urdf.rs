@@ -100,7 +100,17 @@ pub fn run(args: ImportUrdfArgs) -> CliResult {
         radius: args.radius,
         name: args.name.clone(),
     };
-    let v = import_urdf(&args.urdf, &spec)?;
+    let mut v = import_urdf(&args.urdf, &spec)?;
+    // The URDF as the robot file will name it: relative to the file's own directory.
+    let dir = args.out.parent().unwrap_or(std::path::Path::new(""));
+    if let Some(d) = dir.to_str().filter(|d| !d.is_empty()) {
+        std::fs::create_dir_all(d)
+            .map_err(|e| anyhow::Error::msg(format!("cannot create {d}: {e}")))?;
+    }
+    v["urdf"]["file"] = crate::io::relative_to(&args.urdf, dir)
+        .display()
+        .to_string()
+        .into();
     let mut text = serde_json::to_string_pretty(&v)?;
     text.push('\n');
     // The file must load as a robot before anything is written.

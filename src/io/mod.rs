@@ -8,6 +8,7 @@ pub mod depth_image;
 pub mod ply;
 pub mod stereo_image;
 pub mod urdf;
+pub mod urdf_rewrite;
 
 pub use atomic::write_atomic;
 pub use csv_log::{read_csv_log, CsvLog};
@@ -18,6 +19,45 @@ pub use dataset::{
 pub use depth_image::{read_depth, write_depth};
 
 use std::path::{Path, PathBuf};
+
+/// `file` as a file beside `robot_file` names it: relative to that file's directory (or absolute).
+pub fn beside(robot_file: &Path, file: &str) -> PathBuf {
+    let f = Path::new(file);
+    if f.is_absolute() {
+        return f.to_path_buf();
+    }
+    robot_file
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .map_or_else(|| f.to_path_buf(), |d| d.join(f))
+}
+
+/// The path of `target` relative to the directory `dir` (both resolved on disk; `target` as given
+/// when either cannot be), for a file that names another beside it.
+pub fn relative_to(target: &Path, dir: &Path) -> PathBuf {
+    let dir = if dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        dir
+    };
+    let (Ok(t), Ok(d)) = (target.canonicalize(), dir.canonicalize()) else {
+        return target.to_path_buf();
+    };
+    let (tc, dc): (Vec<_>, Vec<_>) = (t.components().collect(), d.components().collect());
+    let common = tc.iter().zip(&dc).take_while(|(a, b)| a == b).count();
+    if common <= 1 {
+        // Nothing shared but the root: the absolute path says more than a climb to it.
+        return t;
+    }
+    let mut out = PathBuf::new();
+    for _ in common..dc.len() {
+        out.push("..");
+    }
+    for c in &tc[common..] {
+        out.push(c);
+    }
+    out
+}
 
 /// A file that cannot be read, parsed or written, with the field at fault when there is one.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

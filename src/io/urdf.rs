@@ -1,4 +1,5 @@
-//! The rig as URDF, for ROS tools (robot_state_publisher, MoveIt, RViz).
+//! The rig as URDF, for ROS tools (robot_state_publisher, MoveIt, RViz), for a robot file written
+//! by hand (one imported from a URDF gets that URDF rewritten: [`super::urdf_rewrite`]).
 //!
 //! Each modified-DH link `A_j = Trans(x, a) Rot(x, alpha) Trans(z, d) Rot(z, theta + q)` becomes a
 //! joint whose `<origin>` is `Trans(x, a) Rot(x, alpha) Trans(z, d) Rot(z, theta)` and whose axis is
@@ -6,10 +7,11 @@
 //! same origin serves). The joint offsets `theta` are **folded into the origins**, not written as
 //! `<calibration rising=...>`: robot_state_publisher, MoveIt and KDL ignore `<calibration>`, so an
 //! offset written there would silently be lost (robot_calibration users meet exactly this).
-//! Mounts, the camera's optical frame and the fixture point are fixed joints. Links are `body`,
+//! Mounts, the camera's optical frame and the fixture point are fixed joints. Joints keep the robot
+//! file's names (prefixed by the chain, `arm_NAME`, only where two chains share one). Links are `body`,
 //! `arm_base`, `arm_link1..n`, `head_base`, `head_link1..m`, `camera_optical` (OpenCV axes) and
 //! `fixture` (the ball's centre); with several arms, each arm's are `NAME_base`, `NAME_link1..n`
-//! and `NAME_fixture` (joints `NAME_JOINT`, `NAME_mount`, `NAME_fixture_joint`), every chain in
+//! and `NAME_fixture` (joints `NAME_mount`, `NAME_fixture_joint`), every chain in
 //! one tree under `body`. The stereo head's own slots (baseline error, disparity offset) have no
 //! place in URDF: they belong in the right camera's calibration (its `P`).
 
@@ -47,6 +49,16 @@ pub fn to_urdf(robot: &Robot, params: &Params, name: &str) -> String {
         Frame::from_xyz_rpy(xyz, rpy)
     };
     let one_arm = rig.n_arms() == 1;
+    // The robot file's own joint names, so that `/joint_states` drive the URDF; prefixed by the
+    // chain only where two chains share a name.
+    let all: Vec<&str> = rig
+        .chains()
+        .into_iter()
+        .flat_map(|c| rig.joints(c).iter().map(|j| j.name.as_str()))
+        .collect();
+    let unique = all
+        .iter()
+        .all(|n| all.iter().filter(|m| *m == n).count() == 1);
     let chains: Vec<(ChainId, String, MountId, String)> = rig
         .chains()
         .into_iter()
@@ -97,7 +109,11 @@ pub fn to_urdf(robot: &Robot, params: &Params, name: &str) -> String {
             let _ = writeln!(
                 s,
                 "  <joint name=\"{}\" type=\"{kind}\">\n    <parent link=\"{parent}\"/>\n    <child link=\"{child}\"/>\n    {}\n    <axis xyz=\"0 0 1\"/>\n    <limit lower=\"{:.17e}\" upper=\"{:.17e}\" effort=\"0\" velocity=\"0\"/>\n  </joint>",
-                super::xml_escape(&format!("{prefix}_{}", j.name)),
+                super::xml_escape(&if unique {
+                    j.name.clone()
+                } else {
+                    format!("{prefix}_{}", j.name)
+                }),
                 origin(&f),
                 j.lower,
                 j.upper

@@ -151,6 +151,8 @@ pub struct Robot {
     nominal: Params,
     /// Where it was loaded from, for messages.
     pub origin: String,
+    /// The URDF it was imported from (`import-urdf` records it), which `export --urdf` rewrites.
+    pub urdf: Option<super::urdf_import::UrdfSource>,
 }
 
 /// A robot file that could not be read or is invalid.
@@ -221,6 +223,8 @@ struct RawRobot {
     parameter_sets: BTreeMap<String, RawSet>,
     #[serde(default)]
     calibration: RawCalibration,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    urdf: Option<super::urdf_import::UrdfSource>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -707,6 +711,32 @@ impl Robot {
             .map(|t| t.note.clone())
             .collect();
 
+        if let Some(u) = &raw.urdf {
+            if !sets.contains_key(&u.set) {
+                return Err(cx.invalid(
+                    "urdf.set",
+                    format!("`{}`: no parameter set of that name (the set whose kinematics equal the URDF's)", u.set),
+                ));
+            }
+            for a in &u.arms {
+                if rig.arm_index(&a.name).is_none() {
+                    return Err(cx.invalid(
+                        "urdf.arms",
+                        format!("no arm named `{}` in this file", a.name),
+                    ));
+                }
+            }
+            if u.arms.len() != rig.n_arms() {
+                return Err(cx.invalid(
+                    "urdf.arms",
+                    format!(
+                        "{} arm(s) named, the file has {}",
+                        u.arms.len(),
+                        rig.n_arms()
+                    ),
+                ));
+            }
+        }
         Ok(Robot {
             rig,
             description: raw.description,
@@ -721,6 +751,7 @@ impl Robot {
             raw_notes: notes,
             nominal,
             origin: origin.to_string(),
+            urdf: raw.urdf,
         })
     }
 
@@ -898,6 +929,7 @@ impl Robot {
                 full_exclude: self.full_exclude.iter().map(|&i| names(i)).collect(),
                 rationale: self.raw_notes.calibration_rationale.clone(),
             },
+            urdf: self.urdf.clone(),
         };
         let mut s = serde_json::to_string_pretty(&raw).expect("a robot always serialises");
         s.push('\n');

@@ -189,9 +189,11 @@ impl Frame {
         let r = &self.rot;
         // R = Rz(y) Ry(p) Rx(r): R[2,0] = -sin p, R[2,1] = cos p sin r, R[2,2] = cos p cos r,
         // R[1,0] = sin y cos p, R[0,0] = cos y cos p.
-        let sp = (-r[(2, 0)]).clamp(-1.0, 1.0);
-        let pitch = sp.asin();
-        if sp.abs() < 1.0 - 1e-12 {
+        // The pitch from both its sine and its cosine: asin alone loses half the digits near
+        // +-90 deg (an error of 1e-8 rad where cos p is 1e-8).
+        let cp = r[(0, 0)].hypot(r[(1, 0)]);
+        let pitch = (-r[(2, 0)]).atan2(cp);
+        if cp > 1e-12 {
             let roll = r[(2, 1)].atan2(r[(2, 2)]);
             let yaw = r[(1, 0)].atan2(r[(0, 0)]);
             [roll, pitch, yaw]
@@ -230,6 +232,29 @@ pub fn perpendicular_pair(axis: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     let e1 = axis.cross(&helper).normalize();
     let e2 = axis.cross(&e1);
     (e1, e2)
+}
+
+/// `a` (rad) brought into (-pi, pi] by whole turns: the same rotation.
+///
+/// ```
+/// use handeye::robot::wrap_angle;
+/// use std::f64::consts::PI;
+/// assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-12);
+/// assert_eq!(wrap_angle(PI), PI);
+/// assert_eq!(wrap_angle(-PI), PI);
+/// assert_eq!(wrap_angle(0.25), 0.25);
+/// ```
+pub fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    if a > -PI && a <= PI {
+        return a;
+    }
+    let w = a - TAU * (a / TAU).round();
+    if w <= -PI {
+        w + TAU
+    } else {
+        w
+    }
 }
 
 #[cfg(test)]

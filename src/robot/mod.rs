@@ -17,7 +17,7 @@ pub mod urdf_import;
 pub use camera::{Intrinsics, Stereo, StereoMatcher};
 pub use end_effector::{EndEffector, Hand};
 pub use file::{AngleUnit, LengthUnit, ParamSet, Robot, RobotFileError, Tie, TieRelation, Units};
-pub use frame::{perpendicular_pair, Axis, Elementary, Frame};
+pub use frame::{perpendicular_pair, wrap_angle, Axis, Elementary, Frame};
 pub use kinematics::{FixtureJacobian, KinematicsError, Prepared, PreparedPose, StepMask};
 pub use model::{
     ChainId, DhField, Joint, JointKind, MountId, ParamInfo, ParamKind, ParamRole, Params, Rig,

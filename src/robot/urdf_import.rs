@@ -75,6 +75,47 @@ pub struct HeadSpec {
     pub camera: String,
 }
 
+/// Where a robot file came from, as `import-urdf` records it (the file's `urdf` section): the
+/// URDF and the links it converted, so that `export --urdf` writes a calibration back into that
+/// URDF (every name, mesh and link kept; only the calibrated joints' origins changed).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UrdfSource {
+    /// The URDF file: relative to the robot file's directory, or absolute.
+    pub file: String,
+    /// The arms' base link (the robot file's body frame).
+    pub base: String,
+    /// Each arm by the robot file's name for it, with its tip link.
+    pub arms: Vec<UrdfArm>,
+    /// The head chain and its camera link, if the file has one from the URDF.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub head: Option<UrdfHead>,
+    /// The parameter set whose kinematics equal the URDF's (the import's own).
+    pub set: String,
+}
+
+/// An arm of a [`UrdfSource`].
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UrdfArm {
+    /// The robot file's name for the arm (`arm` for a one-arm file).
+    pub name: String,
+    /// Its tip link.
+    pub tip: String,
+}
+
+/// The head of a [`UrdfSource`].
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UrdfHead {
+    /// The head chain's base link.
+    pub base: String,
+    /// Its last link.
+    pub tip: String,
+    /// The camera's optical-frame link.
+    pub camera: String,
+}
+
 /// A URDF that cannot be converted.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{path}: {message}")]
@@ -103,12 +144,12 @@ struct Converted {
     tip: Frame,
 }
 
-fn origin(j: &urdf_rs::Joint) -> Frame {
+pub(crate) fn origin(j: &urdf_rs::Joint) -> Frame {
     Frame::from_xyz_rpy(*j.origin.xyz, *j.origin.rpy)
 }
 
 /// The joints from `from` down to `to` (`to` a descendant of `from`, or itself), in order.
-fn path_down<'u>(
+pub(crate) fn path_down<'u>(
     urdf: &'u urdf_rs::Robot,
     from: &str,
     to: &str,
@@ -159,7 +200,11 @@ fn fixed_path(joints: &[&urdf_rs::Joint], what: &str) -> Result<Frame, String> {
 
 /// The transform of `link` in the frame of `base` when the two are joined by fixed joints only
 /// (through a common ancestor if need be).
-fn fixed_between(urdf: &urdf_rs::Robot, base: &str, link: &str) -> Result<Frame, String> {
+pub(crate) fn fixed_between(
+    urdf: &urdf_rs::Robot,
+    base: &str,
+    link: &str,
+) -> Result<Frame, String> {
     let by_child: BTreeMap<&str, &urdf_rs::Joint> = urdf
         .joints
         .iter()
@@ -657,6 +702,28 @@ fn build(path: &Path, spec: &UrdfSpec) -> Result<Value, UrdfImportError> {
             }
         }
     });
+    let source = UrdfSource {
+        file: path.display().to_string(),
+        base: spec.base.clone(),
+        arms: arms
+            .iter()
+            .map(|(n, tip, ..)| UrdfArm {
+                name: if arms.len() == 1 {
+                    "arm".into()
+                } else {
+                    n.clone()
+                },
+                tip: tip.clone(),
+            })
+            .collect(),
+        head: spec.head.as_ref().map(|h| UrdfHead {
+            base: h.base.clone(),
+            tip: h.tip.clone(),
+            camera: h.camera.clone(),
+        }),
+        set: "nominal".into(),
+    };
+    v["urdf"] = serde_json::to_value(&source).expect("plain data");
     if arms.len() == 1 {
         let (_, _, arm_json, fixture, rows) = arms.remove(0);
         v["arm"] = arm_json;
