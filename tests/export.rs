@@ -156,11 +156,21 @@ fn an_exported_set_loads_back_with_the_same_numbers() {
     assert_ok(&o);
     let back = Robot::load(&out).unwrap();
     let got = back.params(Some("mine")).unwrap();
+    let layout = back.rig.layout();
     for (i, (a, b)) in got.as_slice().iter().zip(params.as_slice()).enumerate() {
+        // An angle comes back in (-pi, pi]: the same rotation, whole turns off.
+        let b = if layout[i].kind == handeye::robot::ParamKind::Angle {
+            handeye::robot::wrap_angle(*b)
+        } else {
+            *b
+        };
         assert!(
             (a - b).abs() <= 1e-12 * (1.0 + b.abs()),
             "slot {i}: {a} vs {b}"
         );
+        if layout[i].kind == handeye::robot::ParamKind::Angle {
+            assert!(*a > -std::f64::consts::PI && *a <= std::f64::consts::PI);
+        }
     }
     // The old sets are all still there, and a name clash is refused.
     assert!(back.params(Some("as_designed")).is_ok());
