@@ -36,6 +36,8 @@ fn every_bad_input_is_a_clear_error() {
     let find = |depth: &str, intr: &str| -> Vec<String> {
         [
             "find-ball",
+            "--matcher-window-px",
+            "1",
             "--depth",
             depth,
             "--intrinsics",

@@ -128,6 +128,26 @@ fn fk_fixed_head_takes_an_empty_head() {
         "--head",
     ]));
     assert!(v["fixture_in_eye_m"][2].as_f64().unwrap() > 0.0);
+    // A fixed camera needs no --head at all: the same point.
+    let w = ok_json(&handeye(&[
+        "fk",
+        "--robot",
+        &robot_path("jpl_modular_5dof.json"),
+        "--arm",
+        "0,0.3,1.2,0.4,0",
+    ]));
+    assert_eq!(v, w);
+    // A head with joints does: the message names them.
+    assert_fails(
+        &handeye(&[
+            "fk",
+            "--robot",
+            &robot_path("robonaut_unit_a.json"),
+            "--arm",
+            "0,0,0,0,0,0,0",
+        ]),
+        &["--head", "3 joint(s)"],
+    );
 }
 
 #[test]

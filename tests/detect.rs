@@ -413,6 +413,8 @@ fn find_ball_on_the_command_line() {
     let debug = dir.join("debug.png");
     let out = handeye(&[
         "find-ball",
+        "--matcher-window-px",
+        "1",
         "--depth",
         png.to_str().unwrap(),
         "--intrinsics",
@@ -440,6 +442,8 @@ fn find_ball_on_the_command_line() {
     // The paper's preset on the same file.
     let out = handeye(&[
         "find-ball",
+        "--matcher-window-px",
+        "1",
         "--depth",
         png.to_str().unwrap(),
         "--intrinsics",
@@ -459,6 +463,8 @@ fn find_ball_on_the_command_line() {
     let far = format!("{},{},{}", c.x + 0.6, c.y, c.z);
     let out = handeye(&[
         "find-ball",
+        "--matcher-window-px",
+        "1",
         "--depth",
         png.to_str().unwrap(),
         "--intrinsics",
@@ -498,7 +504,11 @@ fn find_ball_on_the_command_line() {
         ),
     ];
     for (extra, expect) in cases {
-        let mut args = vec!["find-ball".to_string()];
+        let mut args = vec![
+            "find-ball".to_string(),
+            "--matcher-window-px".into(),
+            "1".into(),
+        ];
         args.extend(extra);
         args.extend(
             ["--intrinsics", &intr, "--radius-m", "0.04", "--seed", &seed].map(String::from),
@@ -510,6 +520,21 @@ fn find_ball_on_the_command_line() {
         assert!(err.contains(expect), "{err}");
         assert!(!err.contains("panicked"), "{err}");
     }
+    // The matcher's window sets the covariance: it is asked for, not assumed.
+    let out = handeye(&[
+        "find-ball",
+        "--depth",
+        png.to_str().unwrap(),
+        "--intrinsics",
+        &intr,
+        "--radius-m",
+        "0.04",
+        "--seed",
+        &seed,
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("--matcher-window-px"), "{err}");
     for (radius, seed_arg, intr_arg, expect) in [
         ("-0.04", seed.as_str(), intr.as_str(), "radius"),
         ("NaN", seed.as_str(), intr.as_str(), "radius"),
@@ -524,6 +549,8 @@ fn find_ball_on_the_command_line() {
     ] {
         let out = handeye(&[
             "find-ball",
+            "--matcher-window-px",
+            "1",
             "--depth",
             png.to_str().unwrap(),
             "--intrinsics",

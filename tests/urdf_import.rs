@@ -826,3 +826,161 @@ fn export_rewrites_the_urdf_the_robot_file_came_from() {
         "{err}"
     );
 }
+
+/// From a URDF to every command: `--stereo` and `--camera-xyz-rpy` write what `plan` and `detect`
+/// need; the import prints its check and warns where it fell back to a default; a command that
+/// needs the missing section says what to add; a detection run that measures nothing fails.
+#[test]
+fn an_imported_robot_reaches_every_command_or_is_told_what_is_missing() {
+    let dir = tempdir("urdf_every_command");
+    let bare = dir.join("bare.json");
+    let o = handeye(&[
+        "import-urdf",
+        urdf_path("panda.urdf").to_str().unwrap(),
+        "--base",
+        "panda_link0",
+        "--tip",
+        "panda_link8",
+        "--out",
+        bare.to_str().unwrap(),
+    ]);
+    common::assert_ok(&o);
+    let (out, err) = (
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr),
+    );
+    assert!(out.contains("largest difference"), "{out}");
+    for w in [
+        "no --radius",
+        "no --fixture",
+        "no stereo head",
+        "no head chain",
+    ] {
+        assert!(err.contains(w), "{w}: {err}");
+    }
+    // plan needs the stereo section, and says how to add it.
+    let o = handeye(&[
+        "plan",
+        "--robot",
+        bare.to_str().unwrap(),
+        "--mode",
+        "daily",
+        "--poses",
+        "5",
+        "--out",
+        dir.join("p.csv").to_str().unwrap(),
+    ]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(
+        e.contains("\"stereo\": {") && e.contains("--stereo FX,FY"),
+        "{e}"
+    );
+
+    // With the camera and the stereo head: no fallbacks, and what was given is in the file.
+    let full = dir.join("full.json");
+    let o = handeye(&[
+        "import-urdf",
+        urdf_path("panda.urdf").to_str().unwrap(),
+        "--base",
+        "panda_link0",
+        "--tip",
+        "panda_link8",
+        "--fixture",
+        "0.03,0,0.1",
+        "--radius",
+        "0.03",
+        "--camera-xyz-rpy",
+        "1.2,0.1,0.6,-1.9,0.05,1.5",
+        "--stereo",
+        "250,250,159.5,119.5,320,240,0.12,9",
+        "--out",
+        full.to_str().unwrap(),
+    ]);
+    common::assert_ok(&o);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("warning") && !err.contains("note"), "{err}");
+    let robot = Robot::load(&full).unwrap();
+    let st = robot.stereo.expect("the stereo section");
+    assert_eq!(
+        (st.intrinsics.width, st.intrinsics.fx, st.baseline),
+        (320, 250.0, 0.12)
+    );
+    assert_eq!(st.matcher_window_px, Some(9.0));
+    let cam = robot
+        .rig
+        .camera_pose(robot.params(None).unwrap(), &[])
+        .unwrap();
+    let want = handeye::robot::Frame::from_xyz_rpy([1.2, 0.1, 0.6], [-1.9, 0.05, 1.5]);
+    assert!((cam.pos - want.pos).norm() < 1e-12 && (cam.rot - want.rot).norm() < 1e-12);
+    for bad in [
+        ("--stereo", "250,250,159.5"),
+        ("--stereo", "250,250,159.5,119.5,320.5,240,0.12"),
+        ("--camera-xyz-rpy", "1,2,3"),
+    ] {
+        let o = handeye(&[
+            "import-urdf",
+            urdf_path("panda.urdf").to_str().unwrap(),
+            "--base",
+            "panda_link0",
+            "--tip",
+            "panda_link8",
+            bad.0,
+            bad.1,
+            "--out",
+            dir.join("bad.json").to_str().unwrap(),
+        ]);
+        assert_fails(&o, &[bad.0]);
+    }
+
+    // The bag's depth frames with the camera where it was not (at the base, looking up): nothing
+    // is measured, and detect says so with a non-zero exit (its file still written).
+    let wrong = dir.join("wrong.json");
+    common::assert_ok(&handeye(&[
+        "import-urdf",
+        urdf_path("panda.urdf").to_str().unwrap(),
+        "--base",
+        "panda_link0",
+        "--tip",
+        "panda_link8",
+        "--fixture",
+        "0.03,0,0.1",
+        "--radius",
+        "0.03",
+        "--camera-xyz-rpy",
+        "0,0,0,0,0,0",
+        "--stereo",
+        "250,250,159.5,119.5,320,240,0.12,9",
+        "--out",
+        wrong.to_str().unwrap(),
+    ]));
+    let full = wrong;
+    let ds = dir.join("day1");
+    common::assert_ok(&handeye(&[
+        "import-bag",
+        &format!("{}/fixtures/bags/panda_mm.bag", env!("CARGO_MANIFEST_DIR")),
+        "--joints",
+        "/joint_states",
+        "--depth",
+        "/camera/depth/image_raw",
+        "--camera-info",
+        "/camera/depth/camera_info",
+        "--robot",
+        full.to_str().unwrap(),
+        "--out",
+        ds.to_str().unwrap(),
+    ]));
+    let o = handeye(&[
+        "detect",
+        ds.to_str().unwrap(),
+        "--robot",
+        full.to_str().unwrap(),
+    ]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(
+        e.contains("no pose measured") && e.contains("head.mount"),
+        "{e}"
+    );
+    assert!(ds.join("detections.json").exists());
+}

@@ -259,6 +259,19 @@ pub fn run(args: CalibrateArgs) -> CliResult {
     } else {
         emit(&md)?;
     }
+    if let Some(out) = &args.out {
+        let said = format!(
+            "wrote {} (the result: parameters, uncertainties, residuals) and {} (this report)",
+            out.display(),
+            out.with_extension("md").display()
+        );
+        // Standard output stays pure JSON with --json.
+        if args.json {
+            eprintln!("{said}");
+        } else {
+            emit(&format!("{said}\n"))?;
+        }
+    }
     for s in &cal.skipped {
         eprintln!("skipped pose {}: {}", s.id, s.reason);
     }

@@ -15,7 +15,7 @@ use std::process::ExitCode;
     after_help = "Seeds the BallFinder at each pose's kinematic prediction with --start (a set of \
 the robot file or a calibration result), runs it on the pose's depth image and writes detections.json \
 (into the dataset directory, or --out DIR). Poses it could not measure are listed with the reason; \
-`handeye calibrate` skips them.\n\nExamples:\n  handeye detect out/robonaut_table1/DS1 --robot robots/robonaut_unit_a.json --start as_designed\n  \
+`handeye calibrate` skips them. Exits 1 when no pose is measured (the file is still written).\n\nExamples:\n  handeye detect out/robonaut_table1/DS1 --robot robots/robonaut_unit_a.json --start as_designed\n  \
 handeye detect my_log --robot my_arm.json --preset paper --out my_log/paper"
 )]
 pub struct DetectArgs {
@@ -95,6 +95,17 @@ pub fn run(args: DetectArgs) -> CliResult {
             "wrote {n} PLY point clouds to {}\n",
             dir.display()
         ))?;
+    }
+    if !det.poses.is_empty() && missed.len() == det.poses.len() {
+        // Nothing to calibrate with: a run that measured nothing is not a success.
+        eprintln!(
+            "error: no pose measured: the finder found no ball near where `{name}` predicts it in any \
+             depth map. Check the camera's pose in the robot file (head.mount, head.camera: a URDF import \
+             without a head puts the camera at the body origin), the depth images' units and intrinsics \
+             (dataset.json), and the ball's radius; `--ply DIR` writes each depth map with the prediction \
+             marked (blue) to look at."
+        );
+        return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
 }

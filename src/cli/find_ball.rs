@@ -17,9 +17,9 @@ use std::process::ExitCode;
 (NaN = no data). Camera convention: OpenCV (x right, y down, z forward; pixel (u, v) = (column, row)); the \
 seed is where the kinematics predicts the ball, in metres in the camera frame.\n\n\
 Examples:\n  handeye find-ball --depth out/robonaut/DS1/depth/0000.png --intrinsics 525,525,319.5,239.5 \\\n    \
---radius-m 0.0381 --seed 0.05,0.08,0.75 --json\n  \
+--radius-m 0.0381 --seed 0.05,0.08,0.75 --matcher-window-px 9 --json\n  \
 handeye find-ball --depth frame.tiff --intrinsics 400,400,319.5,239.5 --radius-m 0.025 --seed 0,0,0.8 \\\n    \
---preset paper --debug-image vote.png"
+--matcher-window-px 1 --preset paper --debug-image vote.png"
 )]
 pub struct FindBallArgs {
     /// Depth image (.png in mm or .tiff in m).
@@ -37,9 +37,12 @@ pub struct FindBallArgs {
     /// The paper's finder or the default.
     #[arg(long, value_enum, default_value = "default")]
     preset: Preset,
-    /// The stereo matcher's window, px (its noise is correlated over it: the reported covariance
-    /// assumes a box of this size; at most 64).
-    #[arg(long, default_value_t = 1.0)]
+    /// The stereo matcher's window, px: its noise is correlated over it, and the reported
+    /// covariance assumes a box of this size (at most 64). Required, because it sets the
+    /// covariance: SGBM's blockSize for a stereo head (the robot file's
+    /// `stereo.matcher_window_px`, which `detect` reads), 1 for a sensor whose pixels' errors are
+    /// independent.
+    #[arg(long)]
     matcher_window_px: f64,
     /// Print JSON.
     #[arg(long)]

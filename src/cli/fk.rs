@@ -12,8 +12,8 @@ use std::process::ExitCode;
     after_help = "Two forms:\n  \
 --chain arm|head|NAME --joints v1,...,vn   prints {\"chain\", \"set\", \"pose\"}: the chain's last DH frame in its own \
 base frame (A_1...A_n only: no mount, no camera), a 4x4 row-major matrix in metres.\n  \
---arm v1,...,vn --head h1,...,hm      prints {\"fixture_in_eye_m\": [x, y, z]}: the fixture centre in the \
-camera's optical frame (OpenCV: x right, y down, z forward).\n\n\
+--arm v1,...,vn [--head h1,...,hm]    prints {\"fixture_in_eye_m\": [x, y, z]}: the fixture centre in the \
+camera's optical frame (OpenCV: x right, y down, z forward); --head for a head with joints.\n\n\
 Joint values are radians (metres for prismatic joints); --deg reads revolute values in degrees.\n\n\
 Examples:\n  handeye fk --robot robots/robonaut_unit_a.json --chain arm --joints 0,0,0,0,0,0,0\n  \
 handeye fk --robot robots/robonaut_unit_a.json --set full_ds1 --arm 10,-80,0,-60,0,0,0 --head 0,0,0 --deg\n  \
@@ -38,15 +38,11 @@ pub struct FkArgs {
         allow_hyphen_values = true
     )]
     joints: Option<Vec<f64>>,
-    /// Arm joint values, comma-separated (with --head: the fixture in the eye frame).
-    #[arg(
-        long,
-        value_delimiter = ',',
-        requires = "head",
-        allow_hyphen_values = true
-    )]
+    /// Arm joint values, comma-separated: the fixture in the eye frame (with --head for a robot
+    /// whose head has joints).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     arm: Option<Vec<f64>>,
-    /// Head joint values, comma-separated (an empty value for a head without joints: --head '').
+    /// Head joint values, comma-separated (leave it out, or give --head '', for a fixed camera).
     #[arg(long, value_delimiter = ',', requires = "arm", num_args = 0..=1, default_missing_value = "", allow_hyphen_values = true)]
     head: Option<Vec<String>>,
     /// With --arm: whose fixture, by arm name, for a robot with several arms.
@@ -136,9 +132,24 @@ pub fn run(args: FkArgs) -> CliResult {
             let pose = robot.rig.chain_pose(params, chain, &q)?;
             serde_json::json!({"chain": robot.rig.chain_name(chain), "set": set_name, "pose": pose.to_rows()})
         }
-        (None, None, Some(arm), Some(head)) => {
+        (None, None, Some(arm), head) => {
+            if head.is_none() && !robot.rig.joints(ChainId::Head).is_empty() {
+                return Err(anyhow::Error::msg(format!(
+                    "{}: the head has {} joint(s) ({}): give their values with --head",
+                    robot.origin,
+                    robot.rig.joints(ChainId::Head).len(),
+                    robot
+                        .rig
+                        .joints(ChainId::Head)
+                        .iter()
+                        .map(|j| j.name.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )));
+            }
             let head: Vec<f64> = head
                 .iter()
+                .flatten()
                 .filter(|s| !s.trim().is_empty())
                 .map(|s| {
                     s.trim()
@@ -167,7 +178,7 @@ pub fn run(args: FkArgs) -> CliResult {
             serde_json::json!({"fixture_in_eye_m": [p.x, p.y, p.z]})
         }
         _ => return Err(anyhow::Error::msg(
-            "give either --chain NAME with --joints, or --arm with --head (see handeye fk --help)",
+            "give either --chain NAME with --joints, or --arm (with --head where the head has joints; see handeye fk --help)",
         )),
     };
     emit_json(&out)?;

@@ -2,7 +2,10 @@
 
 use super::{emit, CliResult};
 use crate::io::write_atomic;
-use crate::robot::urdf_import::{import_urdf, HeadSpec, UrdfSpec};
+use crate::robot::urdf_import::{import_urdf_checked, HeadSpec, UrdfSpec};
+
+/// The ball's radius when none is given: Robonaut's fixture (3.81 cm).
+const DEFAULT_RADIUS_M: f64 = 0.0381;
 use crate::robot::Robot;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -10,7 +13,8 @@ use std::process::ExitCode;
 /// Arguments of `handeye import-urdf`.
 #[derive(clap::Args, Debug)]
 #[command(after_help = "Examples:\n  \
-handeye import-urdf fixtures/urdf/panda.urdf --base panda_link0 --tip panda_link8 \\\n    --fixture 0,0,0.1 --radius 0.03 --out robots/panda.json\n  \
+handeye import-urdf fixtures/urdf/panda.urdf --base panda_link0 --tip panda_link8 \\\n    --fixture 0.03,0,0.1 --radius 0.03 --out robots/panda.json\n  \
+handeye import-urdf fixtures/urdf/ur5_robot.urdf --base base_link --tip tool0 --fixture 0.04,0,0.05 \\\n    --radius 0.025 --camera-xyz-rpy 1.5,0,0.7,-1.92,0,1.57 --stereo 525,525,319.5,239.5,640,480,0.075,9 \\\n    --out robots/ur5_fixed_camera.json\n  \
 handeye import-urdf fixtures/urdf/baxter.urdf --base base --tip right_hand_link \\\n    --head-base base --head-tip head --camera-link head_camera_link --out robots/baxter_right.json\n  \
 handeye import-urdf fixtures/urdf/baxter.urdf --base base --arms right=right_hand_link,left=left_hand_link \\\n    --head-base base --head-tip head --camera-link head_camera_link --out robots/baxter.json\n\n\
 The robot file is in metres and radians. Fixed joints are merged; each joint's zero position becomes its \
@@ -40,12 +44,23 @@ pub struct ImportUrdfArgs {
     /// The camera's optical-frame link (x right, y down, z forward), fixed to --head-tip.
     #[arg(long, requires = "head_base")]
     camera_link: Option<String>,
-    /// The ball's centre in the tip link's frame, m: X,Y,Z.
-    #[arg(long, default_value = "0,0,0", allow_hyphen_values = true)]
-    fixture: String,
-    /// The ball's radius, m.
-    #[arg(long, default_value_t = 0.0381)]
-    radius: f64,
+    /// The ball's centre in the tip link's frame, m: X,Y,Z (default: the tip link's origin, with a
+    /// warning: a ball on the last joint's axis leaves that joint's offset unidentifiable).
+    #[arg(long, allow_hyphen_values = true)]
+    fixture: Option<String>,
+    /// The ball's radius, m (default: Robonaut's 0.0381, with a warning).
+    #[arg(long)]
+    radius: Option<f64>,
+    /// The stereo head, for plan, simulate and detect: FX,FY,CX,CY,W,H,BASELINE[,WINDOW] (pixels,
+    /// metres; WINDOW the matcher's block size in px). From the left camera's CameraInfo K and the
+    /// right one's P (baseline = -Tx / fx).
+    #[arg(long, allow_hyphen_values = true)]
+    stereo: Option<String>,
+    /// A fixed camera (no head chain): its optical frame (x right, y down, z forward) in --base's
+    /// frame, X,Y,Z,ROLL,PITCH,YAW (m, rad; URDF's rpy). Without it the camera sits at the base
+    /// link's origin.
+    #[arg(long, allow_hyphen_values = true, conflicts_with = "head_base")]
+    camera_xyz_rpy: Option<String>,
     /// The robot file's name (default: the URDF's).
     #[arg(long)]
     name: Option<String>,
@@ -56,19 +71,47 @@ pub struct ImportUrdfArgs {
 
 /// Runs `handeye import-urdf`.
 pub fn run(args: ImportUrdfArgs) -> CliResult {
-    let f: Vec<f64> = args
-        .fixture
-        .split(',')
-        .map(|v| v.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .ok()
-        .filter(|v: &Vec<f64>| v.len() == 3)
-        .ok_or_else(|| {
-            anyhow::Error::msg(format!(
-                "--fixture `{}`: give the ball's centre in the tip link as X,Y,Z in metres",
-                args.fixture
-            ))
-        })?;
+    let numbers = |flag: &str, text: &str, counts: &[usize], what: &str| {
+        text.split(',')
+            .map(|v| v.trim().parse::<f64>())
+            .collect::<Result<Vec<f64>, _>>()
+            .ok()
+            .filter(|v| counts.contains(&v.len()) && v.iter().all(|x| x.is_finite()))
+            .ok_or_else(|| anyhow::Error::msg(format!("{flag} `{text}`: give {what}")))
+    };
+    let f = match &args.fixture {
+        Some(t) => numbers(
+            "--fixture",
+            t,
+            &[3],
+            "the ball's centre in the tip link as X,Y,Z in metres",
+        )?,
+        None => vec![0.0; 3],
+    };
+    let stereo = args
+        .stereo
+        .as_deref()
+        .map(|t| {
+            numbers(
+                "--stereo",
+                t,
+                &[7, 8],
+                "FX,FY,CX,CY,W,H,BASELINE[,WINDOW] (pixels and metres)",
+            )
+        })
+        .transpose()?;
+    let camera = args
+        .camera_xyz_rpy
+        .as_deref()
+        .map(|t| {
+            numbers(
+                "--camera-xyz-rpy",
+                t,
+                &[6],
+                "X,Y,Z,ROLL,PITCH,YAW (metres and radians)",
+            )
+        })
+        .transpose()?;
     let arms: Vec<(String, String)> = match &args.arms {
         None => Vec::new(),
         Some(list) => list
@@ -97,10 +140,33 @@ pub fn run(args: ImportUrdfArgs) -> CliResult {
             camera: args.camera_link.clone().expect("clap requires it"),
         }),
         fixture: [f[0], f[1], f[2]],
-        radius: args.radius,
+        radius: args.radius.unwrap_or(DEFAULT_RADIUS_M),
         name: args.name.clone(),
     };
-    let mut v = import_urdf(&args.urdf, &spec)?;
+    let (mut v, worst) = import_urdf_checked(&args.urdf, &spec)?;
+    if let Some(st) = &stereo {
+        let (w, h) = (st[4], st[5]);
+        if !(w >= 1.0 && h >= 1.0 && w.fract() == 0.0 && h.fract() == 0.0) {
+            return Err(anyhow::Error::msg(format!(
+                "--stereo: the image size {w} x {h} must be whole pixels"
+            )));
+        }
+        let mut s = serde_json::json!({
+            "width": w as u32, "height": h as u32,
+            "fx": st[0], "fy": st[1], "cx": st[2], "cy": st[3], "baseline": st[6],
+            "rationale": "From import-urdf --stereo.",
+        });
+        if let Some(win) = st.get(7) {
+            s["matcher_window_px"] = (*win).into();
+        }
+        v["stereo"] = s;
+    }
+    if let Some(c) = &camera {
+        v["head"]["mount"] = serde_json::json!({
+            "xyz": [c[0], c[1], c[2]], "rpy": [c[3], c[4], c[5]],
+            "rationale": "The fixed camera's optical frame in the base link, from import-urdf --camera-xyz-rpy.",
+        });
+    }
     // The URDF as the robot file will name it: relative to the file's own directory.
     let dir = args.out.parent().unwrap_or(std::path::Path::new(""));
     if let Some(d) = dir.to_str().filter(|d| !d.is_empty()) {
@@ -142,14 +208,35 @@ pub fn run(args: ImportUrdfArgs) -> CliResult {
         .collect::<Vec<_>>()
         .join("; ");
     emit(&format!(
-        "wrote {}: {arms}, head {} joint(s){}\n",
+        "wrote {}: {arms}, head {} joint(s){}\nchecked against the URDF's own chain on 50 configurations within the limits: largest difference {worst:.1e} m (at most {:.0e})\n",
         args.out.display(),
         robot.rig.joints(crate::robot::ChainId::Head).len(),
         if robot.rig.joints(crate::robot::ChainId::Head).is_empty() {
             String::new()
         } else {
             format!(" ({})", names(crate::robot::ChainId::Head))
-        }
+        },
+        crate::robot::urdf_import::FK_TOLERANCE_M,
     ))?;
+    if args.radius.is_none() {
+        eprintln!(
+            "warning: no --radius: the ball's radius is Robonaut's {DEFAULT_RADIUS_M} m; give your fixture's (fixture.radius in the file)"
+        );
+    }
+    if args.fixture.is_none() {
+        eprintln!(
+            "warning: no --fixture: the ball sits at the tip link's origin, usually on the last joint's axis, where that joint cannot move it (calibration then fixes its offset); give the ball's centre in the tip link as --fixture X,Y,Z"
+        );
+    }
+    if robot.stereo.is_none() {
+        eprintln!(
+            "note: no stereo head in the file: calibrate and fk need none, but plan, simulate and detect do; give --stereo FX,FY,CX,CY,W,H,BASELINE[,WINDOW]"
+        );
+    }
+    if args.head_base.is_none() && camera.is_none() {
+        eprintln!(
+            "note: no head chain and no --camera-xyz-rpy: the camera is at the base link's origin; give its pose, or calibrate it (calibrate --camera-mount)"
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }

@@ -256,8 +256,9 @@ pub fn run(args: PlanArgs) -> CliResult {
     };
     let stereo = robot.stereo.ok_or_else(|| {
         anyhow::Error::msg(format!(
-            "{}: no `stereo` section: planning needs the camera to check the ball is in view",
-            args.robot.display()
+            "{}: no `stereo` section: planning needs the camera to check the ball is in view; {}",
+            args.robot.display(),
+            crate::robot::ADD_STEREO
         ))
     })?;
     let (cands, rejected) = match &args.from {

@@ -59,7 +59,10 @@ pub fn run(args: SimulateArgs) -> CliResult {
     })?;
     progress.finish();
     let mut text = format!(
-        "{}: seed {}, {} datasets in {} ({:.1} s to run, {:.1} s in all)\n\nThe paper check: mean distance between the fixture where the robot's model predicts it and where it truly is\n",
+        "{}: seed {}, {} datasets in {} ({:.1} s to run, {:.1} s in all)\n\nThe paper check: mean distance between the fixture where the robot's model predicts it and where it truly is \
+         (the truth, which only a simulation knows: no measurement in it; `calibrate`'s \"before\" row is measured minus \
+         predicted on a dataset's poses, the finder's error included; the suite's \"workspace error (truth)\" is this \
+         distance on held-out poses)\n",
         sc.file.name,
         sc.seed,
         dirs.len(),

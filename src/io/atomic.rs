@@ -4,13 +4,15 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// Writes `bytes` to `path` atomically (same-directory temporary file, fsync, rename).
+/// Writes `bytes` to `path` atomically (same-directory temporary file, fsync, rename), creating
+/// the directory it goes in if need be (`--out out/full.json` on a fresh checkout).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), super::IoError> {
     let err = |what: &str, e: std::io::Error| super::IoError::new(path, format!("{what}: {e}"));
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
     };
+    std::fs::create_dir_all(&dir).map_err(|e| err("cannot create its directory", e))?;
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -46,8 +48,12 @@ mod tests {
             .map(|e| e.file_name())
             .collect();
         assert_eq!(names.len(), 1, "{names:?}");
-        // A target in a directory that does not exist fails and leaves nothing behind.
-        assert!(write_atomic(&dir.join("missing/a.json"), b"x").is_err());
+        // A target in a directory that does not exist yet: the directory is made.
+        write_atomic(&dir.join("new/a.json"), b"x").unwrap();
+        assert_eq!(std::fs::read(dir.join("new/a.json")).unwrap(), b"x");
+        // One that cannot be made (under a file) fails and leaves nothing behind.
+        assert!(write_atomic(&dir.join("a.json/b.json"), b"x").is_err());
+        assert_eq!(std::fs::read(&f).unwrap(), b"second");
         std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -487,7 +487,7 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
                 return Err(IoError::field(
                     first,
                     spec.camera_info.clone(),
-                    "P holds no baseline (a left or mono camera) and the robot file has no `stereo` to take it from: add `stereo` to the robot file".into(),
+                    format!("P holds no baseline (a left or mono camera) and the robot file has no `stereo` to take it from: give --right-camera-info TOPIC, or {}", crate::robot::ADD_STEREO),
                 ))
             }
         }

@@ -152,9 +152,10 @@ pub fn sample_candidates(
     geometry: bool,
 ) -> Result<(Vec<Candidate>, usize), PlanError> {
     let stereo = robot.stereo.as_ref().ok_or_else(|| {
-        PlanError::Option(
-            "the robot file has no `stereo` section: planning needs the camera to check the ball is in view".into(),
-        )
+        PlanError::Option(format!(
+            "the robot file has no `stereo` section: planning needs the camera to check the ball is in view; {}",
+            crate::robot::ADD_STEREO
+        ))
     })?;
     let mut scene = if geometry {
         Some(
@@ -457,10 +458,12 @@ pub fn plan(
     cands: &[Candidate],
     opts: &PlanOptions,
 ) -> Result<Plan, PlanError> {
-    let stereo = robot
-        .stereo
-        .as_ref()
-        .ok_or_else(|| PlanError::Option("the robot file has no `stereo` section".into()))?;
+    let stereo = robot.stereo.as_ref().ok_or_else(|| {
+        PlanError::Option(format!(
+            "the robot file has no `stereo` section; {}",
+            crate::robot::ADD_STEREO
+        ))
+    })?;
     if opts.poses == 0 {
         return Err(PlanError::Option("--poses must be at least 1".into()));
     }

@@ -211,10 +211,19 @@ pub fn calibration_markdown(robot: &Robot, cal: &Calibration) -> String {
             cal.effective_parameters
         );
     }
-    s.push_str("## Residuals on the training poses (mm)\n\n| | poses | mean | RMS | median | max |\n|---|---:|---:|---:|---:|---:|\n");
+    s.push_str("## Residuals on the training poses (mm)\n\nThe distance between the measured ball and where the parameters predict it: before, the start set; after, the calibrated one (measured, so the finder's error is in it; a simulation's truth figures are the model against the true ball).\n\n| | poses | mean | RMS | median | max |\n|---|---:|---:|---:|---:|---:|\n");
     s.push_str(&stats_row("before", &cal.train.before));
     s.push_str(&stats_row("after", &cal.train.after));
     if let Some(w) = &cal.with_outliers {
+        s.push_str(&stats_row("first fit, outliers in", w));
+        let _ = writeln!(
+            s,
+            "\nThe before and after rows are on {} pose(s): the {} outlier(s) below are left out (the last row \
+             is the first fit on all {}).",
+            cal.train.after.n,
+            cal.outliers.len(),
+            w.n
+        );
         let _ = writeln!(
             s,
             "\nOutliers: {} pose(s) flagged after the first fit and left out of this one (mean {:.2} mm with them):\n",

@@ -105,6 +105,9 @@ pub enum StereoMatcher {
     BlockMatching,
 }
 
+/// What to do about a robot file without a `stereo` section, for every command that needs one.
+pub const ADD_STEREO: &str = "add one to the robot file, e.g. \"stereo\": {\"width\": 640, \"height\": 480, \"fx\": 525, \"fy\": 525, \"cx\": 319.5, \"cy\": 239.5, \"baseline\": 0.075, \"matcher_window_px\": 9} (the baseline in the file's length unit; the intrinsics from the left camera's CameraInfo K, the baseline from the right one's P: -Tx / fx), or import the URDF again with --stereo FX,FY,CX,CY,W,H,BASELINE[,WINDOW]";
+
 /// A rectified stereo pair: both cameras share the intrinsics; the right camera sits `baseline`
 /// metres along the left camera's +x axis. Depth maps live in the left camera's optical frame.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -14,7 +14,7 @@ mod kinematics;
 mod model;
 pub mod urdf_import;
 
-pub use camera::{Intrinsics, Stereo, StereoMatcher};
+pub use camera::{Intrinsics, Stereo, StereoMatcher, ADD_STEREO};
 pub use end_effector::{EndEffector, Hand};
 pub use file::{AngleUnit, LengthUnit, ParamSet, Robot, RobotFileError, Tie, TieRelation, Units};
 pub use frame::{perpendicular_pair, wrap_angle, Axis, Elementary, Frame};

@@ -488,6 +488,11 @@ pub const FK_TOLERANCE_M: f64 = 1e-9;
 /// against where the URDF's own chain does, over 50 configurations drawn within the joint limits.
 /// A difference above [`FK_TOLERANCE_M`] is an error, never a silently wrong model.
 pub fn import_urdf(path: &Path, spec: &UrdfSpec) -> Result<Value, UrdfImportError> {
+    import_urdf_checked(path, spec).map(|(v, _)| v)
+}
+
+/// [`import_urdf`], with the largest difference its check found (m).
+pub fn import_urdf_checked(path: &Path, spec: &UrdfSpec) -> Result<(Value, f64), UrdfImportError> {
     let v = build(path, spec)?;
     let err = |m: String| UrdfImportError {
         path: path.display().to_string(),
@@ -507,7 +512,7 @@ pub fn import_urdf(path: &Path, spec: &UrdfSpec) -> Result<Value, UrdfImportErro
             "the converted model's forward kinematics differ from the URDF's by {worst:e} m (at most {FK_TOLERANCE_M:e} allowed): this chain has no exact modified-DH form here"
         )));
     }
-    Ok(v)
+    Ok((v, worst))
 }
 
 /// A link's frame in `base`'s frame at joint positions `q` (by joint name; missing: 0), by the

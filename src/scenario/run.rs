@@ -301,9 +301,12 @@ pub fn measure(
         field: format!("datasets.{}", data.name),
         message: m,
     };
-    let stereo = robot
-        .stereo
-        .ok_or_else(|| invalid("the robot file has no `stereo` section".into()))?;
+    let stereo = robot.stereo.ok_or_else(|| {
+        invalid(format!(
+            "the robot file has no `stereo` section; {}",
+            crate::robot::ADD_STEREO
+        ))
+    })?;
     let n_arms = robot.rig.n_arms();
     let pose_opts = sc.file.world.poses.options();
     type Measured = Result<Vec<Result<Observation, String>>, String>;

@@ -64,7 +64,7 @@ pub enum PoseError {
         last: String,
     },
     /// The robot has no stereo head.
-    #[error("the robot file has no `stereo` section: poses need the camera to check the ball is in view")]
+    #[error("the robot file has no `stereo` section: poses need the camera to check the ball is in view; {}", crate::robot::ADD_STEREO)]
     NoCamera,
 }
 

@@ -362,8 +362,9 @@ impl<'a> World<'a> {
         cfg.unmodeled = cfg.unmodeled.effective();
         let stereo = robot.stereo.ok_or_else(|| {
             SimError::Config(format!(
-                "{}: the robot file has no `stereo` section; the simulation needs its camera",
-                robot.origin
+                "{}: the robot file has no `stereo` section; the simulation needs its camera: {}",
+                robot.origin,
+                crate::robot::ADD_STEREO
             ))
         })?;
         stereo
