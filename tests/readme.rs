@@ -26,10 +26,33 @@ fn blocks(readme: &str) -> Vec<(usize, Vec<Step>)> {
     let mut skip_next = false;
     while let Some((i, l)) = lines.next() {
         if l.trim_start().starts_with("<!-- readme-test: not run") {
+            assert!(
+                l.contains('(') && l.contains(')'),
+                "README line {}: a skipped block says why: <!-- readme-test: not run (WHY) -->",
+                i + 1
+            );
             skip_next = true;
             continue;
         }
-        if l.trim() != "```sh" {
+        let fence = l.trim();
+        if let Some(lang) = fence.strip_prefix("```") {
+            // Shell examples are ```sh, so that none escapes the test under another name.
+            assert!(
+                !["bash", "shell", "console", "zsh"]
+                    .iter()
+                    .any(|s| lang.starts_with(s))
+                    && (lang == "sh" || !lang.starts_with("sh")),
+                "README line {}: write shell examples as ```sh (got ```{lang})",
+                i + 1
+            );
+        }
+        if fence != "```sh" {
+            // The marker belongs to the block right after it, and to no other.
+            assert!(
+                !skip_next || fence.is_empty(),
+                "README line {}: a readme-test marker must come right before a ```sh block",
+                i + 1
+            );
             continue;
         }
         let start = i + 1;
@@ -88,6 +111,10 @@ fn blocks(readme: &str) -> Vec<(usize, Vec<Step>)> {
             skip_next = false;
             continue;
         }
+        assert!(
+            !steps.is_empty(),
+            "README line {start}: an empty ```sh block"
+        );
         out.push((start, steps));
     }
     out
@@ -155,8 +182,10 @@ fn shows_as(got: &str, want: &str) -> bool {
             format!("{g:.d$e}") == format!("{w:.d$e}")
         }
         None => {
+            // Printed to at least the quote's digits (a printed 0 is not a quoted 0.00).
             let d = want.split_once('.').map_or(0, |(_, d)| d.len());
-            norm(format!("{g:.d$}")) == norm(format!("{w:.d$}"))
+            let dg = got.split_once('.').map_or(0, |(_, d)| d.len());
+            dg >= d && norm(format!("{g:.d$}")) == norm(format!("{w:.d$}"))
         }
     }
 }
@@ -197,6 +226,13 @@ fn every_readme_example_runs_and_prints_what_the_readme_says() {
                 s.command
             );
             let args = s.command.trim_start_matches("cargo run --release -- ");
+            // sh has no pipefail: a pipeline's failure would pass unseen.
+            assert!(
+                !args.contains(" | ") && !args.contains("&&") && !args.contains(';'),
+                "README line {}: one command per line, no pipelines: {}",
+                s.line,
+                s.command
+            );
             let t0 = std::time::Instant::now();
             let out = Command::new("sh")
                 .arg("-c")
@@ -227,16 +263,20 @@ fn every_readme_example_runs_and_prints_what_the_readme_says() {
             if args.starts_with("calibrate ") {
                 free_parameters_are_sane(&dir, args, s.line);
             }
+            // The quoted numbers, in their order, among the printed ones in theirs.
             let printed = numbers(&text);
+            let mut at = 0;
             for q in &s.quoted {
                 for want in numbers(q) {
                     quotes += 1;
-                    assert!(
-                        printed.iter().any(|g| shows_as(g, &want)),
-                        "README line {}: `{}` is quoted as printing {want} (\"{q}\"), but prints:\n{text}",
-                        s.line,
-                        s.command
-                    );
+                    match printed[at..].iter().position(|g| shows_as(g, &want)) {
+                        Some(k) => at += k + 1,
+                        None => panic!(
+                            "README line {}: `{}` is quoted as printing {want} (\"{q}\") after the figures quoted \
+                             before it, but prints:\n{text}",
+                            s.line, s.command
+                        ),
+                    }
                 }
             }
         }
@@ -248,16 +288,18 @@ fn every_readme_example_runs_and_prints_what_the_readme_says() {
 }
 
 /// A calibration of the README's: every free parameter with a finite uncertainty, every angle
-/// within half a turn (no runaway gauge).
+/// within a turn (no runaway gauge). Every README calibration names its `--out`, so each is checked.
 fn free_parameters_are_sane(dir: &Path, args: &str, line: usize) {
     let words: Vec<&str> = args.split_whitespace().collect();
-    let Some(out) = words
+    let out = words
         .iter()
         .position(|w| *w == "--out")
         .and_then(|k| words.get(k + 1))
-    else {
-        return;
-    };
+        .unwrap_or_else(|| {
+            panic!(
+                "README line {line}: give the calibration an --out, so its parameters are checked"
+            )
+        });
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join(out)).unwrap()).unwrap();
     let free = v["free"]
@@ -276,9 +318,11 @@ fn free_parameters_are_sane(dir: &Path, args: &str, line: usize) {
             .iter()
             .any(|a| name.contains(a));
         let value = f["value"].as_f64().unwrap();
+        // A calibration's own values are not wrapped (export wraps them); a runaway gauge walks
+        // to 1e8 rad, a sound fit stays within a turn of zero.
         assert!(
-            !angle || value.abs() <= std::f64::consts::PI + 1e-9,
-            "README line {line}: {name} = {value} rad, beyond half a turn"
+            !angle || value.abs() <= std::f64::consts::TAU,
+            "README line {line}: {name} = {value} rad, beyond a turn"
         );
     }
 }
@@ -301,6 +345,9 @@ fn the_readme_parser_reads_continuations_quotes_and_skips() {
     assert!(shows_as("2.54e-12", "2.5e-12") && !shows_as("2.6e-12", "2.5e-12"));
     assert!(shows_as("-0.001", "0.00"));
     assert!(shows_as("11.54", "11.5") && !shows_as("11.64", "11.5"));
+    assert!(!shows_as("0", "0.00") && shows_as("0.001", "0.00"));
+    let misplaced = "<!-- readme-test: not run (why) -->\n```text\nx\n```\n```sh\ncargo run --release -- a\n```\n";
+    assert!(std::panic::catch_unwind(|| blocks(misplaced)).is_err());
     assert!(shows_as("1.852", "1.852") && !shows_as("1.853", "1.852"));
     assert!(shows_as("-0.04", "-0.04") && !shows_as("0.04", "-0.04"));
 }

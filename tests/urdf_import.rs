@@ -759,9 +759,8 @@ fn export_rewrites_the_urdf_the_robot_file_came_from() {
     );
     let urdf_out = dir.join("out/panda.urdf");
     let moved = dir.join("elsewhere/deeper/panda.json");
-    for d in [&urdf_out, &moved] {
-        std::fs::create_dir_all(d.parent().unwrap()).unwrap();
-    }
+    // Neither directory exists yet: the export makes them, and names the URDF from where the
+    // robot file now is.
     let o = handeye(&[
         "export",
         "--robot",
@@ -803,6 +802,55 @@ fn export_rewrites_the_urdf_the_robot_file_came_from() {
         "{}",
         again.file
     );
+    // Paths relative to the working directory, and a --robot-out in a directory not made yet: the
+    // file written names the URDF relative to itself.
+    let work = dir.join("work");
+    std::fs::create_dir_all(work.join("urdf")).unwrap();
+    std::fs::copy(urdf_path("panda.urdf"), work.join("urdf/panda.urdf")).unwrap();
+    let run = |args: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_handeye"))
+            .args(args)
+            .current_dir(&work)
+            .output()
+            .unwrap()
+    };
+    common::assert_ok(&run(&[
+        "import-urdf",
+        "urdf/panda.urdf",
+        "--base",
+        "panda_link0",
+        "--tip",
+        "panda_link8",
+        "--fixture",
+        "0.02,0,0.1",
+        "--radius",
+        "0.03",
+        "--out",
+        "robots/panda.json",
+    ]));
+    assert_eq!(
+        Robot::load(work.join("robots/panda.json"))
+            .unwrap()
+            .urdf
+            .unwrap()
+            .file,
+        "../urdf/panda.urdf"
+    );
+    common::assert_ok(&run(&[
+        "export",
+        "--robot",
+        "robots/panda.json",
+        "--params",
+        "nominal",
+        "--robot-out",
+        "new/deeper/panda.json",
+    ]));
+    let f = Robot::load(work.join("new/deeper/panda.json"))
+        .unwrap()
+        .urdf
+        .unwrap()
+        .file;
+    assert_eq!(f, "../../urdf/panda.urdf");
     // A robot file whose URDF is gone says which file it looked for.
     let lost = dir.join("lost/panda.json");
     std::fs::create_dir_all(lost.parent().unwrap()).unwrap();

@@ -129,6 +129,11 @@ pub fn run(args: ExportArgs) -> CliResult {
             // The URDF named beside the file written, wherever that is.
             let urdf = crate::io::beside(&args.robot, &src.file);
             let dir = p.parent().unwrap_or(std::path::Path::new(""));
+            if !dir.as_os_str().is_empty() {
+                std::fs::create_dir_all(dir).map_err(|e| {
+                    anyhow::Error::msg(format!("cannot create {}: {e}", dir.display()))
+                })?;
+            }
             src.file = crate::io::relative_to(&urdf, dir).display().to_string();
         }
         write_atomic(p, robot.to_json().as_bytes())?;

@@ -41,7 +41,8 @@ pub fn relative_to(target: &Path, dir: &Path) -> PathBuf {
         dir
     };
     let (Ok(t), Ok(d)) = (target.canonicalize(), dir.canonicalize()) else {
-        return target.to_path_buf();
+        // Not on disk (yet): absolute, which names the same file from anywhere.
+        return std::path::absolute(target).unwrap_or_else(|_| target.to_path_buf());
     };
     let (tc, dc): (Vec<_>, Vec<_>) = (t.components().collect(), d.components().collect());
     let common = tc.iter().zip(&dc).take_while(|(a, b)| a == b).count();

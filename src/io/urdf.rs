@@ -56,9 +56,16 @@ pub fn to_urdf(robot: &Robot, params: &Params, name: &str) -> String {
         .into_iter()
         .flat_map(|c| rig.joints(c).iter().map(|j| j.name.as_str()))
         .collect();
+    // The fixed joints this file adds are named too: a joint of the same name keeps the prefix.
+    let reserved = |n: &str| {
+        n == "fixture_joint"
+            || n == "camera_joint"
+            || n.ends_with("_mount")
+            || n.ends_with("_fixture_joint")
+    };
     let unique = all
         .iter()
-        .all(|n| all.iter().filter(|m| *m == n).count() == 1);
+        .all(|n| all.iter().filter(|m| *m == n).count() == 1 && !reserved(n));
     let chains: Vec<(ChainId, String, MountId, String)> = rig
         .chains()
         .into_iter()

@@ -11,7 +11,7 @@
 //! relative to the joint it hangs from. The joint offsets are folded into the origins (ROS tools
 //! ignore `<calibration>`). The camera: the first fixed joint below the head's tip on the way to the
 //! camera link takes the calibrated camera pose, so the whole camera (its optical, depth and RGB
-//! frames) moves as one. The ball's calibrated centre is added as a link `handeye_fixture`
+//! frames) moves as one; anything else hanging from that joint's child link moves with it. The ball's calibrated centre is added as a link `handeye_fixture`
 //! (`ARM_handeye_fixture` with several arms) on each tip; a fixed camera without a head chain as
 //! `handeye_camera_optical` on the base link. The text is edited in place: an element not named
 //! here keeps its bytes.
@@ -187,6 +187,15 @@ pub fn rewrite_urdf(
             )
             .map_err(|e| format!("head: {e}"))?;
             let to_camera = path_down(&urdf, &h.tip, &h.camera)?;
+            if let Some(j) = to_camera
+                .iter()
+                .find(|j| !matches!(j.joint_type, urdf_rs::JointType::Fixed))
+            {
+                return Err(format!(
+                    "joint `{}` between the head's tip `{}` and the camera `{}` moves: only fixed joints may lie there",
+                    j.name, h.tip, h.camera
+                ));
+            }
             match to_camera.split_first() {
                 None => {
                     if differs(&tip, &camera) {
@@ -281,6 +290,11 @@ fn edit(
                 ));
             }
         }
+        let (joint, parent, child) = (
+            super::xml_escape(joint),
+            super::xml_escape(parent),
+            super::xml_escape(child),
+        );
         let _ = writeln!(
             tail,
             "  <joint name=\"{joint}\" type=\"fixed\">\n    <parent link=\"{parent}\"/>\n    <child link=\"{child}\"/>\n    {}\n  </joint>\n  <link name=\"{child}\"/>",

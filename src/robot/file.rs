@@ -726,6 +726,20 @@ impl Robot {
                     ));
                 }
             }
+            if let Some((_, a)) = u
+                .arms
+                .iter()
+                .enumerate()
+                .find(|(i, a)| u.arms[..*i].iter().any(|b| b.name == a.name))
+            {
+                return Err(cx.invalid("urdf.arms", format!("arm `{}` named twice", a.name)));
+            }
+            if u.head.is_none() && !rig.joints(ChainId::Head).is_empty() {
+                return Err(cx.invalid(
+                    "urdf.head",
+                    "missing: the file's head has joints, so the URDF it came from has a head chain (give its base, tip and camera links)",
+                ));
+            }
             if u.arms.len() != rig.n_arms() {
                 return Err(cx.invalid(
                     "urdf.arms",

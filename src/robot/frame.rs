@@ -184,24 +184,20 @@ impl Frame {
     }
 
     /// The URDF roll-pitch-yaw angles of this frame's rotation (inverse of [`Frame::from_xyz_rpy`]);
-    /// pitch is in [-pi/2, pi/2]. At pitch = +-pi/2 (gimbal lock) roll is set to 0.
+    /// pitch is in [-pi/2, pi/2]. Accurate to rounding everywhere, near gimbal lock too: the pitch
+    /// from its sine and cosine, the yaw from the first column, and the roll from the rotation
+    /// with that yaw taken out, so that an ill-defined yaw near pitch = +-pi/2 is compensated in
+    /// the roll (the rotation they make is the frame's to rounding; at the lock exactly, yaw 0).
     pub fn rpy(&self) -> [f64; 3] {
         let r = &self.rot;
-        // R = Rz(y) Ry(p) Rx(r): R[2,0] = -sin p, R[2,1] = cos p sin r, R[2,2] = cos p cos r,
-        // R[1,0] = sin y cos p, R[0,0] = cos y cos p.
-        // The pitch from both its sine and its cosine: asin alone loses half the digits near
-        // +-90 deg (an error of 1e-8 rad where cos p is 1e-8).
+        // R = Rz(y) Ry(p) Rx(r): R[2,0] = -sin p, R[1,0] = sin y cos p, R[0,0] = cos y cos p.
         let cp = r[(0, 0)].hypot(r[(1, 0)]);
         let pitch = (-r[(2, 0)]).atan2(cp);
-        if cp > 1e-12 {
-            let roll = r[(2, 1)].atan2(r[(2, 2)]);
-            let yaw = r[(1, 0)].atan2(r[(0, 0)]);
-            [roll, pitch, yaw]
-        } else {
-            // Gimbal lock: only roll -/+ yaw is defined; put it all in yaw.
-            let yaw = (-r[(0, 1)]).atan2(r[(1, 1)]);
-            [0.0, pitch, yaw]
-        }
+        let yaw = r[(1, 0)].atan2(r[(0, 0)]);
+        // Rz(y)^T R = Ry(p) Rx(r), whose row 1 is (0, cos r, -sin r).
+        let (sy, cy) = yaw.sin_cos();
+        let roll = (sy * r[(0, 2)] - cy * r[(1, 2)]).atan2(cy * r[(1, 1)] - sy * r[(0, 1)]);
+        [roll, pitch, yaw]
     }
 }
 
@@ -315,9 +311,20 @@ mod tests {
         for k in 0..3 {
             assert!((back[k] - rpy[k]).abs() < 1e-12, "{back:?} vs {rpy:?}");
         }
-        // Gimbal lock still reproduces the rotation.
-        let g = Frame::from_xyz_rpy([0.0; 3], [0.4, FRAC_PI_2, -0.3]);
-        let g2 = Frame::from_xyz_rpy([0.0; 3], g.rpy());
-        assert!((g.rot - g2.rot).abs().max() < 1e-9);
+        // At gimbal lock and near it (where roll and yaw each come from entries of size cos p), the
+        // angles still give the rotation to rounding.
+        for pitch in [
+            FRAC_PI_2,
+            -FRAC_PI_2,
+            FRAC_PI_2 - 5e-12,
+            -FRAC_PI_2 + 3e-9,
+            // A URDF's 90 deg to 11 digits.
+            FRAC_PI_2 - 3.2e-12,
+        ] {
+            let g = Frame::from_xyz_rpy([0.0; 3], [0.4, pitch, -0.3]);
+            let g2 = Frame::from_xyz_rpy([0.0; 3], g.rpy());
+            let err = (g.rot - g2.rot).abs().max();
+            assert!(err < 1e-14, "pitch {pitch}: {err:e}");
+        }
     }
 }
