@@ -591,3 +591,58 @@ fn the_readme_sample_csv_row_is_the_fixtures_first_row() {
         "README's sample is not:\n{header}\n{first}"
     );
 }
+
+/// Units that cannot pass silently: the Panda log in degrees read without `--deg`, and the same
+/// log with its points in centimetres, are errors that name the unit the numbers look like (before,
+/// the first calibrated to nonsense without a word, the second lost 33 of 40 poses as "100 m away").
+#[test]
+fn a_log_in_the_wrong_unit_is_an_error_that_names_the_unit() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let robot = format!("{root}/fixtures/panda_mdh.json");
+    let log = format!("{root}/fixtures/panda_log.csv");
+    let calibrate = |data: &str, deg: bool| {
+        let mut a = vec![
+            "calibrate",
+            "--robot",
+            &robot,
+            "--data",
+            data,
+            "--mode",
+            "full",
+            "--camera-mount",
+        ];
+        if deg {
+            a.push("--deg");
+        }
+        handeye(&a)
+    };
+    assert_ok(&calibrate(&log, true));
+    assert_fails(
+        &calibrate(&log, false),
+        &[
+            "panda_log.csv",
+            "outside the joints' limits",
+            "look like degrees: give --deg",
+        ],
+    );
+    // The same log, its x, y, z in centimetres.
+    let dir = tempdir("units_cm");
+    let text = std::fs::read_to_string(&log).unwrap();
+    let mut lines = text.lines();
+    let mut cm = format!("{}\n", lines.next().unwrap());
+    for l in lines {
+        let mut v: Vec<String> = l.split(',').map(String::from).collect();
+        let n = v.len();
+        for x in &mut v[n - 3..] {
+            *x = format!("{}", x.parse::<f64>().unwrap() * 100.0);
+        }
+        cm.push_str(&v.join(","));
+        cm.push('\n');
+    }
+    let cm_log = dir.join("cm.csv");
+    std::fs::write(&cm_log, cm).unwrap();
+    assert_fails(
+        &calibrate(cm_log.to_str().unwrap(), true),
+        &["median range", "look like centimetres"],
+    );
+}

@@ -293,3 +293,53 @@ fn bad_bags_are_clear_errors_and_nothing_is_written() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Stations: a recording that holds each of 4 poses for 6 depth frames (10 Hz, the encoders
+/// jittering) imports as 4 poses, one per hold (the frame nearest its middle), with every other
+/// frame listed; `--every-frame` keeps all 24 still frames, as before.
+#[test]
+fn the_frames_of_one_hold_become_one_pose() {
+    let dir = tempdir("bag_holds");
+    let ds = dir.join("stations");
+    let out = import(&bag("panda_holds.bag"), &ds);
+    assert_ok(&out);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains(": 4 poses from"), "{text}");
+    assert!(
+        text.contains("4 stations from 24 still frames: holds of 6-6 frames over 0.50-0.50 s"),
+        "{text}"
+    );
+    assert_eq!(text.matches("the same station as").count(), 20, "{text}");
+    assert_eq!(text.matches("the arm is moving").count(), 3, "{text}");
+    let index: Value =
+        serde_json::from_str(&std::fs::read_to_string(ds.join("dataset.json")).unwrap()).unwrap();
+    let poses = index["poses"].as_array().unwrap();
+    assert_eq!(poses.len(), 4);
+    // Each kept frame is one of its hold's two middle frames (the third or fourth of six).
+    let ids: Vec<usize> = poses
+        .iter()
+        .map(|p| p["id"].as_str().unwrap().parse().unwrap())
+        .collect();
+    for (k, id) in ids.iter().enumerate() {
+        // Hold k's frames: 6 per hold, one moving frame before every hold but the first.
+        let first = 7 * k;
+        assert!(
+            [first + 2, first + 3].contains(id),
+            "hold {k}: kept frame {id}"
+        );
+    }
+    let every = dir.join("every");
+    let out = import_with(
+        &bag("panda_holds.bag"),
+        &every,
+        &robot(),
+        "/joint_states",
+        &["--every-frame"],
+    );
+    assert_ok(&out);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains(": 24 poses from") && !text.contains("stations"),
+        "{text}"
+    );
+}

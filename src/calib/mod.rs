@@ -37,6 +37,7 @@ pub mod pipeline;
 pub mod problem;
 pub mod result;
 pub mod solve;
+pub mod units;
 
 pub use crate::base::{Observation, Skipped};
 pub use evaluate::{

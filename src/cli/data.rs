@@ -21,6 +21,13 @@ pub fn load_observations(
         ));
     }
     let l = crate::detect::dataset::load_observations(robot, path, deg, seed_params)?;
+    let source = if csv {
+        crate::calib::units::Source::Csv { deg }
+    } else {
+        crate::calib::units::Source::Dataset
+    };
+    crate::calib::units::check_units(robot, &l.observations, source)
+        .map_err(|e| anyhow::Error::msg(format!("{}: {e}", path.display())))?;
     if l.detected_now {
         eprintln!(
             "{}: no detections.json: the BallFinder measured the depth images just now (save them with `handeye detect`)",

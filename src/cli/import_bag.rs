@@ -15,7 +15,8 @@ handeye import-bag rosbag2_2026_12_15 --joints /joint_states --depth /camera/dep
 handeye detect data/day1 --robot robots/my_arm.json\n\n\
 Reads MCAP bags (a bag directory or one .mcap file; sqlite3 .db3 bags: convert them first, the error says how). \
 Each depth frame is paired with the joint state nearest in time, within --max-dt, and kept only while the arm \
-is still; every frame left out is listed with the reason. Depth: 16UC1 (mm) or 32FC1 (m). A bad bag (corrupt, \
+is still; the still frames of one hold become one pose (the frame nearest the hold's middle; --every-frame keeps \
+them all); every frame left out is listed with the reason. Depth: 16UC1 (mm) or 32FC1 (m). A bad bag (corrupt, \
 a topic missing or of the wrong type, another encoding, a clock jump) is an error and nothing is written.")]
 pub struct ImportBagArgs {
     /// The bag: a directory with metadata.yaml and .mcap files, or an .mcap file.
@@ -42,6 +43,11 @@ pub struct ImportBagArgs {
     /// The largest joint speed at which the arm counts as still, rad/s.
     #[arg(long, default_value_t = 0.01)]
     still_threshold: f64,
+    /// Keep every still frame as a pose (default: one per hold of the arm, the frame nearest the
+    /// hold's middle: a hold's frames share its unmodeled error, and counting it once per frame
+    /// would skew the statistics).
+    #[arg(long)]
+    every_frame: bool,
     /// The dataset directory to write (must not exist, or be empty).
     #[arg(long)]
     out: PathBuf,
@@ -57,6 +63,7 @@ pub fn run(args: ImportBagArgs) -> CliResult {
         right_camera_info: args.right_camera_info.clone(),
         max_dt_s: args.max_dt,
         still_rad_s: args.still_threshold,
+        every_frame: args.every_frame,
     };
     let t0 = std::time::Instant::now();
     let imp = read_bag(&args.bag, &robot, &spec)?;
@@ -79,6 +86,20 @@ pub fn run(args: ImportBagArgs) -> CliResult {
         imp.messages,
         t0.elapsed().as_secs_f64()
     );
+    if !imp.stations.is_empty() {
+        let frames: Vec<usize> = imp.stations.iter().map(|s| s.frames).collect();
+        let secs: Vec<f64> = imp.stations.iter().map(|s| s.seconds).collect();
+        let (fmin, fmax) = (frames.iter().min().unwrap(), frames.iter().max().unwrap());
+        let (smin, smax) = (
+            secs.iter().copied().fold(f64::INFINITY, f64::min),
+            secs.iter().copied().fold(0.0, f64::max),
+        );
+        text.push_str(&format!(
+            " ({} stations from {} still frames: holds of {fmin}-{fmax} frames over {smin:.2}-{smax:.2} s, the frame nearest each hold's middle kept; --every-frame keeps them all)",
+            imp.stations.len(),
+            frames.iter().sum::<usize>()
+        ));
+    }
     if imp.skipped.is_empty() {
         text.push('\n');
     } else {

@@ -14,7 +14,9 @@
 //! - Pairing, by header stamps: each depth frame gets, from every joint topic, the joint state
 //!   nearest in time within `max_dt`, and only while the arm is still (every robot joint's speed
 //!   at most the threshold, from the message's velocity field or, without one, from the
-//!   neighbouring positions). Every frame it skips is listed with the reason.
+//!   neighbouring positions). Every frame it skips is listed with the reason. The still frames of
+//!   one hold become one pose, the frame nearest the hold's middle ([`Station`]), unless
+//!   `every_frame`.
 //! - Bad bags are errors, and nothing is written: a corrupt chunk, a missing topic, a topic of the
 //!   wrong type, a depth encoding other than the two above, a robot joint no topic names, or a
 //!   clock jump (a topic's header stamps going back). A chunk is known corrupt when it fails its
@@ -46,6 +48,30 @@ pub struct BagSpec {
     pub max_dt_s: f64,
     /// The largest joint speed at which the arm counts as still, rad/s (m/s for prismatic).
     pub still_rad_s: f64,
+    /// Keep every still frame as a pose of its own, rather than one per station (see [`Station`]).
+    pub every_frame: bool,
+}
+
+/// Readings within this of a hold's first frame (every joint, rad or m) are the same station:
+/// encoders jitter by far less, and two poses of a calibration differ by far more.
+pub const STATION_TOLERANCE: f64 = 1e-3;
+
+/// One hold of the arm: the still frames in a row (no frame taken while moving, or unpaired,
+/// between them) whose joint readings agree within [`STATION_TOLERANCE`]. It becomes one pose:
+/// the frame nearest the hold's middle. Not their average: the middle frame is the farthest from
+/// the motion at either end (the arm settling), and it is one real frame, whose noise the finder's
+/// covariance describes; the errors of a matcher's depth repeat between frames of a still scene,
+/// so an average of k frames is not k times better, and a covariance that said so would claim
+/// too much. Every frame of a hold counted as a pose would count the hold's unmodeled error k
+/// times.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Station {
+    /// The pose it became (the id of the frame kept).
+    pub id: String,
+    /// The frames of the hold.
+    pub frames: usize,
+    /// From its first frame to its last, s.
+    pub seconds: f64,
 }
 
 /// A bag read and paired, ready to be written as a dataset.
@@ -57,6 +83,8 @@ pub struct BagImport {
     pub depth: Vec<DepthMap>,
     /// The depth frames left out, with the reason.
     pub skipped: Vec<Skipped>,
+    /// The stations the poses came from, one per pose (empty with `every_frame`).
+    pub stations: Vec<Station>,
     /// Messages read on the chosen topics.
     pub messages: usize,
 }
@@ -508,6 +536,13 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
     let mut poses = Vec::new();
     let mut depth = Vec::new();
     let mut skipped = Vec::new();
+    // Per hold: (pose index, frame time) of each frame; the first frame's readings.
+    struct Hold {
+        frames: Vec<(usize, f64)>,
+        q: Vec<f64>,
+    }
+    let mut holds: Vec<Hold> = Vec::new();
+    let mut hold_open = false;
     for (n, (t, im)) in images.iter().enumerate() {
         let id = format!("{n:04}");
         if im.width != info.width || im.height != info.height {
@@ -570,6 +605,7 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
         }
         if let Some(reason) = why {
             skipped.push(Skipped { id, reason });
+            hold_open = false;
             continue;
         }
         let mut q_arm = Vec::new();
@@ -588,6 +624,26 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
                 ChainId::Head => q_head.push(v),
             }
         }
+        let q: Vec<f64> = q_arm.iter().chain(&q_head).copied().collect();
+        let same = hold_open
+            && holds.last().is_some_and(|h| {
+                h.q.iter()
+                    .zip(&q)
+                    .all(|(a, b)| (a - b).abs() <= STATION_TOLERANCE)
+            });
+        if same {
+            holds
+                .last_mut()
+                .expect("open")
+                .frames
+                .push((poses.len(), *t));
+        } else {
+            holds.push(Hold {
+                frames: vec![(poses.len(), *t)],
+                q,
+            });
+        }
+        hold_open = true;
         poses.push(PoseRecord {
             id: id.clone(),
             q_arms: Default::default(),
@@ -597,6 +653,42 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
             depth_tiff: Some(format!("depth/{id}.tiff")),
         });
         depth.push(map);
+    }
+    let mut stations = Vec::new();
+    if !spec.every_frame {
+        let mut keep = vec![false; poses.len()];
+        for Hold { frames, .. } in &holds {
+            let (t0, t1) = (frames[0].1, frames[frames.len() - 1].1);
+            let mid = 0.5 * (t0 + t1);
+            let &(k, _) = frames
+                .iter()
+                .min_by(|a, b| (a.1 - mid).abs().total_cmp(&(b.1 - mid).abs()))
+                .expect("a hold has a frame");
+            keep[k] = true;
+            let kept = poses[k].id.clone();
+            for &(i, _) in frames {
+                if i != k {
+                    skipped.push(Skipped {
+                        id: poses[i].id.clone(),
+                        reason: format!(
+                            "the same station as {kept} (a hold of {} frames over {:.2} s; the frame nearest its middle is kept, --every-frame keeps them all)",
+                            frames.len(),
+                            t1 - t0
+                        ),
+                    });
+                }
+            }
+            stations.push(Station {
+                id: kept,
+                frames: frames.len(),
+                seconds: t1 - t0,
+            });
+        }
+        let mut k = keep.iter();
+        poses.retain(|_| *k.next().expect("one flag per pose"));
+        let mut k = keep.iter();
+        depth.retain(|_| *k.next().expect("one flag per map"));
+        skipped.sort_by(|a, b| a.id.cmp(&b.id));
     }
     Ok(BagImport {
         index: DatasetIndex {
@@ -619,6 +711,7 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
         },
         depth,
         skipped,
+        stations,
         messages,
     })
 }
