@@ -288,7 +288,8 @@ fn every_readme_example_runs_and_prints_what_the_readme_says() {
 }
 
 /// A calibration of the README's: every free parameter with a finite uncertainty, every angle
-/// within a turn (no runaway gauge). Every README calibration names its `--out`, so each is checked.
+/// within half a turn (no runaway gauge). Every README calibration names its `--out`, so each is
+/// checked.
 fn free_parameters_are_sane(dir: &Path, args: &str, line: usize) {
     let words: Vec<&str> = args.split_whitespace().collect();
     let out = words
@@ -318,11 +319,10 @@ fn free_parameters_are_sane(dir: &Path, args: &str, line: usize) {
             .iter()
             .any(|a| name.contains(a));
         let value = f["value"].as_f64().unwrap();
-        // A calibration's own values are not wrapped (export wraps them); a runaway gauge walks
-        // to 1e8 rad, a sound fit stays within a turn of zero.
+        // No example prints an angle beyond 180 deg (a runaway gauge walks to 1e8 rad).
         assert!(
-            !angle || value.abs() <= std::f64::consts::TAU,
-            "README line {line}: {name} = {value} rad, beyond a turn"
+            !angle || value.abs() <= std::f64::consts::PI,
+            "README line {line}: {name} = {value} rad, beyond half a turn"
         );
     }
 }
