@@ -556,7 +556,8 @@ fn mode_selections_are_what_table_3_shows_moving() {
     )
     .unwrap();
     assert_eq!(with.len(), 10 + 3 + 6);
-    let e = FreeSet::from_names(&robot, &["arm.q9".to_string()], &Default::default()).unwrap_err();
+    let e = FreeSet::from_names(&robot, start, &["arm.q9".to_string()], &Default::default())
+        .unwrap_err();
     assert!(e.to_string().contains("arm.q9"));
     let kinds: Vec<ParamKind> = with.params.iter().map(|p| p.kind).collect();
     assert!(kinds.contains(&ParamKind::Length) && kinds.contains(&ParamKind::Angle));

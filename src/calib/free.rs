@@ -2,8 +2,10 @@
 //! never edited. Each variable is one "root" slot of the rig's layout plus the slots tied to it
 //! (`a2 = -a1` moves with `a1`), so a tied pair is one search dimension, as in the paper.
 
-use crate::robot::{ChainId, DhField, JointKind, MountId, ParamKind, ParamRole, Params, Robot};
-use nalgebra::{DMatrix, Matrix3xX};
+use crate::robot::{
+    ChainId, DhField, Frame, JointKind, MountId, ParamKind, ParamRole, Params, Robot,
+};
+use nalgebra::{DMatrix, Matrix3, Matrix3xX, Rotation3, Vector3};
 
 /// What to calibrate.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -56,6 +58,31 @@ pub struct FreeParam {
     pub followers: Vec<(usize, f64)>,
     /// Length or angle.
     pub kind: ParamKind,
+    /// For a rotation about a mount's own axis: its block in [`FreeSet::rotations`] and the axis
+    /// (0 x, 1 y, 2 z). `root` is then the roll, pitch or yaw slot it moves (for reports).
+    pub local: Option<(usize, usize)>,
+}
+
+/// A 6-DOF mount's rotation searched as a rotation vector `r` about the mount's own axes from
+/// its start rotation `R0`: the mount's rotation is `R0 exp(r)`, written into its roll, pitch and
+/// yaw slots. Roll-pitch-yaw angles are singular at pitch = +-90 deg, where roll and yaw turn
+/// about one axis: a head camera's optical frame sits there in its tilt joint's DH frame (its x
+/// axis along the tilt axis), and searched as angles it could turn about two of its three axes
+/// only. The rotation vector is regular everywhere (as the peers' `X0 hom(x)` corrections are).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LocalRotation {
+    /// The mount (the camera frame, or the head mount of a head without joints).
+    pub mount: MountId,
+    /// The mount's first slot in the layout (x; roll, pitch and yaw are at +3, +4 and +5).
+    pub offset: usize,
+    /// The camera frame's first slot (for the head mount of a head without joints, which the
+    /// camera frame follows).
+    pub camera_offset: usize,
+    /// The start rotation `R0`.
+    pub anchor: Matrix3<f64>,
+    /// The variables (indices into [`FreeSet::params`]) of the rotation about x, y and z; None:
+    /// held at zero (fixed as unidentifiable).
+    pub vars: [Option<usize>; 3],
 }
 
 /// The search variables of a calibration.
@@ -63,6 +90,33 @@ pub struct FreeParam {
 pub struct FreeSet {
     /// The variables, in layout order of their roots.
     pub params: Vec<FreeParam>,
+    /// Mount rotations searched about the mounts' own axes (see [`LocalRotation`]).
+    pub rotations: Vec<LocalRotation>,
+}
+
+/// `exp` of a rotation vector.
+fn exp_so3(r: &Vector3<f64>) -> Matrix3<f64> {
+    Rotation3::from_scaled_axis(*r).into_inner()
+}
+
+/// The rotation vector of a rotation matrix (`log`).
+fn log_so3(m: &Matrix3<f64>) -> Vector3<f64> {
+    Rotation3::from_matrix_unchecked(*m).scaled_axis()
+}
+
+/// The skew matrix of `a`: `skew(a) b = a x b`.
+fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
+}
+
+/// The right Jacobian of SO(3) at `r`: `exp(r + dr) = exp(r) exp(J_r(r) dr)` to first order.
+fn right_jacobian(r: &Vector3<f64>) -> Matrix3<f64> {
+    let t = r.norm();
+    let k = skew(r);
+    if t < 1e-6 {
+        return Matrix3::identity() - k * 0.5 + k * k / 6.0;
+    }
+    Matrix3::identity() - k * ((1.0 - t.cos()) / (t * t)) + k * k * ((t - t.sin()) / (t * t * t))
 }
 
 /// A parameter selection that cannot be built.
@@ -122,13 +176,15 @@ impl FreeSet {
             }
         }
         Self::apply_extras(robot, &mut chosen, extras)?;
-        Self::from_mask(robot, &chosen)
+        Ok(Self::from_mask(robot, &chosen)?.localize(robot, start, extras))
     }
 
     /// Exactly the named parameters, plus the extras' fixture, camera mount and additions (less
     /// its removals); ties still fold followers into their roots.
+    /// `start` anchors the camera mount's rotation (see [`LocalRotation`]).
     pub fn from_names(
         robot: &Robot,
+        start: &Params,
         names: &[String],
         extras: &Extras,
     ) -> Result<FreeSet, SelectionError> {
@@ -141,7 +197,7 @@ impl FreeSet {
             chosen[k] = true;
         }
         Self::apply_extras(robot, &mut chosen, extras)?;
-        Self::from_mask(robot, &chosen)
+        Ok(Self::from_mask(robot, &chosen)?.localize(robot, start, extras))
     }
 
     /// Marks the extras' slots in `chosen`: the fixture point, the camera mount (the head mount
@@ -163,12 +219,7 @@ impl FreeSet {
             chosen[s..s + 2].iter_mut().for_each(|c| *c = true);
         }
         if extras.camera_mount {
-            let m = if rig.joints(ChainId::Head).is_empty() {
-                MountId::HeadMount
-            } else {
-                MountId::Camera
-            };
-            let o = rig.mount_offset(m);
+            let o = rig.mount_offset(Self::camera_mount_of(robot));
             chosen[o..o + 6].iter_mut().for_each(|c| *c = true);
         }
         for name in &extras.add {
@@ -230,12 +281,71 @@ impl FreeSet {
                 root: k,
                 followers,
                 kind: info.kind,
+                local: None,
             });
         }
         if params.is_empty() {
             return Err(SelectionError::Empty);
         }
-        Ok(FreeSet { params })
+        Ok(FreeSet {
+            params,
+            rotations: Vec::new(),
+        })
+    }
+
+    /// The mount the camera-mount extra frees: the head mount for a head without joints, else the
+    /// camera frame.
+    fn camera_mount_of(robot: &Robot) -> MountId {
+        if robot.rig.joints(ChainId::Head).is_empty() {
+            MountId::HeadMount
+        } else {
+            MountId::Camera
+        }
+    }
+
+    /// With the camera-mount extra: its roll, pitch and yaw variables (when all three are free
+    /// and untied) become the rotation about the mount's own x, y and z axes (`camera.rx`,
+    /// `camera.ry`, `camera.rz`, see [`LocalRotation`]), anchored at the start's rotation.
+    fn localize(mut self, robot: &Robot, start: &Params, extras: &Extras) -> FreeSet {
+        if !extras.camera_mount || start.len() != robot.rig.n_params() {
+            return self;
+        }
+        let mount = Self::camera_mount_of(robot);
+        let offset = robot.rig.mount_offset(mount);
+        // Layout: x, y, z, roll, pitch, yaw; roll turns about x, pitch about y, yaw about z.
+        let idx: Vec<Option<usize>> = (3..6)
+            .map(|k| {
+                self.params
+                    .iter()
+                    .position(|p| p.root == offset + k && p.followers.is_empty())
+            })
+            .collect();
+        let tied = robot
+            .ties
+            .iter()
+            .any(|t| (offset + 3..offset + 6).any(|k| t.param == k || t.to == k));
+        if tied || idx.iter().any(|i| i.is_none()) {
+            return self;
+        }
+        let prefix = robot.rig.mount_name(mount);
+        let block = self.rotations.len();
+        let mut vars = [None; 3];
+        for (axis, i) in idx.into_iter().enumerate() {
+            let i = i.expect("checked");
+            let p = &mut self.params[i];
+            p.name = format!("{prefix}.r{}", ["x", "y", "z"][axis]);
+            p.local = Some((block, axis));
+            vars[axis] = Some(i);
+        }
+        let rpy = [start[offset + 3], start[offset + 4], start[offset + 5]];
+        self.rotations.push(LocalRotation {
+            mount,
+            offset,
+            camera_offset: robot.rig.mount_offset(MountId::Camera),
+            anchor: Frame::from_xyz_rpy([0.0; 3], rpy).rot,
+            vars,
+        });
+        self
     }
 
     /// Number of search variables.
@@ -248,9 +358,25 @@ impl FreeSet {
         self.params.is_empty()
     }
 
-    /// The variables' values in a full parameter vector (the roots' values).
+    /// The variables' values in a full parameter vector: the roots' values, and for a mount's
+    /// local rotation the rotation vector from its anchor to the vector's rotation.
     pub fn values(&self, full: &Params) -> Vec<f64> {
-        self.params.iter().map(|p| full[p.root]).collect()
+        let local: Vec<Vector3<f64>> = self
+            .rotations
+            .iter()
+            .map(|b| {
+                let o = b.offset;
+                let r = Frame::from_xyz_rpy([0.0; 3], [full[o + 3], full[o + 4], full[o + 5]]).rot;
+                log_so3(&(b.anchor.transpose() * r))
+            })
+            .collect();
+        self.params
+            .iter()
+            .map(|p| match p.local {
+                Some((b, axis)) => local[b][axis],
+                None => full[p.root],
+            })
+            .collect()
     }
 
     /// `base` with the variables set to `x` (roots and their followers).
@@ -260,20 +386,51 @@ impl FreeSet {
         out
     }
 
+    /// The rotation vector of block `b` at `x` (its fixed axes at zero).
+    fn local_vector(&self, b: &LocalRotation, x: &[f64]) -> Vector3<f64> {
+        Vector3::from_fn(|axis, _| b.vars[axis].map(|i| x[i]).unwrap_or(0.0))
+    }
+
     /// Sets the variables of `out` to `x` in place.
     pub fn apply_into(&self, x: &[f64], out: &mut Params) {
         for (p, &v) in self.params.iter().zip(x) {
+            if p.local.is_some() {
+                continue;
+            }
             out[p.root] = v;
             for &(f, s) in &p.followers {
                 out[f] = s * v;
             }
         }
+        for b in &self.rotations {
+            let r = Frame {
+                rot: b.anchor * exp_so3(&self.local_vector(b, x)),
+                pos: Vector3::zeros(),
+            };
+            let [roll, pitch, yaw] = r.rpy();
+            out[b.offset + 3] = roll;
+            out[b.offset + 4] = pitch;
+            out[b.offset + 5] = yaw;
+        }
     }
 
     /// Columns of the full 3 x P Jacobian gathered into the variables' 3 x n Jacobian (a tied
-    /// variable's column is its root's column plus its followers' with sign).
-    pub fn gather(&self, full: &Matrix3xX<f64>, out: &mut DMatrix<f64>, row0: usize) {
+    /// variable's column is its root's column plus its followers' with sign). A mount's local
+    /// rotation has no slot column: its columns come from `p_eye`, the predicted point in the eye
+    /// frame at the full parameters `params` (the variables at `x`).
+    pub fn gather(
+        &self,
+        full: &Matrix3xX<f64>,
+        p_eye: &Vector3<f64>,
+        params: &Params,
+        x: &[f64],
+        out: &mut DMatrix<f64>,
+        row0: usize,
+    ) {
         for (c, p) in self.params.iter().enumerate() {
+            if p.local.is_some() {
+                continue;
+            }
             for r in 0..3 {
                 let mut v = full[(r, p.root)];
                 for &(f, s) in &p.followers {
@@ -282,6 +439,43 @@ impl FreeSet {
                 out[(row0 + r, c)] = v;
             }
         }
+        for b in &self.rotations {
+            let cols = self.local_columns(b, p_eye, params, x);
+            for (axis, var) in b.vars.iter().enumerate() {
+                if let Some(c) = *var {
+                    for r in 0..3 {
+                        out[(row0 + r, c)] = cols[(r, axis)];
+                    }
+                }
+            }
+        }
+    }
+
+    /// d p_eye / d r of a mount's local rotation vector `r` at `x`. Turning the camera frame
+    /// (the last frame of the head) by `w` about its own axes moves the point in it by
+    /// `p_eye x w`; turning the head mount of a head without joints (the camera frame `C` after
+    /// it) moves it by `R_C^T (p_m x w)`, `p_m = C p_eye` the point in the mount's frame. Through
+    /// `exp(r + dr) = exp(r) exp(J_r dr)`, the columns are those times the right Jacobian.
+    fn local_columns(
+        &self,
+        b: &LocalRotation,
+        p_eye: &Vector3<f64>,
+        params: &Params,
+        x: &[f64],
+    ) -> Matrix3<f64> {
+        let jr = right_jacobian(&self.local_vector(b, x));
+        let turn = match b.mount {
+            MountId::HeadMount => {
+                let o = b.camera_offset;
+                let cam = Frame::from_xyz_rpy(
+                    [params[o], params[o + 1], params[o + 2]],
+                    [params[o + 3], params[o + 4], params[o + 5]],
+                );
+                cam.rot.transpose() * skew(&(cam.rot * p_eye + cam.pos))
+            }
+            _ => skew(p_eye),
+        };
+        turn * jr
     }
 
     /// The variables' names.
@@ -289,16 +483,24 @@ impl FreeSet {
         self.params.iter().map(|p| p.name.clone()).collect()
     }
 
-    /// The set without the variables at `drop` (indices into `params`).
+    /// The set without the variables at `drop` (indices into `params`); a dropped axis of a
+    /// local rotation is held at zero.
     pub fn without(&self, drop: &[usize]) -> FreeSet {
+        let kept: Vec<usize> = (0..self.params.len())
+            .filter(|i| !drop.contains(i))
+            .collect();
+        let new_index = |i: usize| kept.iter().position(|&k| k == i);
+        let rotations = self
+            .rotations
+            .iter()
+            .map(|b| LocalRotation {
+                vars: b.vars.map(|v| v.and_then(new_index)),
+                ..b.clone()
+            })
+            .collect();
         FreeSet {
-            params: self
-                .params
-                .iter()
-                .enumerate()
-                .filter(|(i, _)| !drop.contains(i))
-                .map(|(_, p)| p.clone())
-                .collect(),
+            params: kept.iter().map(|&i| self.params[i].clone()).collect(),
+            rotations,
         }
     }
 

@@ -3,7 +3,7 @@
 //! correlations and observability indices.
 
 use super::free::FreeSet;
-use crate::robot::Robot;
+use crate::robot::{ChainId, Robot};
 use nalgebra::DMatrix;
 
 /// Relative singular value below which a direction counts as unidentifiable in the covariance.
@@ -107,10 +107,58 @@ const DEPENDENT_TOLERANCE: f64 = 1e-6;
 /// parameter that moves nothing has a column of order 1e-16 of the others').
 const ZERO_COLUMN: f64 = 1e-9;
 
-/// Walks the columns in order (the free set's layout order: arm DH link by link, head DH, mounts,
-/// fixture), keeping each column that adds a new direction. Returns the kept indices and, for each
-/// dependent column, its coefficients on the kept ones (column-equilibrated units).
-fn dependent_columns(jn: &DMatrix<f64>) -> (Vec<usize>, Vec<Dependency>) {
+/// The free variables that are a chain's last joint offset while the frame at that chain's end
+/// is free: the arm's last joint with every coordinate of its free fixture point (a turn of the
+/// joint moves the point as a move of the point does), and the head's last joint with the
+/// camera frame's six degrees of freedom (a turn of the joint turns the camera as a turn of the
+/// camera frame does). Such an offset is a gauge of the frame, whatever the data: the walk
+/// takes it after the frame, so that the offset is the one fixed. A joint's offset is what
+/// carries over to other sessions, while the frame is refitted whenever the target is
+/// re-grasped or the camera re-registered.
+pub fn end_frame_gauges(robot: &Robot, free: &FreeSet) -> Vec<usize> {
+    use crate::robot::{DhField, JointKind, MountId};
+    let rig = &robot.rig;
+    let is_free = |slot: usize| {
+        free.params
+            .iter()
+            .any(|p| p.root == slot && p.followers.is_empty())
+    };
+    let last_offset = |chain: ChainId| -> Option<usize> {
+        let joints = rig.joints(chain);
+        let last = joints.len().checked_sub(1)?;
+        let field = match joints[last].kind {
+            JointKind::Revolute => DhField::Theta,
+            JointKind::Prismatic => DhField::D,
+        };
+        let slot = rig.dh_index(chain, last, field);
+        free.params
+            .iter()
+            .position(|p| p.root == slot && p.local.is_none())
+    };
+    let mut out = Vec::new();
+    for arm in 0..rig.n_arms() {
+        let f = rig.fixture_offset_of(arm);
+        if (f..f + 3).all(is_free) {
+            out.extend(last_offset(ChainId::Arm(arm)));
+        }
+    }
+    let cam = rig.mount_offset(MountId::Camera);
+    let camera_free = (0..3).all(|k| is_free(cam + k))
+        && free
+            .rotations
+            .iter()
+            .any(|b| b.mount == MountId::Camera && b.vars.iter().all(|v| v.is_some()));
+    if camera_free {
+        out.extend(last_offset(ChainId::Head));
+    }
+    out
+}
+
+/// Walks the columns in `order` (the free set's layout order: arm DH link by link, head DH,
+/// mounts, fixture; with the [`end_frame_gauges`] last), keeping each column that adds a new
+/// direction. Returns the kept indices and, for each dependent column, its coefficients on the
+/// kept ones (column-equilibrated units).
+fn dependent_columns(jn: &DMatrix<f64>, order: &[usize]) -> (Vec<usize>, Vec<Dependency>) {
     let n = jn.ncols();
     let mut basis: Vec<nalgebra::DVector<f64>> = Vec::new();
     let mut kept: Vec<usize> = Vec::new();
@@ -118,7 +166,7 @@ fn dependent_columns(jn: &DMatrix<f64>) -> (Vec<usize>, Vec<Dependency>) {
     if !jn.iter().all(|v| v.is_finite()) {
         return ((0..n).collect(), deps);
     }
-    for c in 0..n {
+    for &c in order {
         let col = jn.column(c).into_owned();
         let mut r = col.clone();
         // Gram-Schmidt twice keeps the orthogonality at machine precision.
@@ -173,7 +221,12 @@ pub fn analyse(robot: &Robot, free: &FreeSet, j: &DMatrix<f64>) -> Identifiabili
     let (sv, _) = svd_sorted(&jn);
     let smax = sv.first().copied().unwrap_or(0.0);
     let smin = sv.last().copied().unwrap_or(0.0);
-    let (kept, deps) = dependent_columns(&jn);
+    let gauges = end_frame_gauges(robot, free);
+    let order: Vec<usize> = (0..n)
+        .filter(|c| !gauges.contains(c))
+        .chain(gauges.iter().copied())
+        .collect();
+    let (kept, deps) = dependent_columns(&jn, &order);
     let dependent: Vec<usize> = deps.iter().map(|(c, _)| *c).collect();
     let null_directions = deps
         .into_iter()
@@ -212,6 +265,12 @@ pub fn analyse(robot: &Robot, free: &FreeSet, j: &DMatrix<f64>) -> Identifiabili
             };
             if chains.len() > 1 {
                 description.push_str(&format!(" (across chains: {})", chains.join(", ")));
+            }
+            if gauges.contains(&c) {
+                description.push_str(
+                    " (the last joint's offset is a gauge of the free frame at its chain's end: \
+                     the frame takes it, the offset is fixed)",
+                );
             }
             let stereo_root = robot.rig.stereo_offset();
             if free.params[c].root == stereo_root && !terms.is_empty() {

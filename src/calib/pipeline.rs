@@ -181,7 +181,7 @@ fn solve_once(
     let (good, skipped) = usable(robot, obs)?;
     let free = match &opts.selection {
         Selection::Mode { mode, extras } => FreeSet::for_mode(robot, start, *mode, extras)?,
-        Selection::Names { names, extras } => FreeSet::from_names(robot, names, extras)?,
+        Selection::Names { names, extras } => FreeSet::from_names(robot, start, names, extras)?,
     };
     let mut warnings = Vec::new();
     warnings.extend(count_equations(good.len(), free.len(), opts)?);
@@ -193,44 +193,95 @@ fn solve_once(
 
     // Identifiability at the start, on the plain measurement rows.
     let mut buf = rig.jacobian_buffer();
-    let analysis_problem = Problem::new(
-        rig,
-        start.clone(),
-        free.clone(),
-        &good,
-        opts.weighting,
-        Loss::L2,
-        None,
-    )
-    .with_radius(radii);
-    // Its errors are the start's (fixing a direction below does not move the start).
-    let lin0 = analysis_problem.linearize(&free.values(start), &mut buf);
-    let identifiability = identify::analyse(robot, &free, &lin0.jacobian);
-    let handled = handle_unidentifiable(robot, free, &identifiability, opts);
-    warnings.extend(handled.warning.clone());
-    let free = handled.free;
-    if free.is_empty() {
-        return Err(CalibError::Selection(SelectionError::Empty));
-    }
-    let x0 = free.values(start);
-    let prior = assemble_prior(robot, &free, &x0, handled.reg_sigma, opts.prior.as_ref());
-    let problem = Problem::new(
-        rig,
-        start.clone(),
-        free.clone(),
-        &good,
-        opts.weighting,
-        opts.loss,
-        prior,
-    )
-    .with_radius(radii);
-
-    let t0 = std::time::Instant::now();
-    let report = match opts.solver.solver {
-        SolverKind::Lm => solve::solve_lm(&problem, &x0, buf.clone(), &opts.solver, observer),
-        SolverKind::NelderMead => solve::solve_nm(&problem, &x0, &opts.solver, observer),
+    let plain = |free: &FreeSet| {
+        Problem::new(
+            rig,
+            start.clone(),
+            free.clone(),
+            &good,
+            opts.weighting,
+            Loss::L2,
+            None,
+        )
+        .with_radius(radii)
     };
-    let wall_time_s = t0.elapsed().as_secs_f64();
+    // Its errors are the start's (fixing a direction below does not move the start).
+    let lin0 = plain(&free).linearize(&free.values(start), &mut buf);
+    let identifiability = identify::analyse(robot, &free, &lin0.jacobian);
+    let mut handled = handle_unidentifiable(robot, free, &identifiability, opts);
+    warnings.extend(handled.warning.clone());
+    let mut at_solution = None;
+    let mut refits = 0;
+    let (problem, x0, report, wall_time_s) = loop {
+        let free = handled.free.clone();
+        if free.is_empty() {
+            return Err(CalibError::Selection(SelectionError::Empty));
+        }
+        let x0 = free.values(start);
+        let prior = assemble_prior(
+            robot,
+            &free,
+            &x0,
+            handled.reg_sigma.clone(),
+            opts.prior.as_ref(),
+        );
+        let problem = Problem::new(
+            rig,
+            start.clone(),
+            free.clone(),
+            &good,
+            opts.weighting,
+            opts.loss,
+            prior,
+        )
+        .with_radius(radii);
+        let t0 = std::time::Instant::now();
+        let report = match opts.solver.solver {
+            SolverKind::Lm => solve::solve_lm(&problem, &x0, buf.clone(), &opts.solver, observer),
+            SolverKind::NelderMead => solve::solve_nm(&problem, &x0, &opts.solver, observer),
+        };
+        let wall_time_s = t0.elapsed().as_secs_f64();
+        // Identifiability at the answer: a direction the start showed can close on the way (a
+        // target point that reaches a joint's axis, a camera frame that turns into a lock). Fixed
+        // as at the start, once, and solved again.
+        let at_x = plain(&free).linearize(&report.x, &mut buf);
+        let there = identify::analyse(robot, &free, &at_x.jacobian);
+        let fixing = matches!(opts.unidentifiable, Unidentifiable::Fix) && opts.prior.is_none();
+        if there.null_directions.is_empty() || !report.x.iter().all(|v| v.is_finite()) {
+            break (problem, x0, report, wall_time_s);
+        }
+        let found = there
+            .null_directions
+            .iter()
+            .map(|d| d.description.clone())
+            .collect::<Vec<_>>()
+            .join("; ");
+        at_solution = Some(there.clone());
+        if !fixing || refits > 0 {
+            warnings.push(format!(
+                "at the answer the data cannot identify {} more direction(s) ({found}): their \
+                 parameters have no finite uncertainty",
+                there.null_directions.len()
+            ));
+            break (problem, x0, report, wall_time_s);
+        }
+        let newly: Vec<String> = there
+            .dependent
+            .iter()
+            .map(|&i| free.describe(robot, i))
+            .collect();
+        warnings.push(format!(
+            "at the answer the data cannot identify {} more direction(s) ({found}); fixed at \
+             their start values and solved again: {}",
+            there.null_directions.len(),
+            newly.join(", ")
+        ));
+        handled.fixed.extend(newly);
+        handled.free = free.without(&there.dependent);
+        handled.reg_sigma = vec![f64::INFINITY; handled.free.len()];
+        refits += 1;
+    };
+    let free = handled.free.clone();
 
     let paper = matches!(
         (opts.solver.solver, opts.solver.nm_objective),
@@ -285,7 +336,7 @@ fn solve_once(
             .map(|&(f, s)| format!("{}{}", if s < 0.0 { "-" } else { "" }, rig.layout()[f].name))
             .collect()
     };
-    let free_values = free
+    let free_values: Vec<FreeValue> = free
         .params
         .iter()
         .enumerate()
@@ -293,10 +344,26 @@ fn solve_once(
             name: fp.name.clone(),
             followers: names(fp),
             start: x0[k],
-            value: x[k],
+            value: reported_angle(fp, x[k]),
             std: uncertainty.std[k],
         })
         .collect();
+    let params = wrap_angles(robot, params);
+    let unknown: Vec<&str> = free_values
+        .iter()
+        .filter(|f| !f.std.is_finite())
+        .map(|f| f.name.as_str())
+        .collect();
+    let mut converged = verdict.termination.converged();
+    if converged && !unknown.is_empty() {
+        converged = false;
+        warnings.push(format!(
+            "not reported as converged: {} free parameter(s) without a finite uncertainty ({}), \
+             a direction the data cannot see; fix them (--unidentifiable fix) or give a prior",
+            unknown.len(),
+            unknown.join(", ")
+        ));
+    }
     Ok(Calibration {
         format: "handeye-calibration/1",
         robot: rig.name().to_string(),
@@ -311,6 +378,7 @@ fn solve_once(
         fixed_unidentifiable: handled.fixed,
         regularized: handled.regularized,
         identifiability,
+        identifiability_at_solution: at_solution,
         uncertainty,
         train: Residuals {
             before: ErrorStats::of(&before),
@@ -321,7 +389,7 @@ fn solve_once(
         units: "SI: metres and radians",
         termination: verdict.termination,
         termination_detail: report.detail,
-        converged: verdict.termination.converged(),
+        converged,
         diverged: verdict.diverged,
         iterations: report.iterations,
         evaluations: report.evaluations,
@@ -336,6 +404,26 @@ fn solve_once(
         weighting: opts.weighting,
         effective_parameters,
     })
+}
+
+/// An angle variable's value as reported: wrapped into (-pi, pi] when a turn or more away (a
+/// joint offset is the same every full turn); a rotation vector's component is never that large.
+fn reported_angle(fp: &free::FreeParam, v: f64) -> f64 {
+    if fp.kind == ParamKind::Angle && fp.local.is_none() && v.abs() > std::f64::consts::PI {
+        crate::robot::wrap_angle(v)
+    } else {
+        v
+    }
+}
+
+/// The calibrated parameters with every angle slot beyond half a turn wrapped into (-pi, pi].
+fn wrap_angles(robot: &Robot, mut params: Params) -> Params {
+    for (k, info) in robot.rig.layout().iter().enumerate() {
+        if info.kind == ParamKind::Angle && params[k].abs() > std::f64::consts::PI {
+            params[k] = crate::robot::wrap_angle(params[k]);
+        }
+    }
+    params
 }
 
 /// Step 1: the start vector fits the rig, and every prior width is positive.

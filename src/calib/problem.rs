@@ -441,7 +441,7 @@ impl<'a> Problem<'a> {
                 continue;
             };
             let kin = prep.fixture_in_eye_jacobian_masked(pose, &self.mask, buf);
-            self.free.gather(&buf.params, &mut block, 0);
+            self.free.gather(&buf.params, &kin, &p, x, &mut block, 0);
             // The stereo head's slots have no kinematic column.
             for v in self.stereo_vars.iter().flatten() {
                 block.column_mut(*v).fill(0.0);

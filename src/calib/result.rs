@@ -106,6 +106,10 @@ pub struct Calibration {
     pub regularized: Vec<String>,
     /// Identifiability at the start point.
     pub identifiability: Identifiability,
+    /// The identifiability at the answer, when it found directions the start did not (see the
+    /// warnings for what was done about them).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub identifiability_at_solution: Option<Identifiability>,
     /// Uncertainty at the solution.
     pub uncertainty: Uncertainty,
     /// Residuals on the training poses.

@@ -509,7 +509,7 @@ pub fn plan(
     let obs = observations(&Variation::NONE);
     let free = match &opts.selection {
         Selection::Mode { mode, extras } => FreeSet::for_mode(robot, start, *mode, extras),
-        Selection::Names { names, extras } => FreeSet::from_names(robot, names, extras),
+        Selection::Names { names, extras } => FreeSet::from_names(robot, start, names, extras),
     }
     .map_err(|e| PlanError::Option(e.to_string()))?;
     let weighting = Weighting::Covariance {
