@@ -499,7 +499,7 @@ fn a_cross_chain_dependency_is_named() {
     .collect();
     // The identifiability analysis at the model, on `obs`, of the named parameters.
     let analyse = |names: &[String], obs: &[Observation]| {
-        let free = FreeSet::from_names(&b, &model, names, &Extras::default()).unwrap();
+        let free = FreeSet::from_names(&b, model, names, &Extras::default()).unwrap();
         let problem = Problem::new(
             &b.rig,
             model.clone(),

@@ -11,9 +11,11 @@ use std::path::{Path, PathBuf};
 
 /// The JSON without wall times (the only thing allowed to differ between runs).
 fn without_times(mut v: Value) -> Value {
-    if let Some(s) = v["scenarios"].as_array_mut() {
-        for sc in s {
-            sc.as_object_mut().unwrap().remove("wall_time_s");
+    for key in ["scenarios", "recorded"] {
+        if let Some(s) = v[key].as_array_mut() {
+            for sc in s {
+                sc.as_object_mut().unwrap().remove("wall_time_s");
+            }
         }
     }
     v
@@ -150,10 +152,20 @@ fn the_bundled_suite_passes_every_check_over_its_seeds() {
         .map(|r| r["train_size"].as_u64().unwrap())
         .collect();
     assert_eq!(sizes, [1, 5, 10, 15, 20, 25, 50]);
+    // The recorded sessions: TIAGo's, judged against the peer and the baseline, every check held.
+    let rec = v["recorded"].as_array().unwrap();
+    assert_eq!(rec.len(), 1);
+    assert_eq!(rec[0]["name"], "tiago_head_camera");
+    let rchecks = rec[0]["checks"].as_array().unwrap();
+    assert_eq!(rchecks.iter().filter(|c| c["kind"] == "peer").count(), 3);
+    assert!(rchecks.iter().filter(|c| c["kind"] == "regression").count() >= 100);
+    let open: Vec<&Value> = rchecks.iter().filter(|c| c["verdict"] != "pass").collect();
+    assert!(open.is_empty(), "tiago_head_camera: {open:?}");
     // JUnit: a test case per check, no failure.
     let xml = std::fs::read_to_string(&junit).unwrap();
     let checks: usize = scen
         .iter()
+        .chain(rec)
         .map(|s| s["checks"].as_array().unwrap().len())
         .sum();
     assert_eq!(xml.matches("<testcase").count(), checks);

@@ -35,6 +35,7 @@ pub mod lm;
 pub mod options;
 pub mod pipeline;
 pub mod problem;
+pub mod reregister;
 pub mod result;
 pub mod solve;
 pub mod units;

@@ -16,6 +16,7 @@ mod import_bag;
 mod import_urdf;
 mod plan;
 mod progress;
+mod reregister;
 mod simulate;
 mod stereo;
 mod suite;
@@ -82,6 +83,9 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Mean, RMS and max distance between predicted and measured fixture on a dataset.
     Evaluate(calibrate::EvaluateArgs),
+    /// Keep a calibration's kinematics, refit the camera and target frames on a session, and score
+    /// each pose left out (leave-one-out re-registration).
+    Reregister(reregister::ReregisterArgs),
     /// Write a scenario's simulated datasets (joint logs, depth images, truth) to disk.
     Simulate(simulate::SimulateArgs),
     /// Find the calibration ball in a depth image (the paper's BallFinder, or the default).
@@ -121,6 +125,7 @@ pub fn main() -> ExitCode {
         Command::Fk(a) => fk::run(a),
         Command::Calibrate(a) => calibrate::run(a),
         Command::Evaluate(a) => calibrate::run_evaluate(a),
+        Command::Reregister(a) => reregister::run(a),
         Command::Simulate(a) => simulate::run(a),
         Command::FindBall(a) => find_ball::run(a),
         Command::FitBudget(a) => suite::run_fit_budget(a),

@@ -4,10 +4,13 @@
 use super::progress::Progress;
 use super::{emit, CliResult};
 use crate::io::write_atomic;
-use crate::report::suite::{failures, junit, sweep_table, table, unjudged};
+use crate::report::suite::{failures, junit, recorded_table, sweep_table, table, unjudged, Judged};
 use crate::scenario::baseline::{path_for, Baseline};
 #[cfg(feature = "fault-injection")]
 use crate::scenario::faults::Faults;
+use crate::scenario::recorded::{
+    is_recorded, judge_recorded, recorded_baseline, run_recorded, RecordedSuite, RecordedSummary,
+};
 use crate::scenario::run::RunOptions;
 use crate::scenario::summary::ScenarioSummary;
 use crate::scenario::{run_seeds, Scenario};
@@ -174,11 +177,27 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
         args.paths.clone()
     };
     let files = scenario_files(&paths)?;
+    let (recorded_files, files): (Vec<PathBuf>, Vec<PathBuf>) =
+        files.into_iter().partition(|f| is_recorded(f));
     // Load them all first: a typo in the last file should not cost the first one's run.
     let scenarios: Vec<Scenario> = files
         .iter()
         .map(|f| Scenario::load(f).map_err(|e| anyhow::Error::msg(e.to_string())))
         .collect::<Result<_, _>>()?;
+    let recorded: Vec<RecordedSuite> = recorded_files
+        .iter()
+        .map(|f| RecordedSuite::load(f).map_err(|e| anyhow::Error::msg(e.to_string())))
+        .collect::<Result<_, _>>()?;
+    if args.seeds.is_some() && !recorded.is_empty() {
+        eprintln!(
+            "note: --seeds does not apply to recorded sessions ({}): they run as recorded",
+            recorded_files
+                .iter()
+                .map(|f| f.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
     let seeds: Vec<Vec<u64>> = scenarios
         .iter()
         .map(|sc| parse_seeds(args.seeds.as_deref(), sc))
@@ -236,21 +255,49 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
         emit(&format!("{}\n", table(&r)))?;
         reports.push(r);
     }
+    let mut recorded_reports: Vec<RecordedSummary> = Vec::new();
+    for suite in &recorded {
+        let name = suite.file.name.clone();
+        let p = |n: &str, i: usize, t: usize| progress.update(&format!("{name}: {n}"), i, t);
+        let path = path_for(&suite.path, &suite.file.name);
+        let base = Baseline::load(&path)?;
+        let mut r = run_recorded(suite, base.as_ref(), &p)
+            .map_err(|e| anyhow::Error::msg(e.to_string()))?;
+        progress.finish();
+        if args.update_baseline {
+            let b = recorded_baseline(&r, &crate::scenario::baseline::rewrite_command(&suite.path))
+                .with_commit_of(suite.path.parent().unwrap_or(std::path::Path::new(".")));
+            b.save(&path)?;
+            r.checks = judge_recorded(suite, &r, Some(&b));
+            eprintln!("wrote {} ({} metrics)", path.display(), b.metrics.len());
+        }
+        emit(&format!("{}\n", recorded_table(&r)))?;
+        recorded_reports.push(r);
+    }
+    let judged: Vec<Judged> = reports
+        .iter()
+        .map(Judged::from)
+        .chain(recorded_reports.iter().map(|r| Judged {
+            name: &r.name,
+            checks: &r.checks,
+            wall_time_s: r.wall_time_s,
+        }))
+        .collect();
     if let Some(p) = &args.json {
-        let v = serde_json::json!({ "scenarios": reports });
+        let v = serde_json::json!({ "scenarios": reports, "recorded": recorded_reports });
         let mut text = serde_json::to_string_pretty(&v)?;
         text.push('\n');
         write_atomic(p, text.as_bytes())?;
     }
     if let Some(p) = &args.junit {
-        write_atomic(p, junit(&reports).as_bytes())?;
+        write_atomic(p, junit(&judged).as_bytes())?;
     }
-    verdict(&reports, args.allow_unjudged)
+    verdict(&judged, args.allow_unjudged)
 }
 
 /// The exit code of judged reports: 1 if a check failed (or is improved: a stale baseline), else
 /// 1 if one was not judged and `allow_unjudged` is not given, else 0. Prints which and why.
-fn verdict(reports: &[ScenarioSummary], allow_unjudged: bool) -> CliResult {
+fn verdict(reports: &[Judged], allow_unjudged: bool) -> CliResult {
     let failed = failures(reports);
     let open = unjudged(reports);
     if !open.is_empty() {
@@ -362,7 +409,7 @@ pub fn run_one(args: RunArgs) -> CliResult {
         table(&r),
         out.display()
     ))?;
-    verdict(std::slice::from_ref(&r), args.allow_unjudged)
+    verdict(&[Judged::from(&r)], args.allow_unjudged)
 }
 
 /// Arguments of `handeye sweep`.

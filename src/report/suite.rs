@@ -257,7 +257,7 @@ pub fn checks_table(checks: &[Check]) -> String {
     }
     if !checks.is_empty() {
         out.push('\n');
-        for k in [Kind::Paper, Kind::Theory, Kind::Regression] {
+        for k in [Kind::Paper, Kind::Theory, Kind::Peer, Kind::Regression] {
             if checks.iter().any(|c| c.kind == k) {
                 let _ = writeln!(out, "- {}: {}", k.as_str(), k.rationale());
             }
@@ -369,8 +369,88 @@ fn sweep_rows_table(s: &mut String, rows: &[crate::scenario::summary::SweepRowSu
     }
 }
 
+/// A recorded suite's table: every set on every session, the leave-one-out re-registered error
+/// beside the peer's, the refit's RMS and (for a calibration) the error with its own frames;
+/// then the training fits and the checks.
+pub fn recorded_table(s: &crate::scenario::recorded::RecordedSummary) -> String {
+    let mut out = format!("## {} (recorded sessions)\n\n", s.name);
+    if let Some(p) = &s.peer {
+        let _ = writeln!(out, "Peer: {} ({}). {}\n", p.name, p.source, p.metric);
+    }
+    out.push_str(
+        "| set | session | role | poses | leave-one-out (mm) | peer (mm) | refit RMS (mm) | own frames (mm) |\n\
+         |---|---|---|---:|---:|---:|---:|---:|\n",
+    );
+    for r in &s.rows {
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {} | {:.2} | {} | {:.2} | {} |",
+            r.label,
+            r.session,
+            r.role.as_str(),
+            r.poses,
+            r.loo_mm,
+            r.peer_mm
+                .map(|p| format!("{p:.2}"))
+                .unwrap_or_else(|| "-".into()),
+            r.refit_rms_mm,
+            r.kept_frames_mm
+                .map(|k| format!("{k:.2}"))
+                .unwrap_or_else(|| "-".into()),
+        );
+    }
+    out.push_str(
+        "\nleave-one-out: the set's kinematics kept, the camera and target frames refitted on the \
+         session's other poses, the left-out pose predicted (RMS over the poses); refit RMS: the \
+         frames refitted on every pose; own frames: a calibration's frames kept, nothing refitted \
+         (a re-grasped target shows here).\n",
+    );
+    for t in &s.training {
+        let _ = writeln!(
+            out,
+            "\n{} trained on {}: {} poses, RMS {:.2} mm, {} free, fixed as gauges: {}{}",
+            t.set,
+            t.session,
+            t.poses,
+            t.rms_mm,
+            t.free.len(),
+            if t.fixed.is_empty() {
+                "none".to_string()
+            } else {
+                t.fixed.join(", ")
+            },
+            if t.converged { "" } else { " (NOT converged)" }
+        );
+    }
+    out.push('\n');
+    out.push_str(&checks_table(&s.checks));
+    out
+}
+
+/// What the verdict, JUnit and the failure lists need of a suite's report: its name, its checks
+/// and how long it ran (a simulated scenario's or a recorded suite's).
+#[derive(Clone, Copy, Debug)]
+pub struct Judged<'a> {
+    /// The scenario's name.
+    pub name: &'a str,
+    /// Its checks.
+    pub checks: &'a [Check],
+    /// Its wall time, s.
+    pub wall_time_s: f64,
+}
+
+impl<'a> From<&'a ScenarioSummary> for Judged<'a> {
+    fn from(s: &'a ScenarioSummary) -> Judged<'a> {
+        Judged {
+            name: &s.name,
+            checks: &s.checks,
+            wall_time_s: s.wall_time_s,
+        }
+    }
+}
+
 /// JUnit XML: a test suite per scenario, a test case per check.
-pub fn junit(reports: &[ScenarioSummary]) -> String {
+pub fn junit(reports: &[Judged]) -> String {
     let mut s = String::from(
         "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<testsuites name=\"handeye suite\">\n",
     );
@@ -380,16 +460,16 @@ pub fn junit(reports: &[ScenarioSummary]) -> String {
         let _ = writeln!(
             s,
             "  <testsuite name=\"{}\" tests=\"{}\" failures=\"{failures}\" skipped=\"{skipped}\" time=\"{:.3}\">",
-            xml_escape(&r.name),
+            xml_escape(r.name),
             r.checks.len(),
             r.wall_time_s
         );
-        for c in &r.checks {
+        for c in r.checks {
             let name = format!("{}: {} :: {}", c.kind.as_str(), c.subject, c.metric);
             let _ = write!(
                 s,
                 "    <testcase classname=\"{}\" name=\"{}\"",
-                xml_escape(&r.name),
+                xml_escape(r.name),
                 xml_escape(&name)
             );
             match c.verdict {
@@ -417,17 +497,17 @@ pub fn junit(reports: &[ScenarioSummary]) -> String {
 }
 
 /// The failed checks (a stale baseline included) as `scenario: kind subject :: metric (why)` lines.
-pub fn failures(reports: &[ScenarioSummary]) -> Vec<String> {
+pub fn failures(reports: &[Judged]) -> Vec<String> {
     lines(reports, Check::failed)
 }
 
 /// The checks not judged as `scenario: kind subject :: metric (why)` lines.
-pub fn unjudged(reports: &[ScenarioSummary]) -> Vec<String> {
+pub fn unjudged(reports: &[Judged]) -> Vec<String> {
     lines(reports, Check::unjudged)
 }
 
 /// The checks `pick` picks as `scenario: kind subject :: metric (why)` lines.
-fn lines(reports: &[ScenarioSummary], pick: fn(&Check) -> bool) -> Vec<String> {
+fn lines(reports: &[Judged], pick: fn(&Check) -> bool) -> Vec<String> {
     reports
         .iter()
         .flat_map(|r| {

@@ -205,16 +205,27 @@ fn key(subject: &str, metric: &str) -> String {
 impl Baseline {
     /// A baseline from a summary.
     pub fn from_summary(s: &ScenarioSummary, written_by: &str) -> Baseline {
-        let metrics = metrics_of(s)
-            .into_iter()
+        Self::from_metrics(&s.name, &s.seeds, &metrics_of(s), written_by)
+    }
+
+    /// A baseline of `metrics` (`(subject, metric, values, which way worse)`) of scenario `name`
+    /// measured on `seeds`.
+    pub fn from_metrics(
+        name: &str,
+        seeds: &[u64],
+        metrics: &[(String, &'static str, &Stat, Worse)],
+        written_by: &str,
+    ) -> Baseline {
+        let metrics = metrics
+            .iter()
             .map(|(subject, metric, st, worse)| {
                 (
-                    key(&subject, metric),
+                    key(subject, metric),
                     BaseStat {
                         mean: round4(st.mean),
                         sd: round4(st.sd),
                         n: st.n(),
-                        worse,
+                        worse: *worse,
                         values: st.values.iter().map(|v| v.map(round4)).collect(),
                     },
                 )
@@ -222,8 +233,8 @@ impl Baseline {
             .collect();
         Baseline {
             format: BASELINE_FORMAT.into(),
-            scenario: s.name.clone(),
-            seeds: s.seeds.clone(),
+            scenario: name.to_string(),
+            seeds: seeds.to_vec(),
             written_by: written_by.into(),
             commit: None,
             metrics,
@@ -318,11 +329,19 @@ impl Baseline {
     /// metric only one of them has fails (the baseline is out of date: update and review it).
     /// `rewrite` is the command that rewrites it ([`rewrite_command`]), quoted where one must.
     pub fn compare(&self, s: &ScenarioSummary, rewrite: &str) -> Vec<Check> {
-        let current = metrics_of(s);
+        self.compare_metrics(&metrics_of(s), rewrite)
+    }
+
+    /// [`Baseline::compare`] on a list of metrics (`(subject, metric, values, which way worse)`).
+    pub fn compare_metrics(
+        &self,
+        current: &[(String, &'static str, &Stat, Worse)],
+        rewrite: &str,
+    ) -> Vec<Check> {
         let m = current.len().max(self.metrics.len());
         let mut out = Vec::new();
         let mut seen = std::collections::BTreeSet::new();
-        for (subject, metric, st, worse) in &current {
+        for (subject, metric, st, worse) in current {
             let k = key(subject, metric);
             seen.insert(k.clone());
             match self.metrics.get(&k) {

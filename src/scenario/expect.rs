@@ -31,6 +31,8 @@ pub enum Kind {
     Theory,
     /// Against the committed baseline.
     Regression,
+    /// Against a published peer's figure on the same recorded data.
+    Peer,
 }
 
 impl Kind {
@@ -40,6 +42,7 @@ impl Kind {
             Kind::Paper => "paper",
             Kind::Theory => "theory",
             Kind::Regression => "regression",
+            Kind::Peer => "peer",
         }
     }
 
@@ -64,6 +67,11 @@ impl Kind {
                  rounding of values zero in theory); better by more fails as a stale baseline, to be \
                  reviewed and rewritten; an estimate (a model error, an uncertainty, a count) off \
                  either way fails"
+            }
+            Kind::Peer => {
+                "a published peer's figure on the same recorded sessions under the same metric: \
+                 the calibration's value is at most it (one recording, no seeds: the value is \
+                 deterministic, so no sampling slack)"
             }
         }
     }
@@ -164,7 +172,7 @@ pub fn chi2_quantile(dof: usize, p: f64) -> f64 {
 }
 
 /// A check that could not be judged, and why.
-fn not_judged(kind: Kind, subject: String, metric: &str, why: &str) -> Check {
+pub(crate) fn not_judged(kind: Kind, subject: String, metric: &str, why: &str) -> Check {
     Check {
         kind,
         subject,

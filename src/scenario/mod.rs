@@ -10,6 +10,7 @@ pub mod faults;
 pub mod file;
 pub mod fit;
 pub mod metrics;
+pub mod recorded;
 pub mod run;
 pub mod summary;
 
@@ -93,6 +94,13 @@ pub struct SimDataset {
 impl Scenario {
     /// Reads and checks a scenario file.
     pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+        if recorded::is_recorded(path) {
+            return Err(Scenario::invalid(
+                path,
+                "kind",
+                "a suite of recorded sessions, not a simulated world: run it with `handeye suite FILE`",
+            ));
+        }
         let file: ScenarioFile = crate::io::read_json(path)?;
         Scenario::resolve(file, path)
     }
