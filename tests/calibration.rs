@@ -87,10 +87,17 @@ fn accuracy_run(
                 .any(|d| first(&d.parameter) || d.acts_as.iter().any(|c| first(&c.0)))
         };
         let identifiable: Vec<_> = cal.free.iter().filter(|f| !in_null(&f.name)).collect();
+        // The truth in the free variables' terms (a frame's rotation vector from its start).
+        let fs = match &opts.selection {
+            Selection::Mode { mode, extras } => FreeSet::for_mode(robot, start, *mode, extras),
+            Selection::Names { names, extras } => FreeSet::from_names(robot, start, names, extras),
+        }
+        .unwrap();
+        let true_value: std::collections::BTreeMap<String, f64> =
+            fs.names().into_iter().zip(fs.values(truth)).collect();
         let mut w = 0;
         for f in &identifiable {
-            let k = robot.rig.param_index(&f.name).unwrap();
-            if (f.value - truth[k]).abs() <= 3.0 * f.std {
+            if (f.value - true_value[&f.name]).abs() <= 3.0 * f.std {
                 w += 1;
             }
         }

@@ -556,13 +556,14 @@ fn params_list_honours_fixture_and_camera_mount() {
     let with = run(&["--fixture", "--camera-mount"]);
     let (p, w) = (free_names(&plain), free_names(&with));
     assert!(!p.iter().any(|n| n.starts_with("fixture.")), "{p:?}");
-    // A head without joints: the camera mount is the head mount.
+    // A head without joints: the camera mount is the head mount (its rotation searched about its
+    // own axes).
     for n in [
         "fixture.x",
         "fixture.y",
         "fixture.z",
         "head_mount.x",
-        "head_mount.yaw",
+        "head_mount.rz",
     ] {
         assert!(
             w.iter().any(|f| f == n) || with["fixed_unidentifiable"].to_string().contains(n),

@@ -37,9 +37,11 @@ fn daily_with_frames() -> Selection {
     }
 }
 
+/// Positions only: the board's origin as the measured point (its rotation is another test's).
 fn options(selection: Selection) -> CalibOptions {
     CalibOptions {
         selection,
+        rotation_rad_per_m: None,
         ..CalibOptions::default()
     }
 }
@@ -228,6 +230,7 @@ fn a_direction_that_closes_on_the_way_is_found_at_the_answer_and_fixed() {
         .iter()
         .enumerate()
         .map(|(i, p)| Observation {
+            rotation: None,
             id: format!("p{i}"),
             arm: 0,
             radius: None,

@@ -75,6 +75,7 @@ fn observations(
                 (ra + 0.0002 * rng.random_range(-1.7..1.7), 0.0002)
             });
             out.push(Observation {
+                rotation: None,
                 id: format!("{arm}-{kept:03}"),
                 arm,
                 q_arm: qa,
@@ -161,11 +162,22 @@ fn unit_b_names_carry_the_chain() {
     assert!(rig.param_index("fixture.x").is_none());
     // Each arm has Unit A's three ties.
     assert_eq!(b.ties.len(), 6);
-    // The one-arm file keeps its names, with the two stereo slots at the end.
+    // The one-arm file keeps its names, with the fixture's frame (centre, then the rotation of a
+    // target whose orientation is seen) and the two stereo slots at the end.
     let a = load("robonaut_unit_a.json");
     let names: Vec<&str> = a.rig.layout().iter().map(|i| i.name.as_str()).collect();
     assert_eq!(names[0], "arm.theta1");
-    assert_eq!(names[names.len() - 3], "fixture.z");
+    assert_eq!(
+        names[names.len() - 8..names.len() - 2],
+        [
+            "fixture.x",
+            "fixture.y",
+            "fixture.z",
+            "fixture.roll",
+            "fixture.pitch",
+            "fixture.yaw"
+        ]
+    );
     assert_eq!(
         names[names.len() - 2..],
         ["stereo.baseline_error", "stereo.disparity_px"]

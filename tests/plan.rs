@@ -165,6 +165,7 @@ fn a_noise_model_fitted_to_a_sensors_measurements_is_that_sensors_law() {
             .unwrap();
         let (m, cov) = sensor.sample(&p, &mut r);
         with_cov.push(handeye::base::Observation {
+            rotation: None,
             id: format!("{i}"),
             arm: 0,
             radius: None,

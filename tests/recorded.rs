@@ -50,6 +50,9 @@ fn the_tiago_suite_beats_the_peer_on_every_held_out_session() {
             .unwrap();
         assert_eq!(row.role, Role::HeldOut);
         assert_eq!(row.peer_mm, Some(peer));
+        // Under the peer's own metric (6-D re-registration), and under the points' one.
+        let pose = row.loo_pose_mm.unwrap();
+        assert!(pose < peer, "{session}: {pose:.2} mm");
         assert!(row.loo_mm < peer, "{session}: {:.2} mm", row.loo_mm);
         let check = r
             .checks
@@ -59,29 +62,46 @@ fn the_tiago_suite_beats_the_peer_on_every_held_out_session() {
         assert_eq!(check.verdict, Verdict::Pass);
         assert_eq!(check.hi, peer);
     }
-    // The import and the metric are the peer's: its nominal model, re-registered, scores what the
-    // peer's does on the held-out sessions (within 4 %: it refits 6-D board poses and a depth
-    // scale, here 3-D points), and calibrating lowers it on each.
-    for (session, peer) in [
-        ("2023-11-23-distortion_original", 29.19),
-        ("2023-11-07-camera", 31.89),
-        ("2023-11-27-topleft", 31.51),
-    ] {
-        let nominal = r
+    // Against what no one here wrote: the 6-D calibration (the peer's model: joint offsets, both
+    // frames, board poses) scored by the peer's metric reproduces the peer's own figures on every
+    // session it publishes, in position and in rotation. The bands: the peer also fits a depth
+    // scale (here none) and weighs rotations by its own whitening (1.6-2.4 mrad per mm, here 2).
+    let peer_fit = [
+        ("2023-11-27-center", 20.22, Some(57.5)),
+        ("2023-11-23-distortion_original", 20.13, Some(63.7)),
+        ("2023-11-07-camera", 19.78, Some(57.2)),
+        ("2023-11-27-topleft", 20.21, Some(56.8)),
+        ("2023-10-27-test1", 21.92, None),
+        ("2023-10-27-test2", 22.79, None),
+        ("2023-10-27-test3", 22.49, None),
+    ];
+    for (session, mm, mrad) in peer_fit {
+        let row = r
             .rows
             .iter()
-            .find(|x| x.set == "nominal" && x.session == session)
+            .find(|x| x.set == "daily_poses" && x.session == session)
             .unwrap();
+        let (p, a) = (row.loo_pose_mm.unwrap(), row.loo_pose_mrad.unwrap());
         assert!(
-            (nominal.loo_mm - peer).abs() < 0.04 * peer,
-            "{session}: nominal {:.2} mm against the peer's {peer}",
-            nominal.loo_mm
+            (p - mm).abs() < 1.5,
+            "{session}: {p:.2} mm against the peer's {mm}"
         );
+        if let Some(b) = mrad {
+            assert!(
+                (a - b).abs() < 2.0,
+                "{session}: {a:.1} mrad against the peer's {b}"
+            );
+        }
     }
     let t = &r.training[0];
     assert_eq!(t.poses, 17);
     assert!(t.converged);
     assert_eq!(t.fixed, ["arm.theta7", "head.theta2"]);
+    // The training fits against the peer's (FIGAROH: 14.60 mm positions only, 16.85 mm on poses;
+    // it holds head_1, here free): no worse.
+    assert!(r.training[0].rms_mm < 14.60, "{}", r.training[0].rms_mm);
+    assert_eq!(r.training[1].set, "daily_poses");
+    assert!(r.training[1].rms_mm < 16.85, "{}", r.training[1].rms_mm);
     // The same numbers on every run.
     let again = run_recorded(&s, Some(&b), &|_, _, _| {}).unwrap();
     assert_eq!(r.rows, again.rows);
@@ -220,6 +240,7 @@ fn reregister_is_one_command_and_gives_the_suites_numbers() {
         "daily",
         "--fixture",
         "--camera-mount",
+        "--positions-only",
         "--out",
         cal.to_str().unwrap(),
     ]);
@@ -253,10 +274,19 @@ fn reregister_is_one_command_and_gives_the_suites_numbers() {
         .iter()
         .find(|x| x.set == "daily" && x.session == "2023-11-27-topleft")
         .unwrap();
+    // The board's poses are in the log: the re-registration refits its whole frame (the peer's
+    // metric), as the suite's `poses` column.
     assert!(
         text.contains(&format!(
             "leave-one-out re-registered RMSE: {:.2} mm",
-            row.loo_mm
+            row.loo_pose_mm.unwrap()
+        )),
+        "{text}"
+    );
+    assert!(
+        text.contains(&format!(
+            "leave-one-out rotation RMS: {:.1} mrad",
+            row.loo_pose_mrad.unwrap()
         )),
         "{text}"
     );
@@ -280,8 +310,30 @@ fn reregister_is_one_command_and_gives_the_suites_numbers() {
             "camera.rz",
             "fixture.x",
             "fixture.y",
-            "fixture.z"
+            "fixture.z",
+            "fixture.rx",
+            "fixture.ry",
+            "fixture.rz"
         ]
+    );
+    // --positions-only: the suite's `points` column.
+    let out = handeye(&[
+        "reregister",
+        "--robot",
+        "robots/tiago_head_camera.json",
+        "--start",
+        cal.to_str().unwrap(),
+        "--data",
+        "fixtures/tiago/logs/2023-11-27-topleft.csv",
+        "--positions-only",
+    ]);
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        text.contains(&format!(
+            "leave-one-out re-registered RMSE: {:.2} mm",
+            row.loo_mm
+        )),
+        "{text}"
     );
     // A missing session file names it and exits 2.
     let out = handeye(&[

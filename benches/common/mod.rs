@@ -80,6 +80,7 @@ pub fn observations_per_arm(
             let (measured, cov) =
                 noise.sample(&rig.measured(truth, arm, &qa, &qh).unwrap(), &mut rng);
             out.push(Observation {
+                rotation: None,
                 id: format!("{arm}-{kept}"),
                 arm,
                 q_arm: qa,

@@ -22,6 +22,10 @@ pub struct Observation {
     /// estimate's standard deviation, m, if the detector gave one: the known radius against it
     /// tells the stereo head's depth scale.
     pub radius: Option<(f64, f64)>,
+    /// The target frame's rotation measured in the eye frame, if the detector gives one (a
+    /// chessboard's, a ChArUco board's or an AprilTag's pose; a ball has none): calibration then
+    /// fits the target's full frame on the hand (see `calib::Problem`'s rotation rows).
+    pub rotation: Option<Matrix3<f64>>,
 }
 
 /// A pose left out, and why.

@@ -5,7 +5,7 @@
 use crate::robot::{
     ChainId, DhField, Frame, JointKind, MountId, ParamKind, ParamRole, Params, Robot,
 };
-use nalgebra::{DMatrix, Matrix3, Matrix3xX, Rotation3, Vector3};
+use nalgebra::{DMatrix, Matrix3, Rotation3, Vector3};
 
 /// What to calibrate.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -41,6 +41,10 @@ pub struct Extras {
     pub chains: Vec<String>,
     /// Free the 6-DOF camera mount: the head mount for a head without joints, else the camera frame.
     pub camera_mount: bool,
+    /// Free the rotation of the target frame on the hand (every arm's): for targets whose
+    /// orientation is measured (a board, a tag), searched about the frame's own axes as
+    /// `fixture.rx`, `fixture.ry`, `fixture.rz`.
+    pub fixture_rotation: bool,
     /// More parameters by name.
     pub add: Vec<String>,
     /// Parameters to leave out by name.
@@ -71,9 +75,10 @@ pub struct FreeParam {
 /// only. The rotation vector is regular everywhere (as the peers' `X0 hom(x)` corrections are).
 #[derive(Clone, Debug, PartialEq)]
 pub struct LocalRotation {
-    /// The mount (the camera frame, or the head mount of a head without joints).
-    pub mount: MountId,
-    /// The mount's first slot in the layout (x; roll, pitch and yaw are at +3, +4 and +5).
+    /// Whose rotation: the camera frame, the head mount of a head without joints, or an arm's
+    /// target frame on the hand.
+    pub of: RotationOf,
+    /// The frame's first slot in the layout (x; roll, pitch and yaw are at +3, +4 and +5).
     pub offset: usize,
     /// The camera frame's first slot (for the head mount of a head without joints, which the
     /// camera frame follows).
@@ -83,6 +88,15 @@ pub struct LocalRotation {
     /// The variables (indices into [`FreeSet::params`]) of the rotation about x, y and z; None:
     /// held at zero (fixed as unidentifiable).
     pub vars: [Option<usize>; 3],
+}
+
+/// The frame a [`LocalRotation`] turns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RotationOf {
+    /// A mount: the camera frame, or the head mount of a head without joints.
+    Mount(MountId),
+    /// Arm `k`'s target frame on its hand.
+    Fixture(usize),
 }
 
 /// The search variables of a calibration.
@@ -214,6 +228,12 @@ impl FreeSet {
                 chosen[f..f + 3].iter_mut().for_each(|c| *c = true);
             }
         }
+        if extras.fixture_rotation {
+            for arm in 0..rig.n_arms() {
+                let f = rig.fixture_offset_of(arm);
+                chosen[f + 3..f + 6].iter_mut().for_each(|c| *c = true);
+            }
+        }
         if extras.stereo {
             let s = rig.stereo_offset();
             chosen[s..s + 2].iter_mut().for_each(|c| *c = true);
@@ -305,13 +325,48 @@ impl FreeSet {
 
     /// With the camera-mount extra: its roll, pitch and yaw variables (when all three are free
     /// and untied) become the rotation about the mount's own x, y and z axes (`camera.rx`,
-    /// `camera.ry`, `camera.rz`, see [`LocalRotation`]), anchored at the start's rotation.
+    /// `camera.ry`, `camera.rz`, see [`LocalRotation`]), anchored at the start's rotation; with the
+    /// fixture-rotation extra, each arm's target frame likewise (`fixture.rx`, ...).
     fn localize(mut self, robot: &Robot, start: &Params, extras: &Extras) -> FreeSet {
-        if !extras.camera_mount || start.len() != robot.rig.n_params() {
+        if start.len() != robot.rig.n_params() {
             return self;
         }
-        let mount = Self::camera_mount_of(robot);
-        let offset = robot.rig.mount_offset(mount);
+        let rig = &robot.rig;
+        let mut frames = Vec::new();
+        if extras.camera_mount {
+            let mount = Self::camera_mount_of(robot);
+            frames.push((
+                RotationOf::Mount(mount),
+                rig.mount_offset(mount),
+                rig.mount_name(mount),
+            ));
+        }
+        if extras.fixture_rotation {
+            for arm in 0..rig.n_arms() {
+                let o = rig.fixture_offset_of(arm);
+                let prefix = rig.layout()[o]
+                    .name
+                    .rsplit_once('.')
+                    .map(|(p, _)| p.to_string())
+                    .unwrap_or_default();
+                frames.push((RotationOf::Fixture(arm), o, prefix));
+            }
+        }
+        for (of, offset, prefix) in frames {
+            self = self.localize_one(robot, start, of, offset, &prefix);
+        }
+        self
+    }
+
+    /// One frame's roll, pitch and yaw variables as a [`LocalRotation`] (see [`Self::localize`]).
+    fn localize_one(
+        mut self,
+        robot: &Robot,
+        start: &Params,
+        of: RotationOf,
+        offset: usize,
+        prefix: &str,
+    ) -> FreeSet {
         // Layout: x, y, z, roll, pitch, yaw; roll turns about x, pitch about y, yaw about z.
         let idx: Vec<Option<usize>> = (3..6)
             .map(|k| {
@@ -327,7 +382,6 @@ impl FreeSet {
         if tied || idx.iter().any(|i| i.is_none()) {
             return self;
         }
-        let prefix = robot.rig.mount_name(mount);
         let block = self.rotations.len();
         let mut vars = [None; 3];
         for (axis, i) in idx.into_iter().enumerate() {
@@ -339,7 +393,7 @@ impl FreeSet {
         }
         let rpy = [start[offset + 3], start[offset + 4], start[offset + 5]];
         self.rotations.push(LocalRotation {
-            mount,
+            of,
             offset,
             camera_offset: robot.rig.mount_offset(MountId::Camera),
             anchor: Frame::from_xyz_rpy([0.0; 3], rpy).rot,
@@ -415,67 +469,86 @@ impl FreeSet {
     }
 
     /// Columns of the full 3 x P Jacobian gathered into the variables' 3 x n Jacobian (a tied
-    /// variable's column is its root's column plus its followers' with sign). A mount's local
-    /// rotation has no slot column: its columns come from `p_eye`, the predicted point in the eye
-    /// frame at the full parameters `params` (the variables at `x`).
+    /// variable's column is its root's column plus its followers' with sign), and with `angular`
+    /// the target frame's angular columns likewise (from `kin.angular`). A local rotation has no
+    /// slot column: its columns come from the pose's prediction (`p_eye` and the target's rotation
+    /// in `kin`), at the full parameters `params` of the variables `x`, for arm `arm`'s target.
+    #[allow(clippy::too_many_arguments)]
     pub fn gather(
         &self,
-        full: &Matrix3xX<f64>,
+        kin: &crate::robot::FixtureJacobian,
         p_eye: &Vector3<f64>,
+        arm: usize,
         params: &Params,
         x: &[f64],
         out: &mut DMatrix<f64>,
-        row0: usize,
+        mut angular: Option<&mut DMatrix<f64>>,
     ) {
         for (c, p) in self.params.iter().enumerate() {
             if p.local.is_some() {
                 continue;
             }
             for r in 0..3 {
-                let mut v = full[(r, p.root)];
+                let mut v = kin.params[(r, p.root)];
+                let mut w = kin.angular[(r, p.root)];
                 for &(f, s) in &p.followers {
-                    v += s * full[(r, f)];
+                    v += s * kin.params[(r, f)];
+                    w += s * kin.angular[(r, f)];
                 }
-                out[(row0 + r, c)] = v;
+                out[(r, c)] = v;
+                if let Some(a) = angular.as_deref_mut() {
+                    a[(r, c)] = w;
+                }
             }
         }
         for b in &self.rotations {
-            let cols = self.local_columns(b, p_eye, params, x);
+            let (pos, ang) = self.local_columns(b, p_eye, &kin.target_rotation, arm, params, x);
             for (axis, var) in b.vars.iter().enumerate() {
                 if let Some(c) = *var {
                     for r in 0..3 {
-                        out[(row0 + r, c)] = cols[(r, axis)];
+                        out[(r, c)] = pos[(r, axis)];
+                        if let Some(a) = angular.as_deref_mut() {
+                            a[(r, c)] = ang[(r, axis)];
+                        }
                     }
                 }
             }
         }
     }
 
-    /// d p_eye / d r of a mount's local rotation vector `r` at `x`. Turning the camera frame
-    /// (the last frame of the head) by `w` about its own axes moves the point in it by
-    /// `p_eye x w`; turning the head mount of a head without joints (the camera frame `C` after
-    /// it) moves it by `R_C^T (p_m x w)`, `p_m = C p_eye` the point in the mount's frame. Through
+    /// d p_eye / d r and the target's angular velocity in the eye frame per unit r, for a local
+    /// rotation vector `r` at `x`. Turning the camera frame (the last frame of the head) by `w`
+    /// about its own axes moves the point in it by `p_eye x w` and turns the target by `-w`;
+    /// turning the head mount of a head without joints (the camera frame `C` after it) is turning
+    /// the camera by `R_C^T w`, and moves the point by `R_C^T (p_m x w)`, `p_m = C p_eye` the
+    /// point in the mount's frame; turning the target frame (rotation `R_t` in the eye) by `w`
+    /// about its own axes turns it by `R_t w` and leaves its centre. Through
     /// `exp(r + dr) = exp(r) exp(J_r dr)`, the columns are those times the right Jacobian.
     fn local_columns(
         &self,
         b: &LocalRotation,
         p_eye: &Vector3<f64>,
+        target_rotation: &Matrix3<f64>,
+        arm: usize,
         params: &Params,
         x: &[f64],
-    ) -> Matrix3<f64> {
+    ) -> (Matrix3<f64>, Matrix3<f64>) {
         let jr = right_jacobian(&self.local_vector(b, x));
-        let turn = match b.mount {
-            MountId::HeadMount => {
+        let (pos, ang) = match b.of {
+            RotationOf::Mount(MountId::HeadMount) => {
                 let o = b.camera_offset;
                 let cam = Frame::from_xyz_rpy(
                     [params[o], params[o + 1], params[o + 2]],
                     [params[o + 3], params[o + 4], params[o + 5]],
                 );
-                cam.rot.transpose() * skew(&(cam.rot * p_eye + cam.pos))
+                let ct = cam.rot.transpose();
+                (ct * skew(&(cam.rot * p_eye + cam.pos)), -ct)
             }
-            _ => skew(p_eye),
+            RotationOf::Mount(_) => (skew(p_eye), -Matrix3::identity()),
+            RotationOf::Fixture(a) if a == arm => (Matrix3::zeros(), *target_rotation),
+            RotationOf::Fixture(_) => (Matrix3::zeros(), Matrix3::zeros()),
         };
-        turn * jr
+        (pos * jr, ang * jr)
     }
 
     /// The variables' names.

@@ -144,10 +144,10 @@ pub fn end_frame_gauges(robot: &Robot, free: &FreeSet) -> Vec<usize> {
     }
     let cam = rig.mount_offset(MountId::Camera);
     let camera_free = (0..3).all(|k| is_free(cam + k))
-        && free
-            .rotations
-            .iter()
-            .any(|b| b.mount == MountId::Camera && b.vars.iter().all(|v| v.is_some()));
+        && free.rotations.iter().any(|b| {
+            b.of == super::free::RotationOf::Mount(MountId::Camera)
+                && b.vars.iter().all(|v| v.is_some())
+        });
     if camera_free {
         out.extend(last_offset(ChainId::Head));
     }

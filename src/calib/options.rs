@@ -121,6 +121,10 @@ pub struct CalibOptions {
     /// Use the known fixture radius: each observation with a measured radius adds a row (see
     /// [`super::Problem::with_radius`]). What informs the stereo head's baseline error.
     pub use_radius: bool,
+    /// Measured target rotations (a board's or a tag's pose): weighted at this many rad per m of
+    /// the pose's position standard deviation ([`super::Problem::with_rotation_weight`]); None:
+    /// positions only, the rotations ignored.
+    pub rotation_rad_per_m: Option<f64>,
 }
 
 impl Default for CalibOptions {
@@ -140,6 +144,7 @@ impl Default for CalibOptions {
             unidentifiable: Unidentifiable::Fix,
             outlier_k: Some(5.0),
             use_radius: false,
+            rotation_rad_per_m: Some(super::problem::DEFAULT_ROTATION_RAD_PER_M),
         }
     }
 }

@@ -184,7 +184,17 @@ fn solve_once(
         Selection::Names { names, extras } => FreeSet::from_names(robot, start, names, extras)?,
     };
     let mut warnings = Vec::new();
-    warnings.extend(count_equations(good.len(), free.len(), opts)?);
+    let rotations = if opts.rotation_rad_per_m.is_some() {
+        good.iter().filter(|o| o.rotation.is_some()).count()
+    } else {
+        0
+    };
+    warnings.extend(count_equations(
+        good.len(),
+        3 * (good.len() + rotations),
+        free.len(),
+        opts,
+    )?);
     let radii: &[f64] = if opts.use_radius {
         &robot.fixture_radii
     } else {
@@ -204,6 +214,7 @@ fn solve_once(
             None,
         )
         .with_radius(radii)
+        .with_rotation_weight(opts.rotation_rad_per_m)
     };
     // Its errors are the start's (fixing a direction below does not move the start).
     let lin0 = plain(&free).linearize(&free.values(start), &mut buf);
@@ -234,7 +245,8 @@ fn solve_once(
             opts.loss,
             prior,
         )
-        .with_radius(radii);
+        .with_radius(radii)
+        .with_rotation_weight(opts.rotation_rad_per_m);
         let t0 = std::time::Instant::now();
         let report = match opts.solver.solver {
             SolverKind::Lm => solve::solve_lm(&problem, &x0, buf.clone(), &opts.solver, observer),
@@ -473,14 +485,15 @@ fn usable(
     Ok((good, skipped))
 }
 
-/// Step 3: enough equations (three per pose) for the free parameters. Fewer is an error unless a
-/// prior, a regularisation or `Keep` says what to do, and then a warning.
+/// Step 3: enough equations (`rows`: three per pose, three more per measured rotation) for the
+/// free parameters. Fewer is an error unless a prior, a regularisation or `Keep` says what to do,
+/// and then a warning.
 fn count_equations(
     poses: usize,
+    rows: usize,
     free: usize,
     opts: &CalibOptions,
 ) -> Result<Option<String>, CalibError> {
-    let rows = 3 * poses;
     if rows >= free {
         return Ok(None);
     }
@@ -715,6 +728,7 @@ mod tests {
     fn usable_says_why_the_first_pose_was_skipped_when_none_is_left() {
         let r = robot();
         let o = Observation {
+            rotation: None,
             id: "p7".into(),
             arm: 0,
             radius: None,
@@ -734,20 +748,20 @@ mod tests {
     #[test]
     fn count_equations_errs_without_a_prior_and_warns_with_one() {
         let opts = CalibOptions::default();
-        assert_eq!(count_equations(4, 12, &opts).unwrap(), None);
-        let e = count_equations(3, 10, &opts).unwrap_err().to_string();
+        assert_eq!(count_equations(4, 12, 12, &opts).unwrap(), None);
+        let e = count_equations(3, 9, 10, &opts).unwrap_err().to_string();
         assert!(e.contains('4'), "needs 4 poses: {e}");
         let with_prior = CalibOptions {
             prior: Some(prior(0.01, 0.01)),
             ..CalibOptions::default()
         };
-        let w = count_equations(3, 10, &with_prior).unwrap().unwrap();
+        let w = count_equations(3, 9, 10, &with_prior).unwrap().unwrap();
         assert!(w.contains("dominated by the prior"), "{w}");
         let keep = CalibOptions {
             unidentifiable: Unidentifiable::Keep,
             ..CalibOptions::default()
         };
-        let w = count_equations(3, 10, &keep).unwrap().unwrap();
+        let w = count_equations(3, 9, 10, &keep).unwrap().unwrap();
         assert!(w.contains("all kept free"), "{w}");
     }
 

@@ -13,11 +13,54 @@
 //! radius in use ([`Problem::with_radius`]), each observation whose detector measured the ball's
 //! radius adds a row `(r_apparent(x) - r_meas) / sd_r`, plain least squares: the ball's radius is
 //! known, so a stereo head that sees it too large or too small tells its own depth scale.
+//!
+//! An observation with a measured target rotation `R_meas` (a board's or a tag's pose) adds three
+//! rows `log(R_meas^T R_pred) / sigma_rot`, the rotation vector from the measured to the
+//! predicted target frame (in the target frame), plain least squares, with the exact Jacobian
+//! `J_r^-1(e) R_pred^T Omega / sigma_rot` (`Omega` the target's angular velocity in the eye per
+//! variable). `sigma_rot` is the pose's position standard deviation (from its weighting) times a
+//! ratio, [`DEFAULT_ROTATION_RAD_PER_M`] unless [`Problem::with_rotation_weight`] says otherwise:
+//! the unmodeled errors that dominate a real robot's residuals move both together.
 
 use super::free::FreeSet;
 use crate::base::Observation;
 use crate::robot::{FixtureJacobian, Params, PreparedPose, Rig, StepMask};
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+
+/// The default weight of a measured rotation against a position: 2 mrad per mm (the middle of
+/// the 1.6-2.4 mrad per mm FIGAROH's TIAGo study whitens a chessboard's pose with).
+pub const DEFAULT_ROTATION_RAD_PER_M: f64 = 2.0;
+
+/// A measured-rotation block: observation `obs` saw its target at rotation `measured` (eye
+/// frame), weighted by `sigma` (rad).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct RotationRow {
+    obs: usize,
+    measured: Matrix3<f64>,
+    sigma: f64,
+}
+
+/// The skew matrix of `a`.
+fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
+}
+
+/// The rotation vector of a rotation matrix.
+fn log_so3(m: &Matrix3<f64>) -> Vector3<f64> {
+    nalgebra::Rotation3::from_matrix_unchecked(*m).scaled_axis()
+}
+
+/// The inverse right Jacobian of SO(3) at `e`: `log(exp(e) exp(d)) = e + J_r^-1(e) d` to first
+/// order.
+fn right_jacobian_inverse(e: &Vector3<f64>) -> Matrix3<f64> {
+    let t = e.norm();
+    let k = skew(e);
+    if t < 1e-6 {
+        return Matrix3::identity() + k * 0.5 + k * k / 12.0;
+    }
+    let c = 1.0 / (t * t) - (1.0 + t.cos()) / (2.0 * t * t.sin());
+    Matrix3::identity() + k * 0.5 + k * k * c
+}
 
 /// A robust loss on the squared whitened residual norm `s` of a pose.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -176,6 +219,8 @@ pub struct Problem<'a> {
     prior: Option<Prior>,
     /// With the known radius in use: one per observation with a measured radius, in order.
     radius_rows: Vec<RadiusRow>,
+    /// One per observation with a measured rotation, in order (after the radius rows).
+    rotation_rows: Vec<RotationRow>,
     /// The free variables that are the stereo slots (baseline error, disparity offset).
     stereo_vars: [Option<usize>; 2],
 }
@@ -218,8 +263,41 @@ impl<'a> Problem<'a> {
             loss,
             prior,
             radius_rows: Vec::new(),
+            rotation_rows: Vec::new(),
             stereo_vars,
         }
+        .with_rotation_weight(Some(DEFAULT_ROTATION_RAD_PER_M))
+    }
+
+    /// The same problem with measured rotations weighted at `rad_per_m` (each pose's rotation
+    /// standard deviation its position one times this, rad per m), or left out (None: positions
+    /// only).
+    pub fn with_rotation_weight(mut self, rad_per_m: Option<f64>) -> Problem<'a> {
+        self.rotation_rows = match rad_per_m {
+            Some(k) if k > 0.0 && k.is_finite() => self
+                .obs
+                .iter()
+                .enumerate()
+                .filter_map(|(i, o)| {
+                    let measured = o.rotation?;
+                    // The position sigma of the pose's whitening: sqrt(3 / |W|_F^2).
+                    let w2 = self.whiten[i].norm_squared();
+                    let sigma = k * (3.0 / w2).sqrt();
+                    (measured.iter().all(|v| v.is_finite()) && sigma > 0.0).then_some(RotationRow {
+                        obs: i,
+                        measured,
+                        sigma,
+                    })
+                })
+                .collect(),
+            _ => Vec::new(),
+        };
+        self
+    }
+
+    /// Number of rotation rows' blocks (observations with a measured rotation in use).
+    pub fn n_rotation_blocks(&self) -> usize {
+        self.rotation_rows.len()
     }
 
     /// The same problem with the known fixture radii (`radii[arm]`, m) in use: a row per
@@ -288,8 +366,13 @@ impl<'a> Problem<'a> {
         self.n_measurement_rows() + self.n_prior()
     }
 
-    /// Number of measurement rows: 3 per observation plus the radius rows.
+    /// Number of measurement rows: 3 per observation, the radius rows, 3 per measured rotation.
     pub fn n_measurement_rows(&self) -> usize {
+        3 * self.obs.len() + self.radius_rows.len() + 3 * self.rotation_rows.len()
+    }
+
+    /// The first rotation row.
+    fn rotation_base(&self) -> usize {
         3 * self.obs.len() + self.radius_rows.len()
     }
 
@@ -306,14 +389,33 @@ impl<'a> Problem<'a> {
     /// One pass of the kinematics at `x`: per observation the prediction error (through the stereo
     /// slots), and the whitened radius rows from the same predictions.
     fn predict(&self, x: &[f64]) -> (Vec<Vector3<f64>>, Vec<f64>) {
+        let (e, r, _) = self.predict_all(x);
+        (e, r)
+    }
+
+    /// [`Self::predict`] and the whitened rotation rows.
+    #[allow(clippy::type_complexity)]
+    fn predict_all(&self, x: &[f64]) -> (Vec<Vector3<f64>>, Vec<f64>, Vec<Vector3<f64>>) {
         let p = self.params(x);
         let nan = Vector3::repeat(f64::NAN);
         let Ok(prep) = self.rig.prepare(&p) else {
             return (
                 vec![nan; self.obs.len()],
                 vec![f64::NAN; self.radius_rows.len()],
+                vec![nan; self.rotation_rows.len()],
             );
         };
+        let rotation = self
+            .rotation_rows
+            .iter()
+            .map(|row| match &self.poses[row.obs] {
+                Some(pose) => {
+                    let pred = prep.target_in_eye_at(pose).rot;
+                    log_so3(&(row.measured.transpose() * pred)) / row.sigma
+                }
+                None => nan,
+            })
+            .collect();
         let kin: Vec<Option<Vector3<f64>>> = self
             .poses
             .iter()
@@ -336,7 +438,7 @@ impl<'a> Problem<'a> {
                 None => f64::NAN,
             })
             .collect();
-        (errors, radius)
+        (errors, radius, rotation)
     }
 
     /// The paper's objective: the sum of the distances between predicted and measured positions, m.
@@ -346,22 +448,30 @@ impl<'a> Problem<'a> {
 
     /// The residual vector at `x`.
     pub fn residuals(&self, x: &[f64]) -> DVector<f64> {
-        let (errors, radius) = self.predict(x);
-        self.assemble(x, &errors, &radius)
+        let (errors, radius, rotation) = self.predict_all(x);
+        self.assemble(x, &errors, &radius, &rotation)
     }
 
     /// The residual vector at `x` from the prediction errors there.
     pub fn residuals_from_errors(&self, x: &[f64], errors: &[Vector3<f64>]) -> DVector<f64> {
-        let radius = if self.radius_rows.is_empty() {
-            Vec::new()
+        let (radius, rotation) = if self.radius_rows.is_empty() && self.rotation_rows.is_empty() {
+            (Vec::new(), Vec::new())
         } else {
-            self.predict(x).1
+            let (_, r, w) = self.predict_all(x);
+            (r, w)
         };
-        self.assemble(x, errors, &radius)
+        self.assemble(x, errors, &radius, &rotation)
     }
 
-    /// The residual vector from the prediction errors and the whitened radius rows at `x`.
-    fn assemble(&self, x: &[f64], errors: &[Vector3<f64>], radius: &[f64]) -> DVector<f64> {
+    /// The residual vector from the prediction errors and the whitened radius and rotation rows
+    /// at `x`.
+    fn assemble(
+        &self,
+        x: &[f64],
+        errors: &[Vector3<f64>],
+        radius: &[f64],
+        rotation: &[Vector3<f64>],
+    ) -> DVector<f64> {
         let mut r = DVector::zeros(self.n_residuals());
         for (i, e) in errors.iter().enumerate() {
             let w = self.whiten[i] * e;
@@ -371,6 +481,10 @@ impl<'a> Problem<'a> {
         let base = 3 * self.obs.len();
         for (k, v) in radius.iter().enumerate() {
             r[base + k] = *v;
+        }
+        let rb = self.rotation_base();
+        for (k, v) in rotation.iter().enumerate() {
+            r.fixed_rows_mut::<3>(rb + 3 * k).copy_from(v);
         }
         self.prior_rows(x, &mut r, None);
         r
@@ -413,6 +527,9 @@ impl<'a> Problem<'a> {
         let mut j = DMatrix::zeros(self.n_residuals(), n);
         let mut errors = vec![Vector3::repeat(f64::NAN); self.obs.len()];
         let mut block = DMatrix::zeros(3, n);
+        let mut ang = DMatrix::zeros(3, n);
+        let mut rotation_row = 0;
+        let rotation_base = self.rotation_base();
         let p = self.params(x);
         let Ok(prep) = self.rig.prepare(&p) else {
             r.fill(f64::NAN);
@@ -438,10 +555,45 @@ impl<'a> Problem<'a> {
                     r[radius_base + radius_row] = f64::NAN;
                     radius_row += 1;
                 }
+                if self
+                    .rotation_rows
+                    .get(rotation_row)
+                    .is_some_and(|rr| rr.obs == i)
+                {
+                    r.fixed_rows_mut::<3>(rotation_base + 3 * rotation_row)
+                        .fill(f64::NAN);
+                    rotation_row += 1;
+                }
                 continue;
             };
             let kin = prep.fixture_in_eye_jacobian_masked(pose, &self.mask, buf);
-            self.free.gather(&buf.params, &kin, &p, x, &mut block, 0);
+            let rot_row = self
+                .rotation_rows
+                .get(rotation_row)
+                .filter(|rr| rr.obs == i)
+                .copied();
+            self.free.gather(
+                buf,
+                &kin,
+                o.arm,
+                &p,
+                x,
+                &mut block,
+                rot_row.is_some().then_some(&mut ang),
+            );
+            if let Some(rr) = rot_row {
+                let pred = buf.target_rotation;
+                let e = log_so3(&(rr.measured.transpose() * pred));
+                let row = rotation_base + 3 * rotation_row;
+                r.fixed_rows_mut::<3>(row).copy_from(&(e / rr.sigma));
+                let m = right_jacobian_inverse(&e) * pred.transpose() / rr.sigma;
+                // The stereo head's slots turn nothing.
+                for v in self.stereo_vars.iter().flatten() {
+                    ang.column_mut(*v).fill(0.0);
+                }
+                j.view_mut((row, 0), (3, n)).gemm(1.0, &m, &ang, 0.0);
+                rotation_row += 1;
+            }
             // The stereo head's slots have no kinematic column.
             for v in self.stereo_vars.iter().flatten() {
                 block.column_mut(*v).fill(0.0);

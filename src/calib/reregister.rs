@@ -17,6 +17,9 @@ pub struct LeftOut {
     pub id: String,
     /// Distance between the measured target and where the refitted frames predict it, m.
     pub error_m: f64,
+    /// For a target whose rotation is measured: the angle between the measured and the
+    /// predicted target frames, rad.
+    pub rotation_error_rad: Option<f64>,
 }
 
 /// A re-registration of the frames and its leave-one-out scores.
@@ -30,6 +33,8 @@ pub struct Reregistration {
     pub left_out: Vec<LeftOut>,
     /// RMS of the left-out errors (square root of their mean square), m.
     pub loo_rmse_m: f64,
+    /// RMS of the left-out rotation errors, rad, where rotations are measured and used.
+    pub loo_rotation_rms_rad: Option<f64>,
 }
 
 /// The calibration options of a re-registration: `opts` with the free set the frames alone (the
@@ -41,6 +46,7 @@ pub fn frames_only(opts: &CalibOptions, frames: &Extras) -> CalibOptions {
             names: Vec::new(),
             extras: Extras {
                 fixture: frames.fixture,
+                fixture_rotation: frames.fixture_rotation,
                 camera_mount: frames.camera_mount,
                 ..Extras::default()
             },
@@ -50,7 +56,7 @@ pub fn frames_only(opts: &CalibOptions, frames: &Extras) -> CalibOptions {
     }
 }
 
-/// Refits the frames of `frames` (fixture point, camera mount) on `obs` with the rest of `params`
+/// Refits the frames of `frames` (fixture point and rotation, camera mount) on `obs` with the rest of `params`
 /// kept, then once per pose without it, starting from the fit on all (only the start sees the
 /// pose; the minimum is over the others), and predicts the pose. Deterministic on any number of
 /// threads (each fold is its own solve).
@@ -68,7 +74,8 @@ pub fn frames_only(opts: &CalibOptions, frames: &Extras) -> CalibOptions {
 /// let nominal = robot.params(None).unwrap();
 /// let r = reregister(&robot, nominal, &log.observations, &frames, &CalibOptions::default()).unwrap();
 /// assert_eq!(r.left_out.len(), 18);
-/// // The nominal kinematics, re-registered: the peer's figure on this session is 31.51 mm.
+/// // The nominal kinematics, re-registered on the board's poses (its whole frame refitted): the
+/// // peer's figure on this session is 31.51 mm (it refits a depth scale too).
 /// assert!(r.loo_rmse_m > r.fit_rms_m && r.loo_rmse_m < 0.035);
 /// ```
 pub fn reregister(
@@ -78,7 +85,14 @@ pub fn reregister(
     frames: &Extras,
     opts: &CalibOptions,
 ) -> Result<Reregistration, CalibError> {
-    let o = frames_only(opts, frames);
+    // With measured target rotations in use, the target's whole frame is the target: refitting
+    // its point refits its rotation too.
+    let rotations = opts.rotation_rad_per_m.is_some() && obs.iter().any(|o| o.rotation.is_some());
+    let frames = Extras {
+        fixture_rotation: frames.fixture_rotation || (frames.fixture && rotations),
+        ..frames.clone()
+    };
+    let o = frames_only(opts, &frames);
     let fit = calibrate(robot, params, "kept", obs, &o, None)?;
     let used: Vec<&Observation> = fit
         .train
@@ -99,24 +113,43 @@ pub fn reregister(
                 .collect();
             let fold = calibrate(robot, &warm, "kept", &others, &o, None)?;
             let ob = used[i];
-            let pred = robot
-                .rig
-                .prepare(&fold.params.values)
-                .and_then(|p| p.measured(ob.arm, &ob.q_arm, &ob.q_head))
-                .map_err(|e| CalibError::Option(format!("pose {}: {e}", ob.id)))?;
+            let err = |e: crate::robot::KinematicsError| {
+                CalibError::Option(format!("pose {}: {e}", ob.id))
+            };
+            let prep = robot.rig.prepare(&fold.params.values).map_err(err)?;
+            let pred = prep.measured(ob.arm, &ob.q_arm, &ob.q_head).map_err(err)?;
+            let rotation_error_rad = match (ob.rotation, o.rotation_rad_per_m) {
+                (Some(m), Some(_)) => {
+                    let pose = robot
+                        .rig
+                        .prepare_pose_of(ob.arm, &ob.q_arm, &ob.q_head)
+                        .map_err(err)?;
+                    let r = prep.target_in_eye_at(&pose).rot;
+                    Some(nalgebra::Rotation3::from_matrix_unchecked(m.transpose() * r).angle())
+                }
+                _ => None,
+            };
             Ok(LeftOut {
                 id: ob.id.clone(),
                 error_m: (pred - ob.measured).norm(),
+                rotation_error_rad,
             })
         })
         .collect::<Result<_, CalibError>>()?;
     let loo_rmse_m = (left_out.iter().map(|l| l.error_m.powi(2)).sum::<f64>()
         / left_out.len().max(1) as f64)
         .sqrt();
+    let rot: Vec<f64> = left_out
+        .iter()
+        .filter_map(|l| l.rotation_error_rad)
+        .collect();
+    let loo_rotation_rms_rad = (!rot.is_empty())
+        .then(|| (rot.iter().map(|v| v * v).sum::<f64>() / rot.len() as f64).sqrt());
     Ok(Reregistration {
         fit,
         fit_rms_m,
         left_out,
         loo_rmse_m,
+        loo_rotation_rms_rad,
     })
 }

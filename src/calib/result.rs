@@ -241,7 +241,17 @@ pub fn load_params(robot: &Robot, path: &std::path::Path) -> Result<Params, Resu
         .and_then(|p| p.as_object())
         .ok_or_else(|| err("field `params`: missing or not an object of name -> value".into()))?;
     let mut p = robot.rig.zero_params();
+    let defaults = robot.params(None).ok();
     for (k, info) in robot.rig.layout().iter().enumerate() {
+        // A result written before targets had a rotation has no fixture roll, pitch or yaw: the
+        // robot file's are taken.
+        let rotation_slot = matches!(info.role, crate::robot::ParamRole::Fixture { k: 3..=5, .. });
+        if rotation_slot && !map.contains_key(&info.name) {
+            if let Some(d) = defaults {
+                p[k] = d[k];
+                continue;
+            }
+        }
         let x = map
             .get(&info.name)
             .ok_or_else(|| err(format!("field `params.{}`: missing", info.name)))?

@@ -92,12 +92,23 @@ pub struct CalibrateArgs {
     /// Use only these poses for training (comma-separated ids).
     #[arg(long)]
     train: Option<String>,
-    /// Also free the fixture point in the hand.
+    /// Also free the fixture point in the hand (with measured target rotations in the data, the
+    /// target's whole frame on the hand).
     #[arg(long)]
     fixture: bool,
     /// Also free the 6-DOF camera mount (the head mount of a head without joints).
     #[arg(long)]
     camera_mount: bool,
+    /// Also free the target frame's rotation on the hand (for a board or tag whose measured pose
+    /// gives its rotation: the log's roll,pitch,yaw / qx,qy,qz,qw / rx,ry,rz columns).
+    #[arg(long)]
+    fixture_rotation: bool,
+    /// Measured rotations weigh this many mrad per mm of a pose's position standard deviation.
+    #[arg(long, default_value_t = 2.0)]
+    rotation_mrad_per_mm: f64,
+    /// Ignore measured rotations: fit the target's position only.
+    #[arg(long)]
+    positions_only: bool,
     /// Also free the stereo head's own calibration error: `stereo.baseline_error` (true over
     /// calibrated baseline, minus 1) and `stereo.disparity_px`. Give --use-radius with it, or
     /// free no more than some of the lengths: else the depth scale and the lengths are one direction.
@@ -194,12 +205,22 @@ pub fn run(args: CalibrateArgs) -> CliResult {
     if let Some(ids) = &args.train {
         obs = select_ids(obs, ids)?;
     }
+    // Poses that measure the target's rotation (a board, a tag): with --fixture the target's whole
+    // frame on the hand is fitted; without, the robot file's frame is taken as known.
+    let measured_rotations = !args.positions_only && obs.iter().any(|o| o.rotation.is_some());
+    if measured_rotations && !args.fixture && !args.fixture_rotation {
+        eprintln!(
+            "note: the data measure the target's rotation; the robot file's target frame (fixture \
+             point and rpy) is taken as known: give --fixture to fit it, or --positions-only"
+        );
+    }
     let selection = selection_of(
         args.mode,
         args.params.as_deref(),
         Extras {
             fixture: args.fixture,
             camera_mount: args.camera_mount,
+            fixture_rotation: args.fixture_rotation || (args.fixture && measured_rotations),
             stereo: args.stereo,
             chains: args.chains.clone().unwrap_or_default(),
             ..Default::default()
@@ -224,6 +245,7 @@ pub fn run(args: CalibrateArgs) -> CliResult {
         prior: args.prior.as_deref().map(parse_prior).transpose()?,
         outlier_k: (!args.keep_outliers).then_some(5.0),
         use_radius: args.use_radius,
+        rotation_rad_per_m: rotation_weight(args.positions_only, args.rotation_mrad_per_mm)?,
         unidentifiable: match args.unidentifiable {
             UnidArg::Fix => Unidentifiable::Fix,
             UnidArg::Regularize => Unidentifiable::Regularize {
@@ -363,4 +385,18 @@ fn no_usable(data: &std::path::Path, skipped: &[crate::calib::Skipped]) -> anyho
         skipped.len(),
         reasons.join("\n")
     ))
+}
+
+/// The rotation weight of `--rotation-mrad-per-mm` (mrad per mm = rad per m), or none with
+/// `--positions-only`.
+pub fn rotation_weight(positions_only: bool, mrad_per_mm: f64) -> anyhow::Result<Option<f64>> {
+    if positions_only {
+        return Ok(None);
+    }
+    if !(mrad_per_mm.is_finite() && mrad_per_mm > 0.0) {
+        return Err(anyhow::Error::msg(
+            "--rotation-mrad-per-mm must be a positive number (or give --positions-only)",
+        ));
+    }
+    Ok(Some(mrad_per_mm))
 }

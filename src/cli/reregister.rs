@@ -44,6 +44,13 @@ pub struct ReregisterArgs {
     /// CSV joint columns are in degrees.
     #[arg(long)]
     deg: bool,
+    /// Ignore measured target rotations (refit the target's position only). With rotations in
+    /// the data the target's whole frame on the hand is refitted.
+    #[arg(long)]
+    positions_only: bool,
+    /// Measured rotations weigh this many mrad per mm of a pose's position standard deviation.
+    #[arg(long, default_value_t = 2.0)]
+    rotation_mrad_per_mm: f64,
     /// Measurement standard deviation where the data gives no covariance, mm.
     #[arg(long, default_value_t = 2.0)]
     sigma_mm: f64,
@@ -57,8 +64,10 @@ pub fn run(args: ReregisterArgs) -> CliResult {
     let robot = Robot::load(&args.robot)?;
     let (params, name) = start_params(&robot, args.start.as_deref())?;
     let (obs, skipped) = load_observations(&robot, &args.data, args.deg, &params)?;
+    let rotations = !args.positions_only && obs.iter().any(|o| o.rotation.is_some());
     let frames = Extras {
         fixture: !args.camera_only,
+        fixture_rotation: !args.camera_only && rotations,
         camera_mount: !args.fixture_only,
         ..Extras::default()
     };
@@ -72,6 +81,10 @@ pub fn run(args: ReregisterArgs) -> CliResult {
             fallback_sigma: args.sigma_mm * 1e-3,
             model_sigma: None,
         },
+        rotation_rad_per_m: super::calibrate::rotation_weight(
+            args.positions_only,
+            args.rotation_mrad_per_mm,
+        )?,
         ..CalibOptions::default()
     };
     let r = reregister(&robot, &params, &obs, &frames, &opts)?;
@@ -98,12 +111,26 @@ pub fn run(args: ReregisterArgs) -> CliResult {
         r.fit_rms_m * 1e3
     ));
     for l in &r.left_out {
-        text.push_str(&format!("  {:<12} {:8.2}\n", l.id, l.error_m * 1e3));
+        match l.rotation_error_rad {
+            Some(a) => text.push_str(&format!(
+                "  {:<12} {:8.2}   {:7.1} mrad\n",
+                l.id,
+                l.error_m * 1e3,
+                a * 1e3
+            )),
+            None => text.push_str(&format!("  {:<12} {:8.2}\n", l.id, l.error_m * 1e3)),
+        }
     }
     text.push_str(&format!(
         "leave-one-out re-registered RMSE: {:.2} mm\n",
         r.loo_rmse_m * 1e3
     ));
+    if let Some(a) = r.loo_rotation_rms_rad {
+        text.push_str(&format!(
+            "leave-one-out rotation RMS: {:.1} mrad\n",
+            a * 1e3
+        ));
+    }
     for w in &r.fit.warnings {
         text.push_str(&format!("note: {w}\n"));
     }

@@ -13,6 +13,12 @@
 //! measured). Joint values are radians (metres for prismatic joints), or degrees when the caller says
 //! so (`--deg`).
 //!
+//! A target whose orientation is measured (a chessboard, a ChArUco board, an AprilTag: its pose in
+//! the eye frame) gives its rotation too, in one of three column groups: `roll,pitch,yaw`
+//! (`R = Rz(yaw) Ry(pitch) Rx(roll)`, radians, or degrees with `--deg`), `qx,qy,qz,qw` (a unit
+//! quaternion) or `rx,ry,rz` (a rotation vector, radians). `x,y,z` are then the target frame's
+//! origin.
+//!
 //! A robot with several arms has every arm's joint columns (by name, or `right1..`, `left1..`) and
 //! a `fixture` column naming the arm whose ball `x,y,z` is: a pose with both balls measured is
 //! two rows with the same joints, and its observations are `ID:ARM`.
@@ -87,6 +93,15 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
             "give all three of x, y, z (the measured ball centre, m) or none".into(),
         ));
     }
+    let rotation = RotationColumns::find(&header, &find)
+        .map_err(|m| IoError::field(path, "header".into(), m))?;
+    if rotation.is_some() && xyz[0].is_none() {
+        return Err(IoError::field(
+            path,
+            "header".into(),
+            "a target rotation without its position: give x, y, z as well".into(),
+        ));
+    }
     let several = robot.rig.n_arms() > 1;
     let fixture_col = find(&["fixture".into()]);
     if several && fixture_col.is_none() {
@@ -103,13 +118,15 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
         .chain(fixture_col)
         .chain(joint_cols.iter().map(|c| c.1))
         .chain(xyz.iter().flatten().copied())
+        .chain(rotation.iter().flat_map(|r| r.columns()))
         .collect();
     if let Some((i, h)) = header.iter().enumerate().find(|(i, _)| !used.contains(i)) {
         return Err(IoError::field(
             path,
             format!("header column {}", i + 1),
             format!(
-                "unknown column `{h}`: expected id, the joints of the robot, x, y, z{}",
+                "unknown column `{h}`: expected id, the joints of the robot, x, y, z, a rotation \
+                 (roll, pitch, yaw; qx, qy, qz, qw; or rx, ry, rz){}",
                 if several { " and fixture" } else { "" }
             ),
         ));
@@ -171,8 +188,15 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
             }
             _ => None,
         };
+        let rot = match &rotation {
+            Some(r) if measured.is_some() => r
+                .read(&rec, deg)
+                .map_err(|m| IoError::field(path, format!("line {line}"), m))?,
+            _ => None,
+        };
         match measured {
             Some(m) => log.observations.push(Observation {
+                rotation: rot,
                 id,
                 arm,
                 radius: None,
@@ -188,4 +212,116 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
         }
     }
     Ok(log)
+}
+
+/// The rotation columns of a log: which group, at which columns.
+#[derive(Clone, Debug)]
+enum RotationColumns {
+    /// roll, pitch, yaw.
+    Rpy([usize; 3]),
+    /// qx, qy, qz, qw.
+    Quaternion([usize; 4]),
+    /// rx, ry, rz.
+    Vector([usize; 3]),
+}
+
+impl RotationColumns {
+    /// The group the header has (none, or exactly one whole group).
+    fn find(
+        header: &[String],
+        find: &dyn Fn(&[String]) -> Option<usize>,
+    ) -> Result<Option<RotationColumns>, String> {
+        let group = |names: &[&str]| -> Vec<Option<usize>> {
+            names.iter().map(|n| find(&[n.to_string()])).collect()
+        };
+        let groups = [
+            ("roll, pitch, yaw", group(&["roll", "pitch", "yaw"])),
+            ("qx, qy, qz, qw", group(&["qx", "qy", "qz", "qw"])),
+            ("rx, ry, rz", group(&["rx", "ry", "rz"])),
+        ];
+        let mut found = None;
+        for (k, (names, cols)) in groups.iter().enumerate() {
+            let some = cols.iter().filter(|c| c.is_some()).count();
+            if some == 0 {
+                continue;
+            }
+            if some < cols.len() {
+                return Err(format!(
+                    "give all of {names} (the target's rotation) or none"
+                ));
+            }
+            if found.is_some() {
+                return Err(format!(
+                    "two rotations in one log: give one of roll, pitch, yaw; qx, qy, qz, qw; rx, ry, rz (the header is: {})",
+                    header.join(",")
+                ));
+            }
+            let c: Vec<usize> = cols.iter().flatten().copied().collect();
+            found = Some(match k {
+                0 => RotationColumns::Rpy([c[0], c[1], c[2]]),
+                1 => RotationColumns::Quaternion([c[0], c[1], c[2], c[3]]),
+                _ => RotationColumns::Vector([c[0], c[1], c[2]]),
+            });
+        }
+        Ok(found)
+    }
+
+    /// The columns.
+    fn columns(&self) -> Vec<usize> {
+        match self {
+            RotationColumns::Rpy(c) | RotationColumns::Vector(c) => c.to_vec(),
+            RotationColumns::Quaternion(c) => c.to_vec(),
+        }
+    }
+
+    /// A row's rotation (None: its cells empty).
+    fn read(
+        &self,
+        rec: &csv::StringRecord,
+        deg: bool,
+    ) -> Result<Option<nalgebra::Matrix3<f64>>, String> {
+        let cols = self.columns();
+        let cells: Vec<&str> = cols
+            .iter()
+            .map(|&c| rec.get(c).unwrap_or("").trim())
+            .collect();
+        if cells.iter().all(|c| c.is_empty()) {
+            return Ok(None);
+        }
+        let v: Vec<f64> = cells
+            .iter()
+            .map(|c| {
+                c.parse::<f64>()
+                    .ok()
+                    .filter(|v| v.is_finite())
+                    .ok_or_else(|| format!("rotation `{c}` is not a finite number"))
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(Some(match self {
+            RotationColumns::Rpy(_) => {
+                let k = if deg {
+                    std::f64::consts::PI / 180.0
+                } else {
+                    1.0
+                };
+                crate::robot::Frame::from_xyz_rpy([0.0; 3], [v[0] * k, v[1] * k, v[2] * k]).rot
+            }
+            RotationColumns::Quaternion(_) => {
+                let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3]).sqrt();
+                if (n - 1.0).abs() > 1e-3 {
+                    return Err(format!(
+                        "the quaternion qx, qy, qz, qw has norm {n:.6}, not 1: is a column missing or out of order?"
+                    ));
+                }
+                let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                    v[3], v[0], v[1], v[2],
+                ));
+                q.to_rotation_matrix().into_inner()
+            }
+            RotationColumns::Vector(_) => {
+                nalgebra::Rotation3::from_scaled_axis(nalgebra::Vector3::new(v[0], v[1], v[2]))
+                    .into_inner()
+            }
+        }))
+    }
 }

@@ -379,6 +379,7 @@ impl Dataset {
                         reason: "detection marked found but has no center_m".into(),
                     }),
                     (true, Some(c)) => obs.push(Observation {
+                        rotation: None,
                         id,
                         arm,
                         radius: d.radius_m.map(|[r, s]| (r, s)),

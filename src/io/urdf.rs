@@ -130,8 +130,7 @@ pub fn to_urdf(robot: &Robot, params: &Params, name: &str) -> String {
         }
         match chain {
             ChainId::Arm(k) => {
-                let mut f = Frame::identity();
-                f.pos = params.fixture_of(rig, k);
+                let f = params.fixture_frame_of(rig, k);
                 let (joint, link) = if one_arm {
                     ("fixture_joint".to_string(), "fixture".to_string())
                 } else {

@@ -143,12 +143,9 @@ pub fn rewrite_urdf(
     let mut added: Vec<(String, String, String, Frame)> = Vec::new();
     let several = src.arms.len() > 1;
     for arm in &src.arms {
-        let k = if several {
-            rig.arm_index(&arm.name)
-                .ok_or_else(|| format!("urdf.arms: no arm `{}`", arm.name))?
-        } else {
-            0
-        };
+        let k = rig
+            .arm_index(&arm.name)
+            .ok_or_else(|| format!("urdf.arms: no arm `{}`", arm.name))?;
         let chain = ChainId::Arm(k);
         let path = path_down(&urdf, &src.base, &arm.tip)?;
         let tip = rewrite_chain(
@@ -159,11 +156,12 @@ pub fn rewrite_urdf(
             &mut new,
         )
         .map_err(|e| format!("arm `{}`: {e}", arm.name))?;
-        let ball = rig
-            .fixture_in_body_of(params, k, &zeros(chain))
-            .map_err(|e| e.to_string())?;
-        let mut f = Frame::identity();
-        f.pos = tip.inverse_transform_point(&ball);
+        // The target's frame (a ball's centre; a board's or a tag's rotation too) in the tip link.
+        let target = rig
+            .hand_pose_of(params, k, &zeros(chain))
+            .map_err(|e| e.to_string())?
+            .compose(&params.fixture_frame_of(rig, k));
+        let f = tip.inverse().compose(&target);
         let link = if several {
             format!("{}_handeye_fixture", arm.name)
         } else {

@@ -493,6 +493,7 @@ pub fn plan(
             .zip(&balls)
             .enumerate()
             .map(|(i, (c, p))| Observation {
+                rotation: None,
                 id: format!("{i:04}"),
                 arm: 0,
                 radius: None,

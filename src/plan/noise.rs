@@ -352,6 +352,7 @@ mod tests {
 
     fn obs_at(p: Vector3<f64>, cov: Option<Matrix3<f64>>) -> Observation {
         Observation {
+            rotation: None,
             id: String::new(),
             arm: 0,
             radius: None,

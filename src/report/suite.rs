@@ -378,32 +378,35 @@ pub fn recorded_table(s: &crate::scenario::recorded::RecordedSummary) -> String 
         let _ = writeln!(out, "Peer: {} ({}). {}\n", p.name, p.source, p.metric);
     }
     out.push_str(
-        "| set | session | role | poses | leave-one-out (mm) | peer (mm) | refit RMS (mm) | own frames (mm) |\n\
-         |---|---|---|---:|---:|---:|---:|---:|\n",
+        "| set | session | role | poses | leave-one-out, points (mm) | leave-one-out, poses (mm) | peer (mm) | poses (mrad) | peer (mrad) | refit RMS (mm) | own frames (mm) |\n\
+         |---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
+    let opt =
+        |v: Option<f64>, d: usize| v.map(|x| format!("{x:.d$}")).unwrap_or_else(|| "-".into());
     for r in &s.rows {
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {} | {:.2} | {} | {:.2} | {} |",
+            "| {} | {} | {} | {} | {:.2} | {} | {} | {} | {} | {:.2} | {} |",
             r.label,
             r.session,
             r.role.as_str(),
             r.poses,
             r.loo_mm,
-            r.peer_mm
-                .map(|p| format!("{p:.2}"))
-                .unwrap_or_else(|| "-".into()),
+            opt(r.loo_pose_mm, 2),
+            opt(r.peer_mm, 2),
+            opt(r.loo_pose_mrad, 1),
+            opt(r.peer_mrad, 1),
             r.refit_rms_mm,
-            r.kept_frames_mm
-                .map(|k| format!("{k:.2}"))
-                .unwrap_or_else(|| "-".into()),
+            opt(r.kept_frames_mm, 2),
         );
     }
     out.push_str(
-        "\nleave-one-out: the set's kinematics kept, the camera and target frames refitted on the \
-         session's other poses, the left-out pose predicted (RMS over the poses); refit RMS: the \
-         frames refitted on every pose; own frames: a calibration's frames kept, nothing refitted \
-         (a re-grasped target shows here).\n",
+        "\nleave-one-out: the set's kinematics kept, the camera frame and the target on the hand \
+         refitted on the session's other poses, the left-out pose predicted (RMS over the poses); \
+         points: the target point refitted on positions; poses: the target's whole frame refitted \
+         on the measured poses, rotations weighed in (the peer's metric; its position and rotation \
+         errors); refit RMS: the frames refitted on every pose (points); own frames: a \
+         calibration's frames kept, nothing refitted (a re-grasped target shows here).\n",
     );
     for t in &s.training {
         let _ = writeln!(

@@ -273,6 +273,10 @@ struct RawMount {
 #[serde(deny_unknown_fields)]
 struct RawFixture {
     point: [f64; 3],
+    /// The target frame's rotation in the hand frame, roll-pitch-yaw in the file's angle unit
+    /// (a board or tag whose orientation is measured; a ball has none). Default zero.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    rpy: Option<[f64; 3]>,
     radius: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     rationale: Option<String>,
@@ -541,6 +545,9 @@ impl Robot {
             let fo = rig.fixture_offset_of(k);
             for i in 0..3 {
                 nominal[fo + i] = cx.finite(|| format!("{path}.point"), fixture.point[i])? * ls;
+                if let Some(rpy) = &fixture.rpy {
+                    nominal[fo + 3 + i] = cx.finite(|| format!("{path}.rpy"), rpy[i])? * as_;
+                }
             }
             let radius = cx.finite(|| format!("{path}.radius"), fixture.radius)? * ls;
             if radius <= 0.0 {
@@ -837,8 +844,14 @@ impl Robot {
         };
         let raw_fixture = |k: usize| {
             let fixture = nominal.fixture_of(rig, k);
+            let fo = rig.fixture_offset_of(k);
+            let rpy = [nominal[fo + 3], nominal[fo + 4], nominal[fo + 5]];
             RawFixture {
                 point: [fixture.x, fixture.y, fixture.z].map(|v| v / units.length.to_si()),
+                rpy: rpy
+                    .iter()
+                    .any(|v| *v != 0.0)
+                    .then(|| rpy.map(|v| v / units.angle.to_si())),
                 radius: self.fixture_radii[k] / units.length.to_si(),
                 rationale: self.raw_notes.fixture_rationale.get(k).cloned().flatten(),
             }

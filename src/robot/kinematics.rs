@@ -10,7 +10,7 @@
 
 use super::frame::{Elementary, Frame};
 use super::model::{ChainId, Params, Rig, Step};
-use nalgebra::{Matrix3xX, Vector3};
+use nalgebra::{Matrix3, Matrix3xX, Vector3};
 
 /// A screw's world axis (unit vector) and a point on it.
 pub(crate) type ScrewAxis = (Vector3<f64>, Vector3<f64>);
@@ -68,6 +68,13 @@ pub enum KinematicsError {
 pub struct FixtureJacobian {
     /// `d p_eye / d params`: 3 x `rig.n_params()`, columns in layout order.
     pub params: Matrix3xX<f64>,
+    /// The target frame's rotation in the eye frame (the fixture's frame, for a target whose
+    /// orientation is measured), at the last evaluation.
+    pub target_rotation: Matrix3<f64>,
+    /// `d w / d params`: 3 x `rig.n_params()`, the target frame's angular velocity in the eye
+    /// frame per unit change of each slot (`R_t -> exp(w dt) R_t`): a turn about a step's axis
+    /// for a rotation slot, nothing for a length.
+    pub angular: Matrix3xX<f64>,
     /// `d p_eye / d q_arm`: 3 x the joints of the arm of the last full evaluation.
     pub arm: Matrix3xX<f64>,
     /// `d p_eye / d q_head`: 3 x head joints.
@@ -82,6 +89,8 @@ impl Rig {
         let most = self.arms.iter().map(|a| a.steps.len()).max().unwrap_or(0);
         FixtureJacobian {
             params: Matrix3xX::zeros(self.n_params()),
+            target_rotation: Matrix3::identity(),
+            angular: Matrix3xX::zeros(self.n_params()),
             arm: Matrix3xX::zeros(self.joints(ChainId::Arm(0)).len()),
             head: Matrix3xX::zeros(self.joints(ChainId::Head).len()),
             arm_axes: vec![(Vector3::zeros(), Vector3::zeros()); most],
@@ -300,7 +309,7 @@ impl Rig {
 pub struct StepMask {
     arms: Vec<Vec<bool>>,
     head: Vec<bool>,
-    fixtures: Vec<[bool; 3]>,
+    fixtures: Vec<[bool; 6]>,
 }
 
 impl Rig {
@@ -319,7 +328,7 @@ impl Rig {
                 .iter()
                 .map(|a| {
                     let f0 = a.fixture_offset;
-                    [get(f0), get(f0 + 1), get(f0 + 2)]
+                    std::array::from_fn(|k| get(f0 + k))
                 })
                 .collect(),
         }
@@ -652,6 +661,16 @@ impl Prepared<'_> {
         )
     }
 
+    /// The target frame of the pose's arm in the eye frame at a prepared pose: its centre (the
+    /// fixture point, as [`Self::fixture_in_eye_at`]) and its rotation (the fixture's frame: what a
+    /// board's or a tag's detected pose is compared with).
+    pub fn target_in_eye_at(&self, pose: &PreparedPose) -> Frame {
+        let hand = self.hand_at(pose.arm, &pose.q_arm, &pose.cs_arm);
+        let cam = self.camera_at(&pose.q_head, &pose.cs_head);
+        let target = hand.compose(&self.params.fixture_frame_of(self.rig, pose.arm));
+        cam.inverse().compose(&target)
+    }
+
     /// What the stereo head reports for arm `arm`'s fixture at these readings: the prediction a
     /// measurement is compared with ([`Rig::stereo_apparent`] of [`Rig::fixture_in_eye_of`]).
     pub fn measured(
@@ -692,6 +711,7 @@ impl Prepared<'_> {
         let s0 = self.rig.stereo_offset();
         for k in 0..2 {
             jac.params.set_column(s0 + k, &Vector3::zeros());
+            jac.angular.set_column(s0 + k, &Vector3::zeros());
         }
         p
     }
@@ -718,6 +738,7 @@ impl Prepared<'_> {
         let arm = pose.arm;
         let arm_steps = &rig.arms[arm].steps;
         if jac.params.ncols() != rig.n_params()
+            || jac.angular.ncols() != rig.n_params()
             || jac.arm_axes.len() < arm_steps.len()
             || jac.head_axes.len() != rig.head_steps.len()
         {
@@ -747,6 +768,8 @@ impl Prepared<'_> {
         let p_body = hand.transform_point(&fixture);
         let rt = cam.rot.transpose();
         let p_eye = rt * (p_body - cam.pos);
+        let fixture_frame = self.params.fixture_frame_of(rig, arm);
+        jac.target_rotation = rt * hand.rot * fixture_frame.rot;
 
         // Arm screws move the fixture; head screws move the camera, i.e. the fixture by the opposite.
         for (sign, steps, want, axes, jq) in [
@@ -769,12 +792,13 @@ impl Prepared<'_> {
                 if !w {
                     continue;
                 }
-                let d_body = match step.elem {
-                    Elementary::Trans(_) => *u,
-                    Elementary::Rot(_) => u.cross(&(p_body - o)),
+                let (d_body, w_body) = match step.elem {
+                    Elementary::Trans(_) => (*u, Vector3::zeros()),
+                    Elementary::Rot(_) => (u.cross(&(p_body - o)), *u),
                 };
                 let col = (rt * d_body) * sign;
                 jac.params.set_column(step.param, &col);
+                jac.angular.set_column(step.param, &((rt * w_body) * sign));
                 if let (true, Some(j)) = (joints, step.joint) {
                     jq.set_column(j, &col);
                 }
@@ -789,11 +813,14 @@ impl Prepared<'_> {
             for (step, &w) in chain.steps.iter().zip(&mask.arms[other]) {
                 if w {
                     jac.params.set_column(step.param, &Vector3::zeros());
+                    jac.angular.set_column(step.param, &Vector3::zeros());
                 }
             }
-            for k in 0..3 {
+            for k in 0..6 {
                 if mask.fixtures[other][k] {
                     jac.params
+                        .set_column(chain.fixture_offset + k, &Vector3::zeros());
+                    jac.angular
                         .set_column(chain.fixture_offset + k, &Vector3::zeros());
                 }
             }
@@ -803,6 +830,22 @@ impl Prepared<'_> {
         for k in 0..3 {
             if mask.fixtures[arm][k] {
                 jac.params.set_column(f0 + k, &d_fixture.column(k));
+                jac.angular.set_column(f0 + k, &Vector3::zeros());
+            }
+        }
+        // The fixture's rotation slots turn the target, not its centre: Rz(yaw) about the hand's
+        // z, Ry(pitch) about the y after the yaw, Rx(roll) about the x after both.
+        let rz = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), self.params[f0 + 5]);
+        let ry = nalgebra::Rotation3::from_axis_angle(&Vector3::y_axis(), self.params[f0 + 4]);
+        let axes = [
+            (3, rz * ry * Vector3::x()),
+            (4, rz * Vector3::y()),
+            (5, Vector3::z()),
+        ];
+        for (k, a) in axes {
+            if mask.fixtures[arm][k] {
+                jac.params.set_column(f0 + k, &Vector3::zeros());
+                jac.angular.set_column(f0 + k, &(d_fixture * a));
             }
         }
         p_eye

@@ -85,6 +85,10 @@ pub enum MountId {
 /// The six mount components, in layout order.
 pub const MOUNT_FIELDS: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
 
+/// The six components of a fixture's frame in its hand, in layout order: its centre, then the
+/// rotation of a target whose orientation is seen (a board, a tag; roll-pitch-yaw as a mount's).
+pub const FIXTURE_FIELDS: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
+
 /// The two stereo-head parameters, in layout order (see [`Rig::stereo_offset`]).
 pub const STEREO_FIELDS: [&str; 2] = ["baseline_error", "disparity_px"];
 
@@ -120,11 +124,12 @@ pub enum ParamRole {
         /// 0..6 in [`MOUNT_FIELDS`] order.
         k: usize,
     },
-    /// Component `k` (x, y, z) of arm `arm`'s fixture centre in its hand frame.
+    /// Component `k` (x, y, z, roll, pitch, yaw in [`FIXTURE_FIELDS`] order) of arm `arm`'s
+    /// fixture frame in its hand frame.
     Fixture {
         /// Which arm.
         arm: usize,
-        /// 0..3.
+        /// 0..6.
         k: usize,
     },
     /// Stereo-head parameter `k` in [`STEREO_FIELDS`] order: 0 the baseline's relative error
@@ -287,10 +292,14 @@ impl Rig {
             } else {
                 format!("{an}_fixture")
             };
-            for (k, f) in ["x", "y", "z"].iter().enumerate() {
+            for (k, f) in FIXTURE_FIELDS.iter().enumerate() {
                 layout.push(ParamInfo {
                     name: format!("{prefix}.{f}"),
-                    kind: ParamKind::Length,
+                    kind: if k < 3 {
+                        ParamKind::Length
+                    } else {
+                        ParamKind::Angle
+                    },
                     role: ParamRole::Fixture { arm, k },
                 });
             }
@@ -709,5 +718,14 @@ impl Params {
     pub fn fixture_of(&self, rig: &Rig, arm: usize) -> nalgebra::Vector3<f64> {
         let o = rig.fixture_offset_of(arm);
         nalgebra::Vector3::new(self.0[o], self.0[o + 1], self.0[o + 2])
+    }
+
+    /// Arm `arm`'s target frame in its hand frame: the fixture centre, turned by the fixture's
+    /// roll, pitch and yaw (`Rz(yaw) Ry(pitch) Rx(roll)`; a ball's rotation is never seen, a
+    /// board's or a tag's is).
+    pub fn fixture_frame_of(&self, rig: &Rig, arm: usize) -> super::Frame {
+        let o = rig.fixture_offset_of(arm);
+        let v = &self.0;
+        super::Frame::from_xyz_rpy([v[o], v[o + 1], v[o + 2]], [v[o + 3], v[o + 4], v[o + 5]])
     }
 }

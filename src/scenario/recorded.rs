@@ -121,10 +121,19 @@ pub struct SetSpec {
     /// Calibrated on a session, from the start (and offsets).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub calibrate: Option<SetCalibration>,
-    /// The peer's figure for its own counterpart of this set, per session id, mm.
+    /// Calibrate with the measured target rotations too (6-D board poses; the target's rotation
+    /// on the hand free). Default: positions only.
+    #[serde(default)]
+    pub rotations: bool,
+    /// The peer's figure for its own counterpart of this set, per session id: the position error
+    /// of its metric (the leave-one-out re-registration on 6-D poses), mm.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub peer_mm: BTreeMap<String, f64>,
-    /// Every held-out session's leave-one-out error is at most the peer's figure.
+    /// The same metric's rotation error, mrad, where the peer gives it.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub peer_mrad: BTreeMap<String, f64>,
+    /// On every held-out session, the position error of the peer's metric is at most the peer's
+    /// figure.
     #[serde(default)]
     pub beat_peer: bool,
 }
@@ -243,7 +252,7 @@ impl RecordedSuite {
                     ));
                 }
             }
-            for k in s.peer_mm.keys() {
+            for k in s.peer_mm.keys().chain(s.peer_mrad.keys()) {
                 if !ids.contains(&k.as_str()) {
                     return Err(invalid(
                         &format!("{field}.peer_mm"),
@@ -333,14 +342,22 @@ pub struct RecordedRow {
     pub role: Role,
     /// Usable poses.
     pub poses: usize,
-    /// Leave-one-out re-registered RMSE, mm.
+    /// Leave-one-out re-registered RMSE, the frames refitted on positions, mm.
     pub loo_mm: f64,
+    /// The peer's metric: the leave-one-out re-registration on the measured poses (the target's
+    /// whole frame refitted, rotations weighed in): its position RMSE, mm (None: the session
+    /// measures no rotation).
+    pub loo_pose_mm: Option<f64>,
+    /// Its rotation RMS, mrad.
+    pub loo_pose_mrad: Option<f64>,
     /// RMS of the frames refitted on every pose, mm.
     pub refit_rms_mm: f64,
     /// For a calibrated set: RMS with its own frames kept (nothing refitted), mm.
     pub kept_frames_mm: Option<f64>,
     /// The peer's figure, mm.
     pub peer_mm: Option<f64>,
+    /// The peer's rotation figure, mrad.
+    pub peer_mrad: Option<f64>,
 }
 
 /// A calibration a set trained.
@@ -423,7 +440,15 @@ pub fn run_recorded(
             let o = CalibOptions {
                 selection: Selection::Mode {
                     mode: c.mode,
-                    extras: c.extras.clone(),
+                    extras: Extras {
+                        fixture_rotation: c.extras.fixture_rotation || set.rotations,
+                        ..c.extras.clone()
+                    },
+                },
+                rotation_rad_per_m: if set.rotations {
+                    opts.rotation_rad_per_m
+                } else {
+                    None
                 },
                 ..opts.clone()
             };
@@ -442,12 +467,26 @@ pub fn run_recorded(
         }
         for (s, obs) in suite.file.sessions.iter().zip(&suite.observations) {
             progress(&format!("{} on {}", set.name, s.id), rows.len(), total);
-            let r = reregister(robot, &params, obs, &frames, &opts).map_err(|e| {
+            let fail = |e: crate::calib::CalibError| {
                 failed(
                     suite,
                     format!("set `{}` on session `{}`: {e}", set.name, s.id),
                 )
-            })?;
+            };
+            let positions = CalibOptions {
+                rotation_rad_per_m: None,
+                ..opts.clone()
+            };
+            let r = reregister(robot, &params, obs, &frames, &positions).map_err(fail)?;
+            let posed = if obs.iter().any(|o| o.rotation.is_some()) && frames.fixture {
+                let f = Extras {
+                    fixture_rotation: true,
+                    ..frames.clone()
+                };
+                Some(reregister(robot, &params, obs, &f, &opts).map_err(fail)?)
+            } else {
+                None
+            };
             let kept = calibrated.then(|| crate::calib::evaluate(robot, &params, obs).0.rms * 1e3);
             rows.push(RecordedRow {
                 set: set.name.clone(),
@@ -456,9 +495,15 @@ pub fn run_recorded(
                 role: s.role,
                 poses: r.left_out.len(),
                 loo_mm: r.loo_rmse_m * 1e3,
+                loo_pose_mm: posed.as_ref().map(|p| p.loo_rmse_m * 1e3),
+                loo_pose_mrad: posed
+                    .as_ref()
+                    .and_then(|p| p.loo_rotation_rms_rad)
+                    .map(|a| a * 1e3),
                 refit_rms_mm: r.fit_rms_m * 1e3,
                 kept_frames_mm: kept,
                 peer_mm: set.peer_mm.get(&s.id).copied(),
+                peer_mrad: set.peer_mrad.get(&s.id).copied(),
             });
         }
     }
@@ -493,6 +538,15 @@ pub fn recorded_metrics(s: &RecordedSummary) -> Vec<(String, &'static str, Stat,
             Stat::of([r.loo_mm]),
             Worse::Higher,
         ));
+        if let (Some(p), Some(a)) = (r.loo_pose_mm, r.loo_pose_mrad) {
+            out.push((subject.clone(), "loo_pose_mm", Stat::of([p]), Worse::Higher));
+            out.push((
+                subject.clone(),
+                "loo_pose_mrad",
+                Stat::of([a]),
+                Worse::Higher,
+            ));
+        }
         out.push((
             subject.clone(),
             "refit_rms_mm",
@@ -532,22 +586,35 @@ pub fn judge_recorded(
             .filter(|r| r.set == set.name && r.role == Role::HeldOut)
         {
             let Some(p) = r.peer_mm else { continue };
-            let by = p - r.loo_mm;
+            let subject = format!("{} on {}", r.label, r.session);
+            let Some(v) = r.loo_pose_mm else {
+                out.push(not_judged(
+                    Kind::Peer,
+                    subject,
+                    "loo_pose_mm",
+                    "the session measures no target rotation: the peer's metric re-registers poses",
+                ));
+                continue;
+            };
+            let by = p - v;
             out.push(Check {
                 kind: Kind::Peer,
-                subject: format!("{} on {}", r.label, r.session),
-                metric: "loo_mm".into(),
-                value: r.loo_mm,
+                subject,
+                metric: "loo_pose_mm".into(),
+                value: v,
                 lo: 0.0,
                 hi: p,
                 rule: format!(
-                    "leave-one-out re-registered RMSE {:.2} mm at most {peer}'s {p:.2} mm: {} by {:.2} mm ({:+.1} %)",
-                    r.loo_mm,
+                    "leave-one-out re-registered position RMSE (the peer's metric: 6-D poses) {v:.2} mm at most {peer}'s {p:.2} mm: {} by {:.2} mm ({:+.1} %){}",
                     if by >= 0.0 { "better" } else { "worse" },
                     by.abs(),
-                    -100.0 * by / p
+                    -100.0 * by / p,
+                    match (r.loo_pose_mrad, r.peer_mrad) {
+                        (Some(a), Some(b)) => format!("; rotation {a:.1} mrad against its {b:.1}"),
+                        _ => String::new(),
+                    }
                 ),
-                verdict: Verdict::of(r.loo_mm <= p),
+                verdict: Verdict::of(v <= p),
                 note: None,
             });
         }

@@ -336,6 +336,7 @@ pub fn measure(
                 for arm in arms {
                     let a = &p.arms[arm];
                     let mut obs = Observation {
+                        rotation: None,
                         id: robot.rig.observation_id(&p.id, arm),
                         arm,
                         radius: None,

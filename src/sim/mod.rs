@@ -45,6 +45,7 @@ pub fn point_observations(
             let mut r = rng::stream(seed, stream, i as u64);
             let (measured, cov) = noise.sample(&truth_eye, &mut r);
             Observation {
+                rotation: None,
                 id: format!("{i:04}"),
                 arm: 0,
                 radius: None,
