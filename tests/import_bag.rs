@@ -343,3 +343,79 @@ fn the_frames_of_one_hold_become_one_pose() {
         "{text}"
     );
 }
+
+/// A board detector's poses instead of depth (fixtures/bags/panda_board.bag: PoseStamped at
+/// 10 Hz, each of 4 poses held for 5 messages, one message while moving before each, one failed
+/// detection of zero quaternion): one row per hold with the board's position and rotation as
+/// written, the moving and failed messages listed, and the log calibrates with the board's frame.
+#[test]
+fn a_bag_of_board_poses_imports_as_a_csv_log_of_poses() {
+    let dir = tempdir("bag_board");
+    let log = dir.join("board.csv");
+    let out = handeye(&[
+        "import-bag",
+        bag("panda_board.bag").to_str().unwrap(),
+        "--joints",
+        "/joint_states",
+        "--pose",
+        "/board_pose",
+        "--robot",
+        &robot(),
+        "--out",
+        log.to_str().unwrap(),
+    ]);
+    assert_ok(&out);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("4 target poses in `camera_optical_frame`"),
+        "{text}"
+    );
+    assert!(text.contains("4 stations from 19 still frames"), "{text}");
+    assert_eq!(text.matches("the arm is moving").count(), 3, "{text}");
+    assert_eq!(text.matches("not a pose").count(), 1, "{text}");
+    let panda = handeye::robot::Robot::load(robot()).unwrap();
+    let read = handeye::io::read_csv_log(&panda, &log, false).unwrap();
+    assert_eq!(read.observations.len(), 4);
+    let centres = log_centres();
+    for (i, o) in read.observations.iter().enumerate() {
+        let c = centres[i];
+        assert!((o.measured - nalgebra::Vector3::new(c[0], c[1], c[2])).norm() < 1e-12);
+        let want =
+            handeye::robot::Frame::from_xyz_rpy([0.0; 3], [2.5 + 0.1 * i as f64, 0.2, -0.1]).rot;
+        let got = o.rotation.expect("the board's rotation");
+        assert!((got - want).amax() < 1e-9, "pose {i}: {got} against {want}");
+    }
+    // Pose-stamped messages on a depth topic, or the wrong type: errors naming the topic.
+    let out = handeye(&[
+        "import-bag",
+        bag("panda_board.bag").to_str().unwrap(),
+        "--joints",
+        "/joint_states",
+        "--pose",
+        "/joint_states",
+        "--robot",
+        &robot(),
+        "--out",
+        dir.join("bad.csv").to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("geometry_msgs/msg/PoseStamped") || err.contains("/joint_states"),
+        "{err}"
+    );
+    assert!(!dir.join("bad.csv").exists());
+    // Without --pose, depth and camera info are required.
+    let out = handeye(&[
+        "import-bag",
+        bag("panda_board.bag").to_str().unwrap(),
+        "--joints",
+        "/joint_states",
+        "--robot",
+        &robot(),
+        "--out",
+        dir.join("x").to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--depth"));
+}

@@ -98,7 +98,6 @@ struct Time {
 #[derive(Debug, Deserialize)]
 struct Header {
     stamp: Time,
-    #[allow(dead_code)]
     frame_id: String,
 }
 
@@ -159,6 +158,34 @@ struct CameraInfo {
 const JOINT_STATE: &str = "sensor_msgs/msg/JointState";
 const IMAGE: &str = "sensor_msgs/msg/Image";
 const CAMERA_INFO: &str = "sensor_msgs/msg/CameraInfo";
+const POSE_STAMPED: &str = "geometry_msgs/msg/PoseStamped";
+
+#[derive(Debug, Deserialize)]
+struct Point {
+    x: f64,
+    y: f64,
+    z: f64,
+}
+
+#[derive(Debug, Deserialize)]
+struct Quaternion {
+    x: f64,
+    y: f64,
+    z: f64,
+    w: f64,
+}
+
+#[derive(Debug, Deserialize)]
+struct Pose {
+    position: Point,
+    orientation: Quaternion,
+}
+
+#[derive(Debug, Deserialize)]
+struct PoseStamped {
+    header: Header,
+    pose: Pose,
+}
 
 /// The `.mcap` files of a bag directory or file, in order.
 fn mcap_files(path: &Path) -> Result<Vec<PathBuf>, IoError> {
@@ -309,24 +336,326 @@ fn check_clock(file: &Path, topic: &str, stamps: &[f64]) -> Result<(), IoError> 
 
 /// Reads the bag at `path` for `robot` as `spec` says and pairs its frames (nothing is written).
 pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport, IoError> {
+    check_spec(path, spec)?;
+    let rec = read_topics(path, spec, false)?;
+    let first = rec.first.clone();
+    if rec.images.is_empty() {
+        return Err(rec.missing(&spec.depth));
+    }
+    let Some(info) = rec.infos.first() else {
+        return Err(rec.missing(&spec.camera_info));
+    };
+    let sources = joint_sources(&rec, robot, spec)?;
+    check_clock(
+        &first,
+        &spec.depth,
+        &rec.images.iter().map(|i| i.0).collect::<Vec<_>>(),
+    )?;
+    let camera = camera_of(&rec, robot, spec, info)?;
+    // Pair.
+    let mut images: Vec<&(f64, Image)> = rec.images.iter().collect();
+    images.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut poses = Vec::new();
+    let mut depth = Vec::new();
+    let mut skipped = Vec::new();
+    let mut holds = Holds::default();
+    for (n, (t, im)) in images.iter().enumerate() {
+        let id = format!("{n:04}");
+        if im.width != info.width || im.height != info.height {
+            return Err(IoError::field(
+                &first,
+                format!("{} message {n}", spec.depth),
+                format!(
+                    "a {} x {} image, but the camera info says {} x {}",
+                    im.width, im.height, info.width, info.height
+                ),
+            ));
+        }
+        let map = depth_of(&first, &spec.depth, n, im)?;
+        let (q_arm, q_head) = match readings_at(&rec, &sources, spec, *t)? {
+            Ok(q) => q,
+            Err(reason) => {
+                skipped.push(Skipped { id, reason });
+                holds.interrupt();
+                continue;
+            }
+        };
+        holds.push(
+            poses.len(),
+            *t,
+            q_arm.iter().chain(&q_head).copied().collect(),
+        );
+        poses.push(PoseRecord {
+            id: id.clone(),
+            q_arms: Default::default(),
+            q_arm,
+            q_head,
+            depth_png: None,
+            depth_tiff: Some(format!("depth/{id}.tiff")),
+        });
+        depth.push(map);
+    }
+    let ids: Vec<String> = poses.iter().map(|p| p.id.clone()).collect();
+    let (keep, stations) = holds.select(&ids, spec.every_frame, &mut skipped);
+    let mut k = keep.iter();
+    poses.retain(|_| *k.next().expect("one flag per pose"));
+    let mut k = keep.iter();
+    depth.retain(|_| *k.next().expect("one flag per map"));
+    Ok(BagImport {
+        index: DatasetIndex {
+            format: DATASET_FORMAT.into(),
+            robot: robot.rig.name().to_string(),
+            description: Some(format!(
+                "Imported by handeye import-bag from {} (joints {}, depth {}, camera info {})",
+                path.display(),
+                spec.joints.join(", "),
+                spec.depth,
+                spec.camera_info
+            )),
+            units: Units {
+                length: LengthUnit::M,
+                angle: AngleUnit::Rad,
+            },
+            camera: Some(camera),
+            fixture_radius_m: Some(robot.fixture_radius()),
+            poses,
+        },
+        depth,
+        skipped,
+        stations,
+        messages: rec.messages,
+    })
+}
+
+/// A bag of target poses (a board's or a tag's `geometry_msgs/msg/PoseStamped` in the camera
+/// frame, from a detector) read and paired with the joints, as the rows of a CSV log.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PoseImport {
+    /// Per pose: id, arm readings, head readings, the target's position (m) and its rotation as a
+    /// unit quaternion `(x, y, z, w)`, in the camera frame the messages name.
+    pub rows: Vec<PoseRow>,
+    /// The pose messages left out, with the reason.
+    pub skipped: Vec<Skipped>,
+    /// The stations the rows came from (empty with `every_frame`).
+    pub stations: Vec<Station>,
+    /// Messages read on the chosen topics.
+    pub messages: usize,
+    /// The frame the poses are in (their header's `frame_id`).
+    pub frame_id: String,
+}
+
+/// One paired target pose.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PoseRow {
+    /// The message's index on its topic, as `0000`.
+    pub id: String,
+    /// Arm readings (rad; m for prismatic joints).
+    pub q_arm: Vec<f64>,
+    /// Head readings.
+    pub q_head: Vec<f64>,
+    /// The target's origin in the camera frame, m.
+    pub position: [f64; 3],
+    /// Its rotation, `(x, y, z, w)`, normalised.
+    pub quaternion: [f64; 4],
+}
+
+/// Reads the joint states and the target poses of `pose_topic` (`geometry_msgs/msg/PoseStamped`)
+/// from a bag and pairs them as [`read_bag`] pairs depth frames: the nearest joint state within
+/// `max_dt`, only while the arm is still, one pose per hold unless `every_frame`. No depth, no
+/// camera info: the detector that wrote the poses has done the vision.
+pub fn read_pose_bag(
+    path: &Path,
+    robot: &Robot,
+    spec: &BagSpec,
+    pose_topic: &str,
+) -> Result<PoseImport, IoError> {
+    check_spec(path, spec)?;
+    let spec = BagSpec {
+        depth: pose_topic.to_string(),
+        ..spec.clone()
+    };
+    let rec = read_topics(path, &spec, true)?;
+    let first = rec.first.clone();
+    if rec.targets.is_empty() {
+        return Err(rec.missing(pose_topic));
+    }
+    let sources = joint_sources(&rec, robot, &spec)?;
+    check_clock(
+        &first,
+        pose_topic,
+        &rec.targets.iter().map(|p| p.0).collect::<Vec<_>>(),
+    )?;
+    let mut targets: Vec<&(f64, PoseStamped)> = rec.targets.iter().collect();
+    targets.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let frame_id = targets[0].1.header.frame_id.clone();
+    let mut rows = Vec::new();
+    let mut skipped = Vec::new();
+    let mut holds = Holds::default();
+    for (n, (t, msg)) in targets.iter().enumerate() {
+        let id = format!("{n:04}");
+        let p = &msg.pose.position;
+        let o = &msg.pose.orientation;
+        let norm = (o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w).sqrt();
+        let finite = [p.x, p.y, p.z, o.x, o.y, o.z, o.w]
+            .iter()
+            .all(|v| v.is_finite());
+        if !finite || (norm - 1.0).abs() > 1e-3 {
+            skipped.push(Skipped {
+                id,
+                reason: format!(
+                    "not a pose: position ({}, {}, {}), orientation of norm {norm:.4}",
+                    p.x, p.y, p.z
+                ),
+            });
+            // A failed detection is not a move of the arm: the hold goes on.
+            continue;
+        }
+        if msg.header.frame_id != frame_id {
+            return Err(IoError::field(
+                &first,
+                format!("{pose_topic} message {n}"),
+                format!(
+                    "frame `{}`, where the first pose is in `{frame_id}`: one camera frame per bag",
+                    msg.header.frame_id
+                ),
+            ));
+        }
+        let (q_arm, q_head) = match readings_at(&rec, &sources, &spec, *t)? {
+            Ok(q) => q,
+            Err(reason) => {
+                skipped.push(Skipped { id, reason });
+                holds.interrupt();
+                continue;
+            }
+        };
+        holds.push(
+            rows.len(),
+            *t,
+            q_arm.iter().chain(&q_head).copied().collect(),
+        );
+        rows.push(PoseRow {
+            id,
+            q_arm,
+            q_head,
+            position: [p.x, p.y, p.z],
+            quaternion: [o.x / norm, o.y / norm, o.z / norm, o.w / norm],
+        });
+    }
+    let ids: Vec<String> = rows.iter().map(|r| r.id.clone()).collect();
+    let (keep, stations) = holds.select(&ids, spec.every_frame, &mut skipped);
+    let mut k = keep.iter();
+    rows.retain(|_| *k.next().expect("one flag per row"));
+    Ok(PoseImport {
+        rows,
+        skipped,
+        stations,
+        messages: rec.messages,
+        frame_id,
+    })
+}
+
+/// Writes the rows of a pose bag as a CSV log for `robot` (`id`, the joints by name, `x,y,z`,
+/// `qx,qy,qz,qw`), atomically.
+pub fn write_pose_log(out: &Path, robot: &Robot, imp: &PoseImport) -> Result<(), IoError> {
+    use std::fmt::Write as _;
+    let mut text = String::new();
+    let _ = writeln!(
+        text,
+        "# Target poses in the camera frame `{}` paired with the joints by handeye import-bag; m and rad.",
+        imp.frame_id
+    );
+    let names: Vec<String> = [ChainId::Arm(0), ChainId::Head]
+        .iter()
+        .flat_map(|&c| robot.rig.joints(c).iter().map(|j| j.name.clone()))
+        .collect();
+    let _ = writeln!(text, "id,{},x,y,z,qx,qy,qz,qw", names.join(","));
+    for r in &imp.rows {
+        let q: Vec<String> = r
+            .q_arm
+            .iter()
+            .chain(&r.q_head)
+            .map(|v| format!("{v}"))
+            .collect();
+        let _ = writeln!(
+            text,
+            "{},{},{},{},{},{},{},{},{}",
+            r.id,
+            q.join(","),
+            r.position[0],
+            r.position[1],
+            r.position[2],
+            r.quaternion[0],
+            r.quaternion[1],
+            r.quaternion[2],
+            r.quaternion[3]
+        );
+    }
+    super::write_atomic(out, text.as_bytes())
+}
+
+/// The thresholds make sense.
+fn check_spec(path: &Path, spec: &BagSpec) -> Result<(), IoError> {
     if !(spec.max_dt_s > 0.0 && spec.still_rad_s >= 0.0) {
         return Err(IoError::new(
             path,
             "--max-dt must be positive and --still-threshold not negative".into(),
         ));
     }
-    let mut joints: BTreeMap<String, Vec<JointState>> = spec
-        .joints
-        .iter()
-        .map(|t| (t.clone(), Vec::new()))
-        .collect();
-    let mut images: Vec<(f64, Image)> = Vec::new();
-    let mut infos: Vec<CameraInfo> = Vec::new();
-    let mut right_infos: Vec<CameraInfo> = Vec::new();
-    let right_topic = spec.right_camera_info.as_deref();
-    let mut seen: BTreeMap<String, String> = BTreeMap::new();
-    let mut messages = 0;
+    Ok(())
+}
+
+/// The messages of the chosen topics, from every MCAP file of a bag.
+struct Recorded {
+    /// The bag's first file (errors name it).
+    first: PathBuf,
+    joints: BTreeMap<String, Vec<JointState>>,
+    images: Vec<(f64, Image)>,
+    infos: Vec<CameraInfo>,
+    right_infos: Vec<CameraInfo>,
+    /// With a pose topic: its messages (on `spec.depth`'s name), with their stamps.
+    targets: Vec<(f64, PoseStamped)>,
+    /// Every topic of the bag and its type.
+    seen: BTreeMap<String, String>,
+    messages: usize,
+}
+
+impl Recorded {
+    /// A topic with no messages: the error lists what the bag has.
+    fn missing(&self, t: &str) -> IoError {
+        IoError::field(
+            &self.first,
+            t.to_string(),
+            format!(
+                "no messages on this topic; the bag has: {}",
+                self.seen
+                    .iter()
+                    .map(|(t, ty)| format!("{t} ({ty})"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        )
+    }
+}
+
+/// Reads every message of the spec's topics (with `poses`, `spec.depth` names a PoseStamped
+/// topic), checking types, encodings, chunks and the summary's count.
+fn read_topics(path: &Path, spec: &BagSpec, poses: bool) -> Result<Recorded, IoError> {
     let files = mcap_files(path)?;
+    let mut rec = Recorded {
+        first: files[0].clone(),
+        joints: spec
+            .joints
+            .iter()
+            .map(|t| (t.clone(), Vec::new()))
+            .collect(),
+        images: Vec::new(),
+        infos: Vec::new(),
+        right_infos: Vec::new(),
+        targets: Vec::new(),
+        seen: BTreeMap::new(),
+        messages: 0,
+    };
+    let right_topic = spec.right_camera_info.as_deref().filter(|_| !poses);
     for file in &files {
         let bytes =
             std::fs::read(file).map_err(|e| IoError::new(file, format!("cannot read: {e}")))?;
@@ -358,12 +687,18 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
                 .as_ref()
                 .map(|s| s.name.clone())
                 .unwrap_or_default();
-            seen.entry(topic.to_string()).or_insert_with(|| ty.clone());
-            let wanted = if joints.contains_key(topic) {
+            rec.seen
+                .entry(topic.to_string())
+                .or_insert_with(|| ty.clone());
+            let wanted = if rec.joints.contains_key(topic) {
                 JOINT_STATE
             } else if topic == spec.depth {
-                IMAGE
-            } else if topic == spec.camera_info || Some(topic) == right_topic {
+                if poses {
+                    POSE_STAMPED
+                } else {
+                    IMAGE
+                }
+            } else if !poses && (topic == spec.camera_info || Some(topic) == right_topic) {
                 CAMERA_INFO
             } else {
                 continue;
@@ -385,20 +720,24 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
                     ),
                 ));
             }
-            messages += 1;
+            rec.messages += 1;
             match wanted {
                 JOINT_STATE => {
                     let j: JointState = decode(file, topic, k, &m.data)?;
-                    joints.get_mut(topic).expect("checked").push(j);
+                    rec.joints.get_mut(topic).expect("checked").push(j);
                 }
                 IMAGE => {
                     let im: Image = decode(file, topic, k, &m.data)?;
-                    images.push((im.header.seconds(), im));
+                    rec.images.push((im.header.seconds(), im));
+                }
+                POSE_STAMPED => {
+                    let p: PoseStamped = decode(file, topic, k, &m.data)?;
+                    rec.targets.push((p.header.seconds(), p));
                 }
                 _ if Some(topic) == right_topic && topic != spec.camera_info => {
-                    right_infos.push(decode(file, topic, k, &m.data)?)
+                    rec.right_infos.push(decode(file, topic, k, &m.data)?)
                 }
-                _ => infos.push(decode(file, topic, k, &m.data)?),
+                _ => rec.infos.push(decode(file, topic, k, &m.data)?),
             }
         }
         if let Some(n) = expected.filter(|&n| n != in_file) {
@@ -408,76 +747,218 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
             ));
         }
     }
-    let first = &files[0];
-    let missing = |t: &str| {
-        IoError::field(
-            first,
-            t.to_string(),
-            format!(
-                "no messages on this topic; the bag has: {}",
-                seen.iter()
-                    .map(|(t, ty)| format!("{t} ({ty})"))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ),
-        )
-    };
-    for (t, v) in &joints {
+    for (t, v) in &rec.joints {
         if v.is_empty() {
-            return Err(missing(t));
+            return Err(rec.missing(t));
         }
     }
-    if images.is_empty() {
-        return Err(missing(&spec.depth));
-    }
-    let Some(info) = infos.first() else {
-        return Err(missing(&spec.camera_info));
-    };
+    Ok(rec)
+}
+
+/// Where each robot joint comes from: `(chain, name, topic, index in its messages)`; the joint
+/// topics' clocks checked.
+type Source = (ChainId, String, String, usize);
+
+fn joint_sources(rec: &Recorded, robot: &Robot, spec: &BagSpec) -> Result<Vec<Source>, IoError> {
+    let first = &rec.first;
     // Clocks, per topic, in the order recorded.
-    for (t, v) in &joints {
+    for (t, v) in &rec.joints {
         check_clock(
             first,
             t,
             &v.iter().map(|j| j.header.seconds()).collect::<Vec<_>>(),
         )?;
     }
-    check_clock(
-        first,
-        &spec.depth,
-        &images.iter().map(|i| i.0).collect::<Vec<_>>(),
-    )?;
     // Every robot joint from one of the topics.
-    let wanted: Vec<(ChainId, String)> = [ChainId::Arm(0), ChainId::Head]
-        .iter()
-        .flat_map(|&c| robot.rig.joints(c).iter().map(move |j| (c, j.name.clone())))
-        .collect();
-    let mut source: Vec<(&str, usize)> = Vec::new();
-    for (_, name) in &wanted {
-        let found = joints.iter().find_map(|(t, v)| {
-            v[0].name
-                .iter()
-                .position(|n| n == name)
-                .map(|i| (t.as_str(), i))
-        });
-        match found {
-            Some(s) => source.push(s),
-            None => {
-                return Err(IoError::field(
-                    first,
-                    spec.joints.join(", "),
-                    format!(
-                        "the robot's joint `{name}` is on none of the joint topics ({})",
-                        joints
-                            .iter()
-                            .map(|(t, v)| format!("{t} has {}", v[0].name.join(", ")))
-                            .collect::<Vec<_>>()
-                            .join("; ")
-                    ),
-                ))
+    let mut out = Vec::new();
+    for c in [ChainId::Arm(0), ChainId::Head] {
+        for j in robot.rig.joints(c) {
+            let name = &j.name;
+            let found = rec.joints.iter().find_map(|(t, v)| {
+                v[0].name
+                    .iter()
+                    .position(|n| n == name)
+                    .map(|i| (t.clone(), i))
+            });
+            match found {
+                Some((t, i)) => out.push((c, name.clone(), t, i)),
+                None => {
+                    return Err(IoError::field(
+                        first,
+                        spec.joints.join(", "),
+                        format!(
+                            "the robot's joint `{name}` is on none of the joint topics ({})",
+                            rec.joints
+                                .iter()
+                                .map(|(t, v)| format!("{t} has {}", v[0].name.join(", ")))
+                                .collect::<Vec<_>>()
+                                .join("; ")
+                        ),
+                    ))
+                }
             }
         }
     }
-    // The camera.
+    Ok(out)
+}
+
+/// The arm's and head's readings for a frame at time `t`: from every joint topic the message
+/// nearest in time, within `max_dt`, while every robot joint is still; else why not.
+#[allow(clippy::type_complexity)]
+fn readings_at(
+    rec: &Recorded,
+    sources: &[Source],
+    spec: &BagSpec,
+    t: f64,
+) -> Result<Result<(Vec<f64>, Vec<f64>), String>, IoError> {
+    let mut near: BTreeMap<&str, usize> = BTreeMap::new();
+    for (topic, v) in &rec.joints {
+        let i = v.partition_point(|j| j.header.seconds() < t);
+        let best = [i.saturating_sub(1), i.min(v.len() - 1)]
+            .into_iter()
+            .min_by(|&a, &b| {
+                (v[a].header.seconds() - t)
+                    .abs()
+                    .total_cmp(&(v[b].header.seconds() - t).abs())
+            })
+            .expect("two candidates");
+        let dt = (v[best].header.seconds() - t).abs();
+        if dt > spec.max_dt_s {
+            return Ok(Err(format!(
+                "no {topic} message within {:.3} s (the nearest is {dt:.3} s away)",
+                spec.max_dt_s
+            )));
+        }
+        near.insert(topic.as_str(), best);
+    }
+    for (_, name, topic, idx) in sources {
+        let v = &rec.joints[topic];
+        let i = near[topic.as_str()];
+        let speed = if v[i].velocity.len() == v[i].name.len() {
+            v[i].velocity[*idx].abs()
+        } else {
+            let (a, b) = (i.saturating_sub(1), (i + 1).min(v.len() - 1));
+            let dt = v[b].header.seconds() - v[a].header.seconds();
+            if b > a && dt > 0.0 {
+                (v[b].position[*idx] - v[a].position[*idx]).abs() / dt
+            } else {
+                0.0
+            }
+        };
+        if speed.is_nan() || speed > spec.still_rad_s {
+            return Ok(Err(format!(
+                "the arm is moving: `{name}` at {speed:.3} rad/s (still means at most {})",
+                spec.still_rad_s
+            )));
+        }
+    }
+    let mut q_arm = Vec::new();
+    let mut q_head = Vec::new();
+    for (chain, name, topic, idx) in sources {
+        let j = &rec.joints[topic][near[topic.as_str()]];
+        let Some(&v) = j.position.get(*idx) else {
+            return Err(IoError::field(
+                &rec.first,
+                topic.to_string(),
+                format!("a message names `{name}` but has no position for it"),
+            ));
+        };
+        match chain {
+            ChainId::Arm(_) => q_arm.push(v),
+            ChainId::Head => q_head.push(v),
+        }
+    }
+    Ok(Ok((q_arm, q_head)))
+}
+
+/// One hold: (frame index, time) of each of its frames, and its first frame's readings.
+type Hold = (Vec<(usize, f64)>, Vec<f64>);
+
+/// The holds of the arm as frames are paired (see [`Station`]).
+#[derive(Default)]
+struct Holds {
+    /// Every hold so far.
+    holds: Vec<Hold>,
+    /// The last frame was paired (a skipped frame between two ends a hold).
+    open: bool,
+}
+
+impl Holds {
+    /// A frame that was not paired: the hold it interrupts ends.
+    fn interrupt(&mut self) {
+        self.open = false;
+    }
+
+    /// Paired frame `index` at time `t` with readings `q`.
+    fn push(&mut self, index: usize, t: f64, q: Vec<f64>) {
+        let same = self.open
+            && self.holds.last().is_some_and(|(_, q0)| {
+                q0.iter()
+                    .zip(&q)
+                    .all(|(a, b)| (a - b).abs() <= STATION_TOLERANCE)
+            });
+        if same {
+            self.holds.last_mut().expect("open").0.push((index, t));
+        } else {
+            self.holds.push((vec![(index, t)], q));
+        }
+        self.open = true;
+    }
+
+    /// Which frames stay (the one nearest each hold's middle; all with `every_frame`), the
+    /// stations, and the others added to `skipped` (sorted by id).
+    fn select(
+        self,
+        ids: &[String],
+        every_frame: bool,
+        skipped: &mut Vec<Skipped>,
+    ) -> (Vec<bool>, Vec<Station>) {
+        if every_frame {
+            return (vec![true; ids.len()], Vec::new());
+        }
+        let mut keep = vec![false; ids.len()];
+        let mut stations = Vec::new();
+        for (frames, _) in &self.holds {
+            let (t0, t1) = (frames[0].1, frames[frames.len() - 1].1);
+            let mid = 0.5 * (t0 + t1);
+            let &(k, _) = frames
+                .iter()
+                .min_by(|a, b| (a.1 - mid).abs().total_cmp(&(b.1 - mid).abs()))
+                .expect("a hold has a frame");
+            keep[k] = true;
+            let kept = ids[k].clone();
+            for &(i, _) in frames {
+                if i != k {
+                    skipped.push(Skipped {
+                        id: ids[i].clone(),
+                        reason: format!(
+                            "the same station as {kept} (a hold of {} frames over {:.2} s; the frame nearest its middle is kept, --every-frame keeps them all)",
+                            frames.len(),
+                            t1 - t0
+                        ),
+                    });
+                }
+            }
+            stations.push(Station {
+                id: kept,
+                frames: frames.len(),
+                seconds: t1 - t0,
+            });
+        }
+        skipped.sort_by(|a, b| a.id.cmp(&b.id));
+        (keep, stations)
+    }
+}
+
+/// The depth camera's record: K's intrinsics and the stereo baseline (the right camera's P, the
+/// depth camera's own P, or the robot file's stereo).
+fn camera_of(
+    rec: &Recorded,
+    robot: &Robot,
+    spec: &BagSpec,
+    info: &CameraInfo,
+) -> Result<CameraRecord, IoError> {
+    let first = &rec.first;
     let k = info.k;
     if !(k[0] > 0.0 && k[4] > 0.0) {
         return Err(IoError::field(
@@ -489,14 +970,14 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
             ),
         ));
     }
-    let baseline = if let Some(t) = right_topic {
+    let baseline = if let Some(t) = spec.right_camera_info.as_deref() {
         let r = if t == spec.camera_info {
-            infos.first()
+            rec.infos.first()
         } else {
-            right_infos.first()
+            rec.right_infos.first()
         };
         let Some(r) = r else {
-            return Err(missing(t));
+            return Err(rec.missing(t));
         };
         if r.p[3] == 0.0 || r.p[0] == 0.0 {
             return Err(IoError::field(
@@ -520,7 +1001,7 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
             }
         }
     };
-    let camera = CameraRecord {
+    Ok(CameraRecord {
         width: info.width,
         height: info.height,
         fx: k[0],
@@ -530,189 +1011,6 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
         baseline_m: baseline,
         matcher_window_px: robot.stereo.and_then(|s| s.matcher_window_px),
         matcher: robot.stereo.and_then(|s| s.matcher),
-    };
-    // Pair.
-    images.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let mut poses = Vec::new();
-    let mut depth = Vec::new();
-    let mut skipped = Vec::new();
-    // Per hold: (pose index, frame time) of each frame; the first frame's readings.
-    struct Hold {
-        frames: Vec<(usize, f64)>,
-        q: Vec<f64>,
-    }
-    let mut holds: Vec<Hold> = Vec::new();
-    let mut hold_open = false;
-    for (n, (t, im)) in images.iter().enumerate() {
-        let id = format!("{n:04}");
-        if im.width != info.width || im.height != info.height {
-            return Err(IoError::field(
-                first,
-                format!("{} message {n}", spec.depth),
-                format!(
-                    "a {} x {} image, but the camera info says {} x {}",
-                    im.width, im.height, info.width, info.height
-                ),
-            ));
-        }
-        let map = depth_of(first, &spec.depth, n, im)?;
-        // The nearest joint state of every topic, and the arm's speed there.
-        let mut near: BTreeMap<&str, usize> = BTreeMap::new();
-        let mut why = None;
-        for (topic, v) in &joints {
-            let i = v.partition_point(|j| j.header.seconds() < *t);
-            let best = [i.saturating_sub(1), i.min(v.len() - 1)]
-                .into_iter()
-                .min_by(|&a, &b| {
-                    (v[a].header.seconds() - t)
-                        .abs()
-                        .total_cmp(&(v[b].header.seconds() - t).abs())
-                })
-                .expect("two candidates");
-            let dt = (v[best].header.seconds() - t).abs();
-            if dt > spec.max_dt_s {
-                why = Some(format!(
-                    "no {topic} message within {:.3} s (the nearest is {dt:.3} s away)",
-                    spec.max_dt_s
-                ));
-                break;
-            }
-            near.insert(topic.as_str(), best);
-        }
-        if why.is_none() {
-            for ((_, name), (topic, idx)) in wanted.iter().zip(&source) {
-                let v = &joints[*topic];
-                let i = near[topic];
-                let speed = if v[i].velocity.len() == v[i].name.len() {
-                    v[i].velocity[*idx].abs()
-                } else {
-                    let (a, b) = (i.saturating_sub(1), (i + 1).min(v.len() - 1));
-                    let dt = v[b].header.seconds() - v[a].header.seconds();
-                    if b > a && dt > 0.0 {
-                        (v[b].position[*idx] - v[a].position[*idx]).abs() / dt
-                    } else {
-                        0.0
-                    }
-                };
-                if speed.is_nan() || speed > spec.still_rad_s {
-                    why = Some(format!(
-                        "the arm is moving: `{name}` at {speed:.3} rad/s (still means at most {})",
-                        spec.still_rad_s
-                    ));
-                    break;
-                }
-            }
-        }
-        if let Some(reason) = why {
-            skipped.push(Skipped { id, reason });
-            hold_open = false;
-            continue;
-        }
-        let mut q_arm = Vec::new();
-        let mut q_head = Vec::new();
-        for ((chain, name), (topic, idx)) in wanted.iter().zip(&source) {
-            let j = &joints[*topic][near[topic]];
-            let Some(&v) = j.position.get(*idx) else {
-                return Err(IoError::field(
-                    first,
-                    topic.to_string(),
-                    format!("a message names `{name}` but has no position for it"),
-                ));
-            };
-            match chain {
-                ChainId::Arm(_) => q_arm.push(v),
-                ChainId::Head => q_head.push(v),
-            }
-        }
-        let q: Vec<f64> = q_arm.iter().chain(&q_head).copied().collect();
-        let same = hold_open
-            && holds.last().is_some_and(|h| {
-                h.q.iter()
-                    .zip(&q)
-                    .all(|(a, b)| (a - b).abs() <= STATION_TOLERANCE)
-            });
-        if same {
-            holds
-                .last_mut()
-                .expect("open")
-                .frames
-                .push((poses.len(), *t));
-        } else {
-            holds.push(Hold {
-                frames: vec![(poses.len(), *t)],
-                q,
-            });
-        }
-        hold_open = true;
-        poses.push(PoseRecord {
-            id: id.clone(),
-            q_arms: Default::default(),
-            q_arm,
-            q_head,
-            depth_png: None,
-            depth_tiff: Some(format!("depth/{id}.tiff")),
-        });
-        depth.push(map);
-    }
-    let mut stations = Vec::new();
-    if !spec.every_frame {
-        let mut keep = vec![false; poses.len()];
-        for Hold { frames, .. } in &holds {
-            let (t0, t1) = (frames[0].1, frames[frames.len() - 1].1);
-            let mid = 0.5 * (t0 + t1);
-            let &(k, _) = frames
-                .iter()
-                .min_by(|a, b| (a.1 - mid).abs().total_cmp(&(b.1 - mid).abs()))
-                .expect("a hold has a frame");
-            keep[k] = true;
-            let kept = poses[k].id.clone();
-            for &(i, _) in frames {
-                if i != k {
-                    skipped.push(Skipped {
-                        id: poses[i].id.clone(),
-                        reason: format!(
-                            "the same station as {kept} (a hold of {} frames over {:.2} s; the frame nearest its middle is kept, --every-frame keeps them all)",
-                            frames.len(),
-                            t1 - t0
-                        ),
-                    });
-                }
-            }
-            stations.push(Station {
-                id: kept,
-                frames: frames.len(),
-                seconds: t1 - t0,
-            });
-        }
-        let mut k = keep.iter();
-        poses.retain(|_| *k.next().expect("one flag per pose"));
-        let mut k = keep.iter();
-        depth.retain(|_| *k.next().expect("one flag per map"));
-        skipped.sort_by(|a, b| a.id.cmp(&b.id));
-    }
-    Ok(BagImport {
-        index: DatasetIndex {
-            format: DATASET_FORMAT.into(),
-            robot: robot.rig.name().to_string(),
-            description: Some(format!(
-                "Imported by handeye import-bag from {} (joints {}, depth {}, camera info {})",
-                path.display(),
-                spec.joints.join(", "),
-                spec.depth,
-                spec.camera_info
-            )),
-            units: Units {
-                length: LengthUnit::M,
-                angle: AngleUnit::Rad,
-            },
-            camera: Some(camera),
-            fixture_radius_m: Some(robot.fixture_radius()),
-            poses,
-        },
-        depth,
-        skipped,
-        stations,
-        messages,
     })
 }
 
