@@ -268,6 +268,21 @@ fn the_three_csv_rotation_forms_read_alike_and_bad_ones_are_errors() {
     .unwrap();
     let log = handeye::io::read_csv_log(&robot, &f, false).unwrap();
     assert!(log.observations[0].rotation.is_none());
+    // A joint named like a rotation column is a joint.
+    let mut panda: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(root().join("fixtures/panda_mdh.json")).unwrap(),
+    )
+    .unwrap();
+    panda["arm"]["joints"][6]["name"] = serde_json::Value::from("yaw");
+    let file = dir.join("panda_yaw.json");
+    std::fs::write(&file, serde_json::to_string(&panda).unwrap()).unwrap();
+    let yaw_robot = Robot::load(&file).unwrap();
+    let f = dir.join("yaw.csv");
+    let header = joints.replace("panda_joint7", "yaw");
+    std::fs::write(&f, format!("{header},x,y,z\np0,{q},0.1,0,0.8\n")).unwrap();
+    let log = handeye::io::read_csv_log(&yaw_robot, &f, false).unwrap();
+    assert!(log.observations[0].rotation.is_none());
+    assert_eq!(log.observations[0].q_arm[6], 0.4);
     for (what, cols, vals, needle) in [
         (
             "a partial group",
@@ -302,5 +317,98 @@ fn the_three_csv_rotation_forms_read_alike_and_bad_ones_are_errors() {
             .unwrap_or_else(|| panic!("{what}: read"))
             .to_string();
         assert!(e.contains(needle) && e.contains("bad.csv"), "{what}: {e}");
+    }
+}
+
+/// The CLI weighs measured rotations in only where the target's frame is fitted with them, and
+/// refuses flags that contradict each other.
+#[test]
+fn the_cli_uses_rotations_only_with_the_targets_frame_free() {
+    let dir = tempdir("board-cli");
+    let run = |extra: &[&str]| {
+        let out = dir.join("cal.json");
+        let mut a = vec![
+            "calibrate",
+            "--robot",
+            "robots/tiago_head_camera.json",
+            "--data",
+            "fixtures/tiago/logs/2023-11-27-center.csv",
+            "--mode",
+            "daily",
+            "--camera-mount",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        a.extend_from_slice(extra);
+        let o = common::handeye(&a);
+        let v: serde_json::Value = if o.status.success() {
+            serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap()
+        } else {
+            serde_json::Value::Null
+        };
+        (o, v)
+    };
+    // No --fixture: the board's rotation on the hand is unknown, so positions only, said.
+    let (o, v) = run(&[]);
+    assert!(o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("positions only this time"), "{err}");
+    let (_, points) = run(&["--positions-only"]);
+    assert_eq!(v["train"]["after"], points["train"]["after"]);
+    // --fixture: the whole frame, rotations in (16 free parameters become 19 with the board's).
+    let (o, v) = run(&["--fixture"]);
+    assert!(o.status.success());
+    let free: Vec<&str> = v["free"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["name"].as_str().unwrap())
+        .collect();
+    assert!(free.contains(&"fixture.rz"), "{free:?}");
+    for bad in [
+        ["--fixture-rotation", "--positions-only"],
+        ["--rotation-mrad-per-mm=3", "--positions-only"],
+    ] {
+        let (o, _) = run(&bad);
+        assert_eq!(o.status.code(), Some(2), "{bad:?}");
+    }
+}
+
+/// A frame's rotation searched about its own axes moves its roll, pitch and yaw slots (what the
+/// NEES's model-class check and reports map it to); the world never perturbs a fixture's rotation,
+/// which no simulated measurement sees.
+#[test]
+fn local_rotations_name_their_slots_and_the_world_leaves_the_fixture_rotation_alone() {
+    let robot = Robot::load(root().join("robots/tiago_head_camera.json")).unwrap();
+    let idx = |n: &str| robot.rig.param_index(n).unwrap();
+    assert_eq!(
+        handeye::calib::free::name_slots(&robot, "camera.rx"),
+        [idx("camera.roll"), idx("camera.pitch"), idx("camera.yaw")]
+    );
+    assert_eq!(
+        handeye::calib::free::name_slots(&robot, "arm.theta2"),
+        [idx("arm.theta2")]
+    );
+    assert!(handeye::calib::free::name_slots(&robot, "camera.rw").is_empty());
+    let base = robot.params(None).unwrap().clone();
+    for scope in [
+        handeye::sim::truth::PerturbScope::Everything,
+        handeye::sim::truth::PerturbScope::Mounts,
+    ] {
+        let p = handeye::sim::truth::perturb(
+            &robot,
+            &base,
+            &handeye::sim::truth::Perturbation {
+                length_sigma: 0.01,
+                angle_sigma: 0.01,
+                scope,
+            },
+            3,
+            "truth",
+        );
+        for n in ["fixture.roll", "fixture.pitch", "fixture.yaw"] {
+            assert_eq!(p[idx(n)], base[idx(n)], "{scope:?} moved {n}");
+        }
+        assert_ne!(p[idx("fixture.x")], base[idx("fixture.x")], "{scope:?}");
     }
 }

@@ -405,6 +405,21 @@ fn a_bag_of_board_poses_imports_as_a_csv_log_of_poses() {
         "{err}"
     );
     assert!(!dir.join("bad.csv").exists());
+    // One target on one arm: a two-arm robot is refused before anything is read.
+    let out = handeye(&[
+        "import-bag",
+        bag("panda_board.bag").to_str().unwrap(),
+        "--joints",
+        "/joint_states",
+        "--pose",
+        "/board_pose",
+        "--robot",
+        &format!("{}/robots/baxter.json", env!("CARGO_MANIFEST_DIR")),
+        "--out",
+        dir.join("two.csv").to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("arms"));
     // Without --pose, depth and camera info are required.
     let out = handeye(&[
         "import-bag",

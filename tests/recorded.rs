@@ -191,6 +191,17 @@ fn bad_recorded_suites_are_errors_naming_the_field() {
             "calibrate.train",
         ),
         (
+            "a peer to beat on no held-out session",
+            Box::new(|v| {
+                for s in v["sessions"].as_array_mut().unwrap() {
+                    if s["role"] == "held_out" {
+                        s["role"] = Value::from("diagnostic");
+                    }
+                }
+            }),
+            "beat_peer",
+        ),
+        (
             "nothing refitted",
             Box::new(|v| v["frames"] = serde_json::json!({})),
             "frames",

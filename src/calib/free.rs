@@ -108,6 +108,26 @@ pub struct FreeSet {
     pub rotations: Vec<LocalRotation>,
 }
 
+/// The layout slots a free variable's name moves: its own slot, or for a frame's rotation searched
+/// about its own axes (`camera.rx`, `fixture.ry`, ...) the frame's roll, pitch and yaw, which a
+/// turn about any of its axes changes together. Empty for an unknown name.
+pub fn name_slots(robot: &Robot, name: &str) -> Vec<usize> {
+    let rig = &robot.rig;
+    if let Some(k) = rig.param_index(name) {
+        return vec![k];
+    }
+    let Some((prefix, axis)) = name.rsplit_once('.') else {
+        return Vec::new();
+    };
+    if !["rx", "ry", "rz"].contains(&axis) {
+        return Vec::new();
+    }
+    ["roll", "pitch", "yaw"]
+        .iter()
+        .filter_map(|f| rig.param_index(&format!("{prefix}.{f}")))
+        .collect()
+}
+
 /// `exp` of a rotation vector.
 fn exp_so3(r: &Vector3<f64>) -> Matrix3<f64> {
     Rotation3::from_scaled_axis(*r).into_inner()

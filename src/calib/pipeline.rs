@@ -328,7 +328,12 @@ fn solve_once(
         problem.n_measurement_rows(),
         lin.residuals.norm_squared(),
     );
-    let effective_parameters = effective_parameters(&lin.jacobian, problem.n_measurement_rows());
+    // Counted on the position (and radius) rows, which come first: the model-error estimate sums
+    // those rows' whitened residuals, and what the measured rotations determine is theirs.
+    let effective_parameters = effective_parameters(
+        &lin.jacobian,
+        problem.n_measurement_rows() - 3 * problem.n_rotation_blocks(),
+    );
     let before: Vec<f64> = lin0.errors.iter().map(|e| e.norm()).collect();
     let after: Vec<f64> = lin.errors.iter().map(|e| e.norm()).collect();
     let white = problem.whitened_norms(&lin.errors);

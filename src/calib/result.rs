@@ -144,8 +144,9 @@ pub struct Calibration {
     pub model_error_sigma_m: Option<f64>,
     /// The weighting of the final fit (with the model error it settled on).
     pub weighting: Weighting,
-    /// The parameters the measurements determine: `tr((J^T J + P)^-1 J^T J)` at the solution
-    /// (the free variables' count without a prior; fewer where a prior holds some).
+    /// The parameters the position measurements determine: `tr((J^T J + P)^-1 J_p^T J_p)` at the
+    /// solution, `J_p` the position (and radius) rows (the free variables' count without a prior or
+    /// measured rotations; fewer where a prior or the rotations hold some).
     pub effective_parameters: f64,
 }
 

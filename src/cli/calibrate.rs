@@ -101,10 +101,10 @@ pub struct CalibrateArgs {
     camera_mount: bool,
     /// Also free the target frame's rotation on the hand (for a board or tag whose measured pose
     /// gives its rotation: the log's roll,pitch,yaw / qx,qy,qz,qw / rx,ry,rz columns).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "positions_only")]
     fixture_rotation: bool,
     /// Measured rotations weigh this many mrad per mm of a pose's position standard deviation.
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 2.0, conflicts_with = "positions_only")]
     rotation_mrad_per_mm: f64,
     /// Ignore measured rotations: fit the target's position only.
     #[arg(long)]
@@ -205,13 +205,15 @@ pub fn run(args: CalibrateArgs) -> CliResult {
     if let Some(ids) = &args.train {
         obs = select_ids(obs, ids)?;
     }
-    // Poses that measure the target's rotation (a board, a tag): with --fixture the target's whole
-    // frame on the hand is fitted; without, the robot file's frame is taken as known.
-    let measured_rotations = !args.positions_only && obs.iter().any(|o| o.rotation.is_some());
-    if measured_rotations && !args.fixture && !args.fixture_rotation {
+    // Poses that measure the target's rotation (a board, a tag) weigh it in only where the target's
+    // frame on the hand is fitted (--fixture): its rotation on the hand is never known beforehand.
+    let has_rotations = obs.iter().any(|o| o.rotation.is_some());
+    let measured_rotations =
+        has_rotations && !args.positions_only && (args.fixture || args.fixture_rotation);
+    if has_rotations && !args.positions_only && !measured_rotations {
         eprintln!(
-            "note: the data measure the target's rotation; the robot file's target frame (fixture \
-             point and rpy) is taken as known: give --fixture to fit it, or --positions-only"
+            "note: the data measure the target's rotation, which needs the target's frame on the \
+             hand fitted with it: give --fixture to use the rotations; positions only this time"
         );
     }
     let selection = selection_of(
@@ -245,7 +247,7 @@ pub fn run(args: CalibrateArgs) -> CliResult {
         prior: args.prior.as_deref().map(parse_prior).transpose()?,
         outlier_k: (!args.keep_outliers).then_some(5.0),
         use_radius: args.use_radius,
-        rotation_rad_per_m: rotation_weight(args.positions_only, args.rotation_mrad_per_mm)?,
+        rotation_rad_per_m: rotation_weight(!measured_rotations, args.rotation_mrad_per_mm)?,
         unidentifiable: match args.unidentifiable {
             UnidArg::Fix => Unidentifiable::Fix,
             UnidArg::Regularize => Unidentifiable::Regularize {

@@ -49,7 +49,7 @@ pub struct ReregisterArgs {
     #[arg(long)]
     positions_only: bool,
     /// Measured rotations weigh this many mrad per mm of a pose's position standard deviation.
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 2.0, conflicts_with = "positions_only")]
     rotation_mrad_per_mm: f64,
     /// Measurement standard deviation where the data gives no covariance, mm.
     #[arg(long, default_value_t = 2.0)]
@@ -64,7 +64,10 @@ pub fn run(args: ReregisterArgs) -> CliResult {
     let robot = Robot::load(&args.robot)?;
     let (params, name) = start_params(&robot, args.start.as_deref())?;
     let (obs, skipped) = load_observations(&robot, &args.data, args.deg, &params)?;
-    let rotations = !args.positions_only && obs.iter().any(|o| o.rotation.is_some());
+    // Measured rotations weigh in where the target's frame is refitted with them (not with
+    // --camera-only: its rotation on the hand is not known beforehand).
+    let rotations =
+        !args.positions_only && !args.camera_only && obs.iter().any(|o| o.rotation.is_some());
     let frames = Extras {
         fixture: !args.camera_only,
         fixture_rotation: !args.camera_only && rotations,
@@ -82,7 +85,7 @@ pub fn run(args: ReregisterArgs) -> CliResult {
             model_sigma: None,
         },
         rotation_rad_per_m: super::calibrate::rotation_weight(
-            args.positions_only,
+            !rotations,
             args.rotation_mrad_per_mm,
         )?,
         ..CalibOptions::default()

@@ -188,9 +188,13 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
         .iter()
         .map(|f| RecordedSuite::load(f).map_err(|e| anyhow::Error::msg(e.to_string())))
         .collect::<Result<_, _>>()?;
-    if args.seeds.is_some() && !recorded.is_empty() {
+    #[cfg(feature = "fault-injection")]
+    let faulted = !args.inject_fault.is_empty();
+    #[cfg(not(feature = "fault-injection"))]
+    let faulted = false;
+    if (args.seeds.is_some() || args.weighting.is_some() || faulted) && !recorded.is_empty() {
         eprintln!(
-            "note: --seeds does not apply to recorded sessions ({}): they run as recorded",
+            "note: --seeds, --weighting and --inject-fault apply to simulated worlds only, not to recorded sessions ({}): they run as recorded, with the defaults",
             recorded_files
                 .iter()
                 .map(|f| f.display().to_string())

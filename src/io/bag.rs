@@ -470,6 +470,15 @@ pub fn read_pose_bag(
     pose_topic: &str,
 ) -> Result<PoseImport, IoError> {
     check_spec(path, spec)?;
+    if robot.rig.n_arms() > 1 {
+        return Err(IoError::new(
+            path,
+            format!(
+                "--pose reads one target on one arm; the robot has {} arms: import each arm's poses from a one-arm robot file",
+                robot.rig.n_arms()
+            ),
+        ));
+    }
     let spec = BagSpec {
         depth: pose_topic.to_string(),
         ..spec.clone()

@@ -93,7 +93,15 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
             "give all three of x, y, z (the measured ball centre, m) or none".into(),
         ));
     }
-    let rotation = RotationColumns::find(&header, &find)
+    // A rotation column is one no joint took (a joint may be called `roll` or `yaw`).
+    let taken: Vec<usize> = joint_cols.iter().map(|c| c.1).collect();
+    let find_free = |names: &[String]| {
+        header
+            .iter()
+            .enumerate()
+            .position(|(i, h)| !taken.contains(&i) && names.iter().any(|n| n == h))
+    };
+    let rotation = RotationColumns::find(&header, &find_free)
         .map_err(|m| IoError::field(path, "header".into(), m))?;
     if rotation.is_some() && xyz[0].is_none() {
         return Err(IoError::field(

@@ -323,7 +323,7 @@ pub fn nees(
     let mut mark = |name: &str| {
         let name = name.trim().trim_start_matches(['-', '(', '=']).trim();
         let name = name.trim_start_matches('-').trim_end_matches(')');
-        if let Some(k) = sc.robot.rig.param_index(name) {
+        for k in crate::calib::free::name_slots(&sc.robot, name) {
             moved[k] = true;
         }
     };

@@ -260,6 +260,12 @@ impl RecordedSuite {
                     ));
                 }
             }
+            if s.beat_peer && !file.sessions.iter().any(|x| x.role == Role::HeldOut) {
+                return Err(invalid(
+                    &format!("{field}.beat_peer"),
+                    "no session has role `held_out`: nothing to beat the peer on".into(),
+                ));
+            }
             if s.beat_peer {
                 if let Some(x) = file
                     .sessions

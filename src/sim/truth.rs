@@ -35,6 +35,9 @@ pub struct Perturbation {
 
 fn in_scope(role: &ParamRole, scope: PerturbScope) -> bool {
     match (scope, role) {
+        // A fixture's rotation (a board's or a tag's) is seen only in a pose's rotation, which the
+        // world does not measure: never perturbed.
+        (_, ParamRole::Fixture { k, .. }) if *k >= 3 => false,
         (PerturbScope::JointOffsets, ParamRole::Dh { field, .. }) => *field == DhField::Theta,
         (PerturbScope::JointOffsets, _) => false,
         (PerturbScope::AllDh, ParamRole::Dh { .. }) => true,
