@@ -2,10 +2,11 @@
 //! never edited. Each variable is one "root" slot of the rig's layout plus the slots tied to it
 //! (`a2 = -a1` moves with `a1`), so a tied pair is one search dimension, as in the paper.
 
+use super::so3::{exp as exp_so3, log as log_so3, right_jacobian, skew};
 use crate::robot::{
     ChainId, DhField, Frame, JointKind, MountId, ParamKind, ParamRole, Params, Robot,
 };
-use nalgebra::{DMatrix, Matrix3, Rotation3, Vector3};
+use nalgebra::{DMatrix, Matrix3, Vector3};
 
 /// What to calibrate.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -126,31 +127,6 @@ pub fn name_slots(robot: &Robot, name: &str) -> Vec<usize> {
         .iter()
         .filter_map(|f| rig.param_index(&format!("{prefix}.{f}")))
         .collect()
-}
-
-/// `exp` of a rotation vector.
-fn exp_so3(r: &Vector3<f64>) -> Matrix3<f64> {
-    Rotation3::from_scaled_axis(*r).into_inner()
-}
-
-/// The rotation vector of a rotation matrix (`log`).
-fn log_so3(m: &Matrix3<f64>) -> Vector3<f64> {
-    Rotation3::from_matrix_unchecked(*m).scaled_axis()
-}
-
-/// The skew matrix of `a`: `skew(a) b = a x b`.
-fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
-}
-
-/// The right Jacobian of SO(3) at `r`: `exp(r + dr) = exp(r) exp(J_r(r) dr)` to first order.
-fn right_jacobian(r: &Vector3<f64>) -> Matrix3<f64> {
-    let t = r.norm();
-    let k = skew(r);
-    if t < 1e-6 {
-        return Matrix3::identity() - k * 0.5 + k * k / 6.0;
-    }
-    Matrix3::identity() - k * ((1.0 - t.cos()) / (t * t)) + k * k * ((t - t.sin()) / (t * t * t))
 }
 
 /// A parameter selection that cannot be built.

@@ -23,6 +23,7 @@
 //! the unmodeled errors that dominate a real robot's residuals move both together.
 
 use super::free::FreeSet;
+use super::so3::{log as log_so3, right_jacobian_inverse};
 use crate::base::Observation;
 use crate::robot::{FixtureJacobian, Params, PreparedPose, Rig, StepMask};
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
@@ -38,28 +39,6 @@ struct RotationRow {
     obs: usize,
     measured: Matrix3<f64>,
     sigma: f64,
-}
-
-/// The skew matrix of `a`.
-fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
-}
-
-/// The rotation vector of a rotation matrix.
-fn log_so3(m: &Matrix3<f64>) -> Vector3<f64> {
-    nalgebra::Rotation3::from_matrix_unchecked(*m).scaled_axis()
-}
-
-/// The inverse right Jacobian of SO(3) at `e`: `log(exp(e) exp(d)) = e + J_r^-1(e) d` to first
-/// order.
-fn right_jacobian_inverse(e: &Vector3<f64>) -> Matrix3<f64> {
-    let t = e.norm();
-    let k = skew(e);
-    if t < 1e-6 {
-        return Matrix3::identity() + k * 0.5 + k * k / 12.0;
-    }
-    let c = 1.0 / (t * t) - (1.0 + t.cos()) / (2.0 * t * t.sin());
-    Matrix3::identity() + k * 0.5 + k * k * c
 }
 
 /// A robust loss on the squared whitened residual norm `s` of a pose.

@@ -78,15 +78,7 @@ pub fn run(args: ImportBagArgs) -> CliResult {
     if let Some(topic) = &args.pose {
         let imp = read_pose_bag(&args.bag, &robot, &spec, topic)?;
         if imp.rows.is_empty() {
-            return Err(anyhow::Error::msg(format!(
-                "{}: none of the {} poses pairs with a still arm (first: {}): nothing written; check --max-dt and --still-threshold",
-                args.bag.display(),
-                imp.skipped.len(),
-                imp.skipped
-                    .first()
-                    .map(|s| format!("{}: {}", s.id, s.reason))
-                    .unwrap_or_default()
-            )));
+            return Err(nothing_paired(&args.bag, "poses", &imp.skipped));
         }
         write_pose_log(&args.out, &robot, &imp)?;
         let head = format!(
@@ -101,15 +93,7 @@ pub fn run(args: ImportBagArgs) -> CliResult {
     }
     let imp = read_bag(&args.bag, &robot, &spec)?;
     if imp.index.poses.is_empty() {
-        return Err(anyhow::Error::msg(format!(
-            "{}: none of the {} depth frames pairs with a still arm (first: {}): nothing written; check --max-dt and --still-threshold",
-            args.bag.display(),
-            imp.skipped.len(),
-            imp.skipped
-                .first()
-                .map(|s| format!("{}: {}", s.id, s.reason))
-                .unwrap_or_default()
-        )));
+        return Err(nothing_paired(&args.bag, "depth frames", &imp.skipped));
     }
     write_bag_dataset(&args.out, &imp)?;
     let head = format!(
@@ -120,6 +104,23 @@ pub fn run(args: ImportBagArgs) -> CliResult {
         t0.elapsed().as_secs_f64()
     );
     report(head, &imp.stations, &imp.skipped, "depth frame(s)")
+}
+
+/// The error of a bag of which no `what` pairs with a still arm.
+fn nothing_paired(
+    bag: &std::path::Path,
+    what: &str,
+    skipped: &[crate::base::Skipped],
+) -> anyhow::Error {
+    anyhow::Error::msg(format!(
+        "{}: none of the {} {what} pairs with a still arm (first: {}): nothing written; check --max-dt and --still-threshold",
+        bag.display(),
+        skipped.len(),
+        skipped
+            .first()
+            .map(|s| format!("{}: {}", s.id, s.reason))
+            .unwrap_or_default()
+    ))
 }
 
 /// Prints what an import wrote: the stations and every frame left out.

@@ -372,19 +372,11 @@ pub fn read_bag(path: &Path, robot: &Robot, spec: &BagSpec) -> Result<BagImport,
             ));
         }
         let map = depth_of(&first, &spec.depth, n, im)?;
-        let (q_arm, q_head) = match readings_at(&rec, &sources, spec, *t)? {
-            Ok(q) => q,
-            Err(reason) => {
-                skipped.push(Skipped { id, reason });
-                holds.interrupt();
-                continue;
-            }
+        let Some((q_arm, q_head)) =
+            holds.pair(&rec, &sources, spec, *t, poses.len(), &id, &mut skipped)?
+        else {
+            continue;
         };
-        holds.push(
-            poses.len(),
-            *t,
-            q_arm.iter().chain(&q_head).copied().collect(),
-        );
         poses.push(PoseRecord {
             id: id.clone(),
             q_arms: Default::default(),
@@ -529,19 +521,11 @@ pub fn read_pose_bag(
                 ),
             ));
         }
-        let (q_arm, q_head) = match readings_at(&rec, &sources, &spec, *t)? {
-            Ok(q) => q,
-            Err(reason) => {
-                skipped.push(Skipped { id, reason });
-                holds.interrupt();
-                continue;
-            }
+        let Some((q_arm, q_head)) =
+            holds.pair(&rec, &sources, &spec, *t, rows.len(), &id, &mut skipped)?
+        else {
+            continue;
         };
-        holds.push(
-            rows.len(),
-            *t,
-            q_arm.iter().chain(&q_head).copied().collect(),
-        );
         rows.push(PoseRow {
             id,
             q_arm,
@@ -896,6 +880,36 @@ impl Holds {
     /// A frame that was not paired: the hold it interrupts ends.
     fn interrupt(&mut self) {
         self.open = false;
+    }
+
+    /// The readings of a frame at time `t` (see [`readings_at`]), which becomes paired frame
+    /// `index` of its hold; or None, the frame listed in `skipped` with the reason and the hold it
+    /// interrupts ended.
+    #[allow(clippy::too_many_arguments, clippy::type_complexity)]
+    fn pair(
+        &mut self,
+        rec: &Recorded,
+        sources: &[Source],
+        spec: &BagSpec,
+        t: f64,
+        index: usize,
+        id: &str,
+        skipped: &mut Vec<Skipped>,
+    ) -> Result<Option<(Vec<f64>, Vec<f64>)>, IoError> {
+        match readings_at(rec, sources, spec, t)? {
+            Ok((q_arm, q_head)) => {
+                self.push(index, t, q_arm.iter().chain(&q_head).copied().collect());
+                Ok(Some((q_arm, q_head)))
+            }
+            Err(reason) => {
+                skipped.push(Skipped {
+                    id: id.to_string(),
+                    reason,
+                });
+                self.interrupt();
+                Ok(None)
+            }
+        }
     }
 
     /// Paired frame `index` at time `t` with readings `q`.

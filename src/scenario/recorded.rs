@@ -643,12 +643,10 @@ pub fn judge_recorded(
         });
     }
     let metrics = recorded_metrics(s);
-    let view: Vec<(String, &'static str, &Stat, Worse)> = metrics
-        .iter()
-        .map(|(a, b, c, d)| (a.clone(), *b, c, *d))
-        .collect();
     match baseline {
-        Some(b) => out.extend(b.compare_metrics(&view, &rewrite_command(&suite.path))),
+        Some(b) => {
+            out.extend(b.compare_metrics(&borrowed(&metrics), &rewrite_command(&suite.path)))
+        }
         None => out.push(not_judged(
             Kind::Regression,
             "baseline".into(),
@@ -663,12 +661,18 @@ pub fn judge_recorded(
     out
 }
 
+/// The metrics in the form the baseline takes (the statistics borrowed).
+fn borrowed<'a>(
+    metrics: &'a [(String, &'static str, Stat, Worse)],
+) -> Vec<(String, &'static str, &'a Stat, Worse)> {
+    metrics
+        .iter()
+        .map(|(a, b, c, d)| (a.clone(), *b, c, *d))
+        .collect()
+}
+
 /// The baseline of a summary.
 pub fn recorded_baseline(s: &RecordedSummary, written_by: &str) -> Baseline {
     let metrics = recorded_metrics(s);
-    let view: Vec<(String, &'static str, &Stat, Worse)> = metrics
-        .iter()
-        .map(|(a, b, c, d)| (a.clone(), *b, c, *d))
-        .collect();
-    Baseline::from_metrics(&s.name, &[], &view, written_by)
+    Baseline::from_metrics(&s.name, &[], &borrowed(&metrics), written_by)
 }
