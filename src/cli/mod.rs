@@ -20,6 +20,7 @@ mod reregister;
 mod simulate;
 mod stereo;
 mod suite;
+mod view;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -100,6 +101,9 @@ enum Command {
     Stereo(stereo::StereoArgs),
     /// Fit one scale of a scenario's world (its error budget, or its truth) to one paper value.
     FitBudget(suite::FitBudgetArgs),
+    /// Write an MCAP file for Foxglove: per pose the rig's frames, the measured and predicted
+    /// targets before and after a calibration, and the depth clouds.
+    View(view::ViewArgs),
 }
 
 /// Parses `std::env::args`, runs the subcommand, prints errors, returns the exit code.
@@ -133,6 +137,7 @@ pub fn main() -> ExitCode {
         Command::ImportBag(a) => import_bag::run(a),
         Command::Plan(a) => plan::run(a),
         Command::Stereo(a) => stereo::run(a),
+        Command::View(a) => view::run(a),
     };
     match result {
         Ok(code) => code,

@@ -1,6 +1,7 @@
 //! Reports: the paper's table layouts, calibration summaries, and (in submodules) plots.
 
 pub mod figures;
+pub mod foxglove;
 pub mod plots;
 pub mod scenario;
 pub mod suite;
