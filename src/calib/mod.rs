@@ -37,6 +37,7 @@ pub mod pipeline;
 pub mod problem;
 pub mod reregister;
 pub mod result;
+pub mod sessions;
 mod so3;
 pub mod solve;
 pub mod units;

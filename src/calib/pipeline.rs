@@ -434,7 +434,7 @@ fn reported_angle(fp: &free::FreeParam, v: f64) -> f64 {
 }
 
 /// The calibrated parameters with every angle slot beyond half a turn wrapped into (-pi, pi].
-fn wrap_angles(robot: &Robot, mut params: Params) -> Params {
+pub(super) fn wrap_angles(robot: &Robot, mut params: Params) -> Params {
     for (k, info) in robot.rig.layout().iter().enumerate() {
         if info.kind == ParamKind::Angle && params[k].abs() > std::f64::consts::PI {
             params[k] = crate::robot::wrap_angle(params[k]);
@@ -444,7 +444,11 @@ fn wrap_angles(robot: &Robot, mut params: Params) -> Params {
 }
 
 /// Step 1: the start vector fits the rig, and every prior width is positive.
-fn check_inputs(robot: &Robot, start: &Params, opts: &CalibOptions) -> Result<(), CalibError> {
+pub(super) fn check_inputs(
+    robot: &Robot,
+    start: &Params,
+    opts: &CalibOptions,
+) -> Result<(), CalibError> {
     let rig = &robot.rig;
     if start.len() != rig.n_params() {
         return Err(CalibError::Option(format!(
@@ -472,7 +476,7 @@ fn check_inputs(robot: &Robot, start: &Params, opts: &CalibOptions) -> Result<()
 
 /// Step 2: the usable observations and the skipped ones; none usable is an error that says why
 /// the first was skipped.
-fn usable(
+pub(super) fn usable(
     robot: &Robot,
     obs: &[Observation],
 ) -> Result<(Vec<Observation>, Vec<Skipped>), CalibError> {
@@ -528,23 +532,23 @@ fn count_equations(
 
 /// What step 4 decided about the directions the data cannot identify.
 #[derive(Debug)]
-struct Handled {
+pub(super) struct Handled {
     /// The free set after fixing (unchanged unless fixing).
-    free: FreeSet,
+    pub(super) free: FreeSet,
     /// A regularising width per free variable (infinite: none).
-    reg_sigma: Vec<f64>,
+    pub(super) reg_sigma: Vec<f64>,
     /// Parameters fixed at their start values.
-    fixed: Vec<String>,
+    pub(super) fixed: Vec<String>,
     /// Parameters regularised toward their start values.
-    regularized: Vec<String>,
+    pub(super) regularized: Vec<String>,
     /// What the report says about it.
-    warning: Option<String>,
+    pub(super) warning: Option<String>,
 }
 
 /// Step 4: the unidentifiable directions fixed (one variable each), regularised, or kept, as the
 /// options say. With a prior, fixing becomes regularising at the prior's widths: the prior
 /// already constrains every direction.
-fn handle_unidentifiable(
+pub(super) fn handle_unidentifiable(
     robot: &Robot,
     free: FreeSet,
     identifiability: &Identifiability,

@@ -17,6 +17,7 @@ mod import_urdf;
 mod plan;
 mod progress;
 mod reregister;
+mod sessions;
 mod simulate;
 mod stereo;
 mod suite;
@@ -87,6 +88,9 @@ enum Command {
     /// Keep a calibration's kinematics, refit the camera and target frames on a session, and score
     /// each pose left out (leave-one-out re-registration).
     Reregister(reregister::ReregisterArgs),
+    /// Calibrate over several sessions: the kinematics shared, per session what it changes (the
+    /// target re-grasped, a joint's zero after a power cycle, the camera moved).
+    Sessions(sessions::SessionsArgs),
     /// Write a scenario's simulated datasets (joint logs, depth images, truth) to disk.
     Simulate(simulate::SimulateArgs),
     /// Find the calibration ball in a depth image (the paper's BallFinder, or the default).
@@ -130,6 +134,7 @@ pub fn main() -> ExitCode {
         Command::Calibrate(a) => calibrate::run(a),
         Command::Evaluate(a) => calibrate::run_evaluate(a),
         Command::Reregister(a) => reregister::run(a),
+        Command::Sessions(a) => sessions::run(a),
         Command::Simulate(a) => simulate::run(a),
         Command::FindBall(a) => find_ball::run(a),
         Command::FitBudget(a) => suite::run_fit_budget(a),
