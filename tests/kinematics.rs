@@ -298,7 +298,7 @@ fn check_jacobians(robot: &Robot, set: &str, n: usize, seed: u64) -> (usize, f64
         ] {
             let fq = |x: &[f64]| match chain {
                 ChainId::Arm(_) => rig.fixture_in_eye(&p, x, &qh).unwrap(),
-                ChainId::Head => rig.fixture_in_eye(&p, &qa, x).unwrap(),
+                ChainId::Head | ChainId::Torso => rig.fixture_in_eye(&p, &qa, x).unwrap(),
             };
             for k in 0..q.len() {
                 let num = central(&fq, q, k, h);

@@ -873,7 +873,7 @@ fn two_armed_data_files_calibrate_and_export() {
             let q: Vec<f64> = match c {
                 ChainId::Arm(a) if a == o.arm => o.q_arm.clone(),
                 ChainId::Arm(a) => vec![0.0; rig.joints(ChainId::Arm(a)).len()],
-                ChainId::Head => o.q_head.clone(),
+                ChainId::Head | ChainId::Torso => o.q_head.clone(),
             };
             cells.extend(q.iter().map(|v| format!("{v:.17e}")));
         }

@@ -103,6 +103,7 @@ fn worst_difference(c: &Case, f: [f64; 3], n: usize) -> f64 {
         name: None,
         more_arms: Vec::new(),
         arm_name: None,
+        torso_tip: None,
     };
     let path = urdf_path(c.file);
     let v = import_urdf(&path, &spec).unwrap_or_else(|e| panic!("{}: {e}", c.file));
@@ -223,6 +224,7 @@ fn the_panda_becomes_frankas_published_table() {
         name: None,
         more_arms: Vec::new(),
         arm_name: None,
+        torso_tip: None,
     };
     let v = import_urdf(&urdf_path("panda.urdf"), &spec).unwrap();
     let rows = &v["parameter_sets"]["nominal"]["arm"];
@@ -274,6 +276,7 @@ fn the_awkward_cases_follow_the_stated_conventions() {
         name: None,
         more_arms: Vec::new(),
         arm_name: None,
+        torso_tip: None,
     };
     let v = import_urdf(&urdf_path("synthetic.urdf"), &spec).unwrap();
     let rows = &v["parameter_sets"]["nominal"]["arm"];
@@ -495,6 +498,7 @@ fn baxter_imports_with_both_arms_and_the_head() {
         name: None,
         more_arms: vec![("left".into(), "left_hand_link".into())],
         arm_name: Some("right".into()),
+        torso_tip: None,
     };
     let path = urdf_path("baxter.urdf");
     let v = import_urdf(&path, &spec).unwrap();
@@ -700,6 +704,7 @@ fn the_calibrated_urdf_of_an_imported_robot_is_that_urdf_with_the_calibrated_ori
         name: None,
         more_arms: Vec::new(),
         arm_name: None,
+        torso_tip: None,
     };
     calibrated_urdf_round_trip(
         "panda.urdf",

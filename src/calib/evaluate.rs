@@ -27,6 +27,8 @@ pub fn check_observations(robot: &Robot, obs: &[Observation]) -> (Vec<Observatio
             Some(e.to_string())
         } else if let Err(e) = robot.rig.check(&p, ChainId::Head, &o.q_head) {
             Some(e.to_string())
+        } else if let Some(r) = torso_disagrees(robot, o) {
+            Some(r)
         } else if !o.measured.iter().all(|v| v.is_finite()) {
             Some("the measured position is not finite (no detection)".to_string())
         } else if o.measured.norm() > MAX_PLAUSIBLE_RANGE {
@@ -52,6 +54,27 @@ pub fn check_observations(robot: &Robot, obs: &[Observation]) -> (Vec<Observatio
         }
     }
     (good, skipped)
+}
+
+/// Why a pose's torso readings are not one torso's: a joint shared by the arm and the head (the
+/// torso's, leading both reading vectors) read differently in the two.
+fn torso_disagrees(robot: &Robot, o: &Observation) -> Option<String> {
+    use crate::robot::ChainId;
+    let rig = &robot.rig;
+    let n = rig
+        .n_torso(ChainId::Arm(o.arm))
+        .min(rig.n_torso(ChainId::Head));
+    let torso = rig.joints(ChainId::Torso);
+    (0..n).find_map(|k| {
+        let (a, h) = (o.q_arm[k], o.q_head[k]);
+        ((a - h).abs() > 1e-9 * (1.0 + a.abs())).then(|| {
+            format!(
+                "torso joint {} reads {a} in the arm's readings and {h} in the head's: one joint \
+                 has one reading",
+                torso[k].name
+            )
+        })
+    })
 }
 
 /// Per-pose distances between prediction and measurement with `params`, m.

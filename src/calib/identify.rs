@@ -272,6 +272,18 @@ pub fn analyse(robot: &Robot, free: &FreeSet, j: &DMatrix<f64>) -> Identifiabili
                      the frame takes it, the offset is fixed)",
                 );
             }
+            // A torso that carries the camera's chain and the seen arm moves both alike: what the
+            // eye sees of the target does not change, whatever the data.
+            let rig = &robot.rig;
+            let on_torso = matches!(rig.chain_of(free.params[c].root), Some(ChainId::Torso));
+            let carries_all = rig.on_torso(ChainId::Head)
+                && (0..rig.n_arms()).all(|k| rig.on_torso(ChainId::Arm(k)));
+            if on_torso && carries_all {
+                description.push_str(
+                    " (the torso carries the head and the arm: it moves the camera with the \
+                     target, so the eye cannot see it; a gauge, fixed)",
+                );
+            }
             let stereo_root = robot.rig.stereo_offset();
             if free.params[c].root == stereo_root && !terms.is_empty() {
                 description.push_str(

@@ -46,7 +46,7 @@ pub fn check_units(robot: &Robot, obs: &[Observation], source: Source) -> Result
     let mut fit_as_degrees = true;
     for o in obs {
         for (chain, q) in [(ChainId::Arm(o.arm), &o.q_arm), (ChainId::Head, &o.q_head)] {
-            for (j, &v) in rig.joints(chain).iter().zip(q.iter()) {
+            for (j, &v) in rig.readings(chain).iter().zip(q.iter()) {
                 if !v.is_finite() {
                     continue;
                 }

@@ -58,7 +58,10 @@ pub fn run(args: ExportArgs) -> CliResult {
         ));
     }
     if let Some(p) = &args.urdf {
-        match &robot.urdf {
+        // A torso's chain is not rewritten into its source URDF yet: such a robot is written as
+        // its own URDF, and the output says so.
+        let has_torso = !robot.rig.joints(crate::robot::ChainId::Torso).is_empty();
+        match robot.urdf.as_ref().filter(|_| !has_torso) {
             Some(src) => {
                 let from = crate::io::beside(&args.robot, &src.file);
                 let text = std::fs::read_to_string(&from).map_err(|e| {
@@ -88,8 +91,13 @@ pub fn run(args: ExportArgs) -> CliResult {
                 )?;
                 emit(&format!(
                     "wrote {} (URDF of the robot file's chains, offsets folded into the joint origins; \
-                     a robot file imported from a URDF (import-urdf) gets that URDF rewritten instead)\n",
-                    p.display()
+                     a robot file imported from a URDF (import-urdf) gets that URDF rewritten instead{})\n",
+                    p.display(),
+                    if has_torso && robot.urdf.is_some() {
+                        ", except one with a torso, as this one: its source URDF is not rewritten yet"
+                    } else {
+                        ""
+                    }
                 ))?;
             }
         }

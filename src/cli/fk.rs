@@ -80,7 +80,7 @@ fn joint_values(
     values: &[f64],
     deg: bool,
 ) -> anyhow::Result<Vec<f64>> {
-    let joints = robot.rig.joints(chain);
+    let joints = robot.rig.readings(chain);
     if values.len() != joints.len() {
         return Err(anyhow::Error::msg(format!(
             "the {} chain of {} has {} joints ({}) but {} values were given",
@@ -160,7 +160,7 @@ pub fn run(args: FkArgs) -> CliResult {
             let which = match (&args.fixture, robot.rig.n_arms()) {
                 (Some(name), _) => match chain_of(&robot, name)? {
                     ChainId::Arm(k) => k,
-                    ChainId::Head => {
+                    ChainId::Head | ChainId::Torso => {
                         return Err(anyhow::Error::msg("--fixture names an arm, not the head"))
                     }
                 },

@@ -35,7 +35,12 @@ pub struct ImportUrdfArgs {
     /// --fixture in its tip link.
     #[arg(long, value_delimiter = ',')]
     arms: Option<Vec<String>>,
-    /// The head (neck) chain's base link, fixed to --base.
+    /// A torso (a lift, a waist) from --base to this link: the arms whose tips and the head
+    /// whose base hang below it ride on it (their chains start there), and its readings lead
+    /// theirs.
+    #[arg(long)]
+    torso_tip: Option<String>,
+    /// The head (neck) chain's base link, fixed to --base (or to --torso-tip).
     #[arg(long, requires_all = ["head_tip", "camera_link"])]
     head_base: Option<String>,
     /// The head chain's last link.
@@ -142,6 +147,7 @@ pub fn run(args: ImportUrdfArgs) -> CliResult {
         fixture: [f[0], f[1], f[2]],
         radius: args.radius.unwrap_or(DEFAULT_RADIUS_M),
         name: args.name.clone(),
+        torso_tip: args.torso_tip.clone(),
     };
     let (mut v, worst) = import_urdf_checked(&args.urdf, &spec)?;
     if let Some(st) = &stereo {
@@ -207,6 +213,23 @@ pub fn run(args: ImportUrdfArgs) -> CliResult {
         })
         .collect::<Vec<_>>()
         .join("; ");
+    let rig = &robot.rig;
+    let torso = crate::robot::ChainId::Torso;
+    let arms = if rig.joints(torso).is_empty() {
+        arms
+    } else {
+        format!(
+            "torso {} joint(s) ({}) carrying {}; {arms}",
+            rig.joints(torso).len(),
+            names(torso),
+            rig.chains()
+                .into_iter()
+                .filter(|&c| rig.on_torso(c))
+                .map(|c| rig.chain_name(c).to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+    };
     emit(&format!(
         "wrote {}: {arms}, head {} joint(s){}\nchecked against the URDF's own chain on 50 configurations within the limits: largest difference {worst:.1e} m (at most {:.0e})\n",
         args.out.display(),

@@ -96,7 +96,7 @@ fn joint_names(robot: &Robot) -> Vec<(ChainId, String, JointKind)> {
         .flat_map(|&c| {
             robot
                 .rig
-                .joints(c)
+                .readings(c)
                 .iter()
                 .map(move |j| (c, j.name.clone(), j.kind))
         })
@@ -141,6 +141,8 @@ fn read_candidates(robot: &Robot, path: &PathBuf, deg: bool) -> anyhow::Result<V
             match chain {
                 ChainId::Arm(_) => c.q_arm.push(v),
                 ChainId::Head => c.q_head.push(v),
+                // Never a source: the torso's readings lead its chains'.
+                ChainId::Torso => {}
             }
         }
         out.push(c);

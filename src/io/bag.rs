@@ -561,12 +561,29 @@ pub fn write_pose_log(out: &Path, robot: &Robot, imp: &PoseImport) -> Result<(),
         .iter()
         .flat_map(|&c| robot.rig.joints(c).iter().map(|j| j.name.clone()))
         .collect();
+    let torso: Vec<String> = robot
+        .rig
+        .joints(ChainId::Torso)
+        .iter()
+        .map(|j| j.name.clone())
+        .collect();
+    let names: Vec<String> = torso.iter().cloned().chain(names).collect();
     let _ = writeln!(text, "id,{},x,y,z,qx,qy,qz,qw", names.join(","));
+    // The torso's readings once (they lead both chains' on it), then each chain's own.
+    let (nta, nth) = (
+        robot.rig.n_torso(ChainId::Arm(0)),
+        robot.rig.n_torso(ChainId::Head),
+    );
     for r in &imp.rows {
-        let q: Vec<String> = r
-            .q_arm
+        let torso_q = if nta > 0 {
+            &r.q_arm[..nta]
+        } else {
+            &r.q_head[..nth]
+        };
+        let q: Vec<String> = torso_q
             .iter()
-            .chain(&r.q_head)
+            .chain(&r.q_arm[nta..])
+            .chain(&r.q_head[nth..])
             .map(|v| format!("{v}"))
             .collect();
         let _ = writeln!(
@@ -765,7 +782,7 @@ fn joint_sources(rec: &Recorded, robot: &Robot, spec: &BagSpec) -> Result<Vec<So
     // Every robot joint from one of the topics.
     let mut out = Vec::new();
     for c in [ChainId::Arm(0), ChainId::Head] {
-        for j in robot.rig.joints(c) {
+        for j in robot.rig.readings(c) {
             let name = &j.name;
             let found = rec.joints.iter().find_map(|(t, v)| {
                 v[0].name
@@ -859,6 +876,8 @@ fn readings_at(
         match chain {
             ChainId::Arm(_) => q_arm.push(v),
             ChainId::Head => q_head.push(v),
+            // Never a source: the torso's readings lead its chains'.
+            ChainId::Torso => {}
         }
     }
     Ok(Ok((q_arm, q_head)))

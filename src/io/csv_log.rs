@@ -58,8 +58,14 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
     })?;
     let mut joint_cols = Vec::new();
     for chain in robot.rig.chains() {
-        let prefix = robot.rig.chain_name(chain).to_string();
-        for (k, j) in robot.rig.joints(chain).iter().enumerate() {
+        let nt = robot.rig.n_torso(chain);
+        for (k, j) in robot.rig.readings(chain).iter().enumerate() {
+            // A torso joint's column is the torso's (`torso1`), under each chain on it.
+            let (prefix, k) = if k < nt {
+                ("torso".to_string(), k)
+            } else {
+                (robot.rig.chain_name(chain).to_string(), k - nt)
+            };
             let col = find(&[j.name.clone(), format!("{prefix}{}", k + 1)]).ok_or_else(|| {
                 IoError::field(
                     path,
@@ -183,6 +189,8 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
                 ChainId::Arm(a) if a == arm => qa.push(num(c)? * scale),
                 ChainId::Arm(_) => {}
                 ChainId::Head => qh.push(num(c)? * scale),
+                // Never a source: the torso's readings lead its chains'.
+                ChainId::Torso => {}
             }
         }
         log.poses.push((id.clone(), qa.clone(), qh.clone()));

@@ -52,7 +52,7 @@ pub fn to_urdf(robot: &Robot, params: &Params, name: &str) -> String {
     // The robot file's own joint names, so that `/joint_states` drive the URDF; prefixed by the
     // chain only where two chains share a name.
     let all: Vec<&str> = rig
-        .chains()
+        .dh_chains()
         .into_iter()
         .flat_map(|c| rig.joints(c).iter().map(|j| j.name.as_str()))
         .collect();
@@ -67,24 +67,31 @@ pub fn to_urdf(robot: &Robot, params: &Params, name: &str) -> String {
         .iter()
         .all(|n| all.iter().filter(|m| *m == n).count() == 1 && !reserved(n));
     let chains: Vec<(ChainId, String, MountId, String)> = rig
-        .chains()
+        .dh_chains()
         .into_iter()
         .map(|c| {
             let prefix = rig.chain_name(c).to_string();
             let mid = match c {
                 ChainId::Arm(k) => MountId::Arm(k),
                 ChainId::Head => MountId::HeadMount,
+                ChainId::Torso => MountId::Torso,
             };
             (c, format!("{prefix}_base"), mid, prefix)
         })
         .collect();
+    // A chain on the torso is mounted on the torso's last link.
+    let torso_tip = format!("torso_link{}", rig.joints(ChainId::Torso).len());
     for (chain, base, mid, prefix) in &chains {
         let (chain, base, mid) = (*chain, base.as_str(), *mid);
         links.push(base.into());
         fixed(
             &mut s,
             &format!("{prefix}_mount"),
-            "body",
+            if rig.on_torso(chain) {
+                &torso_tip
+            } else {
+                "body"
+            },
             base,
             &mount(mid),
         );
@@ -152,6 +159,7 @@ pub fn to_urdf(robot: &Robot, params: &Params, name: &str) -> String {
                 );
                 links.push("camera_optical".into());
             }
+            ChainId::Torso => {}
         }
     }
     for l in &links {

@@ -47,6 +47,7 @@ fn dh_frames(robot: &Robot, params: &Params, chain: ChainId) -> Vec<Frame> {
     let mount = match chain {
         ChainId::Arm(k) => MountId::Arm(k),
         ChainId::Head => MountId::HeadMount,
+        ChainId::Torso => MountId::Torso,
     };
     let (xyz, rpy) = params.mount(rig, mount);
     let mut f = Frame::from_xyz_rpy(xyz, rpy);
@@ -136,6 +137,13 @@ pub fn rewrite_urdf(
 ) -> Result<Rewritten, String> {
     let urdf = urdf_rs::read_from_string(urdf_text).map_err(|e| format!("not a URDF: {e}"))?;
     let rig = &robot.rig;
+    if !rig.joints(ChainId::Torso).is_empty() {
+        return Err(
+            "rewriting the source URDF of a robot with a torso is not supported yet: write the \
+             calibrated model as its own URDF (io::urdf::to_urdf, what export --urdf does for it)"
+                .into(),
+        );
+    }
     let nominal = &robot.set(Some(&src.set)).map_err(|e| e.to_string())?.params;
     let zeros = |c: ChainId| vec![0.0; rig.joints(c).len()];
     let mut new: BTreeMap<String, Frame> = BTreeMap::new();

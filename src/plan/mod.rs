@@ -217,7 +217,7 @@ pub fn reject(
         if let Err(e) = rig.check(model, chain, q) {
             return Some(e.to_string());
         }
-        for (v, j) in q.iter().zip(rig.joints(chain)) {
+        for (v, j) in q.iter().zip(rig.readings(chain)) {
             if *v < j.lower || *v > j.upper {
                 return Some(format!(
                     "joint `{}` at {v:.4} is outside its limits [{:.4}, {:.4}]",

@@ -46,7 +46,7 @@ pub fn paper_table(robot: &Robot, params: &Params, std: Option<&BTreeMap<usize, 
     let rig = &robot.rig;
     let (lu, au) = unit_names(robot);
     let cols: Vec<(ChainId, usize, String)> = rig
-        .chains()
+        .dh_chains()
         .iter()
         .flat_map(|&c| {
             rig.joints(c)
@@ -125,7 +125,7 @@ pub fn paper_table_json(
     let rig = &robot.rig;
     let (lu, au) = unit_names(robot);
     let cols: Vec<(ChainId, usize)> = rig
-        .chains()
+        .dh_chains()
         .iter()
         .flat_map(|&c| (0..rig.joints(c).len()).map(move |l| (c, l)))
         .collect();

@@ -42,8 +42,9 @@ impl Rig {
         q_start: &[f64],
     ) -> Result<(Vec<f64>, f64), KinematicsError> {
         self.check(params, ChainId::Head, q_start)?;
-        let joints = self.joints(ChainId::Head);
-        let free: Vec<usize> = (0..joints.len())
+        // The torso a head rides on is not the neck's to move.
+        let joints = self.readings(ChainId::Head);
+        let free: Vec<usize> = (self.n_torso(ChainId::Head)..joints.len())
             .filter(|&j| joints[j].upper > joints[j].lower)
             .collect();
         let mut q = q_start.to_vec();

@@ -214,6 +214,8 @@ struct RawRobot {
     arms: Option<indexmap::IndexMap<String, RawArm>>,
     head: RawHead,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    torso: Option<RawTorso>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     fixture: Option<RawFixture>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     end_effector: Option<super::end_effector::RawEndEffector>,
@@ -225,6 +227,16 @@ struct RawRobot {
     calibration: RawCalibration,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     urdf: Option<super::urdf_import::UrdfSource>,
+}
+
+/// A torso: joints between the body frame and the chains it carries (`carries`: arm names and
+/// `head`), each of which is then mounted in the torso's last frame.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTorso {
+    joints: Vec<RawJoint>,
+    mount: RawMount,
+    carries: Vec<String>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -511,17 +523,47 @@ impl Robot {
             }
             Ok(out)
         };
+        let (torso, carries) = match &raw.torso {
+            None => (Vec::new(), Vec::new()),
+            Some(t) => {
+                let js = joints("torso", &t.joints)?;
+                if js.is_empty() {
+                    return Err(cx.invalid("torso.joints", "a torso needs at least one joint"));
+                }
+                for (i, c) in t.carries.iter().enumerate() {
+                    if c != "head" && !arms.iter().any(|a| &a.0 == c) {
+                        return Err(cx.invalid(
+                            format!("torso.carries[{i}]"),
+                            format!("`{c}` is not a chain of this robot: name arms and `head`"),
+                        ));
+                    }
+                }
+                (js, t.carries.clone())
+            }
+        };
         let mut chains = Vec::new();
         for (name, path, arm, _, _) in &arms {
             let js = joints(path, &arm.joints)?;
             if js.is_empty() {
                 return Err(cx.invalid(format!("{path}.joints"), "an arm needs at least one joint"));
             }
-            chains.push((name.clone(), js));
+            chains.push((name.clone(), js, carries.contains(name)));
         }
         let head = joints("head", &raw.head.joints)?;
-        let rig = Rig::with_arms(raw.name.clone(), chains, head)
-            .map_err(|m| cx.invalid(if named_arms { "arms" } else { "joints" }, m))?;
+        let head_on_torso = carries.iter().any(|c| c == "head");
+        let rig =
+            Rig::with_torso(raw.name.clone(), torso, chains, head, head_on_torso).map_err(|m| {
+                cx.invalid(
+                    if raw.torso.is_some() {
+                        "torso"
+                    } else if named_arms {
+                        "arms"
+                    } else {
+                        "joints"
+                    },
+                    m,
+                )
+            })?;
 
         // The nominal values every set starts from: mounts, camera, fixtures (DH rows come from the
         // sets).
@@ -532,6 +574,9 @@ impl Robot {
             .map(|(k, (_, path, arm, _, _))| (MountId::Arm(k), &arm.mount, format!("{path}.mount")))
             .collect();
         mounts.push((MountId::HeadMount, &raw.head.mount, "head.mount".into()));
+        if let Some(t) = &raw.torso {
+            mounts.push((MountId::Torso, &t.mount, "torso.mount".into()));
+        }
         mounts.push((MountId::Camera, &raw.head.camera, "head.camera".into()));
         for (mount, m, field) in &mounts {
             let o = rig.mount_offset(*mount);
@@ -663,10 +708,16 @@ impl Robot {
                 }
             }
         }
-        for j in &raw.head.joints {
+        let torso_joints = raw.torso.iter().flat_map(|t| &t.joints);
+        for j in raw.head.joints.iter().chain(torso_joints) {
             if let Some(n) = &j.note {
                 notes.joint_notes.insert(j.name.clone(), n.clone());
             }
+        }
+        if let Some(r) = raw.torso.as_ref().and_then(|t| t.mount.rationale.as_ref()) {
+            notes
+                .mount_rationale
+                .insert("torso_mount".to_string(), r.clone());
         }
         for (k, (_, _, arm, _, _)) in arms.iter().enumerate() {
             if let Some(r) = &arm.mount.rationale {
@@ -889,7 +940,7 @@ impl Robot {
                     base: None,
                     source: set.source.clone(),
                     rows: rig
-                        .chains()
+                        .dh_chains()
                         .into_iter()
                         .map(|c| (rig.chain_name(c).to_string(), rows(c)))
                         .collect(),
@@ -925,6 +976,16 @@ impl Robot {
                 mount: raw_mount(MountId::HeadMount),
                 camera: raw_mount(MountId::Camera),
             },
+            torso: (!rig.joints(ChainId::Torso).is_empty()).then(|| RawTorso {
+                joints: rig.joints(ChainId::Torso).iter().map(raw_joint).collect(),
+                mount: raw_mount(MountId::Torso),
+                carries: rig
+                    .chains()
+                    .into_iter()
+                    .filter(|&c| rig.on_torso(c))
+                    .map(|c| rig.chain_name(c).to_string())
+                    .collect(),
+            }),
             fixture: one_arm.then(|| raw_fixture(0)),
             end_effector: self.raw_notes.end_effector.clone(),
             stereo: self.stereo.map(|st| RawStereo {
@@ -1017,7 +1078,7 @@ fn resolve_sets(
                     format!("{field}.{key}"),
                     format!(
                         "`{key}` is not a chain of this robot; rows are given per chain: {}",
-                        rig.chains()
+                        rig.dh_chains()
                             .into_iter()
                             .map(|c| rig.chain_name(c).to_string())
                             .collect::<Vec<_>>()
@@ -1025,7 +1086,7 @@ fn resolve_sets(
                     ),
                 ));
             }
-            for chain in rig.chains() {
+            for chain in rig.dh_chains() {
                 let cname = rig.chain_name(chain);
                 let rows = set.rows.get(cname);
                 let n = rig.joints(chain).len();

@@ -91,8 +91,8 @@ impl Rig {
             params: Matrix3xX::zeros(self.n_params()),
             target_rotation: Matrix3::identity(),
             angular: Matrix3xX::zeros(self.n_params()),
-            arm: Matrix3xX::zeros(self.joints(ChainId::Arm(0)).len()),
-            head: Matrix3xX::zeros(self.joints(ChainId::Head).len()),
+            arm: Matrix3xX::zeros(self.readings(ChainId::Arm(0)).len()),
+            head: Matrix3xX::zeros(self.readings(ChainId::Head).len()),
             arm_axes: vec![(Vector3::zeros(), Vector3::zeros()); most],
             head_axes: vec![(Vector3::zeros(), Vector3::zeros()); self.head_steps.len()],
         }
@@ -121,7 +121,7 @@ impl Rig {
                 });
             }
         }
-        let joints = self.joints(chain);
+        let joints = self.readings(chain);
         if q.len() != joints.len() {
             return Err(KinematicsError::JointCount {
                 chain: self.chain_name(chain).to_string(),
@@ -540,6 +540,16 @@ impl Prepared<'_> {
         match chain {
             ChainId::Arm(k) => &self.rig.arms[k].steps,
             ChainId::Head => &self.rig.head_steps,
+            ChainId::Torso => &self.rig.torso_steps,
+        }
+    }
+
+    /// Where a chain's own DH steps start in its program: after its mount, and for a chain on
+    /// the torso after the torso's mount and links and its own mount.
+    fn own_dh_start(&self, chain: ChainId) -> usize {
+        match self.rig.n_torso(chain) {
+            0 => 6,
+            nt => 6 + 4 * nt + 6,
         }
     }
 
@@ -547,9 +557,11 @@ impl Prepared<'_> {
     pub fn chain_pose(&self, chain: ChainId, q: &[f64]) -> Result<Frame, KinematicsError> {
         self.rig.check_joints(chain, q)?;
         let q_cs = reading_trig(q);
-        // Only the DH links: no mount in front, no camera behind. A rare call: step by step.
+        // Only the chain's own DH links: no mount in front (nor the torso a chain rides on), no
+        // camera behind. A rare call: step by step.
         let n_links = self.rig.joints(chain).len();
-        let steps = &self.chain_steps(chain)[6..6 + 4 * n_links];
+        let start = self.own_dh_start(chain);
+        let steps = &self.chain_steps(chain)[start..start + 4 * n_links];
         let v = self.params.as_slice();
         let mut f = Frame::identity();
         for st in steps {
@@ -564,15 +576,17 @@ impl Prepared<'_> {
     }
 
     /// Every frame of a chain in the body frame: the mount frame, then the frame after each link
-    /// (`[M, M A_1, ..., M A_1 ... A_n]`, n + 1 frames).
+    /// (`[M, M A_1, ..., M A_1 ... A_n]`, n + 1 frames). For a chain on the torso the links are
+    /// the torso's and then its own (one frame per reading), its own mount within the first of
+    /// its own links' frames: `frames[j + 1]` is the frame joint `j` of its readings turns.
     pub fn link_frames(&self, chain: ChainId, q: &[f64]) -> Result<Vec<Frame>, KinematicsError> {
         self.rig.check_joints(chain, q)?;
         let q_cs = reading_trig(q);
         let n_links = self.rig.joints(chain).len();
-        let steps = &self.chain_steps(chain)[..6 + 4 * n_links];
+        let steps = &self.chain_steps(chain)[..self.own_dh_start(chain) + 4 * n_links];
         let v = self.params.as_slice();
         let mut f = Frame::identity();
-        let mut out = Vec::with_capacity(n_links + 1);
+        let mut out = Vec::with_capacity(q.len() + 1);
         for (k, st) in steps.iter().enumerate() {
             if st.joint.is_some() {
                 let (s, c) = v[st.param].sin_cos();
@@ -580,7 +594,15 @@ impl Prepared<'_> {
             } else {
                 f.apply(st.elem, v[st.param]);
             }
-            if k == 5 || (k > 5 && (k - 5) % 4 == 0) {
+            // A link ends with its theta screw; the first mount with its sixth step.
+            let ends_link = matches!(
+                self.rig.layout()[st.param].role,
+                super::model::ParamRole::Dh {
+                    field: super::model::DhField::Theta,
+                    ..
+                }
+            );
+            if k == 5 || ends_link {
                 out.push(f);
             }
         }
@@ -744,8 +766,8 @@ impl Prepared<'_> {
         {
             *jac = rig.jacobian_buffer();
         }
-        if joints && jac.arm.ncols() != rig.arms[arm].joints.len() {
-            jac.arm = Matrix3xX::zeros(rig.arms[arm].joints.len());
+        if joints && jac.arm.ncols() != rig.arms[arm].readings.len() {
+            jac.arm = Matrix3xX::zeros(rig.arms[arm].readings.len());
         }
         let v = self.params.as_slice();
         let hand = run_program(
@@ -771,6 +793,24 @@ impl Prepared<'_> {
         let fixture_frame = self.params.fixture_frame_of(rig, arm);
         jac.target_rotation = rt * hand.rot * fixture_frame.rot;
 
+        // The wanted columns start at zero: a slot in both programs (the torso's, under a chain
+        // on it and the head on it) gathers both chains' motion, which cancels when it carries
+        // both; the other arms' slots do not move this arm's fixture (not left from an earlier
+        // pose of theirs).
+        for (steps, want) in rig
+            .arms
+            .iter()
+            .zip(&mask.arms)
+            .map(|(a, m)| (&a.steps, m))
+            .chain(std::iter::once((&rig.head_steps, &mask.head)))
+        {
+            for (step, &w) in steps.iter().zip(want.iter()) {
+                if w {
+                    jac.params.set_column(step.param, &Vector3::zeros());
+                    jac.angular.set_column(step.param, &Vector3::zeros());
+                }
+            }
+        }
         // Arm screws move the fixture; head screws move the camera, i.e. the fixture by the opposite.
         for (sign, steps, want, axes, jq) in [
             (
@@ -797,24 +837,19 @@ impl Prepared<'_> {
                     Elementary::Rot(_) => (u.cross(&(p_body - o)), *u),
                 };
                 let col = (rt * d_body) * sign;
-                jac.params.set_column(step.param, &col);
-                jac.angular.set_column(step.param, &((rt * w_body) * sign));
+                let mut p = jac.params.column_mut(step.param);
+                p += col;
+                let mut a = jac.angular.column_mut(step.param);
+                a += (rt * w_body) * sign;
                 if let (true, Some(j)) = (joints, step.joint) {
                     jq.set_column(j, &col);
                 }
             }
         }
-        // The other arms' slots do not move this arm's fixture: their wanted columns are zero
-        // (not left from an earlier pose of theirs).
+        // The other arms' fixtures do not move this arm's either.
         for (other, chain) in rig.arms.iter().enumerate() {
             if other == arm {
                 continue;
-            }
-            for (step, &w) in chain.steps.iter().zip(&mask.arms[other]) {
-                if w {
-                    jac.params.set_column(step.param, &Vector3::zeros());
-                    jac.angular.set_column(step.param, &Vector3::zeros());
-                }
             }
             for k in 0..6 {
                 if mask.fixtures[other][k] {

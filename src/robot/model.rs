@@ -32,6 +32,10 @@ pub enum ChainId {
     Arm(usize),
     /// The head (neck): body -> last neck frame; the camera's optical frame hangs off it.
     Head,
+    /// The torso: the joints between the body frame and the chains it carries (a lift, a waist).
+    /// Its readings lead the reading vector of every chain that rides on it (see
+    /// [`Rig::readings`]); its DH slots are `torso.theta1`, ... and its base `torso_mount`.
+    Torso,
 }
 
 /// The four modified-DH parameters of a link, in the order of the paper's tables.
@@ -80,6 +84,8 @@ pub enum MountId {
     HeadMount,
     /// The (left) camera's optical frame in the head's last DH frame (OpenCV: x right, y down, z forward).
     Camera,
+    /// The torso's base frame in the body frame; a chain it carries is mounted in its last frame.
+    Torso,
 }
 
 /// The six mount components, in layout order.
@@ -168,6 +174,10 @@ pub(crate) struct Step {
 pub(crate) struct ArmChain {
     pub name: String,
     pub joints: Vec<Joint>,
+    /// The torso's joints then its own: what its reading vector holds.
+    pub readings: Vec<Joint>,
+    /// Whether it rides on the torso.
+    pub on_torso: bool,
     pub steps: Vec<Step>,
     pub fixture_offset: usize,
     pub mount_offset: usize,
@@ -189,6 +199,14 @@ pub struct Rig {
     name: String,
     pub(crate) arms: Vec<ArmChain>,
     head: Vec<Joint>,
+    /// The torso's joints then the head's, when the head rides on the torso.
+    head_readings: Vec<Joint>,
+    head_on_torso: bool,
+    torso: Vec<Joint>,
+    torso_dh_offset: usize,
+    torso_mount_offset: usize,
+    /// The torso's mount steps, then its DH steps.
+    pub(crate) torso_steps: Vec<Step>,
     layout: Vec<ParamInfo>,
     /// Head mount steps, the head's DH steps, then the camera steps.
     pub(crate) head_steps: Vec<Step>,
@@ -216,26 +234,64 @@ impl Rig {
         arms: Vec<(String, Vec<Joint>)>,
         head: Vec<Joint>,
     ) -> Result<Rig, String> {
+        let arms = arms.into_iter().map(|(n, j)| (n, j, false)).collect();
+        Rig::with_torso(name, Vec::new(), arms, head, false)
+    }
+
+    /// Builds a rig whose arms (those flagged) and head (if `head_on_torso`) ride on a torso of
+    /// `torso` joints: each such chain's program is the torso's mount and links, then its own
+    /// mount (in the torso's last frame) and links, and its reading vector holds the torso's
+    /// readings first. A torso that carries both the seen arm and the head cancels from what the
+    /// eye sees: every torso parameter is then a gauge (the calibration names and fixes them).
+    /// An empty torso is [`Rig::with_arms`].
+    ///
+    /// ```
+    /// # use handeye::robot::*;
+    /// let j = |n: &str| Joint { name: n.into(), kind: JointKind::Revolute, lower: -3.0, upper: 3.0 };
+    /// let lift = Joint { name: "lift".into(), kind: JointKind::Prismatic, lower: 0.0, upper: 0.35 };
+    /// let rig = Rig::with_torso("t", vec![lift], vec![("arm".into(), vec![j("a1")], true)],
+    ///                           vec![j("h1")], false).unwrap();
+    /// assert_eq!(rig.readings(ChainId::Arm(0)).len(), 2); // the lift, then a1
+    /// assert_eq!(rig.readings(ChainId::Head).len(), 1);   // the head stands on the body
+    /// assert!(rig.param_index("torso.d1").is_some() && rig.param_index("torso_mount.z").is_some());
+    /// ```
+    pub fn with_torso(
+        name: impl Into<String>,
+        torso: Vec<Joint>,
+        arms: Vec<(String, Vec<Joint>, bool)>,
+        head: Vec<Joint>,
+        head_on_torso: bool,
+    ) -> Result<Rig, String> {
         if arms.is_empty() {
             return Err("a rig needs at least one arm".into());
         }
         let mut seen = std::collections::BTreeSet::new();
         let mut arm_names = std::collections::BTreeSet::new();
-        for (an, _) in &arms {
+        for (an, _, _) in &arms {
             let ok = !an.is_empty()
                 && an.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
-                && !["head", "camera", "stereo", "fixture"].contains(&an.as_str());
+                && !["head", "camera", "stereo", "fixture", "torso"].contains(&an.as_str());
             if !ok {
                 return Err(format!(
                     "`{an}` cannot name an arm: use letters, digits and _, not head, camera, \
-                     stereo or fixture"
+                     stereo, fixture or torso"
                 ));
             }
             if !arm_names.insert(an.clone()) {
                 return Err(format!("arm name `{an}` is used twice"));
             }
         }
-        for j in arms.iter().flat_map(|(_, js)| js).chain(&head) {
+        if torso.is_empty() && (head_on_torso || arms.iter().any(|a| a.2)) {
+            return Err("a chain rides on the torso, but the torso has no joints".into());
+        }
+        if !torso.is_empty() && !head_on_torso && !arms.iter().any(|a| a.2) {
+            return Err("the torso carries no chain: say which chains ride on it".into());
+        }
+        for j in torso
+            .iter()
+            .chain(arms.iter().flat_map(|(_, js, _)| js))
+            .chain(&head)
+        {
             if j.name.trim().is_empty() {
                 return Err("a joint has an empty name".into());
             }
@@ -258,8 +314,9 @@ impl Rig {
             }
             start
         };
+        let torso_dh_offset = dh(&mut layout, "torso", ChainId::Torso, torso.len());
         let mut arm_dh = Vec::new();
-        for (k, (an, joints)) in arms.iter().enumerate() {
+        for (k, (an, joints, _)) in arms.iter().enumerate() {
             arm_dh.push(dh(&mut layout, an, ChainId::Arm(k), joints.len()));
         }
         let head_dh_offset = dh(&mut layout, "head", ChainId::Head, head.len());
@@ -278,14 +335,19 @@ impl Rig {
             }
             start
         };
+        let torso_mount_offset = if torso.is_empty() {
+            usize::MAX / 2
+        } else {
+            mount(&mut layout, "torso_mount", MountId::Torso)
+        };
         let mut arm_mount = Vec::new();
-        for (k, (an, _)) in arms.iter().enumerate() {
+        for (k, (an, _, _)) in arms.iter().enumerate() {
             arm_mount.push(mount(&mut layout, &format!("{an}_mount"), MountId::Arm(k)));
         }
         let head_mount_offset = mount(&mut layout, "head_mount", MountId::HeadMount);
         let camera_offset = mount(&mut layout, "camera", MountId::Camera);
         let mut arm_fixture = Vec::new();
-        for (arm, (an, _)) in arms.iter().enumerate() {
+        for (arm, (an, _, _)) in arms.iter().enumerate() {
             arm_fixture.push(layout.len());
             let prefix = if one {
                 "fixture".to_string()
@@ -316,14 +378,21 @@ impl Rig {
                 role: ParamRole::Stereo { k },
             });
         }
+        let with_torso = |own: &[Joint], on: bool| -> Vec<Joint> {
+            let lead = if on { &torso[..] } else { &[] };
+            lead.iter().chain(own).cloned().collect()
+        };
+        let head_readings = with_torso(&head, head_on_torso);
         let mut rig = Rig {
             name: name.into(),
             arms: arms
                 .into_iter()
                 .enumerate()
-                .map(|(k, (name, joints))| ArmChain {
+                .map(|(k, (name, joints, on_torso))| ArmChain {
                     name,
+                    readings: with_torso(&joints, on_torso),
                     joints,
+                    on_torso,
                     steps: Vec::new(),
                     fixture_offset: arm_fixture[k],
                     mount_offset: arm_mount[k],
@@ -331,6 +400,12 @@ impl Rig {
                 })
                 .collect(),
             head,
+            head_readings,
+            head_on_torso,
+            torso,
+            torso_dh_offset,
+            torso_mount_offset,
+            torso_steps: Vec::new(),
             layout,
             head_steps: Vec::new(),
             head_dh_offset,
@@ -339,13 +414,31 @@ impl Rig {
             stereo_offset,
             stereo_fb: f64::INFINITY,
         };
+        if !rig.torso.is_empty() {
+            rig.torso_steps = rig.mount_steps(MountId::Torso);
+            rig.torso_steps.extend(rig.dh_steps(ChainId::Torso, 0));
+        }
+        let nt = rig.torso.len();
         for k in 0..rig.arms.len() {
-            let mut steps = rig.mount_steps(MountId::Arm(k));
-            steps.extend(rig.dh_steps(ChainId::Arm(k)));
+            let on = rig.arms[k].on_torso;
+            let mut steps = if on {
+                rig.torso_steps.clone()
+            } else {
+                Vec::new()
+            };
+            steps.extend(rig.mount_steps(MountId::Arm(k)));
+            steps.extend(rig.dh_steps(ChainId::Arm(k), if on { nt } else { 0 }));
             rig.arms[k].steps = steps;
         }
-        rig.head_steps = rig.mount_steps(MountId::HeadMount);
-        rig.head_steps.extend(rig.dh_steps(ChainId::Head));
+        let on = rig.head_on_torso;
+        rig.head_steps = if on {
+            rig.torso_steps.clone()
+        } else {
+            Vec::new()
+        };
+        rig.head_steps.extend(rig.mount_steps(MountId::HeadMount));
+        rig.head_steps
+            .extend(rig.dh_steps(ChainId::Head, if on { nt } else { 0 }));
         rig.head_steps.extend(rig.mount_steps(MountId::Camera));
         Ok(rig)
     }
@@ -382,13 +475,16 @@ impl Rig {
             .collect()
     }
 
-    fn dh_steps(&self, chain: ChainId) -> Vec<Step> {
+    /// A chain's own DH steps; its joint readings start at `first_reading` of its reading vector
+    /// (after the torso's, for a chain that rides on it).
+    fn dh_steps(&self, chain: ChainId, first_reading: usize) -> Vec<Step> {
         let mut steps = Vec::new();
         for (link, joint) in self.joints(chain).iter().enumerate() {
             let p = |f| self.dh_index(chain, link, f);
+            let r = first_reading + link;
             let (on_theta, on_d) = match joint.kind {
-                JointKind::Revolute => (Some(link), None),
-                JointKind::Prismatic => (None, Some(link)),
+                JointKind::Revolute => (Some(r), None),
+                JointKind::Prismatic => (None, Some(r)),
             };
             steps.push(Step {
                 elem: Elementary::Trans(Axis::X),
@@ -431,11 +527,54 @@ impl Rig {
         c
     }
 
-    /// A chain's name: the arm's (`arm` in a one-arm rig, `right`, `left`, ...) or `head`.
+    /// Every chain with DH links of its own, for files and tables: the torso (if the rig has
+    /// one), then [`Rig::chains`].
+    pub fn dh_chains(&self) -> Vec<ChainId> {
+        let mut c = Vec::new();
+        if !self.torso.is_empty() {
+            c.push(ChainId::Torso);
+        }
+        c.extend(self.chains());
+        c
+    }
+
+    /// A chain's name: the arm's (`arm` in a one-arm rig, `right`, `left`, ...), `head` or
+    /// `torso`.
     pub fn chain_name(&self, chain: ChainId) -> &str {
         match chain {
             ChainId::Arm(k) => self.arms.get(k).map(|a| a.name.as_str()).unwrap_or("?"),
             ChainId::Head => "head",
+            ChainId::Torso => "torso",
+        }
+    }
+
+    /// Whether a chain rides on the torso (its readings start with the torso's).
+    pub fn on_torso(&self, chain: ChainId) -> bool {
+        match chain {
+            ChainId::Arm(k) => self.arms.get(k).is_some_and(|a| a.on_torso),
+            ChainId::Head => self.head_on_torso,
+            ChainId::Torso => false,
+        }
+    }
+
+    /// The torso readings that lead a chain's reading vector (0 for a chain not on the torso).
+    pub fn n_torso(&self, chain: ChainId) -> usize {
+        if self.on_torso(chain) {
+            self.torso.len()
+        } else {
+            0
+        }
+    }
+
+    /// The joints whose readings a chain's reading vector holds, in order: the torso's (if the
+    /// chain rides on it), then the chain's own ([`Rig::joints`]). Without a torso, the chain's
+    /// own. Every evaluation of a chain takes readings in this order; a joint shared by chains
+    /// (the torso's) has its reading in each, and the readings must agree.
+    pub fn readings(&self, chain: ChainId) -> &[Joint] {
+        match chain {
+            ChainId::Arm(k) => self.arms.get(k).map(|a| &a.readings[..]).unwrap_or(&[]),
+            ChainId::Head => &self.head_readings,
+            ChainId::Torso => &self.torso,
         }
     }
 
@@ -467,16 +606,20 @@ impl Rig {
     pub fn chain_by_name(&self, name: &str) -> Option<ChainId> {
         if name == "head" {
             Some(ChainId::Head)
+        } else if name == "torso" && !self.torso.is_empty() {
+            Some(ChainId::Torso)
         } else {
             self.arm_index(name).map(ChainId::Arm)
         }
     }
 
-    /// The joints of a chain, base to tip (empty for an arm the rig does not have).
+    /// The joints of a chain's own links, base to tip (empty for an arm the rig does not have):
+    /// a chain on the torso does not list the torso's (see [`Rig::readings`]).
     pub fn joints(&self, chain: ChainId) -> &[Joint] {
         match chain {
             ChainId::Arm(k) => self.arms.get(k).map(|a| &a.joints[..]).unwrap_or(&[]),
             ChainId::Head => &self.head,
+            ChainId::Torso => &self.torso,
         }
     }
 
@@ -506,6 +649,10 @@ impl Rig {
                 ..
             }
             | ParamRole::Fixture { arm: k, .. } => Some(ChainId::Arm(k)),
+            ParamRole::Mount {
+                mount: MountId::Torso,
+                ..
+            } => Some(ChainId::Torso),
             ParamRole::Mount { .. } => Some(ChainId::Head),
             ParamRole::Stereo { .. } => None,
         }
@@ -521,6 +668,7 @@ impl Rig {
                 .map(|a| a.dh_offset)
                 .unwrap_or(usize::MAX / 2),
             ChainId::Head => self.head_dh_offset,
+            ChainId::Torso => self.torso_dh_offset,
         };
         base + 4 * link + field_k
     }
@@ -535,12 +683,18 @@ impl Rig {
                 .unwrap_or(usize::MAX / 2),
             MountId::HeadMount => self.head_mount_offset,
             MountId::Camera => self.camera_offset,
+            MountId::Torso => self.torso_mount_offset,
         }
     }
 
-    /// Every mount: the arms' in order, the head's, the camera.
+    /// Every mount: the torso's (if the rig has one), the arms' in order, the head's, the camera.
     pub fn mounts(&self) -> Vec<MountId> {
-        let mut m: Vec<MountId> = (0..self.arms.len()).map(MountId::Arm).collect();
+        let mut m: Vec<MountId> = if self.torso.is_empty() {
+            Vec::new()
+        } else {
+            vec![MountId::Torso]
+        };
+        m.extend((0..self.arms.len()).map(MountId::Arm));
         m.push(MountId::HeadMount);
         m.push(MountId::Camera);
         m
@@ -552,6 +706,7 @@ impl Rig {
             MountId::Arm(k) => format!("{}_mount", self.chain_name(ChainId::Arm(k))),
             MountId::HeadMount => "head_mount".into(),
             MountId::Camera => "camera".into(),
+            MountId::Torso => "torso_mount".into(),
         }
     }
 

@@ -52,6 +52,9 @@ pub struct UrdfSpec {
     pub more_arms: Vec<(String, String)>,
     /// The first arm's name when there are several (default `arm`).
     pub arm_name: Option<String>,
+    /// A torso: the chain from `base` to this link (a lift, a waist). Every arm whose tip and a
+    /// head whose base hang below it ride on it, mounted in its last frame.
+    pub torso_tip: Option<String>,
 }
 
 impl UrdfSpec {
@@ -92,6 +95,9 @@ pub struct UrdfSource {
     pub head: Option<UrdfHead>,
     /// The parameter set whose kinematics equal the URDF's (the import's own).
     pub set: String,
+    /// The torso's last link, if the file has a torso from the URDF.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torso: Option<String>,
 }
 
 /// An arm of a [`UrdfSource`].
@@ -561,15 +567,28 @@ fn fk_difference(
     let mut worst: f64 = 0.0;
     for i in 0..n {
         let mut r = crate::base::rng::stream(7, "urdf-check", i as u64);
+        let mut value = |j: &super::Joint| {
+            if i == 0 {
+                0.0
+            } else {
+                r.random_range(j.lower..=j.upper)
+            }
+        };
+        // The torso's readings once, leading every chain on it.
+        let torso: Vec<(String, f64)> = rig
+            .joints(super::ChainId::Torso)
+            .iter()
+            .map(|j| (j.name.clone(), value(j)))
+            .collect();
         let mut draw = |chain| -> (Vec<f64>, BTreeMap<String, f64>) {
             let mut q = Vec::new();
-            let mut by_name = BTreeMap::new();
+            let mut by_name: BTreeMap<String, f64> = torso.iter().cloned().collect();
+            for (name, v) in &torso[..rig.n_torso(chain)] {
+                q.push(*v);
+                by_name.insert(name.clone(), *v);
+            }
             for j in rig.joints(chain) {
-                let v = if i == 0 {
-                    0.0
-                } else {
-                    r.random_range(j.lower..=j.upper)
-                };
+                let v = value(j);
                 q.push(v);
                 by_name.insert(j.name.clone(), v);
             }
@@ -595,9 +614,14 @@ fn fk_difference(
         let (qh, nh) = draw(super::ChainId::Head);
         if let Some(h) = &spec.head {
             let cam = rig.camera_pose(params, &qh).map_err(|e| e.to_string())?;
-            let head = fixed_between(urdf, &spec.base, &h.base)?
-                .compose(&urdf_link_pose(urdf, &h.base, &h.tip, &nh)?)
-                .compose(&fixed_between(urdf, &h.tip, &h.camera)?);
+            let head = if spec.torso_tip.is_some() {
+                // Through the torso's joints (their readings are in `nh`).
+                urdf_link_pose(urdf, &spec.base, &h.tip, &nh)?
+            } else {
+                fixed_between(urdf, &spec.base, &h.base)?
+                    .compose(&urdf_link_pose(urdf, &h.base, &h.tip, &nh)?)
+            }
+            .compose(&fixed_between(urdf, &h.tip, &h.camera)?);
             for p in [Vector3::zeros(), Vector3::x(), Vector3::y(), Vector3::z()] {
                 worst = worst.max((cam.transform_point(&p) - head.transform_point(&p)).norm());
             }
@@ -623,14 +647,48 @@ fn build(path: &Path, spec: &UrdfSpec) -> Result<Value, UrdfImportError> {
             spec.radius
         )));
     }
+    // A torso: its chain from the base, and for each chain below its tip, the torso's last DH
+    // frame to its tip link (a chain on it is mounted in that frame).
+    let torso = match &spec.torso_tip {
+        None => None,
+        Some(t) => {
+            let c = convert(&urdf, &spec.base, t).map_err(err)?;
+            if c.rows.is_empty() {
+                return Err(err(format!(
+                    "no moving joint between `{}` and the torso's tip `{t}`: nothing to call a torso",
+                    spec.base
+                )));
+            }
+            let last_to_tip = c.last.inverse().compose(&c.tip);
+            Some((t.clone(), c, last_to_tip))
+        }
+    };
+    let below_torso = |link: &str| {
+        torso
+            .as_ref()
+            .is_some_and(|(t, _, _)| path_down(&urdf, t, link).is_ok())
+    };
+    let mut carries = Vec::new();
     let mut arms = Vec::new();
     for (name, tip) in spec.arms() {
-        let arm = convert(&urdf, &spec.base, &tip).map_err(err)?;
+        let on = below_torso(&tip);
+        let from = match (&torso, on) {
+            (Some((t, _, _)), true) => t.clone(),
+            _ => spec.base.clone(),
+        };
+        let mut arm = convert(&urdf, &from, &tip).map_err(err)?;
         if arm.rows.is_empty() {
             return Err(err(format!(
-                "no moving joint between `{}` and `{tip}`: nothing to calibrate",
-                spec.base
+                "no moving joint between `{from}` and `{tip}`: nothing to calibrate"
             )));
+        }
+        if let (Some((_, _, last_to_tip)), true) = (&torso, on) {
+            arm.mount = last_to_tip.compose(&arm.mount);
+            carries.push(if spec.arms().len() == 1 {
+                "arm".to_string()
+            } else {
+                name.clone()
+            });
         }
         let ball = arm
             .last
@@ -662,7 +720,13 @@ fn build(path: &Path, spec: &UrdfSpec) -> Result<Value, UrdfImportError> {
             "no head chain".to_string(),
         ),
         Some(h) => {
-            let body_to_head_base = fixed_between(&urdf, &spec.base, &h.base).map_err(err)?;
+            let body_to_head_base = match &torso {
+                Some((t, _, last_to_tip)) if below_torso(&h.base) => {
+                    carries.push("head".to_string());
+                    last_to_tip.compose(&fixed_between(&urdf, t, &h.base).map_err(err)?)
+                }
+                _ => fixed_between(&urdf, &spec.base, &h.base).map_err(err)?,
+            };
             let head = convert(&urdf, &h.base, &h.tip).map_err(err)?;
             let tip_to_camera = fixed_between(&urdf, &h.tip, &h.camera).map_err(err)?;
             let camera_in_head_base = head.tip.compose(&tip_to_camera);
@@ -727,8 +791,23 @@ fn build(path: &Path, spec: &UrdfSpec) -> Result<Value, UrdfImportError> {
             camera: h.camera.clone(),
         }),
         set: "nominal".into(),
+        torso: spec.torso_tip.clone(),
     };
     v["urdf"] = serde_json::to_value(&source).expect("plain data");
+    if let Some((t, c, _)) = &torso {
+        if carries.is_empty() {
+            return Err(err(format!(
+                "the torso `{}` -> `{t}` carries no chain: no arm tip and no head base hangs below `{t}`",
+                spec.base
+            )));
+        }
+        v["torso"] = json!({
+            "mount": mount_json(&c.mount, &format!("Frame 0 of the torso chain `{}` -> `{t}` in the base link `{}`, from the URDF.", spec.base, spec.base)),
+            "joints": c.joints,
+            "carries": carries,
+        });
+        v["parameter_sets"]["nominal"]["torso"] = rows_json(&c.rows);
+    }
     if arms.len() == 1 {
         let (_, _, arm_json, fixture, rows) = arms.remove(0);
         v["arm"] = arm_json;

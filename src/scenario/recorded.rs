@@ -325,7 +325,7 @@ impl RecordedSuite {
 /// The slot a joint's offset lives in: theta of a revolute joint, d of a prismatic one.
 fn joint_slot(robot: &Robot, name: &str) -> Option<usize> {
     let rig = &robot.rig;
-    rig.chains().into_iter().find_map(|c| {
+    rig.dh_chains().into_iter().find_map(|c| {
         let k = rig.joints(c).iter().position(|j| j.name == name)?;
         let field = match rig.joints(c)[k].kind {
             JointKind::Revolute => DhField::Theta,

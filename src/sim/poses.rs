@@ -148,21 +148,25 @@ pub fn sample_candidate_arms<R: rand::Rng + ?Sized>(
     r: &mut R,
 ) -> Result<(Vec<Vec<f64>>, Vec<f64>), String> {
     let rig = &robot.rig;
+    let mut draw = |j: &crate::robot::Joint| {
+        if j.upper > j.lower {
+            r.random_range(j.lower..=j.upper)
+        } else {
+            j.lower
+        }
+    };
+    // The torso's readings first (none without a torso): one draw, in every chain it carries.
+    let q_torso: Vec<f64> = rig.joints(ChainId::Torso).iter().map(&mut draw).collect();
+    let lead = |c: ChainId| &q_torso[..rig.n_torso(c)];
     let q_arms: Vec<Vec<f64>> = (0..rig.n_arms())
         .map(|k| {
-            rig.joints(ChainId::Arm(k))
-                .iter()
-                .map(|j| {
-                    if j.upper > j.lower {
-                        r.random_range(j.lower..=j.upper)
-                    } else {
-                        j.lower
-                    }
-                })
-                .collect()
+            let c = ChainId::Arm(k);
+            let own: Vec<f64> = rig.joints(c).iter().map(&mut draw).collect();
+            lead(c).iter().copied().chain(own).collect()
         })
         .collect();
-    let heads = rig.joints(ChainId::Head);
+    let heads = rig.readings(ChainId::Head);
+    let nth = rig.n_torso(ChainId::Head);
     if heads.is_empty() {
         return Ok((q_arms, Vec::new()));
     }
@@ -172,14 +176,19 @@ pub fn sample_candidate_arms<R: rand::Rng + ?Sized>(
     let target = rig
         .fixture_in_body_of(model, target, q_target)
         .map_err(|e| e.to_string())?;
-    let start: Vec<f64> = heads
+    let start: Vec<f64> = lead(ChainId::Head)
         .iter()
-        .map(|j| 0.0f64.clamp(j.lower, j.upper))
+        .copied()
+        .chain(
+            rig.joints(ChainId::Head)
+                .iter()
+                .map(|j| 0.0f64.clamp(j.lower, j.upper)),
+        )
         .collect();
     let (mut q, _) = rig
         .aim_head(model, &target, &start)
         .map_err(|e| e.to_string())?;
-    for (v, j) in q.iter_mut().zip(heads) {
+    for (v, j) in q.iter_mut().zip(heads).skip(nth) {
         if j.upper > j.lower {
             let jitter = if opts.aim_jitter > 0.0 {
                 r.random_range(-opts.aim_jitter..=opts.aim_jitter)

@@ -379,7 +379,7 @@ impl Scene {
         // revolute link does not depend on its joint). Arms first, in order, then the head.
         let chains = rig.chains();
         for &chain in &chains {
-            let n = rig.joints(chain).len();
+            let n = rig.readings(chain).len();
             let zero = vec![0.0; n];
             let frames = prep.link_frames(chain, &zero).map_err(|e| e.to_string())?;
             for k in 1..frames.len() {
@@ -400,7 +400,7 @@ impl Scene {
         }
         let mut fixture_balls = Vec::new();
         for arm in 0..rig.n_arms() {
-            let n_arm = rig.joints(ChainId::Arm(arm)).len();
+            let n_arm = rig.readings(ChainId::Arm(arm)).len();
             let hand = Attach::Link(ChainId::Arm(arm), n_arm);
             // The end effector (hand frame): the hand or turret, the handle from the grip to the
             // ball, the guard around it, the ball.
@@ -592,8 +592,8 @@ impl Scene {
         // within the capsules' radius, the shoulder segment runs inside the chest, the hand holds the
         // fixture) never count as collisions.
         // (`update` puts every arm but arm 0 at zero readings too.)
-        let za = vec![0.0; rig.joints(ChainId::Arm(0)).len()];
-        let zh = vec![0.0; rig.joints(ChainId::Head).len()];
+        let za = vec![0.0; rig.readings(ChainId::Arm(0)).len()];
+        let zh = vec![0.0; rig.readings(ChainId::Head).len()];
         scene.update(robot, truth, &za, &zh, &Vector3::zeros())?;
         let mut allowed = scene.touching_pairs(&[]);
         // Each chain's links that have a shape, in order; an arm's last two hold its wrist.
@@ -644,7 +644,7 @@ impl Scene {
                 let same_arm = a.kind.arm().is_some() && a.kind.arm() == b.kind.arm();
                 let last_link = |k: ItemKind| match k {
                     ItemKind::Link(ChainId::Arm(arm), l) => {
-                        l == rig.joints(ChainId::Arm(arm)).len()
+                        l == rig.readings(ChainId::Arm(arm)).len()
                     }
                     _ => false,
                 };
@@ -689,7 +689,7 @@ impl Scene {
     ) -> Result<(), String> {
         let rig = &robot.rig;
         let zeros: Vec<Vec<f64>> = (1..rig.n_arms())
-            .map(|k| vec![0.0; rig.joints(ChainId::Arm(k)).len()])
+            .map(|k| vec![0.0; rig.readings(ChainId::Arm(k)).len()])
             .collect();
         let mut qs: Vec<&[f64]> = vec![q_arm];
         qs.extend(zeros.iter().map(|v| v.as_slice()));
@@ -734,6 +734,7 @@ impl Scene {
                 Attach::Body => None,
                 Attach::Link(ChainId::Arm(a), _) => Some(&arms[a]),
                 Attach::Link(ChainId::Head, _) => Some(&head),
+                Attach::Link(ChainId::Torso, _) => None,
             };
             let base = match (it.attach, frames) {
                 (Attach::Link(_, k), Some(f)) => f[k],
@@ -846,6 +847,7 @@ impl Scene {
         };
         match self.items[i].kind {
             ItemKind::Link(ChainId::Head, k) => format!("head link {k}"),
+            ItemKind::Link(ChainId::Torso, k) => format!("torso link {k}"),
             ItemKind::Link(ChainId::Arm(a), k) => {
                 let n = self.arm_names.get(a).map(String::as_str).unwrap_or("");
                 format!("{} link {k}", if n.is_empty() { "arm" } else { n })
