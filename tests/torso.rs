@@ -412,3 +412,21 @@ fn a_moving_lift_is_identified_beside_a_fixed_camera_and_a_gauge_under_a_riding_
         }
     }
 }
+
+/// The study `scenarios/studies/panda_on_a_lift.json`: the lift moving through the day, its zero
+/// 6 mm off, daily calibration at the noise floor on held-out poses, against its baseline.
+#[test]
+fn the_lift_study_passes_at_the_noise_floor() {
+    let out = handeye(&[
+        "suite",
+        "-q",
+        &root("scenarios/studies/panda_on_a_lift.json"),
+    ]);
+    assert_ok(&out);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("| theory | Daily / Daily, the lift with the arm / held_out | held-out whitened error / floor |"),
+        "{text}"
+    );
+    assert!(text.contains("all 1 scenario(s) pass"), "{text}");
+}
