@@ -265,7 +265,17 @@ fn a_session_too_small_for_its_own_variables_is_named_and_not_converged() {
     assert!(!cal.converged);
     let w = cal.warnings.join("\n");
     assert!(w.contains("cannot identify day2/"), "{w}");
-    assert!(cal.sessions[1].own.iter().any(|e| e.std.is_infinite()));
+    // Day 2 owns 9 variables (6 joint offsets, the ball's point) and has 6 rows: at least 3
+    // directions, and every variable they move, have no finite uncertainty.
+    let unseen = cal.sessions[1]
+        .own
+        .iter()
+        .filter(|e| e.std.is_infinite())
+        .count();
+    assert!(
+        unseen >= 3,
+        "{unseen} of day 2's variables without an uncertainty"
+    );
 }
 
 #[test]

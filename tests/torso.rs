@@ -122,6 +122,31 @@ fn the_jacobian_through_a_shared_torso_matches_finite_differences() {
                 );
             }
         }
+        // The masked path a calibration uses gives the same columns, none left from an earlier
+        // pose (the buffer is filled at another pose first).
+        let wanted: Vec<bool> = rig
+            .layout()
+            .iter()
+            .map(|i| i.name.starts_with("torso") || i.name == "arm.theta2" || i.name == "arm.d3")
+            .collect();
+        let mask = rig.step_mask(&wanted);
+        let prep = rig.prepare(&p).unwrap();
+        let mut other = rig.jacobian_buffer();
+        let qa2: Vec<f64> = qa.iter().map(|v| v * 0.5).collect();
+        let qh2: Vec<f64> = qh.iter().map(|v| v * 0.5).collect();
+        rig.fixture_in_eye_jacobian(&p, &qa2, &qh2, &mut other)
+            .unwrap();
+        let pose = rig.prepare_pose(&qa, &qh).unwrap();
+        prep.fixture_in_eye_jacobian_masked(&pose, &mask, &mut other);
+        for (k, w) in wanted.iter().enumerate() {
+            if *w {
+                assert!(
+                    (other.params.column(k) - jac.params.column(k)).norm() < 1e-12,
+                    "rides {rides}: masked column {}",
+                    rig.layout()[k].name
+                );
+            }
+        }
         // The lift's reading: in the arm's readings (and the head's): moving both together is
         // the sum of the two columns, zero when it carries both.
         let at = |dv: f64| {
@@ -429,4 +454,47 @@ fn the_lift_study_passes_at_the_noise_floor() {
         "{text}"
     );
     assert!(text.contains("all 1 scenario(s) pass"), "{text}");
+}
+
+/// The world's joint errors on a torso that carries the arm and the camera: one lift, one
+/// reading (the arm's and the head's copies agree, so the calibration keeps the pose), read
+/// exactly (the budget's degrees are the revolute joints'), and not bent by the arm's compliance.
+#[test]
+fn the_world_reads_a_shared_lift_once() {
+    let robot = panda_on_a_lift(true);
+    let truth = robot.params(None).unwrap();
+    let u = handeye::sim::unmodeled::Unmodeled {
+        joint_noise_deg: 0.6,
+        encoder_step_deg: 0.05,
+        compliance_deg_per_nm: 0.1,
+        link_mass_kg_per_m: 3.0,
+        payload_kg: 0.5,
+        ..Default::default()
+    };
+    let enc_arm = [0.173, 0.3, -0.4, 0.2, -1.9, 0.1, 1.4, 0.6];
+    let enc_head = [0.173];
+    let mut r = rand::rngs::StdRng::seed_from_u64(5);
+    for _ in 0..10 {
+        let t = handeye::sim::unmodeled::apply(&u, &robot, truth, &[&enc_arm], &enc_head, &mut r)
+            .unwrap();
+        assert_eq!(t.reading_arms[0][0], 0.173, "the lift reads its encoder");
+        assert_eq!(t.reading_head[0], t.reading_arms[0][0]);
+        assert_eq!(t.physical_head[0], t.physical_arms[0][0]);
+        assert_eq!(t.physical_arms[0][0], 0.173, "no compliance along the lift");
+        assert!(
+            t.reading_arms[0][1] != 0.3,
+            "the arm's joints are read with noise"
+        );
+        let obs = Observation {
+            id: "p".into(),
+            arm: 0,
+            q_arm: t.reading_arms[0].clone(),
+            q_head: t.reading_head.clone(),
+            measured: nalgebra::Vector3::new(0.0, 0.0, 1.0),
+            covariance: None,
+            radius: None,
+            rotation: None,
+        };
+        assert!(check_observations(&robot, &[obs]).1.is_empty());
+    }
 }

@@ -200,6 +200,16 @@ pub fn calibrate_sessions(
                 .into(),
         ));
     }
+    if matches!(
+        opts.unidentifiable,
+        super::Unidentifiable::Regularize { .. }
+    ) {
+        return Err(CalibError::Option(
+            "regularising unidentifiable directions is not supported over sessions: fix them \
+             (the default) or keep them"
+                .into(),
+        ));
+    }
     let mut seen = std::collections::BTreeSet::new();
     let mut good = Vec::with_capacity(sessions.len());
     for s in sessions {
@@ -264,7 +274,9 @@ pub fn calibrate_sessions(
     // over all sessions (the shared variable moves it in each): fixing the shared variable
     // removes exactly it, where fixing the own one would remove one per session (and with it what
     // the sessions tell apart: two grasps along a last joint's axis whose d is shared, say).
-    let index = |name: &str| free.params.iter().position(|p| p.name == name);
+    // The directions name variables as the free set describes them (a tied one with its
+    // followers).
+    let index = |name: &str| (0..free.len()).find(|&k| free.describe(robot, k) == name);
     let mut dependent = Vec::new();
     for (d, dir) in ident.dependent.iter().zip(&ident.null_directions) {
         let mut pick = *d;
@@ -288,6 +300,23 @@ pub fn calibrate_sessions(
     let handled = super::pipeline::handle_unidentifiable(robot, free, &ident, opts);
     let free = handled.free;
     let mut warnings: Vec<String> = handled.warning.into_iter().collect();
+    if opts.outlier_k.is_some() {
+        warnings.push("over sessions no pose is left out as an outlier".into());
+    }
+    if matches!(
+        opts.weighting,
+        super::Weighting::CovariancePlusModel {
+            model_sigma: None,
+            ..
+        }
+    ) {
+        warnings.push(
+            "over sessions the model error is not estimated: the poses are weighed by their own \
+             covariances (or the fallback sigma), and the uncertainties scaled by the variance \
+             factor"
+                .into(),
+        );
+    }
 
     // The search vector: the shared variables, then each session's own.
     let own: Vec<bool> = (0..free.len()).map(|i| per.owns(robot, &free, i)).collect();
@@ -454,14 +483,15 @@ fn stds(j: &DMatrix<f64>, s2: f64) -> (Vec<f64>, Vec<usize>) {
     let mut var = vec![0.0; n];
     for (k, &sv) in svd.singular_values.iter().enumerate() {
         if sv <= NULL_TOLERANCE * top || sv == 0.0 {
-            let (c, _) = vt.row(k).iter().enumerate().fold((0, 0.0), |a, (c, v)| {
-                if v.abs() > a.1 {
-                    (c, v.abs())
-                } else {
-                    a
-                }
-            });
-            unseen.push(c);
+            // Every variable the direction moves noticeably is undetermined, not only its largest.
+            let row = vt.row(k);
+            let most = row.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            unseen.extend(
+                row.iter()
+                    .enumerate()
+                    .filter(|(_, v)| v.abs() > 0.05 * most)
+                    .map(|(c, _)| c),
+            );
             continue;
         }
         for c in 0..n {

@@ -90,6 +90,13 @@ pub fn run(args: SessionsArgs) -> CliResult {
             .file_stem()
             .map(|s| s.to_string_lossy().to_string())
             .unwrap_or_else(|| path.display().to_string());
+        if name == "sessions" {
+            return Err(anyhow::Error::msg(format!(
+                "{}: a session cannot be named `sessions` (its result would be --out-dir's \
+                 sessions.json): rename the file",
+                path.display()
+            )));
+        }
         if names.contains(&name) {
             return Err(anyhow::Error::msg(format!(
                 "{}: two sessions are named `{name}` (sessions are named by their file's stem)",
@@ -165,11 +172,10 @@ pub fn run(args: SessionsArgs) -> CliResult {
         );
     }
     let unit = |name: &str, v: f64| {
-        let angle = name.contains(".theta")
-            || name.contains(".alpha")
-            || name.ends_with(".rx")
-            || name.ends_with(".ry")
-            || name.ends_with(".rz");
+        // A frame's rotation vector (`camera.rx`) is an angle; else the slot's own kind.
+        let angle = crate::calib::free::name_slots(&robot, name)
+            .first()
+            .is_some_and(|&k| robot.rig.layout()[k].kind == crate::robot::ParamKind::Angle);
         if angle {
             format!("{:.4} deg", v.to_degrees())
         } else {

@@ -88,7 +88,10 @@ pub fn run(args: ViewArgs) -> CliResult {
         .iter()
         .map(|o| {
             // A several-arm rig's observation ids are POSE:ARM.
-            let pose = o.id.split(':').next().unwrap_or(&o.id);
+            let pose = match o.id.rsplit_once(':') {
+                Some((pose, _)) if robot.rig.n_arms() > 1 => pose,
+                _ => &o.id,
+            };
             ViewPose {
                 obs: o,
                 cloud: clouds.get(pose).cloned(),

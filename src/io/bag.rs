@@ -561,10 +561,13 @@ pub fn write_pose_log(out: &Path, robot: &Robot, imp: &PoseImport) -> Result<(),
         .iter()
         .flat_map(|&c| robot.rig.joints(c).iter().map(|j| j.name.clone()))
         .collect();
+    // The torso's names where its readings lead arm 0's or the head's (where they are written).
+    let carried = robot.rig.n_torso(ChainId::Arm(0)) + robot.rig.n_torso(ChainId::Head) > 0;
     let torso: Vec<String> = robot
         .rig
         .joints(ChainId::Torso)
         .iter()
+        .filter(|_| carried)
         .map(|j| j.name.clone())
         .collect();
     let names: Vec<String> = torso.iter().cloned().chain(names).collect();

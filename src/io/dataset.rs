@@ -235,16 +235,30 @@ impl Dataset {
         super::write_json(&self.dir.join("dataset.json"), &self.index)
     }
 
-    /// Joint readings of a pose in SI.
-    pub fn joints_si(&self, p: &PoseRecord) -> (Vec<f64>, Vec<f64>) {
-        let s = match self.index.units.angle {
+    /// Joint readings of a pose in SI for arm 0 and the head of `robot`: a revolute joint's in
+    /// the index's angle unit, a prismatic one's (a lift's) in its length unit.
+    pub fn joints_si(&self, p: &PoseRecord, robot: &crate::robot::Robot) -> (Vec<f64>, Vec<f64>) {
+        use crate::robot::ChainId;
+        (
+            self.readings_si(&p.q_arm, robot.rig.readings(ChainId::Arm(0))),
+            self.readings_si(&p.q_head, robot.rig.readings(ChainId::Head)),
+        )
+    }
+
+    /// Readings in the index's units to SI, joint by joint (`joints` the chain's readings).
+    fn readings_si(&self, q: &[f64], joints: &[crate::robot::Joint]) -> Vec<f64> {
+        let angle = match self.index.units.angle {
             AngleUnit::Rad => 1.0,
             AngleUnit::Deg => std::f64::consts::PI / 180.0,
         };
-        (
-            p.q_arm.iter().map(|v| v * s).collect(),
-            p.q_head.iter().map(|v| v * s).collect(),
-        )
+        let length = self.index.units.length.to_si();
+        q.iter()
+            .enumerate()
+            .map(|(j, v)| match joints.get(j).map(|j| j.kind) {
+                Some(crate::robot::JointKind::Prismatic) => v * length,
+                _ => v * angle,
+            })
+            .collect()
     }
 
     /// A pose's readings in SI for `robot`: every arm's (in the robot's arm order) and the head's.
@@ -255,7 +269,7 @@ impl Dataset {
         p: &PoseRecord,
         robot: &crate::robot::Robot,
     ) -> Result<(Vec<Vec<f64>>, Vec<f64>), String> {
-        let (qa, qh) = self.joints_si(p);
+        let (qa, qh) = self.joints_si(p, robot);
         let rig = &robot.rig;
         if p.q_arms.is_empty() {
             if rig.n_arms() > 1 {
@@ -270,10 +284,6 @@ impl Dataset {
         if !p.q_arm.is_empty() {
             return Err(format!("pose {}: give `q_arm` or `q_arms`, not both", p.id));
         }
-        let s = match self.index.units.angle {
-            AngleUnit::Rad => 1.0,
-            AngleUnit::Deg => std::f64::consts::PI / 180.0,
-        };
         if let Some(k) = p.q_arms.keys().find(|k| rig.arm_index(k).is_none()) {
             return Err(format!(
                 "pose {}: q_arms.{k}: the robot has no arm `{k}`",
@@ -287,7 +297,7 @@ impl Dataset {
                 .q_arms
                 .get(name)
                 .ok_or_else(|| format!("pose {}: q_arms has no readings for arm `{name}`", p.id))?;
-            out.push(q.iter().map(|v| v * s).collect());
+            out.push(self.readings_si(q, rig.readings(crate::robot::ChainId::Arm(arm))));
         }
         Ok((out, qh))
     }

@@ -78,7 +78,7 @@ pub fn write_clouds(
         let Ok(map) = super::read_depth(&ds.path_of(rel)) else {
             continue;
         };
-        let (qa, qh) = ds.joints_si(p);
+        let (qa, qh) = ds.joints_si(p, robot);
         let mut markers = Vec::new();
         if let Some(c) = d.center_m {
             markers.push((nalgebra::Vector3::from(c), [230, 40, 40]));

@@ -677,7 +677,8 @@ impl Scene {
 
     /// Moves every part to the pose of the true robot at physical joint angles `q_arm`, `q_head`
     /// (the fixture shifted by `grasp_offset` in the hand frame), and refreshes collision
-    /// detection. A robot with several arms: arm 0 there, the others at zero readings (see
+    /// detection. A robot with several arms: arm 0 there, the others at zero readings of their
+    /// own joints (a torso they ride on where arm 0's or the head's readings put it; see
     /// [`Scene::update_arms`]).
     pub fn update(
         &mut self,
@@ -688,8 +689,21 @@ impl Scene {
         grasp_offset: &Vector3<f64>,
     ) -> Result<(), String> {
         let rig = &robot.rig;
+        // The others at zero readings of their own joints, on the torso where it is (one torso,
+        // one reading: arm 0's, or the head's).
+        let torso: &[f64] = match (rig.n_torso(ChainId::Arm(0)), rig.n_torso(ChainId::Head)) {
+            (0, 0) => &[],
+            (0, n) => &q_head[..n.min(q_head.len())],
+            (n, _) => &q_arm[..n.min(q_arm.len())],
+        };
         let zeros: Vec<Vec<f64>> = (1..rig.n_arms())
-            .map(|k| vec![0.0; rig.readings(ChainId::Arm(k)).len()])
+            .map(|k| {
+                let c = ChainId::Arm(k);
+                let lead = &torso[..rig.n_torso(c).min(torso.len())];
+                let mut q = lead.to_vec();
+                q.resize(rig.readings(c).len(), 0.0);
+                q
+            })
             .collect();
         let mut qs: Vec<&[f64]> = vec![q_arm];
         qs.extend(zeros.iter().map(|v| v.as_slice()));

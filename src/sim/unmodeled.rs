@@ -158,10 +158,26 @@ pub fn apply<R: Rng + ?Sized>(
     let mut physical_arms = Vec::with_capacity(enc_arms.len());
     let mut grasp_offsets = Vec::with_capacity(enc_arms.len());
     let mut reading_head = Vec::new();
+    let rig = &robot.rig;
+    // The budget is in degrees: a prismatic joint (a lift) reads its encoder exactly (the draw is
+    // made all the same, so that the streams stay those of the revolute joints).
+    let read_all = |chain: ChainId, enc: &[f64], r: &mut R| -> Vec<f64> {
+        let kinds = rig.readings(chain);
+        enc.iter()
+            .enumerate()
+            .map(|(j, &e)| {
+                let v = read(e, step, &noise, r);
+                match kinds.get(j).map(|k| k.kind) {
+                    Some(crate::robot::JointKind::Prismatic) => e,
+                    _ => v,
+                }
+            })
+            .collect()
+    };
     for (k, enc) in enc_arms.iter().enumerate() {
-        reading_arms.push(enc.iter().map(|&e| read(e, step, &noise, r)).collect());
+        reading_arms.push(read_all(ChainId::Arm(k), enc, r));
         if k == 0 {
-            reading_head = enc_head.iter().map(|&e| read(e, step, &noise, r)).collect();
+            reading_head = read_all(ChainId::Head, enc_head, r);
         }
         grasp_offsets.push(Vector3::new(
             grasp.sample(r),
@@ -172,17 +188,51 @@ pub fn apply<R: Rng + ?Sized>(
         let mut physical = enc.to_vec();
         if u.compliance_deg_per_nm > 0.0 {
             let deflection = gravity_deflection(u, robot, truth, k, enc)?;
-            for (q, d) in physical.iter_mut().zip(deflection) {
-                *q += d;
+            let kinds = rig.readings(ChainId::Arm(k));
+            for (j, (q, d)) in physical.iter_mut().zip(deflection).enumerate() {
+                // Compliance turns a revolute joint; a lift does not give along its axis.
+                if kinds.get(j).map(|k| k.kind) != Some(crate::robot::JointKind::Prismatic) {
+                    *q += d;
+                }
             }
         }
         physical_arms.push(physical);
+    }
+    let mut physical_head = enc_head.to_vec();
+    // One torso, one reading and one physical value: the first chain on it (arm 0, else the
+    // head) gives them to every other chain it carries.
+    let lead = |c: ChainId| rig.n_torso(c);
+    let from_arm = lead(ChainId::Arm(0)) > 0;
+    let nt = rig.joints(ChainId::Torso).len();
+    if nt > 0 {
+        let (read_t, phys_t): (Vec<f64>, Vec<f64>) = if from_arm {
+            (
+                reading_arms[0][..nt].to_vec(),
+                physical_arms[0][..nt].to_vec(),
+            )
+        } else if lead(ChainId::Head) > 0 {
+            (reading_head[..nt].to_vec(), physical_head[..nt].to_vec())
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        if !read_t.is_empty() {
+            for k in 0..reading_arms.len() {
+                if lead(ChainId::Arm(k)) > 0 {
+                    reading_arms[k][..nt].copy_from_slice(&read_t);
+                    physical_arms[k][..nt].copy_from_slice(&phys_t);
+                }
+            }
+            if lead(ChainId::Head) > 0 {
+                reading_head[..nt].copy_from_slice(&read_t);
+                physical_head[..nt].copy_from_slice(&phys_t);
+            }
+        }
     }
     Ok(PoseTruth {
         reading_arms,
         reading_head,
         physical_arms,
-        physical_head: enc_head.to_vec(),
+        physical_head,
         grasp_offsets,
     })
 }
