@@ -793,17 +793,23 @@ impl Prepared<'_> {
         let fixture_frame = self.params.fixture_frame_of(rig, arm);
         jac.target_rotation = rt * hand.rot * fixture_frame.rot;
 
-        // The wanted columns start at zero: a slot in both programs (the torso's, under a chain
-        // on it and the head on it) gathers both chains' motion, which cancels when it carries
-        // both; the other arms' slots do not move this arm's fixture (not left from an earlier
-        // pose of theirs).
-        for (steps, want) in rig
+        // With a torso, a slot is in several programs (the torso's, under a chain on it and the
+        // head on it): every wanted column starts at zero and each chain adds its motion, which
+        // cancels when the torso carries both. Without one, each slot is in one program: this
+        // arm's and the head's columns are set, the other arms' wanted ones zeroed (their slots do
+        // not move this arm's fixture; not left from an earlier pose of theirs).
+        let shared = !rig.torso_steps.is_empty();
+        for (k, (steps, want)) in rig
             .arms
             .iter()
             .zip(&mask.arms)
             .map(|(a, m)| (&a.steps, m))
             .chain(std::iter::once((&rig.head_steps, &mask.head)))
+            .enumerate()
         {
+            if !shared && (k == arm || k == rig.arms.len()) {
+                continue;
+            }
             for (step, &w) in steps.iter().zip(want.iter()) {
                 if w {
                     jac.params.set_column(step.param, &Vector3::zeros());
@@ -837,10 +843,16 @@ impl Prepared<'_> {
                     Elementary::Rot(_) => (u.cross(&(p_body - o)), *u),
                 };
                 let col = (rt * d_body) * sign;
-                let mut p = jac.params.column_mut(step.param);
-                p += col;
-                let mut a = jac.angular.column_mut(step.param);
-                a += (rt * w_body) * sign;
+                let turn = (rt * w_body) * sign;
+                if shared {
+                    let mut p = jac.params.column_mut(step.param);
+                    p += col;
+                    let mut a = jac.angular.column_mut(step.param);
+                    a += turn;
+                } else {
+                    jac.params.set_column(step.param, &col);
+                    jac.angular.set_column(step.param, &turn);
+                }
                 if let (true, Some(j)) = (joints, step.joint) {
                     jq.set_column(j, &col);
                 }
