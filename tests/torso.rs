@@ -33,6 +33,33 @@ fn panda_on_a_lift(camera_rides: bool) -> Robot {
     Robot::from_json(&v.to_string(), "panda on a lift").unwrap()
 }
 
+/// `import-urdf` of PAL's TIAGo from base_footprint with its torso lift (torso_lift_link)
+/// carrying the arm and the head, into `out`.
+fn import_tiago_with_torso(out: &std::path::Path) -> std::process::Output {
+    handeye(&[
+        "import-urdf",
+        &root("fixtures/urdf/tiago/tiago_48_hey5.urdf"),
+        "--base",
+        "base_footprint",
+        "--torso-tip",
+        "torso_lift_link",
+        "--tip",
+        "arm_7_link",
+        "--head-base",
+        "torso_lift_link",
+        "--head-tip",
+        "head_2_link",
+        "--camera-link",
+        "xtion_optical_frame",
+        "--fixture",
+        "0,0,0.1",
+        "--radius",
+        "0.02",
+        "--out",
+        out.to_str().unwrap(),
+    ])
+}
+
 #[test]
 fn a_chain_on_the_torso_is_the_torso_then_its_mount_then_its_links() {
     let robot = panda_on_a_lift(false);
@@ -177,28 +204,7 @@ fn the_jacobian_through_a_shared_torso_matches_finite_differences() {
 fn tiago_with_its_torso_equals_tiago_from_above_it() {
     let dir = tempdir("tiago");
     let out = dir.join("tiago_torso.json");
-    let run = handeye(&[
-        "import-urdf",
-        &root("fixtures/urdf/tiago/tiago_48_hey5.urdf"),
-        "--base",
-        "base_footprint",
-        "--torso-tip",
-        "torso_lift_link",
-        "--tip",
-        "arm_7_link",
-        "--head-base",
-        "torso_lift_link",
-        "--head-tip",
-        "head_2_link",
-        "--camera-link",
-        "xtion_optical_frame",
-        "--fixture",
-        "0,0,0.1",
-        "--radius",
-        "0.02",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let run = import_tiago_with_torso(&out);
     assert_ok(&run);
     let text = String::from_utf8_lossy(&run.stdout);
     assert!(
@@ -240,28 +246,7 @@ fn tiago_with_its_torso_equals_tiago_from_above_it() {
 fn the_torso_under_both_chains_is_a_named_gauge_on_tiagos_session() {
     let dir = tempdir("gauge");
     let out = dir.join("tiago_torso.json");
-    assert_ok(&handeye(&[
-        "import-urdf",
-        &root("fixtures/urdf/tiago/tiago_48_hey5.urdf"),
-        "--base",
-        "base_footprint",
-        "--torso-tip",
-        "torso_lift_link",
-        "--tip",
-        "arm_7_link",
-        "--head-base",
-        "torso_lift_link",
-        "--head-tip",
-        "head_2_link",
-        "--camera-link",
-        "xtion_optical_frame",
-        "--fixture",
-        "0,0,0.1",
-        "--radius",
-        "0.02",
-        "--out",
-        out.to_str().unwrap(),
-    ]));
+    assert_ok(&import_tiago_with_torso(&out));
     let torso = Robot::load(&out).unwrap();
     let above = Robot::load(root("robots/tiago_head_camera.json")).unwrap();
     let log = handeye::io::read_csv_log(

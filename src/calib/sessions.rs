@@ -341,6 +341,13 @@ pub fn calibrate_sessions(
             col
         })
         .collect();
+    // Each global column's session (None: shared) and free variable: what `columns` inverts.
+    let mut var_of = vec![(None, 0); n_global];
+    for (s, col) in columns.iter().enumerate() {
+        for (i, &c) in col.iter().enumerate() {
+            var_of[c] = (own[i].then_some(s), i);
+        }
+    }
     let problems: Vec<Problem> = good
         .iter()
         .map(|obs| problem(rig, start, &free, obs, opts, radii, opts.loss))
@@ -382,15 +389,11 @@ pub fn calibrate_sessions(
     let (r, j) = linearize(&rep.x, &mut buf);
 
     // Identifiability at the answer, and the uncertainties, from the stacked Jacobian.
-    let names: Vec<String> = (0..n_global)
-        .map(|c| {
-            if c < shared.len() {
-                free.params[shared[c]].name.clone()
-            } else {
-                let s = (c - shared.len()) / owned.len();
-                let k = (c - shared.len()) % owned.len();
-                format!("{}/{}", sessions[s].name, free.params[owned[k]].name)
-            }
+    let names: Vec<String> = var_of
+        .iter()
+        .map(|&(s, i)| match s {
+            None => free.params[i].name.clone(),
+            Some(s) => format!("{}/{}", sessions[s].name, free.params[i].name),
         })
         .collect();
     let dof = (n_rows - n_global).max(1) as f64;
@@ -407,13 +410,7 @@ pub fn calibrate_sessions(
         ));
     }
     let estimate = |c: usize| Estimate {
-        name: free.params[if c < shared.len() {
-            shared[c]
-        } else {
-            owned[(c - shared.len()) % owned.len()]
-        }]
-        .name
-        .clone(),
+        name: free.params[var_of[c].1].name.clone(),
         value: rep.x[c],
         std: std[c],
     };

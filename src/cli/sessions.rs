@@ -182,25 +182,19 @@ pub fn run(args: SessionsArgs) -> CliResult {
             format!("{:.2} mm", v * 1e3)
         }
     };
-    text += "\nshared (value +- sd):\n";
-    for e in &cal.shared {
-        text += &format!(
+    let line = |e: &crate::calib::sessions::Estimate| {
+        format!(
             "  {:<16} {} +- {}\n",
             e.name,
             unit(&e.name, e.value),
             unit(&e.name, e.std)
-        );
-    }
+        )
+    };
+    text += "\nshared (value +- sd):\n";
+    text.extend(cal.shared.iter().map(line));
     for s in &cal.sessions {
         text += &format!("{}'s own:\n", s.name);
-        for e in &s.own {
-            text += &format!(
-                "  {:<16} {} +- {}\n",
-                e.name,
-                unit(&e.name, e.value),
-                unit(&e.name, e.std)
-            );
-        }
+        text.extend(s.own.iter().map(line));
     }
     if !cal.fixed.is_empty() {
         text += &format!("fixed as gauges: {}\n", cal.fixed.join(", "));
