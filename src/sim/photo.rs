@@ -402,6 +402,7 @@ pub fn shoot(
     let n_sub = imaging.edge_samples;
     let sigma = imaging.noise_grey_levels;
     let (seed, frame, camera) = noise_key;
+    let shot_key = rng::mix(seed ^ frame.rotate_left(23) ^ camera.rotate_left(47));
     let mut data = vec![0u8; w * h];
     data.par_chunks_mut(w).enumerate().for_each_init(
         || (Vec::new(), Vec::new()),
@@ -432,10 +433,7 @@ pub fn shoot(
                 };
                 // Sensor noise keyed by the pixel of the full image.
                 let (gu, gv) = ((u + crop.u0) as u64, (v + crop.v0) as u64);
-                let bits = rng::mix(
-                    rng::mix(seed ^ frame.rotate_left(23) ^ camera.rotate_left(47))
-                        ^ (gv << 20 | gu),
-                );
+                let bits = rng::mix(shot_key ^ (gv << 20 | gu));
                 let irwin_hall = (0..4)
                     .map(|j| ((bits >> (16 * j)) & 0xFFFF) as f64 / 65536.0)
                     .sum::<f64>()

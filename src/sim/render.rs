@@ -494,6 +494,9 @@ pub(crate) struct View<'s> {
     rot: Vec<Matrix3<f64>>,
     /// Per collider: a closed-form cast from the camera's origin, where there is one.
     fast: Vec<FastCast>,
+    /// Per collider: a ball's or a capsule's radius (NaN for other shapes), read once here rather
+    /// than through the shape's type at every pixel.
+    radius: Vec<f64>,
 }
 
 /// A single ray's cast against one collider from the camera's origin.
@@ -622,8 +625,19 @@ impl<'s> View<'s> {
                 }
             })
             .collect();
+        let radius = colliders
+            .iter()
+            .map(|co| {
+                let sh = co.shape();
+                sh.as_ball()
+                    .map(|b| b.radius)
+                    .or_else(|| sh.as_capsule().map(|c| c.radius))
+                    .unwrap_or(f64::NAN)
+            })
+            .collect();
         View {
             fast,
+            radius,
             k: *k,
             colliders,
             kinds,
@@ -776,12 +790,12 @@ impl<'s> View<'s> {
         let p = o + (m * dc) * t;
         // A ball's and a capsule's normal from the point on the surface over the radius (no
         // square root: the point is on the surface to rounding); others by their rule.
-        let shape = self.colliders[i].shape();
-        let n = match (&self.normals[i], shape.as_ball(), shape.as_capsule()) {
-            (NormalRule::Ball, Some(b), _) => Some(p / b.radius),
-            (NormalRule::Capsule(a, ab, inv), _, Some(c)) => {
+        // (The rules Ball and Capsule are given to balls and capsules only.)
+        let n = match &self.normals[i] {
+            NormalRule::Ball => Some(p / self.radius[i]),
+            NormalRule::Capsule(a, ab, inv) => {
                 let s = ((p - a).dot(ab) * inv).clamp(0.0, 1.0);
-                Some((p - (a + ab * s)) / c.radius)
+                Some((p - (a + ab * s)) / self.radius[i])
             }
             _ => self.normal(i, dc, t),
         };

@@ -232,8 +232,8 @@ struct CostRow {
     /// Right, reversed (index `w - 1 - x`): the value, and the minimum and maximum over its
     /// half-pixel neighbourhood.
     right: [Vec<i16>; 2],
-    right_lo: Vec<i16>,
-    right_hi: Vec<i16>,
+    right_lo: [Vec<i16>; 2],
+    right_hi: [Vec<i16>; 2],
 }
 
 /// The clipped, shifted horizontal Sobel derivative of row `y` (borders: the shift alone).
@@ -262,8 +262,8 @@ impl CostRow {
         CostRow {
             left: [vec![0; w], vec![0; w]],
             right: [vec![0; w], vec![0; w]],
-            right_lo: vec![0; w],
-            right_hi: vec![0; w],
+            right_lo: [vec![0; w], vec![0; w]],
+            right_hi: [vec![0; w], vec![0; w]],
         }
     }
 
@@ -285,9 +285,9 @@ impl CostRow {
         let dn = (e.max_d - e.min_d) as usize;
         derivative(left, y, e.ftzero, &mut self.left[0]);
         let mut rd = std::mem::take(&mut self.right[0]);
-        derivative(right, y, e.ftzero, &mut self.right_lo);
+        derivative(right, y, e.ftzero, &mut self.right_lo[0]);
         for x in 0..w {
-            rd[w - 1 - x] = self.right_lo[x];
+            rd[w - 1 - x] = self.right_lo[0][x];
         }
         self.right[0] = rd;
         // The intensity channel (the borders carry the derivative's shift, as in OpenCV).
@@ -297,35 +297,54 @@ impl CostRow {
             self.left[1][x] = if border { e.ftzero } else { lrow[x] as i16 };
             self.right[1][w - 1 - x] = if border { e.ftzero } else { rrow[x] as i16 };
         }
-        cost.fill(0);
+        // Each channel's right-image interval (the minimum and maximum over each pixel's
+        // half-pixel neighbourhood), then both channels' costs in one pass over the row's costs.
         for c in 0..2 {
-            let shift = if c == 0 { 0 } else { 2 };
             let p2 = &self.right[c];
+            let (lo, hi) = (&mut self.right_lo[c], &mut self.right_hi[c]);
             for x in 0..w {
                 let v = p2[x];
                 let vl = if x > 0 { (v + p2[x - 1]) / 2 } else { v };
                 let vr = if x + 1 < w { (v + p2[x + 1]) / 2 } else { v };
-                self.right_lo[x] = vl.min(vr).min(v);
-                self.right_hi[x] = vl.max(vr).max(v);
+                lo[x] = vl.min(vr).min(v);
+                hi[x] = vl.max(vr).max(v);
             }
-            let p1 = &self.left[c];
-            for x in min_x1..max_x1 {
-                let u = p1[x];
-                let ul = if x > 0 { (u + p1[x - 1]) / 2 } else { u };
-                let ur = if x + 1 < w { (u + p1[x + 1]) / 2 } else { u };
-                let u0 = ul.min(ur).min(u);
-                let u1 = ul.max(ur).max(u);
-                // Right pixel x - d sits at reversed index w - 1 - x + d.
-                let base = (w as i32 - 1 - x as i32 + e.min_d) as usize;
-                let v = &p2[base..base + dn];
-                let v0 = &self.right_lo[base..base + dn];
-                let v1 = &self.right_hi[base..base + dn];
-                let out = &mut cost[(x - min_x1) * dn..(x - min_x1 + 1) * dn];
-                for (((o, &v), &v0), &v1) in out.iter_mut().zip(v).zip(v0).zip(v1) {
-                    let c0 = (u - v1).max(v0 - u).max(0);
-                    let c1 = (v - u1).max(u0 - v).max(0);
-                    *o += c0.min(c1) >> shift;
-                }
+        }
+        // A left pixel's value and its interval.
+        let interval = |p1: &[i16], x: usize| {
+            let u = p1[x];
+            let ul = if x > 0 { (u + p1[x - 1]) / 2 } else { u };
+            let ur = if x + 1 < w { (u + p1[x + 1]) / 2 } else { u };
+            (u, ul.min(ur).min(u), ul.max(ur).max(u))
+        };
+        for x in min_x1..max_x1 {
+            let (ua, ua0, ua1) = interval(&self.left[0], x);
+            let (ub, ub0, ub1) = interval(&self.left[1], x);
+            // Right pixel x - d sits at reversed index w - 1 - x + d.
+            let base = (w as i32 - 1 - x as i32 + e.min_d) as usize;
+            let r = base..base + dn;
+            let (va, va0, va1) = (
+                &self.right[0][r.clone()],
+                &self.right_lo[0][r.clone()],
+                &self.right_hi[0][r.clone()],
+            );
+            let (vb, vb0, vb1) = (
+                &self.right[1][r.clone()],
+                &self.right_lo[1][r.clone()],
+                &self.right_hi[1][r],
+            );
+            let out = &mut cost[(x - min_x1) * dn..(x - min_x1 + 1) * dn];
+            for i in 0..dn {
+                // The derivative's term in full, the intensity's divided by 4.
+                let ca = (ua - va1[i])
+                    .max(va0[i] - ua)
+                    .max(0)
+                    .min((va[i] - ua1).max(ua0 - va[i]).max(0));
+                let cb = (ub - vb1[i])
+                    .max(vb0[i] - ub)
+                    .max(0)
+                    .min((vb[i] - ub1).max(ub0 - vb[i]).max(0));
+                out[i] = ca + (cb >> 2);
             }
         }
     }
@@ -441,6 +460,36 @@ fn raw_avx2(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
     raw_impl(left, right, params)
 }
 
+/// The horizontal block sums of one row's pixel costs `pix` (`dn` per column) into `slot`, the
+/// borders replicated. A function, not a closure, so that it is inlined into each instruction
+/// set's entry (a closure does not take on its enclosing function's target features: as one, the
+/// cost and these sums ran in 8-lane SSE2 inside the AVX2 entry).
+#[inline(always)]
+fn horizontal_sums(pix: &[i16], slot: &mut [i16], dn: usize, half: usize) {
+    let width1 = slot.len() / dn;
+    let last = width1 - 1;
+    let at = |x: usize| x.min(last) * dn;
+    let (first, rest) = slot.split_at_mut(dn);
+    for i in 0..dn {
+        let mut s = pix[i] as i32 * (half as i32 + 1);
+        for j in 1..=half {
+            s += pix[at(j) + i] as i32;
+        }
+        first[i] = s as i16;
+    }
+    let mut prev: &[i16] = first;
+    for (x, cur) in rest.chunks_exact_mut(dn).enumerate() {
+        let x = x + 1;
+        let add = &pix[at(x + half)..at(x + half) + dn];
+        let from = if x > half { x - half - 1 } else { 0 };
+        let sub = &pix[at(from)..at(from) + dn];
+        for (((o, &p), &a), &b) in cur.iter_mut().zip(prev).zip(add).zip(sub) {
+            *o = p.wrapping_add(a).wrapping_sub(b);
+        }
+        prev = cur;
+    }
+}
+
 /// [`raw_disparity`]'s body, inlined into each instruction set's entry.
 #[inline(always)]
 fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Disparity {
@@ -469,31 +518,16 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
     let mut pix = vec![0i16; width1 * dn];
     let mut ring = vec![0i16; nrows * width1 * dn];
     let mut cost_row = CostRow::new(w);
-    let mut hsum_row = |k: usize, ring: &mut [i16], pix: &mut [i16]| {
-        cost_row.compute(left, right, k, &e, min_x1, max_x1, pix);
-        let slot = &mut ring[(k % nrows) * width1 * dn..(k % nrows + 1) * width1 * dn];
-        let last = width1 - 1;
-        let at = |x: usize| x.min(last) * dn;
-        let (first, rest) = slot.split_at_mut(dn);
-        for i in 0..dn {
-            let mut s = pix[i] as i32 * (e.half as i32 + 1);
-            for j in 1..=e.half {
-                s += pix[at(j) + i] as i32;
-            }
-            first[i] = s as i16;
-        }
-        let mut prev: &[i16] = first;
-        for (x, cur) in rest.chunks_exact_mut(dn).enumerate() {
-            let x = x + 1;
-            let add = &pix[at(x + e.half)..at(x + e.half) + dn];
-            let from = if x > e.half { x - e.half - 1 } else { 0 };
-            let sub = &pix[at(from)..at(from) + dn];
-            for (((o, &p), &a), &b) in cur.iter_mut().zip(prev).zip(add).zip(sub) {
-                *o = p.wrapping_add(a).wrapping_sub(b);
-            }
-            prev = cur;
-        }
-    };
+    // Row k's pixel costs, then their horizontal sums into its slot of the ring (no closure: see
+    // horizontal_sums).
+    macro_rules! hsum_row {
+        ($k:expr) => {{
+            let k = $k;
+            cost_row.compute(left, right, k, &e, min_x1, max_x1, &mut pix);
+            let slot = &mut ring[(k % nrows) * width1 * dn..(k % nrows + 1) * width1 * dn];
+            horizontal_sums(&pix, slot, dn, e.half);
+        }};
+    }
     let mut c = vec![p2; width1 * dn];
 
     // Paths: slots x + 1 for x in [0, width1), borders 0 and width1 + 1 (zero costs, zero minima).
@@ -528,7 +562,7 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
         if y == 0 {
             for k in 0..=e.half {
                 if k < h {
-                    hsum_row(k, &mut ring, &mut pix);
+                    hsum_row!(k);
                 }
                 let src = (k.min(h - 1) % nrows) * width1 * dn;
                 let scale = if k == 0 { e.half as i16 + 1 } else { 1 };
@@ -539,7 +573,7 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
         } else {
             let k = y + e.half;
             if k < h {
-                hsum_row(k, &mut ring, &mut pix);
+                hsum_row!(k);
             }
             let add = (k.min(h - 1) % nrows) * width1 * dn;
             let sub = ((y as i64 - e.half as i64 - 1).max(0) as usize % nrows) * width1 * dn;
@@ -548,7 +582,7 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
                 *ci = ci.wrapping_add(a).wrapping_sub(b);
             }
         }
-        s.fill(0);
+        // (forward4 writes every S of the row: no clearing.)
 
         // Forward: left to right, and the three paths from the row above.
         let [c1, c2, c3] = &mut cur123;
