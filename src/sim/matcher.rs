@@ -213,10 +213,13 @@ const CULL_ROW_STRIDE: usize = 2;
 
 /// Pixels beyond the block's margin kept around what the finder can use, for the matcher's paths
 /// to run in (they start afresh at a crop's edge) and its speckle filter to see the regions it
-/// judges (a region cut by the edge looks smaller). 24 px: on 40 of Table 1's frames the finder's
-/// largest move against the whole image is 0.43 mm at 8, 24 and 48 px alike (one frame), its
-/// median 0.005 mm; `tests/stereo_world.rs` holds it to the whole image.
-pub const CULL_RUN_IN_PX: i64 = 24;
+/// judges (a region cut by the edge looks smaller). 8 px: on 40 of Table 1's day-1 frames
+/// (`the_culled_crop_matches_as_the_whole_image_does` in `tests/stereo_world.rs`, which holds it to
+/// the whole image) the finder's centre moves against the whole image by 0.005 mm median, 0.53 mm
+/// at most, RMS 0.085 mm against the finder's own RMS error of 1.19 mm (0.5 % of its error
+/// variance; the test allows 1 %); at 16 px 0.034 mm RMS, at 24 px 0.023 mm, for 13 % and 24 %
+/// more pixels to render and match.
+pub const CULL_RUN_IN_PX: i64 = 8;
 
 /// The region [`roi`] gives, cut to where the finder can use the depth: the rectangle of the
 /// pixels whose point (the scene as the left camera `cam` truly sees it) lies within a seed's
