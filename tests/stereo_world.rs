@@ -1188,3 +1188,31 @@ fn the_culled_crop_matches_as_the_whole_image_does() {
     assert!(rms(&moves) <= 0.1 * rms(&errors));
     assert!(along.abs() <= 0.05e-3);
 }
+
+/// The world's own frames (generated with depth: the images are rendered without what each pixel
+/// truly sees, which only checks keep) are the frames `matched_frames` renders with it: the same
+/// depth maps bit for bit, on four of Table 1's day-1 poses. Fails if the two paths render or
+/// match differently (a different crop, noise key or image).
+#[test]
+fn the_worlds_frames_are_the_frames_the_checks_see() {
+    let (sc, truth, aim) = table1_day1();
+    let world = sc.world().unwrap();
+    let (frames, _) = world
+        .generate(&truth, &aim, 4, 1, "DS1", true, None)
+        .unwrap();
+    let poses: Vec<(usize, SimPose)> = frames.iter().map(|f| f.pose.clone()).enumerate().collect();
+    let matched = world
+        .matched_frames(&truth, &aim, &poses, 1, "DS1")
+        .unwrap();
+    for (f, (_, m)) in frames.iter().zip(&matched) {
+        let depth = f.depth.as_ref().unwrap();
+        assert!(m.shots.is_some());
+        assert!(depth.valid_count() > 1000, "pose {}: no depth", f.pose.id);
+        let same = depth
+            .data
+            .iter()
+            .zip(&m.depth.data)
+            .all(|(a, b)| a.to_bits() == b.to_bits());
+        assert!(same, "pose {}: the depth maps differ", f.pose.id);
+    }
+}

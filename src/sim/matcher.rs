@@ -12,12 +12,12 @@
 //! regions cut); `tests/stereo_world.rs` holds the finder's answers on the crop to those on the
 //! whole image.
 
-use super::photo::{shoot, Crop, Imaging, Shot};
+use super::photo::{shoot, shoot_image, Crop, Imaging, Shot};
 use super::render::View;
 use super::scene::Scene;
 use crate::depth::DepthMap;
 use crate::robot::{Frame, Stereo};
-use crate::stereo::{disparity_to_depth, sgbm, Disparity, SgbmParams};
+use crate::stereo::{disparity_to_depth, sgbm, Disparity, GrayImage, SgbmParams};
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -344,57 +344,58 @@ pub fn match_frame(
         width: to - from,
         ..crop
     };
-    let (ls, rs) = rayon::join(
-        || {
-            shoot(
-                scene,
-                left,
-                k,
-                part(left_from, crop.width),
-                &cfg.imaging,
-                MAX_RANGE_M,
-                (noise.0, noise.1, 0),
-            )
-        },
-        || {
-            shoot(
-                scene,
-                right,
-                k,
-                part(0, right_to),
-                &cfg.imaging,
-                MAX_RANGE_M,
-                (noise.0, noise.1, 1),
-            )
-        },
-    );
-    // The shots pasted into the crop (the columns not rendered black, seeing nothing).
-    let paste = |shot: Shot, from: usize| {
-        let (w, sw) = (crop.width, shot.image.width);
-        let mut out = Shot {
-            image: crate::stereo::GrayImage::new(w, crop.height),
-            z: vec![f32::NAN; w * crop.height],
-            item: vec![None; w * crop.height],
-        };
+    let (lc, rc) = (part(left_from, crop.width), part(0, right_to));
+    let key = |camera: u64| (noise.0, noise.1, camera);
+    let im = &cfg.imaging;
+    // The images pasted into the crop (the columns not rendered black, seeing nothing).
+    let paste_image = |img: &GrayImage, from: usize| {
+        let (w, sw) = (crop.width, img.width);
+        let mut out = GrayImage::new(w, crop.height);
         for v in 0..crop.height {
             let (dst, src) = (v * w + from, v * sw);
-            out.image.data[dst..dst + sw].copy_from_slice(&shot.image.data[src..src + sw]);
-            out.z[dst..dst + sw].copy_from_slice(&shot.z[src..src + sw]);
-            out.item[dst..dst + sw].copy_from_slice(&shot.item[src..src + sw]);
+            out.data[dst..dst + sw].copy_from_slice(&img.data[src..src + sw]);
         }
         out
     };
-    let (ls, rs) = (paste(ls, left_from), paste(rs, 0));
+    // With `keep`, the whole shots (what each pixel truly sees too); otherwise the images alone.
+    let (images, shots) = if keep {
+        let paste = |shot: Shot, from: usize| {
+            let (w, sw) = (crop.width, shot.image.width);
+            let mut out = Shot {
+                image: paste_image(&shot.image, from),
+                z: vec![f32::NAN; w * crop.height],
+                item: vec![None; w * crop.height],
+            };
+            for v in 0..crop.height {
+                let (dst, src) = (v * w + from, v * sw);
+                out.z[dst..dst + sw].copy_from_slice(&shot.z[src..src + sw]);
+                out.item[dst..dst + sw].copy_from_slice(&shot.item[src..src + sw]);
+            }
+            out
+        };
+        let (ls, rs) = rayon::join(
+            || shoot(scene, left, k, lc, im, MAX_RANGE_M, key(0)),
+            || shoot(scene, right, k, rc, im, MAX_RANGE_M, key(1)),
+        );
+        let (ls, rs) = (paste(ls, left_from), paste(rs, 0));
+        ((ls.image.clone(), rs.image.clone()), Some((ls, rs)))
+    } else {
+        let (l, r) = rayon::join(
+            || shoot_image(scene, left, k, lc, im, MAX_RANGE_M, key(0)),
+            || shoot_image(scene, right, k, rc, im, MAX_RANGE_M, key(1)),
+        );
+        ((paste_image(&l, left_from), paste_image(&r, 0)), None)
+    };
     let params = SgbmParams {
         min_disparity: roi.min_disparity,
         num_disparities: roi.num_disparities,
         ..cfg.sgbm.clone()
     };
-    let disp = sgbm(&ls.image, &rs.image, &params).map_err(|e| e.to_string())?;
+    let disp = sgbm(&images.0, &images.1, &params).map_err(|e| e.to_string())?;
     Ok(Matched {
         depth: depth_of(&disp, roi, stereo),
         roi,
-        shots: keep.then_some((ls, rs)),
+        shots,
         disparity: disp,
     })
 }

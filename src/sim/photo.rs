@@ -340,6 +340,41 @@ pub fn shoot(
     max_range: f64,
     noise_key: (u64, u64, u64),
 ) -> Shot {
+    let (image, truth) = expose(scene, cam, k, crop, imaging, max_range, noise_key, true);
+    let (z, item) = truth.expect("asked for");
+    Shot { image, z, item }
+}
+
+/// [`shoot`]'s image alone (what the matcher needs when nothing else of the shot is kept: the
+/// true depth and parts per pixel are not gathered).
+#[allow(clippy::too_many_arguments)]
+pub fn shoot_image(
+    scene: &Scene,
+    cam: &Frame,
+    k: &Intrinsics,
+    crop: Crop,
+    imaging: &Imaging,
+    max_range: f64,
+    noise_key: (u64, u64, u64),
+) -> GrayImage {
+    expose(scene, cam, k, crop, imaging, max_range, noise_key, false).0
+}
+
+/// What each pixel truly sees: its z-depth (NaN: the room) and part.
+type PixelTruth = (Vec<f32>, Vec<Option<ItemKind>>);
+
+/// The image of [`shoot`], and with `truth` what each pixel truly sees.
+#[allow(clippy::too_many_arguments)]
+fn expose(
+    scene: &Scene,
+    cam: &Frame,
+    k: &Intrinsics,
+    crop: Crop,
+    imaging: &Imaging,
+    max_range: f64,
+    noise_key: (u64, u64, u64),
+    truth: bool,
+) -> (GrayImage, Option<PixelTruth>) {
     let kc = crop.intrinsics(k);
     let view = View::new(scene, cam, &kc);
     let (w, h) = (crop.width, crop.height);
@@ -399,6 +434,8 @@ pub fn shoot(
         }
     };
     let ray = |u: f64, v: f64| Vector3::new((u - kc.cx) / kc.fx, (v - kc.cy) / kc.fy, 1.0);
+    // The pixel centres' ray coordinates, each computed once (the same values `ray` gives).
+    let xs: Vec<f64> = (0..w).map(|u| (u as f64 - kc.cx) / kc.fx).collect();
     let n_sub = imaging.edge_samples;
     let sigma = imaging.noise_grey_levels;
     let (seed, frame, camera) = noise_key;
@@ -406,7 +443,10 @@ pub fn shoot(
     let mut data = vec![0u8; w * h];
     data.par_chunks_mut(w).enumerate().for_each_init(
         || (Vec::new(), Vec::new()),
-        |(spans, cands), (v, row)| {
+        |(covers, cands), (v, row)| {
+            // The colliders' cover intervals on this row, found at its first edge pixel.
+            let mut covered = false;
+            let y = (v as f64 - kc.cy) / kc.fy;
             for (u, px) in row.iter_mut().enumerate() {
                 let i = v * w + u;
                 let me = who[i];
@@ -416,7 +456,11 @@ pub fn shoot(
                     || (v + 1 < h && who[i + w] != me);
                 let hit = (me != usize::MAX).then_some((t[i], me));
                 let value = if edge && n_sub > 1 {
-                    view.candidates(u, v, spans, cands);
+                    if !covered {
+                        view.row_covers(v, covers);
+                        covered = true;
+                    }
+                    View::candidates_at(covers, u, cands);
                     let mut sum = 0.0;
                     for a in 0..n_sub {
                         for b in 0..n_sub {
@@ -429,7 +473,7 @@ pub fn shoot(
                     }
                     sum / (n_sub * n_sub) as f64
                 } else {
-                    radiance(&ray(u as f64, v as f64), hit)
+                    radiance(&Vector3::new(xs[u], y, 1.0), hit)
                 };
                 // Sensor noise keyed by the pixel of the full image.
                 let (gu, gv) = ((u + crop.u0) as u64, (v + crop.v0) as u64);
@@ -443,24 +487,24 @@ pub fn shoot(
             }
         },
     );
-    let z = t
-        .iter()
-        .zip(&who)
-        .map(|(&tz, &i)| if i == usize::MAX { f32::NAN } else { tz as f32 })
-        .collect();
-    let item = who
-        .iter()
-        .map(|&i| (i != usize::MAX).then(|| view.kinds[i]))
-        .collect();
-    Shot {
-        image: GrayImage {
-            width: w,
-            height: h,
-            data,
-        },
-        z,
-        item,
-    }
+    let image = GrayImage {
+        width: w,
+        height: h,
+        data,
+    };
+    let truth = truth.then(|| {
+        let z = t
+            .iter()
+            .zip(&who)
+            .map(|(&tz, &i)| if i == usize::MAX { f32::NAN } else { tz as f32 })
+            .collect();
+        let item = who
+            .iter()
+            .map(|&i| (i != usize::MAX).then(|| view.kinds[i]))
+            .collect();
+        (z, item)
+    });
+    (image, truth)
 }
 
 #[cfg(test)]

@@ -803,21 +803,28 @@ impl<'s> View<'s> {
         (p, n)
     }
 
-    /// The colliders whose cover holds pixel `(u, v)`, in cast order (the only ones its sub-pixel
-    /// rays can hit).
-    pub(crate) fn candidates(
-        &self,
+    /// Each collider's cover intervals on row `v`, in cast order: what [`View::candidates_at`]
+    /// reads for every pixel of the row.
+    pub(crate) fn row_covers(&self, v: usize, out: &mut Vec<(usize, Vec<(usize, usize)>)>) {
+        let w = self.k.width as usize;
+        out.resize_with(self.order.len(), || (0, Vec::new()));
+        for (slot, &index) in out.iter_mut().zip(&self.order) {
+            slot.0 = index;
+            cover_intervals(&self.covers[index], v, w, &mut slot.1);
+        }
+    }
+
+    /// The colliders whose cover holds column `u` of the row whose [`View::row_covers`] are
+    /// `row`, in cast order (the only ones a sub-pixel ray of that pixel can hit).
+    pub(crate) fn candidates_at(
+        row: &[(usize, Vec<(usize, usize)>)],
         u: usize,
-        v: usize,
-        spans: &mut Vec<(usize, usize)>,
         out: &mut Vec<usize>,
     ) {
-        let w = self.k.width as usize;
         out.clear();
-        for &index in &self.order {
-            cover_intervals(&self.covers[index], v, w, spans);
+        for (index, spans) in row {
             if spans.iter().any(|&(a, b)| a <= u && u < b) {
-                out.push(index);
+                out.push(*index);
             }
         }
     }

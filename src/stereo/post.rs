@@ -51,11 +51,27 @@ pub fn median3(d: &mut Disparity) {
             &src[(y + 1).min(h - 1) * w..][..w],
         ];
         let out = &mut d.data[y * w..(y + 1) * w];
-        for (x, o) in out.iter_mut().enumerate() {
+        let at = |x: usize| {
             let (a, b, c) = (col(x as i64 - 1), x, col(x as i64 + 1));
-            *o = med9([
+            med9([
                 rows[0][a], rows[0][b], rows[0][c], rows[1][a], rows[1][b], rows[1][c], rows[2][a],
                 rows[2][b], rows[2][c],
+            ])
+        };
+        out[0] = at(0);
+        out[w - 1] = at(w - 1);
+        if w < 3 {
+            continue;
+        }
+        // The interior without clamps: nine shifted slices of one length, which vectorises.
+        let n = w - 2;
+        let s = |r: usize, dx: usize| &rows[r][dx..dx + n];
+        let (a0, a1, a2) = (s(0, 0), s(0, 1), s(0, 2));
+        let (b0, b1, b2) = (s(1, 0), s(1, 1), s(1, 2));
+        let (c0, c1, c2) = (s(2, 0), s(2, 1), s(2, 2));
+        for (i, o) in out[1..w - 1].iter_mut().enumerate() {
+            *o = med9([
+                a0[i], a1[i], a2[i], b0[i], b1[i], b2[i], c0[i], c1[i], c2[i],
             ]);
         }
     }
@@ -128,6 +144,48 @@ mod tests {
             let mut sorted = p;
             sorted.sort_unstable();
             assert_eq!(med9(p), sorted[4], "{p:?}");
+        }
+    }
+
+    /// The 3x3 median with the borders replicated, by sorting each pixel's nine neighbours.
+    fn median3_by_sorting(d: &Disparity) -> Vec<i16> {
+        let (w, h) = (d.width as i64, d.height as i64);
+        let at = |x: i64, y: i64| d.data[(y.clamp(0, h - 1) * w + x.clamp(0, w - 1)) as usize];
+        let mut out = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                let mut p: Vec<i16> = (-1..=1)
+                    .flat_map(|dy| (-1..=1).map(move |dx| (dx, dy)))
+                    .map(|(dx, dy)| at(x + dx, y + dy))
+                    .collect();
+                p.sort_unstable();
+                out.push(p[4]);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_median_filter_is_each_pixels_median_borders_replicated() {
+        let mut state = 777u64;
+        for (w, h) in [(1, 1), (1, 4), (2, 3), (3, 1), (3, 3), (17, 5), (40, 9)] {
+            let data = (0..w * h)
+                .map(|_| {
+                    state = state
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    ((state >> 33) % 50) as i16 - 16
+                })
+                .collect();
+            let mut d = Disparity {
+                width: w,
+                height: h,
+                data,
+                invalid: -16,
+            };
+            let want = median3_by_sorting(&d);
+            median3(&mut d);
+            assert_eq!(d.data, want, "{w} x {h}");
         }
     }
 
