@@ -524,3 +524,151 @@ fn finder_errors_join_ids_that_contain_a_colon() {
     assert_eq!(e.found, obs.len());
     assert!(e.found > 0);
 }
+
+/// The statistical model computes only where the finder will look (the pixels whose point lies
+/// within its prune sphere around each ball the model predicts, the true balls, and the margins
+/// its steps need): the same frames with the whole image computed give the finder the same depth.
+/// On 40 of day 1's frames of each of two worlds (Table 1's with the statistical model, and the
+/// ideal world's), nearly every pixel the crop gives is the whole image's bit for bit (the rest lie
+/// in occlusion shadows of surfaces nearer than the crop reaches to the right, or in its margins),
+/// hardly a pixel the finder could use is lost (speckles of the room that fall into the prune
+/// sphere), the finder answers alike (found or why not) on every frame, and its centre's moves
+/// add at most 1 % to its error variance (their RMS at most a tenth of its RMS error against the
+/// apparent ball) with a mean along the ray under 0.05 mm. The paper's Hough finder votes with
+/// every point in the sphere, the lost speckles too: its answer is the same on at least 36 of 40
+/// frames and moves by at most one cell on the others (a near tie between cells that a few random
+/// votes decide; measured: 39 and 37 of 40 the same). Fails if a random number, a noise
+/// value or a pixel's ray differs between the crop and the whole image (then most pixels
+/// differ), or if the crop cuts what the finder uses.
+#[test]
+fn the_statistical_crop_gives_the_finder_what_the_whole_image_does() {
+    use handeye::detect::{find_ball, Detection, FinderConfig};
+    use handeye::scenario::AimWith;
+    let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+    for file in [
+        "scenarios/robonaut_paper_pipeline.json",
+        "scenarios/robonaut_ideal.json",
+    ] {
+        let sc = Scenario::load(std::path::Path::new(&root(file))).unwrap();
+        let spec = sc.file.datasets.iter().find(|d| d.name == "DS1").unwrap();
+        let AimWith::Set(set) = &spec.aim_with else {
+            panic!("{file}: DS1 is aimed with another experiment's result");
+        };
+        let truth = sc.days[&spec.day].clone();
+        let aim = sc.robot.params(Some(set)).unwrap().clone();
+        let mut world = sc.world().unwrap();
+        assert!(!world.cfg.stereo.full_frame);
+        let (cropped, _) = world
+            .generate(&truth, &aim, 40, 1, "DS1", true, None)
+            .unwrap();
+        world.cfg.stereo.full_frame = true;
+        let (whole, _) = world
+            .generate(&truth, &aim, 40, 1, "DS1", true, None)
+            .unwrap();
+        let stereo = *world.stereo();
+        let k = stereo.intrinsics;
+        let finder = FinderConfig::for_camera(&stereo);
+        let point = |i: usize, z: f32| {
+            let (u, v) = ((i % k.width as usize) as f64, (i / k.width as usize) as f64);
+            let z = z as f64;
+            Vector3::new((u - k.cx) / k.fx * z, (v - k.cy) / k.fy * z, z)
+        };
+        let (mut given, mut differ, mut lost, mut usable) = (0usize, 0usize, 0usize, 0usize);
+        let (mut area, mut area_whole) = (0usize, 0usize);
+        let (mut moves, mut along, mut errors) = (Vec::new(), 0.0, Vec::new());
+        let mut paper_same = 0;
+        for (c, w) in cropped.iter().zip(&whole) {
+            assert_eq!(c.pose, w.pose);
+            let (dc, dw) = (c.depth.as_ref().unwrap(), w.depth.as_ref().unwrap());
+            let seed = world.predicted_balls(&aim, &c.pose)[0];
+            for (i, (a, b)) in dc.data.iter().zip(&dw.data).enumerate() {
+                if a.is_finite() {
+                    given += 1;
+                    differ += (a.to_bits() != b.to_bits()) as usize;
+                }
+                if b.is_finite() && (point(i, *b) - seed).norm() <= finder.prune_radius_m {
+                    usable += 1;
+                    lost += !a.is_finite() as usize;
+                }
+            }
+            area += dc.valid_count();
+            area_whole += dw.valid_count();
+            let r = world.robot.fixture_radii[c.pose.target];
+            let answer =
+                |d: &handeye::depth::DepthMap| match find_ball(d, &k, r, &seed, &finder).unwrap() {
+                    Detection::Found { ball, .. } => Ok(ball.center),
+                    Detection::NotFound { reason, .. } => Err(reason),
+                };
+            // The paper's finder votes with every point in the sphere: it sees the speckles too.
+            let paper = FinderConfig::paper();
+            let best_cell =
+                |d: &handeye::depth::DepthMap| match find_ball(d, &k, r, &seed, &paper).unwrap() {
+                    Detection::Found { ball, .. } => Ok(ball.center),
+                    Detection::NotFound { reason, .. } => Err(reason),
+                };
+            match (best_cell(dw), best_cell(dc)) {
+                (Ok(a), Ok(b)) if (a - b).norm() < 1e-9 => paper_same += 1,
+                (Ok(a), Ok(b)) => {
+                    let step = (a - b).norm();
+                    assert!(
+                        step <= paper.cell_m * 3f64.sqrt() + 1e-9,
+                        "{file} pose {}: the paper's finder moved {step} m with the crop",
+                        c.pose.id
+                    );
+                }
+                (a, b) => {
+                    assert_eq!(a.err(), b.err(), "{file} pose {}", c.pose.id);
+                    paper_same += 1;
+                }
+            }
+            match (answer(dw), answer(dc)) {
+                (Ok(a), Ok(b)) => {
+                    moves.push((a - b).norm());
+                    along += (b - a).dot(&a.normalize());
+                    let apparent = world
+                        .cfg
+                        .unmodeled
+                        .stereo
+                        .apparent(&stereo, &c.pose.fixture_eye());
+                    errors.push((a - apparent).norm());
+                }
+                (a, b) => assert_eq!(
+                    a.err(),
+                    b.err(),
+                    "{file} pose {}: the finder's answer changed with the crop",
+                    c.pose.id
+                ),
+            }
+        }
+        let along = along / moves.len().max(1) as f64;
+        println!(
+            "{file}: the crop gives {:.1} % of the whole image's depth; {differ} of its {given} \
+             pixels differ from the whole image's, {lost} of the {usable} the finder could use are \
+             lost; the finder's centre moves on {} of {} frames found: largest {:.3} mm, RMS \
+             {:.4} mm (its own RMS error {:.2} mm), mean along the ray {along:+.2e} m; the paper's \
+             finder answers the same on {paper_same} of 40 frames",
+            100.0 * area as f64 / area_whole as f64,
+            moves.iter().filter(|&&m| m > 0.0).count(),
+            moves.len(),
+            moves.iter().cloned().fold(0.0, f64::max) * 1e3,
+            rms(&moves) * 1e3,
+            rms(&errors) * 1e3,
+        );
+        assert!(moves.len() >= 36, "{file}: found on {} of 40", moves.len());
+        assert!(
+            differ * 100 <= given,
+            "{file}: {differ} of {given} pixels differ"
+        );
+        assert!(
+            lost * 100 <= usable,
+            "{file}: {lost} of {usable} usable pixels lost"
+        );
+        assert!(rms(&moves) <= 0.1 * rms(&errors), "{file}");
+        assert!(along.abs() <= 0.05e-3, "{file}");
+        assert!(
+            paper_same >= 36,
+            "{file}: the paper's finder moved on {} of 40",
+            40 - paper_same
+        );
+    }
+}

@@ -12,14 +12,13 @@
 //! regions cut); `tests/stereo_world.rs` holds the finder's answers on the crop to those on the
 //! whole image.
 
+use super::cull::{culled_need, sphere_need, Need, MAX_RANGE_M};
 use super::photo::{shoot, shoot_image, Crop, Imaging, Shot};
-use super::render::View;
 use super::scene::Scene;
 use crate::depth::DepthMap;
 use crate::robot::{Frame, Stereo};
 use crate::stereo::{disparity_to_depth, sgbm, Disparity, GrayImage, SgbmParams};
 use nalgebra::{Matrix3, Vector3};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// The rendered stereo head: its matcher's settings, where it matches, how its cameras see.
@@ -88,7 +87,7 @@ pub fn roi(stereo: &Stereo, seeds: &[Vector3<f64>], cfg: &MatcherConfig) -> Opti
     if cfg.full_frame {
         return Some(full_roi(stereo, cfg));
     }
-    let need = sphere_need(stereo, seeds, cfg)?;
+    let need = sphere_need(stereo, seeds, cfg.roi_radius_m)?;
     with_margins(stereo, &need, cfg, 0)
 }
 
@@ -99,76 +98,6 @@ pub fn full_roi(stereo: &Stereo, cfg: &MatcherConfig) -> Roi {
         min_disparity: cfg.sgbm.min_disparity,
         num_disparities: cfg.sgbm.num_disparities,
     }
-}
-
-/// Pixels (columns `u0..u1`, rows `v0..v1`, not yet clipped to the image) whose depth the finder
-/// may use.
-#[derive(Clone, Copy, Debug)]
-struct Need {
-    u0: i64,
-    u1: i64,
-    v0: i64,
-    v1: i64,
-}
-
-impl Need {
-    /// No pixel yet.
-    const NONE: Need = Need {
-        u0: i64::MAX,
-        u1: i64::MIN,
-        v0: i64::MAX,
-        v1: i64::MIN,
-    };
-
-    /// This and the columns `u0..u1` of rows `v0..v1`.
-    fn include(&mut self, u0: i64, u1: i64, v0: i64, v1: i64) {
-        self.u0 = self.u0.min(u0);
-        self.u1 = self.u1.max(u1);
-        self.v0 = self.v0.min(v0);
-        self.v1 = self.v1.max(v1);
-    }
-
-    /// Some pixel, or None.
-    fn some(self) -> Option<Need> {
-        (self.u0 != i64::MAX).then_some(self)
-    }
-}
-
-/// Nothing beyond this z-depth is hit, m (the scene's room lies within it).
-const MAX_RANGE_M: f64 = 100.0;
-
-/// The seeds a camera can see at all: in front of it, every coordinate finite.
-fn usable(seeds: &[Vector3<f64>]) -> impl Iterator<Item = &Vector3<f64>> {
-    seeds
-        .iter()
-        .filter(|c| c.z > 0.0 && c.iter().all(|v| v.is_finite()))
-}
-
-/// The rectangle of the seeds' spheres in the image.
-fn sphere_need(stereo: &Stereo, seeds: &[Vector3<f64>], cfg: &MatcherConfig) -> Option<Need> {
-    let k = &stereo.intrinsics;
-    let (w, h) = (k.width as i64, k.height as i64);
-    let r = cfg.roi_radius_m;
-    let mut need = Need::NONE;
-    for c in usable(seeds) {
-        let near = c.z - r;
-        let (a, b, p, q) = if near <= 1e-3 {
-            (0, w, 0, h)
-        } else {
-            let ext = |x: f64, f: f64, cc: f64| {
-                let disc = (x * x + c.z * c.z - r * r).max(0.0).sqrt();
-                let den = c.z * c.z - r * r;
-                let lo = f * (x * c.z - r * disc) / den + cc;
-                let hi = f * (x * c.z + r * disc) / den + cc;
-                (lo.floor() as i64 - 1, hi.ceil() as i64 + 2)
-            };
-            let (a, b) = ext(c.x, k.fx, k.cx);
-            let (p, q) = ext(c.y, k.fy, k.cy);
-            (a, b, p, q)
-        };
-        need.include(a, b, p, q);
-    }
-    need.some()
 }
 
 /// The crop and disparities that match `need`: the head's whole range (a range cut to the
@@ -201,16 +130,6 @@ fn with_margins(stereo: &Stereo, need: &Need, cfg: &MatcherConfig, run_in: i64) 
     })
 }
 
-/// How far a pixel's true point may lie outside a seed's sphere and still be kept by
-/// [`culled_roi`]: the head's depth is not the truth (a baseline off by a few per cent, a yawed
-/// right camera: a few per cent of the range), so 4 % of the seed's range plus 2 cm.
-fn cull_slack(seed: &Vector3<f64>) -> f64 {
-    0.04 * seed.z + 0.02
-}
-
-/// Rows between the culling rays (every pixel of each such row is cast).
-const CULL_ROW_STRIDE: usize = 2;
-
 /// Pixels beyond the block's margin kept around what the finder can use, for the matcher's paths
 /// to run in (they start afresh at a crop's edge) and its speckle filter to see the regions it
 /// judges (a region cut by the edge looks smaller). 8 px: on 40 of Table 1's day-1 frames
@@ -223,7 +142,7 @@ pub const CULL_RUN_IN_PX: i64 = 8;
 
 /// The region [`roi`] gives, cut to where the finder can use the depth: the rectangle of the
 /// pixels whose point (the scene as the left camera `cam` truly sees it) lies within a seed's
-/// sphere (plus [`cull_slack`]), with the block's margin and [`CULL_RUN_IN_PX`] for the matcher's
+/// sphere (plus [`super::cull`]'s slack), with the block's margin and [`CULL_RUN_IN_PX`] for the matcher's
 /// paths. The finder keeps only depth within its prune sphere, so the rest of the sphere's
 /// rectangle (the room, the floor, the body far behind) is neither rendered nor matched; what
 /// changes is only what a matcher's crop always changes near its edges, measured on the ball in
@@ -240,56 +159,8 @@ pub fn culled_roi(
     if cfg.full_frame {
         return Some(full_roi(stereo, cfg));
     }
-    let need = sphere_need(stereo, seeds, cfg)?;
-    let k = &stereo.intrinsics;
-    let (w, h) = (k.width as i64, k.height as i64);
-    let rect = Crop {
-        u0: need.u0.clamp(0, w) as usize,
-        v0: need.v0.clamp(0, h) as usize,
-        width: (need.u1.clamp(0, w) - need.u0.clamp(0, w)).max(0) as usize,
-        height: (need.v1.clamp(0, h) - need.v0.clamp(0, h)).max(0) as usize,
-    };
-    if rect.width == 0 || rect.height == 0 {
-        return None;
-    }
-    let kc = rect.intrinsics(k);
-    let view = View::new(scene, cam, &kc);
-    let reach: Vec<(Vector3<f64>, f64)> = usable(seeds)
-        .map(|c| (*c, (cfg.roi_radius_m + cull_slack(c)).powi(2)))
-        .collect();
-    let rows: Vec<usize> = (0..rect.height).step_by(CULL_ROW_STRIDE).collect();
-    let spans: Vec<Option<(usize, usize, usize)>> = rows
-        .par_iter()
-        .map_init(
-            || (vec![0.0; rect.width], vec![0; rect.width], Vec::new()),
-            |(t, who, spans), &v| {
-                view.cast_row(v, MAX_RANGE_M, t, who, spans);
-                let y = (v as f64 - kc.cy) / kc.fy;
-                let near = |u: usize| {
-                    who[u] != usize::MAX && {
-                        let p = Vector3::new((u as f64 - kc.cx) / kc.fx, y, 1.0) * t[u];
-                        reach.iter().any(|(c, r2)| (p - c).norm_squared() <= *r2)
-                    }
-                };
-                let first = (0..rect.width).find(|&u| near(u))?;
-                let last = (first..rect.width).rev().find(|&u| near(u))?;
-                Some((v, first, last))
-            },
-        )
-        .collect();
-    // Each cast row stands for the rows up to the next one cast, and those before it since the
-    // last.
-    let stride = CULL_ROW_STRIDE as i64;
-    let mut cut = Need::NONE;
-    for (v, a, b) in spans.into_iter().flatten() {
-        let (v, a, b) = (
-            (v + rect.v0) as i64,
-            (a + rect.u0) as i64,
-            (b + rect.u0) as i64,
-        );
-        cut.include(a, b + 1, v - stride + 1, v + stride);
-    }
-    with_margins(stereo, &cut.some()?, cfg, CULL_RUN_IN_PX)
+    let cut = culled_need(scene, cam, stereo, seeds, cfg.roi_radius_m)?;
+    with_margins(stereo, &cut, cfg, CULL_RUN_IN_PX)
 }
 
 /// The true right camera: `baseline_scale` times the calibrated baseline along the left's x, turned

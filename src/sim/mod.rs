@@ -3,6 +3,7 @@
 //! Every random quantity is drawn from a stream derived from the scenario seed ([`crate::base::rng::stream`]), so
 //! the same files and seed give the same numbers on every run and at any thread count.
 
+mod cull;
 mod frame_cache;
 pub mod matcher;
 pub mod noise;

@@ -45,6 +45,15 @@ pub struct StereoNoise {
     pub model: StereoModel,
     /// The rendered head's matcher and cameras (used by `model: matcher`).
     pub matcher: super::matcher::MatcherConfig,
+    /// The statistical model computes the whole image (slow: for checks and exports that need
+    /// it). Otherwise only where the finder will look: around each ball the model puts in view,
+    /// the pixels whose point lies within `roi_radius_m`, and the true balls' pixels, with the
+    /// margins the model's own steps need (`tests/world.rs` holds the finder on the crop to the
+    /// finder on the whole image).
+    pub full_frame: bool,
+    /// The statistical model's sphere around each ball the model puts in view, m (the finder's
+    /// prune radius).
+    pub roi_radius_m: f64,
     /// Standard deviation of the disparity noise, px (0 = none).
     pub disparity_sigma_px: f64,
     /// Emulating a semi-global block matcher (see [`StereoNoise::opencv_sgbm`]): the true
@@ -94,6 +103,8 @@ impl Default for StereoNoise {
         StereoNoise {
             model: StereoModel::Statistical,
             matcher: super::matcher::MatcherConfig::default(),
+            full_frame: false,
+            roi_radius_m: 0.25,
             disparity_sigma_px: 0.08,
             flattening: 0.0,
             vertical_lag_px: 0.0,
@@ -158,6 +169,12 @@ impl StereoNoise {
         self.matcher
             .validate()
             .map_err(|m| format!("matcher.{m}"))?;
+        if !(self.roi_radius_m.is_finite() && self.roi_radius_m > 0.0) {
+            return Err(format!(
+                "roi_radius_m = {}: must be positive",
+                self.roi_radius_m
+            ));
+        }
         nonneg("disparity_sigma_px", self.disparity_sigma_px)?;
         nonneg("flattening", self.flattening)?;
         if !(0.0..1.0).contains(&self.pixel_locking) {
@@ -437,18 +454,66 @@ pub fn corrupt_into(
     scratch: &mut Scratch,
     out: &mut DepthMap,
 ) {
+    let whole = super::photo::Crop {
+        u0: 0,
+        v0: 0,
+        width: truth.width as usize,
+        height: truth.height as usize,
+    };
+    let size = (truth.width, truth.height);
+    corrupt_crop_into(
+        truth, whole, size, stereo, noise, calib, seed, frame, scratch, out,
+    );
+}
+
+/// [`corrupt_into`] for a crop of an image of `size` = (width, height) px: `truth` is the ideal
+/// frame of `crop` alone, `out` the whole image's depth map, NaN outside the crop. Every random
+/// number is the one the whole image draws for that pixel (the per-row streams are run on across
+/// the columns left of the crop; the correlated noise field is the whole image's), so a pixel gets
+/// what the whole image gives it wherever nothing outside the crop reaches it: the surface
+/// emulation's window and the fattening near the crop's edges, and occlusion by what lies right of
+/// the crop (a crop is cut with margins for them: [`super::cull::statistical_crop`]).
+#[allow(clippy::too_many_arguments)]
+pub fn corrupt_crop_into(
+    truth: &TrueDepth,
+    crop: super::photo::Crop,
+    size: (u32, u32),
+    stereo: &Stereo,
+    noise: &StereoNoise,
+    calib: &StereoCalibrationError,
+    seed: u64,
+    frame: u64,
+    scratch: &mut Scratch,
+    out: &mut DepthMap,
+) {
     let (w, h) = (truth.width as usize, truth.height as usize);
+    assert_eq!(
+        (w, h),
+        (crop.width, crop.height),
+        "the ideal frame is the crop's"
+    );
+    let (fw, fh) = (size.0 as usize, size.1 as usize);
+    assert!(
+        crop.u0 + w <= fw && crop.v0 + h <= fh,
+        "the crop lies in the image"
+    );
+    let (cu0, cv0) = (crop.u0, crop.v0);
     let f = stereo.intrinsics.fx;
     let fb_true = (f * stereo.baseline * calib.baseline_scale) as f32;
     let fb_nominal = (f * stereo.baseline) as f32;
     let yaw_px = (f * calib.right_yaw_deg.to_radians().tan()) as f32;
     let Scratch { d, hs, n, edges } = scratch;
     d.resize(w * h, 0.0);
-    hs.resize(w * h, 0.0);
-    n.resize(w * h, 0.0);
-    out.width = truth.width;
-    out.height = truth.height;
-    out.data.resize(w * h, f32::NAN);
+    hs.resize(fw * fh, 0.0);
+    n.resize(fw * fh, 0.0);
+    out.width = size.0;
+    out.height = size.1;
+    if (w, h) == (fw, fh) {
+        out.data.resize(fw * fh, f32::NAN); // every pixel is written below
+    } else {
+        out.data.clear();
+        out.data.resize(fw * fh, f32::NAN);
+    }
 
     // The noise field does not depend on the disparities: it is drawn while stages 1-2 run.
     rayon::join(
@@ -472,7 +537,7 @@ pub fn corrupt_into(
                     for u in (0..row.len()).rev() {
                         let x = row[u];
                         if x.is_finite() {
-                            let ur = u as f32 - x;
+                            let ur = (cu0 + u) as f32 - x;
                             if ur < -0.5 || ur > m + 0.5 {
                                 row[u] = f32::NAN; // outside the right image, or hidden behind something nearer
                             } else if ur < m {
@@ -551,8 +616,11 @@ pub fn corrupt_into(
                                 }
                                 let dist = du.abs().max(dv.abs()) as f64;
                                 let p = 1.0 - dist / (noise.fattening_px + 1.0);
-                                let idx = (v + dv) as usize * w + (u + du) as usize;
-                                ((unit(bits(seed, frame, idx, 1)) as f64) < p).then_some((idx, dp))
+                                let (uq, vq) = ((u + du) as usize, (v + dv) as usize);
+                                let idx = vq * w + uq;
+                                let pixel = (cv0 + vq) * fw + cu0 + uq;
+                                ((unit(bits(seed, frame, pixel, 1)) as f64) < p)
+                                    .then_some((idx, dp))
                             })
                         })
                     })
@@ -565,13 +633,22 @@ pub fn corrupt_into(
             }
         },
         || {
+            // The whole image's noise field (it does not depend on the depth: every pixel of a
+            // crop gets the number the whole image gives it).
+            let (w, h) = (fw, fh);
             // 3. Correlated Gaussian disparity noise: white noise averaged over the window (a separable
             // box filter), rescaled so every pixel keeps the standard deviation sigma_d: the window holds
             // (columns in it) x (rows in it) samples, whose square roots come from two small tables.
             let sigma = noise.disparity_sigma_px as f32;
             let half = (noise.window_px / 2) as i64;
+            // Only what the crop's pixels depend on: the rows down to the crop's last and the
+            // window below it, the columns up to the crop's last (the running sums start at the
+            // image's first row and column, so that a crop's numbers are the whole image's).
+            let (v_end, u_end) = (cv0 + crop.height, cu0 + crop.width);
+            let rows = (v_end + half as usize).min(h);
+            let draws = (u_end + half as usize + 1).min(w);
             if sigma > 0.0 {
-                hs.par_chunks_mut(w).enumerate().for_each_init(
+                hs.par_chunks_mut(w).take(rows).enumerate().for_each_init(
                     || vec![0f32; w],
                     |white, (v, srow)| {
                         let mut r = Xoshiro256PlusPlus::seed_from_u64(rng::mix(
@@ -581,7 +658,7 @@ pub fn corrupt_into(
                         // Gaussian to within the central limit theorem (81 samples for a 9 px window),
                         // at a fraction of the cost of drawing normals.
                         const SQRT12: f32 = 3.464_101_6;
-                        for pair in white.chunks_mut(2) {
+                        for pair in white[..draws].chunks_mut(2) {
                             let b = r.next_u64();
                             pair[0] = (unit(b) - 0.5) * SQRT12;
                             if let Some(x) = pair.get_mut(1) {
@@ -592,7 +669,7 @@ pub fn corrupt_into(
                         for x in white.iter().take((half as usize).min(w)) {
                             acc += x;
                         }
-                        for u in 0..w as i64 {
+                        for u in 0..u_end as i64 {
                             if u + half < w as i64 {
                                 acc += white[(u + half) as usize];
                             }
@@ -625,7 +702,12 @@ pub fn corrupt_into(
                         band.push(part);
                     }
                 }
+                let first_band = cu0 / BAND;
+                bands.drain(..first_band);
+                bands.truncate(u_end.div_ceil(BAND) - first_band);
                 bands.into_par_iter().enumerate().for_each(|(b, mut rows)| {
+                    let b = b + first_band;
+                    rows.truncate(v_end);
                     let u0 = b * BAND;
                     let bw = rows.first().map_or(0, |r| r.len());
                     let u1 = u0 + bw;
@@ -680,17 +762,26 @@ pub fn corrupt_into(
         (shift % patch as u64) as usize,
         ((shift >> 32) % patch as u64) as usize,
     );
-    let patches_per_row = w / patch + 2;
-    out.data
-        .par_chunks_mut(w)
+    let patches_per_row = fw / patch + 2;
+    out.data[cv0 * fw..(cv0 + h) * fw]
+        .par_chunks_mut(fw)
         .enumerate()
         .for_each(|(v, orow)| {
-            // One stream per row, drawn in pixel order: dropout (low bits), speckle (high bits).
+            let vf = cv0 + v; // the row in the whole image
+                              // One stream per row, drawn in pixel order: dropout (low bits), speckle (high bits);
+                              // run on across the columns left of the crop.
             let mut r = Xoshiro256PlusPlus::seed_from_u64(rng::mix(
-                rng::mix(seed ^ 0xD0D0) ^ frame.wrapping_mul(0x51ED) ^ v as u64,
+                rng::mix(seed ^ 0xD0D0) ^ frame.wrapping_mul(0x51ED) ^ vf as u64,
             ));
-            for (u, o) in orow.iter_mut().enumerate() {
+            if random {
+                for _ in 0..cu0 {
+                    r.next_u64();
+                }
+            }
+            for (u, o) in orow[cu0..cu0 + w].iter_mut().enumerate() {
                 let i = v * w + u;
+                let uf = cu0 + u;
+                let pixel = vf * fw + uf; // in the whole image
                 let b = if random { r.next_u64() } else { 0 };
                 let mut di = d[i];
                 *o = f32::NAN;
@@ -702,17 +793,17 @@ pub fn corrupt_into(
                 }
                 let weak = truth.weak_texture.get(i).copied().unwrap_or(false);
                 if weak {
-                    let cell = ((v + oy) / patch) * patches_per_row + (u + ox) / patch;
+                    let cell = ((vf + oy) / patch) * patches_per_row + (uf + ox) / patch;
                     if unit(bits(seed, frame, cell, 11)) >= weak_matched {
                         continue;
                     }
                 }
                 if random && unit(b >> 32) < p_speckle {
-                    di = dmin + (dmax - dmin) * unit(bits(seed, frame, i, 3));
+                    di = dmin + (dmax - dmin) * unit(bits(seed, frame, pixel, 3));
                 } else if weak {
-                    di += n[i] * weak_scale + yaw_px;
+                    di += n[pixel] * weak_scale + yaw_px;
                 } else {
-                    di += n[i] + yaw_px;
+                    di += n[pixel] + yaw_px;
                 }
                 if locking > 0.0 && di > 0.0 {
                     // The parabola's pull toward the nearest whole disparity.

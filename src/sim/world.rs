@@ -12,7 +12,17 @@ use rand::RngExt;
 
 /// Where the distractor waits while poses are checked: far outside any view.
 const PARKED: [f64; 3] = [1.0e4, 1.0e4, 1.0e4];
-use super::stereo::{corrupt_into, Scratch, StereoModel, StereoNoise};
+
+/// How far right of what the finder can use the statistical model's crop reaches, px, for the
+/// occlusion shadows cast into it: a surface at column `u + k` hides the left camera's pixel `u`
+/// from the right camera only if its disparity exceeds `u`'s by more than `k`, so 64 px covers
+/// everything nearer to the camera than the ball by up to 64 px of disparity (on Robonaut's head,
+/// f B = 35 px m: down to 0.28 m from the camera for a ball at 0.55 m, 0.36 m for one at 1 m; the
+/// matcher's own 128 px range ends at 0.28 m).
+const OCCLUSION_REACH_PX: i64 = 64;
+use super::cull;
+use super::photo::Crop;
+use super::stereo::{corrupt_crop_into, Scratch, StereoModel, StereoNoise};
 use super::unmodeled::{apply, Unmodeled};
 use crate::depth::DepthMap;
 use crate::robot::{Params, Robot, Stereo};
@@ -825,18 +835,28 @@ impl<'a> World<'a> {
         if self.cfg.stereo.model == StereoModel::Matcher {
             return self.matched(scene, (truth, model), pose, &cam, seed, frame_id);
         }
-        let max_range = self.stereo.intrinsics.fx * self.stereo.baseline
-            / self.cfg.stereo.min_disparity_px.max(1e-3);
+        let k = &self.stereo.intrinsics;
+        let crop = if self.cfg.stereo.full_frame {
+            Crop::full(k)
+        } else {
+            match self.statistical_crop(scene, model, pose, &cam) {
+                Some(c) => c,
+                None => return Ok(DepthMap::empty(k.width, k.height)),
+            }
+        };
+        let max_range = k.fx * self.stereo.baseline / self.cfg.stereo.min_disparity_px.max(1e-3);
         render_into(
             scene,
             &cam,
-            &self.stereo.intrinsics,
+            &crop.intrinsics(k),
             max_range.min(100.0),
             &mut bufs.ideal,
         );
         let mut out = DepthMap::empty(0, 0);
-        corrupt_into(
+        corrupt_crop_into(
             &bufs.ideal,
+            crop,
+            (k.width, k.height),
             &self.stereo,
             &self.cfg.stereo,
             &self.cfg.unmodeled.stereo,
@@ -851,6 +871,14 @@ impl<'a> World<'a> {
     /// Where the robot's model predicts each arm's ball in the left camera at the pose's readings:
     /// the target's always, the others' where the model puts them in view.
     pub fn predicted_balls(&self, model: &Params, pose: &SimPose) -> Vec<Vector3<f64>> {
+        self.predicted_arms(model, pose)
+            .into_iter()
+            .map(|(_, p)| p)
+            .collect()
+    }
+
+    /// [`World::predicted_balls`] with each ball's arm.
+    fn predicted_arms(&self, model: &Params, pose: &SimPose) -> Vec<(usize, Vector3<f64>)> {
         let rig = &self.robot.rig;
         let opts = self.cfg.poses.options();
         (0..rig.n_arms())
@@ -859,9 +887,41 @@ impl<'a> World<'a> {
                     .fixture_in_eye_of(model, arm, &pose.arms[arm].reading, &pose.reading_head)
                     .ok()?;
                 let r = self.robot.fixture_radii[arm];
-                (arm == pose.target || in_view(&self.stereo, &p, r, &opts).is_none()).then_some(p)
+                (arm == pose.target || in_view(&self.stereo, &p, r, &opts).is_none())
+                    .then_some((arm, p))
             })
             .collect()
+    }
+
+    /// The crop the statistical model computes for a pose (None: nothing the finder could use is
+    /// in view): the pixels whose point lies within `roi_radius_m` of a ball the model predicts
+    /// ([`super::cull::culled_need`]) and those of the predicted arms' true balls (the finder's
+    /// bound is computed on them), with the margins the model's steps need: the surface
+    /// emulation's half window, the fattening's reach, the vertical carry and a pixel for the
+    /// edges, on every side, and [`OCCLUSION_REACH_PX`] more to the right.
+    fn statistical_crop(
+        &self,
+        scene: &Scene,
+        model: &Params,
+        pose: &SimPose,
+        cam: &crate::robot::Frame,
+    ) -> Option<Crop> {
+        let noise = &self.cfg.stereo;
+        let arms = self.predicted_arms(model, pose);
+        let seeds: Vec<Vector3<f64>> = arms.iter().map(|(_, p)| *p).collect();
+        let mut need = cull::culled_need(scene, cam, &self.stereo, &seeds, noise.roi_radius_m)
+            .unwrap_or(cull::Need::NONE);
+        for &(arm, _) in &arms {
+            let r = self.robot.fixture_radii[arm];
+            if let Some(b) = cull::ball_need(&self.stereo, &pose.arms[arm].fixture_eye, r) {
+                need.include(b.u0, b.u1, b.v0, b.v1);
+            }
+        }
+        let margin = (noise.window_px / 2) as i64
+            + noise.fattening_px.ceil() as i64
+            + noise.vertical_lag_px.abs().ceil() as i64
+            + 2;
+        cull::statistical_crop(&self.stereo, &need.some()?, margin, OCCLUSION_REACH_PX)
     }
 
     /// The rendered head's depth map of a pose: both cameras' crops around where the model predicts
