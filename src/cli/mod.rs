@@ -73,6 +73,8 @@ enum Command {
     Detect(detect::DetectArgs),
     /// Export parameters: a new set of the robot file, URDF, the paper's table.
     Export(export::ExportArgs),
+    /// Join the files of `handeye suite --shard I/N` into the suite's tables, JSON, JUnit and verdict.
+    Merge(suite::MergeArgs),
     /// Run one scenario and write its report, tables and plots.
     Run(suite::RunArgs),
     /// Run a scenario's training-set sweep (Table 6).
@@ -125,6 +127,7 @@ pub fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Suite(a) => suite::run_suite(a),
+        Command::Merge(a) => suite::run_merge(a),
         Command::Run(a) => suite::run_one(a),
         Command::Detect(a) => detect::run(a),
         Command::Export(a) => export::run(a),

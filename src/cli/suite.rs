@@ -12,9 +12,10 @@ use crate::scenario::recorded::{
     is_recorded, judge_recorded, recorded_baseline, run_recorded, RecordedSuite, RecordedSummary,
 };
 use crate::scenario::run::RunOptions;
+use crate::scenario::shard::{merge, Plan, PlanEntry, SeedUnit, Shard, ShardFile, SHARD_FORMAT};
 use crate::scenario::summary::ScenarioSummary;
 use crate::scenario::{run_seeds, Scenario};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 const SEEDS_HELP: &str = "World seeds: N (the scenario's first N, counting on from its first \
@@ -33,7 +34,10 @@ or is improved, or if one is not judged (unless --allow-unjudged), 2 on bad inpu
 Examples:\n  handeye suite\n  handeye suite scenarios/robonaut_table1.json --seeds 3 --json out/suite.json --junit out/suite.xml\n  \
 handeye suite --seeds 101-116                 # other seeds than the bundled ones: no false alarms\n  \
 handeye suite --seeds 1 --allow-unjudged      # a smoke run: one seed judges no interval\n  \
-handeye suite --update-baseline --seeds 1-32  # rewrite the baselines (review their diff)"
+handeye suite --update-baseline --seeds 1-32  # rewrite the baselines (review their diff)\n  \
+handeye suite --seeds 1-32 --shard 2/4 --json shard2.json  # a quarter of the work, on one CI runner\n\n\
+With --shard I/N the suite runs every N-th (scenario, seed) unit and writes its per-seed reports to \
+--json; `handeye merge shard*.json` then prints, writes and exits exactly as one run would."
 )]
 pub struct SuiteArgs {
     /// Scenario files or directories (default: scenarios/).
@@ -64,6 +68,11 @@ pub struct SuiteArgs {
     /// parameters, the default), `finder` (the finder's covariance alone), `isotropic:MM`.
     #[arg(long)]
     weighting: Option<String>,
+    /// Run only every N-th unit of work (one scenario on one seed, or one recorded suite),
+    /// from the I-th: I/N, e.g. 2/4. Writes its reports to --json FILE and judges nothing;
+    /// `handeye merge` joins the N files into the suite's verdict.
+    #[arg(long, value_name = "I/N")]
+    shard: Option<crate::scenario::shard::Shard>,
     /// No progress output.
     #[arg(long, short)]
     quiet: bool,
@@ -229,6 +238,36 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
         eprintln!("warning: defects seeded on purpose: {faults:?}");
     }
     let progress = Progress::new(args.quiet);
+    if let Some(shard) = args.shard {
+        if seeded {
+            return Err(anyhow::Error::msg(
+                "--shard with --inject-fault: seeded defects are for the sensitivity test's single runs",
+            ));
+        }
+        let plan = Plan {
+            entries: scenarios
+                .iter()
+                .zip(&seeds)
+                .map(|(sc, s)| PlanEntry::Simulated {
+                    path: sc.path.display().to_string(),
+                    seeds: s.clone(),
+                })
+                .chain(recorded.iter().map(|r| PlanEntry::Recorded {
+                    path: r.path.display().to_string(),
+                }))
+                .collect(),
+            weighting: args.weighting.clone(),
+        };
+        let p = |n: &str, i: usize, t: usize| progress.update(&format!("shard {shard}: {n}"), i, t);
+        let opts = RunOptions {
+            #[cfg(feature = "fault-injection")]
+            faults: &faults,
+            progress: &p,
+            sweep: None,
+            weighting,
+        };
+        return run_shard(&args, shard, plan, &scenarios, &recorded, &opts, &progress);
+    }
     let mut reports: Vec<ScenarioSummary> = Vec::new();
     for (sc, seeds) in scenarios.iter().zip(&seeds) {
         let name = sc.file.name.clone();
@@ -278,6 +317,24 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
         emit(&format!("{}\n", recorded_table(&r)))?;
         recorded_reports.push(r);
     }
+    conclude_suite(
+        &reports,
+        &recorded_reports,
+        args.json.as_deref(),
+        args.junit.as_deref(),
+        args.allow_unjudged,
+    )
+}
+
+/// What a suite run ends with, a single run's or a merge's: the JSON and JUnit written, the
+/// verdict printed and returned.
+fn conclude_suite(
+    reports: &[ScenarioSummary],
+    recorded_reports: &[RecordedSummary],
+    json: Option<&Path>,
+    junit_path: Option<&Path>,
+    allow_unjudged: bool,
+) -> CliResult {
     let judged: Vec<Judged> = reports
         .iter()
         .map(Judged::from)
@@ -287,16 +344,138 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
             wall_time_s: r.wall_time_s,
         }))
         .collect();
-    if let Some(p) = &args.json {
+    if let Some(p) = json {
         let v = serde_json::json!({ "scenarios": reports, "recorded": recorded_reports });
         let mut text = serde_json::to_string_pretty(&v)?;
         text.push('\n');
         write_atomic(p, text.as_bytes())?;
     }
-    if let Some(p) = &args.junit {
+    if let Some(p) = junit_path {
         write_atomic(p, junit(&judged).as_bytes())?;
     }
-    verdict(&judged, args.allow_unjudged)
+    verdict(&judged, allow_unjudged)
+}
+
+/// `handeye suite --shard I/N`: the shard's units run, their reports written to `--json`.
+fn run_shard(
+    args: &SuiteArgs,
+    shard: Shard,
+    plan: Plan,
+    scenarios: &[Scenario],
+    recorded: &[RecordedSuite],
+    opts: &RunOptions,
+    progress: &Progress,
+) -> CliResult {
+    let Some(json) = &args.json else {
+        return Err(anyhow::Error::msg(
+            "--shard writes the shard's reports for `handeye merge`: give --json FILE",
+        ));
+    };
+    if args.junit.is_some() || args.update_baseline {
+        return Err(anyhow::Error::msg(
+            "a shard judges nothing: give --junit and --allow-unjudged to `handeye merge`, and \
+             rewrite baselines with a single run (--update-baseline without --shard)",
+        ));
+    }
+    let units: Vec<_> = plan.units_of(shard).collect();
+    let mut file = ShardFile {
+        format: SHARD_FORMAT.into(),
+        shard,
+        plan: plan.clone(),
+        seeds: Vec::new(),
+        recorded: Vec::new(),
+    };
+    let n_sim = scenarios.len();
+    for (done, u) in units.iter().enumerate() {
+        let tag = format!("unit {}/{}", done + 1, units.len());
+        match u.seed {
+            Some(seed) => {
+                let sc = &scenarios[u.entry];
+                let (report, _) = crate::scenario::run_seed(
+                    sc,
+                    seed,
+                    &format!("{tag}: {} seed {seed}", sc.file.name),
+                    opts,
+                )
+                .map_err(|e| anyhow::Error::msg(e.to_string()))?;
+                file.seeds.push(SeedUnit {
+                    path: plan.entries[u.entry].path().to_string(),
+                    report,
+                });
+            }
+            None => {
+                let suite = &recorded[u.entry - n_sim];
+                let base = Baseline::load(&path_for(&suite.path, &suite.file.name))?;
+                let name = suite.file.name.clone();
+                let p = |n: &str, i: usize, t: usize| {
+                    (opts.progress)(&format!("{tag}: {name}: {n}"), i, t)
+                };
+                let r = run_recorded(suite, base.as_ref(), &p)
+                    .map_err(|e| anyhow::Error::msg(e.to_string()))?;
+                file.recorded.push(r);
+            }
+        }
+    }
+    progress.finish();
+    let mut text = serde_json::to_string(&file)?;
+    text.push('\n');
+    write_atomic(json, text.as_bytes())?;
+    emit(&format!(
+        "shard {shard}: {} of the suite's {} units run; wrote {} (join the shards with `handeye merge`)\n",
+        units.len(),
+        plan.units().count(),
+        json.display()
+    ))?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Arguments of `handeye merge`.
+#[derive(clap::Args, Debug)]
+#[command(
+    after_help = "Joins the files of `handeye suite --shard I/N --json FILE` (every shard, 1 to N, \
+of one suite) into what a single `handeye suite` run gives: the same tables, the same --json and \
+--junit (to the digit; only the wall times differ: a merged scenario's is the sum of its seeds'), the \
+same exit code. The summaries and every check are computed here, from the shards' per-seed reports; \
+the scenario files and their baselines are read from the paths the shards ran (run it from the same \
+checkout).\n\nExample:\n  handeye merge shard1.json shard2.json shard3.json --junit suite.xml"
+)]
+pub struct MergeArgs {
+    /// The shards' files.
+    #[arg(required = true)]
+    shards: Vec<PathBuf>,
+    /// Write the results as JSON (as `handeye suite --json`).
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Write JUnit XML (as `handeye suite --junit`).
+    #[arg(long)]
+    junit: Option<PathBuf>,
+    /// Exit 0 even when checks could not be judged (as `handeye suite --allow-unjudged`).
+    #[arg(long)]
+    allow_unjudged: bool,
+}
+
+/// Runs `handeye merge`.
+pub fn run_merge(args: MergeArgs) -> CliResult {
+    let shards = args
+        .shards
+        .iter()
+        .map(|p| ShardFile::load(p).map(|f| (p.clone(), f)))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| anyhow::Error::msg(e.to_string()))?;
+    let merged = merge(shards).map_err(|e| anyhow::Error::msg(e.to_string()))?;
+    for r in &merged.scenarios {
+        emit(&format!("{}\n", table(r)))?;
+    }
+    for r in &merged.recorded {
+        emit(&format!("{}\n", recorded_table(r)))?;
+    }
+    conclude_suite(
+        &merged.scenarios,
+        &merged.recorded,
+        args.json.as_deref(),
+        args.junit.as_deref(),
+        args.allow_unjudged,
+    )
 }
 
 /// The exit code of judged reports: 1 if a check failed (or is improved: a stale baseline), else

@@ -12,6 +12,7 @@ pub mod fit;
 pub mod metrics;
 pub mod recorded;
 pub mod run;
+pub mod shard;
 pub mod summary;
 
 pub use file::*;
@@ -868,27 +869,48 @@ pub fn run_seeds(
     let mut reports = Vec::new();
     let mut kept = None;
     for (i, &seed) in seeds.iter().enumerate() {
-        let s = sc.for_seed(seed)?;
         let tag = if seeds.len() > 1 {
             format!("seed {seed} ({}/{})", i + 1, seeds.len())
         } else {
             format!("seed {seed}")
         };
-        let progress =
-            |stage: &str, d: usize, t: usize| (opts.progress)(&format!("{tag}: {stage}"), d, t);
-        let o = run::RunOptions {
-            #[cfg(feature = "fault-injection")]
-            faults: opts.faults,
-            progress: &progress,
-            sweep: opts.sweep,
-            weighting: opts.weighting,
-        };
-        let (r, data) = run::run_keeping_data(&s, &o)?;
+        let (r, data) = run_seed(sc, seed, &tag, opts)?;
         if keep_first && i == 0 {
             kept = Some(data);
         }
         reports.push(r);
     }
+    let summary = conclude(sc, reports, t0.elapsed().as_secs_f64())?;
+    Ok((summary, kept))
+}
+
+/// Runs a scenario on one world seed; progress is reported under `tag` (e.g. `seed 3 (1/4)`).
+pub fn run_seed(
+    sc: &Scenario,
+    seed: u64,
+    tag: &str,
+    opts: &run::RunOptions,
+) -> Result<(run::SeedReport, run::RunData), ScenarioError> {
+    let s = sc.for_seed(seed)?;
+    let progress =
+        |stage: &str, d: usize, t: usize| (opts.progress)(&format!("{tag}: {stage}"), d, t);
+    let o = run::RunOptions {
+        #[cfg(feature = "fault-injection")]
+        faults: opts.faults,
+        progress: &progress,
+        sweep: opts.sweep,
+        weighting: opts.weighting,
+    };
+    run::run_keeping_data(&s, &o)
+}
+
+/// The summary of a scenario's per-seed reports (in seed order) and its checks, judged against
+/// its baseline: what [`run_seeds`] ends with, and what `handeye merge` computes from shards.
+pub fn conclude(
+    sc: &Scenario,
+    reports: Vec<run::SeedReport>,
+    wall_time_s: f64,
+) -> Result<ScenarioSummary, ScenarioError> {
     if reports.is_empty() {
         return Err(Scenario::invalid(&sc.path, "seeds", "no seed to run"));
     }
@@ -897,11 +919,11 @@ pub fn run_seeds(
         &sc.path.display().to_string(),
         sc.file.seeds.as_ref().map(|s| s.why.clone()),
         reports,
-        t0.elapsed().as_secs_f64(),
+        wall_time_s,
     );
     let base = baseline::Baseline::load(&baseline::path_for(&sc.path, &sc.file.name))?;
     summary.checks = expect::judge(sc, &summary, base.as_ref());
-    Ok((summary, kept))
+    Ok(summary)
 }
 
 /// Mean distance between where `model` predicts the fixture and where it truly is, over a

@@ -336,7 +336,7 @@ fn joint_slot(robot: &Robot, name: &str) -> Option<usize> {
 }
 
 /// A set scored on a session.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RecordedRow {
     /// The set's name.
     pub set: String,
@@ -349,6 +349,7 @@ pub struct RecordedRow {
     /// Usable poses.
     pub poses: usize,
     /// Leave-one-out re-registered RMSE, the frames refitted on positions, mm.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub loo_mm: f64,
     /// The peer's metric: the leave-one-out re-registration on the measured poses (the target's
     /// whole frame refitted, rotations weighed in): its position RMSE, mm (None: the session
@@ -357,6 +358,7 @@ pub struct RecordedRow {
     /// Its rotation RMS, mrad.
     pub loo_pose_mrad: Option<f64>,
     /// RMS of the frames refitted on every pose, mm.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub refit_rms_mm: f64,
     /// For a calibrated set: RMS with its own frames kept (nothing refitted), mm.
     pub kept_frames_mm: Option<f64>,
@@ -367,7 +369,7 @@ pub struct RecordedRow {
 }
 
 /// A calibration a set trained.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainingSummary {
     /// The set.
     pub set: String,
@@ -376,6 +378,7 @@ pub struct TrainingSummary {
     /// Poses used.
     pub poses: usize,
     /// RMS after, mm.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub rms_mm: f64,
     /// Free parameters.
     pub free: Vec<String>,
@@ -386,7 +389,7 @@ pub struct TrainingSummary {
 }
 
 /// What a recorded suite's run gives.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RecordedSummary {
     /// The suite's name.
     pub name: String,
@@ -398,9 +401,11 @@ pub struct RecordedSummary {
     pub rows: Vec<RecordedRow>,
     /// The calibrations the sets trained.
     pub training: Vec<TrainingSummary>,
-    /// The checks.
+    /// The checks (not read back: a summary read from a report is judged again).
+    #[serde(skip_deserializing)]
     pub checks: Vec<Check>,
     /// Wall time, s.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub wall_time_s: f64,
 }
 

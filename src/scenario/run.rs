@@ -25,11 +25,11 @@ use crate::detect::{measure_frame, FinderConfig};
 use crate::robot::{Params, Robot};
 use crate::sim::{SimPose, World};
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// What a row evaluates.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Evaluated {
     /// The experiment's start parameters: a set of the robot file, or an earlier result.
@@ -59,12 +59,14 @@ impl Evaluated {
 }
 
 /// Held-out error over the floor, whitened, with the theory's expectation.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FloorRatio {
     /// sqrt(sum of squared whitened errors of the result / that of the truth), same poses.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub ratio: f64,
     /// sqrt(1 + p / (N - p - 1)): what a least-squares fit of p parameters from N rows gives on
     /// new data drawn like its training data, when the model is right.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub expected: f64,
     /// p: free parameters.
     pub free: usize,
@@ -73,7 +75,7 @@ pub struct FloorRatio {
 }
 
 /// One evaluated table row on one seed.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RowResult {
     /// The experiment's name, e.g. `Exp. 1`.
     pub experiment: String,
@@ -86,19 +88,25 @@ pub struct RowResult {
     /// Poses evaluated (measured ones).
     pub poses: usize,
     /// The paper's metric: mean distance between measured and predicted ball, mm.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub mean_error_mm: f64,
     /// The truth: the same metric for the test day's true parameters on the same measurements,
     /// mm (sensor noise and unmodeled errors only).
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub floor_mm: f64,
     /// The truth: mean distance between the predicted ball and the true ball on the test
     /// dataset's held-out workspace poses (never measured), mm. A finder bias cannot hide here.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub workspace_mm: f64,
     /// The truth: the same for the true parameters (joint noise, compliance and grasp only), mm.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub workspace_floor_mm: f64,
     /// The truth: the predicted ball against the true one in the body frame (the arm chain
     /// alone), on the same held-out poses, mm.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub workspace_body_mm: f64,
     /// The truth: RMS of the DH lengths' error against the true ones, mm.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub length_error_mm: f64,
     /// The stereo head's estimated baseline error (true over calibrated, minus 1), when the
     /// calibration freed it.
@@ -117,7 +125,7 @@ pub struct RowResult {
 }
 
 /// How the BallFinder did on a dataset's frames.
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct DetectionSummary {
     /// Balls looked for: one per frame on a one-arm robot; on one with several arms, each
     /// frame's ball looked at and every other the model put in view.
@@ -131,32 +139,39 @@ pub struct DetectionSummary {
 }
 
 /// One training-set size of a sweep, on one seed.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct SweepRow {
     /// Training poses per draw.
     pub train_size: usize,
     /// Draws.
     pub trials: usize,
     /// Mean over draws of the mean held-out error (measured - predicted), mm.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub mean_error_mm: f64,
     /// Standard deviation over draws, mm.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub std_mm: f64,
     /// Smallest and largest draw, mm.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub min_mm: f64,
     /// See `min_mm`.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub max_mm: f64,
     /// The truth: mean over draws of the workspace error on the test set's held-out poses, mm.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub workspace_mm: f64,
     /// The paper's value, mm.
     pub paper_mm: Option<f64>,
 }
 
 /// A sweep's result on one seed: the start parameters on the test set and one row per size.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct SweepReport {
     /// The start set's mean error on the test set, mm.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub baseline_mean_error_mm: f64,
     /// The truth: the start set's workspace error on the test set's held-out poses, mm.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub baseline_workspace_mm: f64,
     /// The paper's baseline, mm.
     pub baseline_paper_mm: Option<f64>,
@@ -177,18 +192,23 @@ pub struct SweepReport {
 }
 
 /// An experiment's outcome on one seed.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ExperimentOutcome {
     /// Where it started: a set's name, or `result of ...`.
     pub start_name: String,
-    /// The start parameters.
-    #[serde(skip)]
+    /// The start parameters (not written to reports: a report read back has none).
+    #[serde(skip, default = "no_params")]
     pub start: Params,
-    /// The calibration, if it has one.
+    /// The calibration, if it has one (not written to reports: a report read back has none).
     #[serde(skip)]
     pub calibration: Option<Calibration>,
     /// The truth: the estimate's consistency, where the truth is in the model class.
     pub nees: Option<Nees>,
+}
+
+/// The start parameters of an outcome read back from a report (which does not hold them).
+fn no_params() -> Params {
+    Params::from_vec(Vec::new())
 }
 
 impl ExperimentOutcome {
@@ -202,7 +222,7 @@ impl ExperimentOutcome {
 }
 
 /// A scenario's results on one world seed.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct SeedReport {
     /// The world seed.
     pub seed: u64,
@@ -215,6 +235,7 @@ pub struct SeedReport {
     /// The training-set sweep (Table 6), if the scenario has one.
     pub sweep: Option<SweepReport>,
     /// Wall time, s.
+    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
     pub wall_time_s: f64,
 }
 
@@ -957,7 +978,7 @@ fn planner_model(
 }
 
 /// One calibration setting of a sweep over its sizes.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct SweepVariantReport {
     /// Its name.
     pub name: String,
