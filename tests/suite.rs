@@ -746,3 +746,19 @@ fn the_theory_checks_hold_on_three_disjoint_seed_sets() {
         }
     }
 }
+
+#[test]
+fn seed_specs_name_the_seeds_or_say_what_is_accepted() {
+    let sc = handeye::scenario::Scenario::load(std::path::Path::new(
+        "scenarios/robonaut_distractor.json",
+    ))
+    .unwrap();
+    assert_eq!(sc.seeds_of(None).unwrap(), (1..=8).collect::<Vec<u64>>());
+    assert_eq!(sc.seeds_of(Some("3")).unwrap(), [1, 2, 3]);
+    assert_eq!(sc.seeds_of(Some(" 3, 5,8 ")).unwrap(), [3, 5, 8]);
+    assert_eq!(sc.seeds_of(Some("101-103")).unwrap(), [101, 102, 103]);
+    for bad in ["0", "x", "5-3", "1-20000", ",", "3,x"] {
+        let e = sc.seeds_of(Some(bad)).unwrap_err();
+        assert!(e.contains("a list 3,5,8"), "{bad}: {e}");
+    }
+}

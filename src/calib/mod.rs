@@ -50,7 +50,10 @@ pub use evaluate::{
 pub use free::{Extras, FreeSet, Mode, SelectionError};
 pub use identify::{Identifiability, Uncertainty};
 pub use lm::Termination;
-pub use options::{CalibError, CalibOptions, PriorSpec, Selection, Unidentifiable};
+pub use options::{
+    CalibError, CalibOptions, PriorSpec, Selection, Unidentifiable, DEFAULT_FALLBACK_SIGMA_M,
+    DEFAULT_OUTLIER_K,
+};
 pub use pipeline::calibrate;
 pub use problem::{Loss, Prior, Problem, Weighting};
 pub use result::{

@@ -53,7 +53,88 @@ pub struct PriorSpec {
     pub mount_angle_sigma: Option<f64>,
 }
 
+/// The measurement standard deviation where the data gives no covariance, m (a stereo head's
+/// depth noise at a metre, about): the default of every weighting that needs one.
+pub const DEFAULT_FALLBACK_SIGMA_M: f64 = 0.002;
+
+/// The default outlier threshold, in robust standard deviations above the median (see
+/// [`CalibOptions::outlier_k`]).
+pub const DEFAULT_OUTLIER_K: f64 = 5.0;
+
+impl Weighting {
+    /// `estimated` (each measurement's covariance plus a model error estimated with the
+    /// parameters), `finder` (the covariances alone) or `isotropic:MM`; `fallback_sigma` (m) where
+    /// a measurement has no covariance. The error says what is accepted.
+    ///
+    /// ```
+    /// use handeye::calib::{Weighting, DEFAULT_FALLBACK_SIGMA_M};
+    /// assert_eq!(
+    ///     Weighting::parse("isotropic:3", DEFAULT_FALLBACK_SIGMA_M),
+    ///     Ok(Weighting::Isotropic { sigma: 0.003 })
+    /// );
+    /// assert!(Weighting::parse("isotropic:-1", DEFAULT_FALLBACK_SIGMA_M).is_err());
+    /// ```
+    pub fn parse(s: &str, fallback_sigma: f64) -> Result<Weighting, String> {
+        match s.split_once(':') {
+            None if s == "estimated" => Ok(Weighting::CovariancePlusModel {
+                fallback_sigma,
+                model_sigma: None,
+            }),
+            None if s == "finder" => Ok(Weighting::Covariance { fallback_sigma }),
+            Some(("isotropic", mm)) => match mm.parse::<f64>() {
+                Ok(v) if v.is_finite() && v > 0.0 => Ok(Weighting::Isotropic { sigma: v / 1000.0 }),
+                _ => Err(format!("`{s}`: give isotropic:MM with MM > 0")),
+            },
+            _ => Err(format!("`{s}`: use estimated, finder or isotropic:MM")),
+        }
+    }
+}
+
+impl std::str::FromStr for Loss {
+    type Err = String;
+
+    /// `l2`, `huber:K` or `cauchy:K` (K > 0, in standard deviations).
+    fn from_str(s: &str) -> Result<Loss, String> {
+        let bad = || format!("`{s}`: use l2, huber:K or cauchy:K with K > 0");
+        let (name, k) = match s.split_once(':') {
+            Some((n, k)) => (n, Some(k.parse::<f64>().map_err(|_| bad())?)),
+            None => (s, None),
+        };
+        match (name, k) {
+            ("l2", None) => Ok(Loss::L2),
+            ("huber", Some(k)) if k > 0.0 => Ok(Loss::Huber { k }),
+            ("cauchy", Some(k)) if k > 0.0 => Ok(Loss::Cauchy { k }),
+            _ => Err(bad()),
+        }
+    }
+}
+
 impl PriorSpec {
+    /// `LENGTH_MM,ANGLE_DEG` (both positive, e.g. `5,0.5`): the same widths for every parameter.
+    ///
+    /// ```
+    /// use handeye::calib::PriorSpec;
+    /// let p = PriorSpec::parse("5,0.5").unwrap();
+    /// assert_eq!(p.length_sigma, 0.005);
+    /// assert!((p.angle_sigma - 0.5f64.to_radians()).abs() < 1e-15);
+    /// assert!(PriorSpec::parse("5").is_err() && PriorSpec::parse("5,-1").is_err());
+    /// ```
+    pub fn parse(s: &str) -> Result<PriorSpec, String> {
+        let v: Vec<f64> = s
+            .split(',')
+            .map(|x| x.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| format!("`{s}`: give LENGTH_MM,ANGLE_DEG, e.g. 5,0.5"))?;
+        match v[..] {
+            [l, a] if l > 0.0 && a > 0.0 && l.is_finite() && a.is_finite() => {
+                Ok(PriorSpec::uniform(l / 1000.0, a.to_radians()))
+            }
+            _ => Err(format!(
+                "`{s}`: give two positive numbers LENGTH_MM,ANGLE_DEG, e.g. 5,0.5"
+            )),
+        }
+    }
+
     /// The same widths for every parameter.
     pub fn uniform(length_sigma: f64, angle_sigma: f64) -> PriorSpec {
         PriorSpec {
@@ -136,13 +217,13 @@ impl Default for CalibOptions {
             },
             solver: SolverOptions::default(),
             weighting: Weighting::CovariancePlusModel {
-                fallback_sigma: 0.002,
+                fallback_sigma: DEFAULT_FALLBACK_SIGMA_M,
                 model_sigma: None,
             },
             loss: Loss::L2,
             prior: None,
             unidentifiable: Unidentifiable::Fix,
-            outlier_k: Some(5.0),
+            outlier_k: Some(DEFAULT_OUTLIER_K),
             use_radius: false,
             rotation_rad_per_m: Some(super::problem::DEFAULT_ROTATION_RAD_PER_M),
         }

@@ -129,7 +129,7 @@ pub struct CalibrateArgs {
     #[arg(long)]
     prior: Option<String>,
     /// Measurement standard deviation where the data gives no covariance, mm.
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = crate::calib::DEFAULT_FALLBACK_SIGMA_M * 1e3)]
     sigma_mm: f64,
     /// Measurement weighting: `estimated` (each measurement's covariance plus a model error
     /// estimated with the parameters: the errors the model does not describe), `finder` (the
@@ -156,42 +156,9 @@ pub struct CalibrateArgs {
     json: bool,
 }
 
-fn parse_loss(s: &str) -> anyhow::Result<Loss> {
-    let bad = || {
-        anyhow::Error::msg(format!(
-            "--loss `{s}`: use l2, huber:K or cauchy:K with K > 0"
-        ))
-    };
-    let (name, k) = match s.split_once(':') {
-        Some((n, k)) => (n, Some(k.parse::<f64>().map_err(|_| bad())?)),
-        None => (s, None),
-    };
-    match (name, k) {
-        ("l2", None) => Ok(Loss::L2),
-        ("huber", Some(k)) if k > 0.0 => Ok(Loss::Huber { k }),
-        ("cauchy", Some(k)) if k > 0.0 => Ok(Loss::Cauchy { k }),
-        _ => Err(bad()),
-    }
-}
-
+/// `--prior LENGTH_MM,ANGLE_DEG` ([`PriorSpec::parse`]).
 pub fn parse_prior(s: &str) -> anyhow::Result<PriorSpec> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| {
-            anyhow::Error::msg(format!(
-                "--prior `{s}`: give LENGTH_MM,ANGLE_DEG, e.g. 5,0.5"
-            ))
-        })?;
-    match v[..] {
-        [l, a] if l > 0.0 && a > 0.0 && l.is_finite() && a.is_finite() => {
-            Ok(PriorSpec::uniform(l / 1000.0, a.to_radians()))
-        }
-        _ => Err(anyhow::Error::msg(format!(
-            "--prior `{s}`: give two positive numbers LENGTH_MM,ANGLE_DEG, e.g. 5,0.5"
-        ))),
-    }
+    PriorSpec::parse(s).map_err(|e| anyhow::Error::msg(format!("--prior {e}")))
 }
 
 /// Runs `handeye calibrate`.
@@ -243,9 +210,12 @@ pub fn run(args: CalibrateArgs) -> CliResult {
             },
             w => w,
         },
-        loss: parse_loss(&args.loss)?,
+        loss: args
+            .loss
+            .parse::<Loss>()
+            .map_err(|e| anyhow::Error::msg(format!("--loss {e}")))?,
         prior: args.prior.as_deref().map(parse_prior).transpose()?,
-        outlier_k: (!args.keep_outliers).then_some(5.0),
+        outlier_k: (!args.keep_outliers).then_some(crate::calib::DEFAULT_OUTLIER_K),
         use_radius: args.use_radius,
         rotation_rad_per_m: rotation_weight(!measured_rotations, args.rotation_mrad_per_mm)?,
         unidentifiable: match args.unidentifiable {

@@ -107,66 +107,17 @@ pub fn scenario_files(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
     Ok(found)
 }
 
-/// The seeds of `--seeds SPEC` for a scenario (None: the scenario's own).
+/// The seeds of `--seeds SPEC` for a scenario ([`Scenario::seeds_of`]).
 pub fn parse_seeds(spec: Option<&str>, sc: &Scenario) -> anyhow::Result<Vec<u64>> {
-    let Some(spec) = spec else {
-        return Ok(sc.seeds.clone());
-    };
-    let bad = || {
-        anyhow::Error::msg(format!(
-            "--seeds `{spec}`: give a count N, a list 3,5,8 or a range 101-116"
-        ))
-    };
-    let spec = spec.trim();
-    let seeds: Vec<u64> = if spec.contains(',') {
-        spec.split(',')
-            .map(|s| s.trim())
-            .filter(|s| !s.is_empty())
-            .map(|s| s.parse::<u64>().map_err(|_| bad()))
-            .collect::<Result<_, _>>()?
-    } else if let Some((a, b)) = spec.split_once('-') {
-        let (a, b): (u64, u64) = (
-            a.trim().parse().map_err(|_| bad())?,
-            b.trim().parse().map_err(|_| bad())?,
-        );
-        if b < a || b - a >= 10_000 {
-            return Err(bad());
-        }
-        (a..=b).collect()
-    } else {
-        let n: u64 = spec.parse().map_err(|_| bad())?;
-        if n == 0 || n > 10_000 {
-            return Err(bad());
-        }
-        let first = sc.seeds.first().copied().unwrap_or(1);
-        (first..first + n).collect()
-    };
-    if seeds.is_empty() {
-        return Err(bad());
-    }
-    Ok(seeds)
+    sc.seeds_of(spec)
+        .map_err(|e| anyhow::Error::msg(format!("--seeds {e}")))
 }
 
-/// `estimated`, `finder` or `isotropic:MM`.
+/// `--weighting estimated|finder|isotropic:MM` ([`crate::calib::Weighting::parse`]), with the
+/// default fallback sigma.
 pub fn parse_weighting(s: &str) -> anyhow::Result<crate::calib::Weighting> {
-    use crate::calib::Weighting;
-    let fallback_sigma = 0.002;
-    match s.split_once(':') {
-        None if s == "estimated" => Ok(Weighting::CovariancePlusModel {
-            fallback_sigma,
-            model_sigma: None,
-        }),
-        None if s == "finder" => Ok(Weighting::Covariance { fallback_sigma }),
-        Some(("isotropic", mm)) => match mm.parse::<f64>() {
-            Ok(v) if v.is_finite() && v > 0.0 => Ok(Weighting::Isotropic { sigma: v / 1000.0 }),
-            _ => Err(anyhow::Error::msg(format!(
-                "--weighting `{s}`: give isotropic:MM with MM > 0"
-            ))),
-        },
-        _ => Err(anyhow::Error::msg(format!(
-            "--weighting `{s}`: use estimated, finder or isotropic:MM"
-        ))),
-    }
+    crate::calib::Weighting::parse(s, crate::calib::DEFAULT_FALLBACK_SIGMA_M)
+        .map_err(|e| anyhow::Error::msg(format!("--weighting {e}")))
 }
 
 #[cfg(feature = "fault-injection")]

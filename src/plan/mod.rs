@@ -514,7 +514,7 @@ pub fn plan(
     }
     .map_err(|e| PlanError::Option(e.to_string()))?;
     let weighting = Weighting::Covariance {
-        fallback_sigma: 0.002,
+        fallback_sigma: crate::calib::DEFAULT_FALLBACK_SIGMA_M,
     };
     let jac_of = |free: &FreeSet, obs: &[Observation]| {
         let problem = Problem::new(

@@ -690,24 +690,6 @@ impl Scenario {
         })
     }
 
-    /// The BallFinder the scenario measures with.
-    pub fn finder_config(&self) -> crate::detect::FinderConfig {
-        if let Some(f) = &self.file.finder {
-            return f.clone();
-        }
-        let noise = &self.file.world.stereo;
-        let fb = self
-            .robot
-            .stereo
-            .map(|s| s.intrinsics.fx * s.baseline)
-            .unwrap_or(1.0);
-        crate::detect::FinderConfig {
-            noise_correlation_px: noise.window_px.max(1) as f64,
-            sigma_z_at_1m_m: noise.depth_sigma(1.0, fb),
-            ..Default::default()
-        }
-    }
-
     /// The point noise of `measurement: points`.
     pub fn point_noise(&self) -> crate::sim::noise::PointNoise {
         crate::sim::noise::PointNoise {
@@ -715,15 +697,6 @@ impl Scenario {
             along_ray: self.file.point_noise_mm[1] / 1000.0,
             range_power: self.file.point_noise_range_power,
         }
-    }
-
-    /// The dataset a split part was split from.
-    pub fn split_parent(&self, part: &str) -> Option<&str> {
-        self.file
-            .splits
-            .iter()
-            .find(|s| s.into.iter().any(|p| p.name == part))
-            .map(|s| s.of.as_str())
     }
 
     /// The directory the scenario file is in.
@@ -854,6 +827,46 @@ fn split_family<'a>(file: &'a ScenarioFile, name: &'a str) -> &'a str {
 
 fn is_split_part(file: &ScenarioFile, name: &str) -> bool {
     split_family(file, name) != name
+}
+
+impl Scenario {
+    /// The seeds a seed spec names (None: the file's own `seeds`): a count `N` (the file's first
+    /// N, counting on from its first seed), a list `3,5,8`, or a range `101-116`; at most 10 000.
+    /// The error says what is accepted.
+    pub fn seeds_of(&self, spec: Option<&str>) -> Result<Vec<u64>, String> {
+        let Some(spec) = spec else {
+            return Ok(self.seeds.clone());
+        };
+        let bad = || format!("`{spec}`: give a count N, a list 3,5,8 or a range 101-116");
+        let spec = spec.trim();
+        let seeds: Vec<u64> = if spec.contains(',') {
+            spec.split(',')
+                .map(|s| s.trim())
+                .filter(|s| !s.is_empty())
+                .map(|s| s.parse::<u64>().map_err(|_| bad()))
+                .collect::<Result<_, _>>()?
+        } else if let Some((a, b)) = spec.split_once('-') {
+            let (a, b): (u64, u64) = (
+                a.trim().parse().map_err(|_| bad())?,
+                b.trim().parse().map_err(|_| bad())?,
+            );
+            if b < a || b - a >= 10_000 {
+                return Err(bad());
+            }
+            (a..=b).collect()
+        } else {
+            let n: u64 = spec.parse().map_err(|_| bad())?;
+            if n == 0 || n > 10_000 {
+                return Err(bad());
+            }
+            let first = self.seeds.first().copied().unwrap_or(1);
+            (first..first + n).collect()
+        };
+        if seeds.is_empty() {
+            return Err(bad());
+        }
+        Ok(seeds)
+    }
 }
 
 /// Runs a scenario on each of `seeds` (one world each, in turn) and summarises them; the checks
