@@ -1,6 +1,8 @@
 //! The one-way house, checked: every top-level module of `src/` imports only the modules below
-//! it (ARCHITECTURE.md's table), and only `sim` touches parry or rapier. The check reads the
-//! source: every `crate::NAME` outside comments counts as an import of `NAME`.
+//! it (ARCHITECTURE.md's table), the files of `src/scenario/` likewise among themselves, and only
+//! `sim` touches parry or rapier. The check reads the source: every `crate::NAME` outside comments
+//! counts as an import of `NAME`; in `scenario`, every `super::NAME` or `crate::scenario::NAME`
+//! (and each item of a `super::{...}` group) as an import of that file.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -140,6 +142,175 @@ fn the_checker_sees_an_upward_import() {
         "use crate::robot::Robot;\nuse crate::{calib, sim::World};\n// crate::cli in a comment\n";
     let got: Vec<String> = imports(text).into_iter().collect();
     assert_eq!(got, ["calib", "robot", "sim"]);
+}
+
+/// The files of `src/scenario/`, bottom first, and the files each may import (only files above it
+/// in this list: the table is one-way by construction, and the test checks that too). `mod` is
+/// the spec (`Scenario`, `ScenarioError`, the file types re-exported from `file`): what a file
+/// reaches as `super::Item`. Keep in step with ARCHITECTURE.md.
+const SCENARIO: &[(&str, &[&str])] = &[
+    ("stats", &[]),
+    ("verdict", &[]),
+    ("file", &[]),
+    ("record", &[]),
+    ("mod", &["file"]),
+    ("export", &["mod"]),
+    ("faults", &["mod", "record"]),
+    ("metrics", &["mod", "record", "stats"]),
+    ("run", &["mod", "record", "metrics", "faults"]),
+    ("summary", &["record", "stats", "verdict"]),
+    ("baseline", &["stats", "verdict", "summary"]),
+    (
+        "expect",
+        &["mod", "stats", "verdict", "summary", "baseline"],
+    ),
+    (
+        "recorded",
+        &["mod", "file", "stats", "verdict", "summary", "baseline"],
+    ),
+    ("suite", &["mod", "run", "summary", "baseline", "expect"]),
+    ("fit", &["mod", "run", "summary", "expect", "suite"]),
+    (
+        "shard",
+        &[
+            "mod", "record", "run", "summary", "baseline", "recorded", "suite",
+        ],
+    ),
+];
+
+/// The identifier at the start of `s`.
+fn ident(s: &str) -> String {
+    s.trim_start()
+        .chars()
+        .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+        .collect()
+}
+
+/// The files of `scenario` that a file of it imports (`files`: the submodules' names): each
+/// `super::NAME` / `crate::scenario::NAME`, each item of a `super::{...}` group; a name that is not
+/// a file (`super::Scenario`, `super::model_mismatch`) is `mod`'s. In `mod.rs` itself, each
+/// `NAME::` of a file not preceded by `::` (`file::is_recorded`), the `mod NAME;` lines aside.
+fn scenario_imports(text: &str, is_mod: bool, files: &BTreeSet<String>) -> BTreeSet<String> {
+    let code: String = text
+        .lines()
+        .map(|l| l.find("//").map_or(l, |i| &l[..i]))
+        .filter(|l| {
+            !(is_mod
+                && l.trim_start()
+                    .trim_start_matches("pub ")
+                    .starts_with("mod "))
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let mut found = BTreeSet::new();
+    let mut name_of = |n: String| {
+        if n.is_empty() {
+            return;
+        }
+        found.insert(if files.contains(&n) { n } else { "mod".into() });
+    };
+    for prefix in ["super::", "crate::scenario::"] {
+        let mut rest = code.as_str();
+        while let Some(i) = rest.find(prefix) {
+            rest = &rest[i + prefix.len()..];
+            if let Some(group) = rest.strip_prefix('{') {
+                // The group's top-level items, nested groups skipped.
+                let (mut depth, mut item) = (0usize, String::new());
+                for c in group.chars() {
+                    match c {
+                        '{' => depth += 1,
+                        '}' if depth == 0 => break,
+                        '}' => depth -= 1,
+                        ',' if depth == 0 => {
+                            name_of(ident(&item));
+                            item.clear();
+                            continue;
+                        }
+                        _ => {}
+                    }
+                    if depth == 0 {
+                        item.push(c);
+                    }
+                }
+                name_of(ident(&item));
+            } else {
+                name_of(ident(rest));
+            }
+        }
+    }
+    if is_mod {
+        found.clear();
+        for f in files {
+            let pat = format!("{f}::");
+            let mut at = 0;
+            while let Some(i) = code[at..].find(&pat) {
+                let start = at + i;
+                let before = code[..start].chars().last();
+                if !before.is_some_and(|c| c.is_ascii_alphanumeric() || c == '_' || c == ':') {
+                    found.insert(f.clone());
+                }
+                at = start + pat.len();
+            }
+        }
+    }
+    found
+}
+
+#[test]
+fn the_scenario_files_import_one_way() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/scenario");
+    let mut on_disk: BTreeSet<String> = BTreeSet::new();
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        assert!(
+            !p.is_dir(),
+            "{}: a nested module: extend the check",
+            p.display()
+        );
+        if p.extension().is_some_and(|x| x == "rs") {
+            on_disk.insert(p.file_stem().unwrap().to_str().unwrap().to_string());
+        }
+    }
+    let listed: BTreeSet<String> = SCENARIO.iter().map(|(m, _)| m.to_string()).collect();
+    assert_eq!(
+        on_disk, listed,
+        "the table names every file of src/scenario"
+    );
+    // One-way by construction: each file may import only files listed before it.
+    for (i, (m, ok)) in SCENARIO.iter().enumerate() {
+        for o in *ok {
+            let j = SCENARIO.iter().position(|(n, _)| n == o);
+            assert!(
+                j.is_some_and(|j| j < i),
+                "`{m}` may import `{o}`, which is not below it"
+            );
+        }
+    }
+    let files: BTreeSet<String> = listed.iter().filter(|m| *m != "mod").cloned().collect();
+    let mut violations = Vec::new();
+    for (m, ok) in SCENARIO {
+        let text = std::fs::read_to_string(dir.join(format!("{m}.rs"))).unwrap();
+        for imp in scenario_imports(&text, *m == "mod", &files) {
+            if imp != *m && !ok.contains(&imp.as_str()) {
+                violations.push(format!("src/scenario/{m}.rs imports `{imp}`"));
+            }
+        }
+    }
+    assert!(violations.is_empty(), "{}", violations.join("\n"));
+}
+
+#[test]
+fn the_scenario_checker_sees_groups_spec_items_and_mods_own_paths() {
+    let files: BTreeSet<String> = ["run", "summary", "expect", "file"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let text = "use super::{\n    run::{self, Row},\n    Scenario,\n};\nlet x = crate::scenario::summary::Stat::of(v);\n// super::expect in a comment\n";
+    let got: Vec<String> = scenario_imports(text, false, &files).into_iter().collect();
+    assert_eq!(got, ["mod", "run", "summary"]);
+    let text = "pub mod run;\npub use file::*;\nlet d = crate::detect::run::x();\nlet k = expect::judge();\n";
+    let got: Vec<String> = scenario_imports(text, true, &files).into_iter().collect();
+    assert_eq!(got, ["expect", "file"]);
 }
 
 #[test]

@@ -530,7 +530,7 @@ fn explain_wrong_balls() {
             .unwrap();
         let stereo = *world.stereo();
         let k = stereo.intrinsics;
-        let cfg = handeye::scenario::run::finder_config(&sc);
+        let cfg = sc.finder();
         for f in &frames {
             let pose = &f.pose;
             let Some(d) = pose.distractor_eye else {

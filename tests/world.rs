@@ -518,7 +518,7 @@ fn finder_errors_join_ids_that_contain_a_colon() {
         })
         .collect();
     let data = SimDataset { frames, ..data };
-    let (obs, _) = run::measure(&sc, &data, &model, &run::finder_config(&sc)).unwrap();
+    let (obs, _) = run::measure(&sc, &data, &model, &sc.finder()).unwrap();
     assert!(obs.iter().all(|o| o.id.starts_with("2026-12-17T10:")));
     let e = finder_errors(&sc, &data, &obs).expect("the finder's errors");
     assert_eq!(e.found, obs.len());

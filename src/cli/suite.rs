@@ -13,8 +13,9 @@ use crate::scenario::recorded::{
 };
 use crate::scenario::run::RunOptions;
 use crate::scenario::shard::{merge, Plan, PlanEntry, SeedUnit, Shard, ShardFile, SHARD_FORMAT};
+use crate::scenario::suite::{run_seed, run_seeds};
 use crate::scenario::summary::ScenarioSummary;
-use crate::scenario::{run_seeds, Scenario};
+use crate::scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -342,7 +343,7 @@ fn run_shard(
         match u.seed {
             Some(seed) => {
                 let sc = &scenarios[u.entry];
-                let (report, _) = crate::scenario::run_seed(
+                let (report, _) = run_seed(
                     sc,
                     seed,
                     &format!("{tag}: {} seed {seed}", sc.file.name),

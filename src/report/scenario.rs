@@ -215,7 +215,7 @@ fn figure_2_and_4(
     img.write_png(&out.join(format!("overlay_{tag}.png")))?;
     let seeded = predict(&data.aimed_with[train]);
     if let Some(seed) = seeded.filter(|s| s.z > 0.0) {
-        let cfg = crate::scenario::run::finder_config(sc);
+        let cfg = sc.finder();
         if let Ok(d) = crate::detect::find_ball(map, &k, r_ball, &seed, &cfg) {
             figures::ball_debug(
                 map,

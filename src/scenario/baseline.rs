@@ -2,8 +2,9 @@
 //! committed run, in `baselines/NAME.json` beside the scenario file. `handeye suite
 //! --update-baseline` rewrites it; its diff is reviewed like a snapshot's.
 
-use super::expect::{regression_check, Check};
+use super::stats::t_quantile;
 use super::summary::{ScenarioSummary, Stat};
+use super::verdict::{Check, Kind, Verdict};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -94,7 +95,7 @@ pub fn metrics_of(s: &ScenarioSummary) -> Vec<(String, &'static str, &Stat, Wors
         );
     }
     for r in &s.rows {
-        let subject = super::expect::row_subject(r);
+        let subject = super::summary::row_subject(r);
         add(
             &mut out,
             &subject,
@@ -377,14 +378,101 @@ impl Baseline {
 
 fn missing(subject: &str, metric: &str, why: &str, rewrite: &str) -> Check {
     Check {
-        kind: super::expect::Kind::Regression,
+        kind: Kind::Regression,
         subject: subject.into(),
         metric: metric.into(),
         value: f64::NAN,
         lo: f64::NAN,
         hi: f64::NAN,
         rule: format!("{why}: the baseline is out of date; run `{rewrite}` and review its diff"),
-        verdict: super::expect::Verdict::Fail,
+        verdict: Verdict::Fail,
         note: None,
+    }
+}
+
+/// The regression check of one metric: `current` against the baseline's `base`, one of `m` in the
+/// scenario; `rewrite` is the command that rewrites a stale baseline.
+pub fn regression_check(
+    subject: String,
+    metric: &str,
+    current: &Stat,
+    base: &BaseStat,
+    worse: Worse,
+    m: usize,
+    rewrite: &str,
+) -> Check {
+    let n = current.n();
+    if n == 0 {
+        return Check {
+            kind: Kind::Regression,
+            subject,
+            metric: metric.into(),
+            value: f64::NAN,
+            lo: f64::NAN,
+            hi: f64::NAN,
+            rule: "the run gives no value where the baseline has one".into(),
+            verdict: Verdict::Fail,
+            note: None,
+        };
+    }
+    // Two-sided: each direction at half the level.
+    let alpha = 0.005 / m.max(1) as f64;
+    let t = if base.n > 1 {
+        t_quantile(base.n - 1, 1.0 - alpha)
+    } else {
+        0.0
+    };
+    // The sampling tolerance, 1 % of the value, and 1e-6 for values that are zero in theory (a
+    // truth row's own error) and differ only by rounding.
+    let tol = t * base.sd * (1.0 / base.n.max(1) as f64 + 1.0 / n as f64).sqrt()
+        + 0.01 * base.mean.abs()
+        + 1e-6;
+    let cur = current.mean;
+    // How much worse than the baseline (negative: better; an estimate is never better, only off).
+    let delta = match worse {
+        Worse::Higher => cur - base.mean,
+        Worse::Lower => base.mean - cur,
+        Worse::Away => cur.abs() - base.mean.abs(),
+        Worse::Either => (cur - base.mean).abs(),
+    };
+    // The interval that passes, both sides.
+    let (lo, hi) = match worse {
+        // Only the distance from zero is judged (a bias of either sign, within |baseline| + tol).
+        Worse::Away => (-(base.mean.abs() + tol), base.mean.abs() + tol),
+        _ => (base.mean - tol, base.mean + tol),
+    };
+    Check {
+        kind: Kind::Regression,
+        subject,
+        metric: metric.into(),
+        value: cur,
+        lo,
+        hi,
+        rule: format!(
+            "mean {cur:.4} vs baseline {:.4} ({} seeds, sd {:.4}): within {tol:.4} of it ({})",
+            base.mean,
+            base.n,
+            base.sd,
+            match worse {
+                Worse::Higher => "higher is worse, lower the baseline stale",
+                Worse::Lower => "lower is worse, higher the baseline stale",
+                Worse::Away => "farther from zero is worse, nearer the baseline stale",
+                Worse::Either => "an estimate: off either way is a change",
+            }
+        ),
+        verdict: if delta > tol {
+            Verdict::Fail
+        } else if delta < -tol {
+            Verdict::Improved
+        } else {
+            Verdict::Pass
+        },
+        note: (delta < -tol).then(|| {
+            format!(
+                "improved by {:.4}: the baseline is stale; review the change, then rewrite it with \
+                 `{rewrite}`",
+                -delta
+            )
+        }),
     }
 }

@@ -15,176 +15,14 @@
 //!
 //! Each check's [`Verdict`] is pass, improved, fail or not judged; only pass lets a run through.
 
-use super::baseline::{Baseline, Worse};
+pub use super::baseline::regression_check;
+use super::baseline::Baseline;
+pub use super::stats::{chi2_quantile, t_quantile};
+pub use super::summary::row_subject;
 use super::summary::{ScenarioSummary, Stat};
+pub(crate) use super::verdict::not_judged;
+pub use super::verdict::{Check, Kind, Verdict};
 use super::{Expect, Scenario, TheoryCheck};
-use serde::Serialize;
-use statrs::distribution::{ChiSquared, ContinuousCDF, StudentsT};
-
-/// The kind of an expectation.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Kind {
-    /// The paper's value inside the seeds' prediction interval.
-    Paper,
-    /// A bound from the statistics.
-    Theory,
-    /// Against the committed baseline.
-    Regression,
-    /// Against a published peer's figure on the same recorded data.
-    Peer,
-}
-
-impl Kind {
-    /// The kind's name as the tables print it.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Kind::Paper => "paper",
-            Kind::Theory => "theory",
-            Kind::Regression => "regression",
-            Kind::Peer => "peer",
-        }
-    }
-
-    /// Why checks of this kind are what they are.
-    pub fn rationale(self) -> &'static str {
-        match self {
-            Kind::Paper => {
-                "the paper's value is one draw of the real world: if the simulated world is the \
-                 paper's, it lies inside the seeds' 99 % prediction interval for one more draw, \
-                 mean +- t(n-1, 0.995) sd sqrt(1 + 1/n)"
-            }
-            Kind::Theory => {
-                "a bound the estimator's statistics imply, tested one-sided at 99.9 % on the \
-                 seeds' mean (t(n-1, 0.999) standard errors of slack), or a chi-square interval; or \
-                 a property the design guarantees (no wrong ball)"
-            }
-            Kind::Regression => {
-                "the committed baseline's mean, worse or better by at most t(n_b-1, 1 - 0.005/m) x \
-                 sd_b sqrt(1/n_b + 1/n) + 1 % (m metrics in the scenario: all of them together, both \
-                 ways, false-alarm with probability at most 1 % when nothing changed; 1 % is below any \
-                 change worth calling a regression and above harmless numerical noise) + 1e-6 (the \
-                 rounding of values zero in theory); better by more fails as a stale baseline, to be \
-                 reviewed and rewritten; an estimate (a model error, an uncertainty, a count) off \
-                 either way fails"
-            }
-            Kind::Peer => {
-                "a published peer's figure on the same recorded sessions under the same metric: \
-                 the calibration's value is at most it (one recording, no seeds: the value is \
-                 deterministic, so no sampling slack)"
-            }
-        }
-    }
-}
-
-/// What became of an expectation. Only `Pass` lets a run through: an improvement beyond the
-/// baseline's tolerance means the baseline is stale (a metric computed wrong reads as one too), and
-/// a check that could not be judged is not a pass (`suite --allow-unjudged` lets those through,
-/// said as such).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Verdict {
-    /// Judged, and it holds.
-    Pass,
-    /// Better than the committed baseline by more than its tolerance: the baseline is stale and
-    /// must be reviewed and rewritten; fails the run.
-    Improved,
-    /// Judged, and it does not hold.
-    Fail,
-    /// Could not be judged (the note says why: one seed, no baseline, no bound).
-    NotJudged,
-}
-
-impl Verdict {
-    /// Pass if `holds`, else fail.
-    pub fn of(holds: bool) -> Verdict {
-        if holds {
-            Verdict::Pass
-        } else {
-            Verdict::Fail
-        }
-    }
-}
-
-/// One expectation, judged.
-#[derive(Clone, Debug, Serialize)]
-pub struct Check {
-    /// Paper, theory or regression.
-    pub kind: Kind,
-    /// What it is about: a row (`Exp. 1 / Full (Tbl. 3) / DS1`), a dataset, an experiment.
-    pub subject: String,
-    /// The metric.
-    pub metric: String,
-    /// The value judged (a mean over seeds, or the paper's value).
-    pub value: f64,
-    /// The accepted interval.
-    pub lo: f64,
-    /// See `lo`.
-    pub hi: f64,
-    /// The rule with its numbers, in words.
-    pub rule: String,
-    /// Pass, improved (the baseline stale), fail, or not judged.
-    pub verdict: Verdict,
-    /// For an improvement, by how much and the command that rewrites the baseline; for a check not
-    /// judged, why.
-    pub note: Option<String>,
-}
-
-impl Check {
-    /// Judged, and it holds.
-    pub fn passed(&self) -> bool {
-        self.verdict == Verdict::Pass
-    }
-
-    /// Judged, and it fails the run (a failure, or an improvement that makes the baseline stale).
-    pub fn failed(&self) -> bool {
-        matches!(self.verdict, Verdict::Fail | Verdict::Improved)
-    }
-
-    /// Not judged (the note says why).
-    pub fn unjudged(&self) -> bool {
-        self.verdict == Verdict::NotJudged
-    }
-
-    /// What a report says of it: the rule with its numbers, and for an improvement the note (by
-    /// how much, and how to rewrite the stale baseline); for a check not judged, the reason.
-    pub fn why(&self) -> String {
-        match (self.verdict, &self.note) {
-            (Verdict::Improved, Some(n)) => format!("{}; {n}", self.rule),
-            (Verdict::NotJudged, n) => n.as_deref().unwrap_or("no reason given").to_string(),
-            _ => self.rule.clone(),
-        }
-    }
-}
-
-/// Student's t quantile with `df` degrees of freedom (the normal's for df = infinity).
-pub fn t_quantile(df: usize, p: f64) -> f64 {
-    StudentsT::new(0.0, 1.0, df.max(1) as f64)
-        .map(|t| t.inverse_cdf(p))
-        .unwrap_or(f64::NAN)
-}
-
-/// The chi-square quantile with `dof` degrees of freedom.
-pub fn chi2_quantile(dof: usize, p: f64) -> f64 {
-    ChiSquared::new(dof.max(1) as f64)
-        .map(|c| c.inverse_cdf(p))
-        .unwrap_or(f64::NAN)
-}
-
-/// A check that could not be judged, and why.
-pub(crate) fn not_judged(kind: Kind, subject: String, metric: &str, why: &str) -> Check {
-    Check {
-        kind,
-        subject,
-        metric: metric.into(),
-        value: f64::NAN,
-        lo: f64::NAN,
-        hi: f64::NAN,
-        rule: String::new(),
-        verdict: Verdict::NotJudged,
-        note: Some(why.into()),
-    }
-}
 
 /// The paper-plausibility check of a paper value against per-seed values.
 fn paper_check(subject: String, metric: &str, paper: f64, s: &Stat) -> Check {
@@ -425,8 +263,7 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
             }
             TheoryCheck::NoWrongBall => {
                 for (name, d) in &s.detection {
-                    let paper =
-                        super::run::finder_of(sc, name).preset == crate::detect::Preset::Paper;
+                    let paper = sc.finder_of(name).preset == crate::detect::Preset::Paper;
                     // The expectation is about a finder that can answer "ambiguous": the paper's
                     // always answers, so its datasets are not its subject.
                     if paper {
@@ -499,14 +336,6 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
     out
 }
 
-/// `Exp. 1 / Full (Tbl. 3) / DS1`.
-pub fn row_subject(row: &super::summary::RowSummary) -> String {
-    match &row.arm {
-        Some(a) => format!("{} / {} / {} / {a}", row.experiment, row.label, row.test),
-        None => format!("{} / {} / {}", row.experiment, row.label, row.test),
-    }
-}
-
 /// The finder is unbiased along the ray to first order: the seeds' mean bias within
 /// t(n-1, 0.9995) standard errors (two-sided 99.9 %) plus the second-order bias scale
 /// `sigma_z^2 / r` of a nonlinear least-squares fit.
@@ -564,93 +393,6 @@ fn nees_check(subject: String, n: &super::summary::NeesSummary) -> Check {
         ),
         verdict: Verdict::of(total >= lo && total <= hi),
         note: None,
-    }
-}
-
-/// The regression check of one metric: `current` against the baseline's `base`, one of `m` in the
-/// scenario; `rewrite` is the command that rewrites a stale baseline.
-pub fn regression_check(
-    subject: String,
-    metric: &str,
-    current: &Stat,
-    base: &super::baseline::BaseStat,
-    worse: Worse,
-    m: usize,
-    rewrite: &str,
-) -> Check {
-    let n = current.n();
-    if n == 0 {
-        return Check {
-            kind: Kind::Regression,
-            subject,
-            metric: metric.into(),
-            value: f64::NAN,
-            lo: f64::NAN,
-            hi: f64::NAN,
-            rule: "the run gives no value where the baseline has one".into(),
-            verdict: Verdict::Fail,
-            note: None,
-        };
-    }
-    // Two-sided: each direction at half the level.
-    let alpha = 0.005 / m.max(1) as f64;
-    let t = if base.n > 1 {
-        t_quantile(base.n - 1, 1.0 - alpha)
-    } else {
-        0.0
-    };
-    // The sampling tolerance, 1 % of the value, and 1e-6 for values that are zero in theory (a
-    // truth row's own error) and differ only by rounding.
-    let tol = t * base.sd * (1.0 / base.n.max(1) as f64 + 1.0 / n as f64).sqrt()
-        + 0.01 * base.mean.abs()
-        + 1e-6;
-    let cur = current.mean;
-    // How much worse than the baseline (negative: better; an estimate is never better, only off).
-    let delta = match worse {
-        Worse::Higher => cur - base.mean,
-        Worse::Lower => base.mean - cur,
-        Worse::Away => cur.abs() - base.mean.abs(),
-        Worse::Either => (cur - base.mean).abs(),
-    };
-    // The interval that passes, both sides.
-    let (lo, hi) = match worse {
-        // Only the distance from zero is judged (a bias of either sign, within |baseline| + tol).
-        Worse::Away => (-(base.mean.abs() + tol), base.mean.abs() + tol),
-        _ => (base.mean - tol, base.mean + tol),
-    };
-    Check {
-        kind: Kind::Regression,
-        subject,
-        metric: metric.into(),
-        value: cur,
-        lo,
-        hi,
-        rule: format!(
-            "mean {cur:.4} vs baseline {:.4} ({} seeds, sd {:.4}): within {tol:.4} of it ({})",
-            base.mean,
-            base.n,
-            base.sd,
-            match worse {
-                Worse::Higher => "higher is worse, lower the baseline stale",
-                Worse::Lower => "lower is worse, higher the baseline stale",
-                Worse::Away => "farther from zero is worse, nearer the baseline stale",
-                Worse::Either => "an estimate: off either way is a change",
-            }
-        ),
-        verdict: if delta > tol {
-            Verdict::Fail
-        } else if delta < -tol {
-            Verdict::Improved
-        } else {
-            Verdict::Pass
-        },
-        note: (delta < -tol).then(|| {
-            format!(
-                "improved by {:.4}: the baseline is stale; review the change, then rewrite it with \
-                 `{rewrite}`",
-                -delta
-            )
-        }),
     }
 }
 

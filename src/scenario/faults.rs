@@ -9,7 +9,7 @@
 //! model, of a truth metric. A defect of the world (an error source larger, smaller or switched
 //! off) is a scenario edit instead, and the test makes it in a copy of the scenario file.
 
-use super::run::RowResult;
+use super::record::RowResult;
 use super::Scenario;
 use crate::calib::{CalibOptions, Observation, Selection};
 use crate::robot::{Robot, TieRelation};

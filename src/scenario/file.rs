@@ -538,3 +538,15 @@ pub struct SweepVariant {
     #[schemars(with = "Option<String>")]
     pub mode: Option<Mode>,
 }
+
+/// Whether the JSON file at `path` is a recorded-sessions suite (its `kind` is `recorded`).
+pub fn is_recorded(path: &std::path::Path) -> bool {
+    #[derive(Deserialize)]
+    struct Peek {
+        kind: Option<String>,
+    }
+    std::fs::read_to_string(path)
+        .ok()
+        .and_then(|t| serde_json::from_str::<Peek>(&t).ok())
+        .is_some_and(|p| p.kind.as_deref() == Some("recorded"))
+}

@@ -6,8 +6,9 @@
 //! is a smooth function of the scale.
 
 use super::run::RunOptions;
+use super::suite::run_seeds;
 use super::summary::ScenarioSummary;
-use super::{run_seeds, Scenario, ScenarioError};
+use super::{Scenario, ScenarioError};
 use serde::Serialize;
 
 /// Which scale to fit.
@@ -46,7 +47,7 @@ pub fn row_value(s: &ScenarioSummary, subject: &str) -> Option<f64> {
     if let Some(r) = s
         .rows
         .iter()
-        .find(|r| super::expect::row_subject(r) == subject)
+        .find(|r| super::summary::row_subject(r) == subject)
     {
         return Some(r.mean_error_mm.median);
     }
@@ -94,7 +95,7 @@ pub fn fit_scale(
                 summary
                     .rows
                     .iter()
-                    .map(super::expect::row_subject)
+                    .map(super::summary::row_subject)
                     .collect::<Vec<_>>()
                     .join("; ")
             )

@@ -3,14 +3,13 @@
 //! measure the residual between vision and kinematics; a finder bias hides there (the calibration
 //! absorbs it), but not in these. Only evaluation and reports call this module.
 
-use super::run::FloorRatio;
+pub use super::record::{FinderErrors, FloorRatio, Nees};
 use super::{Scenario, SimDataset};
 use crate::calib::{Calibration, Observation};
 use crate::robot::{Params, Robot};
 use crate::sim::SimPose;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// Mean distance between where `params` predicts the ball at each pose's readings and where the
@@ -83,65 +82,11 @@ pub fn length_error(robot: &Robot, params: &Params, truth: &Params) -> f64 {
     (ss / ks.len().max(1) as f64).sqrt()
 }
 
-/// The BallFinder's centres against the truth on one dataset. Robust statistics (medians), so a
-/// few frames where a partly hidden ball was fitted do not stand for the whole; those are counted
-/// apart as gross errors.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct FinderErrors {
-    /// Found centres compared.
-    pub found: usize,
-    /// Median distance from the ball as the depth map shows it (the true centre seen through the
-    /// stereo head's own calibration error), mm: the finder's own error.
-    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
-    pub median_mm: f64,
-    /// 95th percentile of that distance, mm.
-    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
-    pub p95_mm: f64,
-    /// Median of its component along the view ray (positive: away from the camera), mm.
-    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
-    pub bias_along_mm: f64,
-    /// Robust standard deviation of that component over the frames (1.4826 MAD), mm.
-    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
-    pub sd_along_mm: f64,
-    /// The bias across the ray: the norm of the per-axis medians of the error's component across
-    /// each frame's ray (in the ray's image-aligned basis: right, down), mm.
-    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
-    pub bias_across_mm: f64,
-    /// The error over its bound: `sqrt(median(e^T C^-1 e) / 2.366)`, with C the covariance a
-    /// known-radius ray fit attains under the world's true noise (window-correlated disparity
-    /// noise and quantisation, [`crate::detect::crb::ls_covariance`]) and 2.366 the median of a
-    /// chi-square of 3 degrees of freedom: 1 for a finder at the bound.
-    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
-    pub bound_ratio: f64,
-    /// The error over the covariance the finder itself reported, `sqrt(median(e^T C^-1 e) /
-    /// 2.366)`: 1 for an honest one, below 1 for one that claims too much uncertainty (its
-    /// calibration then weighs the data too little and its NEES runs low), above for too little.
-    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
-    pub reported_ratio: f64,
-    /// Fraction of the found centres more than 10 of their bound's standard deviations off
-    /// (`e^T C^-1 e > 100`, the dataset's median bias along the rays taken out first): a partly
-    /// hidden ball, a wrong object.
-    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
-    pub gross_fraction: f64,
-    /// Median distance from the true centre, mm: what the calibration gets, the stereo head's
-    /// calibration error included.
-    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
-    pub median_total_mm: f64,
-    /// Where the world has a distractor ball: the fraction of found centres nearer to it than to
-    /// the fixture (the wrong ball reported).
-    pub wrong_ball_fraction: Option<f64>,
-    /// The scale of a known-radius fit's second-order bias, `sigma_z^2 / r` (sigma_z one pixel's
-    /// depth noise at the frames' median depth): a least-squares fit of a curved model is
-    /// unbiased only to first order in the noise (Box 1971), mm.
-    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
-    pub second_order_mm: f64,
-}
-
 /// The median of a chi-square with 3 degrees of freedom.
 const CHI2_3_MEDIAN: f64 = 2.365_973_884;
 
 fn quantile(sorted: &[f64], q: f64) -> f64 {
-    super::summary::quantile(sorted, q)
+    super::stats::quantile(sorted, q)
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -181,7 +126,7 @@ pub fn finder_errors(
     let fb = k.fx * stereo.baseline;
     let correlated = |z: f64| z * z * world.stereo.disparity_sigma_px / fb;
     let white = |z: f64| z * z * world.stereo.quantization_px / 12f64.sqrt() / fb;
-    let max_incidence = super::run::finder_config(sc).max_incidence_deg;
+    let max_incidence = sc.finder().max_incidence_deg;
     let calib_error = world.unmodeled.effective().stereo;
     // Each frame under the id of every observation it can give (`POSE:ARM` with several arms).
     let rig = &sc.robot.rig;
@@ -302,18 +247,6 @@ pub fn finder_errors(
             (correlated(z).powi(2) + white(z).powi(2)) / sc.robot.fixture_radius() * 1e3
         },
     })
-}
-
-/// A calibration's consistency with the truth.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Nees {
-    /// `sum_i |W_i (P_i(estimate) - P_i(truth))|^2` over the training poses the fit used: to
-    /// first order `(x - x_true)^T F (x - x_true)` with F the information matrix, whatever the
-    /// parameterisation (ties, directions fixed as unidentifiable).
-    #[serde(deserialize_with = "crate::base::serde_f64::number_or_nan")]
-    pub value: f64,
-    /// Its degrees of freedom under consistency: the rank of F.
-    pub dof: usize,
 }
 
 /// The estimate's NEES against the truth, where the truth is in the model class (a world with no

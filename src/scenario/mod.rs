@@ -10,10 +10,14 @@ pub mod faults;
 pub mod file;
 pub mod fit;
 pub mod metrics;
+pub mod record;
 pub mod recorded;
 pub mod run;
 pub mod shard;
+pub mod stats;
+pub mod suite;
 pub mod summary;
+pub mod verdict;
 
 pub use file::*;
 
@@ -24,7 +28,6 @@ use crate::sim::{SimFrame, World};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use summary::ScenarioSummary;
 
 /// A scenario that cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -95,7 +98,7 @@ pub struct SimDataset {
 impl Scenario {
     /// Reads and checks a scenario file.
     pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
-        if recorded::is_recorded(path) {
+        if file::is_recorded(path) {
             return Err(Scenario::invalid(
                 path,
                 "kind",
@@ -690,6 +693,31 @@ impl Scenario {
         })
     }
 
+    /// The BallFinder the scenario measures with: the file's `finder`, or the default for the
+    /// robot's camera as its user describes it (never the world's noise settings).
+    pub fn finder(&self) -> crate::detect::FinderConfig {
+        use crate::detect::FinderConfig;
+        match (&self.file.finder, &self.robot.stereo) {
+            (Some(f), _) => f.clone(),
+            (None, Some(stereo)) => FinderConfig::for_camera(&crate::robot::Stereo {
+                // The simulated head's software: the world's stereo model.
+                matcher: self.file.world.stereo.software(),
+                ..*stereo
+            }),
+            (None, None) => FinderConfig::default(),
+        }
+    }
+
+    /// The BallFinder a dataset is measured with: its `remeasure` entry's, or the scenario's.
+    pub fn finder_of(&self, dataset: &str) -> crate::detect::FinderConfig {
+        self.file
+            .remeasure
+            .iter()
+            .find(|m| m.name == dataset)
+            .map(|m| m.finder.clone())
+            .unwrap_or_else(|| self.finder())
+    }
+
     /// The point noise of `measurement: points`.
     pub fn point_noise(&self) -> crate::sim::noise::PointNoise {
         crate::sim::noise::PointNoise {
@@ -867,76 +895,6 @@ impl Scenario {
         }
         Ok(seeds)
     }
-}
-
-/// Runs a scenario on each of `seeds` (one world each, in turn) and summarises them; the checks
-/// are judged against the scenario's baseline. With `keep_first`, also returns what the first
-/// seed captured (for pictures).
-pub fn run_seeds(
-    sc: &Scenario,
-    seeds: &[u64],
-    opts: &run::RunOptions,
-    keep_first: bool,
-) -> Result<(ScenarioSummary, Option<run::RunData>), ScenarioError> {
-    let t0 = std::time::Instant::now();
-    let mut reports = Vec::new();
-    let mut kept = None;
-    for (i, &seed) in seeds.iter().enumerate() {
-        let tag = if seeds.len() > 1 {
-            format!("seed {seed} ({}/{})", i + 1, seeds.len())
-        } else {
-            format!("seed {seed}")
-        };
-        let (r, data) = run_seed(sc, seed, &tag, opts)?;
-        if keep_first && i == 0 {
-            kept = Some(data);
-        }
-        reports.push(r);
-    }
-    let summary = conclude(sc, reports, t0.elapsed().as_secs_f64())?;
-    Ok((summary, kept))
-}
-
-/// Runs a scenario on one world seed; progress is reported under `tag` (e.g. `seed 3 (1/4)`).
-pub fn run_seed(
-    sc: &Scenario,
-    seed: u64,
-    tag: &str,
-    opts: &run::RunOptions,
-) -> Result<(run::SeedReport, run::RunData), ScenarioError> {
-    let s = sc.for_seed(seed)?;
-    let progress =
-        |stage: &str, d: usize, t: usize| (opts.progress)(&format!("{tag}: {stage}"), d, t);
-    let o = run::RunOptions {
-        #[cfg(feature = "fault-injection")]
-        faults: opts.faults,
-        progress: &progress,
-        sweep: opts.sweep,
-        weighting: opts.weighting,
-    };
-    run::run_keeping_data(&s, &o)
-}
-
-/// The summary of a scenario's per-seed reports (in seed order) and its checks, judged against
-/// its baseline: what [`run_seeds`] ends with, and what `handeye merge` computes from shards.
-pub fn conclude(
-    sc: &Scenario,
-    reports: Vec<run::SeedReport>,
-    wall_time_s: f64,
-) -> Result<ScenarioSummary, ScenarioError> {
-    if reports.is_empty() {
-        return Err(Scenario::invalid(&sc.path, "seeds", "no seed to run"));
-    }
-    let mut summary = summary::summarize(
-        &sc.file.name,
-        &sc.path.display().to_string(),
-        sc.file.seeds.as_ref().map(|s| s.why.clone()),
-        reports,
-        wall_time_s,
-    );
-    let base = baseline::Baseline::load(&baseline::path_for(&sc.path, &sc.file.name))?;
-    summary.checks = expect::judge(sc, &summary, base.as_ref());
-    Ok(summary)
 }
 
 /// Mean distance between where `model` predicts the fixture and where it truly is, over a

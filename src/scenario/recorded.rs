@@ -12,8 +12,8 @@
 //! committed baseline's tolerance (none: not judged).
 
 use super::baseline::{path_for, rewrite_command, Baseline, Worse};
-use super::expect::{not_judged, Check, Kind, Verdict};
 use super::summary::Stat;
+use super::verdict::{not_judged, Check, Kind, Verdict};
 use super::ScenarioError;
 use crate::calib::reregister::reregister;
 use crate::calib::{calibrate, CalibOptions, Extras, Mode, Observation, Selection};
@@ -176,17 +176,7 @@ pub struct RecordedSuite {
     pub observations: Vec<Vec<Observation>>,
 }
 
-/// Whether the JSON file at `path` is a recorded-sessions suite (its `kind` is `recorded`).
-pub fn is_recorded(path: &Path) -> bool {
-    #[derive(Deserialize)]
-    struct Peek {
-        kind: Option<String>,
-    }
-    std::fs::read_to_string(path)
-        .ok()
-        .and_then(|t| serde_json::from_str::<Peek>(&t).ok())
-        .is_some_and(|p| p.kind.as_deref() == Some("recorded"))
-}
+pub use super::file::is_recorded;
 
 impl RecordedSuite {
     /// Reads and checks a suite file and every session it names.

@@ -3,7 +3,7 @@
 //! the N shards' files into the summaries, checks and verdict a single run gives.
 //!
 //! A shard judges nothing: the summaries over seeds and every check are computed at the merge, from
-//! the per-seed reports, by the same [`super::conclude`] a single run ends with. The numbers a seed
+//! the per-seed reports, by the same [`super::suite::conclude`] a single run ends with. The numbers a seed
 //! report holds go through JSON unchanged (`serde_json` with `float_roundtrip`; non-finite values
 //! are written as `null` and read back as missing, see [`crate::base::serde_f64`]), so the merged
 //! summaries equal a single run's to the last digit; only the wall times differ (a merged
@@ -32,8 +32,9 @@
 
 use super::recorded::{judge_recorded, RecordedSuite, RecordedSummary};
 use super::run::SeedReport;
+use super::suite::conclude;
 use super::summary::ScenarioSummary;
-use super::{baseline, conclude, Scenario, ScenarioError};
+use super::{baseline, Scenario, ScenarioError};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 

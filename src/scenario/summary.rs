@@ -2,117 +2,10 @@
 //! reports is a per-seed value, and its seeds give the median, the spread and the standard error
 //! of the mean that the expectations are judged by.
 
-use super::run::{Evaluated, SeedReport};
-use serde::{Deserialize, Serialize};
+use super::record::{Evaluated, SeedReport};
+pub use super::stats::{quantile, spread_name, Stat, QUANTILE_SPREAD_FROM};
+use serde::Serialize;
 use std::collections::BTreeMap;
-
-/// A quantile of sorted values (linear interpolation between order statistics); NaN if empty.
-pub fn quantile(sorted: &[f64], q: f64) -> f64 {
-    match sorted.len() {
-        0 => f64::NAN,
-        1 => sorted[0],
-        n => {
-            let x = q.clamp(0.0, 1.0) * (n - 1) as f64;
-            let i = x.floor() as usize;
-            let j = (i + 1).min(n - 1);
-            sorted[i] + (sorted[j] - sorted[i]) * (x - i as f64)
-        }
-    }
-}
-
-/// Seeds from which the spread is p10-p90 rather than min-max.
-pub const QUANTILE_SPREAD_FROM: usize = 10;
-
-/// A metric over seeds.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Stat {
-    /// Per seed, in seed order (null where the seed could not give it).
-    pub values: Vec<Option<f64>>,
-    /// Median over seeds.
-    pub median: f64,
-    /// The spread's low end: the smallest value, or the 10th percentile from 10 seeds on.
-    pub lo: f64,
-    /// Its high end: the largest, or the 90th percentile.
-    pub hi: f64,
-    /// Mean.
-    pub mean: f64,
-    /// Standard deviation over seeds (n - 1).
-    pub sd: f64,
-}
-
-impl Stat {
-    /// The statistics of per-seed values (non-finite values count as missing).
-    pub fn of(values: impl IntoIterator<Item = f64>) -> Stat {
-        let values: Vec<Option<f64>> = values
-            .into_iter()
-            .map(|v| v.is_finite().then_some(v))
-            .collect();
-        let mut s: Vec<f64> = values.iter().flatten().copied().collect();
-        s.sort_by(f64::total_cmp);
-        let n = s.len();
-        let mean = if n == 0 {
-            f64::NAN
-        } else {
-            s.iter().sum::<f64>() / n as f64
-        };
-        let sd = if n > 1 {
-            (s.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
-        } else {
-            0.0
-        };
-        let (lo, hi) = if n >= QUANTILE_SPREAD_FROM {
-            (quantile(&s, 0.1), quantile(&s, 0.9))
-        } else {
-            (
-                s.first().copied().unwrap_or(f64::NAN),
-                s.last().copied().unwrap_or(f64::NAN),
-            )
-        };
-        Stat {
-            values,
-            median: quantile(&s, 0.5),
-            lo,
-            hi,
-            mean,
-            sd,
-        }
-    }
-
-    /// Seeds that gave a value.
-    pub fn n(&self) -> usize {
-        self.values.iter().flatten().count()
-    }
-
-    /// Standard error of the mean.
-    pub fn se(&self) -> f64 {
-        self.sd / (self.n().max(1) as f64).sqrt()
-    }
-
-    /// `14.80 (14.1-15.6)`: the median and the spread, with `digits` decimals, `scale` applied.
-    pub fn show(&self, scale: f64, digits: usize) -> String {
-        if self.n() <= 1 {
-            return format!("{:.*}", digits, self.median * scale);
-        }
-        format!(
-            "{:.*} ({:.*}-{:.*})",
-            digits,
-            self.median * scale,
-            digits,
-            self.lo * scale,
-            digits,
-            self.hi * scale
-        )
-    }
-}
-
-/// Which spread [`Stat`] gives for `n` seeds, in words.
-pub fn spread_name(n: usize) -> &'static str {
-    if n >= QUANTILE_SPREAD_FROM {
-        "p10-p90"
-    } else {
-        "min-max"
-    }
-}
 
 /// A table row over seeds.
 #[derive(Clone, Debug, Serialize)]
@@ -260,7 +153,7 @@ pub struct ScenarioSummary {
     /// The sweep.
     pub sweep: Option<SweepSummary>,
     /// Every expectation checked.
-    pub checks: Vec<super::expect::Check>,
+    pub checks: Vec<super::verdict::Check>,
     /// Wall time of all seeds, s.
     pub wall_time_s: f64,
     /// The per-seed reports.
@@ -279,21 +172,21 @@ impl ScenarioSummary {
 fn sweep_rows(
     reports: &[SeedReport],
     variant: Option<usize>,
-    first: &[super::run::SweepRow],
+    first: &[super::record::SweepRow],
 ) -> Vec<SweepRowSummary> {
-    let rows_of = |r: &SeedReport| -> Option<Vec<super::run::SweepRow>> {
+    let rows_of = |r: &SeedReport| -> Option<Vec<super::record::SweepRow>> {
         let s = r.sweep.as_ref()?;
         match variant {
             None => Some(s.rows.clone()),
             Some(v) => s.variants.get(v).map(|x| x.rows.clone()),
         }
     };
-    let per: Vec<Option<Vec<super::run::SweepRow>>> = reports.iter().map(rows_of).collect();
+    let per: Vec<Option<Vec<super::record::SweepRow>>> = reports.iter().map(rows_of).collect();
     first
         .iter()
         .enumerate()
         .map(|(i, w0)| {
-            let at = |f: &dyn Fn(&super::run::SweepRow) -> f64| {
+            let at = |f: &dyn Fn(&super::record::SweepRow) -> f64| {
                 Stat::of(per.iter().map(|rows| {
                     rows.as_ref()
                         .and_then(|r| r.get(i))
@@ -330,7 +223,7 @@ pub fn summarize(
         .iter()
         .enumerate()
         .map(|(i, r0)| {
-            let at = |f: &dyn Fn(&super::run::RowResult) -> f64| {
+            let at = |f: &dyn Fn(&super::record::RowResult) -> f64| {
                 stat(&|r: &SeedReport| r.rows.get(i).map(f))
             };
             let ratio = r0.floor_ratio.is_some().then(|| {
@@ -378,11 +271,11 @@ pub fn summarize(
         .detection
         .keys()
         .map(|k| {
-            let d = |f: &dyn Fn(&super::run::DetectionSummary) -> Option<f64>| {
+            let d = |f: &dyn Fn(&super::record::DetectionSummary) -> Option<f64>| {
                 stat(&|r: &SeedReport| r.detection.get(k).and_then(f))
             };
-            let e = |f: &dyn Fn(&super::metrics::FinderErrors) -> f64| {
-                d(&|s: &super::run::DetectionSummary| s.errors.as_ref().map(f))
+            let e = |f: &dyn Fn(&super::record::FinderErrors) -> f64| {
+                d(&|s: &super::record::DetectionSummary| s.errors.as_ref().map(f))
             };
             let mut not_found = BTreeMap::new();
             for r in &reports {
@@ -413,7 +306,7 @@ pub fn summarize(
                         .as_ref()
                         .and_then(|x| x.wrong_ball_fraction)
                         .map(|_| {
-                            d(&|s: &super::run::DetectionSummary| {
+                            d(&|s: &super::record::DetectionSummary| {
                                 s.errors.as_ref().and_then(|x| x.wrong_ball_fraction)
                             })
                         }),
@@ -472,5 +365,13 @@ pub fn summarize(
         checks: Vec::new(),
         wall_time_s,
         per_seed: reports,
+    }
+}
+
+/// `Exp. 1 / Full (Tbl. 3) / DS1`.
+pub fn row_subject(row: &RowSummary) -> String {
+    match &row.arm {
+        Some(a) => format!("{} / {} / {} / {a}", row.experiment, row.label, row.test),
+        None => format!("{} / {} / {}", row.experiment, row.label, row.test),
     }
 }
