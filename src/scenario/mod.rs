@@ -145,30 +145,27 @@ impl Scenario {
     }
 
     /// The same scenario on another world seed (another draw of the truth perturbations, poses
-    /// and noise).
+    /// and noise). The file was checked once, at load; only the seed's draws are made here (the
+    /// truth and each day's; the poses and noise are drawn when the world runs).
     pub fn for_seed(&self, seed: u64) -> Result<Scenario, ScenarioError> {
-        Scenario::resolve_for(
-            self.file.clone(),
-            &self.path,
-            self.robot.clone(),
+        let (base_truth, days) = Scenario::draw_truth(&self.file, &self.path, &self.robot, seed)?;
+        Ok(Scenario {
+            base_truth,
+            days,
             seed,
-            self.seeds.clone(),
-        )
+            ..self.clone()
+        })
     }
 
-    fn resolve_for(
-        file: ScenarioFile,
+    /// The seed's draw of the truth: the base truth (the file's set, perturbed as `truth` says)
+    /// and each day's (its joint offsets from a set, or drawn). Checks the values it reads.
+    fn draw_truth(
+        file: &ScenarioFile,
         path: &Path,
-        robot: Robot,
+        robot: &Robot,
         seed: u64,
-        seeds: Vec<u64>,
-    ) -> Result<Scenario, ScenarioError> {
+    ) -> Result<(Params, BTreeMap<String, Params>), ScenarioError> {
         let bad = |f: &str, m: String| Scenario::invalid(path, f, m);
-        let dir = path.parent().unwrap_or(Path::new("."));
-        file.world.validate().map_err(|m| {
-            let (f, rest) = m.split_once(": ").unwrap_or(("world", &m));
-            bad(f, rest.to_string())
-        })?;
         let set = |f: &str, name: &str| -> Result<Params, ScenarioError> {
             robot
                 .params(Some(name))
@@ -206,7 +203,7 @@ impl Scenario {
             } else {
                 format!("truth:{i}")
             };
-            base_truth = perturb(&robot, &base_truth, &pert, seed, &stream);
+            base_truth = perturb(robot, &base_truth, &pert, seed, &stream);
         }
         let mut days = BTreeMap::new();
         let day_specs = if file.days.is_empty() {
@@ -260,12 +257,35 @@ impl Scenario {
                         angle_sigma: sigma.to_radians(),
                         scope: PerturbScope::JointOffsets,
                     };
-                    truth = perturb(&robot, &truth, &pert, seed, &format!("day:{}", d.name));
+                    truth = perturb(robot, &truth, &pert, seed, &format!("day:{}", d.name));
                 }
                 (None, None) => {}
             }
             days.insert(d.name.clone(), truth);
         }
+        Ok((base_truth, days))
+    }
+
+    fn resolve_for(
+        file: ScenarioFile,
+        path: &Path,
+        robot: Robot,
+        seed: u64,
+        seeds: Vec<u64>,
+    ) -> Result<Scenario, ScenarioError> {
+        let bad = |f: &str, m: String| Scenario::invalid(path, f, m);
+        let dir = path.parent().unwrap_or(Path::new("."));
+        file.world.validate().map_err(|m| {
+            let (f, rest) = m.split_once(": ").unwrap_or(("world", &m));
+            bad(f, rest.to_string())
+        })?;
+        let (base_truth, days) = Scenario::draw_truth(&file, path, &robot, seed)?;
+        let set = |f: &str, name: &str| -> Result<Params, ScenarioError> {
+            robot
+                .params(Some(name))
+                .cloned()
+                .map_err(|e| bad(f, e.to_string()))
+        };
         // Datasets and splits: unique names, known days and sets, sizes.
         let mut names: BTreeMap<String, usize> = BTreeMap::new();
         // Datasets captured only after an experiment (aimed with its result), by its index.
