@@ -1,5 +1,8 @@
-//! The `handeye` command: a thin shell over the library (see `handeye --help`).
+//! The `handeye` command: a thin shell over the library (see `handeye --help`). The command line
+//! (`cli`) belongs to the binary: a library user gets the library without it.
+
+mod cli;
 
 fn main() -> std::process::ExitCode {
-    handeye::cli::main()
+    cli::main()
 }

@@ -66,6 +66,9 @@ fn imports(text: &str) -> BTreeSet<String> {
             Some(i) => &line[..i],
             None => line,
         };
+        // The binary's `cli` reaches the library as `handeye::`.
+        let code = code.replace("handeye::", "crate::");
+        let code = code.as_str();
         let mut rest = code;
         while let Some(i) = rest.find("crate::") {
             let tail = &rest[i + "crate::".len()..];

@@ -28,6 +28,57 @@ pub struct Observation {
     pub rotation: Option<Matrix3<f64>>,
 }
 
+impl Observation {
+    /// A pose whose fixture (on arm `arm`) vision saw at `measured` (eye frame, m), with the
+    /// arm's and the head's joint readings (rad); no covariance, radius or rotation (add them with
+    /// the `with_` methods).
+    ///
+    /// ```
+    /// use handeye::base::Observation;
+    /// use nalgebra::{Matrix3, Vector3};
+    /// let o = Observation::new("p0", 0, vec![0.1; 7], vec![0.0; 3], Vector3::new(0.1, 0.0, 0.8))
+    ///     .with_covariance(Matrix3::identity() * 1e-6);
+    /// assert_eq!(o.id, "p0");
+    /// assert!(o.covariance.is_some() && o.radius.is_none());
+    /// ```
+    pub fn new(
+        id: impl Into<String>,
+        arm: usize,
+        q_arm: Vec<f64>,
+        q_head: Vec<f64>,
+        measured: Vector3<f64>,
+    ) -> Observation {
+        Observation {
+            id: id.into(),
+            arm,
+            q_arm,
+            q_head,
+            measured,
+            covariance: None,
+            radius: None,
+            rotation: None,
+        }
+    }
+
+    /// With the measurement's covariance, m^2.
+    pub fn with_covariance(mut self, covariance: Matrix3<f64>) -> Observation {
+        self.covariance = Some(covariance);
+        self
+    }
+
+    /// With the ball's measured radius and its standard deviation, m.
+    pub fn with_radius(mut self, radius: f64, sd: f64) -> Observation {
+        self.radius = Some((radius, sd));
+        self
+    }
+
+    /// With the target frame's measured rotation in the eye frame.
+    pub fn with_rotation(mut self, rotation: Matrix3<f64>) -> Observation {
+        self.rotation = Some(rotation);
+        self
+    }
+}
+
 /// A pose left out, and why.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Skipped {

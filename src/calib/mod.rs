@@ -19,7 +19,7 @@
 //!         let q_arm = vec![-0.6 + 0.5 * t, 1.2 + 0.6 * t, 0.3 - t, -1.2 + t, 0.5 - t, 0.3 - 0.5 * t, -0.3 + 0.6 * t];
 //!         let q_head = vec![-0.3 + 0.6 * t, -0.2 + 0.3 * t, 0.0];
 //!         let measured = robot.rig.fixture_in_eye(truth, &q_arm, &q_head).unwrap();
-//!         Observation { id: format!("p{i}"), arm: 0, q_arm, q_head, measured, covariance: None, radius: None, rotation: None }
+//!         Observation::new(format!("p{i}"), 0, q_arm, q_head, measured)
 //!     })
 //!     .collect();
 //! let opts = CalibOptions { selection: Selection::Mode { mode: Mode::Daily, extras: Default::default() }, ..Default::default() };

@@ -2,13 +2,13 @@
 
 use super::data::{load_observations, select_ids, start_params};
 use super::{emit, emit_json, CliResult};
-use crate::calib::{
+use handeye::calib::{
     calibrate, evaluate, CalibOptions, Extras, Loss, Mode, NmObjective, PriorSpec, Selection,
     SolverKind, Unidentifiable, Weighting,
 };
-use crate::io::{write_atomic, write_json};
-use crate::report::{calibration_markdown, paper_table_json, std_by_slot};
-use crate::robot::Robot;
+use handeye::io::{write_atomic, write_json};
+use handeye::report::{calibration_markdown, paper_table_json, std_by_slot};
+use handeye::robot::Robot;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -129,7 +129,7 @@ pub struct CalibrateArgs {
     #[arg(long)]
     prior: Option<String>,
     /// Measurement standard deviation where the data gives no covariance, mm.
-    #[arg(long, default_value_t = crate::calib::DEFAULT_FALLBACK_SIGMA_M * 1e3)]
+    #[arg(long, default_value_t = handeye::calib::DEFAULT_FALLBACK_SIGMA_M * 1e3)]
     sigma_mm: f64,
     /// Measurement weighting: `estimated` (each measurement's covariance plus a model error
     /// estimated with the parameters: the errors the model does not describe), `finder` (the
@@ -215,7 +215,7 @@ pub fn run(args: CalibrateArgs) -> CliResult {
             .parse::<Loss>()
             .map_err(|e| anyhow::Error::msg(format!("--loss {e}")))?,
         prior: args.prior.as_deref().map(parse_prior).transpose()?,
-        outlier_k: (!args.keep_outliers).then_some(crate::calib::DEFAULT_OUTLIER_K),
+        outlier_k: (!args.keep_outliers).then_some(handeye::calib::DEFAULT_OUTLIER_K),
         use_radius: args.use_radius,
         rotation_rad_per_m: rotation_weight(!measured_rotations, args.rotation_mrad_per_mm)?,
         unidentifiable: match args.unidentifiable {
@@ -305,7 +305,7 @@ pub struct EvaluateArgs {
 pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
     let robot = Robot::load(&args.robot)?;
     let params = match (&args.set, &args.params) {
-        (_, Some(p)) => crate::calib::load_params(&robot, p)?,
+        (_, Some(p)) => handeye::calib::load_params(&robot, p)?,
         (s, None) => robot.params(s.as_deref())?.clone(),
     };
     let (obs, mut skipped) = load_observations(&robot, &args.data, args.deg, &params)?;
@@ -342,7 +342,7 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
 }
 
 /// The error of a dataset or log none of whose poses can be used, with the reasons.
-fn no_usable(data: &std::path::Path, skipped: &[crate::calib::Skipped]) -> anyhow::Error {
+fn no_usable(data: &std::path::Path, skipped: &[handeye::calib::Skipped]) -> anyhow::Error {
     let mut reasons: Vec<String> = skipped
         .iter()
         .take(5)

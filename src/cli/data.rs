@@ -1,10 +1,10 @@
 //! Loading what the commands calibrate from: a dataset directory (with detections) or a CSV log.
 
-use crate::calib::{Observation, Skipped};
-use crate::robot::{Params, Robot};
+use handeye::calib::{Observation, Skipped};
+use handeye::robot::{Params, Robot};
 use std::path::Path;
 
-/// [`crate::detect::dataset::load_observations`], with the CLI's wording of a `--deg` misuse and a
+/// [`handeye::detect::dataset::load_observations`], with the CLI's wording of a `--deg` misuse and a
 /// note on stderr when the dataset was measured on the fly.
 pub fn load_observations(
     robot: &Robot,
@@ -20,13 +20,13 @@ pub fn load_observations(
             "--deg applies to CSV logs only; a dataset.json declares its own units",
         ));
     }
-    let l = crate::detect::dataset::load_observations(robot, path, deg, seed_params)?;
+    let l = handeye::detect::dataset::load_observations(robot, path, deg, seed_params)?;
     let source = if csv {
-        crate::calib::units::Source::Csv { deg }
+        handeye::calib::units::Source::Csv { deg }
     } else {
-        crate::calib::units::Source::Dataset
+        handeye::calib::units::Source::Dataset
     };
-    crate::calib::units::check_units(robot, &l.observations, source)
+    handeye::calib::units::check_units(robot, &l.observations, source)
         .map_err(|e| anyhow::Error::msg(format!("{}: {e}", path.display())))?;
     if l.detected_now {
         eprintln!(
@@ -41,7 +41,7 @@ pub fn load_observations(
 pub fn start_params(robot: &Robot, start: Option<&str>) -> anyhow::Result<(Params, String)> {
     match start {
         Some(s) if s.ends_with(".json") => {
-            let p = crate::calib::load_params(robot, Path::new(s))?;
+            let p = handeye::calib::load_params(robot, Path::new(s))?;
             Ok((p, s.to_string()))
         }
         other => {

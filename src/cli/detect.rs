@@ -2,10 +2,10 @@
 
 use super::data::start_params;
 use super::{emit, CliResult};
-use crate::detect::dataset::detect_dataset;
-use crate::detect::{FinderConfig, Preset};
-use crate::io::{write_json, Dataset};
-use crate::robot::Robot;
+use handeye::detect::dataset::detect_dataset;
+use handeye::detect::{FinderConfig, Preset};
+use handeye::io::{write_json, Dataset};
+use handeye::robot::Robot;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -90,7 +90,7 @@ pub fn run(args: DetectArgs) -> CliResult {
     }
     emit(&text)?;
     if let Some(dir) = &args.ply {
-        let n = crate::io::ply::write_clouds(&ds, &det, &robot, &params, dir)?;
+        let n = handeye::io::ply::write_clouds(&ds, &det, &robot, &params, dir)?;
         emit(&format!(
             "wrote {n} PLY point clouds to {}\n",
             dir.display()

@@ -3,8 +3,8 @@
 
 use super::data::start_params;
 use super::{emit, CliResult};
-use crate::io::write_atomic;
-use crate::robot::{ParamSet, Robot};
+use handeye::io::write_atomic;
+use handeye::robot::{ParamSet, Robot};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -46,11 +46,11 @@ pub fn run(args: ExportArgs) -> CliResult {
         .layout()
         .iter()
         .enumerate()
-        .filter(|(_, i)| i.kind == crate::robot::ParamKind::Angle)
+        .filter(|(_, i)| i.kind == handeye::robot::ParamKind::Angle)
         .map(|(k, _)| k)
         .collect();
     for k in angles {
-        params.as_mut_slice()[k] = crate::robot::wrap_angle(params[k]);
+        params.as_mut_slice()[k] = handeye::robot::wrap_angle(params[k]);
     }
     if args.robot_out.is_none() && args.urdf.is_none() && args.table.is_none() {
         return Err(anyhow::Error::msg(
@@ -60,10 +60,10 @@ pub fn run(args: ExportArgs) -> CliResult {
     if let Some(p) = &args.urdf {
         // A torso's chain is not rewritten into its source URDF yet: such a robot is written as
         // its own URDF, and the output says so.
-        let has_torso = !robot.rig.joints(crate::robot::ChainId::Torso).is_empty();
+        let has_torso = !robot.rig.joints(handeye::robot::ChainId::Torso).is_empty();
         match robot.urdf.as_ref().filter(|_| !has_torso) {
             Some(src) => {
-                let from = crate::io::beside(&args.robot, &src.file);
+                let from = handeye::io::beside(&args.robot, &src.file);
                 let text = std::fs::read_to_string(&from).map_err(|e| {
                     anyhow::Error::msg(format!(
                         "{}: cannot read the URDF it was imported from (urdf.file `{}`, relative to the robot file): {e}",
@@ -71,7 +71,7 @@ pub fn run(args: ExportArgs) -> CliResult {
                         src.file
                     ))
                 })?;
-                let out = crate::io::urdf_rewrite::rewrite_urdf(&robot, &params, &text, src)
+                let out = handeye::io::urdf_rewrite::rewrite_urdf(&robot, &params, &text, src)
                     .map_err(|e| anyhow::Error::msg(format!("{}: {e}", from.display())))?;
                 write_atomic(p, out.text.as_bytes())?;
                 emit(&format!(
@@ -87,7 +87,7 @@ pub fn run(args: ExportArgs) -> CliResult {
                 let name = robot.rig.name().to_string();
                 write_atomic(
                     p,
-                    crate::io::urdf::to_urdf(&robot, &params, &name).as_bytes(),
+                    handeye::io::urdf::to_urdf(&robot, &params, &name).as_bytes(),
                 )?;
                 emit(&format!(
                     "wrote {} (URDF of the robot file's chains, offsets folded into the joint origins; \
@@ -115,7 +115,7 @@ pub fn run(args: ExportArgs) -> CliResult {
         }
     }
     if let Some(p) = &args.table {
-        let t = crate::report::paper_table(&robot, &params, None);
+        let t = handeye::report::paper_table(&robot, &params, None);
         write_atomic(p, format!("# `{from}`\n\n{t}").as_bytes())?;
         emit(&format!("wrote {}\n", p.display()))?;
     }
@@ -135,14 +135,14 @@ pub fn run(args: ExportArgs) -> CliResult {
         );
         if let Some(src) = &mut robot.urdf {
             // The URDF named beside the file written, wherever that is.
-            let urdf = crate::io::beside(&args.robot, &src.file);
+            let urdf = handeye::io::beside(&args.robot, &src.file);
             let dir = p.parent().unwrap_or(std::path::Path::new(""));
             if !dir.as_os_str().is_empty() {
                 std::fs::create_dir_all(dir).map_err(|e| {
                     anyhow::Error::msg(format!("cannot create {}: {e}", dir.display()))
                 })?;
             }
-            src.file = crate::io::relative_to(&urdf, dir).display().to_string();
+            src.file = handeye::io::relative_to(&urdf, dir).display().to_string();
         }
         write_atomic(p, robot.to_json().as_bytes())?;
         // What was written must load back as the same numbers.

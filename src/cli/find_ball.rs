@@ -1,10 +1,10 @@
 //! `handeye find-ball`: the BallFinder on one depth image.
 
 use super::{emit, emit_json, CliResult};
-use crate::detect::{find_ball, Detection, FinderConfig, Preset};
-use crate::io::read_depth;
-use crate::report::figures::ball_debug;
-use crate::robot::Intrinsics;
+use handeye::detect::{find_ball, Detection, FinderConfig, Preset};
+use handeye::io::read_depth;
+use handeye::report::figures::ball_debug;
+use handeye::robot::Intrinsics;
 use nalgebra::Vector3;
 use std::path::PathBuf;
 use std::process::ExitCode;

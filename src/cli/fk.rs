@@ -1,7 +1,7 @@
 //! `handeye fk`: forward kinematics of a robot file, printed as JSON.
 
 use super::{emit_json, CliResult};
-use crate::robot::{ChainId, JointKind, Robot};
+use handeye::robot::{ChainId, JointKind, Robot};
 use std::path::PathBuf;
 use std::process::ExitCode;
 

@@ -1,8 +1,8 @@
 //! `handeye import-bag`: a ROS 2 bag (MCAP) as a dataset directory.
 
 use super::{emit, CliResult};
-use crate::io::bag::{read_bag, read_pose_bag, write_bag_dataset, write_pose_log, BagSpec};
-use crate::robot::Robot;
+use handeye::io::bag::{read_bag, read_pose_bag, write_bag_dataset, write_pose_log, BagSpec};
+use handeye::robot::Robot;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -110,7 +110,7 @@ pub fn run(args: ImportBagArgs) -> CliResult {
 fn nothing_paired(
     bag: &std::path::Path,
     what: &str,
-    skipped: &[crate::base::Skipped],
+    skipped: &[handeye::base::Skipped],
 ) -> anyhow::Error {
     anyhow::Error::msg(format!(
         "{}: none of the {} {what} pairs with a still arm (first: {}): nothing written; check --max-dt and --still-threshold",
@@ -126,8 +126,8 @@ fn nothing_paired(
 /// Prints what an import wrote: the stations and every frame left out.
 fn report(
     mut text: String,
-    stations: &[crate::io::bag::Station],
-    skipped: &[crate::base::Skipped],
+    stations: &[handeye::io::bag::Station],
+    skipped: &[handeye::base::Skipped],
     what: &str,
 ) -> CliResult {
     if !stations.is_empty() {

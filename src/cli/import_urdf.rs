@@ -1,12 +1,12 @@
 //! `handeye import-urdf`: a URDF's chain as a modified-DH robot file.
 
 use super::{emit, CliResult};
-use crate::io::write_atomic;
-use crate::robot::urdf_import::{import_urdf_checked, HeadSpec, UrdfSpec};
+use handeye::io::write_atomic;
+use handeye::robot::urdf_import::{import_urdf_checked, HeadSpec, UrdfSpec};
 
 /// The ball's radius when none is given: Robonaut's fixture (3.81 cm).
 const DEFAULT_RADIUS_M: f64 = 0.0381;
-use crate::robot::Robot;
+use handeye::robot::Robot;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -179,7 +179,7 @@ pub fn run(args: ImportUrdfArgs) -> CliResult {
         std::fs::create_dir_all(d)
             .map_err(|e| anyhow::Error::msg(format!("cannot create {d}: {e}")))?;
     }
-    v["urdf"]["file"] = crate::io::relative_to(&args.urdf, dir)
+    v["urdf"]["file"] = handeye::io::relative_to(&args.urdf, dir)
         .display()
         .to_string()
         .into();
@@ -203,7 +203,7 @@ pub fn run(args: ImportUrdfArgs) -> CliResult {
     };
     let arms = (0..robot.rig.n_arms())
         .map(|k| {
-            let c = crate::robot::ChainId::Arm(k);
+            let c = handeye::robot::ChainId::Arm(k);
             format!(
                 "{} {} joint(s) ({})",
                 robot.rig.chain_name(c),
@@ -214,7 +214,7 @@ pub fn run(args: ImportUrdfArgs) -> CliResult {
         .collect::<Vec<_>>()
         .join("; ");
     let rig = &robot.rig;
-    let torso = crate::robot::ChainId::Torso;
+    let torso = handeye::robot::ChainId::Torso;
     let arms = if rig.joints(torso).is_empty() {
         arms
     } else {
@@ -233,13 +233,13 @@ pub fn run(args: ImportUrdfArgs) -> CliResult {
     emit(&format!(
         "wrote {}: {arms}, head {} joint(s){}\nchecked against the URDF's own chain on 50 configurations within the limits: largest difference {worst:.1e} m (at most {:.0e})\n",
         args.out.display(),
-        robot.rig.joints(crate::robot::ChainId::Head).len(),
-        if robot.rig.joints(crate::robot::ChainId::Head).is_empty() {
+        robot.rig.joints(handeye::robot::ChainId::Head).len(),
+        if robot.rig.joints(handeye::robot::ChainId::Head).is_empty() {
             String::new()
         } else {
-            format!(" ({})", names(crate::robot::ChainId::Head))
+            format!(" ({})", names(handeye::robot::ChainId::Head))
         },
-        crate::robot::urdf_import::FK_TOLERANCE_M,
+        handeye::robot::urdf_import::FK_TOLERANCE_M,
     ))?;
     if args.radius.is_none() {
         eprintln!(

@@ -1,5 +1,6 @@
-//! The command-line interface. `src/main.rs` only calls [`main`]; every subcommand is a function here
-//! over the library, so the CLI can be tested in-process.
+//! The command-line interface: the binary's own module (not the library's), called by
+//! `src/main.rs`. Every subcommand is a function here over the library; what a library user
+//! would need (parsers, defaults, the runner) lives in the library.
 //!
 //! Exit codes: 0 success, 1 a check failed (a suite expectation; an improvement beyond a baseline's
 //! tolerance, which makes it stale; or a check not judged, unless `--allow-unjudged`), 2 bad input or

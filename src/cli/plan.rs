@@ -3,10 +3,10 @@
 use super::calibrate::{selection_of, ModeArg};
 use super::data::start_params;
 use super::{emit, CliResult};
-use crate::io::write_atomic;
-use crate::plan::{plan, sample_candidates, Candidate, Criterion, MeasurementModel, PlanOptions};
-use crate::robot::{ChainId, JointKind, Robot};
-use crate::sim::poses::PoseOptions;
+use handeye::io::write_atomic;
+use handeye::plan::{plan, sample_candidates, Candidate, Criterion, MeasurementModel, PlanOptions};
+use handeye::robot::{ChainId, JointKind, Robot};
+use handeye::sim::poses::PoseOptions;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -77,7 +77,7 @@ pub struct PlanArgs {
     /// factor spans (each noise term this many times larger, all of it larger and smaller, the
     /// range dependence a power off) and the poses good under all of them chosen; 1: the assumed
     /// model alone.
-    #[arg(long, default_value_t = crate::plan::DEFAULT_ROBUST_FACTOR)]
+    #[arg(long, default_value_t = handeye::plan::DEFAULT_ROBUST_FACTOR)]
     robust: f64,
     /// Seed of the candidates.
     #[arg(long, default_value_t = 1)]
@@ -154,7 +154,7 @@ fn read_candidates(robot: &Robot, path: &PathBuf, deg: bool) -> anyhow::Result<V
 /// --start is a result file.
 fn result_fit(start: Option<&str>) -> anyhow::Result<Option<(Option<f64>, f64)>> {
     match start.filter(|s| s.ends_with(".json")) {
-        Some(path) => Ok(Some(crate::calib::load_fit(std::path::Path::new(path))?)),
+        Some(path) => Ok(Some(handeye::calib::load_fit(std::path::Path::new(path))?)),
         None => Ok(None),
     }
 }
@@ -163,9 +163,9 @@ fn result_fit(start: Option<&str>) -> anyhow::Result<Option<(Option<f64>, f64)>>
 fn measurement_model(
     args: &PlanArgs,
     robot: &Robot,
-    start: &crate::robot::Params,
+    start: &handeye::robot::Params,
 ) -> anyhow::Result<MeasurementModel> {
-    crate::plan::check_robust_factor(args.robust)
+    handeye::plan::check_robust_factor(args.robust)
         .map_err(|e| anyhow::Error::msg(format!("--robust {e}")))?;
     if let Some(m) = args.model_sigma_mm {
         if !(m.is_finite() && m >= 0.0) {
@@ -176,7 +176,7 @@ fn measurement_model(
     }
     let session =
         result_fit(args.start.as_deref())?.map(|(model_error_m, effective_parameters)| {
-            crate::plan::SessionFit {
+            handeye::plan::SessionFit {
                 params: start,
                 model_error_m,
                 effective_parameters,
@@ -207,8 +207,8 @@ fn describe(m: &MeasurementModel) -> String {
             "fitted to {} measurements' {} at {:.2}-{:.2} m: along the ray {:.3} mm x r^{:.2}, across {:.3} mm x r^{:.2} (r in m)",
             f.measurements,
             match f.source {
-                crate::plan::NoiseSource::Covariances => "covariances",
-                crate::plan::NoiseSource::Residuals => "residuals",
+                handeye::plan::NoiseSource::Covariances => "covariances",
+                handeye::plan::NoiseSource::Residuals => "residuals",
             },
             f.range_m[0],
             f.range_m[1],
@@ -240,7 +240,7 @@ pub fn run(args: PlanArgs) -> CliResult {
     let selection = selection_of(
         args.mode,
         args.params.as_deref(),
-        crate::calib::Extras {
+        handeye::calib::Extras {
             fixture: args.fixture,
             camera_mount: args.camera_mount,
             ..Default::default()
@@ -260,7 +260,7 @@ pub fn run(args: PlanArgs) -> CliResult {
         anyhow::Error::msg(format!(
             "{}: no `stereo` section: planning needs the camera to check the ball is in view; {}",
             args.robot.display(),
-            crate::robot::ADD_STEREO
+            handeye::robot::ADD_STEREO
         ))
     })?;
     let (cands, rejected) = match &args.from {
@@ -270,7 +270,7 @@ pub fn run(args: PlanArgs) -> CliResult {
                 None
             } else {
                 Some(
-                    crate::sim::scene::Scene::new(&robot, &start, &Default::default())
+                    handeye::sim::scene::Scene::new(&robot, &start, &Default::default())
                         .map_err(anyhow::Error::msg)?,
                 )
             };
@@ -278,7 +278,7 @@ pub fn run(args: PlanArgs) -> CliResult {
             let kept: Vec<Candidate> = all
                 .into_iter()
                 .filter(|c| {
-                    crate::plan::reject(
+                    handeye::plan::reject(
                         &robot,
                         &start,
                         &c.q_arm,

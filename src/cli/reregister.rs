@@ -3,10 +3,10 @@
 
 use super::data::{load_observations, start_params};
 use super::{emit, CliResult};
-use crate::calib::reregister::reregister;
-use crate::calib::{CalibOptions, Extras, Weighting};
-use crate::io::write_atomic;
-use crate::robot::Robot;
+use handeye::calib::reregister::reregister;
+use handeye::calib::{CalibOptions, Extras, Weighting};
+use handeye::io::write_atomic;
+use handeye::robot::Robot;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -52,7 +52,7 @@ pub struct ReregisterArgs {
     #[arg(long, default_value_t = 2.0, conflicts_with = "positions_only")]
     rotation_mrad_per_mm: f64,
     /// Measurement standard deviation where the data gives no covariance, mm.
-    #[arg(long, default_value_t = crate::calib::DEFAULT_FALLBACK_SIGMA_M * 1e3)]
+    #[arg(long, default_value_t = handeye::calib::DEFAULT_FALLBACK_SIGMA_M * 1e3)]
     sigma_mm: f64,
     /// Write the re-registration (JSON: the refit on all poses and every left-out error).
     #[arg(long)]

@@ -4,10 +4,10 @@
 use super::calibrate::{rotation_weight, selection_of, ModeArg};
 use super::data::{load_observations, start_params};
 use super::{emit, CliResult};
-use crate::calib::sessions::{calibrate_sessions, PerSession, Session};
-use crate::calib::{CalibOptions, Extras, Weighting};
-use crate::io::write_atomic;
-use crate::robot::Robot;
+use handeye::calib::sessions::{calibrate_sessions, PerSession, Session};
+use handeye::calib::{CalibOptions, Extras, Weighting};
+use handeye::io::write_atomic;
+use handeye::robot::Robot;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -173,16 +173,16 @@ pub fn run(args: SessionsArgs) -> CliResult {
     }
     let unit = |name: &str, v: f64| {
         // A frame's rotation vector (`camera.rx`) is an angle; else the slot's own kind.
-        let angle = crate::calib::free::name_slots(&robot, name)
+        let angle = handeye::calib::free::name_slots(&robot, name)
             .first()
-            .is_some_and(|&k| robot.rig.layout()[k].kind == crate::robot::ParamKind::Angle);
+            .is_some_and(|&k| robot.rig.layout()[k].kind == handeye::robot::ParamKind::Angle);
         if angle {
             format!("{:.4} deg", v.to_degrees())
         } else {
             format!("{:.2} mm", v * 1e3)
         }
     };
-    let line = |e: &crate::calib::sessions::Estimate| {
+    let line = |e: &handeye::calib::sessions::Estimate| {
         format!(
             "  {:<16} {} +- {}\n",
             e.name,

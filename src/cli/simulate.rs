@@ -2,8 +2,8 @@
 
 use super::progress::Progress;
 use super::{emit, CliResult};
-use crate::scenario::run::{run_keeping_data, RunOptions};
-use crate::scenario::{export::write_datasets, model_mismatch, Measurement, Scenario};
+use handeye::scenario::run::{run_keeping_data, RunOptions};
+use handeye::scenario::{export::write_datasets, model_mismatch, Measurement, Scenario};
 use std::path::PathBuf;
 use std::process::ExitCode;
 

@@ -1,9 +1,9 @@
 //! `handeye stereo`: the semi-global block matcher on one rectified image pair.
 
 use super::{emit, CliResult};
-use crate::io::stereo_image::{read_gray, write_disparity};
-use crate::io::write_depth;
-use crate::stereo::{disparity_to_depth, sgbm, SgbmParams};
+use handeye::io::stereo_image::{read_gray, write_disparity};
+use handeye::io::write_depth;
+use handeye::stereo::{disparity_to_depth, sgbm, SgbmParams};
 use std::path::PathBuf;
 use std::process::ExitCode;
 

@@ -3,19 +3,21 @@
 
 use super::progress::Progress;
 use super::{emit, CliResult};
-use crate::io::write_atomic;
-use crate::report::suite::{failures, junit, recorded_table, sweep_table, table, unjudged, Judged};
-use crate::scenario::baseline::{path_for, Baseline};
+use handeye::io::write_atomic;
+use handeye::report::suite::{
+    failures, junit, recorded_table, sweep_table, table, unjudged, Judged,
+};
+use handeye::scenario::baseline::{path_for, Baseline};
 #[cfg(feature = "fault-injection")]
-use crate::scenario::faults::Faults;
-use crate::scenario::recorded::{
+use handeye::scenario::faults::Faults;
+use handeye::scenario::recorded::{
     is_recorded, judge_recorded, recorded_baseline, run_recorded, RecordedSuite, RecordedSummary,
 };
-use crate::scenario::run::RunOptions;
-use crate::scenario::shard::{merge, Plan, PlanEntry, SeedUnit, Shard, ShardFile, SHARD_FORMAT};
-use crate::scenario::suite::{run_seed, run_seeds};
-use crate::scenario::summary::ScenarioSummary;
-use crate::scenario::Scenario;
+use handeye::scenario::run::RunOptions;
+use handeye::scenario::shard::{merge, Plan, PlanEntry, SeedUnit, Shard, ShardFile, SHARD_FORMAT};
+use handeye::scenario::suite::{run_seed, run_seeds};
+use handeye::scenario::summary::ScenarioSummary;
+use handeye::scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -73,7 +75,7 @@ pub struct SuiteArgs {
     /// from the I-th: I/N, e.g. 2/4. Writes its reports to --json FILE and judges nothing;
     /// `handeye merge` joins the N files into the suite's verdict.
     #[arg(long, value_name = "I/N")]
-    shard: Option<crate::scenario::shard::Shard>,
+    shard: Option<handeye::scenario::shard::Shard>,
     /// No progress output.
     #[arg(long, short)]
     quiet: bool,
@@ -114,10 +116,10 @@ pub fn parse_seeds(spec: Option<&str>, sc: &Scenario) -> anyhow::Result<Vec<u64>
         .map_err(|e| anyhow::Error::msg(format!("--seeds {e}")))
 }
 
-/// `--weighting estimated|finder|isotropic:MM` ([`crate::calib::Weighting::parse`]), with the
+/// `--weighting estimated|finder|isotropic:MM` ([`handeye::calib::Weighting::parse`]), with the
 /// default fallback sigma.
-pub fn parse_weighting(s: &str) -> anyhow::Result<crate::calib::Weighting> {
-    crate::calib::Weighting::parse(s, crate::calib::DEFAULT_FALLBACK_SIGMA_M)
+pub fn parse_weighting(s: &str) -> anyhow::Result<handeye::calib::Weighting> {
+    handeye::calib::Weighting::parse(s, handeye::calib::DEFAULT_FALLBACK_SIGMA_M)
         .map_err(|e| anyhow::Error::msg(format!("--weighting {e}")))
 }
 
@@ -238,13 +240,13 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
             let path = path_for(&sc.path, &sc.file.name);
             let cmd = format!(
                 "{} --seeds {}",
-                crate::scenario::baseline::rewrite_command(&sc.path),
-                crate::report::suite::seeds_spec(&r.seeds)
+                handeye::scenario::baseline::rewrite_command(&sc.path),
+                handeye::report::suite::seeds_spec(&r.seeds)
             );
             let b = Baseline::from_summary(&r, &cmd)
                 .with_commit_of(sc.path.parent().unwrap_or(std::path::Path::new(".")));
             b.save(&path)?;
-            r.checks = crate::scenario::expect::judge(sc, &r, Some(&b));
+            r.checks = handeye::scenario::expect::judge(sc, &r, Some(&b));
             eprintln!("wrote {} ({} metrics)", path.display(), b.metrics.len());
         }
         emit(&format!("{}\n", table(&r)))?;
@@ -260,8 +262,11 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
             .map_err(|e| anyhow::Error::msg(e.to_string()))?;
         progress.finish();
         if args.update_baseline {
-            let b = recorded_baseline(&r, &crate::scenario::baseline::rewrite_command(&suite.path))
-                .with_commit_of(suite.path.parent().unwrap_or(std::path::Path::new(".")));
+            let b = recorded_baseline(
+                &r,
+                &handeye::scenario::baseline::rewrite_command(&suite.path),
+            )
+            .with_commit_of(suite.path.parent().unwrap_or(std::path::Path::new(".")));
             b.save(&path)?;
             r.checks = judge_recorded(suite, &r, Some(&b));
             eprintln!("wrote {} ({} metrics)", path.display(), b.metrics.len());
@@ -524,7 +529,7 @@ pub fn run_one(args: RunArgs) -> CliResult {
     let first = &r.per_seed[0];
     let sc0 = sc.for_seed(first.seed)?;
     let data = data.expect("kept for the first seed");
-    let md = crate::report::scenario::write_report(&sc0, &r, first, &data, &out)?;
+    let md = handeye::report::scenario::write_report(&sc0, &r, first, &data, &out)?;
     let cals: serde_json::Map<String, serde_json::Value> = first
         .experiments
         .iter()
@@ -611,14 +616,14 @@ pub fn run_sweep_cmd(args: SweepArgs) -> CliResult {
         write_atomic(p, t.as_bytes())?;
     }
     if let Some(p) = &args.svg {
-        crate::report::plots::sweep_svg(p, &format!("{}: training-set sweep", sc.file.name), sw)?;
+        handeye::report::plots::sweep_svg(p, &format!("{}: training-set sweep", sc.file.name), sw)?;
     }
     Ok(ExitCode::SUCCESS)
 }
 
 /// Prints the JSON Schema of scenario files (for editors: `"$schema"` or a settings mapping).
 pub fn schema() -> CliResult {
-    let s = schemars::schema_for!(crate::scenario::ScenarioFile);
+    let s = schemars::schema_for!(handeye::scenario::ScenarioFile);
     let mut text = serde_json::to_string_pretty(&s)?;
     text.push('\n');
     emit(&text)?;
@@ -645,7 +650,7 @@ pub struct FitBudgetArgs {
     target_mm: f64,
     /// Which scale.
     #[arg(long, value_enum, default_value = "unmodeled")]
-    knob: crate::scenario::fit::Knob,
+    knob: handeye::scenario::fit::Knob,
     #[arg(long, help = SEEDS_HELP)]
     seeds: Option<String>,
     /// The bracket's low end.
@@ -675,7 +680,7 @@ pub fn run_fit_budget(args: FitBudgetArgs) -> CliResult {
         progress: &p,
         ..RunOptions::quiet()
     };
-    let fit = crate::scenario::fit::fit_scale(
+    let fit = handeye::scenario::fit::fit_scale(
         &sc,
         args.knob,
         &args.row,
@@ -699,8 +704,8 @@ pub fn run_fit_budget(args: FitBudgetArgs) -> CliResult {
         args.target_mm,
         seeds.len(),
         match args.knob {
-            crate::scenario::fit::Knob::Unmodeled => "world.unmodeled",
-            crate::scenario::fit::Knob::Truth => "truth",
+            handeye::scenario::fit::Knob::Unmodeled => "world.unmodeled",
+            handeye::scenario::fit::Knob::Truth => "truth",
         },
         fit.scale
     ))?;

@@ -2,9 +2,9 @@
 
 use super::data::{load_observations, start_params};
 use super::{emit, CliResult};
-use crate::io::dataset::Dataset;
-use crate::report::foxglove::{write_view, ViewPose, ViewSet};
-use crate::robot::Robot;
+use handeye::io::dataset::Dataset;
+use handeye::report::foxglove::{write_view, ViewPose, ViewSet};
+use handeye::robot::Robot;
 use nalgebra::Vector3;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -154,7 +154,7 @@ fn read_clouds(
         let Some(rel) = p.depth_png.as_ref().or(p.depth_tiff.as_ref()) else {
             continue;
         };
-        let map = crate::io::depth_image::read_depth(&ds.path_of(rel))?;
+        let map = handeye::io::depth_image::read_depth(&ds.path_of(rel))?;
         map.check_size(&k)
             .map_err(|e| anyhow::Error::msg(format!("pose `{}`: {e}", p.id)))?;
         let mut pts = Vec::new();
