@@ -2,9 +2,12 @@
 //! run gives (tables, JSON, JUnit and exit code, to the digit; only the wall times differ), and a
 //! merge of shards that do not make up one suite is refused with the reason.
 
+mod common;
+
+use common::{handeye, masked, tempdir, without_times};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 /// Two small simulated scenarios (the distractor worlds, about 0.1 s a seed) and the recorded
 /// suite: seven units of work on three seeds.
@@ -14,41 +17,12 @@ const FILES: &[&str] = &[
     "scenarios/tiago_head_camera.json",
 ];
 
-fn handeye(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_handeye"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("runs")
-}
-
-fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("handeye_shard_{name}_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-/// The suite's JSON without its wall times (the one thing two runs of the same work differ in).
-fn without_times(v: &mut Value) {
-    match v {
-        Value::Object(m) => {
-            m.remove("wall_time_s");
-            m.values_mut().for_each(without_times);
-        }
-        Value::Array(a) => a.iter_mut().for_each(without_times),
-        _ => {}
-    }
-}
-
 fn json(p: &Path) -> Value {
-    let mut v: Value = serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
-    without_times(&mut v);
-    v
+    without_times(serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap())
 }
 
 /// JUnit without its `time="..."` attributes.
@@ -89,7 +63,7 @@ fn shards(d: &Path, extra: &[&str]) -> Vec<PathBuf> {
 
 #[test]
 fn merged_shards_give_what_one_run_gives() {
-    let d = dir("equal");
+    let d = tempdir("equal");
     let (one_json, one_xml) = (d.join("one.json"), d.join("one.xml"));
     let mut args = vec!["suite", "-q", "--seeds", "1-3", "--allow-unjudged"];
     args.extend_from_slice(&["--json", s(&one_json), "--junit", s(&one_xml)]);
@@ -128,23 +102,13 @@ fn merged_shards_give_what_one_run_gives() {
     assert!(a["scenarios"][0]["checks"].as_array().unwrap().len() > 5);
     assert_eq!(json(&m_json), a);
     assert_eq!(junit(&m_xml), junit(&one_xml));
-    // The tables, line by line, the wall time in each heading (`(3 seeds: 1-3; 1.2 s)`) left out.
-    let tables = |o: &Output| -> Vec<String> {
-        String::from_utf8_lossy(&o.stdout)
-            .lines()
-            .map(|l| match (l.starts_with("## "), l.rfind("; ")) {
-                (true, Some(i)) if l.ends_with(" s)") => format!("{})", &l[..i]),
-                _ => l.to_string(),
-            })
-            .collect()
-    };
-    let (t1, tm) = (tables(&one), tables(&merged));
-    assert!(
-        t1.len() > 50
-            && t1
-                .iter()
-                .any(|l| l.starts_with("## robonaut_distractor (3 seeds: 1-3)"))
+    // The tables, line by line, the wall time in each heading (`(3 seeds: 1-3; 1.2 s)`) masked.
+    let (t1, tm) = (
+        masked(&String::from_utf8_lossy(&one.stdout)),
+        masked(&String::from_utf8_lossy(&merged.stdout)),
     );
+    let (t1, tm): (Vec<&str>, Vec<&str>) = (t1.lines().collect(), tm.lines().collect());
+    assert!(t1.len() > 50 && t1.contains(&"## robonaut_distractor (3 seeds: 1-3; time)"));
     assert_eq!(tm.len(), t1.len());
     for (a, b) in tm.iter().zip(&t1) {
         assert_eq!(a, b);
@@ -169,7 +133,7 @@ fn refused(args: &[&str], why: &str) {
 
 #[test]
 fn a_merge_of_shards_that_are_not_one_suite_is_refused() {
-    let d = dir("refused");
+    let d = tempdir("refused");
     let parts = shards(&d, &[]);
     let [a, b, c] = [s(&parts[0]), s(&parts[1]), s(&parts[2])];
     refused(&["merge", a, b], "shard(s) 3/3 missing");

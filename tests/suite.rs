@@ -5,33 +5,9 @@
 
 mod common;
 
-use common::{assert_ok, handeye, handeye_on_threads, root, tempdir};
+use common::{assert_ok, handeye, handeye_on_threads, masked, root, tempdir, without_times};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-
-/// The JSON without wall times (the only thing allowed to differ between runs).
-fn without_times(mut v: Value) -> Value {
-    for key in ["scenarios", "recorded"] {
-        if let Some(s) = v[key].as_array_mut() {
-            for sc in s {
-                sc.as_object_mut().unwrap().remove("wall_time_s");
-            }
-        }
-    }
-    v
-}
-
-/// The printed tables with wall times masked.
-fn masked(stdout: &str) -> String {
-    stdout
-        .lines()
-        .map(|l| match (l.starts_with("## "), l.rfind("; ")) {
-            (true, Some(i)) => format!("{}; time)", &l[..i]),
-            _ => l.to_string(),
-        })
-        .collect::<Vec<_>>()
-        .join("\n")
-}
 
 #[test]
 fn the_bundled_suite_passes_every_check_over_its_seeds() {

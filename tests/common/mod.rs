@@ -87,3 +87,27 @@ pub fn assert_fails(out: &Output, expect: &[&str]) {
     }
     assert!(!err.contains("panicked"), "{err}");
 }
+
+/// The JSON without wall times (the only thing allowed to differ between runs).
+pub fn without_times(mut v: Value) -> Value {
+    for key in ["scenarios", "recorded"] {
+        if let Some(s) = v[key].as_array_mut() {
+            for sc in s {
+                sc.as_object_mut().unwrap().remove("wall_time_s");
+            }
+        }
+    }
+    v
+}
+
+/// The printed tables with wall times masked.
+pub fn masked(stdout: &str) -> String {
+    stdout
+        .lines()
+        .map(|l| match (l.starts_with("## "), l.rfind("; ")) {
+            (true, Some(i)) => format!("{}; time)", &l[..i]),
+            _ => l.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
