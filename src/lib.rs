@@ -65,25 +65,41 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 //!
-//! Run a scenario of the simulated world on its seeds and judge it, as `handeye suite` does
-//! ([`scenario::suite`]; minutes of CPU, so not run here):
-//!
-//! ```no_run
-//! use handeye::scenario::{run::RunOptions, suite::run_seeds, Scenario};
-//! let sc = Scenario::load("scenarios/robonaut_table1.json".as_ref())?;
-//! let (summary, _) = run_seeds(&sc, &sc.seeds, &RunOptions::quiet(), false)?;
-//! for check in &summary.checks {
-//!     println!("{} {} {}: {:?}", check.kind.as_str(), check.subject, check.metric, check.verdict);
-//! }
-//! assert!(summary.pass());
-//! # Ok::<(), Box<dyn std::error::Error>>(())
-//! ```
+#![cfg_attr(
+    feature = "sim",
+    doc = r#"Run a scenario of the simulated world on its seeds and judge it, as `handeye suite` does
+([`scenario::suite`]; minutes of CPU, so not run here):
+
+```no_run
+use handeye::scenario::{run::RunOptions, suite::run_seeds, Scenario};
+let sc = Scenario::load("scenarios/robonaut_table1.json".as_ref())?;
+let (summary, _) = run_seeds(&sc, &sc.seeds, &RunOptions::quiet(), false)?;
+for check in &summary.checks {
+    println!("{} {} {}: {:?}", check.kind.as_str(), check.subject, check.metric, check.verdict);
+}
+assert!(summary.pass());
+# Ok::<(), Box<dyn std::error::Error>>(())
+```"#
+)]
 //!
 //! The modules, bottom first: [`base`] (observations, random streams), [`robot`] (models, MDH
 //! kinematics, Jacobians), [`depth`] and [`stereo`] (depth maps, the semi-global matcher),
 //! [`io`] (files), [`sim`] (the synthetic world), [`detect`] (the BallFinder), [`calib`]
 //! (calibration), [`plan`] (choosing poses), [`scenario`] (suites, expectations, baselines),
 //! [`report`] (tables, plots). ARCHITECTURE.md says what each owns and may import.
+//!
+//! ## Features
+//!
+//! The core (`base`, `robot`, `depth`, `stereo`, `detect`, `calib`, `io` and `report`'s tables)
+//! needs none of the default features, so a program that only calibrates or finds balls builds
+//! with `default-features = false`, without the simulator's, ROS's, the plots' or the command
+//! line's crates:
+//! - `sim`: the simulated world ([`sim`]: rapier and parry), the pose planner ([`plan`]) and the
+//!   scenario harness ([`scenario`], `report::scenario`, `report::suite`); turns on `plots`.
+//! - `ros`: ROS 2 bags in (`io::bag`: mcap, cdr) and Foxglove scenes out (`report::foxglove`).
+//! - `plots`: SVG plots (`report::plots`: plotters).
+//! - `cli`: the `handeye` binary (clap, indicatif, anyhow) and the clap derives on the enums it
+//!   parses ([`detect::Preset`]); turns on the three others.
 #![warn(missing_docs)]
 
 pub mod base;
@@ -91,9 +107,12 @@ pub mod calib;
 pub mod depth;
 pub mod detect;
 pub mod io;
+#[cfg(feature = "sim")]
 pub mod plan;
 pub mod report;
 pub mod robot;
+#[cfg(feature = "sim")]
 pub mod scenario;
+#[cfg(feature = "sim")]
 pub mod sim;
 pub mod stereo;

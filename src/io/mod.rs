@@ -1,6 +1,7 @@
 //! Files: datasets (joint logs, depth images, detections), CSV joint logs, and atomic writes.
 
 pub mod atomic;
+#[cfg(feature = "ros")]
 pub mod bag;
 pub mod csv_log;
 pub mod dataset;

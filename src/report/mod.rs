@@ -1,9 +1,13 @@
 //! Reports: the paper's table layouts, calibration summaries, and (in submodules) plots.
 
 pub mod figures;
+#[cfg(feature = "ros")]
 pub mod foxglove;
+#[cfg(feature = "plots")]
 pub mod plots;
+#[cfg(feature = "sim")]
 pub mod scenario;
+#[cfg(feature = "sim")]
 pub mod suite;
 
 use crate::calib::{Calibration, ErrorStats};

@@ -3,12 +3,14 @@
 //! curve, the paper's points on it).
 
 use crate::calib::PoseResidual;
+#[cfg(feature = "sim")]
 use crate::scenario::summary::SweepSummary;
 use plotters::prelude::*;
 use std::path::Path;
 
 const BLUE_: RGBColor = RGBColor(40, 90, 200);
 const RED_: RGBColor = RGBColor(210, 50, 40);
+#[cfg(feature = "sim")]
 const GREY_: RGBColor = RGBColor(120, 120, 120);
 
 fn err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> crate::io::IoError + '_ {
@@ -72,6 +74,7 @@ pub fn residuals_svg(
     crate::io::write_atomic(path, buf.as_bytes())
 }
 
+#[cfg(feature = "sim")]
 /// Table 6's curve over seeds: per training-set size the median over seeds of each seed's mean
 /// held-out error, the seeds' spread as bars, the paper's values as points, the start parameters'
 /// baseline as a dashed level.
@@ -162,6 +165,7 @@ pub fn sweep_svg(path: &Path, title: &str, sw: &SweepSummary) -> Result<(), crat
     crate::io::write_atomic(path, buf.as_bytes())
 }
 
+#[cfg(feature = "sim")]
 /// The sweep's random draws against the variants named in `names` (the planned training sets):
 /// the median over seeds per size, with the seeds' spread as bars.
 pub fn planned_vs_random_svg(
@@ -214,6 +218,7 @@ pub fn planned_vs_random_svg(
     crate::io::write_atomic(path, buf.as_bytes())
 }
 
+#[cfg(feature = "sim")]
 /// The measurement study: every curve of a sweep (its own draws and each variant named in
 /// `names`) on a log axis of training poses, medians over seeds with the seeds' spread as bars,
 /// each curve's band `asymptote x (1 + within)` dashed and the smallest size inside it circled.
@@ -303,6 +308,7 @@ pub fn curves_svg(
     crate::io::write_atomic(path, buf.as_bytes())
 }
 
+#[cfg(feature = "sim")]
 /// One curve of medians over seeds against training-set size, with the seeds' spread as bars,
 /// labelled in the legend; `dx` shifts it so that neighbouring curves' bars stay apart.
 fn draw_curve<'a, DB, X, Y>(
@@ -343,6 +349,7 @@ where
     Ok(())
 }
 
+#[cfg(feature = "sim")]
 /// The sweep's own rows under `main`, then each variant named in `names`.
 fn curves<'s>(
     sw: &'s SweepSummary,

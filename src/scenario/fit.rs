@@ -12,7 +12,8 @@ use super::{Scenario, ScenarioError};
 use serde::Serialize;
 
 /// Which scale to fit.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "snake_case")]
 pub enum Knob {
     /// `world.unmodeled.scale`: the size of the errors the model does not describe.
