@@ -7,9 +7,11 @@
 //! `fault-injection` feature has (this test's `required-features`; the product has neither the
 //! flag nor a hook). A defect of the world (an error source larger, or switched off) is an edit of
 //! a copy of the scenario file, judged against the bundled scenario's own baseline. Each defect is
-//! run alone on bundled scenarios' default seeds: a defect of the finder, the calibration or the
-//! truth metric on Tables 1 and 6 and the ideal world (the scenarios that measure the finder and
-//! the calibration against theory and the paper), a defect of the world on the Robonaut scenarios
+//! run alone on bundled scenarios' default seeds: a defect of the finder or of a truth metric on
+//! Table 1 (the rendered head's depth) and the ideal world (the finder against its theory), a
+//! defect of the calibration on the ideal world (where a full calibration reaches the truth's
+//! floor, so a wrong model shows; Tables 1 and 6 hide it in their unmodeled errors), a defect of
+//! the world on the Robonaut scenarios
 //! whose depth is the statistical model's, which carry Table 1's error budget (the rendered head's
 //! scenarios would render every frame again for each such defect, minutes of CI apiece). The
 //! suite must exit 1 and the check meant to catch the defect must be among those failed: a world
@@ -25,26 +27,28 @@ use common::{assert_ok, handeye, root, tempdir};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 
-/// The scenarios a defect of the finder or of the calibration is run on.
-const FINDER_AND_CALIBRATION: [&str; 3] = [
+/// The scenarios a defect of the finder or of a truth metric is run on: Table 1, whose depth is the
+/// rendered head's (a real matcher's), and the ideal world, whose theory checks hold the finder to
+/// its bound. (Table 6 catches the finder's defects too, by the same regression checks as Table 1:
+/// run on it as well, they added minutes of CI and no check of their own.)
+const FINDER_SCENARIOS: [&str; 2] = [
     "scenarios/robonaut_table1.json",
-    "scenarios/jpl_table6.json",
     "scenarios/robonaut_ideal.json",
 ];
 
-/// The rendered head's scenarios once, unchanged, before any defect: they pass, and they fill the
-/// test run's cache of rendered frames (`tests/common`), which every defect of the finder or the
-/// calibration then reads instead of rendering the same frames again in parallel.
+/// The scenario a defect of the calibration is run on: the ideal world, where the full calibration
+/// reaches the truth's own floor, so a model that is wrong shows. (Tables 1 and 6 were run on them
+/// too: neither caught a flipped tie or a left-out parameter, their unmodeled errors hide both, and
+/// a wrong calibration moves the head's aim, so Table 1 rendered its day-2 frames again for each.)
+const CALIBRATION_SCENARIOS: [&str; 1] = ["scenarios/robonaut_ideal.json"];
+
+/// Table 1 once, unchanged, before any defect: it passes, and it fills the test run's cache of
+/// rendered frames (`tests/common`), which every defect of the finder then reads instead of
+/// rendering the same frames again in parallel (its day-1 frames: a defect of the finder moves the
+/// day-1 calibration and so where the head looks on day 2).
 fn warm() {
     static WARM: std::sync::OnceLock<()> = std::sync::OnceLock::new();
-    WARM.get_or_init(|| {
-        assert_ok(&handeye(&[
-            "suite",
-            "-q",
-            FINDER_AND_CALIBRATION[0],
-            FINDER_AND_CALIBRATION[1],
-        ]))
-    });
+    WARM.get_or_init(|| assert_ok(&handeye(&["suite", "-q", FINDER_SCENARIOS[0]])));
 }
 
 /// The Robonaut scenarios in the statistical stereo model's world with Table 1's error budget.
@@ -146,14 +150,12 @@ fn fails_on(what: &str, extra: &[&str], paths: &[String], expect: &[Catcher]) ->
     v
 }
 
-/// A defect of the code, seeded with `--inject-fault`, on the finder's and the calibration's
-/// scenarios.
-fn code_fault(fault: &str, expect: &[Catcher]) {
-    warm();
-    let paths: Vec<String> = FINDER_AND_CALIBRATION
-        .iter()
-        .map(|p| p.to_string())
-        .collect();
+/// A defect of the code, seeded with `--inject-fault`, on `scenarios`.
+fn code_fault(fault: &str, scenarios: &[&str], expect: &[Catcher]) {
+    if scenarios.contains(&FINDER_SCENARIOS[0]) {
+        warm();
+    }
+    let paths: Vec<String> = scenarios.iter().map(|p| p.to_string()).collect();
     fails_on(fault, &["--inject-fault", fault], &paths, expect);
 }
 
@@ -206,6 +208,7 @@ fn world_fault(what: &str, knob: &str, f: fn(f64) -> f64, expect: &[Catcher]) {
 fn a_finder_biased_along_the_ray_by_1_mm_fails() {
     code_fault(
         "finder-bias-mm=1",
+        &FINDER_SCENARIOS,
         &[
             caught("regression", "BallFinder on", "bias_along_mm", "fail"),
             caught("theory", "BallFinder on", "bias along the ray, mm", "fail"),
@@ -218,6 +221,7 @@ fn a_finder_biased_along_the_ray_by_1_mm_fails() {
 fn a_finder_radius_1_percent_off_fails() {
     code_fault(
         "finder-radius-scale=1.01",
+        &FINDER_SCENARIOS,
         &[caught(
             "regression",
             "BallFinder on",
@@ -232,6 +236,7 @@ fn a_finder_radius_1_percent_off_fails() {
 fn a_focal_length_half_a_percent_off_fails() {
     code_fault(
         "finder-focal-scale=1.005",
+        &FINDER_SCENARIOS,
         &[caught("regression", "BallFinder on", "median_mm", "fail")],
     );
 }
@@ -245,6 +250,7 @@ fn a_focal_length_half_a_percent_off_fails() {
 fn a_tie_of_the_wrong_sign_fails() {
     code_fault(
         "flip-tie=1",
+        &CALIBRATION_SCENARIOS,
         &[caught("regression", "Full", "workspace_mm", "fail")],
     );
 }
@@ -254,6 +260,7 @@ fn a_tie_of_the_wrong_sign_fails() {
 fn a_parameter_left_out_of_a_mode_fails() {
     code_fault(
         "leave-out=arm.theta2",
+        &CALIBRATION_SCENARIOS,
         &[caught("regression", "Full", "workspace_mm", "fail")],
     );
 }
@@ -265,6 +272,7 @@ fn a_parameter_left_out_of_a_mode_fails() {
 fn a_truth_metric_wrong_in_the_good_direction_fails() {
     code_fault(
         "workspace-scale=0.8",
+        &FINDER_SCENARIOS,
         &[caught("regression", "", "workspace_mm", "improved")],
     );
 }
