@@ -273,434 +273,35 @@ impl Scenario {
         seed: u64,
         seeds: Vec<u64>,
     ) -> Result<Scenario, ScenarioError> {
-        let bad = |f: &str, m: String| Scenario::invalid(path, f, m);
-        let dir = path.parent().unwrap_or(Path::new("."));
         file.world.validate().map_err(|m| {
             let (f, rest) = m.split_once(": ").unwrap_or(("world", &m));
-            bad(f, rest.to_string())
+            Scenario::invalid(path, f, rest.to_string())
         })?;
         let (base_truth, days) = Scenario::draw_truth(&file, path, &robot, seed)?;
-        let set = |f: &str, name: &str| -> Result<Params, ScenarioError> {
-            robot
-                .params(Some(name))
-                .cloned()
-                .map_err(|e| bad(f, e.to_string()))
+        let mut check = SpecCheck {
+            file: &file,
+            path,
+            dir: path.parent().unwrap_or(Path::new(".")),
+            robot: &robot,
+            days: &days,
+            names: BTreeMap::new(),
+            captured_after: BTreeMap::new(),
+            calibrated: BTreeSet::new(),
         };
-        // Datasets and splits: unique names, known days and sets, sizes.
-        let mut names: BTreeMap<String, usize> = BTreeMap::new();
-        // Datasets captured only after an experiment (aimed with its result), by its index.
-        let mut captured_after: BTreeMap<String, usize> = BTreeMap::new();
-        for (i, d) in file.datasets.iter().enumerate() {
-            let f = format!("datasets[{i}]");
-            if names.insert(d.name.clone(), d.poses).is_some() {
-                return Err(bad(
-                    &format!("{f}.name"),
-                    format!("`{}` is used twice", d.name),
-                ));
-            }
-            if !days.contains_key(&d.day) {
-                return Err(bad(
-                    &format!("{f}.day"),
-                    format!(
-                        "no day `{}` (the scenario has: {})",
-                        d.day,
-                        days.keys().cloned().collect::<Vec<_>>().join(", ")
-                    ),
-                ));
-            }
-            match &d.aim_with {
-                AimWith::Set(name) => {
-                    set(&format!("{f}.aim_with"), name)?;
-                }
-                AimWith::Result { result_of } => {
-                    let Some(at) = file.experiments.iter().position(|e| e.name == *result_of)
-                    else {
-                        return Err(bad(
-                            &format!("{f}.aim_with.result_of"),
-                            format!("no experiment `{result_of}`"),
-                        ));
-                    };
-                    if file.experiments[at].calibrate.is_none() {
-                        return Err(bad(
-                            &format!("{f}.aim_with.result_of"),
-                            format!(
-                                "experiment `{result_of}` calibrates nothing: it has no result"
-                            ),
-                        ));
-                    }
-                    captured_after.insert(d.name.clone(), at);
-                }
-            }
-            if d.prerecorded.is_none() && d.poses == 0 {
-                return Err(bad(
-                    &format!("{f}.poses"),
-                    "must be at least 1 (or give `prerecorded`)".into(),
-                ));
-            }
-            if let Some(p) = &d.prerecorded {
-                if !dir.join(p).exists() {
-                    return Err(bad(
-                        &format!("{f}.prerecorded"),
-                        format!("{} does not exist", dir.join(p).display()),
-                    ));
-                }
-            }
-        }
-        for (i, s) in file.splits.iter().enumerate() {
-            let f = format!("splits[{i}]");
-            let Some(&n) = names.get(&s.of) else {
-                return Err(bad(
-                    &format!("{f}.of"),
-                    format!("no dataset `{}` to split", s.of),
-                ));
-            };
-            let total: usize = s.into.iter().map(|p| p.poses).sum();
-            if n > 0 && total > n {
-                return Err(bad(
-                    &format!("{f}.into"),
-                    format!("the parts hold {total} poses but `{}` has {n}", s.of),
-                ));
-            }
-            for (j, part) in s.into.iter().enumerate() {
-                if part.poses == 0 {
-                    return Err(bad(
-                        &format!("{f}.into[{j}].poses"),
-                        "must be at least 1".into(),
-                    ));
-                }
-                if names.insert(part.name.clone(), part.poses).is_some() {
-                    return Err(bad(
-                        &format!("{f}.into[{j}].name"),
-                        format!("`{}` is used twice", part.name),
-                    ));
-                }
-                if let Some(&at) = captured_after.get(&s.of) {
-                    captured_after.insert(part.name.clone(), at);
-                }
-            }
-        }
-        for (i, m) in file.remeasure.iter().enumerate() {
-            let f = format!("remeasure[{i}]");
-            let Some(&n) = names
-                .get(&m.of)
-                .filter(|_| !file.remeasure.iter().any(|r| r.name == m.of))
-            else {
-                return Err(bad(
-                    &format!("{f}.of"),
-                    format!("no dataset or split part `{}` to measure again", m.of),
-                ));
-            };
-            m.finder
-                .validate()
-                .map_err(|e| bad(&format!("{f}.finder"), e))?;
-            if names.insert(m.name.clone(), n).is_some() {
-                return Err(bad(
-                    &format!("{f}.name"),
-                    format!("`{}` is used twice", m.name),
-                ));
-            }
-            if let Some(&at) = captured_after.get(&m.of) {
-                captured_after.insert(m.name.clone(), at);
-            }
-        }
-        // The timeline: an experiment can only use a dataset that has been captured by then.
-        let in_time = |f: &str, n: &str, i: usize| -> Result<(), ScenarioError> {
-            match captured_after.get(n) {
-                Some(&at) if at >= i => Err(bad(
-                    f,
-                    format!(
-                        "`{n}` is aimed with the result of `{}`, so it is captured after that experiment: \
-                         use it in a later experiment",
-                        file.experiments[at].name
-                    ),
-                )),
-                _ => Ok(()),
-            }
-        };
-        let dataset = |f: &str, n: &str| -> Result<(), ScenarioError> {
-            if names.contains_key(n) {
-                Ok(())
-            } else {
-                Err(bad(
-                    f,
-                    format!(
-                        "no dataset `{n}` (the scenario has: {})",
-                        names.keys().cloned().collect::<Vec<_>>().join(", ")
-                    ),
-                ))
-            }
-        };
-        let mut calibrated = BTreeSet::new();
-        let mut seen = BTreeSet::new();
-        let check_start =
-            |f: &str, s: &StartSpec, calibrated: &BTreeSet<String>| -> Result<(), ScenarioError> {
-                match (&s.set, &s.result_of) {
-                    (Some(name), None) => set(&format!("{f}.set"), name).map(|_| ()),
-                    (None, Some(e)) if calibrated.contains(e) => Ok(()),
-                    (None, Some(e)) => Err(bad(
-                        &format!("{f}.result_of"),
-                        format!("no earlier experiment `{e}` with a calibration"),
-                    )),
-                    _ => Err(bad(f, "give exactly one of `set` and `result_of`".into())),
-                }
-            };
-        let arm_name = |f: &str, a: &str| -> Result<usize, ScenarioError> {
-            robot.rig.arm_index(a).ok_or_else(|| {
-                bad(
-                    f,
-                    format!(
-                        "`{a}` is not an arm of {} (its arms: {})",
-                        robot.rig.name(),
-                        (0..robot.rig.n_arms())
-                            .map(|k| robot.rig.chain_name(crate::robot::ChainId::Arm(k)))
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    ),
-                )
-            })
-        };
-        let check_cal = |f: &str, c: &CalibrateSpec| -> Result<(), ScenarioError> {
-            dataset(&format!("{f}.train"), &c.train)?;
-            for (n, v) in [
-                ("prior_mm", c.prior_mm),
-                ("prior_deg", c.prior_deg),
-                ("huber_k", c.huber_k),
-            ] {
-                if let Some(v) = v {
-                    if !(v.is_finite() && v > 0.0) {
-                        return Err(bad(&format!("{f}.{n}"), format!("{v}: must be positive")));
-                    }
-                }
-            }
-            if c.prior_mm.is_some() != c.prior_deg.is_some() {
-                return Err(bad(
-                    f,
-                    "give both prior_mm and prior_deg, or neither".into(),
-                ));
-            }
-            for a in &c.arms {
-                arm_name(&format!("{f}.arms"), a)?;
-            }
-            Ok(())
-        };
-        for (i, e) in file.experiments.iter().enumerate() {
-            let f = format!("experiments[{i}]");
-            if let Some(ps) = &e.paper_set {
-                set(&format!("{f}.paper_set"), ps)?;
-            }
-            if !seen.insert(e.name.clone()) {
-                return Err(bad(
-                    &format!("{f}.name"),
-                    format!("`{}` is used twice", e.name),
-                ));
-            }
-            check_start(&format!("{f}.start"), &e.start, &calibrated)?;
-            if let Some(c) = &e.calibrate {
-                check_cal(&format!("{f}.calibrate"), c)?;
-                in_time(&format!("{f}.calibrate.train"), &c.train, i)?;
-                calibrated.insert(e.name.clone());
-            }
-            if e.rows.is_empty() {
-                return Err(bad(
-                    &format!("{f}.rows"),
-                    "an experiment needs at least one row".into(),
-                ));
-            }
-            for (j, r) in e.rows.iter().enumerate() {
-                let rf = format!("{f}.rows[{j}]");
-                dataset(&format!("{rf}.test"), &r.test)?;
-                if let Some(a) = &r.arm {
-                    arm_name(&format!("{rf}.arm"), a)?;
-                }
-                match (&r.compare_with, r.expect.contains(&Expect::NoWorseThan)) {
-                    (Some(other), true) => {
-                        let row =
-                            file.experiments
-                                .iter()
-                                .find(|x| &x.name == other)
-                                .and_then(|x| {
-                                    x.rows.iter().find(|o| o.test == r.test && o.arm == r.arm)
-                                });
-                        if row.is_none() {
-                            return Err(bad(
-                                &format!("{rf}.compare_with"),
-                                format!(
-                                    "no experiment `{other}` with a row on {} of the same arm",
-                                    r.test
-                                ),
-                            ));
-                        }
-                    }
-                    (None, true) => {
-                        return Err(bad(
-                            &format!("{rf}.compare_with"),
-                            "missing: `no_worse_than` names the experiment to compare with".into(),
-                        ))
-                    }
-                    (Some(_), false) => {
-                        return Err(bad(
-                            &format!("{rf}.compare_with"),
-                            "only `no_worse_than` compares rows: add it to `expect`".into(),
-                        ))
-                    }
-                    (None, false) => {}
-                }
-                in_time(&format!("{rf}.test"), &r.test, i)?;
-                if r.evaluate == Evaluate::Result && e.calibrate.is_none() {
-                    return Err(bad(
-                        &format!("{rf}.evaluate"),
-                        "`result` needs a `calibrate` step".into(),
-                    ));
-                }
-                if let Some(p) = r.paper_mm {
-                    if !(p.is_finite() && p > 0.0) {
-                        return Err(bad(
-                            &format!("{rf}.paper_mm"),
-                            format!("{p}: must be positive"),
-                        ));
-                    }
-                }
-                for x in &r.expect {
-                    match x {
-                        Expect::Paper if r.paper_mm.is_none() => {
-                            return Err(bad(
-                                &format!("{rf}.expect"),
-                                "`paper` needs `paper_mm` to compare with".into(),
-                            ))
-                        }
-                        Expect::FloorBound if r.evaluate != Evaluate::Result => {
-                            return Err(bad(
-                                &format!("{rf}.expect"),
-                                "`floor_bound` applies to a `result` row".into(),
-                            ))
-                        }
-                        Expect::FloorBound
-                            if e.calibrate.as_ref().is_some_and(|c| {
-                                c.train == r.test
-                                    || split_family(&file, &c.train) == split_family(&file, &r.test)
-                                        && !(is_split_part(&file, &c.train)
-                                            && is_split_part(&file, &r.test))
-                            }) =>
-                        {
-                            return Err(bad(
-                                &format!("{rf}.expect"),
-                                "`floor_bound` needs held-out test data (not the training set)"
-                                    .into(),
-                            ))
-                        }
-                        _ => {}
-                    }
-                }
-            }
-        }
-        if file
-            .point_noise_mm
-            .iter()
-            .any(|v| !(v.is_finite() && *v >= 0.0))
-        {
-            return Err(bad(
-                "point_noise_mm",
-                format!(
-                    "{:?}: give two non-negative standard deviations, mm",
-                    file.point_noise_mm
-                ),
-            ));
-        }
-        if !file.point_noise_range_power.is_finite() {
-            return Err(bad(
-                "point_noise_range_power",
-                "must be a finite number".into(),
-            ));
-        }
+        check.datasets()?;
+        check.splits()?;
+        check.remeasure()?;
+        check.experiments()?;
+        check.point_noise()?;
         if let Some(s) = &file.sweep {
-            check_start("sweep.start", &s.start, &calibrated)?;
-            check_cal("sweep.calibrate", &s.calibrate)?;
-            dataset("sweep.test", &s.test)?;
-            if s.sizes.is_empty() || s.sizes.contains(&0) {
-                return Err(bad(
-                    "sweep.sizes",
-                    "give training-set sizes of at least 1".into(),
-                ));
-            }
-            if s.trials == 0 {
-                return Err(bad("sweep.trials", "must be at least 1".into()));
-            }
-            for (i, v) in s.variants.iter().enumerate() {
-                let f = format!("sweep.variants[{i}]");
-                if let Some(k) = v.prior_scale {
-                    if !(k.is_finite() && k > 0.0) {
-                        return Err(bad(
-                            &format!("{f}.prior_scale"),
-                            format!("{k}: must be positive"),
-                        ));
-                    }
-                    if v.no_prior {
-                        return Err(bad(&f, "give prior_scale or no_prior, not both".into()));
-                    }
-                }
-                if v.trials == Some(0) {
-                    return Err(bad(&format!("{f}.trials"), "must be at least 1".into()));
-                }
-                let planned_only = [
-                    ("planned_noise_from", v.planned_noise_from.is_some()),
-                    ("planned_robust", v.planned_robust.is_some()),
-                    ("planned_model_sigma_mm", v.planned_model_sigma_mm.is_some()),
-                ];
-                for (field, given) in planned_only {
-                    if given && v.planned.is_none() {
-                        return Err(bad(
-                            &format!("{f}.{field}"),
-                            "applies to a planned variant: give `planned` too".into(),
-                        ));
-                    }
-                }
-                if let Some(d) = &v.planned_noise_from {
-                    dataset(&format!("{f}.planned_noise_from"), d)?;
-                }
-                if let Some(k) = v.planned_robust {
-                    crate::plan::check_robust_factor(k)
-                        .map_err(|e| bad(&format!("{f}.planned_robust"), e))?;
-                }
-                if let Some(m) = v.planned_model_sigma_mm {
-                    if !(m.is_finite() && m >= 0.0) {
-                        return Err(bad(
-                            &format!("{f}.planned_model_sigma_mm"),
-                            format!("{m}: must be a non-negative number of mm"),
-                        ));
-                    }
-                }
-            }
-            if s.expect.contains(&Expect::FloorBound) {
-                return Err(bad(
-                    "sweep.expect",
-                    "`floor_bound` applies to experiment rows, not sweeps".into(),
-                ));
-            }
-            if !s.paper_mm.is_empty() && s.paper_mm.len() != s.sizes.len() {
-                return Err(bad(
-                    "sweep.paper_mm",
-                    format!(
-                        "has {} values for {} sizes",
-                        s.paper_mm.len(),
-                        s.sizes.len()
-                    ),
-                ));
-            }
-            let pool = names.get(&s.calibrate.train).copied().unwrap_or(0);
-            if let Some(&big) = s.sizes.iter().max() {
-                if pool > 0 && big > pool {
-                    return Err(bad(
-                        "sweep.sizes",
-                        format!(
-                            "size {big} exceeds the {pool} poses of `{}`",
-                            s.calibrate.train
-                        ),
-                    ));
-                }
-            }
+            check.sweep(s)?;
         }
         if file.workspace_poses == 0 {
-            return Err(bad("workspace_poses", "must be at least 1".into()));
+            return Err(Scenario::invalid(
+                path,
+                "workspace_poses",
+                "must be at least 1",
+            ));
         }
         Ok(Scenario {
             file,
@@ -861,6 +462,485 @@ impl Scenario {
             });
         }
         out
+    }
+}
+
+/// The checks of a scenario file that need more than one field: names unique and known, the
+/// timeline (a dataset used only after it is captured), every number in range. Each error names
+/// the field. The steps run in the file's order; each adds the names it defines.
+struct SpecCheck<'a> {
+    file: &'a ScenarioFile,
+    path: &'a Path,
+    /// The file's directory (prerecorded datasets are named relative to it).
+    dir: &'a Path,
+    robot: &'a Robot,
+    /// The days' true parameters (only their names are checked against).
+    days: &'a BTreeMap<String, Params>,
+    /// Datasets, split parts and re-measured sets by name, with their pose counts.
+    names: BTreeMap<String, usize>,
+    /// Datasets captured only after an experiment (aimed with its result), by its index.
+    captured_after: BTreeMap<String, usize>,
+    /// The experiments so far that calibrate.
+    calibrated: BTreeSet<String>,
+}
+
+impl SpecCheck<'_> {
+    fn bad(&self, f: &str, m: String) -> ScenarioError {
+        Scenario::invalid(self.path, f, m)
+    }
+
+    /// A parameter set of the robot file.
+    fn set(&self, f: &str, name: &str) -> Result<(), ScenarioError> {
+        self.robot
+            .params(Some(name))
+            .map(|_| ())
+            .map_err(|e| self.bad(f, e.to_string()))
+    }
+
+    /// Datasets: unique names, known days and sets, sizes; which are captured after an experiment.
+    fn datasets(&mut self) -> Result<(), ScenarioError> {
+        for (i, d) in self.file.datasets.iter().enumerate() {
+            let f = format!("datasets[{i}]");
+            if self.names.insert(d.name.clone(), d.poses).is_some() {
+                return Err(self.bad(&format!("{f}.name"), format!("`{}` is used twice", d.name)));
+            }
+            if !self.days.contains_key(&d.day) {
+                return Err(self.bad(
+                    &format!("{f}.day"),
+                    format!(
+                        "no day `{}` (the scenario has: {})",
+                        d.day,
+                        self.days.keys().cloned().collect::<Vec<_>>().join(", ")
+                    ),
+                ));
+            }
+            match &d.aim_with {
+                AimWith::Set(name) => {
+                    self.set(&format!("{f}.aim_with"), name)?;
+                }
+                AimWith::Result { result_of } => {
+                    let Some(at) = self
+                        .file
+                        .experiments
+                        .iter()
+                        .position(|e| e.name == *result_of)
+                    else {
+                        return Err(self.bad(
+                            &format!("{f}.aim_with.result_of"),
+                            format!("no experiment `{result_of}`"),
+                        ));
+                    };
+                    if self.file.experiments[at].calibrate.is_none() {
+                        return Err(self.bad(
+                            &format!("{f}.aim_with.result_of"),
+                            format!(
+                                "experiment `{result_of}` calibrates nothing: it has no result"
+                            ),
+                        ));
+                    }
+                    self.captured_after.insert(d.name.clone(), at);
+                }
+            }
+            if d.prerecorded.is_none() && d.poses == 0 {
+                return Err(self.bad(
+                    &format!("{f}.poses"),
+                    "must be at least 1 (or give `prerecorded`)".into(),
+                ));
+            }
+            if let Some(p) = &d.prerecorded {
+                if !self.dir.join(p).exists() {
+                    return Err(self.bad(
+                        &format!("{f}.prerecorded"),
+                        format!("{} does not exist", self.dir.join(p).display()),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Splits: of a known dataset, parts that fit in it, unique names.
+    fn splits(&mut self) -> Result<(), ScenarioError> {
+        for (i, s) in self.file.splits.iter().enumerate() {
+            let f = format!("splits[{i}]");
+            let Some(&n) = self.names.get(&s.of) else {
+                return Err(self.bad(
+                    &format!("{f}.of"),
+                    format!("no dataset `{}` to split", s.of),
+                ));
+            };
+            let total: usize = s.into.iter().map(|p| p.poses).sum();
+            if n > 0 && total > n {
+                return Err(self.bad(
+                    &format!("{f}.into"),
+                    format!("the parts hold {total} poses but `{}` has {n}", s.of),
+                ));
+            }
+            for (j, part) in s.into.iter().enumerate() {
+                if part.poses == 0 {
+                    return Err(
+                        self.bad(&format!("{f}.into[{j}].poses"), "must be at least 1".into())
+                    );
+                }
+                if self.names.insert(part.name.clone(), part.poses).is_some() {
+                    return Err(self.bad(
+                        &format!("{f}.into[{j}].name"),
+                        format!("`{}` is used twice", part.name),
+                    ));
+                }
+                if let Some(&at) = self.captured_after.get(&s.of) {
+                    self.captured_after.insert(part.name.clone(), at);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Sets measured again with another finder: of a known dataset or part, unique names.
+    fn remeasure(&mut self) -> Result<(), ScenarioError> {
+        for (i, m) in self.file.remeasure.iter().enumerate() {
+            let f = format!("remeasure[{i}]");
+            let Some(&n) = self
+                .names
+                .get(&m.of)
+                .filter(|_| !self.file.remeasure.iter().any(|r| r.name == m.of))
+            else {
+                return Err(self.bad(
+                    &format!("{f}.of"),
+                    format!("no dataset or split part `{}` to measure again", m.of),
+                ));
+            };
+            m.finder
+                .validate()
+                .map_err(|e| self.bad(&format!("{f}.finder"), e))?;
+            if self.names.insert(m.name.clone(), n).is_some() {
+                return Err(self.bad(&format!("{f}.name"), format!("`{}` is used twice", m.name)));
+            }
+            if let Some(&at) = self.captured_after.get(&m.of) {
+                self.captured_after.insert(m.name.clone(), at);
+            }
+        }
+        Ok(())
+    }
+
+    /// The timeline: an experiment (index `i`) can only use a dataset captured by then.
+    fn in_time(&self, f: &str, n: &str, i: usize) -> Result<(), ScenarioError> {
+        match self.captured_after.get(n) {
+                Some(&at) if at >= i => Err(self.bad(
+                    f,
+                    format!(
+                        "`{n}` is aimed with the result of `{}`, so it is captured after that experiment: \
+                         use it in a later experiment",
+                        self.file.experiments[at].name
+                    ),
+                )),
+                _ => Ok(()),
+            }
+    }
+
+    /// A dataset (or split part, or re-measured set) the file defines.
+    fn dataset(&self, f: &str, n: &str) -> Result<(), ScenarioError> {
+        if self.names.contains_key(n) {
+            Ok(())
+        } else {
+            Err(self.bad(
+                f,
+                format!(
+                    "no dataset `{n}` (the scenario has: {})",
+                    self.names.keys().cloned().collect::<Vec<_>>().join(", ")
+                ),
+            ))
+        }
+    }
+
+    /// Where an experiment starts: a set of the robot file, or an earlier calibration's result.
+    fn check_start(&self, f: &str, s: &StartSpec) -> Result<(), ScenarioError> {
+        match (&s.set, &s.result_of) {
+            (Some(name), None) => self.set(&format!("{f}.set"), name),
+            (None, Some(e)) if self.calibrated.contains(e) => Ok(()),
+            (None, Some(e)) => Err(self.bad(
+                &format!("{f}.result_of"),
+                format!("no earlier experiment `{e}` with a calibration"),
+            )),
+            _ => Err(self.bad(f, "give exactly one of `set` and `result_of`".into())),
+        }
+    }
+
+    /// An arm of the robot, by name.
+    fn arm_name(&self, f: &str, a: &str) -> Result<usize, ScenarioError> {
+        self.robot.rig.arm_index(a).ok_or_else(|| {
+            self.bad(
+                f,
+                format!(
+                    "`{a}` is not an arm of {} (its arms: {})",
+                    self.robot.rig.name(),
+                    (0..self.robot.rig.n_arms())
+                        .map(|k| self.robot.rig.chain_name(crate::robot::ChainId::Arm(k)))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            )
+        })
+    }
+
+    /// A calibration step: a known training set, priors and loss in range, known arms.
+    fn check_cal(&self, f: &str, c: &CalibrateSpec) -> Result<(), ScenarioError> {
+        self.dataset(&format!("{f}.train"), &c.train)?;
+        for (n, v) in [
+            ("prior_mm", c.prior_mm),
+            ("prior_deg", c.prior_deg),
+            ("huber_k", c.huber_k),
+        ] {
+            if let Some(v) = v {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(self.bad(&format!("{f}.{n}"), format!("{v}: must be positive")));
+                }
+            }
+        }
+        if c.prior_mm.is_some() != c.prior_deg.is_some() {
+            return Err(self.bad(f, "give both prior_mm and prior_deg, or neither".into()));
+        }
+        for a in &c.arms {
+            self.arm_name(&format!("{f}.arms"), a)?;
+        }
+        Ok(())
+    }
+
+    /// The experiments in order: unique names, their starts and calibrations, their rows.
+    fn experiments(&mut self) -> Result<(), ScenarioError> {
+        let mut seen = BTreeSet::new();
+        for (i, e) in self.file.experiments.iter().enumerate() {
+            let f = format!("experiments[{i}]");
+            if let Some(ps) = &e.paper_set {
+                self.set(&format!("{f}.paper_set"), ps)?;
+            }
+            if !seen.insert(e.name.clone()) {
+                return Err(self.bad(&format!("{f}.name"), format!("`{}` is used twice", e.name)));
+            }
+            self.check_start(&format!("{f}.start"), &e.start)?;
+            if let Some(c) = &e.calibrate {
+                self.check_cal(&format!("{f}.calibrate"), c)?;
+                self.in_time(&format!("{f}.calibrate.train"), &c.train, i)?;
+                self.calibrated.insert(e.name.clone());
+            }
+            if e.rows.is_empty() {
+                return Err(self.bad(
+                    &format!("{f}.rows"),
+                    "an experiment needs at least one row".into(),
+                ));
+            }
+            for (j, r) in e.rows.iter().enumerate() {
+                self.row(&format!("{f}.rows[{j}]"), i, e, r)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// One row (`rf` its field) of experiment `i` (`e`): a test set captured by then, what it
+    /// compares with, what it expects.
+    fn row(
+        &self,
+        rf: &str,
+        i: usize,
+        e: &ExperimentSpec,
+        r: &RowSpec,
+    ) -> Result<(), ScenarioError> {
+        self.dataset(&format!("{rf}.test"), &r.test)?;
+        if let Some(a) = &r.arm {
+            self.arm_name(&format!("{rf}.arm"), a)?;
+        }
+        match (&r.compare_with, r.expect.contains(&Expect::NoWorseThan)) {
+            (Some(other), true) => {
+                let row = self
+                    .file
+                    .experiments
+                    .iter()
+                    .find(|x| &x.name == other)
+                    .and_then(|x| x.rows.iter().find(|o| o.test == r.test && o.arm == r.arm));
+                if row.is_none() {
+                    return Err(self.bad(
+                        &format!("{rf}.compare_with"),
+                        format!(
+                            "no experiment `{other}` with a row on {} of the same arm",
+                            r.test
+                        ),
+                    ));
+                }
+            }
+            (None, true) => {
+                return Err(self.bad(
+                    &format!("{rf}.compare_with"),
+                    "missing: `no_worse_than` names the experiment to compare with".into(),
+                ))
+            }
+            (Some(_), false) => {
+                return Err(self.bad(
+                    &format!("{rf}.compare_with"),
+                    "only `no_worse_than` compares rows: add it to `expect`".into(),
+                ))
+            }
+            (None, false) => {}
+        }
+        self.in_time(&format!("{rf}.test"), &r.test, i)?;
+        if r.evaluate == Evaluate::Result && e.calibrate.is_none() {
+            return Err(self.bad(
+                &format!("{rf}.evaluate"),
+                "`result` needs a `calibrate` step".into(),
+            ));
+        }
+        if let Some(p) = r.paper_mm {
+            if !(p.is_finite() && p > 0.0) {
+                return Err(self.bad(&format!("{rf}.paper_mm"), format!("{p}: must be positive")));
+            }
+        }
+        for x in &r.expect {
+            match x {
+                Expect::Paper if r.paper_mm.is_none() => {
+                    return Err(self.bad(
+                        &format!("{rf}.expect"),
+                        "`paper` needs `paper_mm` to compare with".into(),
+                    ))
+                }
+                Expect::FloorBound if r.evaluate != Evaluate::Result => {
+                    return Err(self.bad(
+                        &format!("{rf}.expect"),
+                        "`floor_bound` applies to a `result` row".into(),
+                    ))
+                }
+                Expect::FloorBound
+                    if e.calibrate.as_ref().is_some_and(|c| {
+                        c.train == r.test
+                            || split_family(self.file, &c.train) == split_family(self.file, &r.test)
+                                && !(is_split_part(self.file, &c.train)
+                                    && is_split_part(self.file, &r.test))
+                    }) =>
+                {
+                    return Err(self.bad(
+                        &format!("{rf}.expect"),
+                        "`floor_bound` needs held-out test data (not the training set)".into(),
+                    ))
+                }
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+
+    /// The point-noise model of the points-only datasets.
+    fn point_noise(&self) -> Result<(), ScenarioError> {
+        if self
+            .file
+            .point_noise_mm
+            .iter()
+            .any(|v| !(v.is_finite() && *v >= 0.0))
+        {
+            return Err(self.bad(
+                "point_noise_mm",
+                format!(
+                    "{:?}: give two non-negative standard deviations, mm",
+                    self.file.point_noise_mm
+                ),
+            ));
+        }
+        if !self.file.point_noise_range_power.is_finite() {
+            return Err(self.bad("point_noise_range_power", "must be a finite number".into()));
+        }
+        Ok(())
+    }
+
+    /// The training-set sweep: its start and calibration, sizes that fit the pool, its variants.
+    fn sweep(&self, s: &SweepSpec) -> Result<(), ScenarioError> {
+        self.check_start("sweep.start", &s.start)?;
+        self.check_cal("sweep.calibrate", &s.calibrate)?;
+        self.dataset("sweep.test", &s.test)?;
+        if s.sizes.is_empty() || s.sizes.contains(&0) {
+            return Err(self.bad(
+                "sweep.sizes",
+                "give training-set sizes of at least 1".into(),
+            ));
+        }
+        if s.trials == 0 {
+            return Err(self.bad("sweep.trials", "must be at least 1".into()));
+        }
+        for (i, v) in s.variants.iter().enumerate() {
+            self.variant(&format!("sweep.variants[{i}]"), v)?;
+        }
+        if s.expect.contains(&Expect::FloorBound) {
+            return Err(self.bad(
+                "sweep.expect",
+                "`floor_bound` applies to experiment rows, not sweeps".into(),
+            ));
+        }
+        if !s.paper_mm.is_empty() && s.paper_mm.len() != s.sizes.len() {
+            return Err(self.bad(
+                "sweep.paper_mm",
+                format!(
+                    "has {} values for {} sizes",
+                    s.paper_mm.len(),
+                    s.sizes.len()
+                ),
+            ));
+        }
+        let pool = self.names.get(&s.calibrate.train).copied().unwrap_or(0);
+        if let Some(&big) = s.sizes.iter().max() {
+            if pool > 0 && big > pool {
+                return Err(self.bad(
+                    "sweep.sizes",
+                    format!(
+                        "size {big} exceeds the {pool} poses of `{}`",
+                        s.calibrate.train
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// One variant of the sweep (`f` its field).
+    fn variant(&self, f: &str, v: &SweepVariant) -> Result<(), ScenarioError> {
+        if let Some(k) = v.prior_scale {
+            if !(k.is_finite() && k > 0.0) {
+                return Err(self.bad(
+                    &format!("{f}.prior_scale"),
+                    format!("{k}: must be positive"),
+                ));
+            }
+            if v.no_prior {
+                return Err(self.bad(f, "give prior_scale or no_prior, not both".into()));
+            }
+        }
+        if v.trials == Some(0) {
+            return Err(self.bad(&format!("{f}.trials"), "must be at least 1".into()));
+        }
+        let planned_only = [
+            ("planned_noise_from", v.planned_noise_from.is_some()),
+            ("planned_robust", v.planned_robust.is_some()),
+            ("planned_model_sigma_mm", v.planned_model_sigma_mm.is_some()),
+        ];
+        for (field, given) in planned_only {
+            if given && v.planned.is_none() {
+                return Err(self.bad(
+                    &format!("{f}.{field}"),
+                    "applies to a planned variant: give `planned` too".into(),
+                ));
+            }
+        }
+        if let Some(d) = &v.planned_noise_from {
+            self.dataset(&format!("{f}.planned_noise_from"), d)?;
+        }
+        if let Some(k) = v.planned_robust {
+            crate::plan::check_robust_factor(k)
+                .map_err(|e| self.bad(&format!("{f}.planned_robust"), e))?;
+        }
+        if let Some(m) = v.planned_model_sigma_mm {
+            if !(m.is_finite() && m >= 0.0) {
+                return Err(self.bad(
+                    &format!("{f}.planned_model_sigma_mm"),
+                    format!("{m}: must be a non-negative number of mm"),
+                ));
+            }
+        }
+        Ok(())
     }
 }
 
