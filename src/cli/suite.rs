@@ -256,8 +256,8 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
     for suite in &recorded {
         let name = suite.file.name.clone();
         let p = |n: &str, i: usize, t: usize| progress.update(&format!("{name}: {n}"), i, t);
-        let path = path_for(&suite.path, &suite.file.name);
-        let base = Baseline::load(&path)?;
+        let path = suite.baseline_path();
+        let base = suite.baseline()?;
         let mut r = run_recorded(suite, base.as_ref(), &p)
             .map_err(|e| anyhow::Error::msg(e.to_string()))?;
         progress.finish();
@@ -362,7 +362,7 @@ fn run_shard(
             }
             None => {
                 let suite = &recorded[u.entry - n_sim];
-                let base = Baseline::load(&path_for(&suite.path, &suite.file.name))?;
+                let base = suite.baseline()?;
                 let name = suite.file.name.clone();
                 let p = |n: &str, i: usize, t: usize| {
                     (opts.progress)(&format!("{tag}: {name}: {n}"), i, t)

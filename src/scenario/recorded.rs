@@ -179,6 +179,16 @@ pub struct RecordedSuite {
 pub use super::file::is_recorded;
 
 impl RecordedSuite {
+    /// Where the suite's regression baseline lives: `baselines/NAME.json` beside its file.
+    pub fn baseline_path(&self) -> PathBuf {
+        path_for(&self.path, &self.file.name)
+    }
+
+    /// The suite's committed baseline (None where there is none yet).
+    pub fn baseline(&self) -> Result<Option<Baseline>, crate::io::IoError> {
+        Baseline::load(&self.baseline_path())
+    }
+
     /// Reads and checks a suite file and every session it names.
     pub fn load(path: &Path) -> Result<RecordedSuite, ScenarioError> {
         let file: RecordedFile = crate::io::read_json(path)?;
@@ -648,7 +658,7 @@ pub fn judge_recorded(
             "every metric",
             &format!(
                 "no baseline at {}: write it with `{}` and review it",
-                path_for(&suite.path, &suite.file.name).display(),
+                suite.baseline_path().display(),
                 rewrite_command(&suite.path)
             ),
         )),

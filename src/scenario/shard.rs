@@ -34,7 +34,7 @@ use super::recorded::{judge_recorded, RecordedSuite, RecordedSummary};
 use super::run::SeedReport;
 use super::suite::conclude;
 use super::summary::ScenarioSummary;
-use super::{baseline, Scenario, ScenarioError};
+use super::{Scenario, ScenarioError};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -335,8 +335,7 @@ pub fn merge(shards: Vec<(PathBuf, ShardFile)>) -> Result<Merged, ScenarioError>
             }
             PlanEntry::Recorded { path } => {
                 let suite = RecordedSuite::load(Path::new(path))?;
-                let base =
-                    baseline::Baseline::load(&baseline::path_for(&suite.path, &suite.file.name))?;
+                let base = suite.baseline()?;
                 let mut r = rec.expect("every recorded entry has its unit");
                 r.checks = judge_recorded(&suite, &r, base.as_ref());
                 out.recorded.push(r);
