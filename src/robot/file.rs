@@ -443,188 +443,10 @@ impl Robot {
         let cx = Ctx { origin };
         let units = raw.units;
         let (ls, as_) = (units.length.to_si(), units.angle.to_si());
-
-        // The arms, in file order, each with its file path (`arm` or `arms.NAME`) and fixture.
-        let arms: Vec<(String, String, &RawArm, &RawFixture, String)> = match (
-            &raw.arm,
-            &raw.arms,
-            &raw.fixture,
-        ) {
-            (Some(arm), None, Some(fixture)) => {
-                if arm.fixture.is_some() {
-                    return Err(cx.invalid(
-                        "arm.fixture",
-                        "a one-arm file gives its fixture at the top level (`fixture`)",
-                    ));
-                }
-                vec![("arm".into(), "arm".into(), arm, fixture, "fixture".into())]
-            }
-            (Some(_), None, None) => {
-                return Err(cx.invalid("fixture", "missing: the ball the arm holds"))
-            }
-            (None, Some(arms), None) if !arms.is_empty() => {
-                let mut out = Vec::new();
-                for (name, arm) in arms {
-                    let path = format!("arms.{name}");
-                    let Some(fixture) = &arm.fixture else {
-                        return Err(cx.invalid(
-                            format!("{path}.fixture"),
-                            "missing: each arm of `arms` gives the ball it holds",
-                        ));
-                    };
-                    out.push((
-                        name.clone(),
-                        path.clone(),
-                        arm,
-                        fixture,
-                        format!("{path}.fixture"),
-                    ));
-                }
-                out
-            }
-            (None, Some(_), Some(_)) => {
-                return Err(cx.invalid(
-                    "fixture",
-                    "a file with `arms` gives each arm's fixture inside it (`arms.NAME.fixture`)",
-                ))
-            }
-            (Some(_), Some(_), _) => {
-                return Err(cx.invalid("arms", "give either `arm` (one arm) or `arms`, not both"))
-            }
-            _ => return Err(cx.invalid(
-                "arm",
-                "missing: give `arm` (one arm) or `arms` (`{\"right\": {...}, \"left\": {...}}`)",
-            )),
-        };
-        let named_arms = raw.arms.is_some();
-
-        let joints = |path: &str, list: &[RawJoint]| -> Result<Vec<Joint>, RobotFileError> {
-            let mut out = Vec::new();
-            for (i, j) in list.iter().enumerate() {
-                let field = |what: &str| format!("{path}.joints[{i}].{what}");
-                let scale = match j.kind {
-                    JointKind::Revolute => as_,
-                    JointKind::Prismatic => ls,
-                };
-                let lo = cx.finite(|| field("limits"), j.limits[0])?;
-                let hi = cx.finite(|| field("limits"), j.limits[1])?;
-                if lo > hi {
-                    return Err(cx.invalid(
-                        field("limits"),
-                        format!("lower limit {lo} is above upper limit {hi}; write [lower, upper]"),
-                    ));
-                }
-                out.push(Joint {
-                    name: j.name.clone(),
-                    kind: j.kind,
-                    lower: lo * scale,
-                    upper: hi * scale,
-                });
-            }
-            Ok(out)
-        };
-        let (torso, carries) = match &raw.torso {
-            None => (Vec::new(), Vec::new()),
-            Some(t) => {
-                let js = joints("torso", &t.joints)?;
-                if js.is_empty() {
-                    return Err(cx.invalid("torso.joints", "a torso needs at least one joint"));
-                }
-                for (i, c) in t.carries.iter().enumerate() {
-                    if c != "head" && !arms.iter().any(|a| &a.0 == c) {
-                        return Err(cx.invalid(
-                            format!("torso.carries[{i}]"),
-                            format!("`{c}` is not a chain of this robot: name arms and `head`"),
-                        ));
-                    }
-                }
-                (js, t.carries.clone())
-            }
-        };
-        let mut chains = Vec::new();
-        for (name, path, arm, _, _) in &arms {
-            let js = joints(path, &arm.joints)?;
-            if js.is_empty() {
-                return Err(cx.invalid(format!("{path}.joints"), "an arm needs at least one joint"));
-            }
-            chains.push((name.clone(), js, carries.contains(name)));
-        }
-        let head = joints("head", &raw.head.joints)?;
-        let head_on_torso = carries.iter().any(|c| c == "head");
-        let rig =
-            Rig::with_torso(raw.name.clone(), torso, chains, head, head_on_torso).map_err(|m| {
-                cx.invalid(
-                    if raw.torso.is_some() {
-                        "torso"
-                    } else if named_arms {
-                        "arms"
-                    } else {
-                        "joints"
-                    },
-                    m,
-                )
-            })?;
-
-        // The nominal values every set starts from: mounts, camera, fixtures (DH rows come from the
-        // sets).
-        let mut nominal = rig.zero_params();
-        let mut mounts: Vec<(MountId, &RawMount, String)> = arms
-            .iter()
-            .enumerate()
-            .map(|(k, (_, path, arm, _, _))| (MountId::Arm(k), &arm.mount, format!("{path}.mount")))
-            .collect();
-        mounts.push((MountId::HeadMount, &raw.head.mount, "head.mount".into()));
-        if let Some(t) = &raw.torso {
-            mounts.push((MountId::Torso, &t.mount, "torso.mount".into()));
-        }
-        mounts.push((MountId::Camera, &raw.head.camera, "head.camera".into()));
-        for (mount, m, field) in &mounts {
-            let o = rig.mount_offset(*mount);
-            for k in 0..3 {
-                nominal[o + k] = cx.finite(|| format!("{field}.xyz"), m.xyz[k])? * ls;
-                nominal[o + 3 + k] = cx.finite(|| format!("{field}.rpy"), m.rpy[k])? * as_;
-            }
-        }
-        let mut radii = Vec::new();
-        for (k, (_, _, _, fixture, path)) in arms.iter().enumerate() {
-            let fo = rig.fixture_offset_of(k);
-            for i in 0..3 {
-                nominal[fo + i] = cx.finite(|| format!("{path}.point"), fixture.point[i])? * ls;
-                if let Some(rpy) = &fixture.rpy {
-                    nominal[fo + 3 + i] = cx.finite(|| format!("{path}.rpy"), rpy[i])? * as_;
-                }
-            }
-            let radius = cx.finite(|| format!("{path}.radius"), fixture.radius)? * ls;
-            if radius <= 0.0 {
-                return Err(cx.invalid(
-                    format!("{path}.radius"),
-                    format!("the ball radius must be positive, got {}", fixture.radius),
-                ));
-            }
-            radii.push(radius);
-        }
-
-        let stereo = match &raw.stereo {
-            None => None,
-            Some(st) => {
-                let stereo = Stereo {
-                    intrinsics: Intrinsics {
-                        width: st.width,
-                        height: st.height,
-                        fx: st.fx,
-                        fy: st.fy,
-                        cx: st.cx,
-                        cy: st.cy,
-                    },
-                    baseline: st.baseline * ls,
-                    matcher_window_px: st.matcher_window_px,
-                    matcher: st.matcher,
-                };
-                stereo.validate().map_err(|m| cx.invalid("stereo", m))?;
-                Some(stereo)
-            }
-        };
-
+        let arms = file_arms(&cx, &raw)?;
+        let rig = build_rig(&cx, &raw, &arms, ls, as_)?;
+        let (nominal, radii) = nominal_of(&cx, &raw, &arms, &rig, ls, as_)?;
+        let stereo = stereo_of(&cx, &raw, ls)?;
         let rig = match &stereo {
             Some(st) => rig.with_stereo(st.intrinsics.fx, st.baseline),
             None => rig,
@@ -640,175 +462,10 @@ impl Robot {
                 ),
             ));
         }
-
-        let index = |field: String, name: &str| -> Result<usize, RobotFileError> {
-            rig.param_index(name).ok_or_else(|| {
-                cx.invalid(
-                    field,
-                    format!(
-                        "`{name}` is not a parameter of this robot (names look like arm.theta1, \
-                         head.d2, arm_mount.yaw, camera.x, fixture.z)"
-                    ),
-                )
-            })
-        };
-        let mut ties = Vec::new();
-        for (i, t) in raw.calibration.ties.iter().enumerate() {
-            let param = index(format!("calibration.ties[{i}].param"), &t.param)?;
-            let to = index(format!("calibration.ties[{i}].to"), &t.to)?;
-            if param == to {
-                return Err(cx.invalid(
-                    format!("calibration.ties[{i}]"),
-                    format!("`{}` is tied to itself", t.param),
-                ));
-            }
-            if rig.layout()[param].kind != rig.layout()[to].kind {
-                return Err(cx.invalid(
-                    format!("calibration.ties[{i}]"),
-                    format!(
-                        "`{}` and `{}` are not both lengths or both angles",
-                        t.param, t.to
-                    ),
-                ));
-            }
-            ties.push(Tie {
-                param,
-                to,
-                relation: t.relation,
-            });
-        }
-        for (i, t) in ties.iter().enumerate() {
-            if ties.iter().any(|o| o.param == t.to) {
-                return Err(cx.invalid(
-                    format!("calibration.ties[{i}].to"),
-                    format!(
-                        "`{}` is itself tied to another parameter; tie `{}` to the root instead",
-                        rig.layout()[t.to].name,
-                        rig.layout()[t.param].name
-                    ),
-                ));
-            }
-            if ties[..i].iter().any(|o| o.param == t.param) {
-                return Err(cx.invalid(
-                    format!("calibration.ties[{i}].param"),
-                    format!("`{}` is tied twice", rig.layout()[t.param].name),
-                ));
-            }
-        }
-        let mut full_exclude = Vec::new();
-        for (i, name) in raw.calibration.full_exclude.iter().enumerate() {
-            full_exclude.push(index(format!("calibration.full_exclude[{i}]"), name)?);
-        }
-
-        let mut notes = RawNotes::default();
-        for (_, _, arm, _, _) in &arms {
-            for j in &arm.joints {
-                if let Some(n) = &j.note {
-                    notes.joint_notes.insert(j.name.clone(), n.clone());
-                }
-            }
-        }
-        let torso_joints = raw.torso.iter().flat_map(|t| &t.joints);
-        for j in raw.head.joints.iter().chain(torso_joints) {
-            if let Some(n) = &j.note {
-                notes.joint_notes.insert(j.name.clone(), n.clone());
-            }
-        }
-        if let Some(r) = raw.torso.as_ref().and_then(|t| t.mount.rationale.as_ref()) {
-            notes
-                .mount_rationale
-                .insert("torso_mount".to_string(), r.clone());
-        }
-        for (k, (_, _, arm, _, _)) in arms.iter().enumerate() {
-            if let Some(r) = &arm.mount.rationale {
-                notes
-                    .mount_rationale
-                    .insert(rig.mount_name(MountId::Arm(k)), r.clone());
-            }
-        }
-        for (key, m) in [
-            ("head_mount", &raw.head.mount),
-            ("camera", &raw.head.camera),
-        ] {
-            if let Some(r) = &m.rationale {
-                notes.mount_rationale.insert(key.to_string(), r.clone());
-            }
-        }
-        notes.fixture_rationale = arms.iter().map(|a| a.3.rationale.clone()).collect();
-        notes.named_arms = named_arms;
-        // Each arm's hand: its own, else the file's, else the default about its fixture.
-        let mut end_effectors = Vec::new();
-        for (k, (_, path, arm, _, _)) in arms.iter().enumerate() {
-            if arm.end_effector.is_some() && !named_arms {
-                return Err(cx.invalid(
-                    "arm.end_effector",
-                    "a one-arm file gives its hand at the top level (`end_effector`)",
-                ));
-            }
-            let fo = rig.fixture_offset_of(k);
-            end_effectors.push(match (&arm.end_effector, &raw.end_effector) {
-                (Some(e), _) => e
-                    .resolve(ls)
-                    .map_err(|(f, m)| cx.invalid(format!("{path}.{f}"), m))?,
-                (None, Some(e)) => e.resolve(ls).map_err(|(f, m)| cx.invalid(&f, m))?,
-                (None, None) => super::end_effector::EndEffector::default_for(&Vector3::new(
-                    nominal[fo],
-                    nominal[fo + 1],
-                    nominal[fo + 2],
-                )),
-            });
-        }
-        notes.end_effector = raw.end_effector.clone();
-        notes.arm_end_effectors = arms.iter().map(|a| a.2.end_effector.clone()).collect();
-        notes.calibration_rationale = raw.calibration.rationale.clone();
-        notes.stereo_rationale = raw.stereo.as_ref().and_then(|s| s.rationale.clone());
-        notes.tie_notes = raw
-            .calibration
-            .ties
-            .iter()
-            .map(|t| t.note.clone())
-            .collect();
-
-        if let Some(u) = &raw.urdf {
-            if !sets.contains_key(&u.set) {
-                return Err(cx.invalid(
-                    "urdf.set",
-                    format!("`{}`: no parameter set of that name (the set whose kinematics equal the URDF's)", u.set),
-                ));
-            }
-            for a in &u.arms {
-                if rig.arm_index(&a.name).is_none() {
-                    return Err(cx.invalid(
-                        "urdf.arms",
-                        format!("no arm named `{}` in this file", a.name),
-                    ));
-                }
-            }
-            if let Some((_, a)) = u
-                .arms
-                .iter()
-                .enumerate()
-                .find(|(i, a)| u.arms[..*i].iter().any(|b| b.name == a.name))
-            {
-                return Err(cx.invalid("urdf.arms", format!("arm `{}` named twice", a.name)));
-            }
-            if u.head.is_none() && !rig.joints(ChainId::Head).is_empty() {
-                return Err(cx.invalid(
-                    "urdf.head",
-                    "missing: the file's head has joints, so the URDF it came from has a head chain (give its base, tip and camera links)",
-                ));
-            }
-            if u.arms.len() != rig.n_arms() {
-                return Err(cx.invalid(
-                    "urdf.arms",
-                    format!(
-                        "{} arm(s) named, the file has {}",
-                        u.arms.len(),
-                        rig.n_arms()
-                    ),
-                ));
-            }
-        }
+        let (ties, full_exclude) = ties_of(&cx, &raw, &rig)?;
+        let end_effectors = end_effectors_of(&cx, &raw, &arms, &rig, &nominal, ls)?;
+        let notes = notes_of(&raw, &arms, &rig);
+        check_urdf(&cx, &raw, &rig, &sets)?;
         Ok(Robot {
             rig,
             description: raw.description,
@@ -867,46 +524,146 @@ impl Robot {
     pub fn to_json(&self) -> String {
         let rig = &self.rig;
         let units = self.units;
-        let scale = |i: usize| units.scale(rig.layout()[i].kind);
-        let nominal = self.nominal();
-        let raw_joint = |j: &Joint| {
-            let s = match j.kind {
-                JointKind::Revolute => units.angle.to_si(),
-                JointKind::Prismatic => units.length.to_si(),
-            };
-            RawJoint {
-                name: j.name.clone(),
-                kind: j.kind,
-                limits: [j.lower / s, j.upper / s],
-                note: self.raw_notes.joint_notes.get(&j.name).cloned(),
-            }
+        let names = |i: usize| rig.layout()[i].name.clone();
+        let one_arm = !self.raw_notes.named_arms && rig.n_arms() == 1;
+        let raw_arm = |k: usize, with_fixture: bool| RawArm {
+            joints: rig
+                .joints(ChainId::Arm(k))
+                .iter()
+                .map(|j| self.raw_joint(j))
+                .collect(),
+            mount: self.raw_mount(MountId::Arm(k)),
+            fixture: with_fixture.then(|| self.raw_fixture(k)),
+            end_effector: self.raw_notes.arm_end_effectors.get(k).cloned().flatten(),
         };
-        let raw_mount = |m: MountId| {
-            let (xyz, rpy) = nominal.mount(rig, m);
-            RawMount {
-                xyz: xyz.map(|v| v / units.length.to_si()),
-                rpy: rpy.map(|v| v / units.angle.to_si()),
-                rationale: self
-                    .raw_notes
-                    .mount_rationale
-                    .get(&rig.mount_name(m))
-                    .cloned(),
-            }
-        };
-        let raw_fixture = |k: usize| {
-            let fixture = nominal.fixture_of(rig, k);
-            let fo = rig.fixture_offset_of(k);
-            let rpy = [nominal[fo + 3], nominal[fo + 4], nominal[fo + 5]];
-            RawFixture {
-                point: [fixture.x, fixture.y, fixture.z].map(|v| v / units.length.to_si()),
-                rpy: rpy
+        let raw = RawRobot {
+            name: rig.name().to_string(),
+            description: self.description.clone(),
+            units,
+            arm: one_arm.then(|| raw_arm(0, false)),
+            arms: (!one_arm).then(|| {
+                (0..rig.n_arms())
+                    .map(|k| {
+                        (
+                            rig.chain_name(ChainId::Arm(k)).to_string(),
+                            raw_arm(k, true),
+                        )
+                    })
+                    .collect()
+            }),
+            head: RawHead {
+                joints: rig
+                    .joints(ChainId::Head)
                     .iter()
-                    .any(|v| *v != 0.0)
-                    .then(|| rpy.map(|v| v / units.angle.to_si())),
-                radius: self.fixture_radii[k] / units.length.to_si(),
-                rationale: self.raw_notes.fixture_rationale.get(k).cloned().flatten(),
-            }
+                    .map(|j| self.raw_joint(j))
+                    .collect(),
+                mount: self.raw_mount(MountId::HeadMount),
+                camera: self.raw_mount(MountId::Camera),
+            },
+            torso: (!rig.joints(ChainId::Torso).is_empty()).then(|| RawTorso {
+                joints: rig
+                    .joints(ChainId::Torso)
+                    .iter()
+                    .map(|j| self.raw_joint(j))
+                    .collect(),
+                mount: self.raw_mount(MountId::Torso),
+                carries: rig
+                    .chains()
+                    .into_iter()
+                    .filter(|&c| rig.on_torso(c))
+                    .map(|c| rig.chain_name(c).to_string())
+                    .collect(),
+            }),
+            fixture: one_arm.then(|| self.raw_fixture(0)),
+            end_effector: self.raw_notes.end_effector.clone(),
+            stereo: self.stereo.map(|st| RawStereo {
+                width: st.intrinsics.width,
+                height: st.intrinsics.height,
+                fx: st.intrinsics.fx,
+                fy: st.intrinsics.fy,
+                cx: st.intrinsics.cx,
+                cy: st.intrinsics.cy,
+                baseline: st.baseline / units.length.to_si(),
+                matcher_window_px: st.matcher_window_px,
+                matcher: st.matcher,
+                rationale: self.raw_notes.stereo_rationale.clone(),
+            }),
+            default_set: self.default_set.clone(),
+            parameter_sets: self.raw_sets(),
+            calibration: RawCalibration {
+                ties: self
+                    .ties
+                    .iter()
+                    .enumerate()
+                    .map(|(k, t)| RawTie {
+                        param: names(t.param),
+                        to: names(t.to),
+                        relation: t.relation,
+                        note: self.raw_notes.tie_notes.get(k).cloned().flatten(),
+                    })
+                    .collect(),
+                full_exclude: self.full_exclude.iter().map(|&i| names(i)).collect(),
+                rationale: self.raw_notes.calibration_rationale.clone(),
+            },
+            urdf: self.urdf.clone(),
         };
+        let mut s = serde_json::to_string_pretty(&raw).expect("a robot always serialises");
+        s.push('\n');
+        s
+    }
+
+    /// A joint as the file writes it, in the file's units.
+    fn raw_joint(&self, j: &Joint) -> RawJoint {
+        let units = self.units;
+        let s = match j.kind {
+            JointKind::Revolute => units.angle.to_si(),
+            JointKind::Prismatic => units.length.to_si(),
+        };
+        RawJoint {
+            name: j.name.clone(),
+            kind: j.kind,
+            limits: [j.lower / s, j.upper / s],
+            note: self.raw_notes.joint_notes.get(&j.name).cloned(),
+        }
+    }
+
+    /// A mount as the file writes it (the nominal values), in the file's units.
+    fn raw_mount(&self, m: MountId) -> RawMount {
+        let (rig, units, nominal) = (&self.rig, self.units, self.nominal());
+        let (xyz, rpy) = nominal.mount(rig, m);
+        RawMount {
+            xyz: xyz.map(|v| v / units.length.to_si()),
+            rpy: rpy.map(|v| v / units.angle.to_si()),
+            rationale: self
+                .raw_notes
+                .mount_rationale
+                .get(&rig.mount_name(m))
+                .cloned(),
+        }
+    }
+
+    /// Arm `k`'s fixture as the file writes it (the nominal values), in the file's units.
+    fn raw_fixture(&self, k: usize) -> RawFixture {
+        let (rig, units, nominal) = (&self.rig, self.units, self.nominal());
+        let fixture = nominal.fixture_of(rig, k);
+        let fo = rig.fixture_offset_of(k);
+        let rpy = [nominal[fo + 3], nominal[fo + 4], nominal[fo + 5]];
+        RawFixture {
+            point: [fixture.x, fixture.y, fixture.z].map(|v| v / units.length.to_si()),
+            rpy: rpy
+                .iter()
+                .any(|v| *v != 0.0)
+                .then(|| rpy.map(|v| v / units.angle.to_si())),
+            radius: self.fixture_radii[k] / units.length.to_si(),
+            rationale: self.raw_notes.fixture_rationale.get(k).cloned().flatten(),
+        }
+    }
+
+    /// Every parameter set fully resolved: all DH rows, and `values` for the slots that differ
+    /// from the nominal ones, in the file's units.
+    fn raw_sets(&self) -> BTreeMap<String, RawSet> {
+        let (rig, units, nominal) = (&self.rig, self.units, self.nominal());
+        let scale = |i: usize| units.scale(rig.layout()[i].kind);
         let mut sets = BTreeMap::new();
         for (name, set) in &self.sets {
             let rows = |chain: ChainId| {
@@ -948,80 +705,7 @@ impl Robot {
                 },
             );
         }
-        let names = |i: usize| rig.layout()[i].name.clone();
-        let one_arm = !self.raw_notes.named_arms && rig.n_arms() == 1;
-        let raw_arm = |k: usize, with_fixture: bool| RawArm {
-            joints: rig.joints(ChainId::Arm(k)).iter().map(raw_joint).collect(),
-            mount: raw_mount(MountId::Arm(k)),
-            fixture: with_fixture.then(|| raw_fixture(k)),
-            end_effector: self.raw_notes.arm_end_effectors.get(k).cloned().flatten(),
-        };
-        let raw = RawRobot {
-            name: rig.name().to_string(),
-            description: self.description.clone(),
-            units,
-            arm: one_arm.then(|| raw_arm(0, false)),
-            arms: (!one_arm).then(|| {
-                (0..rig.n_arms())
-                    .map(|k| {
-                        (
-                            rig.chain_name(ChainId::Arm(k)).to_string(),
-                            raw_arm(k, true),
-                        )
-                    })
-                    .collect()
-            }),
-            head: RawHead {
-                joints: rig.joints(ChainId::Head).iter().map(raw_joint).collect(),
-                mount: raw_mount(MountId::HeadMount),
-                camera: raw_mount(MountId::Camera),
-            },
-            torso: (!rig.joints(ChainId::Torso).is_empty()).then(|| RawTorso {
-                joints: rig.joints(ChainId::Torso).iter().map(raw_joint).collect(),
-                mount: raw_mount(MountId::Torso),
-                carries: rig
-                    .chains()
-                    .into_iter()
-                    .filter(|&c| rig.on_torso(c))
-                    .map(|c| rig.chain_name(c).to_string())
-                    .collect(),
-            }),
-            fixture: one_arm.then(|| raw_fixture(0)),
-            end_effector: self.raw_notes.end_effector.clone(),
-            stereo: self.stereo.map(|st| RawStereo {
-                width: st.intrinsics.width,
-                height: st.intrinsics.height,
-                fx: st.intrinsics.fx,
-                fy: st.intrinsics.fy,
-                cx: st.intrinsics.cx,
-                cy: st.intrinsics.cy,
-                baseline: st.baseline / units.length.to_si(),
-                matcher_window_px: st.matcher_window_px,
-                matcher: st.matcher,
-                rationale: self.raw_notes.stereo_rationale.clone(),
-            }),
-            default_set: self.default_set.clone(),
-            parameter_sets: sets,
-            calibration: RawCalibration {
-                ties: self
-                    .ties
-                    .iter()
-                    .enumerate()
-                    .map(|(k, t)| RawTie {
-                        param: names(t.param),
-                        to: names(t.to),
-                        relation: t.relation,
-                        note: self.raw_notes.tie_notes.get(k).cloned().flatten(),
-                    })
-                    .collect(),
-                full_exclude: self.full_exclude.iter().map(|&i| names(i)).collect(),
-                rationale: self.raw_notes.calibration_rationale.clone(),
-            },
-            urdf: self.urdf.clone(),
-        };
-        let mut s = serde_json::to_string_pretty(&raw).expect("a robot always serialises");
-        s.push('\n');
-        s
+        sets
     }
 
     /// A value of a slot converted to the file's units (cm / deg for the paper's robots).
@@ -1031,6 +715,423 @@ impl Robot {
 }
 
 /// Resolves every set (with `base` inheritance) into full SI parameter vectors.
+/// An arm as the file gives it: its name, its path in the file (`arm` or `arms.NAME`), the arm,
+/// its fixture and the fixture's path.
+type FileArm<'r> = (String, String, &'r RawArm, &'r RawFixture, String);
+
+/// The arms, in file order, each with its file path (`arm` or `arms.NAME`) and fixture.
+fn file_arms<'r>(cx: &Ctx, raw: &'r RawRobot) -> Result<Vec<FileArm<'r>>, RobotFileError> {
+    Ok(match (&raw.arm, &raw.arms, &raw.fixture) {
+        (Some(arm), None, Some(fixture)) => {
+            if arm.fixture.is_some() {
+                return Err(cx.invalid(
+                    "arm.fixture",
+                    "a one-arm file gives its fixture at the top level (`fixture`)",
+                ));
+            }
+            vec![("arm".into(), "arm".into(), arm, fixture, "fixture".into())]
+        }
+        (Some(_), None, None) => {
+            return Err(cx.invalid("fixture", "missing: the ball the arm holds"))
+        }
+        (None, Some(arms), None) if !arms.is_empty() => {
+            let mut out = Vec::new();
+            for (name, arm) in arms {
+                let path = format!("arms.{name}");
+                let Some(fixture) = &arm.fixture else {
+                    return Err(cx.invalid(
+                        format!("{path}.fixture"),
+                        "missing: each arm of `arms` gives the ball it holds",
+                    ));
+                };
+                out.push((
+                    name.clone(),
+                    path.clone(),
+                    arm,
+                    fixture,
+                    format!("{path}.fixture"),
+                ));
+            }
+            out
+        }
+        (None, Some(_), Some(_)) => {
+            return Err(cx.invalid(
+                "fixture",
+                "a file with `arms` gives each arm's fixture inside it (`arms.NAME.fixture`)",
+            ))
+        }
+        (Some(_), Some(_), _) => {
+            return Err(cx.invalid("arms", "give either `arm` (one arm) or `arms`, not both"))
+        }
+        _ => {
+            return Err(cx.invalid(
+                "arm",
+                "missing: give `arm` (one arm) or `arms` (`{\"right\": {...}, \"left\": {...}}`)",
+            ))
+        }
+    })
+}
+
+/// A chain's joints (`path` its field), limits in SI units.
+fn joints_of(
+    cx: &Ctx,
+    path: &str,
+    list: &[RawJoint],
+    ls: f64,
+    as_: f64,
+) -> Result<Vec<Joint>, RobotFileError> {
+    let mut out = Vec::new();
+    for (i, j) in list.iter().enumerate() {
+        let field = |what: &str| format!("{path}.joints[{i}].{what}");
+        let scale = match j.kind {
+            JointKind::Revolute => as_,
+            JointKind::Prismatic => ls,
+        };
+        let lo = cx.finite(|| field("limits"), j.limits[0])?;
+        let hi = cx.finite(|| field("limits"), j.limits[1])?;
+        if lo > hi {
+            return Err(cx.invalid(
+                field("limits"),
+                format!("lower limit {lo} is above upper limit {hi}; write [lower, upper]"),
+            ));
+        }
+        out.push(Joint {
+            name: j.name.clone(),
+            kind: j.kind,
+            lower: lo * scale,
+            upper: hi * scale,
+        });
+    }
+    Ok(out)
+}
+
+/// The rig: the torso and what it carries, the arms' and the head's joints.
+fn build_rig(
+    cx: &Ctx,
+    raw: &RawRobot,
+    arms: &[FileArm],
+    ls: f64,
+    as_: f64,
+) -> Result<Rig, RobotFileError> {
+    let named_arms = raw.arms.is_some();
+    let (torso, carries) = match &raw.torso {
+        None => (Vec::new(), Vec::new()),
+        Some(t) => {
+            let js = joints_of(cx, "torso", &t.joints, ls, as_)?;
+            if js.is_empty() {
+                return Err(cx.invalid("torso.joints", "a torso needs at least one joint"));
+            }
+            for (i, c) in t.carries.iter().enumerate() {
+                if c != "head" && !arms.iter().any(|a| &a.0 == c) {
+                    return Err(cx.invalid(
+                        format!("torso.carries[{i}]"),
+                        format!("`{c}` is not a chain of this robot: name arms and `head`"),
+                    ));
+                }
+            }
+            (js, t.carries.clone())
+        }
+    };
+    let mut chains = Vec::new();
+    for (name, path, arm, _, _) in arms {
+        let js = joints_of(cx, path, &arm.joints, ls, as_)?;
+        if js.is_empty() {
+            return Err(cx.invalid(format!("{path}.joints"), "an arm needs at least one joint"));
+        }
+        chains.push((name.clone(), js, carries.contains(name)));
+    }
+    let head = joints_of(cx, "head", &raw.head.joints, ls, as_)?;
+    let head_on_torso = carries.iter().any(|c| c == "head");
+    Rig::with_torso(raw.name.clone(), torso, chains, head, head_on_torso).map_err(|m| {
+        cx.invalid(
+            if raw.torso.is_some() {
+                "torso"
+            } else if named_arms {
+                "arms"
+            } else {
+                "joints"
+            },
+            m,
+        )
+    })
+}
+
+/// The nominal values every set starts from (mounts, camera, fixtures; DH rows come from the
+/// sets) and each arm's ball radius, SI units.
+fn nominal_of(
+    cx: &Ctx,
+    raw: &RawRobot,
+    arms: &[FileArm],
+    rig: &Rig,
+    ls: f64,
+    as_: f64,
+) -> Result<(Params, Vec<f64>), RobotFileError> {
+    let mut nominal = rig.zero_params();
+    let mut mounts: Vec<(MountId, &RawMount, String)> = arms
+        .iter()
+        .enumerate()
+        .map(|(k, (_, path, arm, _, _))| (MountId::Arm(k), &arm.mount, format!("{path}.mount")))
+        .collect();
+    mounts.push((MountId::HeadMount, &raw.head.mount, "head.mount".into()));
+    if let Some(t) = &raw.torso {
+        mounts.push((MountId::Torso, &t.mount, "torso.mount".into()));
+    }
+    mounts.push((MountId::Camera, &raw.head.camera, "head.camera".into()));
+    for (mount, m, field) in &mounts {
+        let o = rig.mount_offset(*mount);
+        for k in 0..3 {
+            nominal[o + k] = cx.finite(|| format!("{field}.xyz"), m.xyz[k])? * ls;
+            nominal[o + 3 + k] = cx.finite(|| format!("{field}.rpy"), m.rpy[k])? * as_;
+        }
+    }
+    let mut radii = Vec::new();
+    for (k, (_, _, _, fixture, path)) in arms.iter().enumerate() {
+        let fo = rig.fixture_offset_of(k);
+        for i in 0..3 {
+            nominal[fo + i] = cx.finite(|| format!("{path}.point"), fixture.point[i])? * ls;
+            if let Some(rpy) = &fixture.rpy {
+                nominal[fo + 3 + i] = cx.finite(|| format!("{path}.rpy"), rpy[i])? * as_;
+            }
+        }
+        let radius = cx.finite(|| format!("{path}.radius"), fixture.radius)? * ls;
+        if radius <= 0.0 {
+            return Err(cx.invalid(
+                format!("{path}.radius"),
+                format!("the ball radius must be positive, got {}", fixture.radius),
+            ));
+        }
+        radii.push(radius);
+    }
+    Ok((nominal, radii))
+}
+
+/// The stereo head, when the file has one.
+fn stereo_of(cx: &Ctx, raw: &RawRobot, ls: f64) -> Result<Option<Stereo>, RobotFileError> {
+    Ok(match &raw.stereo {
+        None => None,
+        Some(st) => {
+            let stereo = Stereo {
+                intrinsics: Intrinsics {
+                    width: st.width,
+                    height: st.height,
+                    fx: st.fx,
+                    fy: st.fy,
+                    cx: st.cx,
+                    cy: st.cy,
+                },
+                baseline: st.baseline * ls,
+                matcher_window_px: st.matcher_window_px,
+                matcher: st.matcher,
+            };
+            stereo.validate().map_err(|m| cx.invalid("stereo", m))?;
+            Some(stereo)
+        }
+    })
+}
+
+/// The calibration's ties (each to a root, once) and what the full calibration leaves out, as
+/// parameter indices.
+fn ties_of(cx: &Ctx, raw: &RawRobot, rig: &Rig) -> Result<(Vec<Tie>, Vec<usize>), RobotFileError> {
+    let index = |field: String, name: &str| -> Result<usize, RobotFileError> {
+        rig.param_index(name).ok_or_else(|| {
+            cx.invalid(
+                field,
+                format!(
+                    "`{name}` is not a parameter of this robot (names look like arm.theta1, \
+                     head.d2, arm_mount.yaw, camera.x, fixture.z)"
+                ),
+            )
+        })
+    };
+    let mut ties = Vec::new();
+    for (i, t) in raw.calibration.ties.iter().enumerate() {
+        let param = index(format!("calibration.ties[{i}].param"), &t.param)?;
+        let to = index(format!("calibration.ties[{i}].to"), &t.to)?;
+        if param == to {
+            return Err(cx.invalid(
+                format!("calibration.ties[{i}]"),
+                format!("`{}` is tied to itself", t.param),
+            ));
+        }
+        if rig.layout()[param].kind != rig.layout()[to].kind {
+            return Err(cx.invalid(
+                format!("calibration.ties[{i}]"),
+                format!(
+                    "`{}` and `{}` are not both lengths or both angles",
+                    t.param, t.to
+                ),
+            ));
+        }
+        ties.push(Tie {
+            param,
+            to,
+            relation: t.relation,
+        });
+    }
+    for (i, t) in ties.iter().enumerate() {
+        if ties.iter().any(|o| o.param == t.to) {
+            return Err(cx.invalid(
+                format!("calibration.ties[{i}].to"),
+                format!(
+                    "`{}` is itself tied to another parameter; tie `{}` to the root instead",
+                    rig.layout()[t.to].name,
+                    rig.layout()[t.param].name
+                ),
+            ));
+        }
+        if ties[..i].iter().any(|o| o.param == t.param) {
+            return Err(cx.invalid(
+                format!("calibration.ties[{i}].param"),
+                format!("`{}` is tied twice", rig.layout()[t.param].name),
+            ));
+        }
+    }
+    let mut full_exclude = Vec::new();
+    for (i, name) in raw.calibration.full_exclude.iter().enumerate() {
+        full_exclude.push(index(format!("calibration.full_exclude[{i}]"), name)?);
+    }
+    Ok((ties, full_exclude))
+}
+
+/// What the file says beside its numbers (notes, rationales, the hands as written), kept to
+/// write it back.
+fn notes_of(raw: &RawRobot, arms: &[FileArm], rig: &Rig) -> RawNotes {
+    let named_arms = raw.arms.is_some();
+    let mut notes = RawNotes::default();
+    for (_, _, arm, _, _) in arms {
+        for j in &arm.joints {
+            if let Some(n) = &j.note {
+                notes.joint_notes.insert(j.name.clone(), n.clone());
+            }
+        }
+    }
+    let torso_joints = raw.torso.iter().flat_map(|t| &t.joints);
+    for j in raw.head.joints.iter().chain(torso_joints) {
+        if let Some(n) = &j.note {
+            notes.joint_notes.insert(j.name.clone(), n.clone());
+        }
+    }
+    if let Some(r) = raw.torso.as_ref().and_then(|t| t.mount.rationale.as_ref()) {
+        notes
+            .mount_rationale
+            .insert("torso_mount".to_string(), r.clone());
+    }
+    for (k, (_, _, arm, _, _)) in arms.iter().enumerate() {
+        if let Some(r) = &arm.mount.rationale {
+            notes
+                .mount_rationale
+                .insert(rig.mount_name(MountId::Arm(k)), r.clone());
+        }
+    }
+    for (key, m) in [
+        ("head_mount", &raw.head.mount),
+        ("camera", &raw.head.camera),
+    ] {
+        if let Some(r) = &m.rationale {
+            notes.mount_rationale.insert(key.to_string(), r.clone());
+        }
+    }
+    notes.fixture_rationale = arms.iter().map(|a| a.3.rationale.clone()).collect();
+    notes.named_arms = named_arms;
+    notes.end_effector = raw.end_effector.clone();
+    notes.arm_end_effectors = arms.iter().map(|a| a.2.end_effector.clone()).collect();
+    notes.calibration_rationale = raw.calibration.rationale.clone();
+    notes.stereo_rationale = raw.stereo.as_ref().and_then(|s| s.rationale.clone());
+    notes.tie_notes = raw
+        .calibration
+        .ties
+        .iter()
+        .map(|t| t.note.clone())
+        .collect();
+    notes
+}
+
+/// Each arm's hand: its own, else the file's, else the default about its fixture.
+fn end_effectors_of(
+    cx: &Ctx,
+    raw: &RawRobot,
+    arms: &[FileArm],
+    rig: &Rig,
+    nominal: &Params,
+    ls: f64,
+) -> Result<Vec<super::end_effector::EndEffector>, RobotFileError> {
+    let named_arms = raw.arms.is_some();
+    // Each arm's hand: its own, else the file's, else the default about its fixture.
+    let mut end_effectors = Vec::new();
+    for (k, (_, path, arm, _, _)) in arms.iter().enumerate() {
+        if arm.end_effector.is_some() && !named_arms {
+            return Err(cx.invalid(
+                "arm.end_effector",
+                "a one-arm file gives its hand at the top level (`end_effector`)",
+            ));
+        }
+        let fo = rig.fixture_offset_of(k);
+        end_effectors.push(match (&arm.end_effector, &raw.end_effector) {
+            (Some(e), _) => e
+                .resolve(ls)
+                .map_err(|(f, m)| cx.invalid(format!("{path}.{f}"), m))?,
+            (None, Some(e)) => e.resolve(ls).map_err(|(f, m)| cx.invalid(&f, m))?,
+            (None, None) => super::end_effector::EndEffector::default_for(&Vector3::new(
+                nominal[fo],
+                nominal[fo + 1],
+                nominal[fo + 2],
+            )),
+        });
+    }
+    Ok(end_effectors)
+}
+
+/// The URDF the file came from, if it says: a known set, its arms named once each, a head where
+/// the file has one.
+fn check_urdf(
+    cx: &Ctx,
+    raw: &RawRobot,
+    rig: &Rig,
+    sets: &BTreeMap<String, ParamSet>,
+) -> Result<(), RobotFileError> {
+    if let Some(u) = &raw.urdf {
+        if !sets.contains_key(&u.set) {
+            return Err(cx.invalid(
+                "urdf.set",
+                format!("`{}`: no parameter set of that name (the set whose kinematics equal the URDF's)", u.set),
+            ));
+        }
+        for a in &u.arms {
+            if rig.arm_index(&a.name).is_none() {
+                return Err(cx.invalid(
+                    "urdf.arms",
+                    format!("no arm named `{}` in this file", a.name),
+                ));
+            }
+        }
+        if let Some((_, a)) = u
+            .arms
+            .iter()
+            .enumerate()
+            .find(|(i, a)| u.arms[..*i].iter().any(|b| b.name == a.name))
+        {
+            return Err(cx.invalid("urdf.arms", format!("arm `{}` named twice", a.name)));
+        }
+        if u.head.is_none() && !rig.joints(ChainId::Head).is_empty() {
+            return Err(cx.invalid(
+                "urdf.head",
+                "missing: the file's head has joints, so the URDF it came from has a head chain (give its base, tip and camera links)",
+            ));
+        }
+        if u.arms.len() != rig.n_arms() {
+            return Err(cx.invalid(
+                "urdf.arms",
+                format!(
+                    "{} arm(s) named, the file has {}",
+                    u.arms.len(),
+                    rig.n_arms()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn resolve_sets(
     cx: &Ctx,
     rig: &Rig,
