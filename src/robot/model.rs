@@ -262,122 +262,43 @@ impl Rig {
         head: Vec<Joint>,
         head_on_torso: bool,
     ) -> Result<Rig, String> {
-        if arms.is_empty() {
-            return Err("a rig needs at least one arm".into());
-        }
-        let mut seen = std::collections::BTreeSet::new();
-        let mut arm_names = std::collections::BTreeSet::new();
-        for (an, _, _) in &arms {
-            let ok = !an.is_empty()
-                && an.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
-                && !["head", "camera", "stereo", "fixture", "torso"].contains(&an.as_str());
-            if !ok {
-                return Err(format!(
-                    "`{an}` cannot name an arm: use letters, digits and _, not head, camera, \
-                     stereo, fixture or torso"
-                ));
-            }
-            if !arm_names.insert(an.clone()) {
-                return Err(format!("arm name `{an}` is used twice"));
-            }
-        }
-        if torso.is_empty() && (head_on_torso || arms.iter().any(|a| a.2)) {
-            return Err("a chain rides on the torso, but the torso has no joints".into());
-        }
-        if !torso.is_empty() && !head_on_torso && !arms.iter().any(|a| a.2) {
-            return Err("the torso carries no chain: say which chains ride on it".into());
-        }
-        for j in torso
-            .iter()
-            .chain(arms.iter().flat_map(|(_, js, _)| js))
-            .chain(&head)
-        {
-            if j.name.trim().is_empty() {
-                return Err("a joint has an empty name".into());
-            }
-            if !seen.insert(j.name.clone()) {
-                return Err(format!("joint name `{}` is used twice", j.name));
-            }
-        }
+        check_names(&torso, &arms, &head, head_on_torso)?;
         let one = arms.len() == 1;
         let mut layout = Vec::new();
-        let dh = |layout: &mut Vec<ParamInfo>, prefix: &str, chain: ChainId, n: usize| {
-            let start = layout.len();
-            for link in 0..n {
-                for field in DhField::ALL {
-                    layout.push(ParamInfo {
-                        name: format!("{prefix}.{}{}", field.as_str(), link + 1),
-                        kind: field.kind(),
-                        role: ParamRole::Dh { chain, link, field },
-                    });
-                }
-            }
-            start
-        };
-        let torso_dh_offset = dh(&mut layout, "torso", ChainId::Torso, torso.len());
+        let torso_dh_offset = dh_layout(&mut layout, "torso", ChainId::Torso, torso.len());
         let mut arm_dh = Vec::new();
         for (k, (an, joints, _)) in arms.iter().enumerate() {
-            arm_dh.push(dh(&mut layout, an, ChainId::Arm(k), joints.len()));
+            arm_dh.push(dh_layout(&mut layout, an, ChainId::Arm(k), joints.len()));
         }
-        let head_dh_offset = dh(&mut layout, "head", ChainId::Head, head.len());
-        let mount = |layout: &mut Vec<ParamInfo>, prefix: &str, mount: MountId| {
-            let start = layout.len();
-            for (k, f) in MOUNT_FIELDS.iter().enumerate() {
-                layout.push(ParamInfo {
-                    name: format!("{prefix}.{f}"),
-                    kind: if k < 3 {
-                        ParamKind::Length
-                    } else {
-                        ParamKind::Angle
-                    },
-                    role: ParamRole::Mount { mount, k },
-                });
-            }
-            start
-        };
+        let head_dh_offset = dh_layout(&mut layout, "head", ChainId::Head, head.len());
         let torso_mount_offset = if torso.is_empty() {
             usize::MAX / 2
         } else {
-            mount(&mut layout, "torso_mount", MountId::Torso)
+            mount_layout(&mut layout, "torso_mount", MountId::Torso)
         };
         let mut arm_mount = Vec::new();
         for (k, (an, _, _)) in arms.iter().enumerate() {
-            arm_mount.push(mount(&mut layout, &format!("{an}_mount"), MountId::Arm(k)));
+            arm_mount.push(mount_layout(
+                &mut layout,
+                &format!("{an}_mount"),
+                MountId::Arm(k),
+            ));
         }
-        let head_mount_offset = mount(&mut layout, "head_mount", MountId::HeadMount);
-        let camera_offset = mount(&mut layout, "camera", MountId::Camera);
-        let mut arm_fixture = Vec::new();
-        for (arm, (an, _, _)) in arms.iter().enumerate() {
-            arm_fixture.push(layout.len());
-            let prefix = if one {
-                "fixture".to_string()
-            } else {
-                format!("{an}_fixture")
-            };
-            for (k, f) in FIXTURE_FIELDS.iter().enumerate() {
-                layout.push(ParamInfo {
-                    name: format!("{prefix}.{f}"),
-                    kind: if k < 3 {
-                        ParamKind::Length
-                    } else {
-                        ParamKind::Angle
-                    },
-                    role: ParamRole::Fixture { arm, k },
-                });
-            }
-        }
-        let stereo_offset = layout.len();
-        for (k, f) in STEREO_FIELDS.iter().enumerate() {
-            layout.push(ParamInfo {
-                name: format!("stereo.{f}"),
-                kind: if k == 0 {
-                    ParamKind::Ratio
+        let head_mount_offset = mount_layout(&mut layout, "head_mount", MountId::HeadMount);
+        let camera_offset = mount_layout(&mut layout, "camera", MountId::Camera);
+        let arm_fixture: Vec<usize> = arms
+            .iter()
+            .enumerate()
+            .map(|(arm, (an, _, _))| {
+                let prefix = if one {
+                    "fixture".to_string()
                 } else {
-                    ParamKind::Pixels
-                },
-                role: ParamRole::Stereo { k },
-            });
-        }
+                    format!("{an}_fixture")
+                };
+                fixture_layout(&mut layout, &prefix, arm)
+            })
+            .collect();
+        let stereo_offset = stereo_layout(&mut layout);
         let with_torso = |own: &[Joint], on: bool| -> Vec<Joint> {
             let lead = if on { &torso[..] } else { &[] };
             lead.iter().chain(own).cloned().collect()
@@ -414,33 +335,39 @@ impl Rig {
             stereo_offset,
             stereo_fb: f64::INFINITY,
         };
-        if !rig.torso.is_empty() {
-            rig.torso_steps = rig.mount_steps(MountId::Torso);
-            rig.torso_steps.extend(rig.dh_steps(ChainId::Torso, 0));
+        rig.compile_steps();
+        Ok(rig)
+    }
+
+    /// Each chain's program: the torso's mount and links first where it rides on the torso, then
+    /// its own mount and links (and the head's camera).
+    fn compile_steps(&mut self) {
+        if !self.torso.is_empty() {
+            self.torso_steps = self.mount_steps(MountId::Torso);
+            self.torso_steps.extend(self.dh_steps(ChainId::Torso, 0));
         }
-        let nt = rig.torso.len();
-        for k in 0..rig.arms.len() {
-            let on = rig.arms[k].on_torso;
+        let nt = self.torso.len();
+        for k in 0..self.arms.len() {
+            let on = self.arms[k].on_torso;
             let mut steps = if on {
-                rig.torso_steps.clone()
+                self.torso_steps.clone()
             } else {
                 Vec::new()
             };
-            steps.extend(rig.mount_steps(MountId::Arm(k)));
-            steps.extend(rig.dh_steps(ChainId::Arm(k), if on { nt } else { 0 }));
-            rig.arms[k].steps = steps;
+            steps.extend(self.mount_steps(MountId::Arm(k)));
+            steps.extend(self.dh_steps(ChainId::Arm(k), if on { nt } else { 0 }));
+            self.arms[k].steps = steps;
         }
-        let on = rig.head_on_torso;
-        rig.head_steps = if on {
-            rig.torso_steps.clone()
+        let on = self.head_on_torso;
+        self.head_steps = if on {
+            self.torso_steps.clone()
         } else {
             Vec::new()
         };
-        rig.head_steps.extend(rig.mount_steps(MountId::HeadMount));
-        rig.head_steps
-            .extend(rig.dh_steps(ChainId::Head, if on { nt } else { 0 }));
-        rig.head_steps.extend(rig.mount_steps(MountId::Camera));
-        Ok(rig)
+        self.head_steps.extend(self.mount_steps(MountId::HeadMount));
+        self.head_steps
+            .extend(self.dh_steps(ChainId::Head, if on { nt } else { 0 }));
+        self.head_steps.extend(self.mount_steps(MountId::Camera));
     }
 
     /// The same rig with a stereo head of focal length `fx` (px) and baseline `baseline` (m): what
@@ -883,4 +810,120 @@ impl Params {
         let v = &self.0;
         super::Frame::from_xyz_rpy([v[o], v[o + 1], v[o + 2]], [v[o + 3], v[o + 4], v[o + 5]])
     }
+}
+
+/// Arm and joint names a rig can hold: at least one arm, arm names that are identifiers and not
+/// the other chains' or slots' names, each name once, a torso exactly where a chain rides on one.
+fn check_names(
+    torso: &[Joint],
+    arms: &[(String, Vec<Joint>, bool)],
+    head: &[Joint],
+    head_on_torso: bool,
+) -> Result<(), String> {
+    if arms.is_empty() {
+        return Err("a rig needs at least one arm".into());
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    let mut arm_names = std::collections::BTreeSet::new();
+    for (an, _, _) in arms {
+        let ok = !an.is_empty()
+            && an.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+            && !["head", "camera", "stereo", "fixture", "torso"].contains(&an.as_str());
+        if !ok {
+            return Err(format!(
+                "`{an}` cannot name an arm: use letters, digits and _, not head, camera, \
+                 stereo, fixture or torso"
+            ));
+        }
+        if !arm_names.insert(an.clone()) {
+            return Err(format!("arm name `{an}` is used twice"));
+        }
+    }
+    if torso.is_empty() && (head_on_torso || arms.iter().any(|a| a.2)) {
+        return Err("a chain rides on the torso, but the torso has no joints".into());
+    }
+    if !torso.is_empty() && !head_on_torso && !arms.iter().any(|a| a.2) {
+        return Err("the torso carries no chain: say which chains ride on it".into());
+    }
+    for j in torso
+        .iter()
+        .chain(arms.iter().flat_map(|(_, js, _)| js))
+        .chain(head)
+    {
+        if j.name.trim().is_empty() {
+            return Err("a joint has an empty name".into());
+        }
+        if !seen.insert(j.name.clone()) {
+            return Err(format!("joint name `{}` is used twice", j.name));
+        }
+    }
+    Ok(())
+}
+
+/// Appends the DH slots of chain `chain` (`n` links, named `prefix.FIELDk`) to `layout`; returns
+/// where they start.
+fn dh_layout(layout: &mut Vec<ParamInfo>, prefix: &str, chain: ChainId, n: usize) -> usize {
+    let start = layout.len();
+    for link in 0..n {
+        for field in DhField::ALL {
+            layout.push(ParamInfo {
+                name: format!("{prefix}.{}{}", field.as_str(), link + 1),
+                kind: field.kind(),
+                role: ParamRole::Dh { chain, link, field },
+            });
+        }
+    }
+    start
+}
+
+/// Appends the six slots of mount `mount` (`prefix.x` ... `prefix.yaw`) to `layout`; returns where
+/// they start.
+fn mount_layout(layout: &mut Vec<ParamInfo>, prefix: &str, mount: MountId) -> usize {
+    let start = layout.len();
+    for (k, f) in MOUNT_FIELDS.iter().enumerate() {
+        layout.push(ParamInfo {
+            name: format!("{prefix}.{f}"),
+            kind: if k < 3 {
+                ParamKind::Length
+            } else {
+                ParamKind::Angle
+            },
+            role: ParamRole::Mount { mount, k },
+        });
+    }
+    start
+}
+
+/// Appends the slots of arm `arm`'s fixture (`prefix.x` ...) to `layout`; returns where they start.
+fn fixture_layout(layout: &mut Vec<ParamInfo>, prefix: &str, arm: usize) -> usize {
+    let start = layout.len();
+    for (k, f) in FIXTURE_FIELDS.iter().enumerate() {
+        layout.push(ParamInfo {
+            name: format!("{prefix}.{f}"),
+            kind: if k < 3 {
+                ParamKind::Length
+            } else {
+                ParamKind::Angle
+            },
+            role: ParamRole::Fixture { arm, k },
+        });
+    }
+    start
+}
+
+/// Appends the stereo head's slots to `layout`; returns where they start.
+fn stereo_layout(layout: &mut Vec<ParamInfo>) -> usize {
+    let start = layout.len();
+    for (k, f) in STEREO_FIELDS.iter().enumerate() {
+        layout.push(ParamInfo {
+            name: format!("stereo.{f}"),
+            kind: if k == 0 {
+                ParamKind::Ratio
+            } else {
+                ParamKind::Pixels
+            },
+            role: ParamRole::Stereo { k },
+        });
+    }
+    start
 }
