@@ -647,108 +647,18 @@ fn build(path: &Path, spec: &UrdfSpec) -> Result<Value, UrdfImportError> {
             spec.radius
         )));
     }
-    // A torso: its chain from the base, and for each chain below its tip, the torso's last DH
-    // frame to its tip link (a chain on it is mounted in that frame).
-    let torso = match &spec.torso_tip {
-        None => None,
-        Some(t) => {
-            let c = convert(&urdf, &spec.base, t).map_err(err)?;
-            if c.rows.is_empty() {
-                return Err(err(format!(
-                    "no moving joint between `{}` and the torso's tip `{t}`: nothing to call a torso",
-                    spec.base
-                )));
-            }
-            let last_to_tip = c.last.inverse().compose(&c.tip);
-            Some((t.clone(), c, last_to_tip))
-        }
-    };
-    let below_torso = |link: &str| {
-        torso
-            .as_ref()
-            .is_some_and(|(t, _, _)| path_down(&urdf, t, link).is_ok())
-    };
+    let torso = torso_of(&urdf, spec).map_err(err)?;
     let mut carries = Vec::new();
     let mut arms = Vec::new();
     for (name, tip) in spec.arms() {
-        let on = below_torso(&tip);
-        let from = match (&torso, on) {
-            (Some((t, _, _)), true) => t.clone(),
-            _ => spec.base.clone(),
-        };
-        let mut arm = convert(&urdf, &from, &tip).map_err(err)?;
-        if arm.rows.is_empty() {
-            return Err(err(format!(
-                "no moving joint between `{from}` and `{tip}`: nothing to calibrate"
-            )));
-        }
-        if let (Some((_, _, last_to_tip)), true) = (&torso, on) {
-            arm.mount = last_to_tip.compose(&arm.mount);
-            carries.push(if spec.arms().len() == 1 {
-                "arm".to_string()
-            } else {
-                name.clone()
-            });
-        }
-        let ball = arm
-            .last
-            .inverse()
-            .transform_point(&arm.tip.transform_point(&Vector3::from(spec.fixture)));
-        let fixture = json!({
-            "point": [ball.x, ball.y, ball.z],
-            "radius": spec.radius,
-            "rationale": format!("The ball at ({}, {}, {}) m in the tip link `{tip}`, carried into the last DH frame.", spec.fixture[0], spec.fixture[1], spec.fixture[2]),
-        });
-        let arm_json = json!({
-            "mount": mount_json(&arm.mount, &format!("Frame 0 of the arm chain `{}` -> `{tip}` in the base link `{}`: on the first joint's axis, from the URDF.", spec.base, spec.base)),
-            "joints": arm.joints,
-        });
-        arms.push((name, tip, arm_json, fixture, rows_json(&arm.rows)));
+        arms.push(arm_of(&urdf, spec, &torso, name, tip, &mut carries).map_err(err)?);
     }
     let file_name = path
         .file_name()
         .map(|f| f.to_string_lossy().to_string())
         .unwrap_or_default();
-    let (head_json, head_rows, head_note) = match &spec.head {
-        None => (
-            json!({
-                "mount": {"xyz": [0, 0, 0], "rpy": [0, 0, 0], "rationale": "No head chain given: a fixed camera at the body frame. Set this to the camera's pose in the base link, or calibrate it with --camera-mount."},
-                "camera": {"xyz": [0, 0, 0], "rpy": [0, 0, 0], "rationale": "Identity: the head mount is the camera's optical frame."},
-                "joints": [],
-            }),
-            Vec::new(),
-            "no head chain".to_string(),
-        ),
-        Some(h) => {
-            let body_to_head_base = match &torso {
-                Some((t, _, last_to_tip)) if below_torso(&h.base) => {
-                    carries.push("head".to_string());
-                    last_to_tip.compose(&fixed_between(&urdf, t, &h.base).map_err(err)?)
-                }
-                _ => fixed_between(&urdf, &spec.base, &h.base).map_err(err)?,
-            };
-            let head = convert(&urdf, &h.base, &h.tip).map_err(err)?;
-            let tip_to_camera = fixed_between(&urdf, &h.tip, &h.camera).map_err(err)?;
-            let camera_in_head_base = head.tip.compose(&tip_to_camera);
-            let (mount, camera) = if head.rows.is_empty() {
-                (body_to_head_base, camera_in_head_base)
-            } else {
-                (
-                    body_to_head_base.compose(&head.mount),
-                    head.last.inverse().compose(&camera_in_head_base),
-                )
-            };
-            (
-                json!({
-                    "mount": mount_json(&mount, &format!("Frame 0 of the head chain `{}` -> `{}` in the base link `{}`, from the URDF.", h.base, h.tip, spec.base)),
-                    "camera": mount_json(&camera, &format!("The link `{}` (taken as the optical frame: x right, y down, z forward) in the head's last DH frame, from the URDF.", h.camera)),
-                    "joints": head.joints,
-                }),
-                head.rows,
-                format!("head `{}` -> `{}`, camera `{}`", h.base, h.tip, h.camera),
-            )
-        }
-    };
+    let (head_json, head_rows, head_note) =
+        head_of(&urdf, spec, &torso, &mut carries).map_err(err)?;
     let name = spec.name.clone().unwrap_or_else(|| urdf.name.clone());
     let arm_note = arms
         .iter()
@@ -823,4 +733,133 @@ fn build(path: &Path, spec: &UrdfSpec) -> Result<Value, UrdfImportError> {
         v["arms"] = Value::Object(map);
     }
     Ok(v)
+}
+
+/// A torso in the URDF: its name (tip link), its chain from the base, and its last DH frame's
+/// pose of the tip link (a chain on it is mounted in that frame).
+type TorsoChain = Option<(String, Converted, Frame)>;
+
+/// An arm as the robot file writes it: its name, tip link, the arm's JSON, its fixture's, and its
+/// nominal DH rows'.
+type ArmJson = (String, String, Value, Value, Value);
+
+/// A torso: its chain from the base, and for each chain below its tip, the torso's last DH frame
+/// to its tip link.
+fn torso_of(urdf: &urdf_rs::Robot, spec: &UrdfSpec) -> Result<TorsoChain, String> {
+    Ok(match &spec.torso_tip {
+        None => None,
+        Some(t) => {
+            let c = convert(urdf, &spec.base, t)?;
+            if c.rows.is_empty() {
+                return Err(format!(
+                    "no moving joint between `{}` and the torso's tip `{t}`: nothing to call a torso",
+                    spec.base
+                ));
+            }
+            let last_to_tip = c.last.inverse().compose(&c.tip);
+            Some((t.clone(), c, last_to_tip))
+        }
+    })
+}
+
+/// Whether `link` hangs below the torso's tip.
+fn below_torso(urdf: &urdf_rs::Robot, torso: &TorsoChain, link: &str) -> bool {
+    torso
+        .as_ref()
+        .is_some_and(|(t, _, _)| path_down(urdf, t, link).is_ok())
+}
+
+/// The arm `name` ending at link `tip`: from the torso's tip where it hangs below it (then named
+/// in `carries`), else from the base; its ball carried into the last DH frame.
+fn arm_of(
+    urdf: &urdf_rs::Robot,
+    spec: &UrdfSpec,
+    torso: &TorsoChain,
+    name: String,
+    tip: String,
+    carries: &mut Vec<String>,
+) -> Result<ArmJson, String> {
+    let on = below_torso(urdf, torso, &tip);
+    let from = match (torso, on) {
+        (Some((t, _, _)), true) => t.clone(),
+        _ => spec.base.clone(),
+    };
+    let mut arm = convert(urdf, &from, &tip)?;
+    if arm.rows.is_empty() {
+        return Err(format!(
+            "no moving joint between `{from}` and `{tip}`: nothing to calibrate"
+        ));
+    }
+    if let (Some((_, _, last_to_tip)), true) = (torso, on) {
+        arm.mount = last_to_tip.compose(&arm.mount);
+        carries.push(if spec.arms().len() == 1 {
+            "arm".to_string()
+        } else {
+            name.clone()
+        });
+    }
+    let ball = arm
+        .last
+        .inverse()
+        .transform_point(&arm.tip.transform_point(&Vector3::from(spec.fixture)));
+    let fixture = json!({
+        "point": [ball.x, ball.y, ball.z],
+        "radius": spec.radius,
+        "rationale": format!("The ball at ({}, {}, {}) m in the tip link `{tip}`, carried into the last DH frame.", spec.fixture[0], spec.fixture[1], spec.fixture[2]),
+    });
+    let arm_json = json!({
+        "mount": mount_json(&arm.mount, &format!("Frame 0 of the arm chain `{}` -> `{tip}` in the base link `{}`: on the first joint's axis, from the URDF.", spec.base, spec.base)),
+        "joints": arm.joints,
+    });
+    Ok((name, tip, arm_json, fixture, rows_json(&arm.rows)))
+}
+
+/// The head as the robot file writes it (its mount, camera and joints), its nominal DH rows and
+/// a note for the description; a fixed camera at the body frame where the spec names no head.
+fn head_of(
+    urdf: &urdf_rs::Robot,
+    spec: &UrdfSpec,
+    torso: &TorsoChain,
+    carries: &mut Vec<String>,
+) -> Result<(Value, Vec<[f64; 4]>, String), String> {
+    Ok(match &spec.head {
+        None => (
+            json!({
+                "mount": {"xyz": [0, 0, 0], "rpy": [0, 0, 0], "rationale": "No head chain given: a fixed camera at the body frame. Set this to the camera's pose in the base link, or calibrate it with --camera-mount."},
+                "camera": {"xyz": [0, 0, 0], "rpy": [0, 0, 0], "rationale": "Identity: the head mount is the camera's optical frame."},
+                "joints": [],
+            }),
+            Vec::new(),
+            "no head chain".to_string(),
+        ),
+        Some(h) => {
+            let body_to_head_base = match torso {
+                Some((t, _, last_to_tip)) if below_torso(urdf, torso, &h.base) => {
+                    carries.push("head".to_string());
+                    last_to_tip.compose(&fixed_between(urdf, t, &h.base)?)
+                }
+                _ => fixed_between(urdf, &spec.base, &h.base)?,
+            };
+            let head = convert(urdf, &h.base, &h.tip)?;
+            let tip_to_camera = fixed_between(urdf, &h.tip, &h.camera)?;
+            let camera_in_head_base = head.tip.compose(&tip_to_camera);
+            let (mount, camera) = if head.rows.is_empty() {
+                (body_to_head_base, camera_in_head_base)
+            } else {
+                (
+                    body_to_head_base.compose(&head.mount),
+                    head.last.inverse().compose(&camera_in_head_base),
+                )
+            };
+            (
+                json!({
+                    "mount": mount_json(&mount, &format!("Frame 0 of the head chain `{}` -> `{}` in the base link `{}`, from the URDF.", h.base, h.tip, spec.base)),
+                    "camera": mount_json(&camera, &format!("The link `{}` (taken as the optical frame: x right, y down, z forward) in the head's last DH frame, from the URDF.", h.camera)),
+                    "joints": head.joints,
+                }),
+                head.rows,
+                format!("head `{}` -> `{}`, camera `{}`", h.base, h.tip, h.camera),
+            )
+        }
+    })
 }
