@@ -52,99 +52,7 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
         .iter()
         .map(|s| s.to_string())
         .collect();
-    let find = |names: &[String]| header.iter().position(|h| names.iter().any(|n| n == h));
-    let id_col = find(&["id".into()]).ok_or_else(|| {
-        IoError::field(path, "header".into(), "no `id` column (the pose id)".into())
-    })?;
-    let mut joint_cols = Vec::new();
-    for chain in robot.rig.chains() {
-        let nt = robot.rig.n_torso(chain);
-        for (k, j) in robot.rig.readings(chain).iter().enumerate() {
-            // A torso joint's column is the torso's (`torso1`), under each chain on it.
-            let (prefix, k) = if k < nt {
-                ("torso".to_string(), k)
-            } else {
-                (robot.rig.chain_name(chain).to_string(), k - nt)
-            };
-            let col = find(&[j.name.clone(), format!("{prefix}{}", k + 1)]).ok_or_else(|| {
-                IoError::field(
-                    path,
-                    "header".into(),
-                    format!(
-                        "missing the column of {} joint {} (`{}` or `{prefix}{}`); the header is: {}",
-                        robot.rig.chain_name(chain),
-                        k + 1,
-                        j.name,
-                        k + 1,
-                        header.join(",")
-                    ),
-                )
-            })?;
-            let scale = if deg && j.kind == JointKind::Revolute {
-                std::f64::consts::PI / 180.0
-            } else {
-                1.0
-            };
-            joint_cols.push((chain, col, scale));
-        }
-    }
-    let xyz: Vec<Option<usize>> = ["x", "y", "z"]
-        .iter()
-        .map(|a| find(&[a.to_string(), format!("ball_{a}")]))
-        .collect();
-    if xyz.iter().any(|c| c.is_some()) && xyz.iter().any(|c| c.is_none()) {
-        return Err(IoError::field(
-            path,
-            "header".into(),
-            "give all three of x, y, z (the measured ball centre, m) or none".into(),
-        ));
-    }
-    // A rotation column is one no joint took (a joint may be called `roll` or `yaw`).
-    let taken: Vec<usize> = joint_cols.iter().map(|c| c.1).collect();
-    let find_free = |names: &[String]| {
-        header
-            .iter()
-            .enumerate()
-            .position(|(i, h)| !taken.contains(&i) && names.iter().any(|n| n == h))
-    };
-    let rotation = RotationColumns::find(&header, &find_free)
-        .map_err(|m| IoError::field(path, "header".into(), m))?;
-    if rotation.is_some() && xyz[0].is_none() {
-        return Err(IoError::field(
-            path,
-            "header".into(),
-            "a target rotation without its position: give x, y, z as well".into(),
-        ));
-    }
-    let several = robot.rig.n_arms() > 1;
-    let fixture_col = find(&["fixture".into()]);
-    if several && fixture_col.is_none() {
-        return Err(IoError::field(
-            path,
-            "header".into(),
-            format!(
-                "no `fixture` column: the robot has {} arms; name the arm whose ball x, y, z is",
-                robot.rig.n_arms()
-            ),
-        ));
-    }
-    let used: Vec<usize> = std::iter::once(id_col)
-        .chain(fixture_col)
-        .chain(joint_cols.iter().map(|c| c.1))
-        .chain(xyz.iter().flatten().copied())
-        .chain(rotation.iter().flat_map(|r| r.columns()))
-        .collect();
-    if let Some((i, h)) = header.iter().enumerate().find(|(i, _)| !used.contains(i)) {
-        return Err(IoError::field(
-            path,
-            format!("header column {}", i + 1),
-            format!(
-                "unknown column `{h}`: expected id, the joints of the robot, x, y, z, a rotation \
-                 (roll, pitch, yaw; qx, qy, qz, qw; or rx, ry, rz){}",
-                if several { " and fixture" } else { "" }
-            ),
-        ));
-    }
+    let cols = Columns::of(robot, path, header, deg)?;
     let mut log = CsvLog {
         observations: Vec::new(),
         skipped: Vec::new(),
@@ -153,6 +61,150 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
     for (r, rec) in rdr.records().enumerate() {
         let line = r + 2;
         let rec = rec.map_err(|e| IoError::new(path, format!("line {line}: {e}")))?;
+        cols.read_row(robot, path, &rec, line, &mut log)?;
+    }
+    Ok(log)
+}
+
+/// Which column of a log holds what: the pose id, each joint reading (with its scale to SI), the
+/// measured ball centre, its rotation, the arm whose ball it is.
+struct Columns {
+    id: usize,
+    /// Each joint's chain, column and scale, in the rig's reading order.
+    joints: Vec<(ChainId, usize, f64)>,
+    xyz: Vec<Option<usize>>,
+    rotation: Option<RotationColumns>,
+    fixture: Option<usize>,
+    /// The robot has more than one arm (a row names its arm in `fixture`).
+    several: bool,
+    /// The header (its names go into the errors).
+    header: Vec<String>,
+    /// Revolute joints and rotations in degrees.
+    deg: bool,
+}
+
+impl Columns {
+    /// The columns of `header` for `robot`: every joint's, all of x, y, z or none, a rotation
+    /// only with a position, `fixture` where there are several arms, and nothing unknown.
+    fn of(robot: &Robot, path: &Path, header: Vec<String>, deg: bool) -> Result<Columns, IoError> {
+        let find = |names: &[String]| header.iter().position(|h| names.iter().any(|n| n == h));
+        let id_col = find(&["id".into()]).ok_or_else(|| {
+            IoError::field(path, "header".into(), "no `id` column (the pose id)".into())
+        })?;
+        let mut joint_cols = Vec::new();
+        for chain in robot.rig.chains() {
+            let nt = robot.rig.n_torso(chain);
+            for (k, j) in robot.rig.readings(chain).iter().enumerate() {
+                // A torso joint's column is the torso's (`torso1`), under each chain on it.
+                let (prefix, k) = if k < nt {
+                    ("torso".to_string(), k)
+                } else {
+                    (robot.rig.chain_name(chain).to_string(), k - nt)
+                };
+                let col = find(&[j.name.clone(), format!("{prefix}{}", k + 1)]).ok_or_else(|| {
+                    IoError::field(
+                        path,
+                        "header".into(),
+                        format!(
+                            "missing the column of {} joint {} (`{}` or `{prefix}{}`); the header is: {}",
+                            robot.rig.chain_name(chain),
+                            k + 1,
+                            j.name,
+                            k + 1,
+                            header.join(",")
+                        ),
+                    )
+                })?;
+                let scale = if deg && j.kind == JointKind::Revolute {
+                    std::f64::consts::PI / 180.0
+                } else {
+                    1.0
+                };
+                joint_cols.push((chain, col, scale));
+            }
+        }
+        let xyz: Vec<Option<usize>> = ["x", "y", "z"]
+            .iter()
+            .map(|a| find(&[a.to_string(), format!("ball_{a}")]))
+            .collect();
+        if xyz.iter().any(|c| c.is_some()) && xyz.iter().any(|c| c.is_none()) {
+            return Err(IoError::field(
+                path,
+                "header".into(),
+                "give all three of x, y, z (the measured ball centre, m) or none".into(),
+            ));
+        }
+        // A rotation column is one no joint took (a joint may be called `roll` or `yaw`).
+        let taken: Vec<usize> = joint_cols.iter().map(|c| c.1).collect();
+        let find_free = |names: &[String]| {
+            header
+                .iter()
+                .enumerate()
+                .position(|(i, h)| !taken.contains(&i) && names.iter().any(|n| n == h))
+        };
+        let rotation = RotationColumns::find(&header, &find_free)
+            .map_err(|m| IoError::field(path, "header".into(), m))?;
+        if rotation.is_some() && xyz[0].is_none() {
+            return Err(IoError::field(
+                path,
+                "header".into(),
+                "a target rotation without its position: give x, y, z as well".into(),
+            ));
+        }
+        let several = robot.rig.n_arms() > 1;
+        let fixture_col = find(&["fixture".into()]);
+        if several && fixture_col.is_none() {
+            return Err(IoError::field(
+                path,
+                "header".into(),
+                format!(
+                    "no `fixture` column: the robot has {} arms; name the arm whose ball x, y, z is",
+                    robot.rig.n_arms()
+                ),
+            ));
+        }
+        let used: Vec<usize> = std::iter::once(id_col)
+            .chain(fixture_col)
+            .chain(joint_cols.iter().map(|c| c.1))
+            .chain(xyz.iter().flatten().copied())
+            .chain(rotation.iter().flat_map(|r| r.columns()))
+            .collect();
+        if let Some((i, h)) = header.iter().enumerate().find(|(i, _)| !used.contains(i)) {
+            return Err(IoError::field(
+                path,
+                format!("header column {}", i + 1),
+                format!(
+                    "unknown column `{h}`: expected id, the joints of the robot, x, y, z, a rotation \
+                     (roll, pitch, yaw; qx, qy, qz, qw; or rx, ry, rz){}",
+                    if several { " and fixture" } else { "" }
+                ),
+            ));
+        }
+        Ok(Columns {
+            id: id_col,
+            joints: joint_cols,
+            xyz,
+            rotation,
+            fixture: fixture_col,
+            several,
+            header,
+            deg,
+        })
+    }
+
+    /// Reads row `rec` (file line `line`) into `log`: its joints always, its observation where it
+    /// has a measured position, else a skipped pose.
+    fn read_row(
+        &self,
+        robot: &Robot,
+        path: &Path,
+        rec: &csv::StringRecord,
+        line: usize,
+        log: &mut CsvLog,
+    ) -> Result<(), IoError> {
+        let header = &self.header;
+        let (id_col, fixture_col, several) = (self.id, self.fixture, self.several);
+        let (joint_cols, xyz, rotation) = (&self.joints, &self.xyz, &self.rotation);
         let cell = |c: usize| rec.get(c).unwrap_or("").trim().to_string();
         let num = |c: usize| -> Result<f64, IoError> {
             let s = cell(c);
@@ -184,7 +236,7 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
         };
         let id = robot.rig.observation_id(&id, arm);
         let (mut qa, mut qh) = (Vec::new(), Vec::new());
-        for &(chain, c, scale) in &joint_cols {
+        for &(chain, c, scale) in joint_cols {
             match chain {
                 ChainId::Arm(a) if a == arm => qa.push(num(c)? * scale),
                 ChainId::Arm(_) => {}
@@ -206,7 +258,7 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
         };
         let rot = match &rotation {
             Some(r) if measured.is_some() => r
-                .read(&rec, deg)
+                .read(rec, self.deg)
                 .map_err(|m| IoError::field(path, format!("line {line}"), m))?,
             _ => None,
         };
@@ -226,8 +278,8 @@ pub fn read_csv_log(robot: &Robot, path: &Path, deg: bool) -> Result<CsvLog, IoE
                 reason: "no measured ball position (x, y, z empty)".into(),
             }),
         }
+        Ok(())
     }
-    Ok(log)
 }
 
 /// The rotation columns of a log: which group, at which columns.
