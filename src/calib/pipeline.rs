@@ -179,10 +179,7 @@ fn solve_once(
     let rig = &robot.rig;
     check_inputs(robot, start, opts)?;
     let (good, skipped) = usable(robot, obs)?;
-    let free = match &opts.selection {
-        Selection::Mode { mode, extras } => FreeSet::for_mode(robot, start, *mode, extras)?,
-        Selection::Names { names, extras } => FreeSet::from_names(robot, start, names, extras)?,
-    };
+    let free = free_of(robot, start, opts)?;
     let mut warnings = Vec::new();
     let rotations = if opts.rotation_rad_per_m.is_some() {
         good.iter().filter(|o| o.rotation.is_some()).count()
@@ -203,96 +200,27 @@ fn solve_once(
 
     // Identifiability at the start, on the plain measurement rows.
     let mut buf = rig.jacobian_buffer();
-    let plain = |free: &FreeSet| {
-        Problem::new(
-            rig,
-            start.clone(),
-            free.clone(),
-            &good,
-            opts.weighting,
-            Loss::L2,
-            None,
-        )
-        .with_radius(radii)
-        .with_rotation_weight(opts.rotation_rad_per_m)
+    let weighted = Weighted {
+        rig,
+        start,
+        good: &good,
+        opts,
+        radii,
     };
     // Its errors are the start's (fixing a direction below does not move the start).
-    let lin0 = plain(&free).linearize(&free.values(start), &mut buf);
+    let lin0 = weighted
+        .plain(&free)
+        .linearize(&free.values(start), &mut buf);
     let identifiability = identify::analyse(robot, &free, &lin0.jacobian);
     let mut handled = handle_unidentifiable(robot, free, &identifiability, opts);
     warnings.extend(handled.warning.clone());
-    let mut at_solution = None;
-    let mut refits = 0;
-    let (problem, x0, report, wall_time_s) = loop {
-        let free = handled.free.clone();
-        if free.is_empty() {
-            return Err(CalibError::Selection(SelectionError::Empty));
-        }
-        let x0 = free.values(start);
-        let prior = assemble_prior(
-            robot,
-            &free,
-            &x0,
-            handled.reg_sigma.clone(),
-            opts.prior.as_ref(),
-        );
-        let problem = Problem::new(
-            rig,
-            start.clone(),
-            free.clone(),
-            &good,
-            opts.weighting,
-            opts.loss,
-            prior,
-        )
-        .with_radius(radii)
-        .with_rotation_weight(opts.rotation_rad_per_m);
-        let t0 = std::time::Instant::now();
-        let report = match opts.solver.solver {
-            SolverKind::Lm => solve::solve_lm(&problem, &x0, buf.clone(), &opts.solver, observer),
-            SolverKind::NelderMead => solve::solve_nm(&problem, &x0, &opts.solver, observer),
-        };
-        let wall_time_s = t0.elapsed().as_secs_f64();
-        // Identifiability at the answer: a direction the start showed can close on the way (a
-        // target point that reaches a joint's axis, a camera frame that turns into a lock). Fixed
-        // as at the start, once, and solved again.
-        let at_x = plain(&free).linearize(&report.x, &mut buf);
-        let there = identify::analyse(robot, &free, &at_x.jacobian);
-        let fixing = matches!(opts.unidentifiable, Unidentifiable::Fix) && opts.prior.is_none();
-        if there.null_directions.is_empty() || !report.x.iter().all(|v| v.is_finite()) {
-            break (problem, x0, report, wall_time_s);
-        }
-        let found = there
-            .null_directions
-            .iter()
-            .map(|d| d.description.clone())
-            .collect::<Vec<_>>()
-            .join("; ");
-        at_solution = Some(there.clone());
-        if !fixing || refits > 0 {
-            warnings.push(format!(
-                "at the answer the data cannot identify {} more direction(s) ({found}): their \
-                 parameters have no finite uncertainty",
-                there.null_directions.len()
-            ));
-            break (problem, x0, report, wall_time_s);
-        }
-        let newly: Vec<String> = there
-            .dependent
-            .iter()
-            .map(|&i| free.describe(robot, i))
-            .collect();
-        warnings.push(format!(
-            "at the answer the data cannot identify {} more direction(s) ({found}); fixed at \
-             their start values and solved again: {}",
-            there.null_directions.len(),
-            newly.join(", ")
-        ));
-        handled.fixed.extend(newly);
-        handled.free = free.without(&there.dependent);
-        handled.reg_sigma = vec![f64::INFINITY; handled.free.len()];
-        refits += 1;
-    };
+    let Solved {
+        problem,
+        x0,
+        report,
+        wall_time_s,
+        at_solution,
+    } = weighted.solve(robot, &mut handled, &mut buf, &mut warnings, observer)?;
     let free = handled.free.clone();
 
     let paper = matches!(
@@ -336,51 +264,14 @@ fn solve_once(
     );
     let before: Vec<f64> = lin0.errors.iter().map(|e| e.norm()).collect();
     let after: Vec<f64> = lin.errors.iter().map(|e| e.norm()).collect();
-    let white = problem.whitened_norms(&lin.errors);
-    let per_pose = good
-        .iter()
-        .enumerate()
-        .map(|(i, o)| PoseResidual {
-            id: o.id.clone(),
-            before_m: before[i],
-            after_m: after[i],
-            whitened_after: white[i],
-        })
-        .collect();
-    let names = |fp: &free::FreeParam| -> Vec<String> {
-        fp.followers
-            .iter()
-            .map(|&(f, s)| format!("{}{}", if s < 0.0 { "-" } else { "" }, rig.layout()[f].name))
-            .collect()
-    };
-    let free_values: Vec<FreeValue> = free
-        .params
-        .iter()
-        .enumerate()
-        .map(|(k, fp)| FreeValue {
-            name: fp.name.clone(),
-            followers: names(fp),
-            start: x0[k],
-            value: reported_angle(fp, x[k]),
-            std: uncertainty.std[k],
-        })
-        .collect();
+    let per_pose = per_pose(&good, &before, &after, &problem.whitened_norms(&lin.errors));
+    let free_values = free_values(rig, &free, &x0, &x, &uncertainty.std);
     let params = wrap_angles(robot, params);
-    let unknown: Vec<&str> = free_values
-        .iter()
-        .filter(|f| !f.std.is_finite())
-        .map(|f| f.name.as_str())
-        .collect();
-    let mut converged = verdict.termination.converged();
-    if converged && !unknown.is_empty() {
-        converged = false;
-        warnings.push(format!(
-            "not reported as converged: {} free parameter(s) without a finite uncertainty ({}), \
-             a direction the data cannot see; fix them (--unidentifiable fix) or give a prior",
-            unknown.len(),
-            unknown.join(", ")
-        ));
-    }
+    let converged = converged_with_every_uncertainty(
+        verdict.termination.converged(),
+        &free_values,
+        &mut warnings,
+    );
     Ok(Calibration {
         format: "handeye-calibration/1",
         robot: rig.name().to_string(),
@@ -421,6 +312,220 @@ fn solve_once(
         weighting: opts.weighting,
         effective_parameters,
     })
+}
+
+/// The free set of `opts`' selection.
+pub(super) fn free_of(
+    robot: &Robot,
+    start: &Params,
+    opts: &CalibOptions,
+) -> Result<FreeSet, CalibError> {
+    Ok(match &opts.selection {
+        Selection::Mode { mode, extras } => FreeSet::for_mode(robot, start, *mode, extras)?,
+        Selection::Names { names, extras } => FreeSet::from_names(robot, start, names, extras)?,
+    })
+}
+
+/// What every problem of one weighted solve shares: the rig, the start, the usable poses, the
+/// options, the fixture radii the finder's radius rows use.
+struct Weighted<'a> {
+    rig: &'a crate::robot::Rig,
+    start: &'a Params,
+    good: &'a [Observation],
+    opts: &'a CalibOptions,
+    radii: &'a [f64],
+}
+
+/// A solve that no further fixing changes: its problem, start, report and time, and the
+/// identifiability at the answer where it found more null directions.
+struct Solved<'a> {
+    problem: Problem<'a>,
+    x0: Vec<f64>,
+    report: solve::SolveReport,
+    wall_time_s: f64,
+    at_solution: Option<Identifiability>,
+}
+
+impl<'a> Weighted<'a> {
+    /// The problem over `free` with `loss` and `prior`.
+    fn problem(&self, free: &FreeSet, loss: Loss, prior: Option<Prior>) -> Problem<'a> {
+        Problem::new(
+            self.rig,
+            self.start.clone(),
+            free.clone(),
+            self.good,
+            self.opts.weighting,
+            loss,
+            prior,
+        )
+        .with_radius(self.radii)
+        .with_rotation_weight(self.opts.rotation_rad_per_m)
+    }
+
+    /// The plain measurement rows (no robust loss, no prior): what identifiability is read on.
+    fn plain(&self, free: &FreeSet) -> Problem<'a> {
+        self.problem(free, Loss::L2, None)
+    }
+
+    /// Solves over `handled`'s free set; where the answer shows a direction the data cannot
+    /// identify (one the start showed can close on the way: a target point that reaches a joint's
+    /// axis, a camera frame that turns into a lock), fixes it as at the start, once, and solves
+    /// again (`handled` says what was fixed).
+    fn solve(
+        &self,
+        robot: &Robot,
+        handled: &mut Handled,
+        buf: &mut crate::robot::FixtureJacobian,
+        warnings: &mut Vec<String>,
+        observer: Option<solve::Observer>,
+    ) -> Result<Solved<'a>, CalibError> {
+        let (start, opts) = (self.start, self.opts);
+        let mut at_solution = None;
+        let mut refits = 0;
+        loop {
+            let free = handled.free.clone();
+            if free.is_empty() {
+                return Err(CalibError::Selection(SelectionError::Empty));
+            }
+            let x0 = free.values(start);
+            let prior = assemble_prior(
+                robot,
+                &free,
+                &x0,
+                handled.reg_sigma.clone(),
+                opts.prior.as_ref(),
+            );
+            let problem = self.problem(&free, opts.loss, prior);
+            let t0 = std::time::Instant::now();
+            let report = match opts.solver.solver {
+                SolverKind::Lm => {
+                    solve::solve_lm(&problem, &x0, buf.clone(), &opts.solver, observer)
+                }
+                SolverKind::NelderMead => solve::solve_nm(&problem, &x0, &opts.solver, observer),
+            };
+            let wall_time_s = t0.elapsed().as_secs_f64();
+            // Identifiability at the answer.
+            let at_x = self.plain(&free).linearize(&report.x, buf);
+            let there = identify::analyse(robot, &free, &at_x.jacobian);
+            let fixing = matches!(opts.unidentifiable, Unidentifiable::Fix) && opts.prior.is_none();
+            if there.null_directions.is_empty() || !report.x.iter().all(|v| v.is_finite()) {
+                break Ok(Solved {
+                    problem,
+                    x0,
+                    report,
+                    wall_time_s,
+                    at_solution,
+                });
+            }
+            let found = there
+                .null_directions
+                .iter()
+                .map(|d| d.description.clone())
+                .collect::<Vec<_>>()
+                .join("; ");
+            at_solution = Some(there.clone());
+            if !fixing || refits > 0 {
+                warnings.push(format!(
+                    "at the answer the data cannot identify {} more direction(s) ({found}): their \
+                     parameters have no finite uncertainty",
+                    there.null_directions.len()
+                ));
+                break Ok(Solved {
+                    problem,
+                    x0,
+                    report,
+                    wall_time_s,
+                    at_solution,
+                });
+            }
+            let newly: Vec<String> = there
+                .dependent
+                .iter()
+                .map(|&i| free.describe(robot, i))
+                .collect();
+            warnings.push(format!(
+                "at the answer the data cannot identify {} more direction(s) ({found}); fixed at \
+                 their start values and solved again: {}",
+                there.null_directions.len(),
+                newly.join(", ")
+            ));
+            handled.fixed.extend(newly);
+            handled.free = free.without(&there.dependent);
+            handled.reg_sigma = vec![f64::INFINITY; handled.free.len()];
+            refits += 1;
+        }
+    }
+}
+
+/// Each usable pose's distance between measured and predicted ball before and after, and after
+/// whitened.
+fn per_pose(
+    good: &[Observation],
+    before: &[f64],
+    after: &[f64],
+    white: &[f64],
+) -> Vec<PoseResidual> {
+    good.iter()
+        .enumerate()
+        .map(|(i, o)| PoseResidual {
+            id: o.id.clone(),
+            before_m: before[i],
+            after_m: after[i],
+            whitened_after: white[i],
+        })
+        .collect()
+}
+
+/// Converged as the solver says, and only with every free variable's uncertainty finite (else a
+/// warning says which are not).
+fn converged_with_every_uncertainty(
+    solver_converged: bool,
+    free_values: &[FreeValue],
+    warnings: &mut Vec<String>,
+) -> bool {
+    let unknown: Vec<&str> = free_values
+        .iter()
+        .filter(|f| !f.std.is_finite())
+        .map(|f| f.name.as_str())
+        .collect();
+    let mut converged = solver_converged;
+    if converged && !unknown.is_empty() {
+        converged = false;
+        warnings.push(format!(
+            "not reported as converged: {} free parameter(s) without a finite uncertainty ({}), \
+             a direction the data cannot see; fix them (--unidentifiable fix) or give a prior",
+            unknown.len(),
+            unknown.join(", ")
+        ));
+    }
+    converged
+}
+
+/// The free variables as reported: each with its followers, start, value and uncertainty.
+fn free_values(
+    rig: &crate::robot::Rig,
+    free: &FreeSet,
+    x0: &[f64],
+    x: &[f64],
+    std: &[f64],
+) -> Vec<FreeValue> {
+    let names = |fp: &free::FreeParam| -> Vec<String> {
+        fp.followers
+            .iter()
+            .map(|&(f, s)| format!("{}{}", if s < 0.0 { "-" } else { "" }, rig.layout()[f].name))
+            .collect()
+    };
+    free.params
+        .iter()
+        .enumerate()
+        .map(|(k, fp)| FreeValue {
+            name: fp.name.clone(),
+            followers: names(fp),
+            start: x0[k],
+            value: reported_angle(fp, x[k]),
+            std: std[k],
+        })
+        .collect()
 }
 
 /// An angle variable's value as reported: wrapped into (-pi, pi] when a turn or more away (a

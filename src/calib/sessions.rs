@@ -24,7 +24,7 @@
 use super::free::FreeSet;
 use super::identify::NULL_TOLERANCE;
 use super::lm;
-use super::options::{CalibError, CalibOptions, Selection};
+use super::options::{CalibError, CalibOptions};
 use super::problem::{Loss, Problem};
 use super::Observation;
 use crate::robot::{DhField, JointKind, MountId, ParamRole, Params, Robot};
@@ -188,165 +188,37 @@ pub fn calibrate_sessions(
     opts: &CalibOptions,
 ) -> Result<SessionsCalibration, CalibError> {
     let rig = &robot.rig;
-    if sessions.len() < 2 {
-        return Err(CalibError::Option(
-            "a calibration over sessions needs at least two sessions".into(),
-        ));
-    }
-    super::pipeline::check_inputs(robot, start, opts)?;
-    if opts.prior.is_some() {
-        return Err(CalibError::Option(
-            "a prior is not supported over sessions (each session's copy would count it again)"
-                .into(),
-        ));
-    }
-    if matches!(
-        opts.unidentifiable,
-        super::Unidentifiable::Regularize { .. }
-    ) {
-        return Err(CalibError::Option(
-            "regularising unidentifiable directions is not supported over sessions: fix them \
-             (the default) or keep them"
-                .into(),
-        ));
-    }
-    let mut seen = std::collections::BTreeSet::new();
-    let mut good = Vec::with_capacity(sessions.len());
-    for s in sessions {
-        if !seen.insert(s.name) {
-            return Err(CalibError::Option(format!(
-                "session `{}` is given twice",
-                s.name
-            )));
-        }
-        let (ok, _) = super::pipeline::usable(robot, s.observations)
-            .map_err(|e| CalibError::Option(format!("session `{}`: {e}", s.name)))?;
-        good.push(ok);
-    }
-    let free = match &opts.selection {
-        Selection::Mode { mode, extras } => FreeSet::for_mode(robot, start, *mode, extras)?,
-        Selection::Names { names, extras } => FreeSet::from_names(robot, start, names, extras)?,
-    };
-    if let Some(n) = per
-        .names
-        .iter()
-        .find(|n| !free.params.iter().any(|p| &p.name == *n))
-    {
-        return Err(CalibError::Option(format!(
-            "--per-session `{n}` is not a free variable of this selection (free: {})",
-            free.names().join(", ")
-        )));
-    }
+    let good = usable_sessions(robot, start, sessions, opts)?;
+    let free = free_over_sessions(robot, start, per, opts)?;
     let radii: &[f64] = if opts.use_radius {
         &robot.fixture_radii
     } else {
         &[]
     };
-    fn problem<'a>(
-        rig: &'a crate::robot::Rig,
-        start: &Params,
-        free: &FreeSet,
-        obs: &'a [Observation],
-        opts: &CalibOptions,
-        radii: &[f64],
-        loss: Loss,
-    ) -> Problem<'a> {
-        Problem::new(
-            rig,
-            start.clone(),
-            free.clone(),
-            obs,
-            opts.weighting,
-            loss,
-            None,
-        )
-        .with_radius(radii)
-        .with_rotation_weight(opts.rotation_rad_per_m)
-    }
-
     // Gauges, on the pooled poses at the start, as a one-session calibration finds them.
     let pooled: Vec<Observation> = good.iter().flatten().cloned().collect();
     let mut buf = rig.jacobian_buffer();
     let lin0 = problem(rig, start, &free, &pooled, opts, radii, Loss::L2)
         .linearize(&free.values(start), &mut buf);
     let mut ident = super::identify::analyse(robot, &free, &lin0.jacobian);
-    // A pooled direction that moves a session's own variable with a shared one is one direction
-    // over all sessions (the shared variable moves it in each): fixing the shared variable
-    // removes exactly it, where fixing the own one would remove one per session (and with it what
-    // the sessions tell apart: two grasps along a last joint's axis whose d is shared, say).
-    // The directions name variables as the free set describes them (a tied one with its
-    // followers).
-    let index = |name: &str| (0..free.len()).find(|&k| free.describe(robot, k) == name);
-    let mut dependent = Vec::new();
-    for (d, dir) in ident.dependent.iter().zip(&ident.null_directions) {
-        let mut pick = *d;
-        if per.owns(robot, &free, *d) {
-            if let Some(k) = dir
-                .acts_as
-                .iter()
-                .filter_map(|(n, c)| index(n).map(|k| (k, c.abs())))
-                .filter(|(k, _)| !per.owns(robot, &free, *k) && !dependent.contains(k))
-                .max_by(|a, b| a.1.total_cmp(&b.1))
-                .map(|(k, _)| k)
-            {
-                pick = k;
-            }
-        }
-        if !dependent.contains(&pick) {
-            dependent.push(pick);
-        }
-    }
+    let dependent = gauges_over_sessions(robot, per, &free, &ident);
     ident.dependent = dependent;
     let handled = super::pipeline::handle_unidentifiable(robot, free, &ident, opts);
     let free = handled.free;
     let mut warnings: Vec<String> = handled.warning.into_iter().collect();
-    if opts.outlier_k.is_some() {
-        warnings.push("over sessions no pose is left out as an outlier".into());
-    }
-    if matches!(
-        opts.weighting,
-        super::Weighting::CovariancePlusModel {
-            model_sigma: None,
-            ..
-        }
-    ) {
-        warnings.push(
-            "over sessions the model error is not estimated: the poses are weighed by their own \
-             covariances (or the fallback sigma), and the uncertainties scaled by the variance \
-             factor"
-                .into(),
-        );
-    }
-
+    warnings.extend(session_warnings(opts));
     // The search vector: the shared variables, then each session's own.
-    let own: Vec<bool> = (0..free.len()).map(|i| per.owns(robot, &free, i)).collect();
-    let shared: Vec<usize> = (0..free.len()).filter(|&i| !own[i]).collect();
-    let owned: Vec<usize> = (0..free.len()).filter(|&i| own[i]).collect();
+    let Stacking {
+        shared,
+        owned,
+        columns,
+        var_of,
+        n_global,
+    } = Stacking::new(robot, per, &free, sessions.len());
     if owned.is_empty() {
         warnings.push(
             "no free variable is a session's own: every session shares every variable".into(),
         );
-    }
-    let n_global = shared.len() + sessions.len() * owned.len();
-    // Per session, the global column of each of its local variables.
-    let columns: Vec<Vec<usize>> = (0..sessions.len())
-        .map(|s| {
-            let mut col = vec![0; free.len()];
-            for (k, &i) in shared.iter().enumerate() {
-                col[i] = k;
-            }
-            for (k, &i) in owned.iter().enumerate() {
-                col[i] = shared.len() + s * owned.len() + k;
-            }
-            col
-        })
-        .collect();
-    // Each global column's session (None: shared) and free variable: what `columns` inverts.
-    let mut var_of = vec![(None, 0); n_global];
-    for (s, col) in columns.iter().enumerate() {
-        for (i, &c) in col.iter().enumerate() {
-            var_of[c] = (own[i].then_some(s), i);
-        }
     }
     let problems: Vec<Problem> = good
         .iter()
@@ -453,6 +325,205 @@ pub fn calibrate_sessions(
         variance_factor,
         warnings,
     })
+}
+
+/// The sessions' usable poses, after the checks a calibration over sessions needs: two sessions
+/// at least, each named once, no prior, unidentifiable directions fixed or kept.
+fn usable_sessions(
+    robot: &Robot,
+    start: &Params,
+    sessions: &[Session],
+    opts: &CalibOptions,
+) -> Result<Vec<Vec<Observation>>, CalibError> {
+    if sessions.len() < 2 {
+        return Err(CalibError::Option(
+            "a calibration over sessions needs at least two sessions".into(),
+        ));
+    }
+    super::pipeline::check_inputs(robot, start, opts)?;
+    if opts.prior.is_some() {
+        return Err(CalibError::Option(
+            "a prior is not supported over sessions (each session's copy would count it again)"
+                .into(),
+        ));
+    }
+    if matches!(
+        opts.unidentifiable,
+        super::Unidentifiable::Regularize { .. }
+    ) {
+        return Err(CalibError::Option(
+            "regularising unidentifiable directions is not supported over sessions: fix them \
+             (the default) or keep them"
+                .into(),
+        ));
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    let mut good = Vec::with_capacity(sessions.len());
+    for s in sessions {
+        if !seen.insert(s.name) {
+            return Err(CalibError::Option(format!(
+                "session `{}` is given twice",
+                s.name
+            )));
+        }
+        let (ok, _) = super::pipeline::usable(robot, s.observations)
+            .map_err(|e| CalibError::Option(format!("session `{}`: {e}", s.name)))?;
+        good.push(ok);
+    }
+    Ok(good)
+}
+
+/// The free variables of `opts`' selection, with every per-session name among them.
+fn free_over_sessions(
+    robot: &Robot,
+    start: &Params,
+    per: &PerSession,
+    opts: &CalibOptions,
+) -> Result<FreeSet, CalibError> {
+    let free = super::pipeline::free_of(robot, start, opts)?;
+    if let Some(n) = per
+        .names
+        .iter()
+        .find(|n| !free.params.iter().any(|p| &p.name == *n))
+    {
+        return Err(CalibError::Option(format!(
+            "--per-session `{n}` is not a free variable of this selection (free: {})",
+            free.names().join(", ")
+        )));
+    }
+    Ok(free)
+}
+
+/// One session's problem.
+fn problem<'a>(
+    rig: &'a crate::robot::Rig,
+    start: &Params,
+    free: &FreeSet,
+    obs: &'a [Observation],
+    opts: &CalibOptions,
+    radii: &[f64],
+    loss: Loss,
+) -> Problem<'a> {
+    Problem::new(
+        rig,
+        start.clone(),
+        free.clone(),
+        obs,
+        opts.weighting,
+        loss,
+        None,
+    )
+    .with_radius(radii)
+    .with_rotation_weight(opts.rotation_rad_per_m)
+}
+
+/// The variables to fix as gauges, from the pooled poses' null directions. A pooled direction
+/// that moves a session's own variable with a shared one is one direction over all sessions (the
+/// shared variable moves it in each): fixing the shared variable removes exactly it, where fixing
+/// the own one would remove one per session (and with it what the sessions tell apart: two grasps
+/// along a last joint's axis whose d is shared, say). The directions name variables as the free
+/// set describes them (a tied one with its followers).
+fn gauges_over_sessions(
+    robot: &Robot,
+    per: &PerSession,
+    free: &FreeSet,
+    ident: &super::identify::Identifiability,
+) -> Vec<usize> {
+    let index = |name: &str| (0..free.len()).find(|&k| free.describe(robot, k) == name);
+    let mut dependent = Vec::new();
+    for (d, dir) in ident.dependent.iter().zip(&ident.null_directions) {
+        let mut pick = *d;
+        if per.owns(robot, free, *d) {
+            if let Some(k) = dir
+                .acts_as
+                .iter()
+                .filter_map(|(n, c)| index(n).map(|k| (k, c.abs())))
+                .filter(|(k, _)| !per.owns(robot, free, *k) && !dependent.contains(k))
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|(k, _)| k)
+            {
+                pick = k;
+            }
+        }
+        if !dependent.contains(&pick) {
+            dependent.push(pick);
+        }
+    }
+    dependent
+}
+
+/// What a calibration over sessions does not do that a single one would.
+fn session_warnings(opts: &CalibOptions) -> Vec<String> {
+    let mut warnings = Vec::new();
+    if opts.outlier_k.is_some() {
+        warnings.push("over sessions no pose is left out as an outlier".into());
+    }
+    if matches!(
+        opts.weighting,
+        super::Weighting::CovariancePlusModel {
+            model_sigma: None,
+            ..
+        }
+    ) {
+        warnings.push(
+            "over sessions the model error is not estimated: the poses are weighed by their own \
+             covariances (or the fallback sigma), and the uncertainties scaled by the variance \
+             factor"
+                .into(),
+        );
+    }
+    warnings
+}
+
+/// Where each variable sits in the stacked search vector: the shared variables, then each
+/// session's own.
+struct Stacking {
+    /// The free variables every session shares.
+    shared: Vec<usize>,
+    /// Those each session has its own copy of.
+    owned: Vec<usize>,
+    /// Per session, the global column of each of its local variables.
+    columns: Vec<Vec<usize>>,
+    /// Each global column's session (None: shared) and free variable: what `columns` inverts.
+    var_of: Vec<(Option<usize>, usize)>,
+    /// The stacked vector's length.
+    n_global: usize,
+}
+
+impl Stacking {
+    fn new(robot: &Robot, per: &PerSession, free: &FreeSet, n_sessions: usize) -> Stacking {
+        let own: Vec<bool> = (0..free.len()).map(|i| per.owns(robot, free, i)).collect();
+        let shared: Vec<usize> = (0..free.len()).filter(|&i| !own[i]).collect();
+        let owned: Vec<usize> = (0..free.len()).filter(|&i| own[i]).collect();
+        let n_global = shared.len() + n_sessions * owned.len();
+        // Per session, the global column of each of its local variables.
+        let columns: Vec<Vec<usize>> = (0..n_sessions)
+            .map(|s| {
+                let mut col = vec![0; free.len()];
+                for (k, &i) in shared.iter().enumerate() {
+                    col[i] = k;
+                }
+                for (k, &i) in owned.iter().enumerate() {
+                    col[i] = shared.len() + s * owned.len() + k;
+                }
+                col
+            })
+            .collect();
+        // Each global column's session (None: shared) and free variable: what `columns` inverts.
+        let mut var_of = vec![(None, 0); n_global];
+        for (s, col) in columns.iter().enumerate() {
+            for (i, &c) in col.iter().enumerate() {
+                var_of[c] = (own[i].then_some(s), i);
+            }
+        }
+        Stacking {
+            shared,
+            owned,
+            columns,
+            var_of,
+            n_global,
+        }
+    }
 }
 
 /// The standard deviations of the least-squares estimate with Jacobian `j` and variance factor
