@@ -116,7 +116,48 @@ fn mean_bound(
 /// as one skipped check).
 pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) -> Vec<Check> {
     let mut out = Vec::new();
-    // Rows, in the order of the file's rows.
+    row_checks(sc, s, &mut out);
+    sweep_paper_checks(sc, s, &mut out);
+    if let (Some(sw), Some(spec)) = (&s.sweep, &sc.file.sweep) {
+        if spec.expect.contains(&Expect::PlannedVsRandom) {
+            out.extend(planned_checks(sw, spec));
+        }
+    }
+    for t in &sc.file.theory {
+        match t {
+            TheoryCheck::Finder => finder_checks(s, &mut out),
+            TheoryCheck::NoWrongBall => wrong_ball_checks(sc, s, &mut out),
+            TheoryCheck::Nees => {
+                for (exp, n) in &s.nees {
+                    out.push(nees_check(format!("{exp}: calibration"), n));
+                }
+                if s.nees.is_empty() {
+                    out.push(not_judged(
+                        Kind::Theory,
+                        "calibrations".into(),
+                        "NEES",
+                        "the truth is not in the model class here (unmodeled errors, or a prior)",
+                    ));
+                }
+            }
+        }
+    }
+    let rewrite = super::baseline::rewrite_command(&sc.path);
+    match baseline {
+        Some(b) => out.extend(b.compare(s, &rewrite)),
+        None => out.push(not_judged(
+            Kind::Regression,
+            s.name.clone(),
+            "baseline",
+            &format!("no baseline file: write one with `{rewrite}`"),
+        )),
+    }
+    out
+}
+
+/// The rows' checks, in the order of the file's rows: paper, no worse than another row, the
+/// floor bound.
+fn row_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) {
     let specs: Vec<&super::RowSpec> = sc
         .file
         .experiments
@@ -187,6 +228,10 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
             }
         }
     }
+}
+
+/// The sweep's paper checks: its baseline row, and each size the paper gives.
+fn sweep_paper_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) {
     if let (Some(sw), Some(spec)) = (&s.sweep, &sc.file.sweep) {
         if spec.expect.contains(&Expect::Paper) {
             let subject = format!("sweep baseline on {}", sw.test);
@@ -230,110 +275,81 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
             }
         }
     }
-    if let (Some(sw), Some(spec)) = (&s.sweep, &sc.file.sweep) {
-        if spec.expect.contains(&Expect::PlannedVsRandom) {
-            out.extend(planned_checks(sw, spec));
+}
+
+/// The finder against its theory on each dataset: unbiased along the ray, at its bound.
+fn finder_checks(s: &ScenarioSummary, out: &mut Vec<Check>) {
+    for (name, d) in &s.detection {
+        let subject = format!("BallFinder on {name}");
+        out.push(bias_check(subject.clone(), d));
+        if d.bound_ratio.n() == 0 {
+            out.push(not_judged(
+                Kind::Theory,
+                subject,
+                "error over the bound",
+                "no closed-form bound: the rendered head's depth noise is the matcher's, \
+                 not a model's (stereo.model: matcher)",
+            ));
+            continue;
         }
+        out.push(mean_bound(
+            subject,
+            "error over the bound",
+            &d.bound_ratio,
+            1.0,
+            false,
+            "at the least-squares bound of the true noise (no unbiased fit beats it):",
+        ));
     }
-    for t in &sc.file.theory {
-        match t {
-            TheoryCheck::Finder => {
-                for (name, d) in &s.detection {
-                    let subject = format!("BallFinder on {name}");
-                    out.push(bias_check(subject.clone(), d));
-                    if d.bound_ratio.n() == 0 {
-                        out.push(not_judged(
-                            Kind::Theory,
-                            subject,
-                            "error over the bound",
-                            "no closed-form bound: the rendered head's depth noise is the matcher's, \
-                             not a model's (stereo.model: matcher)",
-                        ));
-                        continue;
-                    }
-                    out.push(mean_bound(
-                        subject,
-                        "error over the bound",
-                        &d.bound_ratio,
-                        1.0,
-                        false,
-                        "at the least-squares bound of the true noise (no unbiased fit beats it):",
-                    ));
-                }
-            }
-            TheoryCheck::NoWrongBall => {
-                for (name, d) in &s.detection {
-                    let paper = sc.finder_of(name).preset == crate::detect::Preset::Paper;
-                    // The expectation is about a finder that can answer "ambiguous": the paper's
-                    // always answers, so its datasets are not its subject.
-                    if paper {
-                        continue;
-                    }
-                    let Some(w) = d.wrong_ball_fraction.as_ref() else {
-                        out.push(not_judged(
-                            Kind::Theory,
-                            format!("BallFinder on {name}"),
-                            "wrong ball",
-                            "no distractor in view to be wrong about",
-                        ));
-                        continue;
-                    };
-                    let found: f64 = d
-                        .found_fraction
-                        .values
-                        .iter()
-                        .zip(&d.frames.values)
-                        .map(|(f, n)| f.unwrap_or(0.0) * n.unwrap_or(0.0))
-                        .sum();
-                    let wrong: f64 = w
-                        .values
-                        .iter()
-                        .zip(d.found_fraction.values.iter().zip(&d.frames.values))
-                        .map(|(w, (f, n))| w.unwrap_or(0.0) * f.unwrap_or(0.0) * n.unwrap_or(0.0))
-                        .sum();
-                    out.push(Check {
-                        kind: Kind::Theory,
-                        subject: format!("BallFinder on {name}"),
-                        metric: "wrong ball".into(),
-                        value: wrong.round(),
-                        lo: 0.0,
-                        hi: 0.0,
-                        rule: format!(
-                            "by design, ambiguity instead of a wrong ball: {:.0} of {:.0} found centres nearer the distractor than the fixture",
-                            wrong.round(),
-                            found.round()
-                        ),
-                        verdict: Verdict::of(wrong.round() == 0.0),
-                        note: None,
-                    });
-                }
-            }
-            TheoryCheck::Nees => {
-                for (exp, n) in &s.nees {
-                    out.push(nees_check(format!("{exp}: calibration"), n));
-                }
-                if s.nees.is_empty() {
-                    out.push(not_judged(
-                        Kind::Theory,
-                        "calibrations".into(),
-                        "NEES",
-                        "the truth is not in the model class here (unmodeled errors, or a prior)",
-                    ));
-                }
-            }
+}
+
+/// No wrong ball, by design, on each dataset a finder that can answer "ambiguous" measured.
+fn wrong_ball_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) {
+    for (name, d) in &s.detection {
+        let paper = sc.finder_of(name).preset == crate::detect::Preset::Paper;
+        // The expectation is about a finder that can answer "ambiguous": the paper's
+        // always answers, so its datasets are not its subject.
+        if paper {
+            continue;
         }
+        let Some(w) = d.wrong_ball_fraction.as_ref() else {
+            out.push(not_judged(
+                Kind::Theory,
+                format!("BallFinder on {name}"),
+                "wrong ball",
+                "no distractor in view to be wrong about",
+            ));
+            continue;
+        };
+        let found: f64 = d
+            .found_fraction
+            .values
+            .iter()
+            .zip(&d.frames.values)
+            .map(|(f, n)| f.unwrap_or(0.0) * n.unwrap_or(0.0))
+            .sum();
+        let wrong: f64 = w
+            .values
+            .iter()
+            .zip(d.found_fraction.values.iter().zip(&d.frames.values))
+            .map(|(w, (f, n))| w.unwrap_or(0.0) * f.unwrap_or(0.0) * n.unwrap_or(0.0))
+            .sum();
+        out.push(Check {
+            kind: Kind::Theory,
+            subject: format!("BallFinder on {name}"),
+            metric: "wrong ball".into(),
+            value: wrong.round(),
+            lo: 0.0,
+            hi: 0.0,
+            rule: format!(
+                "by design, ambiguity instead of a wrong ball: {:.0} of {:.0} found centres nearer the distractor than the fixture",
+                wrong.round(),
+                found.round()
+            ),
+            verdict: Verdict::of(wrong.round() == 0.0),
+            note: None,
+        });
     }
-    let rewrite = super::baseline::rewrite_command(&sc.path);
-    match baseline {
-        Some(b) => out.extend(b.compare(s, &rewrite)),
-        None => out.push(not_judged(
-            Kind::Regression,
-            s.name.clone(),
-            "baseline",
-            &format!("no baseline file: write one with `{rewrite}`"),
-        )),
-    }
-    out
 }
 
 /// The finder is unbiased along the ray to first order: the seeds' mean bias within

@@ -22,7 +22,9 @@ use super::{
     AimWith, CalibrateSpec, Evaluate, Measurement, Scenario, ScenarioError, SimDataset, StartSpec,
 };
 use crate::base::rng;
-use crate::calib::{calibrate, evaluate, CalibOptions, Loss, Observation, PriorSpec, Selection};
+use crate::calib::{
+    calibrate, evaluate, CalibOptions, Calibration, Loss, Observation, PriorSpec, Selection,
+};
 use crate::detect::{measure_frame, FinderConfig};
 use crate::robot::{Params, Robot};
 use crate::sim::{SimPose, World};
@@ -358,37 +360,7 @@ impl Timeline<'_> {
         let e = &sc.file.experiments[ei];
         let (start, start_name) = start_of(sc, &e.start, &self.experiments)
             .map_err(|m| self.invalid(format!("experiments[{ei}].start"), m))?;
-        let cal = match &e.calibrate {
-            Some(c) => {
-                let train = self.dataset(format!("experiments[{ei}].calibrate.train"), &c.train)?;
-                let arms: Vec<usize> = c
-                    .arms
-                    .iter()
-                    .filter_map(|a| sc.robot.rig.arm_index(a))
-                    .collect();
-                let kept: Vec<Observation>;
-                let train = if arms.is_empty() {
-                    train
-                } else {
-                    kept = train
-                        .iter()
-                        .filter(|o| arms.contains(&o.arm))
-                        .cloned()
-                        .collect();
-                    &kept
-                };
-                let (robot, o) = calibration_setup(sc, c, self.opts);
-                let cal =
-                    calibrate(&robot, &start, &start_name, train, &o, None).map_err(|err| {
-                        self.invalid(
-                            format!("experiments[{ei}].calibrate"),
-                            format!("calibration on {} failed: {err}", c.train),
-                        )
-                    })?;
-                Some(cal)
-            }
-            None => None,
-        };
+        let cal = self.calibrate_experiment(ei, &start, &start_name)?;
         let nees = match (&cal, &e.calibrate) {
             (Some(cal), Some(c)) => {
                 let day = &self.data.datasets[&c.train].day;
@@ -472,29 +444,10 @@ impl Timeline<'_> {
                 workspace_body_mm: metrics::workspace_body_error(&sc.robot, params, truth, ws)
                     * 1e3,
                 length_error_mm: metrics::length_error(&sc.robot, params, truth) * 1e3,
-                stereo_baseline_error: match (&cal, row.evaluate) {
-                    (Some(c), Evaluate::Result) => c
-                        .free
-                        .iter()
-                        .find(|f| f.name == "stereo.baseline_error")
-                        .map(|f| f.value),
-                    _ => None,
-                },
+                stereo_baseline_error: result_of(&cal, row.evaluate)
+                    .and_then(stereo_baseline_error),
                 arm: row.arm.clone(),
-                head_sd_deg: match (&cal, row.evaluate) {
-                    (Some(c), Evaluate::Result) => {
-                        let sd: Vec<f64> = c
-                            .free
-                            .iter()
-                            .filter(|f| {
-                                f.name.starts_with("head.theta") || f.name.starts_with("head.alpha")
-                            })
-                            .map(|f| f.std.to_degrees())
-                            .collect();
-                        (!sd.is_empty()).then(|| sd.iter().sum::<f64>() / sd.len() as f64)
-                    }
-                    _ => None,
-                },
+                head_sd_deg: result_of(&cal, row.evaluate).and_then(head_sd_deg),
                 floor_ratio,
                 model_error_mm: match row.evaluate {
                     Evaluate::Result => cal
@@ -517,6 +470,76 @@ impl Timeline<'_> {
         );
         Ok(rows)
     }
+
+    /// Experiment `ei`'s calibration from `start` (None: it calibrates nothing), on its training
+    /// set's poses of the arms it names.
+    fn calibrate_experiment(
+        &self,
+        ei: usize,
+        start: &Params,
+        start_name: &str,
+    ) -> Result<Option<Calibration>, ScenarioError> {
+        let sc = self.sc;
+        let e = &sc.file.experiments[ei];
+        Ok(match &e.calibrate {
+            Some(c) => {
+                let train = self.dataset(format!("experiments[{ei}].calibrate.train"), &c.train)?;
+                let arms: Vec<usize> = c
+                    .arms
+                    .iter()
+                    .filter_map(|a| sc.robot.rig.arm_index(a))
+                    .collect();
+                let kept: Vec<Observation>;
+                let train = if arms.is_empty() {
+                    train
+                } else {
+                    kept = train
+                        .iter()
+                        .filter(|o| arms.contains(&o.arm))
+                        .cloned()
+                        .collect();
+                    &kept
+                };
+                let (robot, o) = calibration_setup(sc, c, self.opts);
+                let cal = calibrate(&robot, start, start_name, train, &o, None).map_err(|err| {
+                    self.invalid(
+                        format!("experiments[{ei}].calibrate"),
+                        format!("calibration on {} failed: {err}", c.train),
+                    )
+                })?;
+                Some(cal)
+            }
+            None => None,
+        })
+    }
+}
+
+/// A row's calibration where it evaluates the result.
+fn result_of(cal: &Option<Calibration>, evaluate: Evaluate) -> Option<&Calibration> {
+    match evaluate {
+        Evaluate::Result => cal.as_ref(),
+        _ => None,
+    }
+}
+
+/// The stereo baseline's error as the calibration estimated it, where it was free.
+fn stereo_baseline_error(c: &Calibration) -> Option<f64> {
+    c.free
+        .iter()
+        .find(|f| f.name == "stereo.baseline_error")
+        .map(|f| f.value)
+}
+
+/// The mean standard deviation the calibration gives the head's free angles, deg (None: none
+/// free).
+fn head_sd_deg(c: &Calibration) -> Option<f64> {
+    let sd: Vec<f64> = c
+        .free
+        .iter()
+        .filter(|f| f.name.starts_with("head.theta") || f.name.starts_with("head.alpha"))
+        .map(|f| f.std.to_degrees())
+        .collect();
+    (!sd.is_empty()).then(|| sd.iter().sum::<f64>() / sd.len() as f64)
 }
 
 /// Runs a scenario on its seed (`sc.seed`).

@@ -222,97 +222,12 @@ pub fn summarize(
         .rows
         .iter()
         .enumerate()
-        .map(|(i, r0)| {
-            let at = |f: &dyn Fn(&super::record::RowResult) -> f64| {
-                stat(&|r: &SeedReport| r.rows.get(i).map(f))
-            };
-            let ratio = r0.floor_ratio.is_some().then(|| {
-                stat(&|r: &SeedReport| r.rows.get(i).and_then(|x| x.floor_ratio.map(|f| f.ratio)))
-            });
-            let expected = r0.floor_ratio.is_some().then(|| {
-                stat(&|r: &SeedReport| {
-                    r.rows
-                        .get(i)
-                        .and_then(|x| x.floor_ratio.map(|f| f.expected))
-                })
-                .mean
-            });
-            RowSummary {
-                experiment: r0.experiment.clone(),
-                label: r0.label.clone(),
-                evaluated: r0.evaluated.clone(),
-                test: r0.test.clone(),
-                poses: at(&|x| x.poses as f64),
-                mean_error_mm: at(&|x| x.mean_error_mm),
-                floor_mm: at(&|x| x.floor_mm),
-                workspace_mm: at(&|x| x.workspace_mm),
-                workspace_floor_mm: at(&|x| x.workspace_floor_mm),
-                workspace_body_mm: at(&|x| x.workspace_body_mm),
-                length_error_mm: at(&|x| x.length_error_mm),
-                stereo_baseline_error: r0.stereo_baseline_error.is_some().then(|| {
-                    stat(&|r: &SeedReport| r.rows.get(i).and_then(|x| x.stereo_baseline_error))
-                }),
-                arm: r0.arm.clone(),
-                head_sd_deg: r0
-                    .head_sd_deg
-                    .is_some()
-                    .then(|| stat(&|r: &SeedReport| r.rows.get(i).and_then(|x| x.head_sd_deg))),
-                floor_ratio: ratio,
-                floor_ratio_expected: expected,
-                model_error_mm: r0
-                    .model_error_mm
-                    .is_some()
-                    .then(|| stat(&|r: &SeedReport| r.rows.get(i).and_then(|x| x.model_error_mm))),
-                paper_mm: r0.paper_mm,
-            }
-        })
+        .map(|(i, r0)| row_summary(&reports, i, r0))
         .collect();
     let detection = first
         .detection
         .keys()
-        .map(|k| {
-            let d = |f: &dyn Fn(&super::record::DetectionSummary) -> Option<f64>| {
-                stat(&|r: &SeedReport| r.detection.get(k).and_then(f))
-            };
-            let e = |f: &dyn Fn(&super::record::FinderErrors) -> f64| {
-                d(&|s: &super::record::DetectionSummary| s.errors.as_ref().map(f))
-            };
-            let mut not_found = BTreeMap::new();
-            for r in &reports {
-                if let Some(s) = r.detection.get(k) {
-                    for (why, n) in &s.not_found {
-                        *not_found.entry(why.clone()).or_default() += n;
-                    }
-                }
-            }
-            (
-                k.clone(),
-                FinderSummary {
-                    frames: d(&|s| Some(s.frames as f64)),
-                    found_fraction: d(&|s| Some(s.found as f64 / s.frames.max(1) as f64)),
-                    not_found,
-                    median_mm: e(&|x| x.median_mm),
-                    p95_mm: e(&|x| x.p95_mm),
-                    bias_along_mm: e(&|x| x.bias_along_mm),
-                    sd_along_mm: e(&|x| x.sd_along_mm),
-                    bias_across_mm: e(&|x| x.bias_across_mm),
-                    bound_ratio: e(&|x| x.bound_ratio),
-                    reported_ratio: e(&|x| x.reported_ratio),
-                    gross_fraction: e(&|x| x.gross_fraction),
-                    median_total_mm: e(&|x| x.median_total_mm),
-                    second_order_mm: e(&|x| x.second_order_mm),
-                    wrong_ball_fraction: first.detection[k]
-                        .errors
-                        .as_ref()
-                        .and_then(|x| x.wrong_ball_fraction)
-                        .map(|_| {
-                            d(&|s: &super::record::DetectionSummary| {
-                                s.errors.as_ref().and_then(|x| x.wrong_ball_fraction)
-                            })
-                        }),
-                },
-            )
-        })
+        .map(|k| (k.clone(), finder_summary(&reports, k)))
         .collect();
     let nees = first
         .experiments
@@ -365,6 +280,100 @@ pub fn summarize(
         checks: Vec::new(),
         wall_time_s,
         per_seed: reports,
+    }
+}
+
+/// Row `i` over the seeds (`r0` its first seed's).
+fn row_summary(reports: &[SeedReport], i: usize, r0: &super::record::RowResult) -> RowSummary {
+    let stat = |f: &dyn Fn(&SeedReport) -> Option<f64>| {
+        Stat::of(reports.iter().map(|r| f(r).unwrap_or(f64::NAN)))
+    };
+    let at =
+        |f: &dyn Fn(&super::record::RowResult) -> f64| stat(&|r: &SeedReport| r.rows.get(i).map(f));
+    let ratio = r0.floor_ratio.is_some().then(|| {
+        stat(&|r: &SeedReport| r.rows.get(i).and_then(|x| x.floor_ratio.map(|f| f.ratio)))
+    });
+    let expected = r0.floor_ratio.is_some().then(|| {
+        stat(&|r: &SeedReport| {
+            r.rows
+                .get(i)
+                .and_then(|x| x.floor_ratio.map(|f| f.expected))
+        })
+        .mean
+    });
+    RowSummary {
+        experiment: r0.experiment.clone(),
+        label: r0.label.clone(),
+        evaluated: r0.evaluated.clone(),
+        test: r0.test.clone(),
+        poses: at(&|x| x.poses as f64),
+        mean_error_mm: at(&|x| x.mean_error_mm),
+        floor_mm: at(&|x| x.floor_mm),
+        workspace_mm: at(&|x| x.workspace_mm),
+        workspace_floor_mm: at(&|x| x.workspace_floor_mm),
+        workspace_body_mm: at(&|x| x.workspace_body_mm),
+        length_error_mm: at(&|x| x.length_error_mm),
+        stereo_baseline_error: r0
+            .stereo_baseline_error
+            .is_some()
+            .then(|| stat(&|r: &SeedReport| r.rows.get(i).and_then(|x| x.stereo_baseline_error))),
+        arm: r0.arm.clone(),
+        head_sd_deg: r0
+            .head_sd_deg
+            .is_some()
+            .then(|| stat(&|r: &SeedReport| r.rows.get(i).and_then(|x| x.head_sd_deg))),
+        floor_ratio: ratio,
+        floor_ratio_expected: expected,
+        model_error_mm: r0
+            .model_error_mm
+            .is_some()
+            .then(|| stat(&|r: &SeedReport| r.rows.get(i).and_then(|x| x.model_error_mm))),
+        paper_mm: r0.paper_mm,
+    }
+}
+
+/// The BallFinder on dataset `k` over the seeds, its reasons for not finding counted over all.
+fn finder_summary(reports: &[SeedReport], k: &str) -> FinderSummary {
+    let stat = |f: &dyn Fn(&SeedReport) -> Option<f64>| {
+        Stat::of(reports.iter().map(|r| f(r).unwrap_or(f64::NAN)))
+    };
+    let d = |f: &dyn Fn(&super::record::DetectionSummary) -> Option<f64>| {
+        stat(&|r: &SeedReport| r.detection.get(k).and_then(f))
+    };
+    let e = |f: &dyn Fn(&super::record::FinderErrors) -> f64| {
+        d(&|s: &super::record::DetectionSummary| s.errors.as_ref().map(f))
+    };
+    let mut not_found = BTreeMap::new();
+    for r in reports {
+        if let Some(s) = r.detection.get(k) {
+            for (why, n) in &s.not_found {
+                *not_found.entry(why.clone()).or_default() += n;
+            }
+        }
+    }
+    FinderSummary {
+        frames: d(&|s| Some(s.frames as f64)),
+        found_fraction: d(&|s| Some(s.found as f64 / s.frames.max(1) as f64)),
+        not_found,
+        median_mm: e(&|x| x.median_mm),
+        p95_mm: e(&|x| x.p95_mm),
+        bias_along_mm: e(&|x| x.bias_along_mm),
+        sd_along_mm: e(&|x| x.sd_along_mm),
+        bias_across_mm: e(&|x| x.bias_across_mm),
+        bound_ratio: e(&|x| x.bound_ratio),
+        reported_ratio: e(&|x| x.reported_ratio),
+        gross_fraction: e(&|x| x.gross_fraction),
+        median_total_mm: e(&|x| x.median_total_mm),
+        second_order_mm: e(&|x| x.second_order_mm),
+        wrong_ball_fraction: reports[0].detection[k]
+            .errors
+            .as_ref()
+            .and_then(|x| x.wrong_ball_fraction)
+            .map(|_| {
+                d(&|s: &super::record::DetectionSummary| {
+                    s.errors.as_ref().and_then(|x| x.wrong_ball_fraction)
+                })
+            }),
     }
 }
 
