@@ -114,21 +114,7 @@ pub fn write_view<W: Write + Seek>(
     poses: &[ViewPose],
     out: W,
 ) -> Result<ViewSummary, ViewError> {
-    if sets.is_empty() {
-        return Err(ViewError::Empty("no parameter set"));
-    }
-    if poses.is_empty() {
-        return Err(ViewError::Empty("no pose"));
-    }
-    for s in sets {
-        let ok = !s.name.is_empty()
-            && s.name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
-        if !ok {
-            return Err(ViewError::BadName(s.name.to_string()));
-        }
-    }
+    check_view(sets, poses)?;
     let rig = &robot.rig;
     let prepared = sets
         .iter()
@@ -202,28 +188,9 @@ pub fn write_view<W: Write + Seek>(
             let err = (predicted - o.measured).norm();
             sq[k] += err * err;
             let ball = robot.fixture_radii.get(o.arm).copied().unwrap_or(0.02) * 2.0;
-            entities.push(json!({
-                "timestamp": stamp,
-                "frame_id": format!("{}/camera", s.name),
-                "id": format!("{}/target", s.name),
-                "frame_locked": true,
-                "metadata": [
-                    {"key": "pose", "value": o.id},
-                    {"key": "error_mm", "value": format!("{:.2}", err * 1e3)}
-                ],
-                "spheres": [sphere(&o.measured, ball, MEASURED_COLOUR, 0.6),
-                            sphere(&predicted, ball, colour, 0.6)],
-                "lines": [line_strip(vec![o.measured, predicted], colour, 0.003)],
-                "texts": [{
-                    "pose": pose_json(&(predicted + Vector3::new(0.0, -1.5 * ball, 0.0)),
-                                      &UnitQuaternion::identity()),
-                    "billboard": true,
-                    "font_size": 14.0,
-                    "scale_invariant": true,
-                    "color": colour_json(colour, 1.0),
-                    "text": format!("{} {}: {:.1} mm", s.name, o.id, err * 1e3)
-                }]
-            }));
+            entities.push(target_entity(
+                &stamp, s.name, o, &predicted, ball, colour, err,
+            ));
             entities.push(json!({
                 "timestamp": stamp,
                 "frame_id": "body",
@@ -258,6 +225,61 @@ pub fn write_view<W: Write + Seek>(
             .zip(&sq)
             .map(|(s, q)| (s.name.to_string(), (q / n).sqrt()))
             .collect(),
+    })
+}
+
+/// At least one set and one pose, each set's name fit for a topic.
+fn check_view(sets: &[ViewSet], poses: &[ViewPose]) -> Result<(), ViewError> {
+    if sets.is_empty() {
+        return Err(ViewError::Empty("no parameter set"));
+    }
+    if poses.is_empty() {
+        return Err(ViewError::Empty("no pose"));
+    }
+    for s in sets {
+        let ok = !s.name.is_empty()
+            && s.name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+        if !ok {
+            return Err(ViewError::BadName(s.name.to_string()));
+        }
+    }
+    Ok(())
+}
+
+/// One set's target at one pose, in the camera frame: the measured and the predicted ball, the
+/// line between them and its length as a label.
+fn target_entity(
+    stamp: &Value,
+    set: &str,
+    o: &Observation,
+    predicted: &Vector3<f64>,
+    ball: f64,
+    colour: [f64; 3],
+    err: f64,
+) -> Value {
+    json!({
+        "timestamp": stamp,
+        "frame_id": format!("{}/camera", set),
+        "id": format!("{}/target", set),
+        "frame_locked": true,
+        "metadata": [
+            {"key": "pose", "value": o.id},
+            {"key": "error_mm", "value": format!("{:.2}", err * 1e3)}
+        ],
+        "spheres": [sphere(&o.measured, ball, MEASURED_COLOUR, 0.6),
+                    sphere(predicted, ball, colour, 0.6)],
+        "lines": [line_strip(vec![o.measured, *predicted], colour, 0.003)],
+        "texts": [{
+            "pose": pose_json(&(predicted + Vector3::new(0.0, -1.5 * ball, 0.0)),
+                              &UnitQuaternion::identity()),
+            "billboard": true,
+            "font_size": 14.0,
+            "scale_invariant": true,
+            "color": colour_json(colour, 1.0),
+            "text": format!("{} {}: {:.1} mm", set, o.id, err * 1e3)
+        }]
     })
 }
 

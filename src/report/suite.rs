@@ -61,149 +61,20 @@ pub fn table(s: &ScenarioSummary) -> String {
         );
     }
     if !s.rows.is_empty() {
-        out.push_str(
-            "| Exp. | DH set | Train | Test | poses | mean error, cm | paper, cm | workspace error (truth), cm | floor (truth), cm | model error (est.), mm |\n\
-             |---|---|---|---|---|---|---|---|---|---|\n",
-        );
-        for r in &s.rows {
-            let train = match &r.evaluated {
-                Evaluated::Result { train, .. } => train.as_str(),
-                _ => "-",
-            };
-            let _ = writeln!(
-                out,
-                "| {} | {} | {} | {} | {:.0} | {} | {} | {} | {} | {} |",
-                r.experiment,
-                r.label,
-                train,
-                r.test,
-                r.poses.median,
-                cm(&r.mean_error_mm),
-                r.paper_mm
-                    .map(|p| format!("{:.2}", p / 10.0))
-                    .unwrap_or_else(|| "-".into()),
-                cm(&r.workspace_mm),
-                cm(&r.floor_mm),
-                r.model_error_mm
-                    .as_ref()
-                    .map(|m| m.show(1.0, 1))
-                    .unwrap_or_else(|| "-".into()),
-            );
-        }
-        out.push_str(
-            "\nmean error: measured minus predicted ball (the paper's metric); workspace error: the \
-             predicted ball against the true one on held-out poses; floor: the true parameters' mean \
-             error on the same measurements; model error: the level of the errors the kinematic model \
-             does not describe, per axis, that the calibration estimated with its parameters.\n",
-        );
+        rows_table(s, &mut out);
     }
     if s.rows.iter().any(|r| r.stereo_baseline_error.is_some()) {
-        out.push_str(
-            "\nThe stereo head in the loop, against the truth:\n\n\
-             | Exp. | DH set | workspace error (camera frame), cm | workspace error (body frame), cm | DH length error (RMS), mm | stereo baseline error (est.), % |\n\
-             |---|---|---|---|---|---|\n",
-        );
-        for r in &s.rows {
-            let _ = writeln!(
-                out,
-                "| {} | {} | {} | {} | {} | {} |",
-                r.experiment,
-                r.label,
-                cm(&r.workspace_mm),
-                cm(&r.workspace_body_mm),
-                r.length_error_mm.show(1.0, 2),
-                r.stereo_baseline_error
-                    .as_ref()
-                    .map(|m| m.show(100.0, 2))
-                    .unwrap_or_else(|| "-".into()),
-            );
-        }
-        out.push_str(
-            "\nbody frame: the arm chain's ball against the true ball in the body frame (an error the arm and \
-             the head share does not cancel there); DH length error: every non-zero d and a against the truth.\n",
-        );
+        stereo_table(s, &mut out);
     }
     if s.rows.iter().any(|r| r.arm.is_some()) {
-        out.push_str(
-            "\nSeveral chains, each arm on its own held-out poses, against the truth:\n\n\
-             | Exp. | DH set | arm | workspace error (truth), cm | workspace floor (truth), cm | neck's free angles' sd (est.), deg |\n\
-             |---|---|---|---|---|---|\n",
-        );
-        for r in s.rows.iter().filter(|r| r.arm.is_some()) {
-            let _ = writeln!(
-                out,
-                "| {} | {} | {} | {} | {} | {} |",
-                r.experiment,
-                r.label,
-                r.arm.as_deref().unwrap_or("-"),
-                cm(&r.workspace_mm),
-                cm(&r.workspace_floor_mm),
-                r.head_sd_deg
-                    .as_ref()
-                    .map(|m| m.show(1.0, 4))
-                    .unwrap_or_else(|| "-".into()),
-            );
-        }
-        out.push_str(
-            "\nworkspace floor: the true parameters on the same poses (joint noise, compliance and grasp only); \
-             neck sd: the mean standard deviation the calibration gives the head's free angles, the certainty \
-             of the parameters the arms share.\n",
-        );
+        arms_table(s, &mut out);
     }
     if let Some(sw) = &s.sweep {
         out.push('\n');
         out.push_str(&sweep_table(sw.title.as_deref().unwrap_or("Table 6"), sw));
     }
     if !s.detection.is_empty() {
-        out.push_str("\nBallFinder against the truth (medians over seeds):\n\n");
-        out.push_str(
-            "| dataset | found | median error, mm | p95, mm | bias along / across the ray, mm | x bound | gross | wrong ball | median vs the true centre, mm | not found (all seeds) |\n\
-             |---|---|---|---|---|---|---|---|---|---|\n",
-        );
-        for (name, d) in &s.detection {
-            let missed = if d.not_found.is_empty() {
-                "-".to_string()
-            } else {
-                d.not_found
-                    .iter()
-                    .map(|(k, v)| format!("{v}: {k}"))
-                    .collect::<Vec<_>>()
-                    .join("; ")
-            };
-            let _ = writeln!(
-                out,
-                "| {name} | {:.1} % | {} | {} | {} / {:.3} | {} | {} | {} | {} | {missed} |",
-                d.found_fraction.median * 100.0,
-                d.median_mm.show(1.0, 3),
-                d.p95_mm.show(1.0, 3),
-                d.bias_along_mm.show(1.0, 3),
-                d.bias_across_mm.median,
-                if d.bound_ratio.median.is_finite() {
-                    d.bound_ratio.show(1.0, 2)
-                } else {
-                    "-".into()
-                },
-                if d.gross_fraction.mean.is_finite() {
-                    format!("{:.1} %", d.gross_fraction.mean * 100.0)
-                } else {
-                    "-".into()
-                },
-                d.wrong_ball_fraction
-                    .as_ref()
-                    .map(|w| format!("{:.1} %", w.mean * 100.0))
-                    .unwrap_or_else(|| "-".into()),
-                d.median_total_mm.show(1.0, 2),
-            );
-        }
-        out.push_str(
-            "\nErrors are against the ball as the depth map shows it (the true ball seen through the \
-             stereo head's own calibration error; robust: medians over frames); x bound: over the \
-             covariance a known-radius fit attains under the world's true noise (1 = at the bound); \
-             gross: more than 10 of its standard deviations off (both - for the rendered head, whose noise \
-             has no closed form); wrong ball: nearer a distractor than \
-             the fixture (both means over seeds); the last but one column against the true centre, the \
-             stereo head's error included.\n",
-        );
+        finder_table(s, &mut out);
     }
     if !s.nees.is_empty() {
         out.push('\n');
@@ -219,6 +90,155 @@ pub fn table(s: &ScenarioSummary) -> String {
     out.push('\n');
     out.push_str(&checks_table(&s.checks));
     out
+}
+
+/// The rows: each experiment's rows as the paper prints them, with the truth beside.
+fn rows_table(s: &ScenarioSummary, out: &mut String) {
+    out.push_str(
+        "| Exp. | DH set | Train | Test | poses | mean error, cm | paper, cm | workspace error (truth), cm | floor (truth), cm | model error (est.), mm |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in &s.rows {
+        let train = match &r.evaluated {
+            Evaluated::Result { train, .. } => train.as_str(),
+            _ => "-",
+        };
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {} | {:.0} | {} | {} | {} | {} | {} |",
+            r.experiment,
+            r.label,
+            train,
+            r.test,
+            r.poses.median,
+            cm(&r.mean_error_mm),
+            r.paper_mm
+                .map(|p| format!("{:.2}", p / 10.0))
+                .unwrap_or_else(|| "-".into()),
+            cm(&r.workspace_mm),
+            cm(&r.floor_mm),
+            r.model_error_mm
+                .as_ref()
+                .map(|m| m.show(1.0, 1))
+                .unwrap_or_else(|| "-".into()),
+        );
+    }
+    out.push_str(
+        "\nmean error: measured minus predicted ball (the paper's metric); workspace error: the \
+         predicted ball against the true one on held-out poses; floor: the true parameters' mean \
+         error on the same measurements; model error: the level of the errors the kinematic model \
+         does not describe, per axis, that the calibration estimated with its parameters.\n",
+    );
+}
+
+/// The stereo head in the loop: each row's errors in the camera and body frames.
+fn stereo_table(s: &ScenarioSummary, out: &mut String) {
+    out.push_str(
+        "\nThe stereo head in the loop, against the truth:\n\n\
+         | Exp. | DH set | workspace error (camera frame), cm | workspace error (body frame), cm | DH length error (RMS), mm | stereo baseline error (est.), % |\n\
+         |---|---|---|---|---|---|\n",
+    );
+    for r in &s.rows {
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {} | {} | {} |",
+            r.experiment,
+            r.label,
+            cm(&r.workspace_mm),
+            cm(&r.workspace_body_mm),
+            r.length_error_mm.show(1.0, 2),
+            r.stereo_baseline_error
+                .as_ref()
+                .map(|m| m.show(100.0, 2))
+                .unwrap_or_else(|| "-".into()),
+        );
+    }
+    out.push_str(
+        "\nbody frame: the arm chain's ball against the true ball in the body frame (an error the arm and \
+         the head share does not cancel there); DH length error: every non-zero d and a against the truth.\n",
+    );
+}
+
+/// Several chains: each arm on its own held-out poses.
+fn arms_table(s: &ScenarioSummary, out: &mut String) {
+    out.push_str(
+        "\nSeveral chains, each arm on its own held-out poses, against the truth:\n\n\
+         | Exp. | DH set | arm | workspace error (truth), cm | workspace floor (truth), cm | neck's free angles' sd (est.), deg |\n\
+         |---|---|---|---|---|---|\n",
+    );
+    for r in s.rows.iter().filter(|r| r.arm.is_some()) {
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {} | {} | {} |",
+            r.experiment,
+            r.label,
+            r.arm.as_deref().unwrap_or("-"),
+            cm(&r.workspace_mm),
+            cm(&r.workspace_floor_mm),
+            r.head_sd_deg
+                .as_ref()
+                .map(|m| m.show(1.0, 4))
+                .unwrap_or_else(|| "-".into()),
+        );
+    }
+    out.push_str(
+        "\nworkspace floor: the true parameters on the same poses (joint noise, compliance and grasp only); \
+         neck sd: the mean standard deviation the calibration gives the head's free angles, the certainty \
+         of the parameters the arms share.\n",
+    );
+}
+
+/// The BallFinder against the truth, per dataset.
+fn finder_table(s: &ScenarioSummary, out: &mut String) {
+    out.push_str("\nBallFinder against the truth (medians over seeds):\n\n");
+    out.push_str(
+        "| dataset | found | median error, mm | p95, mm | bias along / across the ray, mm | x bound | gross | wrong ball | median vs the true centre, mm | not found (all seeds) |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for (name, d) in &s.detection {
+        let missed = if d.not_found.is_empty() {
+            "-".to_string()
+        } else {
+            d.not_found
+                .iter()
+                .map(|(k, v)| format!("{v}: {k}"))
+                .collect::<Vec<_>>()
+                .join("; ")
+        };
+        let _ = writeln!(
+            out,
+            "| {name} | {:.1} % | {} | {} | {} / {:.3} | {} | {} | {} | {} | {missed} |",
+            d.found_fraction.median * 100.0,
+            d.median_mm.show(1.0, 3),
+            d.p95_mm.show(1.0, 3),
+            d.bias_along_mm.show(1.0, 3),
+            d.bias_across_mm.median,
+            if d.bound_ratio.median.is_finite() {
+                d.bound_ratio.show(1.0, 2)
+            } else {
+                "-".into()
+            },
+            if d.gross_fraction.mean.is_finite() {
+                format!("{:.1} %", d.gross_fraction.mean * 100.0)
+            } else {
+                "-".into()
+            },
+            d.wrong_ball_fraction
+                .as_ref()
+                .map(|w| format!("{:.1} %", w.mean * 100.0))
+                .unwrap_or_else(|| "-".into()),
+            d.median_total_mm.show(1.0, 2),
+        );
+    }
+    out.push_str(
+        "\nErrors are against the ball as the depth map shows it (the true ball seen through the \
+         stereo head's own calibration error; robust: medians over frames); x bound: over the \
+         covariance a known-radius fit attains under the world's true noise (1 = at the bound); \
+         gross: more than 10 of its standard deviations off (both - for the rendered head, whose noise \
+         has no closed form); wrong ball: nearer a distractor than \
+         the fixture (both means over seeds); the last but one column against the true centre, the \
+         stereo head's error included.\n",
+    );
 }
 
 /// The checks: every paper and theory check in full, the regression checks as a count with every
