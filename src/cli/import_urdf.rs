@@ -76,6 +76,71 @@ pub struct ImportUrdfArgs {
 
 /// Runs `handeye import-urdf`.
 pub fn run(args: ImportUrdfArgs) -> CliResult {
+    let (spec, stereo, camera) = parse_spec(&args)?;
+    let (mut v, worst) = import_urdf_checked(&args.urdf, &spec)?;
+    if let Some(st) = &stereo {
+        let (w, h) = (st[4], st[5]);
+        if !(w >= 1.0 && h >= 1.0 && w.fract() == 0.0 && h.fract() == 0.0) {
+            return Err(anyhow::Error::msg(format!(
+                "--stereo: the image size {w} x {h} must be whole pixels"
+            )));
+        }
+        let mut s = serde_json::json!({
+            "width": w as u32, "height": h as u32,
+            "fx": st[0], "fy": st[1], "cx": st[2], "cy": st[3], "baseline": st[6],
+            "rationale": "From import-urdf --stereo.",
+        });
+        if let Some(win) = st.get(7) {
+            s["matcher_window_px"] = (*win).into();
+        }
+        v["stereo"] = s;
+    }
+    if let Some(c) = &camera {
+        v["head"]["mount"] = serde_json::json!({
+            "xyz": [c[0], c[1], c[2]], "rpy": [c[3], c[4], c[5]],
+            "rationale": "The fixed camera's optical frame in the base link, from import-urdf --camera-xyz-rpy.",
+        });
+    }
+    // The URDF as the robot file will name it: relative to the file's own directory.
+    let dir = args.out.parent().unwrap_or(std::path::Path::new(""));
+    if let Some(d) = dir.to_str().filter(|d| !d.is_empty()) {
+        std::fs::create_dir_all(d)
+            .map_err(|e| anyhow::Error::msg(format!("cannot create {d}: {e}")))?;
+    }
+    v["urdf"]["file"] = handeye::io::relative_to(&args.urdf, dir)
+        .display()
+        .to_string()
+        .into();
+    let mut text = serde_json::to_string_pretty(&v)?;
+    text.push('\n');
+    // The file must load as a robot before anything is written.
+    let robot = Robot::from_json(&text, &args.out.display().to_string())?;
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| anyhow::Error::msg(format!("cannot create {}: {e}", dir.display())))?;
+    }
+    write_atomic(&args.out, text.as_bytes())?;
+    let arms = chains_summary(&robot);
+    emit(&format!(
+        "wrote {}: {arms}, head {} joint(s){}\nchecked against the URDF's own chain on 50 configurations within the limits: largest difference {worst:.1e} m (at most {:.0e})\n",
+        args.out.display(),
+        robot.rig.joints(handeye::robot::ChainId::Head).len(),
+        if robot.rig.joints(handeye::robot::ChainId::Head).is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", joint_names(&robot, handeye::robot::ChainId::Head))
+        },
+        handeye::robot::urdf_import::FK_TOLERANCE_M,
+    ))?;
+    warn_about_defaults(&args, &robot, camera.is_some());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The conversion's spec, and the `--stereo` and `--camera-xyz-rpy` numbers as given.
+type Parsed = (UrdfSpec, Option<Vec<f64>>, Option<Vec<f64>>);
+
+/// The conversion's spec from the flags, with the `--stereo` and `--camera-xyz-rpy` numbers.
+fn parse_spec(args: &ImportUrdfArgs) -> Result<Parsed, anyhow::Error> {
     let numbers = |flag: &str, text: &str, counts: &[usize], what: &str| {
         text.split(',')
             .map(|v| v.trim().parse::<f64>())
@@ -149,58 +214,23 @@ pub fn run(args: ImportUrdfArgs) -> CliResult {
         name: args.name.clone(),
         torso_tip: args.torso_tip.clone(),
     };
-    let (mut v, worst) = import_urdf_checked(&args.urdf, &spec)?;
-    if let Some(st) = &stereo {
-        let (w, h) = (st[4], st[5]);
-        if !(w >= 1.0 && h >= 1.0 && w.fract() == 0.0 && h.fract() == 0.0) {
-            return Err(anyhow::Error::msg(format!(
-                "--stereo: the image size {w} x {h} must be whole pixels"
-            )));
-        }
-        let mut s = serde_json::json!({
-            "width": w as u32, "height": h as u32,
-            "fx": st[0], "fy": st[1], "cx": st[2], "cy": st[3], "baseline": st[6],
-            "rationale": "From import-urdf --stereo.",
-        });
-        if let Some(win) = st.get(7) {
-            s["matcher_window_px"] = (*win).into();
-        }
-        v["stereo"] = s;
-    }
-    if let Some(c) = &camera {
-        v["head"]["mount"] = serde_json::json!({
-            "xyz": [c[0], c[1], c[2]], "rpy": [c[3], c[4], c[5]],
-            "rationale": "The fixed camera's optical frame in the base link, from import-urdf --camera-xyz-rpy.",
-        });
-    }
-    // The URDF as the robot file will name it: relative to the file's own directory.
-    let dir = args.out.parent().unwrap_or(std::path::Path::new(""));
-    if let Some(d) = dir.to_str().filter(|d| !d.is_empty()) {
-        std::fs::create_dir_all(d)
-            .map_err(|e| anyhow::Error::msg(format!("cannot create {d}: {e}")))?;
-    }
-    v["urdf"]["file"] = handeye::io::relative_to(&args.urdf, dir)
-        .display()
-        .to_string()
-        .into();
-    let mut text = serde_json::to_string_pretty(&v)?;
-    text.push('\n');
-    // The file must load as a robot before anything is written.
-    let robot = Robot::from_json(&text, &args.out.display().to_string())?;
-    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| anyhow::Error::msg(format!("cannot create {}: {e}", dir.display())))?;
-    }
-    write_atomic(&args.out, text.as_bytes())?;
-    let names = |c| {
-        robot
-            .rig
-            .joints(c)
-            .iter()
-            .map(|j| j.name.clone())
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
+    Ok((spec, stereo, camera))
+}
+
+/// A chain's joint names, comma-separated.
+fn joint_names(robot: &Robot, c: handeye::robot::ChainId) -> String {
+    robot
+        .rig
+        .joints(c)
+        .iter()
+        .map(|j| j.name.clone())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// The arms (and the torso, and what it carries) in words.
+fn chains_summary(robot: &Robot) -> String {
+    let names = |c| joint_names(robot, c);
     let arms = (0..robot.rig.n_arms())
         .map(|k| {
             let c = handeye::robot::ChainId::Arm(k);
@@ -215,7 +245,7 @@ pub fn run(args: ImportUrdfArgs) -> CliResult {
         .join("; ");
     let rig = &robot.rig;
     let torso = handeye::robot::ChainId::Torso;
-    let arms = if rig.joints(torso).is_empty() {
+    if rig.joints(torso).is_empty() {
         arms
     } else {
         format!(
@@ -229,18 +259,11 @@ pub fn run(args: ImportUrdfArgs) -> CliResult {
                 .collect::<Vec<_>>()
                 .join(", ")
         )
-    };
-    emit(&format!(
-        "wrote {}: {arms}, head {} joint(s){}\nchecked against the URDF's own chain on 50 configurations within the limits: largest difference {worst:.1e} m (at most {:.0e})\n",
-        args.out.display(),
-        robot.rig.joints(handeye::robot::ChainId::Head).len(),
-        if robot.rig.joints(handeye::robot::ChainId::Head).is_empty() {
-            String::new()
-        } else {
-            format!(" ({})", names(handeye::robot::ChainId::Head))
-        },
-        handeye::robot::urdf_import::FK_TOLERANCE_M,
-    ))?;
+    }
+}
+
+/// What the user left to the defaults, and what the file lacks for the commands that need it.
+fn warn_about_defaults(args: &ImportUrdfArgs, robot: &Robot, camera_given: bool) {
     if args.radius.is_none() {
         eprintln!(
             "warning: no --radius: the ball's radius is Robonaut's {DEFAULT_RADIUS_M} m; give your fixture's (fixture.radius in the file)"
@@ -256,10 +279,9 @@ pub fn run(args: ImportUrdfArgs) -> CliResult {
             "note: no stereo head in the file: calibrate and fk need none, but plan, simulate and detect do; give --stereo FX,FY,CX,CY,W,H,BASELINE[,WINDOW]"
         );
     }
-    if args.head_base.is_none() && camera.is_none() {
+    if args.head_base.is_none() && !camera_given {
         eprintln!(
             "note: no head chain and no --camera-xyz-rpy: the camera is at the base link's origin; give its pose, or calibrate it (calibrate --camera-mount)"
         );
     }
-    Ok(ExitCode::SUCCESS)
 }

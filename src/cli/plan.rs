@@ -263,45 +263,7 @@ pub fn run(args: PlanArgs) -> CliResult {
             handeye::robot::ADD_STEREO
         ))
     })?;
-    let (cands, rejected) = match &args.from {
-        Some(f) => {
-            let all = read_candidates(&robot, f, args.deg)?;
-            let mut scene = if args.no_geometry_checks {
-                None
-            } else {
-                Some(
-                    handeye::sim::scene::Scene::new(&robot, &start, &Default::default())
-                        .map_err(anyhow::Error::msg)?,
-                )
-            };
-            let n = all.len();
-            let kept: Vec<Candidate> = all
-                .into_iter()
-                .filter(|c| {
-                    handeye::plan::reject(
-                        &robot,
-                        &start,
-                        &c.q_arm,
-                        &c.q_head,
-                        &pose,
-                        &stereo,
-                        scene.as_mut(),
-                    )
-                    .is_none()
-                })
-                .collect();
-            let r = n - kept.len();
-            (kept, r)
-        }
-        None => sample_candidates(
-            &robot,
-            &start,
-            args.candidates,
-            args.seed,
-            &pose,
-            !args.no_geometry_checks,
-        )?,
-    };
+    let (cands, rejected) = candidates(&args, &robot, &start, &pose, &stereo)?;
     let measurement = measurement_model(&args, &robot, &start)?;
     let opts = PlanOptions {
         selection,
@@ -318,32 +280,7 @@ pub fn run(args: PlanArgs) -> CliResult {
     let t0 = std::time::Instant::now();
     let p = plan(&robot, &start, &cands, &opts)?;
     let plan_s = t0.elapsed().as_secs_f64();
-    let names = joint_names(&robot);
-    let mut csv = format!(
-        "id,{}\n",
-        names
-            .iter()
-            .map(|(_, n, _)| n.as_str())
-            .collect::<Vec<_>>()
-            .join(",")
-    );
-    for (k, &i) in p.chosen.iter().enumerate() {
-        let c = &cands[i];
-        let vals: Vec<String> = c
-            .q_arm
-            .iter()
-            .chain(&c.q_head)
-            .zip(&names)
-            .map(|(v, (_, _, kind))| {
-                if args.deg && *kind == JointKind::Revolute {
-                    format!("{:.6}", v.to_degrees())
-                } else {
-                    format!("{v:.8}")
-                }
-            })
-            .collect();
-        csv.push_str(&format!("{k:04},{}\n", vals.join(",")));
-    }
+    let csv = plan_csv(&robot, &cands, &p.chosen, args.deg);
     if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)
             .map_err(|e| anyhow::Error::msg(format!("cannot create {}: {e}", dir.display())))?;
@@ -387,4 +324,87 @@ pub fn run(args: PlanArgs) -> CliResult {
         ))?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The candidate poses and how many the start model rejected: `--from`'s, checked as a sampled
+/// one is (in view, within limits, and unless `--no-geometry-checks` free of collisions), or
+/// `--candidates` sampled.
+fn candidates(
+    args: &PlanArgs,
+    robot: &Robot,
+    start: &handeye::robot::Params,
+    pose: &PoseOptions,
+    stereo: &handeye::robot::Stereo,
+) -> Result<(Vec<Candidate>, usize), anyhow::Error> {
+    Ok(match &args.from {
+        Some(f) => {
+            let all = read_candidates(robot, f, args.deg)?;
+            let mut scene = if args.no_geometry_checks {
+                None
+            } else {
+                Some(
+                    handeye::sim::scene::Scene::new(robot, start, &Default::default())
+                        .map_err(anyhow::Error::msg)?,
+                )
+            };
+            let n = all.len();
+            let kept: Vec<Candidate> = all
+                .into_iter()
+                .filter(|c| {
+                    handeye::plan::reject(
+                        robot,
+                        start,
+                        &c.q_arm,
+                        &c.q_head,
+                        pose,
+                        stereo,
+                        scene.as_mut(),
+                    )
+                    .is_none()
+                })
+                .collect();
+            let r = n - kept.len();
+            (kept, r)
+        }
+        None => sample_candidates(
+            robot,
+            start,
+            args.candidates,
+            args.seed,
+            pose,
+            !args.no_geometry_checks,
+        )?,
+    })
+}
+
+/// The chosen poses as the plan CSV: `id` and every joint reading, revolute joints in degrees
+/// with `deg`.
+fn plan_csv(robot: &Robot, cands: &[Candidate], chosen: &[usize], deg: bool) -> String {
+    let names = joint_names(robot);
+    let mut csv = format!(
+        "id,{}\n",
+        names
+            .iter()
+            .map(|(_, n, _)| n.as_str())
+            .collect::<Vec<_>>()
+            .join(",")
+    );
+    for (k, &i) in chosen.iter().enumerate() {
+        let c = &cands[i];
+        let vals: Vec<String> = c
+            .q_arm
+            .iter()
+            .chain(&c.q_head)
+            .zip(&names)
+            .map(|(v, (_, _, kind))| {
+                if deg && *kind == JointKind::Revolute {
+                    format!("{:.6}", v.to_degrees())
+                } else {
+                    format!("{v:.8}")
+                }
+            })
+            .collect();
+        csv.push_str(&format!("{k:04},{}\n", vals.join(",")));
+    }
+    csv
 }

@@ -4,10 +4,10 @@
 use super::calibrate::{rotation_weight, selection_of, ModeArg};
 use super::data::{load_observations, start_params};
 use super::{emit, CliResult};
-use handeye::calib::sessions::{calibrate_sessions, PerSession, Session};
-use handeye::calib::{CalibOptions, Extras, Weighting};
+use handeye::calib::sessions::{calibrate_sessions, PerSession, Session, SessionsCalibration};
+use handeye::calib::{CalibOptions, Extras, Observation, Weighting};
 use handeye::io::write_atomic;
-use handeye::robot::Robot;
+use handeye::robot::{Params, Robot};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -83,39 +83,7 @@ pub fn run(args: SessionsArgs) -> CliResult {
     if !(args.sigma_mm.is_finite() && args.sigma_mm > 0.0) {
         return Err(anyhow::Error::msg("--sigma-mm must be a positive number"));
     }
-    let mut names = Vec::new();
-    let mut data = Vec::new();
-    for path in &args.data {
-        let name = path
-            .file_stem()
-            .map(|s| s.to_string_lossy().to_string())
-            .unwrap_or_else(|| path.display().to_string());
-        if name == "sessions" {
-            return Err(anyhow::Error::msg(format!(
-                "{}: a session cannot be named `sessions` (its result would be --out-dir's \
-                 sessions.json): rename the file",
-                path.display()
-            )));
-        }
-        if names.contains(&name) {
-            return Err(anyhow::Error::msg(format!(
-                "{}: two sessions are named `{name}` (sessions are named by their file's stem)",
-                path.display()
-            )));
-        }
-        let (obs, skipped) = load_observations(&robot, path, args.deg, &start)?;
-        if !skipped.is_empty() {
-            eprintln!(
-                "{}: {} pose(s) skipped ({}: {})",
-                path.display(),
-                skipped.len(),
-                skipped[0].id,
-                skipped[0].reason
-            );
-        }
-        names.push(name);
-        data.push(obs);
-    }
+    let (names, data) = load_sessions(&robot, &args, &start)?;
     let rotations = !args.positions_only && data.iter().flatten().any(|o| o.rotation.is_some());
     let selection = selection_of(
         args.mode,
@@ -149,6 +117,81 @@ pub fn run(args: SessionsArgs) -> CliResult {
         })
         .collect();
     let cal = calibrate_sessions(&robot, &start, &sessions, &per, &opts)?;
+    let text = report(&robot, &start_name, &cal);
+    emit(&text)?;
+    if let Some(dir) = &args.out_dir {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| anyhow::Error::msg(format!("cannot create {}: {e}", dir.display())))?;
+        for s in &cal.sessions {
+            let json = serde_json::json!({
+                "format": "handeye-calibration/1",
+                "robot": robot.rig.name(),
+                "units": "SI: metres and radians",
+                "session": s.name,
+                "sessions": names,
+                "converged": cal.converged,
+                "params": s.params,
+            });
+            let p = dir.join(format!("{}.json", s.name));
+            write_atomic(&p, (serde_json::to_string_pretty(&json)? + "\n").as_bytes())?;
+        }
+        let p = dir.join("sessions.json");
+        write_atomic(&p, (serde_json::to_string_pretty(&cal)? + "\n").as_bytes())?;
+        eprintln!(
+            "wrote {} and one SESSION.json per session in {}",
+            p.display(),
+            dir.display()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Each `--data` file's usable observations, named by the file's stem (once each, never
+/// `sessions`); a file's skipped poses are said on stderr.
+fn load_sessions(
+    robot: &Robot,
+    args: &SessionsArgs,
+    start: &Params,
+) -> Result<(Vec<String>, Vec<Vec<Observation>>), anyhow::Error> {
+    let mut names = Vec::new();
+    let mut data = Vec::new();
+    for path in &args.data {
+        let name = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().to_string())
+            .unwrap_or_else(|| path.display().to_string());
+        if name == "sessions" {
+            return Err(anyhow::Error::msg(format!(
+                "{}: a session cannot be named `sessions` (its result would be --out-dir's \
+                 sessions.json): rename the file",
+                path.display()
+            )));
+        }
+        if names.contains(&name) {
+            return Err(anyhow::Error::msg(format!(
+                "{}: two sessions are named `{name}` (sessions are named by their file's stem)",
+                path.display()
+            )));
+        }
+        let (obs, skipped) = load_observations(robot, path, args.deg, start)?;
+        if !skipped.is_empty() {
+            eprintln!(
+                "{}: {} pose(s) skipped ({}: {})",
+                path.display(),
+                skipped.len(),
+                skipped[0].id,
+                skipped[0].reason
+            );
+        }
+        names.push(name);
+        data.push(obs);
+    }
+    Ok((names, data))
+}
+
+/// The calibration in words: per session the RMS before and after, every estimate with its
+/// uncertainty in mm or deg, the gauges fixed, the warnings.
+fn report(robot: &Robot, start_name: &str, cal: &SessionsCalibration) -> String {
     let mut text = format!(
         "{} sessions of {} from `{start_name}`: {} variables ({} shared, {} per session) on {} rows; {} after {} iterations{}\n\n",
         cal.sessions.len(),
@@ -173,7 +216,7 @@ pub fn run(args: SessionsArgs) -> CliResult {
     }
     let unit = |name: &str, v: f64| {
         // A frame's rotation vector (`camera.rx`) is an angle; else the slot's own kind.
-        let angle = handeye::calib::free::name_slots(&robot, name)
+        let angle = handeye::calib::free::name_slots(robot, name)
             .first()
             .is_some_and(|&k| robot.rig.layout()[k].kind == handeye::robot::ParamKind::Angle);
         if angle {
@@ -202,30 +245,5 @@ pub fn run(args: SessionsArgs) -> CliResult {
     for w in &cal.warnings {
         text += &format!("note: {w}\n");
     }
-    emit(&text)?;
-    if let Some(dir) = &args.out_dir {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| anyhow::Error::msg(format!("cannot create {}: {e}", dir.display())))?;
-        for s in &cal.sessions {
-            let json = serde_json::json!({
-                "format": "handeye-calibration/1",
-                "robot": robot.rig.name(),
-                "units": "SI: metres and radians",
-                "session": s.name,
-                "sessions": names,
-                "converged": cal.converged,
-                "params": s.params,
-            });
-            let p = dir.join(format!("{}.json", s.name));
-            write_atomic(&p, (serde_json::to_string_pretty(&json)? + "\n").as_bytes())?;
-        }
-        let p = dir.join("sessions.json");
-        write_atomic(&p, (serde_json::to_string_pretty(&cal)? + "\n").as_bytes())?;
-        eprintln!(
-            "wrote {} and one SESSION.json per session in {}",
-            p.display(),
-            dir.display()
-        );
-    }
-    Ok(ExitCode::SUCCESS)
+    text
 }
