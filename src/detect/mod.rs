@@ -651,6 +651,40 @@ pub fn explain(
     })
 }
 
+/// The paper's answer: the best cell's centre whatever else voted (a distant rival with almost as
+/// many votes only marks the detection weak).
+fn paper_answer(
+    acc: &hough::Accumulator,
+    inliers: usize,
+    radius: f64,
+    cfg: &FinderConfig,
+) -> Detection {
+    let Some(peak) = acc.peak(radius, cfg.ambiguity_ratio) else {
+        return Detection::not_found(NotFound::NoVotes, 0.0, None);
+    };
+    // The paper's BallFinder takes the best cell whatever else voted: a distant rival with
+    // almost as many votes only marks the detection weak.
+    Detection::Found {
+        ball: Ball {
+            center: peak.cell_center,
+            covariance: None,
+            inliers,
+            rms: f64::NAN,
+            radius: None,
+            quality: if peak.ambiguous {
+                Quality::Weak
+            } else {
+                Quality::Good
+            },
+        },
+        evidence: Evidence {
+            votes: peak.votes,
+            peak: Some(peak.cell_center),
+            slice: Some(acc.slice_at(&peak.cell)),
+        },
+    }
+}
+
 /// Finds the ball of radius `radius` (m) in `map`, seeded at `seed` (camera frame, m).
 pub fn find_ball(
     map: &DepthMap,
@@ -685,30 +719,7 @@ pub fn find_ball(
         Preset::Default => hough::vote_directed(&pts, &kept, map, k, seed, radius, stride, cfg),
     };
     if cfg.preset == Preset::Paper {
-        let Some(peak) = acc.peak(radius, cfg.ambiguity_ratio) else {
-            return Ok(Detection::not_found(NotFound::NoVotes, 0.0, None));
-        };
-        // The paper's BallFinder takes the best cell whatever else voted: a distant rival with
-        // almost as many votes only marks the detection weak.
-        return Ok(Detection::Found {
-            ball: Ball {
-                center: peak.cell_center,
-                covariance: None,
-                inliers: kept.len(),
-                rms: f64::NAN,
-                radius: None,
-                quality: if peak.ambiguous {
-                    Quality::Weak
-                } else {
-                    Quality::Good
-                },
-            },
-            evidence: Evidence {
-                votes: peak.votes,
-                peak: Some(peak.cell_center),
-                slice: Some(acc.slice_at(&peak.cell)),
-            },
-        });
+        return Ok(paper_answer(&acc, kept.len(), radius, cfg));
     }
     let Candidates { fits, peaks } = match candidate_fits(map, k, radius, &acc, expected, cfg) {
         Ok(x) => x,
