@@ -119,45 +119,10 @@ pub fn write_datasets(
             );
         }
         let rig = &sc.robot.rig;
-        let several = rig.n_arms() > 1;
         let poses: Vec<PoseRecord> = ds
             .frames
             .iter()
-            .map(|f| {
-                let (png, tiff) = match written.get(&std::sync::Arc::as_ptr(f)) {
-                    Some((p, t)) => (
-                        Some(relative(&dir, &out.join(p))),
-                        Some(relative(&dir, &out.join(t))),
-                    ),
-                    None => (None, None),
-                };
-                PoseRecord {
-                    id: f.pose.id.clone(),
-                    q_arms: if several {
-                        f.pose
-                            .arms
-                            .iter()
-                            .enumerate()
-                            .map(|(k, a)| {
-                                (
-                                    rig.chain_name(crate::robot::ChainId::Arm(k)).to_string(),
-                                    a.reading.clone(),
-                                )
-                            })
-                            .collect()
-                    } else {
-                        Default::default()
-                    },
-                    q_arm: if several {
-                        Vec::new()
-                    } else {
-                        f.pose.reading_arm().to_vec()
-                    },
-                    q_head: f.pose.reading_head.clone(),
-                    depth_png: png,
-                    depth_tiff: tiff,
-                }
-            })
+            .map(|f| pose_record(rig, f, &written, &dir, out))
             .collect();
         let index = DatasetIndex {
             format: DATASET_FORMAT.into(),
@@ -180,47 +145,103 @@ pub fn write_datasets(
         }
         .save()
         .map_err(io)?;
-        let truth = &sc.days[&ds.day];
-        let tf = TruthFile {
-            format: TRUTH_FORMAT,
-            units: "SI: metres and radians",
-            scenario: &sc.file.name,
-            dataset: name,
-            day: &ds.day,
-            aim_with: ds.aim_with.describe(),
-            params: sc
-                .robot
-                .rig
-                .layout()
-                .iter()
-                .zip(truth.as_slice())
-                .map(|(i, v)| (i.name.as_str(), *v))
-                .collect(),
-            poses: ds
-                .frames
-                .iter()
-                .map(|f| TruthPose {
-                    id: &f.pose.id,
-                    arm: several.then(|| rig.chain_name(crate::robot::ChainId::Arm(f.pose.target))),
-                    physical_arm_rad: f.pose.physical_arm(),
-                    physical_head_rad: &f.pose.physical_head,
-                    grasp_offset_m: [
-                        f.pose.grasp_offset().x,
-                        f.pose.grasp_offset().y,
-                        f.pose.grasp_offset().z,
-                    ],
-                    fixture_eye_m: [
-                        f.pose.fixture_eye().x,
-                        f.pose.fixture_eye().y,
-                        f.pose.fixture_eye().z,
-                    ],
-                })
-                .collect(),
-        };
-        write_json(&dir.join("truth.json"), &tf).map_err(io)?;
+        write_truth(sc, name, ds, &dir).map_err(io)?;
         dirs.push(dir);
     }
     Ok(dirs)
+}
+
+/// A frame's entry in the dataset index: its readings and where its depth images were written.
+fn pose_record(
+    rig: &crate::robot::Rig,
+    f: &std::sync::Arc<crate::sim::SimFrame>,
+    written: &BTreeMap<*const crate::sim::SimFrame, (String, String)>,
+    dir: &Path,
+    out: &Path,
+) -> PoseRecord {
+    let several = rig.n_arms() > 1;
+    let (png, tiff) = match written.get(&std::sync::Arc::as_ptr(f)) {
+        Some((p, t)) => (
+            Some(relative(dir, &out.join(p))),
+            Some(relative(dir, &out.join(t))),
+        ),
+        None => (None, None),
+    };
+    PoseRecord {
+        id: f.pose.id.clone(),
+        q_arms: if several {
+            f.pose
+                .arms
+                .iter()
+                .enumerate()
+                .map(|(k, a)| {
+                    (
+                        rig.chain_name(crate::robot::ChainId::Arm(k)).to_string(),
+                        a.reading.clone(),
+                    )
+                })
+                .collect()
+        } else {
+            Default::default()
+        },
+        q_arm: if several {
+            Vec::new()
+        } else {
+            f.pose.reading_arm().to_vec()
+        },
+        q_head: f.pose.reading_head.clone(),
+        depth_png: png,
+        depth_tiff: tiff,
+    }
+}
+
+/// The dataset's `truth.json`: the day's true parameters and each pose's physical angles, grasp
+/// and true ball (what only the simulation knows, for evaluation).
+fn write_truth(
+    sc: &Scenario,
+    name: &str,
+    ds: &SimDataset,
+    dir: &Path,
+) -> Result<(), crate::io::IoError> {
+    let (rig, several) = (&sc.robot.rig, sc.robot.rig.n_arms() > 1);
+    let truth = &sc.days[&ds.day];
+    let tf = TruthFile {
+        format: TRUTH_FORMAT,
+        units: "SI: metres and radians",
+        scenario: &sc.file.name,
+        dataset: name,
+        day: &ds.day,
+        aim_with: ds.aim_with.describe(),
+        params: sc
+            .robot
+            .rig
+            .layout()
+            .iter()
+            .zip(truth.as_slice())
+            .map(|(i, v)| (i.name.as_str(), *v))
+            .collect(),
+        poses: ds
+            .frames
+            .iter()
+            .map(|f| TruthPose {
+                id: &f.pose.id,
+                arm: several.then(|| rig.chain_name(crate::robot::ChainId::Arm(f.pose.target))),
+                physical_arm_rad: f.pose.physical_arm(),
+                physical_head_rad: &f.pose.physical_head,
+                grasp_offset_m: [
+                    f.pose.grasp_offset().x,
+                    f.pose.grasp_offset().y,
+                    f.pose.grasp_offset().z,
+                ],
+                fixture_eye_m: [
+                    f.pose.fixture_eye().x,
+                    f.pose.fixture_eye().y,
+                    f.pose.fixture_eye().z,
+                ],
+            })
+            .collect(),
+    };
+    write_json(&dir.join("truth.json"), &tf)
 }
 
 /// `target` relative to `from` (both under the same output directory).
