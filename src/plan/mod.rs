@@ -458,32 +458,10 @@ pub fn plan(
     cands: &[Candidate],
     opts: &PlanOptions,
 ) -> Result<Plan, PlanError> {
-    let stereo = robot.stereo.as_ref().ok_or_else(|| {
-        PlanError::Option(format!(
-            "the robot file has no `stereo` section; {}",
-            crate::robot::ADD_STEREO
-        ))
-    })?;
-    if opts.poses == 0 {
-        return Err(PlanError::Option("--poses must be at least 1".into()));
-    }
-    if cands.len() < opts.poses {
-        return Err(PlanError::Candidates(format!(
-            "{} candidate(s) for {} poses: give more candidates",
-            cands.len(),
-            opts.poses
-        )));
-    }
+    let stereo = check_plan(robot, cands, opts)?;
     let rig = &robot.rig;
     // Zero-residual observations at the predictions, with the assumed covariance.
-    let balls: Vec<Vector3<f64>> = cands
-        .iter()
-        .enumerate()
-        .map(|(i, c)| {
-            rig.fixture_in_eye(start, &c.q_arm, &c.q_head)
-                .map_err(|e| PlanError::Candidates(format!("candidate {i}: {e}")))
-        })
-        .collect::<Result<_, PlanError>>()?;
+    let balls = predicted_balls(rig, start, cands)?;
     let mut ranges: Vec<f64> = balls.iter().map(|b| b.norm()).collect();
     ranges.sort_by(f64::total_cmp);
     let r_ref = ranges[ranges.len() / 2];
@@ -547,16 +525,7 @@ pub fn plan(
     let all = jac(&free);
     // Column equilibration over the pool: A, E and the O-indices then do not depend on units.
     let p = free.len();
-    let scale: Vec<f64> = (0..p)
-        .map(|k| {
-            let n = all.column(k).norm();
-            if n > 0.0 {
-                1.0 / n
-            } else {
-                1.0
-            }
-        })
-        .collect();
+    let scale = column_scale(&all);
     let blocks_of = |jac: &DMatrix<f64>| -> Vec<DMatrix<f64>> {
         (0..cands.len())
             .map(|i| {
@@ -600,38 +569,9 @@ pub fn plan(
         jsel.rows_mut(3 * r, 3).copy_from(&all.rows(3 * i, 3));
     }
     let identifiability = crate::calib::identify::analyse(robot, &free, &jsel);
-    // The parameters' covariance from the chosen poses and the prior (unscaled units).
-    let mut prior_info = DMatrix::<f64>::zeros(p, p);
-    for k in 0..p {
-        prior_info[(k, k)] = base[(k, k)] / (scale[k] * scale[k]);
-    }
-    let cov = (jsel.transpose() * &jsel + prior_info)
-        .pseudo_inverse(1e-12)
-        .unwrap_or_else(|_| DMatrix::zeros(p, p));
-    // Unwhitened Jacobians (1 m isotropic) of every candidate: the model's ball error there.
-    let plain = {
-        let problem = Problem::new(
-            rig,
-            start.clone(),
-            free.clone(),
-            &obs,
-            Weighting::Isotropic { sigma: 1.0 },
-            Loss::L2,
-            None,
-        );
-        let mut buf = rig.jacobian_buffer();
-        problem.linearize(&free.values(start), &mut buf).jacobian
-    };
-    let predicted_rms_m = ((plain.clone() * &cov * plain.transpose()).trace() / cands.len() as f64)
-        .max(0.0)
-        .sqrt();
+    let predicted_rms_m = predicted_rms(rig, start, &free, &obs, &jsel, &base, &scale);
     let chosen = order_for_travel(cands, &picked);
-    let mut shuffled = picked.clone();
-    let mut r = rng::stream(opts.seed, "plan-order", 0);
-    for i in (1..shuffled.len()).rev() {
-        let j = rand::RngExt::random_range(&mut r, 0..=i);
-        shuffled.swap(i, j);
-    }
+    let shuffled = random_order(opts.seed, &picked);
     Ok(Plan {
         picked,
         path_length: path_length(cands, &chosen),
@@ -645,4 +585,110 @@ pub fn plan(
         fixed_unidentifiable: fixed,
         identifiability,
     })
+}
+
+/// A stereo head to check the ball is in view, at least one pose, enough candidates.
+fn check_plan<'r>(
+    robot: &'r Robot,
+    cands: &[Candidate],
+    opts: &PlanOptions,
+) -> Result<&'r crate::robot::Stereo, PlanError> {
+    let stereo = robot.stereo.as_ref().ok_or_else(|| {
+        PlanError::Option(format!(
+            "the robot file has no `stereo` section; {}",
+            crate::robot::ADD_STEREO
+        ))
+    })?;
+    if opts.poses == 0 {
+        return Err(PlanError::Option("--poses must be at least 1".into()));
+    }
+    if cands.len() < opts.poses {
+        return Err(PlanError::Candidates(format!(
+            "{} candidate(s) for {} poses: give more candidates",
+            cands.len(),
+            opts.poses
+        )));
+    }
+    Ok(stereo)
+}
+
+/// Where the start model puts the ball at each candidate (camera frame).
+fn predicted_balls(
+    rig: &crate::robot::Rig,
+    start: &Params,
+    cands: &[Candidate],
+) -> Result<Vec<Vector3<f64>>, PlanError> {
+    cands
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            rig.fixture_in_eye(start, &c.q_arm, &c.q_head)
+                .map_err(|e| PlanError::Candidates(format!("candidate {i}: {e}")))
+        })
+        .collect::<Result<_, PlanError>>()
+}
+
+/// Column equilibration over the pool (1 / each column's norm; 1 for a zero column): A, E and the
+/// O-indices then do not depend on units.
+fn column_scale(all: &DMatrix<f64>) -> Vec<f64> {
+    (0..all.ncols())
+        .map(|k| {
+            let n = all.column(k).norm();
+            if n > 0.0 {
+                1.0 / n
+            } else {
+                1.0
+            }
+        })
+        .collect()
+}
+
+/// The model's ball error over the candidates, RMS, m: the parameters' covariance from the chosen
+/// poses' rows `jsel` and the prior (`base`, in the units `scale` equilibrates; here unscaled),
+/// through every candidate's unwhitened (1 m isotropic) Jacobian.
+fn predicted_rms(
+    rig: &crate::robot::Rig,
+    start: &Params,
+    free: &FreeSet,
+    obs: &[Observation],
+    jsel: &DMatrix<f64>,
+    base: &DMatrix<f64>,
+    scale: &[f64],
+) -> f64 {
+    let p = free.len();
+    let mut prior_info = DMatrix::<f64>::zeros(p, p);
+    for k in 0..p {
+        prior_info[(k, k)] = base[(k, k)] / (scale[k] * scale[k]);
+    }
+    let cov = (jsel.transpose() * jsel + prior_info)
+        .pseudo_inverse(1e-12)
+        .unwrap_or_else(|_| DMatrix::zeros(p, p));
+    // Unwhitened Jacobians (1 m isotropic) of every candidate: the model's ball error there.
+    let plain = {
+        let problem = Problem::new(
+            rig,
+            start.clone(),
+            free.clone(),
+            obs,
+            Weighting::Isotropic { sigma: 1.0 },
+            Loss::L2,
+            None,
+        );
+        let mut buf = rig.jacobian_buffer();
+        problem.linearize(&free.values(start), &mut buf).jacobian
+    };
+    ((plain.clone() * &cov * plain.transpose()).trace() / obs.len() as f64)
+        .max(0.0)
+        .sqrt()
+}
+
+/// The chosen poses in a random order (the plan's seed): what the travel order is compared with.
+fn random_order(seed: u64, picked: &[usize]) -> Vec<usize> {
+    let mut shuffled = picked.to_vec();
+    let mut r = rng::stream(seed, "plan-order", 0);
+    for i in (1..shuffled.len()).rev() {
+        let j = rand::RngExt::random_range(&mut r, 0..=i);
+        shuffled.swap(i, j);
+    }
+    shuffled
 }
