@@ -85,6 +85,56 @@ pub struct LmReport {
     pub evaluations: usize,
 }
 
+/// Each column's norm.
+fn column_norms(j: &DMatrix<f64>) -> Vec<f64> {
+    (0..j.ncols()).map(|k| j.column(k).norm()).collect()
+}
+
+/// Moré's scaling at the start: each column's norm, at least 1e-12 of the largest.
+fn column_scaling(j: &DMatrix<f64>) -> Vec<f64> {
+    let mut d: Vec<f64> = column_norms(j);
+    let dmax = d.iter().cloned().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+    for v in d.iter_mut() {
+        if *v <= 1e-12 * dmax {
+            *v = 1e-12 * dmax;
+        }
+    }
+    d
+}
+
+/// The scaled gradient test's value: the largest `|J_k . r| / (D_k |r|)`.
+fn scaled_gradient(j: &DMatrix<f64>, r: &DVector<f64>, d: &[f64]) -> f64 {
+    let g = j.transpose() * r;
+    let rn = r.norm();
+    (0..d.len())
+        .map(|k| (g[k] / (d[k] * rn)).abs())
+        .fold(0.0, f64::max)
+}
+
+/// The damped step from `J = Q R` (`rmat`, `qtr = Q^T r`): `[R; sqrt(mu) D] step = -[Q^T r; 0]`
+/// by a second QR. The damping adds `mu D_k^2` to column k, so mu is relative to each column's
+/// largest squared norm seen so far (Moré's scaling). None where the system is singular.
+fn damped_step(
+    rmat: &DMatrix<f64>,
+    qtr: &DVector<f64>,
+    d: &[f64],
+    mu: f64,
+) -> Option<DVector<f64>> {
+    let n = d.len();
+    let mut stacked = DMatrix::zeros(2 * n, n);
+    stacked.view_mut((0, 0), (n, n)).copy_from(rmat);
+    let s = mu.sqrt();
+    for k in 0..n {
+        stacked[(n + k, k)] = s * d[k];
+    }
+    let mut rhs = DVector::zeros(2 * n);
+    rhs.rows_mut(0, n).copy_from(&(-qtr));
+    let qr2 = stacked.qr();
+    let mut qtb = rhs;
+    qr2.q_tr_mul(&mut qtb);
+    qr2.r().solve_upper_triangular(&qtb.rows(0, n).into_owned())
+}
+
 /// Minimises `1/2 |r(x)|^2` from `x0`. `linearize(x)` returns the residuals and their Jacobian at
 /// `x`; non-finite values count as a failed evaluation (the step is rejected). `observer` is called
 /// after every accepted step with the iteration number and the objective.
@@ -131,53 +181,28 @@ pub fn minimize(
         );
     }
     let mut cost = 0.5 * r.norm_squared();
-    let col_norms = |j: &DMatrix<f64>| -> Vec<f64> { (0..n).map(|k| j.column(k).norm()).collect() };
-    let mut d: Vec<f64> = col_norms(&j);
-    let dmax = d.iter().cloned().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
-    for v in d.iter_mut() {
-        if *v <= 1e-12 * dmax {
-            *v = 1e-12 * dmax;
-        }
-    }
+    let mut d = column_scaling(&j);
     let mut mu: f64 = 1e-3;
     let mut nu = 2.0;
     let mut iterations = 0;
+    // The report at the current point: why it stopped, in words and as a termination.
+    macro_rules! stop {
+        ($detail:expr, $why:expr) => {
+            report(&x, cost, $detail, $why, iterations, evaluations)
+        };
+    }
     loop {
         if cost == 0.0 {
-            return report(
-                &x,
-                cost,
-                "zero residuals",
-                Termination::Converged,
-                iterations,
-                evaluations,
-            );
+            return stop!("zero residuals", Termination::Converged);
         }
-        // Scaled gradient test: |J_k . r| / (D_k |r|).
-        let g = j.transpose() * &r;
-        let rn = r.norm();
-        let gmax = (0..n)
-            .map(|k| (g[k] / (d[k] * rn)).abs())
-            .fold(0.0, f64::max);
-        if gmax <= GTOL {
-            return report(
-                &x,
-                cost,
+        if scaled_gradient(&j, &r, &d) <= GTOL {
+            return stop!(
                 "gradient orthogonal to the residuals",
-                Termination::Converged,
-                iterations,
-                evaluations,
+                Termination::Converged
             );
         }
         if iterations >= max_iterations {
-            return report(
-                &x,
-                cost,
-                "iteration limit reached",
-                Termination::IterationLimit,
-                iterations,
-                evaluations,
-            );
+            return stop!("iteration limit reached", Termination::IterationLimit);
         }
         let qr = j.clone().qr();
         let rmat = qr.r();
@@ -187,20 +212,7 @@ pub fn minimize(
         let qtr = qtr_full.rows(0, n).into_owned();
         let mut accepted = false;
         for trial in 0..30 {
-            // [R; sqrt(mu) D] step = -[Q^T r; 0]: the damping adds mu D_k^2 to column k, so mu is
-            // relative to each column's largest squared norm seen so far (Moré's scaling).
-            let mut stacked = DMatrix::zeros(2 * n, n);
-            stacked.view_mut((0, 0), (n, n)).copy_from(&rmat);
-            let s = mu.sqrt();
-            for k in 0..n {
-                stacked[(n + k, k)] = s * d[k];
-            }
-            let mut rhs = DVector::zeros(2 * n);
-            rhs.rows_mut(0, n).copy_from(&(-&qtr));
-            let qr2 = stacked.qr();
-            let mut qtb = rhs;
-            qr2.q_tr_mul(&mut qtb);
-            let Some(step) = qr2.r().solve_upper_triangular(&qtb.rows(0, n).into_owned()) else {
+            let Some(step) = damped_step(&rmat, &qtr, &d, mu) else {
                 mu *= nu;
                 nu *= 2.0;
                 continue;
@@ -211,23 +223,9 @@ pub fn minimize(
                 // The undamped-as-far-as-it-goes step is negligible: converged. A step made
                 // negligible by raising the damping after failed trials is a stall.
                 return if trial == 0 {
-                    report(
-                        &x,
-                        cost,
-                        "relative step below 1e-10",
-                        Termination::Converged,
-                        iterations,
-                        evaluations,
-                    )
+                    stop!("relative step below 1e-10", Termination::Converged)
                 } else {
-                    report(
-                        &x,
-                        cost,
-                        "no decrease: raising the damping shrank the step below 1e-10 of the parameters",
-                        Termination::Stalled,
-                        iterations,
-                        evaluations,
-                    )
+                    stop!("no decrease: raising the damping shrank the step below 1e-10 of the parameters", Termination::Stalled)
                 };
             }
             let x_new = &x + &step;
@@ -249,7 +247,7 @@ pub fn minimize(
                 j = j_new;
                 cost = cost_new;
                 iterations += 1;
-                for (dk, nk) in d.iter_mut().zip(col_norms(&j)) {
+                for (dk, nk) in d.iter_mut().zip(column_norms(&j)) {
                     *dk = dk.max(nk);
                 }
                 mu *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
@@ -258,13 +256,9 @@ pub fn minimize(
                     obs(iterations, cost);
                 }
                 if decrease <= FTOL * (cost + decrease) {
-                    return report(
-                        &x,
-                        cost,
+                    return stop!(
                         "relative decrease of the objective below 1e-10",
-                        Termination::Converged,
-                        iterations,
-                        evaluations,
+                        Termination::Converged
                     );
                 }
                 accepted = true;
@@ -274,27 +268,13 @@ pub fn minimize(
             // failed: at a minimum (MINPACK's ftol test on the predicted reduction). Only the
             // first: a decrease promised after the damping was raised says nothing of a minimum.
             if trial == 0 && ok && pred.abs() <= FTOL * cost {
-                return report(
-                    &x,
-                    cost,
-                    "the step's predicted decrease is below 1e-10 of the objective: at a minimum to rounding",
-                    Termination::Converged,
-                    iterations,
-                    evaluations,
-                );
+                return stop!("the step's predicted decrease is below 1e-10 of the objective: at a minimum to rounding", Termination::Converged);
             }
             mu *= nu;
             nu *= 2.0;
         }
         if !accepted {
-            return report(
-                &x,
-                cost,
-                "no damping within 30 trials gives a decrease: at a minimum to rounding, or where the linear model cannot improve",
-                Termination::Stalled,
-                iterations,
-                evaluations,
-            );
+            return stop!("no damping within 30 trials gives a decrease: at a minimum to rounding, or where the linear model cannot improve", Termination::Stalled);
         }
     }
 }
