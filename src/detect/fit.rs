@@ -468,10 +468,7 @@ fn refine_on(
         }
         // Robust scale of the normalised residuals (MAD), unless given.
         if !direct {
-            let mut nr: Vec<f64> = rows.iter().map(|(e, _, z2)| (e / z2).abs()).collect();
-            let mid = nr.len() / 2;
-            let (_, median, _) = nr.select_nth_unstable_by(mid, f64::total_cmp);
-            s = (1.4826 * *median).max(1e-6);
+            s = robust_scale(&rows);
             for (e, g, z2) in &rows {
                 normal.add(*e, g, s * z2, ik2);
             }
@@ -506,34 +503,11 @@ fn refine_on(
         return None;
     }
     // The covariance at the solution, from the final rows (`fit_covariance`).
-    let mut rows: Vec<FitRow> = Vec::new();
-    for &i in &chosen {
-        let rd = &rays[i];
-        if let Some((t, g, _)) = model.predict(rd, &c, r) {
-            rows.push((rd.z - t, g, rd.z * rd.z, rd.px));
-        }
-    }
+    let rows = final_rows(&rays, &chosen, &model, &c, r);
     if rows.len() < 10 {
         return None;
     }
-    let mut f = Matrix3::zeros();
-    let mut ss = 0.0;
-    for (e, g, z2, _) in &rows {
-        let sigma = s * z2;
-        f += g * g.transpose() / (sigma * sigma);
-        ss += e * e;
-    }
-    let cov = if subsample {
-        // Screening only ranks candidates: the N / w^2 rule.
-        f.try_inverse()? * cfg.noise_correlation_px.powi(2)
-    } else {
-        // A fit whose pixels barely span one window (the sandwich singular, or nearly all its
-        // noise absorbed) keeps the rule rather than being dropped.
-        match fit_covariance(&rows, s, given == 0.0, &f, cfg) {
-            Some(cov) => cov,
-            None => f.try_inverse()? * cfg.noise_correlation_px.powi(2),
-        }
-    };
+    let (cov, ss) = solution_covariance(&rows, s, subsample, given == 0.0, cfg)?;
     let rms = (ss / rows.len() as f64).sqrt();
     // Trust: enough of the visible cap, and residuals like the noise.
     let expected =
@@ -546,11 +520,7 @@ fn refine_on(
     } else {
         (f64::NAN, (f64::NAN, f64::NAN))
     };
-    let quality = if (rows.len() as f64) >= 0.3 * expected && rms <= 3.0 * s * c.z * c.z + 1e-4 {
-        Quality::Good
-    } else {
-        Quality::Weak
-    };
+    let quality = quality_of(rows.len(), expected, rms, s, c.z);
     Some(Fit {
         center: c,
         covariance: cov,
@@ -562,6 +532,72 @@ fn refine_on(
         independent: rows.len() as f64 / cfg.noise_correlation_px.powi(2),
         sigma_1m: s,
     })
+}
+
+/// Good where the fit has at least 0.3 of the `expected` pixels of the visible cap and residuals
+/// like the noise (`s z^2` at the centre's depth `z`: RMS at most 3 of it + 0.1 mm); else weak.
+fn quality_of(inliers: usize, expected: f64, rms: f64, s: f64, z: f64) -> Quality {
+    if (inliers as f64) >= 0.3 * expected && rms <= 3.0 * s * z * z + 1e-4 {
+        Quality::Good
+    } else {
+        Quality::Weak
+    }
+}
+
+/// The robust scale of the normalised residuals `e / z^2`: 1.4826 times their median absolute
+/// value, at least 1e-6.
+fn robust_scale(rows: &[(f64, Vector3<f64>, f64)]) -> f64 {
+    let mut nr: Vec<f64> = rows.iter().map(|(e, _, z2)| (e / z2).abs()).collect();
+    let mid = nr.len() / 2;
+    let (_, median, _) = nr.select_nth_unstable_by(mid, f64::total_cmp);
+    (1.4826 * *median).max(1e-6)
+}
+
+/// The fit's rows at its solution `c`: each chosen ray the sphere still meets.
+fn final_rows(
+    rays: &[RayDepth],
+    chosen: &[usize],
+    model: &Model,
+    c: &Vector3<f64>,
+    r: f64,
+) -> Vec<FitRow> {
+    let mut rows: Vec<FitRow> = Vec::new();
+    for &i in chosen {
+        let rd = &rays[i];
+        if let Some((t, g, _)) = model.predict(rd, c, r) {
+            rows.push((rd.z - t, g, rd.z * rd.z, rd.px));
+        }
+    }
+    rows
+}
+
+/// The centre's covariance from the final rows, and their residuals' sum of squares: for
+/// screening (`subsample`) the N / w^2 rule; else the sandwich (`fit_covariance`; `estimated`:
+/// the noise level was estimated from the residuals), the rule where the pixels barely span one
+/// window (the sandwich singular, or nearly all its noise absorbed).
+fn solution_covariance(
+    rows: &[FitRow],
+    s: f64,
+    subsample: bool,
+    estimated: bool,
+    cfg: &FinderConfig,
+) -> Option<(Matrix3<f64>, f64)> {
+    let mut f = Matrix3::zeros();
+    let mut ss = 0.0;
+    for (e, g, z2, _) in rows {
+        let sigma = s * z2;
+        f += g * g.transpose() / (sigma * sigma);
+        ss += e * e;
+    }
+    let cov = if subsample {
+        f.try_inverse()? * cfg.noise_correlation_px.powi(2)
+    } else {
+        match fit_covariance(rows, s, estimated, &f, cfg) {
+            Some(cov) => cov,
+            None => f.try_inverse()? * cfg.noise_correlation_px.powi(2),
+        }
+    };
+    Some((cov, ss))
 }
 
 /// One pixel of a fit at its solution: residual along the ray, the depth's gradient in the
