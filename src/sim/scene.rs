@@ -4,7 +4,7 @@
 //! updated per pose; collision and occlusion checks use rapier's queries. This module and
 //! [`super::render`] are the only places that touch parry and rapier types.
 
-use crate::robot::{ChainId, Frame, Hand, Params, Robot};
+use crate::robot::{ChainId, EndEffector, Frame, Hand, Params, Robot};
 use nalgebra::Vector3;
 use parry3d_f64::math::{Pose, Vector as PVec};
 use parry3d_f64::query::Ray;
@@ -351,6 +351,242 @@ fn builder(shape: SharedShape, index: usize) -> Collider {
         .build()
 }
 
+/// The scene's colliders as they are added, each an item; the ellipsoids' semi-axes by item.
+struct Parts {
+    world: PhysicsWorld,
+    items: Vec<Item>,
+    ellipsoids: Vec<(usize, Vector3<f64>)>,
+}
+
+impl Parts {
+    /// Adds a collider of `shape` as an item; returns its index.
+    fn add(
+        &mut self,
+        shape: SharedShape,
+        kind: ItemKind,
+        attach: Attach,
+        local: Frame,
+        segment: Option<Vector3<f64>>,
+    ) -> usize {
+        let index = self.items.len();
+        let handle = self.world.insert_collider(builder(shape, index), None);
+        self.items.push(Item {
+            handle,
+            kind,
+            attach,
+            local,
+            segment,
+            ellipsoid: None,
+        });
+        index
+    }
+}
+
+/// Every chain's links, arms first in order, then the head.
+fn link_parts(
+    parts: &mut Parts,
+    rig: &crate::robot::Rig,
+    prep: &crate::robot::Prepared,
+    cfg: &SceneConfig,
+) -> Result<(), String> {
+    // Links: from each frame's origin to the next one's (at zero readings; the segment of a
+    // revolute link does not depend on its joint). Arms first, in order, then the head.
+    for chain in rig.chains() {
+        let n = rig.readings(chain).len();
+        let zero = vec![0.0; n];
+        let frames = prep.link_frames(chain, &zero).map_err(|e| e.to_string())?;
+        for k in 1..frames.len() {
+            let seg = frames[k - 1].inverse().compose(&frames[k]).pos;
+            if seg.norm() < 1e-3 {
+                continue;
+            }
+            let (shape, local) = link_shape(cfg.link_shape, &seg, cfg.link_radius_m);
+            parts.add(
+                shape,
+                ItemKind::Link(chain, k),
+                Attach::Link(chain, k - 1),
+                local,
+                Some(seg),
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Arm `arm`'s hand (in its hand frame `hand`): a ball, a glove, a turret, or a gripping hand
+/// whose fingers close on the handle below the ball at `pe`.
+fn hand_parts(
+    parts: &mut Parts,
+    ee: &EndEffector,
+    arm: usize,
+    hand: Attach,
+    pe: &Vector3<f64>,
+) -> Result<(), String> {
+    match &ee.hand {
+        Hand::Ball { radius } => {
+            parts.add(
+                SharedShape::ball(*radius),
+                ItemKind::Hand(arm),
+                hand,
+                Frame::identity(),
+                None,
+            );
+        }
+        Hand::Glove { center, semi_axes } => {
+            // The ellipsoid as the convex hull of 32 x 16 points on it (within 0.5 % of
+            // its semi-axes between them).
+            let mut pts = Vec::new();
+            for i in 0..=16 {
+                let th = std::f64::consts::PI * i as f64 / 16.0;
+                for j in 0..32 {
+                    let ph = std::f64::consts::TAU * j as f64 / 32.0;
+                    pts.push(PVec::new(
+                        semi_axes.x * th.sin() * ph.cos(),
+                        semi_axes.y * th.sin() * ph.sin(),
+                        semi_axes.z * th.cos(),
+                    ));
+                }
+            }
+            let hull = SharedShape::convex_hull(&pts)
+                .ok_or_else(|| "the glove's convex hull is degenerate".to_string())?;
+            let i = parts.add(hull, ItemKind::Hand(arm), hand, frame_at(*center), None);
+            parts.ellipsoids.push((i, *semi_axes));
+        }
+        Hand::Turret {
+            center,
+            radius,
+            half_height,
+        } => {
+            // A cylinder's axis is its local y: turn it onto the hand frame's z.
+            let mut f = frame_at(*center);
+            f.rot = nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0);
+            parts.add(
+                SharedShape::cylinder(*half_height, *radius),
+                ItemKind::Hand(arm),
+                hand,
+                f,
+                None,
+            );
+        }
+        Hand::Gripping {
+            grip,
+            palm_center,
+            palm_half_extents: h,
+            finger_radius,
+            fingers,
+            finger_spacing,
+        } => {
+            parts.add(
+                SharedShape::cuboid(h.x, h.y, h.z),
+                ItemKind::Hand(arm),
+                hand,
+                frame_at(*palm_center),
+                None,
+            );
+            for (a, b) in finger_segments(
+                grip,
+                &(pe - grip),
+                palm_center,
+                ee.handle_radius + finger_radius,
+                *fingers,
+                *finger_spacing,
+            ) {
+                parts.add(
+                    SharedShape::capsule(to_pvec(&a), to_pvec(&b), *finger_radius),
+                    ItemKind::Hand(arm),
+                    hand,
+                    Frame::identity(),
+                    None,
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Arm `arm`'s fixture: the ball of `radius` at `pe`, and where it stands off the grip the handle
+/// and the guard around it. Returns the ball's item.
+fn fixture_parts(
+    parts: &mut Parts,
+    ee: &EndEffector,
+    arm: usize,
+    hand: Attach,
+    pe: &Vector3<f64>,
+    radius: f64,
+) -> usize {
+    let ball = parts.add(
+        SharedShape::ball(radius),
+        ItemKind::FixtureBall(arm),
+        hand,
+        frame_at(*pe),
+        None,
+    );
+    let grip = ee.grip();
+    let len = (pe - grip).norm();
+    if len > radius + 1e-3 {
+        let axis = (pe - grip) / len;
+        let a = grip - axis * ee.handle_behind_grip();
+        let b = pe - axis * (radius * 0.5);
+        parts.add(
+            SharedShape::capsule(to_pvec(&a), to_pvec(&b), ee.handle_radius),
+            ItemKind::FixturePart(arm),
+            hand,
+            Frame::identity(),
+            None,
+        );
+        // A cylinder's axis is its local y: turn it onto the handle.
+        let mut guard = frame_z_along(grip + axis * ee.guard_from_grip, axis);
+        guard.rot *= nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0);
+        parts.add(
+            SharedShape::cylinder(ee.guard_thickness / 2.0, ee.guard_radius),
+            ItemKind::FixturePart(arm),
+            hand,
+            guard,
+            None,
+        );
+    }
+    ball
+}
+
+/// What stands around the robot: its body, the floor, the clutter.
+fn surroundings(parts: &mut Parts, cfg: &SceneConfig) {
+    if let Some(b) = &cfg.body {
+        let h = b.half_extents_m;
+        parts.add(
+            SharedShape::cuboid(h[0], h[1], h[2]),
+            ItemKind::Body,
+            Attach::Body,
+            frame_at(Vector3::from(b.center_m)),
+            None,
+        );
+    }
+    if let Some(z) = cfg.floor_z_m {
+        parts.add(
+            SharedShape::halfspace(PVec::Z),
+            ItemKind::Floor,
+            Attach::Body,
+            frame_at(Vector3::new(0.0, 0.0, z)),
+            None,
+        );
+    }
+    for (i, c) in cfg.clutter.iter().enumerate() {
+        let (shape, center) = match *c {
+            ClutterItem::Box {
+                center_m,
+                half_extents_m: h,
+            } => (SharedShape::cuboid(h[0], h[1], h[2]), center_m),
+            ClutterItem::Ball { center_m, radius_m } => (SharedShape::ball(radius_m), center_m),
+        };
+        parts.add(
+            shape,
+            ItemKind::Clutter(i),
+            Attach::Body,
+            frame_at(Vector3::from(center)),
+            None,
+        );
+    }
+}
+
 impl Scene {
     /// Builds the scene for a robot with its true parameters `truth` (link lengths come from them):
     /// every chain's links, each arm's hand, fixture and ball.
@@ -358,46 +594,13 @@ impl Scene {
         cfg.validate()?;
         let rig = &robot.rig;
         let prep = rig.prepare(truth).map_err(|e| e.to_string())?;
-        let mut world = PhysicsWorld::new();
-        let mut items: Vec<Item> = Vec::new();
-        let mut ellipsoids: Vec<(usize, Vector3<f64>)> = Vec::new();
-        let mut add =
-            |world: &mut PhysicsWorld, shape: SharedShape, kind, attach, local, segment| {
-                let index = items.len();
-                let handle = world.insert_collider(builder(shape, index), None);
-                items.push(Item {
-                    handle,
-                    kind,
-                    attach,
-                    local,
-                    segment,
-                    ellipsoid: None,
-                });
-                index
-            };
-        // Links: from each frame's origin to the next one's (at zero readings; the segment of a
-        // revolute link does not depend on its joint). Arms first, in order, then the head.
+        let mut parts = Parts {
+            world: PhysicsWorld::new(),
+            items: Vec::new(),
+            ellipsoids: Vec::new(),
+        };
         let chains = rig.chains();
-        for &chain in &chains {
-            let n = rig.readings(chain).len();
-            let zero = vec![0.0; n];
-            let frames = prep.link_frames(chain, &zero).map_err(|e| e.to_string())?;
-            for k in 1..frames.len() {
-                let seg = frames[k - 1].inverse().compose(&frames[k]).pos;
-                if seg.norm() < 1e-3 {
-                    continue;
-                }
-                let (shape, local) = link_shape(cfg.link_shape, &seg, cfg.link_radius_m);
-                add(
-                    &mut world,
-                    shape,
-                    ItemKind::Link(chain, k),
-                    Attach::Link(chain, k - 1),
-                    local,
-                    Some(seg),
-                );
-            }
-        }
+        link_parts(&mut parts, rig, &prep, cfg)?;
         let mut fixture_balls = Vec::new();
         for arm in 0..rig.n_arms() {
             let n_arm = rig.readings(ChainId::Arm(arm)).len();
@@ -407,169 +610,15 @@ impl Scene {
             let ee = robot.end_effector(arm);
             let pe = truth.fixture_of(rig, arm);
             let radius = robot.fixture_radii[arm];
-            match &ee.hand {
-                Hand::Ball { radius } => {
-                    add(
-                        &mut world,
-                        SharedShape::ball(*radius),
-                        ItemKind::Hand(arm),
-                        hand,
-                        Frame::identity(),
-                        None,
-                    );
-                }
-                Hand::Glove { center, semi_axes } => {
-                    // The ellipsoid as the convex hull of 32 x 16 points on it (within 0.5 % of
-                    // its semi-axes between them).
-                    let mut pts = Vec::new();
-                    for i in 0..=16 {
-                        let th = std::f64::consts::PI * i as f64 / 16.0;
-                        for j in 0..32 {
-                            let ph = std::f64::consts::TAU * j as f64 / 32.0;
-                            pts.push(PVec::new(
-                                semi_axes.x * th.sin() * ph.cos(),
-                                semi_axes.y * th.sin() * ph.sin(),
-                                semi_axes.z * th.cos(),
-                            ));
-                        }
-                    }
-                    let hull = SharedShape::convex_hull(&pts)
-                        .ok_or_else(|| "the glove's convex hull is degenerate".to_string())?;
-                    let i = add(
-                        &mut world,
-                        hull,
-                        ItemKind::Hand(arm),
-                        hand,
-                        frame_at(*center),
-                        None,
-                    );
-                    ellipsoids.push((i, *semi_axes));
-                }
-                Hand::Turret {
-                    center,
-                    radius,
-                    half_height,
-                } => {
-                    // A cylinder's axis is its local y: turn it onto the hand frame's z.
-                    let mut f = frame_at(*center);
-                    f.rot = nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0);
-                    add(
-                        &mut world,
-                        SharedShape::cylinder(*half_height, *radius),
-                        ItemKind::Hand(arm),
-                        hand,
-                        f,
-                        None,
-                    );
-                }
-                Hand::Gripping {
-                    grip,
-                    palm_center,
-                    palm_half_extents: h,
-                    finger_radius,
-                    fingers,
-                    finger_spacing,
-                } => {
-                    add(
-                        &mut world,
-                        SharedShape::cuboid(h.x, h.y, h.z),
-                        ItemKind::Hand(arm),
-                        hand,
-                        frame_at(*palm_center),
-                        None,
-                    );
-                    for (a, b) in finger_segments(
-                        grip,
-                        &(pe - grip),
-                        palm_center,
-                        ee.handle_radius + finger_radius,
-                        *fingers,
-                        *finger_spacing,
-                    ) {
-                        add(
-                            &mut world,
-                            SharedShape::capsule(to_pvec(&a), to_pvec(&b), *finger_radius),
-                            ItemKind::Hand(arm),
-                            hand,
-                            Frame::identity(),
-                            None,
-                        );
-                    }
-                }
-            }
-            fixture_balls.push(add(
-                &mut world,
-                SharedShape::ball(radius),
-                ItemKind::FixtureBall(arm),
-                hand,
-                frame_at(pe),
-                None,
-            ));
-            let grip = ee.grip();
-            let len = (pe - grip).norm();
-            if len > radius + 1e-3 {
-                let axis = (pe - grip) / len;
-                let a = grip - axis * ee.handle_behind_grip();
-                let b = pe - axis * (radius * 0.5);
-                add(
-                    &mut world,
-                    SharedShape::capsule(to_pvec(&a), to_pvec(&b), ee.handle_radius),
-                    ItemKind::FixturePart(arm),
-                    hand,
-                    Frame::identity(),
-                    None,
-                );
-                // A cylinder's axis is its local y: turn it onto the handle.
-                let mut guard = frame_z_along(grip + axis * ee.guard_from_grip, axis);
-                guard.rot *= nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0);
-                add(
-                    &mut world,
-                    SharedShape::cylinder(ee.guard_thickness / 2.0, ee.guard_radius),
-                    ItemKind::FixturePart(arm),
-                    hand,
-                    guard,
-                    None,
-                );
-            }
+            hand_parts(&mut parts, ee, arm, hand, &pe)?;
+            fixture_balls.push(fixture_parts(&mut parts, ee, arm, hand, &pe, radius));
         }
-        if let Some(b) = &cfg.body {
-            let h = b.half_extents_m;
-            add(
-                &mut world,
-                SharedShape::cuboid(h[0], h[1], h[2]),
-                ItemKind::Body,
-                Attach::Body,
-                frame_at(Vector3::from(b.center_m)),
-                None,
-            );
-        }
-        if let Some(z) = cfg.floor_z_m {
-            add(
-                &mut world,
-                SharedShape::halfspace(PVec::Z),
-                ItemKind::Floor,
-                Attach::Body,
-                frame_at(Vector3::new(0.0, 0.0, z)),
-                None,
-            );
-        }
-        for (i, c) in cfg.clutter.iter().enumerate() {
-            let (shape, center) = match *c {
-                ClutterItem::Box {
-                    center_m,
-                    half_extents_m: h,
-                } => (SharedShape::cuboid(h[0], h[1], h[2]), center_m),
-                ClutterItem::Ball { center_m, radius_m } => (SharedShape::ball(radius_m), center_m),
-            };
-            add(
-                &mut world,
-                shape,
-                ItemKind::Clutter(i),
-                Attach::Body,
-                frame_at(Vector3::from(center)),
-                None,
-            );
-        }
+        surroundings(&mut parts, cfg);
+        let Parts {
+            world,
+            mut items,
+            ellipsoids,
+        } = parts;
         for (i, e) in ellipsoids {
             items[i].ellipsoid = Some(e);
         }
@@ -596,11 +645,22 @@ impl Scene {
         let zh = vec![0.0; rig.readings(ChainId::Head).len()];
         scene.update(robot, truth, &za, &zh, &Vector3::zeros())?;
         let mut allowed = scene.touching_pairs(&[]);
+        allowed.extend(scene.structural_pairs(rig, &chains));
+        allowed.sort_unstable();
+        allowed.dedup();
+        scene.allowed = allowed;
+        Ok(scene)
+    }
+
+    /// The pairs that never count as colliding, whether or not they touch: neighbouring links
+    /// of a chain, the fixture in its hand, the hand at its wrist's last links, the neck's links.
+    fn structural_pairs(&self, rig: &crate::robot::Rig, chains: &[ChainId]) -> Vec<(usize, usize)> {
+        let mut allowed = Vec::new();
         // Each chain's links that have a shape, in order; an arm's last two hold its wrist.
         let chain_links: Vec<Vec<usize>> = chains
             .iter()
             .map(|&c| {
-                let mut v: Vec<usize> = scene
+                let mut v: Vec<usize> = self
                     .items
                     .iter()
                     .filter_map(|it| match it.kind {
@@ -624,8 +684,8 @@ impl Scene {
             ItemKind::Link(c, l) => Some((c, l)),
             _ => None,
         };
-        for (i, a) in scene.items.iter().enumerate() {
-            for (j, b) in scene.items.iter().enumerate().skip(i + 1) {
+        for (i, a) in self.items.iter().enumerate() {
+            for (j, b) in self.items.iter().enumerate().skip(i + 1) {
                 // Neighbours in a chain: consecutive links that have a shape (a zero-length link
                 // between two others makes them neighbours).
                 let adjacent = match (link_index(a.kind), link_index(b.kind)) {
@@ -669,10 +729,7 @@ impl Scene {
                 }
             }
         }
-        allowed.sort_unstable();
-        allowed.dedup();
-        scene.allowed = allowed;
-        Ok(scene)
+        allowed
     }
 
     /// Moves every part to the pose of the true robot at physical joint angles `q_arm`, `q_head`
