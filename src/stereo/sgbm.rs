@@ -490,6 +490,142 @@ fn horizontal_sums(pix: &[i16], slot: &mut [i16], dn: usize, half: usize) {
     }
 }
 
+/// The block sums of the pixel costs: each row's horizontal sums in a ring of 2 half + 2 rows,
+/// and their vertical running sum C (plus P2, which saves a subtraction per path).
+struct BlockSums {
+    /// One row's pixel costs.
+    pix: Vec<i16>,
+    ring: Vec<i16>,
+    cost_row: CostRow,
+    nrows: usize,
+    width1: usize,
+    dn: usize,
+    /// The columns matched.
+    xs: std::ops::Range<usize>,
+}
+
+impl BlockSums {
+    /// Row k's pixel costs, then their horizontal sums into its slot of the ring.
+    #[inline(always)]
+    fn add_row(&mut self, left: &GrayImage, right: &GrayImage, k: usize, e: &Effective) {
+        let (nrows, n) = (self.nrows, self.width1 * self.dn);
+        self.cost_row
+            .compute(left, right, k, e, self.xs.start, self.xs.end, &mut self.pix);
+        let slot = &mut self.ring[(k % nrows) * n..(k % nrows + 1) * n];
+        horizontal_sums(&self.pix, slot, self.dn, e.half);
+    }
+
+    /// C for row `y` from C for the row above (`c` at its start value on row 0): the block's
+    /// next row added, the row that left it subtracted, the borders replicated.
+    #[inline(always)]
+    fn advance(
+        &mut self,
+        c: &mut [i16],
+        left: &GrayImage,
+        right: &GrayImage,
+        y: usize,
+        e: &Effective,
+    ) {
+        let h = left.height;
+        let (nrows, n) = (self.nrows, self.width1 * self.dn);
+        if y == 0 {
+            for k in 0..=e.half {
+                if k < h {
+                    self.add_row(left, right, k, e);
+                }
+                let src = (k.min(h - 1) % nrows) * n;
+                let scale = if k == 0 { e.half as i16 + 1 } else { 1 };
+                for (a, &b) in c.iter_mut().zip(&self.ring[src..src + n]) {
+                    *a = a.wrapping_add(b.wrapping_mul(scale));
+                }
+            }
+        } else {
+            let k = y + e.half;
+            if k < h {
+                self.add_row(left, right, k, e);
+            }
+            let add = (k.min(h - 1) % nrows) * n;
+            let sub = ((y as i64 - e.half as i64 - 1).max(0) as usize % nrows) * n;
+            let (ra, rs) = (&self.ring[add..add + n], &self.ring[sub..sub + n]);
+            for ((ci, &a), &b) in c.iter_mut().zip(ra).zip(rs) {
+                *ci = ci.wrapping_add(a).wrapping_sub(b);
+            }
+        }
+    }
+}
+
+/// The winner of a pixel's aggregated costs `sx` (smallest `min_s`, not saturated): the first
+/// index of the minimum, unless a cost more than one disparity away is within the uniqueness
+/// margin (`uniq` = 100 - uniqueness, %) of it: too close to it is ambiguous (None).
+#[inline(always)]
+fn unique_winner(sx: &[i16], min_s: i16, uniq: i32) -> Option<usize> {
+    // The first index of the minimum: the smallest of (cost << 16 | index), one vectorised
+    // reduction instead of a search that exits at a hard-to-predict place.
+    let d = (sx
+        .iter()
+        .zip(0i32..)
+        .map(|(&v, i)| ((v as i32) << 16) | i)
+        .fold(i32::MAX, i32::min)
+        & 0xFFFF) as usize;
+    let low = sx[..d.saturating_sub(1)]
+        .iter()
+        .copied()
+        .fold(MAX_COST, i16::min);
+    let high = sx
+        .get(d + 2..)
+        .unwrap_or(&[])
+        .iter()
+        .copied()
+        .fold(MAX_COST, i16::min);
+    let rival = low.min(high);
+    ((rival as i32) * uniq >= (min_s as i32) * 100).then_some(d)
+}
+
+/// The winner `d`'s disparity in 1/16 px (from 0): the parabola through its neighbours' costs,
+/// rounded as OpenCV rounds it; the whole disparity at either end of the range.
+#[inline(always)]
+fn subpixel(sx: &[i16], d: usize) -> i32 {
+    if 0 < d && d + 1 < sx.len() {
+        let (a, b, m) = (sx[d - 1] as i32, sx[d + 1] as i32, sx[d] as i32);
+        let denom2 = (a + b - 2 * m).max(1);
+        d as i32 * DISP_SCALE + ((a - b) * DISP_SCALE + denom2) / (denom2 * 2)
+    } else {
+        d as i32 * DISP_SCALE
+    }
+}
+
+/// The left-right check of one row's disparities over the columns `xs`: rounding each disparity
+/// down and up, at least one of the right image's winners there (`disp2`) must agree within
+/// disp12; else it is `invalid`.
+#[inline(always)]
+fn left_right_check(
+    row: &mut [i16],
+    disp2: &[i16],
+    e: &Effective,
+    invalid: i16,
+    xs: std::ops::Range<usize>,
+) {
+    let w = row.len();
+    for (x, px) in row.iter_mut().enumerate().take(xs.end).skip(xs.start) {
+        let d1 = *px as i32;
+        if d1 == invalid as i32 {
+            continue;
+        }
+        let lo = d1 >> DISP_SHIFT;
+        let hi = (d1 + DISP_SCALE - 1) >> DISP_SHIFT;
+        let bad = |dd: i32| {
+            let xx = x as i32 - dd;
+            (0..w as i32).contains(&xx) && {
+                let d2 = disp2[xx as usize] as i32;
+                d2 >= e.min_d && (d2 - dd).abs() > e.disp12
+            }
+        };
+        if bad(lo) && bad(hi) {
+            *px = invalid;
+        }
+    }
+}
+
 /// [`raw_disparity`]'s body, inlined into each instruction set's entry.
 #[inline(always)]
 fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Disparity {
@@ -515,19 +651,15 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
     // Block sums: horizontal sums of each row's pixel costs in a ring of 2 half + 2 rows, their
     // vertical running sum (plus P2, which saves a subtraction per path) is C.
     let nrows = 2 * e.half + 2;
-    let mut pix = vec![0i16; width1 * dn];
-    let mut ring = vec![0i16; nrows * width1 * dn];
-    let mut cost_row = CostRow::new(w);
-    // Row k's pixel costs, then their horizontal sums into its slot of the ring (no closure: see
-    // horizontal_sums).
-    macro_rules! hsum_row {
-        ($k:expr) => {{
-            let k = $k;
-            cost_row.compute(left, right, k, &e, min_x1, max_x1, &mut pix);
-            let slot = &mut ring[(k % nrows) * width1 * dn..(k % nrows + 1) * width1 * dn];
-            horizontal_sums(&pix, slot, dn, e.half);
-        }};
-    }
+    let mut sums = BlockSums {
+        pix: vec![0i16; width1 * dn],
+        ring: vec![0i16; nrows * width1 * dn],
+        cost_row: CostRow::new(w),
+        nrows,
+        width1,
+        dn,
+        xs: min_x1..max_x1,
+    };
     let mut c = vec![p2; width1 * dn];
 
     // Paths: slots x + 1 for x in [0, width1), borders 0 and width1 + 1 (zero costs, zero minima).
@@ -558,30 +690,7 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
     let uniq = 100 - e.uniqueness;
 
     for y in 0..h {
-        // C for this row.
-        if y == 0 {
-            for k in 0..=e.half {
-                if k < h {
-                    hsum_row!(k);
-                }
-                let src = (k.min(h - 1) % nrows) * width1 * dn;
-                let scale = if k == 0 { e.half as i16 + 1 } else { 1 };
-                for (a, &b) in c.iter_mut().zip(&ring[src..src + width1 * dn]) {
-                    *a = a.wrapping_add(b.wrapping_mul(scale));
-                }
-            }
-        } else {
-            let k = y + e.half;
-            if k < h {
-                hsum_row!(k);
-            }
-            let add = (k.min(h - 1) % nrows) * width1 * dn;
-            let sub = ((y as i64 - e.half as i64 - 1).max(0) as usize % nrows) * width1 * dn;
-            let (ra, rs) = (&ring[add..add + width1 * dn], &ring[sub..sub + width1 * dn]);
-            for ((ci, &a), &b) in c.iter_mut().zip(ra).zip(rs) {
-                *ci = ci.wrapping_add(a).wrapping_sub(b);
-            }
-        }
+        sums.advance(&mut c, left, right, y, &e);
         // (forward4 writes every S of the row: no clearing.)
 
         // Forward: left to right, and the three paths from the row above.
@@ -640,63 +749,18 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
             if min_s == MAX_COST {
                 continue;
             }
-            // The first index of the minimum: the smallest of (cost << 16 | index), one
-            // vectorised reduction instead of a search that exits at a hard-to-predict place.
-            let d = (sx
-                .iter()
-                .zip(0i32..)
-                .map(|(&v, i)| ((v as i32) << 16) | i)
-                .fold(i32::MAX, i32::min)
-                & 0xFFFF) as usize;
-            let best = d as i32;
-            let low = sx[..d.saturating_sub(1)]
-                .iter()
-                .copied()
-                .fold(MAX_COST, i16::min);
-            let high = sx
-                .get(d + 2..)
-                .unwrap_or(&[])
-                .iter()
-                .copied()
-                .fold(MAX_COST, i16::min);
-            let rival = low.min(high);
-            if (rival as i32) * uniq < (min_s as i32) * 100 {
+            let Some(d) = unique_winner(sx, min_s, uniq) else {
                 continue;
-            }
+            };
+            let best = d as i32;
             let x2 = (x + min_x1) as i32 - best - e.min_d;
             if (0..w as i32).contains(&x2) && disp2cost[x2 as usize] > min_s {
                 disp2cost[x2 as usize] = min_s;
                 disp2[x2 as usize] = (best + e.min_d) as i16;
             }
-            let d16 = if 0 < d && d + 1 < dn {
-                let (a, b, m) = (sx[d - 1] as i32, sx[d + 1] as i32, sx[d] as i32);
-                let denom2 = (a + b - 2 * m).max(1);
-                d as i32 * DISP_SCALE + ((a - b) * DISP_SCALE + denom2) / (denom2 * 2)
-            } else {
-                d as i32 * DISP_SCALE
-            };
-            row[x + min_x1] = (d16 + e.min_d * DISP_SCALE) as i16;
+            row[x + min_x1] = (subpixel(sx, d) + e.min_d * DISP_SCALE) as i16;
         }
-        // Left-right check: rounding the disparity down and up, at least one of the right image's
-        // winners there must agree within disp12.
-        for (x, px) in row.iter_mut().enumerate().take(max_x1).skip(min_x1) {
-            let d1 = *px as i32;
-            if d1 == invalid as i32 {
-                continue;
-            }
-            let lo = d1 >> DISP_SHIFT;
-            let hi = (d1 + DISP_SCALE - 1) >> DISP_SHIFT;
-            let bad = |dd: i32| {
-                let xx = x as i32 - dd;
-                (0..w as i32).contains(&xx) && {
-                    let d2 = disp2[xx as usize] as i32;
-                    d2 >= e.min_d && (d2 - dd).abs() > e.disp12
-                }
-            };
-            if bad(lo) && bad(hi) {
-                *px = invalid;
-            }
-        }
+        left_right_check(row, &disp2, &e, invalid, min_x1..max_x1);
 
         std::mem::swap(&mut prev123, &mut cur123);
         std::mem::swap(&mut min_prev, &mut min_cur);
