@@ -497,7 +497,7 @@ pub fn corrupt_crop_into(
         crop.u0 + w <= fw && crop.v0 + h <= fh,
         "the crop lies in the image"
     );
-    let (cu0, cv0) = (crop.u0, crop.v0);
+    let cu0 = crop.u0;
     let f = stereo.intrinsics.fx;
     let fb_true = (f * stereo.baseline * calib.baseline_scale) as f32;
     let fb_nominal = (f * stereo.baseline) as f32;
@@ -518,241 +518,311 @@ pub fn corrupt_crop_into(
     // The noise field does not depend on the disparities: it is drawn while stages 1-2 run.
     rayon::join(
         || {
-            // 1. True disparity, per row; with occlusion, left pixels the right camera cannot see get none:
-            // the row is forward-warped into the right image keeping the nearest (largest) disparity.
-            let occlusion = noise.occlusion;
-            d.par_chunks_mut(w)
-                .zip(truth.z.par_chunks(w))
-                .for_each(|(row, zrow)| {
-                    for (du, &z) in row.iter_mut().zip(zrow) {
-                        *du = if z > 0.0 { fb_true / z } else { f32::NAN };
-                    }
-                    if !occlusion {
-                        return;
-                    }
-                    // Right to left: pixel u is hidden from the right camera when a pixel further right
-                    // lands at or left of it in the right image (u'' - d'' < u - d, which makes it nearer:
-                    // d'' > d + (u'' - u)). The running minimum of u - d decides it in one pass.
-                    let mut m = f32::INFINITY;
-                    for u in (0..row.len()).rev() {
-                        let x = row[u];
-                        if x.is_finite() {
-                            let ur = (cu0 + u) as f32 - x;
-                            if ur < -0.5 || ur > m + 0.5 {
-                                row[u] = f32::NAN; // outside the right image, or hidden behind something nearer
-                            } else if ur < m {
-                                m = ur;
-                            }
-                        }
-                    }
-                });
+            true_disparity(d, truth, fb_true, cu0, noise.occlusion);
 
             // 1b. A semi-global block matcher's effects on surfaces (when emulated): the window's
             // mean over continuous surfaces (flattening), and the field carried down the image.
             emulate_surfaces(d, w, h, noise);
 
-            // 2. Foreground fattening at depth edges: the edge pixels (a 4-neighbour farther by more than
-            // the jump) are found in parallel; each edge's disparity then spreads over its neighbourhood in a
-            // fixed order (few pixels), so the result is deterministic.
-            if noise.fattening_px > 0.0 {
-                let r = noise.fattening_px.ceil() as i64;
-                let jump = noise.edge_jump_px as f32;
-                let src: &[f32] = d;
-                let at = |u: i64, v: i64| -> f32 {
-                    if u < 0 || v < 0 || u >= w as i64 || v >= h as i64 {
-                        f32::NAN
-                    } else {
-                        src[v as usize * w + u as usize]
-                    }
-                };
-                // Per row a plain scan (rows in parallel); the order edges are listed in does not
-                // matter below.
-                let edge_rows: Vec<Vec<usize>> = (0..h)
-                    .into_par_iter()
-                    .map(|v| {
-                        let row = &src[v * w..(v + 1) * w];
-                        let up = if v > 0 {
-                            &src[(v - 1) * w..v * w]
-                        } else {
-                            &[][..]
-                        };
-                        let down = if v + 1 < h {
-                            &src[(v + 1) * w..(v + 2) * w]
-                        } else {
-                            &[][..]
-                        };
-                        let mut found = Vec::new();
-                        for u in 0..w {
-                            let t = row[u] - jump;
-                            // NaN compares false: a missing neighbour is not a farther one.
-                            let edge = (u + 1 < w && row[u + 1] < t)
-                                || (u > 0 && row[u - 1] < t)
-                                || up.get(u).is_some_and(|&x| x < t)
-                                || down.get(u).is_some_and(|&x| x < t);
-                            if edge {
-                                found.push(v * w + u);
-                            }
-                        }
-                        found
-                    })
-                    .collect();
-                edges.clear();
-                for r in edge_rows {
-                    edges.extend(r);
-                }
-                // Each edge proposes its disparity to background neighbours (in parallel); a pixel keeps the
-                // largest proposal, which does not depend on the order they are applied in.
-                let changes: Vec<(usize, f32)> = edges
-                    .par_iter()
-                    .flat_map_iter(|&e| {
-                        let (u, v) = ((e % w) as i64, (e / w) as i64);
-                        let dp = src[e];
-                        let at = &at;
-                        (-r..=r).flat_map(move |dv| {
-                            (-r..=r).filter_map(move |du| {
-                                let dq = at(u + du, v + dv);
-                                if dq.is_nan() || dq >= dp - jump {
-                                    return None;
-                                }
-                                let dist = du.abs().max(dv.abs()) as f64;
-                                let p = 1.0 - dist / (noise.fattening_px + 1.0);
-                                let (uq, vq) = ((u + du) as usize, (v + dv) as usize);
-                                let idx = vq * w + uq;
-                                let pixel = (cv0 + vq) * fw + cu0 + uq;
-                                ((unit(bits(seed, frame, pixel, 1)) as f64) < p)
-                                    .then_some((idx, dp))
-                            })
-                        })
-                    })
-                    .collect();
-                for (idx, dp) in changes {
-                    if d[idx] < dp || !d[idx].is_finite() {
-                        d[idx] = dp;
-                    }
-                }
-            }
+            fatten(d, edges, (w, h), noise, seed, frame, crop, fw);
         },
         || {
-            // The whole image's noise field (it does not depend on the depth: every pixel of a
-            // crop gets the number the whole image gives it).
-            let (w, h) = (fw, fh);
-            // 3. Correlated Gaussian disparity noise: white noise averaged over the window (a separable
-            // box filter), rescaled so every pixel keeps the standard deviation sigma_d: the window holds
-            // (columns in it) x (rows in it) samples, whose square roots come from two small tables.
-            let sigma = noise.disparity_sigma_px as f32;
-            let half = (noise.window_px / 2) as i64;
-            // Only what the crop's pixels depend on: the rows down to the crop's last and the
-            // window below it, the columns up to the crop's last (the running sums start at the
-            // image's first row and column, so that a crop's numbers are the whole image's).
-            let (v_end, u_end) = (cv0 + crop.height, cu0 + crop.width);
-            let rows = (v_end + half as usize).min(h);
-            let draws = (u_end + half as usize + 1).min(w);
-            if sigma > 0.0 {
-                hs.par_chunks_mut(w).take(rows).enumerate().for_each_init(
-                    || vec![0f32; w],
-                    |white, (v, srow)| {
-                        let mut r = Xoshiro256PlusPlus::seed_from_u64(rng::mix(
-                            rng::mix(seed ^ 0xD15) ^ frame.wrapping_mul(0x9E37) ^ v as u64,
-                        ));
-                        // Unit-variance uniform white noise: the window's average of w^2 of them is
-                        // Gaussian to within the central limit theorem (81 samples for a 9 px window),
-                        // at a fraction of the cost of drawing normals.
-                        const SQRT12: f32 = 3.464_101_6;
-                        for pair in white[..draws].chunks_mut(2) {
-                            let b = r.next_u64();
-                            pair[0] = (unit(b) - 0.5) * SQRT12;
-                            if let Some(x) = pair.get_mut(1) {
-                                *x = (unit(b >> 32) - 0.5) * SQRT12;
-                            }
-                        }
-                        let mut acc = 0.0f32;
-                        for x in white.iter().take((half as usize).min(w)) {
-                            acc += x;
-                        }
-                        for u in 0..u_end as i64 {
-                            if u + half < w as i64 {
-                                acc += white[(u + half) as usize];
-                            }
-                            if u - half > 0 {
-                                acc -= white[(u - half - 1) as usize];
-                            }
-                            srow[u as usize] = acc;
-                        }
-                    },
-                );
-                let inv_sqrt = |len: usize| -> Vec<f32> {
-                    (0..len as i64)
-                        .map(|i| {
-                            let lo = (i - half).max(0);
-                            let hi = (i + half).min(len as i64 - 1);
-                            1.0 / ((hi - lo + 1) as f32).sqrt()
-                        })
-                        .collect()
-                };
-                let (cx, cy) = (inv_sqrt(w), inv_sqrt(h));
-                // Vertical running sums, each thread a band of columns over all rows, written in
-                // place (every band holds its part of every row).
-                const BAND: usize = 128;
-                let hs: &[f32] = hs;
-                let mut bands: Vec<Vec<&mut [f32]>> = (0..w.div_ceil(BAND))
-                    .map(|_| Vec::with_capacity(h))
-                    .collect();
-                for row in n.chunks_mut(w) {
-                    for (band, part) in bands.iter_mut().zip(row.chunks_mut(BAND)) {
-                        band.push(part);
-                    }
-                }
-                let first_band = cu0 / BAND;
-                bands.drain(..first_band);
-                bands.truncate(u_end.div_ceil(BAND) - first_band);
-                bands.into_par_iter().enumerate().for_each(|(b, mut rows)| {
-                    let b = b + first_band;
-                    rows.truncate(v_end);
-                    let u0 = b * BAND;
-                    let bw = rows.first().map_or(0, |r| r.len());
-                    let u1 = u0 + bw;
-                    let mut acc = [0f32; BAND];
-                    let acc = &mut acc[..bw];
-                    for v in 0..(half as usize).min(h) {
-                        for (a, x) in acc.iter_mut().zip(&hs[v * w + u0..v * w + u1]) {
-                            *a += x;
-                        }
-                    }
-                    for (v, out) in rows.iter_mut().enumerate() {
-                        let v = v as i64;
-                        if v + half < h as i64 {
-                            let row = (v + half) as usize * w;
-                            for (a, x) in acc.iter_mut().zip(&hs[row + u0..row + u1]) {
-                                *a += x;
-                            }
-                        }
-                        if v - half > 0 {
-                            let row = (v - half - 1) as usize * w;
-                            for (a, x) in acc.iter_mut().zip(&hs[row + u0..row + u1]) {
-                                *a -= x;
-                            }
-                        }
-                        let s_v = cy[v as usize] * sigma;
-                        for ((o, a), c) in out.iter_mut().zip(acc.iter()).zip(&cx[u0..u1]) {
-                            *o = a * c * s_v;
-                        }
-                    }
-                });
-            } else {
-                n.fill(0.0);
-            }
+            noise_field(hs, n, noise, seed, frame, crop, (fw, fh));
         },
     );
 
-    // 4. Noise, calibration error, quantisation, dropouts, speckle, range; back to depth with the
-    // nominal calibration.
+    measure(
+        truth,
+        crop,
+        fw,
+        d,
+        n,
+        noise,
+        (fb_nominal, yaw_px),
+        seed,
+        frame,
+        out,
+    );
+}
+
+/// Stage 1 of [`corrupt_crop_into`]: the true disparity `fb_true / z` of each pixel of the crop
+/// (its first column `cu0` in the image); with `occlusion`, left pixels the right camera cannot
+/// see get none: each row is forward-warped into the right image keeping the nearest (largest)
+/// disparity.
+fn true_disparity(d: &mut [f32], truth: &TrueDepth, fb_true: f32, cu0: usize, occlusion: bool) {
+    let w = truth.width as usize;
+    // 1. True disparity, per row; with occlusion, left pixels the right camera cannot see get none:
+    // the row is forward-warped into the right image keeping the nearest (largest) disparity.
+    d.par_chunks_mut(w)
+        .zip(truth.z.par_chunks(w))
+        .for_each(|(row, zrow)| {
+            for (du, &z) in row.iter_mut().zip(zrow) {
+                *du = if z > 0.0 { fb_true / z } else { f32::NAN };
+            }
+            if !occlusion {
+                return;
+            }
+            // Right to left: pixel u is hidden from the right camera when a pixel further right
+            // lands at or left of it in the right image (u'' - d'' < u - d, which makes it nearer:
+            // d'' > d + (u'' - u)). The running minimum of u - d decides it in one pass.
+            let mut m = f32::INFINITY;
+            for u in (0..row.len()).rev() {
+                let x = row[u];
+                if x.is_finite() {
+                    let ur = (cu0 + u) as f32 - x;
+                    if ur < -0.5 || ur > m + 0.5 {
+                        row[u] = f32::NAN; // outside the right image, or hidden behind something nearer
+                    } else if ur < m {
+                        m = ur;
+                    }
+                }
+            }
+        });
+}
+
+/// Stage 2 of [`corrupt_crop_into`]: foreground fattening at depth edges. The edge pixels (a
+/// 4-neighbour farther by more than the jump) are found in parallel; each edge's disparity then
+/// spreads over its neighbourhood in a fixed order (few pixels), so the result is deterministic.
+/// `size` is the crop's, `fw` the image's width (the random numbers are keyed by the image's
+/// pixel).
+#[allow(clippy::too_many_arguments)]
+fn fatten(
+    d: &mut [f32],
+    edges: &mut Vec<usize>,
+    size: (usize, usize),
+    noise: &StereoNoise,
+    seed: u64,
+    frame: u64,
+    crop: super::photo::Crop,
+    fw: usize,
+) {
+    let (w, h) = size;
+    let (cu0, cv0) = (crop.u0, crop.v0);
+    if noise.fattening_px > 0.0 {
+        let r = noise.fattening_px.ceil() as i64;
+        let jump = noise.edge_jump_px as f32;
+        let src: &[f32] = d;
+        let at = |u: i64, v: i64| -> f32 {
+            if u < 0 || v < 0 || u >= w as i64 || v >= h as i64 {
+                f32::NAN
+            } else {
+                src[v as usize * w + u as usize]
+            }
+        };
+        // Per row a plain scan (rows in parallel); the order edges are listed in does not
+        // matter below.
+        let edge_rows: Vec<Vec<usize>> = (0..h)
+            .into_par_iter()
+            .map(|v| {
+                let row = &src[v * w..(v + 1) * w];
+                let up = if v > 0 {
+                    &src[(v - 1) * w..v * w]
+                } else {
+                    &[][..]
+                };
+                let down = if v + 1 < h {
+                    &src[(v + 1) * w..(v + 2) * w]
+                } else {
+                    &[][..]
+                };
+                let mut found = Vec::new();
+                for u in 0..w {
+                    let t = row[u] - jump;
+                    // NaN compares false: a missing neighbour is not a farther one.
+                    let edge = (u + 1 < w && row[u + 1] < t)
+                        || (u > 0 && row[u - 1] < t)
+                        || up.get(u).is_some_and(|&x| x < t)
+                        || down.get(u).is_some_and(|&x| x < t);
+                    if edge {
+                        found.push(v * w + u);
+                    }
+                }
+                found
+            })
+            .collect();
+        edges.clear();
+        for r in edge_rows {
+            edges.extend(r);
+        }
+        // Each edge proposes its disparity to background neighbours (in parallel); a pixel keeps the
+        // largest proposal, which does not depend on the order they are applied in.
+        let changes: Vec<(usize, f32)> = edges
+            .par_iter()
+            .flat_map_iter(|&e| {
+                let (u, v) = ((e % w) as i64, (e / w) as i64);
+                let dp = src[e];
+                let at = &at;
+                (-r..=r).flat_map(move |dv| {
+                    (-r..=r).filter_map(move |du| {
+                        let dq = at(u + du, v + dv);
+                        if dq.is_nan() || dq >= dp - jump {
+                            return None;
+                        }
+                        let dist = du.abs().max(dv.abs()) as f64;
+                        let p = 1.0 - dist / (noise.fattening_px + 1.0);
+                        let (uq, vq) = ((u + du) as usize, (v + dv) as usize);
+                        let idx = vq * w + uq;
+                        let pixel = (cv0 + vq) * fw + cu0 + uq;
+                        ((unit(bits(seed, frame, pixel, 1)) as f64) < p).then_some((idx, dp))
+                    })
+                })
+            })
+            .collect();
+        for (idx, dp) in changes {
+            if d[idx] < dp || !d[idx].is_finite() {
+                d[idx] = dp;
+            }
+        }
+    }
+}
+
+/// Stage 3 of [`corrupt_crop_into`]: the whole image's noise field (it does not depend on the
+/// depth: every pixel of a crop gets the number the whole image gives it), in `n`; `hs` holds the
+/// horizontal running sums. `size` is the image's.
+#[allow(clippy::too_many_arguments)]
+fn noise_field(
+    hs: &mut [f32],
+    n: &mut [f32],
+    noise: &StereoNoise,
+    seed: u64,
+    frame: u64,
+    crop: super::photo::Crop,
+    size: (usize, usize),
+) {
+    let (w, h) = size;
+    let (cu0, cv0) = (crop.u0, crop.v0);
+    // 3. Correlated Gaussian disparity noise: white noise averaged over the window (a separable
+    // box filter), rescaled so every pixel keeps the standard deviation sigma_d: the window holds
+    // (columns in it) x (rows in it) samples, whose square roots come from two small tables.
+    let sigma = noise.disparity_sigma_px as f32;
+    let half = (noise.window_px / 2) as i64;
+    // Only what the crop's pixels depend on: the rows down to the crop's last and the
+    // window below it, the columns up to the crop's last (the running sums start at the
+    // image's first row and column, so that a crop's numbers are the whole image's).
+    let (v_end, u_end) = (cv0 + crop.height, cu0 + crop.width);
+    let rows = (v_end + half as usize).min(h);
+    let draws = (u_end + half as usize + 1).min(w);
+    if sigma > 0.0 {
+        hs.par_chunks_mut(w).take(rows).enumerate().for_each_init(
+            || vec![0f32; w],
+            |white, (v, srow)| {
+                let mut r = Xoshiro256PlusPlus::seed_from_u64(rng::mix(
+                    rng::mix(seed ^ 0xD15) ^ frame.wrapping_mul(0x9E37) ^ v as u64,
+                ));
+                // Unit-variance uniform white noise: the window's average of w^2 of them is
+                // Gaussian to within the central limit theorem (81 samples for a 9 px window),
+                // at a fraction of the cost of drawing normals.
+                const SQRT12: f32 = 3.464_101_6;
+                for pair in white[..draws].chunks_mut(2) {
+                    let b = r.next_u64();
+                    pair[0] = (unit(b) - 0.5) * SQRT12;
+                    if let Some(x) = pair.get_mut(1) {
+                        *x = (unit(b >> 32) - 0.5) * SQRT12;
+                    }
+                }
+                let mut acc = 0.0f32;
+                for x in white.iter().take((half as usize).min(w)) {
+                    acc += x;
+                }
+                for u in 0..u_end as i64 {
+                    if u + half < w as i64 {
+                        acc += white[(u + half) as usize];
+                    }
+                    if u - half > 0 {
+                        acc -= white[(u - half - 1) as usize];
+                    }
+                    srow[u as usize] = acc;
+                }
+            },
+        );
+        let inv_sqrt = |len: usize| -> Vec<f32> {
+            (0..len as i64)
+                .map(|i| {
+                    let lo = (i - half).max(0);
+                    let hi = (i + half).min(len as i64 - 1);
+                    1.0 / ((hi - lo + 1) as f32).sqrt()
+                })
+                .collect()
+        };
+        let (cx, cy) = (inv_sqrt(w), inv_sqrt(h));
+        // Vertical running sums, each thread a band of columns over all rows, written in
+        // place (every band holds its part of every row).
+        const BAND: usize = 128;
+        let hs: &[f32] = hs;
+        let mut bands: Vec<Vec<&mut [f32]>> = (0..w.div_ceil(BAND))
+            .map(|_| Vec::with_capacity(h))
+            .collect();
+        for row in n.chunks_mut(w) {
+            for (band, part) in bands.iter_mut().zip(row.chunks_mut(BAND)) {
+                band.push(part);
+            }
+        }
+        let first_band = cu0 / BAND;
+        bands.drain(..first_band);
+        bands.truncate(u_end.div_ceil(BAND) - first_band);
+        bands.into_par_iter().enumerate().for_each(|(b, mut rows)| {
+            let b = b + first_band;
+            rows.truncate(v_end);
+            let u0 = b * BAND;
+            let bw = rows.first().map_or(0, |r| r.len());
+            let u1 = u0 + bw;
+            let mut acc = [0f32; BAND];
+            let acc = &mut acc[..bw];
+            for v in 0..(half as usize).min(h) {
+                for (a, x) in acc.iter_mut().zip(&hs[v * w + u0..v * w + u1]) {
+                    *a += x;
+                }
+            }
+            for (v, out) in rows.iter_mut().enumerate() {
+                let v = v as i64;
+                if v + half < h as i64 {
+                    let row = (v + half) as usize * w;
+                    for (a, x) in acc.iter_mut().zip(&hs[row + u0..row + u1]) {
+                        *a += x;
+                    }
+                }
+                if v - half > 0 {
+                    let row = (v - half - 1) as usize * w;
+                    for (a, x) in acc.iter_mut().zip(&hs[row + u0..row + u1]) {
+                        *a -= x;
+                    }
+                }
+                let s_v = cy[v as usize] * sigma;
+                for ((o, a), c) in out.iter_mut().zip(acc.iter()).zip(&cx[u0..u1]) {
+                    *o = a * c * s_v;
+                }
+            }
+        });
+    } else {
+        n.fill(0.0);
+    }
+}
+
+/// Stage 4 of [`corrupt_crop_into`]: noise, calibration error (`fb_yaw`: the nominal focal length
+/// times baseline, and the right camera's yaw in pixels), quantisation, dropouts, speckle, range;
+/// back to depth with the nominal calibration, into the crop's rows of `out` (`fw` wide).
+#[allow(clippy::too_many_arguments)]
+fn measure(
+    truth: &TrueDepth,
+    crop: super::photo::Crop,
+    fw: usize,
+    d: &[f32],
+    n: &[f32],
+    noise: &StereoNoise,
+    fb_yaw: (f32, f32),
+    seed: u64,
+    frame: u64,
+    out: &mut DepthMap,
+) {
+    let (w, h) = (crop.width, crop.height);
+    let (cu0, cv0) = (crop.u0, crop.v0);
+    let (fb_nominal, yaw_px) = fb_yaw;
     let q = noise.quantization_px as f32;
     let locking = noise.pixel_locking as f32;
     let cos_max = noise.grazing_max_deg.to_radians().cos() as f32 - 1e-6;
     let (dmin, dmax) = (noise.min_disparity_px as f32, noise.max_disparity_px as f32);
     let (p_drop, p_speckle) = (noise.dropout_rate as f32, noise.speckle_rate as f32);
     let random = p_drop > 0.0 || p_speckle > 0.0;
-    let (d, n): (&[f32], &[f32]) = (d, n);
     // Weak texture: matched patches on a grid shifted at random per frame.
     let weak_matched = noise.weak_texture_matched as f32;
     let weak_scale = noise.weak_texture_noise_scale as f32;
