@@ -683,12 +683,14 @@ fn a_simulated_dataset_on_disk_is_detected_and_calibrated_like_a_real_one() {
 
 /// The theory checks hold on other seeds than the bundled ones (1-8): the ideal world's (the fit's
 /// held-out error over its floor, the finder's bias and bound, the calibration's NEES against its
-/// chi-square law) on three disjoint sets of sixteen seeds. (Before the finder reported its
-/// covariance by the sandwich over its own pixels, the NEES ratio was 0.98, 0.78 and 0.67 on these
-/// sets and the last failed: the finder claimed about 35 % too much variance.)
+/// chi-square law) on three disjoint sets of sixteen seeds: 1-16 and 301-316 here, 101-116 in
+/// `tests/sensitivity.rs`' specificity test (the whole suite, these checks among them, on those
+/// seeds). (Before the finder reported its covariance by the sandwich over its own pixels, the
+/// NEES ratio was 0.98, 0.78 and 0.67 on these sets and the last failed: the finder claimed about
+/// 35 % too much variance.)
 #[test]
 fn the_theory_checks_hold_on_three_disjoint_seed_sets() {
-    for seeds in ["1-16", "101-116", "301-316"] {
+    for seeds in ["1-16", "301-316"] {
         let dir = tempdir(&format!("theory-{seeds}"));
         let json = dir.join("suite.json");
         let out = handeye(&[
