@@ -6,7 +6,7 @@
 //! Run: `cargo bench --bench calibration`.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use handeye::calib::{calibrate, CalibOptions, Extras, Mode, Selection, SolverKind};
+use handeye::calib::{calibrate, CalibOptions, Extras, Mode, Selection, SolverKind, Start};
 use handeye::sim::truth::{perturb_slots, PerturbScope, Perturbation};
 use std::hint::black_box;
 
@@ -67,7 +67,7 @@ fn bench(c: &mut Criterion) {
     let ds2 = observations(&robonaut, &t3, &t4, 67, 0.0005);
     let full = mode(Mode::Full);
     let daily = mode(Mode::Daily);
-    let cal = calibrate(&robonaut, &t2, "t2", &ds1, &full, None).unwrap();
+    let cal = calibrate(&robonaut, Start::new(&t2, "t2"), &ds1, &full).unwrap();
     eprintln!(
         "robonaut full: {} free, {} iterations, {:.2} -> {:.2} mm",
         cal.free.len(),
@@ -77,10 +77,10 @@ fn bench(c: &mut Criterion) {
     );
     let mut g = c.benchmark_group("calibrate");
     g.bench_function("robonaut full (19 free, 67 poses, LM)", |b| {
-        b.iter(|| calibrate(&robonaut, &t2, "t2", black_box(&ds1), &full, None).unwrap())
+        b.iter(|| calibrate(&robonaut, Start::new(&t2, "t2"), black_box(&ds1), &full).unwrap())
     });
     g.bench_function("robonaut daily (10 free, 67 poses, LM)", |b| {
-        b.iter(|| calibrate(&robonaut, &t3, "t3", black_box(&ds2), &daily, None).unwrap())
+        b.iter(|| calibrate(&robonaut, Start::new(&t3, "t3"), black_box(&ds2), &daily).unwrap())
     });
 
     // Panda: 29 free parameters, 100 poses, 0.1 mm noise.
@@ -104,7 +104,7 @@ fn bench(c: &mut Criterion) {
         },
         ..Default::default()
     };
-    let pc = calibrate(&panda, &nominal, "nominal", &pobs, &popts, None).unwrap();
+    let pc = calibrate(&panda, Start::new(&nominal, "nominal"), &pobs, &popts).unwrap();
     eprintln!(
         "panda: {} free ({} fixed), {} iterations, RMS {:.2} -> {:.3} mm",
         pc.free.len(),
@@ -114,7 +114,15 @@ fn bench(c: &mut Criterion) {
         pc.train.after.rms * 1e3
     );
     g.bench_function("panda (29 free, 100 poses, LM)", |b| {
-        b.iter(|| calibrate(&panda, &nominal, "nominal", black_box(&pobs), &popts, None).unwrap())
+        b.iter(|| {
+            calibrate(
+                &panda,
+                Start::new(&nominal, "nominal"),
+                black_box(&pobs),
+                &popts,
+            )
+            .unwrap()
+        })
     });
     g.finish();
 
@@ -122,7 +130,7 @@ fn bench(c: &mut Criterion) {
     g.sample_size(10);
     let mut nm = full.clone();
     nm.solver.solver = SolverKind::NelderMead;
-    let r = calibrate(&robonaut, &t2, "t2", &ds1, &nm, None).unwrap();
+    let r = calibrate(&robonaut, Start::new(&t2, "t2"), &ds1, &nm).unwrap();
     eprintln!(
         "robonaut full, Nelder-Mead: {} iterations, {} evaluations, {:.2} -> {:.2} mm",
         r.iterations,
@@ -131,7 +139,7 @@ fn bench(c: &mut Criterion) {
         r.train.after.mean * 1e3
     );
     g.bench_function("robonaut full (19 free, 67 poses, paper objective)", |b| {
-        b.iter(|| calibrate(&robonaut, &t2, "t2", black_box(&ds1), &nm, None).unwrap())
+        b.iter(|| calibrate(&robonaut, Start::new(&t2, "t2"), black_box(&ds1), &nm).unwrap())
     });
     g.finish();
 
@@ -141,7 +149,7 @@ fn bench(c: &mut Criterion) {
     for n in [10usize, 100, 1_000, 10_000] {
         let obs = &many[..n];
         g.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
-            b.iter(|| calibrate(&robonaut, &t2, "t2", black_box(obs), &full, None).unwrap())
+            b.iter(|| calibrate(&robonaut, Start::new(&t2, "t2"), black_box(obs), &full).unwrap())
         });
     }
     g.finish();

@@ -5,7 +5,7 @@
 //! Run: `cargo bench --bench multi_chain`. The target: at most 10 ms.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use handeye::calib::{calibrate, CalibOptions, Extras, FreeSet, Mode, Selection, Weighting};
+use handeye::calib::{calibrate, CalibOptions, Extras, FreeSet, Mode, Selection, Start, Weighting};
 use handeye::sim::truth::{perturb_slots, PerturbScope, Perturbation};
 use std::hint::black_box;
 
@@ -59,7 +59,7 @@ fn bench(c: &mut Criterion) {
         outlier_k: None,
         ..Default::default()
     };
-    let cal = calibrate(&b, &model, "as_designed", &obs, &one, None).unwrap();
+    let cal = calibrate(&b, Start::new(&model, "as_designed"), &obs, &one).unwrap();
     assert!(cal.converged, "{:?}", cal.termination);
     eprintln!(
         "solved for {} ({} fixed as unidentifiable: {})",
@@ -70,14 +70,18 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("multi_chain");
     g.sample_size(30);
     g.bench_function("unit_b_full_300_poses_lm_one_solve", |bch| {
-        bch.iter(|| black_box(calibrate(&b, &model, "as_designed", &obs, &one, None).unwrap()))
+        bch.iter(|| {
+            black_box(calibrate(&b, Start::new(&model, "as_designed"), &obs, &one).unwrap())
+        })
     });
     let pipeline = CalibOptions {
         selection: one.selection.clone(),
         ..Default::default()
     };
     g.bench_function("unit_b_full_300_poses_calibrate", |bch| {
-        bch.iter(|| black_box(calibrate(&b, &model, "as_designed", &obs, &pipeline, None).unwrap()))
+        bch.iter(|| {
+            black_box(calibrate(&b, Start::new(&model, "as_designed"), &obs, &pipeline).unwrap())
+        })
     });
     g.finish();
 }

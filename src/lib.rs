@@ -15,7 +15,7 @@
 //! from [`io`]'s datasets and logs). Daily calibration fits the joint offsets only:
 //!
 //! ```
-//! use handeye::calib::{calibrate, CalibOptions, Mode, Observation, Selection};
+//! use handeye::calib::{calibrate, CalibOptions, Mode, Observation, Selection, Start};
 //! use handeye::robot::Robot;
 //! let robot = Robot::load(concat!(env!("CARGO_MANIFEST_DIR"), "/robots/robonaut_unit_a.json"))?;
 //! let truth = robot.params(Some("daily_ds2"))?; // what the robot really is today
@@ -33,7 +33,7 @@
 //!     selection: Selection::Mode { mode: Mode::Daily, extras: Default::default() },
 //!     ..Default::default()
 //! };
-//! let cal = calibrate(&robot, start, "full_ds1", &obs, &opts, None)?;
+//! let cal = calibrate(&robot, Start::new(start, "full_ds1"), &obs, &opts)?;
 //! assert!(cal.train.before.mean > 0.01); // centimetres off before
 //! assert!(cal.train.after.mean < 1e-6); // the offsets recovered
 //! # Ok::<(), Box<dyn std::error::Error>>(())

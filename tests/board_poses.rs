@@ -175,7 +175,7 @@ fn board_poses_recover_the_target_frame_and_the_kinematics() {
         outlier_k: None,
         ..Default::default()
     };
-    let cal = calibrate(&robot, &nominal, "nominal", &obs, &opts, None).unwrap();
+    let cal = calibrate(&robot, Start::new(&nominal, "nominal"), &obs, &opts).unwrap();
     // Exact data: the fit reaches rounding, where LM stops for want of a decrease.
     assert!(
         cal.train.after.max < 1e-7,
@@ -198,7 +198,7 @@ fn board_poses_recover_the_target_frame_and_the_kinematics() {
         rotation_rad_per_m: None,
         ..opts.clone()
     };
-    let p = calibrate(&robot, &nominal, "nominal", &obs, &points, None).unwrap();
+    let p = calibrate(&robot, Start::new(&nominal, "nominal"), &obs, &points).unwrap();
     let prep = robot.rig.prepare(&p.params.values).unwrap();
     let pose = robot
         .rig

@@ -72,7 +72,7 @@ fn accuracy_run(
     for seed in seeds {
         // The robot aims its neck with the model it starts from.
         let d = data(robot, start, truth, n_train, 300, seed);
-        let cal = calibrate(robot, start, "start", &d.train, opts, None).unwrap();
+        let cal = calibrate(robot, Start::new(start, "start"), &d.train, opts).unwrap();
         assert!(cal.converged, "seed {seed}: {}", cal.termination_detail);
         let floor = mean_mm(robot, truth, &d.test);
         let after = mean_mm(robot, &cal.params.values, &d.test);
@@ -232,7 +232,7 @@ fn jpl_identifiability_names_the_parallel_axis_offsets() {
         },
         ..Default::default()
     };
-    let cal = calibrate(&robot, &nominal, "nominal", &d.train, &opts, None).unwrap();
+    let cal = calibrate(&robot, Start::new(&nominal, "nominal"), &d.train, &opts).unwrap();
     let dirs: Vec<&str> = cal
         .identifiability
         .null_directions
@@ -269,11 +269,9 @@ fn robonaut_daily_identifiability_finds_the_coaxial_neck_joints() {
     let d = data(&robot, &start, &truth, 40, 1, 5);
     let cal = calibrate(
         &robot,
-        &start,
-        "full_ds1",
+        Start::new(&start, "full_ds1"),
         &d.train,
         &CalibOptions::default(),
-        None,
     )
     .unwrap();
     let dirs = &cal.identifiability.null_directions;
@@ -302,16 +300,16 @@ fn lm_and_nelder_mead_reach_the_same_minimum_on_the_daily_problem() {
     let mut nm = lm.clone();
     nm.solver.solver = SolverKind::NelderMead;
     nm.solver.nm_objective = NmObjective::LeastSquares;
-    let a = calibrate(&robot, &start, "t3", &d.train, &lm, None).unwrap();
-    let b = calibrate(&robot, &start, "t3", &d.train, &nm, None).unwrap();
+    let a = calibrate(&robot, Start::new(&start, "t3"), &d.train, &lm).unwrap();
+    let b = calibrate(&robot, Start::new(&start, "t3"), &d.train, &nm).unwrap();
     // The paper's objective: NM on the sum of distances, LM on the same sum through the Distance loss.
     let mut lm_d = lm.clone();
     lm_d.loss = Loss::Distance;
     let mut nm_d = lm.clone();
     nm_d.solver.solver = SolverKind::NelderMead;
     nm_d.solver.nm_objective = NmObjective::PaperDistance;
-    let c = calibrate(&robot, &start, "t3", &d.train, &lm_d, None).unwrap();
-    let e = calibrate(&robot, &start, "t3", &d.train, &nm_d, None).unwrap();
+    let c = calibrate(&robot, Start::new(&start, "t3"), &d.train, &lm_d).unwrap();
+    let e = calibrate(&robot, Start::new(&start, "t3"), &d.train, &nm_d).unwrap();
     let ls = |cal: &Calibration| {
         cal.train
             .per_pose
@@ -374,7 +372,7 @@ fn one_pose_with_the_prior_is_no_worse_than_before() {
     for seed in 0..8 {
         let truth = perturb_slots(&robot, &nominal, &slots, &JPL_PERT, seed, "truth");
         let d = data(&robot, &nominal, &truth, 1, 50, 100 + seed);
-        let cal = calibrate(&robot, &nominal, "nominal", &d.train, &opts, None).unwrap();
+        let cal = calibrate(&robot, Start::new(&nominal, "nominal"), &d.train, &opts).unwrap();
         assert!(
             cal.warnings.iter().any(|w| w.contains("prior")),
             "{:?}",
@@ -396,7 +394,7 @@ fn too_few_poses_without_a_prior_is_a_clear_error() {
         selection: full(),
         ..Default::default()
     };
-    let e = calibrate(&robot, &start, "as_designed", &d.train, &opts, None).unwrap_err();
+    let e = calibrate(&robot, Start::new(&start, "as_designed"), &d.train, &opts).unwrap_err();
     let m = e.to_string();
     assert!(m.contains("2 usable poses") && m.contains("prior"), "{m}");
 }
@@ -412,11 +410,9 @@ fn bad_poses_are_skipped_and_listed() {
     d.train[7].q_head.pop();
     let cal = calibrate(
         &robot,
-        &start,
-        "full_ds1",
+        Start::new(&start, "full_ds1"),
         &d.train,
         &CalibOptions::default(),
-        None,
     )
     .unwrap();
     let ids: Vec<&str> = cal.skipped.iter().map(|s| s.id.as_str()).collect();
@@ -432,7 +428,12 @@ fn bad_poses_are_skipped_and_listed() {
     // All poses bad: an error, not an empty result.
     let bad: Vec<Observation> = d.train[3..4].to_vec();
     assert!(matches!(
-        calibrate(&robot, &start, "x", &bad, &CalibOptions::default(), None),
+        calibrate(
+            &robot,
+            Start::new(&start, "x"),
+            &bad,
+            &CalibOptions::default()
+        ),
         Err(CalibError::NoObservations { .. })
     ));
 }
@@ -463,11 +464,9 @@ fn an_implausible_measurement_is_skipped_not_fitted() {
     d.train[0].measured.x = 1e200;
     let cal = calibrate(
         &robot,
-        &start,
-        "full_ds1",
+        Start::new(&start, "full_ds1"),
         &d.train,
         &CalibOptions::default(),
-        None,
     )
     .unwrap();
     assert_eq!(cal.skipped.len(), 1);
@@ -488,11 +487,9 @@ fn results_round_trip_as_parameters() {
     let d = data(&robot, &start, &truth, 30, 1, 6);
     let cal = calibrate(
         &robot,
-        &start,
-        "full_ds1",
+        Start::new(&start, "full_ds1"),
         &d.train,
         &CalibOptions::default(),
-        None,
     )
     .unwrap();
     let dir = std::env::temp_dir().join(format!("handeye-test-{}", std::process::id()));

@@ -64,11 +64,9 @@ fn a_head_camera_at_the_tilt_lock_is_searched_about_its_own_axes_and_each_gauge_
     let obs = center(&robot);
     let cal = calibrate(
         &robot,
-        start,
-        "nominal",
+        Start::new(start, "nominal"),
         &obs,
         &options(daily_with_frames()),
-        None,
     )
     .unwrap();
     let names: Vec<&str> = cal.free.iter().map(|f| f.name.as_str()).collect();
@@ -253,7 +251,7 @@ fn a_direction_that_closes_on_the_way_is_found_at_the_answer_and_fixed() {
     });
     opts.weighting = Weighting::Isotropic { sigma: 0.001 };
     opts.outlier_k = None;
-    let cal = calibrate(&robot, &start, "off axis", &obs, &opts, None).unwrap();
+    let cal = calibrate(&robot, Start::new(&start, "off axis"), &obs, &opts).unwrap();
     assert_eq!(
         cal.identifiability.rank, 2,
         "both move the point at the start"
@@ -292,7 +290,7 @@ fn a_free_parameter_without_an_uncertainty_is_never_converged() {
     let obs = center(&robot);
     let mut opts = options(daily_with_frames());
     opts.unidentifiable = Unidentifiable::Keep;
-    let cal = calibrate(&robot, start, "nominal", &obs, &opts, None).unwrap();
+    let cal = calibrate(&robot, Start::new(start, "nominal"), &obs, &opts).unwrap();
     assert!(cal.free.iter().any(|f| !f.std.is_finite()));
     assert!(!cal.converged);
     assert!(
@@ -314,9 +312,9 @@ fn angles_are_reported_wrapped() {
     start[t1] += 4.0 * std::f64::consts::PI;
     let obs = center(&robot);
     let opts = options(daily_with_frames());
-    let turned = calibrate(&robot, &start, "turned", &obs, &opts, None).unwrap();
+    let turned = calibrate(&robot, Start::new(&start, "turned"), &obs, &opts).unwrap();
     start[t1] = plain;
-    let cal = calibrate(&robot, &start, "nominal", &obs, &opts, None).unwrap();
+    let cal = calibrate(&robot, Start::new(&start, "nominal"), &obs, &opts).unwrap();
     for (k, info) in robot.rig.layout().iter().enumerate() {
         if info.kind == handeye::robot::ParamKind::Angle {
             let v = turned.params.values[k];

@@ -403,11 +403,9 @@ fn simultaneous_is_no_worse_than_sequential_and_knows_the_neck_better() {
         let test_l = observations(&b, model, &truth, &[1], 100, 300 + seed, false);
         let sim = calibrate(
             &b,
-            model,
-            "as_designed",
+            Start::new(model, "as_designed"),
             &train,
             &opts(full(Extras::default())),
-            None,
         )
         .unwrap();
         let right: Vec<Observation> = train.iter().filter(|o| o.arm == 0).cloned().collect();
@@ -418,20 +416,16 @@ fn simultaneous_is_no_worse_than_sequential_and_knows_the_neck_better() {
         };
         let seq1 = calibrate(
             &b,
-            model,
-            "as_designed",
+            Start::new(model, "as_designed"),
             &right,
             &opts(full(chains(&["right", "head"]))),
-            None,
         )
         .unwrap();
         let seq2 = calibrate(
             &b,
-            &seq1.params.values,
-            "seq1",
+            Start::new(&seq1.params.values, "seq1"),
             &left,
             &opts(full(chains(&["left"]))),
-            None,
         )
         .unwrap();
         // The left step moved no neck or right-arm parameter.
@@ -577,7 +571,13 @@ fn the_depth_scale_needs_the_radius_when_every_length_is_free() {
         names,
         extras: Extras::default(),
     };
-    let no_radius = calibrate(&a, model, "as_designed", &obs, &opts(sel.clone()), None).unwrap();
+    let no_radius = calibrate(
+        &a,
+        Start::new(model, "as_designed"),
+        &obs,
+        &opts(sel.clone()),
+    )
+    .unwrap();
     let d = no_radius
         .identifiability
         .null_directions
@@ -591,14 +591,12 @@ fn the_depth_scale_needs_the_radius_when_every_length_is_free() {
     );
     let with = calibrate(
         &a,
-        model,
-        "as_designed",
+        Start::new(model, "as_designed"),
         &obs,
         &CalibOptions {
             use_radius: true,
             ..opts(sel)
         },
-        None,
     )
     .unwrap();
     // (camera.z against head.d3 and fixture.z against arm.d7 stay one direction each: lengths
@@ -637,17 +635,14 @@ fn a_stereo_error_is_absorbed_into_the_lengths_unless_estimated() {
     let train = observations(&a, model, &truth, &[0], 150, 31, true);
     let absorbed = calibrate(
         &a,
-        model,
-        "as_designed",
+        Start::new(model, "as_designed"),
         &train,
         &opts(full(Extras::default())),
-        None,
     )
     .unwrap();
     let estimated = calibrate(
         &a,
-        model,
-        "as_designed",
+        Start::new(model, "as_designed"),
         &train,
         &CalibOptions {
             use_radius: true,
@@ -656,7 +651,6 @@ fn a_stereo_error_is_absorbed_into_the_lengths_unless_estimated() {
                 ..Default::default()
             }))
         },
-        None,
     )
     .unwrap();
     let length_err = |p: &Params| -> f64 {

@@ -191,11 +191,9 @@ fn two_days_recover_the_shared_kinematics_and_each_days_grasp_and_zeros() {
     let pooled: Vec<Observation> = d.obs.iter().flatten().cloned().collect();
     let one = calibrate(
         &d.robot,
-        &d.nominal,
-        "nominal",
+        Start::new(&d.nominal, "nominal"),
         &pooled,
         &options(1e-3),
-        None,
     )
     .unwrap();
     assert!(

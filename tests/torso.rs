@@ -284,20 +284,16 @@ fn the_torso_under_both_chains_is_a_named_gauge_on_tiagos_session() {
     };
     let with = calibrate(
         &torso,
-        torso.params(None).unwrap(),
-        "nominal",
+        Start::new(torso.params(None).unwrap(), "nominal"),
         &obs,
         &opts,
-        None,
     )
     .unwrap();
     let without = calibrate(
         &above,
-        above.params(None).unwrap(),
-        "nominal",
+        Start::new(above.params(None).unwrap(), "nominal"),
         &log.observations,
         &opts,
-        None,
     )
     .unwrap();
     assert!(with.converged, "{:?}", with.warnings);
@@ -390,7 +386,7 @@ fn a_moving_lift_is_identified_beside_a_fixed_camera_and_a_gauge_under_a_riding_
             weighting: Weighting::Isotropic { sigma: 1e-3 },
             ..CalibOptions::default()
         };
-        let cal = calibrate(&robot, &nominal, "nominal", &obs, &opts, None).unwrap();
+        let cal = calibrate(&robot, Start::new(&nominal, "nominal"), &obs, &opts).unwrap();
         assert!(cal.converged, "rides {rides}: {:?}", cal.warnings);
         assert!(
             cal.train.after.rms < 1e-8,

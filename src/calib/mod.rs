@@ -7,7 +7,7 @@
 //! [`evaluate`] (distances, held-out statistics, outliers, the model-error level).
 //!
 //! ```
-//! use handeye::calib::{calibrate, CalibOptions, Mode, Observation, Selection};
+//! use handeye::calib::{calibrate, CalibOptions, Mode, Observation, Selection, Start};
 //! use handeye::robot::Robot;
 //! let robot = Robot::load(concat!(env!("CARGO_MANIFEST_DIR"), "/robots/robonaut_unit_a.json")).unwrap();
 //! let truth = robot.params(Some("daily_ds2")).unwrap();
@@ -23,7 +23,7 @@
 //!     })
 //!     .collect();
 //! let opts = CalibOptions { selection: Selection::Mode { mode: Mode::Daily, extras: Default::default() }, ..Default::default() };
-//! let cal = calibrate(&robot, start, "full_ds1", &obs, &opts, None).unwrap();
+//! let cal = calibrate(&robot, Start::new(start, "full_ds1"), &obs, &opts).unwrap();
 //! assert!(cal.train.before.mean > 0.01);       // Table 3 vs Table 4: centimetres apart
 //! assert!(cal.train.after.mean < 1e-6);        // daily calibration recovers the offsets
 //! ```
@@ -54,7 +54,7 @@ pub use options::{
     CalibError, CalibOptions, PriorSpec, Selection, Unidentifiable, DEFAULT_FALLBACK_SIGMA_M,
     DEFAULT_OUTLIER_K,
 };
-pub use pipeline::calibrate;
+pub use pipeline::{calibrate, calibrate_observed, Start};
 pub use problem::{Loss, Prior, Problem, Weighting};
 pub use result::{
     load_fit, load_params, Calibration, ErrorStats, FreeValue, NamedParams, Outlier, PoseResidual,

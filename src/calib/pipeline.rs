@@ -23,17 +23,85 @@ fn prior_sigma(kind: ParamKind, length: f64, angle: f64) -> f64 {
     }
 }
 
-/// Calibrates `robot` from `obs`, starting at `start` (named `start_name` in the report).
-///
-/// `observer`, if given, is called after each solver iteration (for progress display).
+/// Where a calibration starts: the parameter set its free variables move from (never edited),
+/// and the name its report gives that set (`start_set`).
+#[derive(Clone, Copy, Debug)]
+pub struct Start<'a> {
+    /// The start parameters.
+    pub params: &'a Params,
+    /// Their name in the report.
+    pub name: &'a str,
+}
+
+impl<'a> Start<'a> {
+    /// Start from `params`, named `name` in the report.
+    pub fn new(params: &'a Params, name: &'a str) -> Start<'a> {
+        Start { params, name }
+    }
+
+    /// Start from the robot file's parameter set `name`.
+    ///
+    /// ```
+    /// # use handeye::calib::Start;
+    /// let robot = handeye::robot::Robot::load(concat!(env!("CARGO_MANIFEST_DIR"), "/robots/robonaut_unit_a.json"))?;
+    /// let start = Start::set(&robot, "full_ds1")?;
+    /// assert_eq!((start.name, start.params), ("full_ds1", robot.params(Some("full_ds1"))?));
+    /// assert!(Start::set(&robot, "no_such_set").is_err());
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    pub fn set(robot: &'a Robot, name: &'a str) -> Result<Start<'a>, crate::robot::RobotFileError> {
+        Ok(Start {
+            params: robot.params(Some(name))?,
+            name,
+        })
+    }
+}
+
+/// Calibrates `robot` from `start` on the observations `obs` with `opts` (what is free, the
+/// weighting, the loss, the solver, the prior, outliers): the named steps of the module's
+/// documentation, then, where `opts.outlier_k` flags poses, once more without them.
 pub fn calibrate(
     robot: &Robot,
-    start: &Params,
-    start_name: &str,
+    start: Start,
+    obs: &[Observation],
+    opts: &CalibOptions,
+) -> Result<Calibration, CalibError> {
+    calibrate_observed(robot, start, obs, opts, None)
+}
+
+/// [`calibrate`], calling `observer` (if any) after every accepted step of the solver with the
+/// iteration and the objective: a progress bar's hook (argmin's observer).
+///
+/// ```
+/// # use handeye::calib::{calibrate, calibrate_observed, CalibOptions, Observation, Start};
+/// let robot = handeye::robot::Robot::load(concat!(env!("CARGO_MANIFEST_DIR"), "/robots/robonaut_unit_a.json"))?;
+/// let truth = robot.params(Some("daily_ds2"))?;
+/// let obs: Vec<Observation> = (0..12)
+///     .map(|i| {
+///         let t = i as f64 / 12.0;
+///         let q_arm = vec![-0.6 + 0.5 * t, 1.2 + 0.6 * t, 0.3 - t, -1.2 + t, 0.5 - t, 0.3 - 0.5 * t, -0.3 + 0.6 * t];
+///         let q_head = vec![-0.3 + 0.6 * t, -0.2 + 0.3 * t, 0.0];
+///         let seen = robot.rig.fixture_in_eye(truth, &q_arm, &q_head).unwrap();
+///         Observation::new(format!("p{i}"), 0, q_arm, q_head, seen)
+///     })
+///     .collect();
+/// let start = Start::set(&robot, "full_ds1")?;
+/// let steps = std::cell::Cell::new(0);
+/// let count = |_: usize, _: f64| steps.set(steps.get() + 1);
+/// let watched = calibrate_observed(&robot, start, &obs, &CalibOptions::default(), Some(&count))?;
+/// assert!(steps.get() > 0 && steps.get() == watched.iterations);
+/// let plain = calibrate(&robot, start, &obs, &CalibOptions::default())?;
+/// assert_eq!(plain.params.values, watched.params.values); // watching changes nothing
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub fn calibrate_observed(
+    robot: &Robot,
+    start: Start,
     obs: &[Observation],
     opts: &CalibOptions,
     observer: Option<solve::Observer>,
 ) -> Result<Calibration, CalibError> {
+    let (start, start_name) = (start.params, start.name);
     let first = solve_weighted(robot, start, start_name, obs, opts, observer)?;
     let Some(k) = opts.outlier_k else {
         return Ok(first);

@@ -6,7 +6,9 @@
 //! leave-one-out error of a re-registration scores that part alone, on a session the calibration
 //! never saw; it is the transfer metric of FIGAROH's TIAGo head-camera study.
 
-use super::{calibrate, CalibError, CalibOptions, Calibration, Extras, Observation, Selection};
+use super::{
+    calibrate, CalibError, CalibOptions, Calibration, Extras, Observation, Selection, Start,
+};
 use crate::robot::{Params, Robot};
 use rayon::prelude::*;
 
@@ -93,7 +95,7 @@ pub fn reregister(
         ..frames.clone()
     };
     let o = frames_only(opts, &frames);
-    let fit = calibrate(robot, params, "kept", obs, &o, None)?;
+    let fit = calibrate(robot, Start::new(params, "kept"), obs, &o)?;
     let used: Vec<&Observation> = fit
         .train
         .per_pose
@@ -111,7 +113,7 @@ pub fn reregister(
                 .filter(|(k, _)| *k != i)
                 .map(|(_, ob)| (*ob).clone())
                 .collect();
-            let fold = calibrate(robot, &warm, "kept", &others, &o, None)?;
+            let fold = calibrate(robot, Start::new(&warm, "kept"), &others, &o)?;
             let ob = used[i];
             let err = |e: crate::robot::KinematicsError| {
                 CalibError::Option(format!("pose {}: {e}", ob.id))

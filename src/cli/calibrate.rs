@@ -4,7 +4,7 @@ use super::data::{load_observations, select_ids, start_params};
 use super::{emit, emit_json, CliResult};
 use handeye::calib::{
     calibrate, evaluate, CalibOptions, Extras, Loss, Mode, NmObjective, PriorSpec, Selection,
-    SolverKind, Unidentifiable, Weighting,
+    SolverKind, Start, Unidentifiable, Weighting,
 };
 use handeye::io::{write_atomic, write_json};
 use handeye::report::{calibration_markdown, paper_table_json, std_by_slot};
@@ -235,7 +235,7 @@ pub fn run(args: CalibrateArgs) -> CliResult {
     opts.solver.nm_objective = NmObjective::PaperDistance;
     opts.solver.nm_restarts = args.restarts;
     opts.solver.seed = args.seed;
-    let mut cal = calibrate(&robot, &start, &start_name, &obs, &opts, None)?;
+    let mut cal = calibrate(&robot, Start::new(&start, &start_name), &obs, &opts)?;
     let mut all_skipped = skipped_load;
     all_skipped.append(&mut cal.skipped);
     cal.skipped = all_skipped;

@@ -16,7 +16,7 @@ use super::summary::Stat;
 use super::verdict::{not_judged, Check, Kind, Verdict};
 use super::ScenarioError;
 use crate::calib::reregister::reregister;
-use crate::calib::{calibrate, CalibOptions, Extras, Mode, Observation, Selection};
+use crate::calib::{calibrate, CalibOptions, Extras, Mode, Observation, Selection, Start};
 use crate::robot::{DhField, JointKind, Params, Robot};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -463,8 +463,13 @@ pub fn run_recorded(
                 },
                 ..opts.clone()
             };
-            let cal = calibrate(robot, &params, &set.name, &suite.observations[i], &o, None)
-                .map_err(|e| failed(suite, format!("set `{}`: {e}", set.name)))?;
+            let cal = calibrate(
+                robot,
+                Start::new(&params, &set.name),
+                &suite.observations[i],
+                &o,
+            )
+            .map_err(|e| failed(suite, format!("set `{}`: {e}", set.name)))?;
             training.push(TrainingSummary {
                 set: set.name.clone(),
                 session: c.train.clone(),

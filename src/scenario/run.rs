@@ -23,7 +23,7 @@ use super::{
 };
 use crate::base::rng;
 use crate::calib::{
-    calibrate, evaluate, CalibOptions, Calibration, Loss, Observation, PriorSpec, Selection,
+    calibrate, evaluate, CalibOptions, Calibration, Loss, Observation, PriorSpec, Selection, Start,
 };
 use crate::detect::{measure_frame, FinderConfig};
 use crate::robot::{Params, Robot};
@@ -501,12 +501,13 @@ impl Timeline<'_> {
                     &kept
                 };
                 let (robot, o) = calibration_setup(sc, c, self.opts);
-                let cal = calibrate(&robot, start, start_name, train, &o, None).map_err(|err| {
-                    self.invalid(
-                        format!("experiments[{ei}].calibrate"),
-                        format!("calibration on {} failed: {err}", c.train),
-                    )
-                })?;
+                let cal =
+                    calibrate(&robot, Start::new(start, start_name), train, &o).map_err(|err| {
+                        self.invalid(
+                            format!("experiments[{ei}].calibrate"),
+                            format!("calibration on {} failed: {err}", c.train),
+                        )
+                    })?;
                 Some(cal)
             }
             None => None,
@@ -744,11 +745,9 @@ fn planner_model(
                 .ok_or_else(|| why("the dataset is not captured".into()))?;
             let cal = calibrate(
                 draws.robot,
-                draws.start,
-                draws.start_name,
+                Start::new(draws.start, draws.start_name),
                 earlier,
                 copts,
-                None,
             )
             .map_err(|e| why(e.to_string()))?;
             let session = crate::plan::SessionFit {
@@ -783,8 +782,13 @@ struct SweepDraws<'a> {
 impl SweepDraws<'_> {
     /// Calibrates from `train` with `copts`; the held-out mean error and the workspace error, mm.
     fn judge(&self, train: &[Observation], copts: &CalibOptions) -> Result<(f64, f64), String> {
-        let cal = calibrate(self.robot, self.start, self.start_name, train, copts, None)
-            .map_err(|e| e.to_string())?;
+        let cal = calibrate(
+            self.robot,
+            Start::new(self.start, self.start_name),
+            train,
+            copts,
+        )
+        .map_err(|e| e.to_string())?;
         let (st, _) = evaluate(&self.sc.robot, &cal.params.values, self.test);
         let w = metrics::workspace_error(&self.sc.robot, &cal.params.values, self.workspace);
         Ok((st.mean * 1e3, w * 1e3))
