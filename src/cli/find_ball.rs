@@ -107,29 +107,7 @@ pub fn run(args: FindBallArgs) -> CliResult {
     }
     let votes = d.evidence().votes;
     let rms_json = |rms: f64| rms.is_finite().then_some(rms);
-    let v = match &d {
-        Detection::Found { ball, .. } => {
-            let c = ball.center;
-            let mut v = serde_json::json!({
-                "found": true,
-                "center_m": [c.x, c.y, c.z],
-                "inliers": ball.inliers,
-                "votes": votes,
-                "rms_m": rms_json(ball.rms),
-                "quality": ball.quality,
-                "preset": args.preset,
-            });
-            if let Some(cov) = ball.covariance {
-                v["covariance_m2"] = serde_json::json!((0..3)
-                    .map(|r| (0..3).map(|c| cov[(r, c)]).collect::<Vec<_>>())
-                    .collect::<Vec<_>>());
-            }
-            v
-        }
-        Detection::NotFound { reason, .. } => serde_json::json!({
-            "found": false, "reason": reason.describe(), "code": reason, "preset": args.preset
-        }),
-    };
+    let v = d.to_json(args.preset);
     if args.json {
         emit_json(&v)?;
     } else {

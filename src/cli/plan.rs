@@ -4,7 +4,10 @@ use super::calibrate::{selection_of, ModeArg};
 use super::data::start_params;
 use super::{emit, CliResult};
 use handeye::io::write_atomic;
-use handeye::plan::{plan, sample_candidates, Candidate, Criterion, MeasurementModel, PlanOptions};
+use handeye::plan::{
+    plan, plan_columns, plan_csv, sample_candidates, Candidate, Criterion, MeasurementModel,
+    PlanOptions,
+};
 use handeye::robot::{ChainId, JointKind, Robot};
 use handeye::sim::poses::PoseOptions;
 use std::path::PathBuf;
@@ -90,19 +93,6 @@ pub struct PlanArgs {
     json: bool,
 }
 
-fn joint_names(robot: &Robot) -> Vec<(ChainId, String, JointKind)> {
-    [ChainId::Arm(0), ChainId::Head]
-        .iter()
-        .flat_map(|&c| {
-            robot
-                .rig
-                .readings(c)
-                .iter()
-                .map(move |j| (c, j.name.clone(), j.kind))
-        })
-        .collect()
-}
-
 fn read_candidates(robot: &Robot, path: &PathBuf, deg: bool) -> anyhow::Result<Vec<Candidate>> {
     let err = |m: String| anyhow::Error::msg(format!("{}: {m}", path.display()));
     let mut rdr = csv::ReaderBuilder::new()
@@ -110,7 +100,7 @@ fn read_candidates(robot: &Robot, path: &PathBuf, deg: bool) -> anyhow::Result<V
         .from_path(path)
         .map_err(|e| err(format!("cannot read: {e}")))?;
     let header = rdr.headers().map_err(|e| err(e.to_string()))?.clone();
-    let names = joint_names(robot);
+    let names = plan_columns(robot);
     let cols: Vec<usize> = names
         .iter()
         .map(|(_, n, _)| {
@@ -375,36 +365,4 @@ fn candidates(
             !args.no_geometry_checks,
         )?,
     })
-}
-
-/// The chosen poses as the plan CSV: `id` and every joint reading, revolute joints in degrees
-/// with `deg`.
-fn plan_csv(robot: &Robot, cands: &[Candidate], chosen: &[usize], deg: bool) -> String {
-    let names = joint_names(robot);
-    let mut csv = format!(
-        "id,{}\n",
-        names
-            .iter()
-            .map(|(_, n, _)| n.as_str())
-            .collect::<Vec<_>>()
-            .join(",")
-    );
-    for (k, &i) in chosen.iter().enumerate() {
-        let c = &cands[i];
-        let vals: Vec<String> = c
-            .q_arm
-            .iter()
-            .chain(&c.q_head)
-            .zip(&names)
-            .map(|(v, (_, _, kind))| {
-                if deg && *kind == JointKind::Revolute {
-                    format!("{:.6}", v.to_degrees())
-                } else {
-                    format!("{v:.8}")
-                }
-            })
-            .collect();
-        csv.push_str(&format!("{k:04},{}\n", vals.join(",")));
-    }
-    csv
 }

@@ -429,6 +429,46 @@ pub enum Detection {
 }
 
 impl Detection {
+    /// The detection as `handeye find-ball --json` writes it: found, the centre (m), inliers,
+    /// votes, the fit's RMS (m; null where it has none), quality, covariance (m^2, row by row,
+    /// where the finder gives one), the `preset` that found it; or found false with the reason in
+    /// words and as its code.
+    ///
+    /// ```
+    /// # use handeye::detect::{Detection, Evidence, NotFound, Preset};
+    /// let evidence = Evidence { votes: 0.0, peak: None, slice: None };
+    /// let d = Detection::NotFound { reason: NotFound::NothingNearSeed, evidence };
+    /// let v = d.to_json(Preset::Default);
+    /// assert_eq!((v["found"].as_bool(), v["code"].as_str()), (Some(false), Some("nothing_near_seed")));
+    /// ```
+    pub fn to_json(&self, preset: Preset) -> serde_json::Value {
+        let votes = self.evidence().votes;
+        let rms_json = |rms: f64| rms.is_finite().then_some(rms);
+        match self {
+            Detection::Found { ball, .. } => {
+                let c = ball.center;
+                let mut v = serde_json::json!({
+                    "found": true,
+                    "center_m": [c.x, c.y, c.z],
+                    "inliers": ball.inliers,
+                    "votes": votes,
+                    "rms_m": rms_json(ball.rms),
+                    "quality": ball.quality,
+                    "preset": preset,
+                });
+                if let Some(cov) = ball.covariance {
+                    v["covariance_m2"] = serde_json::json!((0..3)
+                        .map(|r| (0..3).map(|c| cov[(r, c)]).collect::<Vec<_>>())
+                        .collect::<Vec<_>>());
+                }
+                v
+            }
+            Detection::NotFound { reason, .. } => serde_json::json!({
+                "found": false, "reason": reason.describe(), "code": reason, "preset": preset
+            }),
+        }
+    }
+
     fn not_found(reason: NotFound, votes: f64, peak: Option<Vector3<f64>>) -> Detection {
         Detection::NotFound {
             reason,

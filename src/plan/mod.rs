@@ -692,3 +692,50 @@ fn random_order(seed: u64, picked: &[usize]) -> Vec<usize> {
     }
     shuffled
 }
+
+/// The columns of a plan CSV after `id`: arm 0's readings, then the head's, each with its chain,
+/// name and kind (what `handeye plan --from` reads and [`plan_csv`] writes).
+pub fn plan_columns(robot: &Robot) -> Vec<(ChainId, String, crate::robot::JointKind)> {
+    [ChainId::Arm(0), ChainId::Head]
+        .iter()
+        .flat_map(|&c| {
+            robot
+                .rig
+                .readings(c)
+                .iter()
+                .map(move |j| (c, j.name.clone(), j.kind))
+        })
+        .collect()
+}
+
+/// The chosen poses as the plan CSV: `id` and every joint reading, revolute joints in degrees
+/// with `deg`.
+pub fn plan_csv(robot: &Robot, cands: &[Candidate], chosen: &[usize], deg: bool) -> String {
+    let names = plan_columns(robot);
+    let mut csv = format!(
+        "id,{}\n",
+        names
+            .iter()
+            .map(|(_, n, _)| n.as_str())
+            .collect::<Vec<_>>()
+            .join(",")
+    );
+    for (k, &i) in chosen.iter().enumerate() {
+        let c = &cands[i];
+        let vals: Vec<String> = c
+            .q_arm
+            .iter()
+            .chain(&c.q_head)
+            .zip(&names)
+            .map(|(v, (_, _, kind))| {
+                if deg && *kind == crate::robot::JointKind::Revolute {
+                    format!("{:.6}", v.to_degrees())
+                } else {
+                    format!("{v:.8}")
+                }
+            })
+            .collect();
+        csv.push_str(&format!("{k:04},{}\n", vals.join(",")));
+    }
+    csv
+}
