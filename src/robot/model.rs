@@ -876,11 +876,17 @@ fn dh_layout(layout: &mut Vec<ParamInfo>, prefix: &str, chain: ChainId, n: usize
     start
 }
 
-/// Appends the six slots of mount `mount` (`prefix.x` ... `prefix.yaw`) to `layout`; returns where
-/// they start.
-fn mount_layout(layout: &mut Vec<ParamInfo>, prefix: &str, mount: MountId) -> usize {
+/// Appends the six slots of a frame (`prefix.x` ... `prefix.yaw` from `fields`: three lengths,
+/// then three angles), slot `k`'s role `role(k)`, to `layout`; returns where they start. A mount's
+/// and a fixture's slots are laid out alike.
+fn frame_layout(
+    layout: &mut Vec<ParamInfo>,
+    prefix: &str,
+    fields: &[&str; 6],
+    role: impl Fn(usize) -> ParamRole,
+) -> usize {
     let start = layout.len();
-    for (k, f) in MOUNT_FIELDS.iter().enumerate() {
+    for (k, f) in fields.iter().enumerate() {
         layout.push(ParamInfo {
             name: format!("{prefix}.{f}"),
             kind: if k < 3 {
@@ -888,27 +894,26 @@ fn mount_layout(layout: &mut Vec<ParamInfo>, prefix: &str, mount: MountId) -> us
             } else {
                 ParamKind::Angle
             },
-            role: ParamRole::Mount { mount, k },
+            role: role(k),
         });
     }
     start
 }
 
-/// Appends the slots of arm `arm`'s fixture (`prefix.x` ...) to `layout`; returns where they start.
+/// Appends the six slots of mount `mount` to `layout`; returns where they start.
+fn mount_layout(layout: &mut Vec<ParamInfo>, prefix: &str, mount: MountId) -> usize {
+    frame_layout(layout, prefix, &MOUNT_FIELDS, |k| ParamRole::Mount {
+        mount,
+        k,
+    })
+}
+
+/// Appends the six slots of arm `arm`'s fixture to `layout`; returns where they start.
 fn fixture_layout(layout: &mut Vec<ParamInfo>, prefix: &str, arm: usize) -> usize {
-    let start = layout.len();
-    for (k, f) in FIXTURE_FIELDS.iter().enumerate() {
-        layout.push(ParamInfo {
-            name: format!("{prefix}.{f}"),
-            kind: if k < 3 {
-                ParamKind::Length
-            } else {
-                ParamKind::Angle
-            },
-            role: ParamRole::Fixture { arm, k },
-        });
-    }
-    start
+    frame_layout(layout, prefix, &FIXTURE_FIELDS, |k| ParamRole::Fixture {
+        arm,
+        k,
+    })
 }
 
 /// Appends the stereo head's slots to `layout`; returns where they start.
