@@ -527,11 +527,7 @@ impl Robot {
         let names = |i: usize| rig.layout()[i].name.clone();
         let one_arm = !self.raw_notes.named_arms && rig.n_arms() == 1;
         let raw_arm = |k: usize, with_fixture: bool| RawArm {
-            joints: rig
-                .joints(ChainId::Arm(k))
-                .iter()
-                .map(|j| self.raw_joint(j))
-                .collect(),
+            joints: self.raw_joints(ChainId::Arm(k)),
             mount: self.raw_mount(MountId::Arm(k)),
             fixture: with_fixture.then(|| self.raw_fixture(k)),
             end_effector: self.raw_notes.arm_end_effectors.get(k).cloned().flatten(),
@@ -552,20 +548,12 @@ impl Robot {
                     .collect()
             }),
             head: RawHead {
-                joints: rig
-                    .joints(ChainId::Head)
-                    .iter()
-                    .map(|j| self.raw_joint(j))
-                    .collect(),
+                joints: self.raw_joints(ChainId::Head),
                 mount: self.raw_mount(MountId::HeadMount),
                 camera: self.raw_mount(MountId::Camera),
             },
             torso: (!rig.joints(ChainId::Torso).is_empty()).then(|| RawTorso {
-                joints: rig
-                    .joints(ChainId::Torso)
-                    .iter()
-                    .map(|j| self.raw_joint(j))
-                    .collect(),
+                joints: self.raw_joints(ChainId::Torso),
                 mount: self.raw_mount(MountId::Torso),
                 carries: rig
                     .chains()
@@ -610,6 +598,15 @@ impl Robot {
         let mut s = serde_json::to_string_pretty(&raw).expect("a robot always serialises");
         s.push('\n');
         s
+    }
+
+    /// A chain's joints as the file writes them.
+    fn raw_joints(&self, chain: ChainId) -> Vec<RawJoint> {
+        self.rig
+            .joints(chain)
+            .iter()
+            .map(|j| self.raw_joint(j))
+            .collect()
     }
 
     /// A joint as the file writes it, in the file's units.
