@@ -396,12 +396,12 @@ pub(super) fn free_of(
 
 /// What every problem of one weighted solve shares: the rig, the start, the usable poses, the
 /// options, the fixture radii the finder's radius rows use.
-struct Weighted<'a> {
-    rig: &'a crate::robot::Rig,
-    start: &'a Params,
-    good: &'a [Observation],
-    opts: &'a CalibOptions,
-    radii: &'a [f64],
+pub(super) struct Weighted<'a> {
+    pub(super) rig: &'a crate::robot::Rig,
+    pub(super) start: &'a Params,
+    pub(super) good: &'a [Observation],
+    pub(super) opts: &'a CalibOptions,
+    pub(super) radii: &'a [f64],
 }
 
 /// A solve that no further fixing changes: its problem, start, report and time, and the
@@ -416,7 +416,7 @@ struct Solved<'a> {
 
 impl<'a> Weighted<'a> {
     /// The problem over `free` with `loss` and `prior`.
-    fn problem(&self, free: &FreeSet, loss: Loss, prior: Option<Prior>) -> Problem<'a> {
+    pub(super) fn problem(&self, free: &FreeSet, loss: Loss, prior: Option<Prior>) -> Problem<'a> {
         Problem::new(
             self.rig,
             self.start.clone(),
@@ -431,7 +431,7 @@ impl<'a> Weighted<'a> {
     }
 
     /// The plain measurement rows (no robust loss, no prior): what identifiability is read on.
-    fn plain(&self, free: &FreeSet) -> Problem<'a> {
+    pub(super) fn plain(&self, free: &FreeSet) -> Problem<'a> {
         self.problem(free, Loss::L2, None)
     }
 
@@ -476,51 +476,45 @@ impl<'a> Weighted<'a> {
             let at_x = self.plain(&free).linearize(&report.x, buf);
             let there = identify::analyse(robot, &free, &at_x.jacobian);
             let fixing = matches!(opts.unidentifiable, Unidentifiable::Fix) && opts.prior.is_none();
-            if there.null_directions.is_empty() || !report.x.iter().all(|v| v.is_finite()) {
-                break Ok(Solved {
-                    problem,
-                    x0,
-                    report,
-                    wall_time_s,
-                    at_solution,
-                });
-            }
-            let found = there
-                .null_directions
-                .iter()
-                .map(|d| d.description.clone())
-                .collect::<Vec<_>>()
-                .join("; ");
-            at_solution = Some(there.clone());
-            if !fixing || refits > 0 {
+            if !there.null_directions.is_empty() && report.x.iter().all(|v| v.is_finite()) {
+                let found = there
+                    .null_directions
+                    .iter()
+                    .map(|d| d.description.clone())
+                    .collect::<Vec<_>>()
+                    .join("; ");
+                at_solution = Some(there.clone());
+                if fixing && refits == 0 {
+                    let newly: Vec<String> = there
+                        .dependent
+                        .iter()
+                        .map(|&i| free.describe(robot, i))
+                        .collect();
+                    warnings.push(format!(
+                        "at the answer the data cannot identify {} more direction(s) ({found}); fixed \
+                         at their start values and solved again: {}",
+                        there.null_directions.len(),
+                        newly.join(", ")
+                    ));
+                    handled.fixed.extend(newly);
+                    handled.free = free.without(&there.dependent);
+                    handled.reg_sigma = vec![f64::INFINITY; handled.free.len()];
+                    refits += 1;
+                    continue;
+                }
                 warnings.push(format!(
                     "at the answer the data cannot identify {} more direction(s) ({found}): their \
                      parameters have no finite uncertainty",
                     there.null_directions.len()
                 ));
-                break Ok(Solved {
-                    problem,
-                    x0,
-                    report,
-                    wall_time_s,
-                    at_solution,
-                });
             }
-            let newly: Vec<String> = there
-                .dependent
-                .iter()
-                .map(|&i| free.describe(robot, i))
-                .collect();
-            warnings.push(format!(
-                "at the answer the data cannot identify {} more direction(s) ({found}); fixed at \
-                 their start values and solved again: {}",
-                there.null_directions.len(),
-                newly.join(", ")
-            ));
-            handled.fixed.extend(newly);
-            handled.free = free.without(&there.dependent);
-            handled.reg_sigma = vec![f64::INFINITY; handled.free.len()];
-            refits += 1;
+            break Ok(Solved {
+                problem,
+                x0,
+                report,
+                wall_time_s,
+                at_solution,
+            });
         }
     }
 }
