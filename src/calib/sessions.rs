@@ -25,7 +25,8 @@ use super::free::FreeSet;
 use super::identify::NULL_TOLERANCE;
 use super::lm;
 use super::options::{CalibError, CalibOptions};
-use super::problem::{Loss, Problem};
+use super::pipeline::Weighted;
+use super::problem::Problem;
 use super::Observation;
 use crate::robot::{DhField, JointKind, MountId, ParamRole, Params, Robot};
 use nalgebra::{DMatrix, DVector};
@@ -198,7 +199,15 @@ pub fn calibrate_sessions(
     // Gauges, on the pooled poses at the start, as a one-session calibration finds them.
     let pooled: Vec<Observation> = good.iter().flatten().cloned().collect();
     let mut buf = rig.jacobian_buffer();
-    let lin0 = problem(rig, start, &free, &pooled, opts, radii, Loss::L2)
+    let weighted = |good| Weighted {
+        rig,
+        start,
+        good,
+        opts,
+        radii,
+    };
+    let lin0 = weighted(&pooled)
+        .plain(&free)
         .linearize(&free.values(start), &mut buf);
     let mut ident = super::identify::analyse(robot, &free, &lin0.jacobian);
     let dependent = gauges_over_sessions(robot, per, &free, &ident);
@@ -222,7 +231,7 @@ pub fn calibrate_sessions(
     }
     let problems: Vec<Problem> = good
         .iter()
-        .map(|obs| problem(rig, start, &free, obs, opts, radii, opts.loss))
+        .map(|obs| weighted(obs).problem(&free, opts.loss, None))
         .collect();
     let x_start = free.values(start);
     let local = |g: &[f64], s: usize| -> Vec<f64> { columns[s].iter().map(|&c| g[c]).collect() };
@@ -392,29 +401,6 @@ fn free_over_sessions(
         )));
     }
     Ok(free)
-}
-
-/// One session's problem.
-fn problem<'a>(
-    rig: &'a crate::robot::Rig,
-    start: &Params,
-    free: &FreeSet,
-    obs: &'a [Observation],
-    opts: &CalibOptions,
-    radii: &[f64],
-    loss: Loss,
-) -> Problem<'a> {
-    Problem::new(
-        rig,
-        start.clone(),
-        free.clone(),
-        obs,
-        opts.weighting,
-        loss,
-        None,
-    )
-    .with_radius(radii)
-    .with_rotation_weight(opts.rotation_rad_per_m)
 }
 
 /// The variables to fix as gauges, from the pooled poses' null directions. A pooled direction
