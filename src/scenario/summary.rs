@@ -206,6 +206,11 @@ fn sweep_rows(
         .collect()
 }
 
+/// A value over the seeds' reports (NaN where a seed has none).
+fn over_seeds(reports: &[SeedReport], f: &dyn Fn(&SeedReport) -> Option<f64>) -> Stat {
+    Stat::of(reports.iter().map(|r| f(r).unwrap_or(f64::NAN)))
+}
+
 /// The summary of per-seed reports of one scenario (in seed order, each with the same rows).
 pub fn summarize(
     name: &str,
@@ -214,9 +219,7 @@ pub fn summarize(
     reports: Vec<SeedReport>,
     wall_time_s: f64,
 ) -> ScenarioSummary {
-    let stat = |f: &dyn Fn(&SeedReport) -> Option<f64>| {
-        Stat::of(reports.iter().map(|r| f(r).unwrap_or(f64::NAN)))
-    };
+    let stat = |f: &dyn Fn(&SeedReport) -> Option<f64>| over_seeds(&reports, f);
     let first = &reports[0];
     let rows = first
         .rows
@@ -285,9 +288,7 @@ pub fn summarize(
 
 /// Row `i` over the seeds (`r0` its first seed's).
 fn row_summary(reports: &[SeedReport], i: usize, r0: &super::record::RowResult) -> RowSummary {
-    let stat = |f: &dyn Fn(&SeedReport) -> Option<f64>| {
-        Stat::of(reports.iter().map(|r| f(r).unwrap_or(f64::NAN)))
-    };
+    let stat = |f: &dyn Fn(&SeedReport) -> Option<f64>| over_seeds(reports, f);
     let at =
         |f: &dyn Fn(&super::record::RowResult) -> f64| stat(&|r: &SeedReport| r.rows.get(i).map(f));
     let ratio = r0.floor_ratio.is_some().then(|| {
@@ -334,9 +335,7 @@ fn row_summary(reports: &[SeedReport], i: usize, r0: &super::record::RowResult) 
 
 /// The BallFinder on dataset `k` over the seeds, its reasons for not finding counted over all.
 fn finder_summary(reports: &[SeedReport], k: &str) -> FinderSummary {
-    let stat = |f: &dyn Fn(&SeedReport) -> Option<f64>| {
-        Stat::of(reports.iter().map(|r| f(r).unwrap_or(f64::NAN)))
-    };
+    let stat = |f: &dyn Fn(&SeedReport) -> Option<f64>| over_seeds(reports, f);
     let d = |f: &dyn Fn(&super::record::DetectionSummary) -> Option<f64>| {
         stat(&|r: &SeedReport| r.detection.get(k).and_then(f))
     };
