@@ -153,7 +153,8 @@ fn the_checker_sees_an_upward_import() {
 /// reaches as `super::Item`. Keep in step with ARCHITECTURE.md.
 const SCENARIO: &[(&str, &[&str])] = &[
     ("stats", &[]),
-    ("verdict", &[]),
+    ("key", &[]),
+    ("verdict", &["key"]),
     ("file", &[]),
     ("record", &[]),
     ("mod", &["file"]),
@@ -161,18 +162,20 @@ const SCENARIO: &[(&str, &[&str])] = &[
     ("faults", &["mod", "record"]),
     ("metrics", &["mod", "record", "stats"]),
     ("run", &["mod", "record", "metrics", "faults"]),
-    ("summary", &["record", "stats", "verdict"]),
-    ("baseline", &["stats", "verdict", "summary"]),
+    ("summary", &["key", "record", "stats", "verdict"]),
+    ("baseline", &["stats", "key", "verdict", "summary"]),
     (
         "expect",
-        &["mod", "stats", "verdict", "summary", "baseline"],
+        &["mod", "stats", "key", "verdict", "summary", "baseline"],
     ),
     (
         "recorded",
-        &["mod", "file", "stats", "verdict", "summary", "baseline"],
+        &[
+            "mod", "file", "stats", "key", "verdict", "summary", "baseline",
+        ],
     ),
     ("suite", &["mod", "run", "summary", "baseline", "expect"]),
-    ("fit", &["mod", "run", "summary", "expect", "suite"]),
+    ("fit", &["mod", "key", "run", "summary", "expect", "suite"]),
     (
         "shard",
         &[

@@ -57,7 +57,7 @@ fn the_tiago_suite_beats_the_peer_on_every_held_out_session() {
         let check = r
             .checks
             .iter()
-            .find(|c| c.kind == Kind::Peer && c.subject.ends_with(session))
+            .find(|c| c.kind == Kind::Peer && c.subject.to_string().ends_with(session))
             .unwrap();
         assert_eq!(check.verdict, Verdict::Pass);
         assert_eq!(check.hi, peer);

@@ -674,6 +674,8 @@ pub fn run_fit_budget(args: FitBudgetArgs) -> CliResult {
     if !args.target_mm.is_finite() || args.target_mm <= 0.0 {
         return Err(anyhow::Error::msg("--target-mm must be a positive number"));
     }
+    let row = handeye::scenario::fit::fit_subject(&args.row)
+        .map_err(|e| anyhow::Error::msg(format!("--row: {e}")))?;
     let progress = Progress::new(args.quiet);
     let p = |n: &str, i: usize, t: usize| progress.update(n, i, t);
     let opts = RunOptions {
@@ -683,7 +685,7 @@ pub fn run_fit_budget(args: FitBudgetArgs) -> CliResult {
     let fit = handeye::scenario::fit::fit_scale(
         &sc,
         args.knob,
-        &args.row,
+        &row,
         args.target_mm,
         &seeds,
         (args.lo, args.hi),

@@ -106,7 +106,7 @@ pub fn detect_dataset(
                         reason: None,
                         fixture,
                     },
-                    Err(reason) => not(reason, fixture),
+                    Err(reason) => not(reason.to_string(), fixture),
                 });
             }
             if out.is_empty() {

@@ -40,7 +40,7 @@ pub mod hough;
 pub mod measure;
 pub mod region;
 
-pub use measure::measure_frame;
+pub use measure::{measure_frame, Missed, Unmeasured};
 
 use crate::depth::DepthMap;
 use crate::robot::Intrinsics;
@@ -345,7 +345,7 @@ pub enum Quality {
 }
 
 /// Why no ball was found.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum NotFound {
     /// No depth data within the prune sphere around the seed.

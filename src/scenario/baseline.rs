@@ -2,6 +2,7 @@
 //! committed run, in `baselines/NAME.json` beside the scenario file. `handeye suite
 //! --update-baseline` rewrites it; its diff is reviewed like a snapshot's.
 
+use super::key::{Key, Subject};
 use super::stats::t_quantile;
 use super::summary::{ScenarioSummary, Stat};
 use super::verdict::{Check, Kind, Verdict};
@@ -59,7 +60,8 @@ pub struct Baseline {
     /// changes not committed to files other than baselines), when git could say.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub commit: Option<String>,
-    /// Every metric by `subject :: metric`.
+    /// Every metric by its key's text, `subject :: metric` ([`Key`]'s Display: the run's keys are
+    /// matched by it, so a file written before the keys were typed reads the same).
     pub metrics: BTreeMap<String, BaseStat>,
 }
 
@@ -79,19 +81,20 @@ pub fn rewrite_command(scenario: &Path) -> String {
 
 /// The metrics of a summary the regression checks: every metric of every row (the paper's, the
 /// truth's, the calibration's estimates), every dataset's BallFinder figures, every calibration's
-/// NEES, and the sweep's curve and every variant's (each size's mean and workspace error). `(subject, metric, values, which way worse)`.
-pub fn metrics_of(s: &ScenarioSummary) -> Vec<(String, &'static str, &Stat, Worse)> {
+/// NEES, and the sweep's curve and every variant's (each size's mean and workspace error). `(key,
+/// values, which way worse)`.
+pub fn metrics_of(s: &ScenarioSummary) -> Vec<(Key, &Stat, Worse)> {
     use Worse::{Away, Either, Higher, Lower};
     let mut out = Vec::new();
     fn add<'a>(
-        out: &mut Vec<(String, &'static str, &'a Stat, Worse)>,
-        subject: &str,
+        out: &mut Vec<(Key, &'a Stat, Worse)>,
+        subject: &Subject,
         metrics: impl IntoIterator<Item = (&'static str, &'a Stat, Worse)>,
     ) {
         out.extend(
             metrics
                 .into_iter()
-                .map(|(m, st, w)| (subject.to_string(), m, st, w)),
+                .map(|(m, st, w)| (Key::new(subject.clone(), m), st, w)),
         );
     }
     for r in &s.rows {
@@ -124,7 +127,9 @@ pub fn metrics_of(s: &ScenarioSummary) -> Vec<(String, &'static str, &Stat, Wors
         );
     }
     for (name, d) in &s.detection {
-        let subject = format!("BallFinder on {name}");
+        let subject = Subject::Finder {
+            dataset: name.clone(),
+        };
         add(
             &mut out,
             &subject,
@@ -148,16 +153,17 @@ pub fn metrics_of(s: &ScenarioSummary) -> Vec<(String, &'static str, &Stat, Wors
         }
     }
     for (name, n) in &s.nees {
-        add(
-            &mut out,
-            &format!("NEES of {name}"),
-            [("nees", &n.value, Either)],
-        );
+        let subject = Subject::Nees {
+            experiment: name.clone(),
+        };
+        add(&mut out, &subject, [("nees", &n.value, Either)]);
     }
     if let Some(sw) = &s.sweep {
         add(
             &mut out,
-            &format!("sweep baseline on {}", sw.test),
+            &Subject::SweepBaseline {
+                test: sw.test.clone(),
+            },
             [
                 ("mean_error_mm", &sw.baseline_mean_error_mm, Higher),
                 ("workspace_mm", &sw.baseline_workspace_mm, Higher),
@@ -167,9 +173,9 @@ pub fn metrics_of(s: &ScenarioSummary) -> Vec<(String, &'static str, &Stat, Wors
             .chain(sw.variants.iter().map(|(v, rows)| (Some(v), rows)));
         for (variant, rows) in curves {
             for r in rows {
-                let subject = match variant {
-                    None => format!("sweep: {} training poses", r.train_size),
-                    Some(v) => format!("sweep {v}: {} training poses", r.train_size),
+                let subject = Subject::Sweep {
+                    variant: variant.cloned(),
+                    size: r.train_size,
                 };
                 // Not the draws' spread within a seed (`draw_std_mm`, printed): one draw far off
                 // moves it, so it has no normal law over seeds (a t-test on it false-alarms on
@@ -186,7 +192,7 @@ pub fn metrics_of(s: &ScenarioSummary) -> Vec<(String, &'static str, &Stat, Wors
         }
     }
     // A metric no seed could give (e.g. the bound without depth maps) is not a metric.
-    out.retain(|m| m.2.n() > 0);
+    out.retain(|m| m.1.n() > 0);
     out
 }
 
@@ -199,29 +205,25 @@ fn round4(v: f64) -> f64 {
     (v * f).round() / f
 }
 
-fn key(subject: &str, metric: &str) -> String {
-    format!("{subject} :: {metric}")
-}
-
 impl Baseline {
     /// A baseline from a summary.
     pub fn from_summary(s: &ScenarioSummary, written_by: &str) -> Baseline {
         Self::from_metrics(&s.name, &s.seeds, &metrics_of(s), written_by)
     }
 
-    /// A baseline of `metrics` (`(subject, metric, values, which way worse)`) of scenario `name`
-    /// measured on `seeds`.
+    /// A baseline of `metrics` (`(key, values, which way worse)`) of scenario `name` measured on
+    /// `seeds`.
     pub fn from_metrics(
         name: &str,
         seeds: &[u64],
-        metrics: &[(String, &'static str, &Stat, Worse)],
+        metrics: &[(Key, &Stat, Worse)],
         written_by: &str,
     ) -> Baseline {
         let metrics = metrics
             .iter()
-            .map(|(subject, metric, st, worse)| {
+            .map(|(key, st, worse)| {
                 (
-                    key(subject, metric),
+                    key.to_string(),
                     BaseStat {
                         mean: round4(st.mean),
                         sd: round4(st.sd),
@@ -333,41 +335,23 @@ impl Baseline {
         self.compare_metrics(&metrics_of(s), rewrite)
     }
 
-    /// [`Baseline::compare`] on a list of metrics (`(subject, metric, values, which way worse)`).
-    pub fn compare_metrics(
-        &self,
-        current: &[(String, &'static str, &Stat, Worse)],
-        rewrite: &str,
-    ) -> Vec<Check> {
+    /// [`Baseline::compare`] on a list of metrics (`(key, values, which way worse)`), each matched
+    /// to the baseline's entry by its key's text.
+    pub fn compare_metrics(&self, current: &[(Key, &Stat, Worse)], rewrite: &str) -> Vec<Check> {
         let m = current.len().max(self.metrics.len());
         let mut out = Vec::new();
         let mut seen = std::collections::BTreeSet::new();
-        for (subject, metric, st, worse) in current {
-            let k = key(subject, metric);
-            seen.insert(k.clone());
-            match self.metrics.get(&k) {
-                Some(b) => out.push(regression_check(
-                    subject.clone(),
-                    metric,
-                    st,
-                    b,
-                    *worse,
-                    m,
-                    rewrite,
-                )),
-                None => out.push(missing(
-                    subject,
-                    metric,
-                    "the baseline has no such metric",
-                    rewrite,
-                )),
-            }
+        for (key, st, worse) in current {
+            let text = key.to_string();
+            out.push(match self.metrics.get(&text) {
+                Some(b) => regression_check(key.clone(), st, b, *worse, m, rewrite),
+                None => missing(key.clone(), "the baseline has no such metric", rewrite),
+            });
+            seen.insert(text);
         }
         for k in self.metrics.keys().filter(|k| !seen.contains(*k)) {
-            let (subject, metric) = k.split_once(" :: ").unwrap_or((k, ""));
             out.push(missing(
-                subject,
-                metric,
+                Key::parse(k),
                 "the run gives no such metric",
                 rewrite,
             ));
@@ -376,11 +360,11 @@ impl Baseline {
     }
 }
 
-fn missing(subject: &str, metric: &str, why: &str, rewrite: &str) -> Check {
+fn missing(key: Key, why: &str, rewrite: &str) -> Check {
     Check {
         kind: Kind::Regression,
-        subject: subject.into(),
-        metric: metric.into(),
+        subject: key.subject,
+        metric: key.metric,
         value: f64::NAN,
         lo: f64::NAN,
         hi: f64::NAN,
@@ -390,11 +374,10 @@ fn missing(subject: &str, metric: &str, why: &str, rewrite: &str) -> Check {
     }
 }
 
-/// The regression check of one metric: `current` against the baseline's `base`, one of `m` in the
-/// scenario; `rewrite` is the command that rewrites a stale baseline.
+/// The regression check of one metric `key`: `current` against the baseline's `base`, one of `m`
+/// in the scenario; `rewrite` is the command that rewrites a stale baseline.
 pub fn regression_check(
-    subject: String,
-    metric: &str,
+    key: Key,
     current: &Stat,
     base: &BaseStat,
     worse: Worse,
@@ -405,8 +388,8 @@ pub fn regression_check(
     if n == 0 {
         return Check {
             kind: Kind::Regression,
-            subject,
-            metric: metric.into(),
+            subject: key.subject,
+            metric: key.metric,
             value: f64::NAN,
             lo: f64::NAN,
             hi: f64::NAN,
@@ -443,8 +426,8 @@ pub fn regression_check(
     };
     Check {
         kind: Kind::Regression,
-        subject,
-        metric: metric.into(),
+        subject: key.subject,
+        metric: key.metric,
         value: cur,
         lo,
         hi,

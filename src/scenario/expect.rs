@@ -17,6 +17,7 @@
 
 pub use super::baseline::regression_check;
 use super::baseline::Baseline;
+pub use super::key::{Key, Subject};
 pub use super::stats::{chi2_quantile, t_quantile};
 pub use super::summary::row_subject;
 use super::summary::{ScenarioSummary, Stat};
@@ -25,14 +26,14 @@ pub use super::verdict::{Check, Kind, Verdict};
 use super::{Expect, Scenario, TheoryCheck};
 
 /// The paper-plausibility check of a paper value against per-seed values.
-fn paper_check(subject: String, metric: &str, paper: f64, s: &Stat) -> Check {
+fn paper_check(subject: Subject, metric: &str, paper: f64, s: &Stat) -> Check {
     paper_check_of(subject, metric, paper, s.mean, s.sd, s.n(), "")
 }
 
 /// The paper-plausibility check of a paper value that is one draw, against draws whose mean is
 /// `mean` and standard deviation `sd`, estimated from `n` independent seeds.
 fn paper_check_of(
-    subject: String,
+    subject: Subject,
     metric: &str,
     paper: f64,
     mean: f64,
@@ -76,7 +77,7 @@ fn paper_check_of(
 
 /// A one-sided bound on a mean over seeds: `mean <= bound + t sd / sqrt(n)` (or `>=`).
 fn mean_bound(
-    subject: String,
+    subject: Subject,
     metric: &str,
     s: &Stat,
     bound: f64,
@@ -129,12 +130,17 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
             TheoryCheck::NoWrongBall => wrong_ball_checks(sc, s, &mut out),
             TheoryCheck::Nees => {
                 for (exp, n) in &s.nees {
-                    out.push(nees_check(format!("{exp}: calibration"), n));
+                    out.push(nees_check(
+                        Subject::Calibration {
+                            experiment: exp.clone(),
+                        },
+                        n,
+                    ));
                 }
                 if s.nees.is_empty() {
                     out.push(not_judged(
                         Kind::Theory,
-                        "calibrations".into(),
+                        Subject::Calibrations,
                         "NEES",
                         "the truth is not in the model class here (unmodeled errors, or a prior)",
                     ));
@@ -147,7 +153,7 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
         Some(b) => out.extend(b.compare(s, &rewrite)),
         None => out.push(not_judged(
             Kind::Regression,
-            s.name.clone(),
+            Subject::Scenario(s.name.clone()),
             "baseline",
             &format!("no baseline file: write one with `{rewrite}`"),
         )),
@@ -234,7 +240,9 @@ fn row_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) {
 fn sweep_paper_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) {
     if let (Some(sw), Some(spec)) = (&s.sweep, &sc.file.sweep) {
         if spec.expect.contains(&Expect::Paper) {
-            let subject = format!("sweep baseline on {}", sw.test);
+            let subject = Subject::SweepBaseline {
+                test: sw.test.clone(),
+            };
             match sw.baseline_paper_mm {
                 Some(p) => out.push(paper_check(
                     subject,
@@ -263,7 +271,10 @@ fn sweep_paper_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) 
                         / r.draw_std_mm.n().max(1) as f64;
                     let sd = (within + r.mean_error_mm.sd.powi(2)).sqrt();
                     out.push(paper_check_of(
-                        format!("sweep: {} training poses", r.train_size),
+                        Subject::Sweep {
+                            variant: None,
+                            size: r.train_size,
+                        },
                         "mean_error_mm",
                         p,
                         r.mean_error_mm.mean,
@@ -280,7 +291,9 @@ fn sweep_paper_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) 
 /// The finder against its theory on each dataset: unbiased along the ray, at its bound.
 fn finder_checks(s: &ScenarioSummary, out: &mut Vec<Check>) {
     for (name, d) in &s.detection {
-        let subject = format!("BallFinder on {name}");
+        let subject = Subject::Finder {
+            dataset: name.clone(),
+        };
         out.push(bias_check(subject.clone(), d));
         if d.bound_ratio.n() == 0 {
             out.push(not_judged(
@@ -315,7 +328,9 @@ fn wrong_ball_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) {
         let Some(w) = d.wrong_ball_fraction.as_ref() else {
             out.push(not_judged(
                 Kind::Theory,
-                format!("BallFinder on {name}"),
+                Subject::Finder {
+                    dataset: name.clone(),
+                },
                 "wrong ball",
                 "no distractor in view to be wrong about",
             ));
@@ -336,7 +351,9 @@ fn wrong_ball_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) {
             .sum();
         out.push(Check {
             kind: Kind::Theory,
-            subject: format!("BallFinder on {name}"),
+            subject: Subject::Finder {
+                dataset: name.clone(),
+            },
             metric: "wrong ball".into(),
             value: wrong.round(),
             lo: 0.0,
@@ -355,7 +372,7 @@ fn wrong_ball_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) {
 /// The finder is unbiased along the ray to first order: the seeds' mean bias within
 /// t(n-1, 0.9995) standard errors (two-sided 99.9 %) plus the second-order bias scale
 /// `sigma_z^2 / r` of a nonlinear least-squares fit.
-fn bias_check(subject: String, d: &super::summary::FinderSummary) -> Check {
+fn bias_check(subject: Subject, d: &super::summary::FinderSummary) -> Check {
     let s = &d.bias_along_mm;
     let n = s.n();
     if n < 2 {
@@ -381,7 +398,7 @@ fn bias_check(subject: String, d: &super::summary::FinderSummary) -> Check {
 }
 
 /// The NEES summed over seeds inside its two-sided 99.9 % chi-square interval.
-fn nees_check(subject: String, n: &super::summary::NeesSummary) -> Check {
+fn nees_check(subject: Subject, n: &super::summary::NeesSummary) -> Check {
     let total: f64 = n.value.values.iter().flatten().sum();
     let dof: usize = n
         .value
@@ -433,7 +450,7 @@ fn paired(a: &Stat, b: &Stat, f: impl Fn(f64, f64) -> f64) -> Option<(f64, f64, 
 
 /// `a` no worse than `b`, paired over seeds: the mean of `a - b` at most `t(n-1, 0.99)` standard
 /// errors plus 1 % of `b`'s mean.
-fn paired_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str) -> Check {
+fn paired_no_worse(subject: Subject, metric: &str, a: &Stat, b: &Stat, what: &str) -> Check {
     let Some((m, t_se, n)) = paired(a, b, |x, y| x - y) else {
         return not_judged(Kind::Theory, subject, metric, "one seed: no standard error");
     };
@@ -451,7 +468,7 @@ fn paired_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str
 }
 
 /// A theory check that `value` is at most `hi`, as `rule` says.
-fn theory_at_most(subject: String, metric: &str, value: f64, hi: f64, rule: String) -> Check {
+fn theory_at_most(subject: Subject, metric: &str, value: f64, hi: f64, rule: String) -> Check {
     Check {
         kind: Kind::Theory,
         subject,
@@ -469,7 +486,7 @@ fn theory_at_most(subject: String, metric: &str, value: f64, hi: f64, rule: Stri
 /// `t(n-1, 0.99)` standard errors plus `ln(1.01)`. Scale-free: a seed whose world makes both
 /// errors large weighs no more than one whose world makes them small, so a change that worsens
 /// every seed by the same fraction stands out against the seeds' spread.
-fn ratio_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str) -> Check {
+fn ratio_no_worse(subject: Subject, metric: &str, a: &Stat, b: &Stat, what: &str) -> Check {
     ratio_at_most(subject, metric, a, b, 1.01, |ratio, hi, n| {
         format!(
             "{what}: paired geometric mean ratio {ratio:.4} <= {hi:.4} (exp of t(n-1, 0.99) standard errors of {n} seeds' log ratios, plus 1 %)"
@@ -481,7 +498,7 @@ fn ratio_no_worse(subject: String, metric: &str, a: &Stat, b: &Stat, what: &str)
 /// `ln(factor)` plus `t(n-1, 0.99)` standard errors. The value shown is the geometric mean ratio,
 /// the bound its `exp`; `rule(ratio, bound, seeds)` words the check. Not judged with one seed.
 fn ratio_at_most(
-    subject: String,
+    subject: Subject,
     metric: &str,
     a: &Stat,
     b: &Stat,
@@ -521,7 +538,10 @@ fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) ->
     for (name, rows) in planned {
         for (r, p) in sw.rows.iter().zip(rows) {
             out.push(paired_no_worse(
-                format!("sweep: {} training poses, {name}", r.train_size),
+                Subject::PlannedAt {
+                    variant: name.clone(),
+                    size: r.train_size,
+                },
                 "planned - random mean error, mm",
                 &p.mean_error_mm,
                 &r.mean_error_mm,
@@ -533,7 +553,11 @@ fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) ->
                 .find(|r| r.train_size == k)
                 .map(|r| r.mean_error_mm.clone())
         };
-        let subject = format!("sweep: 20 planned ({name}) against 60 random");
+        let subject = Subject::PlannedVsRandom {
+            variant: name.clone(),
+            planned: 20,
+            random: 60,
+        };
         let metric = "planned(20) / random(60)";
         let (Some(p20), Some(r60)) = (at(rows, 20), at(&sw.rows, 60)) else {
             out.push(not_judged(
@@ -573,14 +597,38 @@ mod tests {
         let wobble = [1.002, 0.998, 1.001, 0.999, 1.003, 0.997, 1.0, 1.001];
         let same: Vec<f64> = b.iter().zip(&wobble).map(|(x, w)| x * w).collect();
         let worse: Vec<f64> = same.iter().map(|x| x * 1.05).collect();
-        let c = ratio_no_worse("s".into(), "m", &stat(&same), &stat(&b), "w");
+        let c = ratio_no_worse(
+            Subject::Other("s".into()),
+            "m",
+            &stat(&same),
+            &stat(&b),
+            "w",
+        );
         assert!(c.passed() && (c.value - 1.0).abs() < 0.01, "{c:?}");
-        let c = ratio_no_worse("s".into(), "m", &stat(&worse), &stat(&b), "w");
+        let c = ratio_no_worse(
+            Subject::Other("s".into()),
+            "m",
+            &stat(&worse),
+            &stat(&b),
+            "w",
+        );
         assert!(c.failed() && (c.value - 1.05).abs() < 0.01, "{c:?}");
         // The same 5 % as millimetres, paired: the difference's spread hides it.
-        let d = paired_no_worse("s".into(), "m", &stat(&worse), &stat(&b), "w");
+        let d = paired_no_worse(
+            Subject::Other("s".into()),
+            "m",
+            &stat(&worse),
+            &stat(&b),
+            "w",
+        );
         assert!(d.passed(), "{d:?}");
-        let c = ratio_no_worse("s".into(), "m", &stat(&[1.0]), &stat(&[1.0]), "w");
+        let c = ratio_no_worse(
+            Subject::Other("s".into()),
+            "m",
+            &stat(&[1.0]),
+            &stat(&[1.0]),
+            "w",
+        );
         assert!(c.unjudged() && !c.failed() && c.note.is_some());
     }
 }

@@ -5,6 +5,7 @@
 //! seeds every random draw is the same at every scale (common random numbers), so the row's value
 //! is a smooth function of the scale.
 
+use super::key::Subject;
 use super::run::RunOptions;
 use super::suite::run_seeds;
 use super::summary::ScenarioSummary;
@@ -42,24 +43,47 @@ pub struct Fit {
     pub steps: Vec<Step>,
 }
 
-/// The row's median over seeds in a summary: a table row by its subject (`Exp. 1 / Full (Tbl. 3) /
-/// DS1`), `sweep: N training poses`, or `sweep baseline on TEST`.
-pub fn row_value(s: &ScenarioSummary, subject: &str) -> Option<f64> {
-    if let Some(r) = s
-        .rows
-        .iter()
-        .find(|r| super::summary::row_subject(r) == subject)
-    {
-        return Some(r.mean_error_mm.median);
+/// The row's median over seeds in a summary: a table row ([`Subject::Row`], `Exp. 1 / Full (Tbl. 3)
+/// / DS1`), a size of the sweep's own curve ([`Subject::Sweep`] without a variant, `sweep: N
+/// training poses`), or the sweep's baseline row ([`Subject::SweepBaseline`], `sweep baseline on
+/// TEST`); None for any other subject, or one the summary does not have.
+pub fn row_value(s: &ScenarioSummary, subject: &Subject) -> Option<f64> {
+    match subject {
+        Subject::Row { .. } => s
+            .rows
+            .iter()
+            .find(|r| super::summary::row_subject(r) == *subject)
+            .map(|r| r.mean_error_mm.median),
+        Subject::SweepBaseline { test } => {
+            let sw = s.sweep.as_ref().filter(|sw| sw.test == *test)?;
+            Some(sw.baseline_mean_error_mm.median)
+        }
+        Subject::Sweep {
+            variant: None,
+            size,
+        } => s
+            .sweep
+            .as_ref()?
+            .rows
+            .iter()
+            .find(|r| r.train_size == *size)
+            .map(|r| r.mean_error_mm.median),
+        _ => None,
     }
-    let sw = s.sweep.as_ref()?;
-    if subject == format!("sweep baseline on {}", sw.test) {
-        return Some(sw.baseline_mean_error_mm.median);
+}
+
+/// `--row`'s subject: one [`row_value`] can read, or an error naming the forms.
+pub fn fit_subject(text: &str) -> Result<Subject, String> {
+    let subject = Subject::parse(text);
+    match subject {
+        Subject::Row { .. }
+        | Subject::SweepBaseline { .. }
+        | Subject::Sweep { variant: None, .. } => Ok(subject),
+        _ => Err(format!(
+            "`{text}` is not a row: give one as `experiment / label / test` (`/ arm` after it on a \
+             robot with several), `sweep: N training poses` or `sweep baseline on TEST`"
+        )),
     }
-    sw.rows
-        .iter()
-        .find(|r| format!("sweep: {} training poses", r.train_size) == subject)
-        .map(|r| r.mean_error_mm.median)
 }
 
 /// The scenario with the knob at `scale` (replacing the file's).
@@ -78,7 +102,7 @@ pub fn with_scale(sc: &Scenario, knob: Knob, scale: f64) -> Result<Scenario, Sce
 pub fn fit_scale(
     sc: &Scenario,
     knob: Knob,
-    subject: &str,
+    subject: &Subject,
     target_mm: f64,
     seeds: &[u64],
     (lo, hi): (f64, f64),
@@ -96,7 +120,7 @@ pub fn fit_scale(
                 summary
                     .rows
                     .iter()
-                    .map(super::summary::row_subject)
+                    .map(|r| super::summary::row_subject(r).to_string())
                     .collect::<Vec<_>>()
                     .join("; ")
             )
@@ -140,4 +164,47 @@ pub fn fit_scale(
         value_mm: best.value_mm,
         steps,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_row_is_given_in_one_of_three_forms() {
+        let row = fit_subject("Exp. 1 / Full (Tbl. 3) / DS1").expect("a row");
+        assert_eq!(
+            row,
+            Subject::Row {
+                experiment: "Exp. 1".into(),
+                label: "Full (Tbl. 3)".into(),
+                test: "DS1".into(),
+                arm: None
+            }
+        );
+        let arm = fit_subject("Full / Full / held_out_1 / left").expect("a row with its arm");
+        assert!(matches!(arm, Subject::Row { arm: Some(a), .. } if a == "left"));
+        assert_eq!(
+            fit_subject("sweep: 20 training poses"),
+            Ok(Subject::Sweep {
+                variant: None,
+                size: 20
+            })
+        );
+        assert_eq!(
+            fit_subject("sweep baseline on novel"),
+            Ok(Subject::SweepBaseline {
+                test: "novel".into()
+            })
+        );
+        for not_a_row in [
+            "BallFinder on DS1",
+            "sweep planned: 20 training poses",
+            "NEES of Exp. 1",
+            "Exp. 1",
+        ] {
+            let e = fit_subject(not_a_row).expect_err(not_a_row);
+            assert!(e.contains("experiment / label / test"), "{e}");
+        }
+    }
 }

@@ -9,6 +9,7 @@ pub mod export;
 pub mod faults;
 pub mod file;
 pub mod fit;
+pub mod key;
 pub mod metrics;
 pub mod record;
 pub mod recorded;

@@ -114,7 +114,7 @@ pub struct DetectionSummary {
     /// Balls found.
     pub found: usize,
     /// Not found, by reason.
-    pub not_found: BTreeMap<String, usize>,
+    pub not_found: BTreeMap<crate::detect::Missed, usize>,
     /// The found centres against the truth (what only the simulation knows).
     pub errors: Option<FinderErrors>,
 }

@@ -12,6 +12,7 @@
 //! committed baseline's tolerance (none: not judged).
 
 use super::baseline::{path_for, rewrite_command, Baseline, Worse};
+use super::key::{Key, Subject};
 use super::summary::Stat;
 use super::verdict::{not_judged, Check, Kind, Verdict};
 use super::ScenarioError;
@@ -536,46 +537,39 @@ pub fn run_recorded(
     Ok(summary)
 }
 
-/// The metrics the baseline holds: every row's scores and every training fit's RMS, `(subject,
-/// metric, value, which way worse)`; one "seed" each (a recording is one draw).
-pub fn recorded_metrics(s: &RecordedSummary) -> Vec<(String, &'static str, Stat, Worse)> {
+/// The metrics the baseline holds: every row's scores and every training fit's RMS, `(key, value,
+/// which way worse)`; one "seed" each (a recording is one draw).
+pub fn recorded_metrics(s: &RecordedSummary) -> Vec<(Key, Stat, Worse)> {
     let mut out = Vec::new();
     for r in &s.rows {
-        let subject = format!("{} on {}", r.set, r.session);
-        out.push((
-            subject.clone(),
-            "poses",
-            Stat::of([r.poses as f64]),
-            Worse::Either,
-        ));
-        out.push((
-            subject.clone(),
-            "loo_mm",
-            Stat::of([r.loo_mm]),
-            Worse::Higher,
-        ));
+        let subject = Subject::Recorded {
+            set: r.set.clone(),
+            session: r.session.clone(),
+        };
+        let mut add = |metric: &str, value: f64, worse: Worse| {
+            out.push((Key::new(subject.clone(), metric), Stat::of([value]), worse));
+        };
+        add("poses", r.poses as f64, Worse::Either);
+        add("loo_mm", r.loo_mm, Worse::Higher);
         if let (Some(p), Some(a)) = (r.loo_pose_mm, r.loo_pose_mrad) {
-            out.push((subject.clone(), "loo_pose_mm", Stat::of([p]), Worse::Higher));
-            out.push((
-                subject.clone(),
-                "loo_pose_mrad",
-                Stat::of([a]),
-                Worse::Higher,
-            ));
+            add("loo_pose_mm", p, Worse::Higher);
+            add("loo_pose_mrad", a, Worse::Higher);
         }
-        out.push((
-            subject.clone(),
-            "refit_rms_mm",
-            Stat::of([r.refit_rms_mm]),
-            Worse::Higher,
-        ));
+        add("refit_rms_mm", r.refit_rms_mm, Worse::Higher);
         if let Some(k) = r.kept_frames_mm {
-            out.push((subject, "kept_frames_mm", Stat::of([k]), Worse::Higher));
+            add("kept_frames_mm", k, Worse::Higher);
         }
     }
     for t in &s.training {
-        let subject = format!("{} trained on {}", t.set, t.session);
-        out.push((subject, "rms_mm", Stat::of([t.rms_mm]), Worse::Higher));
+        let subject = Subject::Trained {
+            set: t.set.clone(),
+            session: t.session.clone(),
+        };
+        out.push((
+            Key::new(subject, "rms_mm"),
+            Stat::of([t.rms_mm]),
+            Worse::Higher,
+        ));
     }
     out
 }
@@ -602,7 +596,10 @@ pub fn judge_recorded(
             .filter(|r| r.set == set.name && r.role == Role::HeldOut)
         {
             let Some(p) = r.peer_mm else { continue };
-            let subject = format!("{} on {}", r.label, r.session);
+            let subject = Subject::Recorded {
+                set: r.label.clone(),
+                session: r.session.clone(),
+            };
             let Some(v) = r.loo_pose_mm else {
                 out.push(not_judged(
                     Kind::Peer,
@@ -638,7 +635,10 @@ pub fn judge_recorded(
     for t in &s.training {
         out.push(Check {
             kind: Kind::Theory,
-            subject: format!("{} trained on {}", t.set, t.session),
+            subject: Subject::Trained {
+                set: t.set.clone(),
+                session: t.session.clone(),
+            },
             metric: "converged".into(),
             value: f64::from(u8::from(t.converged)),
             lo: 1.0,
@@ -659,8 +659,8 @@ pub fn judge_recorded(
         }
         None => out.push(not_judged(
             Kind::Regression,
-            "baseline".into(),
-            "every metric",
+            Subject::Scenario(s.name.clone()),
+            "baseline",
             &format!(
                 "no baseline at {}: write it with `{}` and review it",
                 suite.baseline_path().display(),
@@ -672,13 +672,8 @@ pub fn judge_recorded(
 }
 
 /// The metrics in the form the baseline takes (the statistics borrowed).
-fn borrowed<'a>(
-    metrics: &'a [(String, &'static str, Stat, Worse)],
-) -> Vec<(String, &'static str, &'a Stat, Worse)> {
-    metrics
-        .iter()
-        .map(|(a, b, c, d)| (a.clone(), *b, c, *d))
-        .collect()
+fn borrowed(metrics: &[(Key, Stat, Worse)]) -> Vec<(Key, &Stat, Worse)> {
+    metrics.iter().map(|(k, s, w)| (k.clone(), s, *w)).collect()
 }
 
 /// The baseline of a summary.

@@ -25,7 +25,7 @@ use crate::base::rng;
 use crate::calib::{
     calibrate, evaluate, CalibOptions, Calibration, Loss, Observation, PriorSpec, Selection, Start,
 };
-use crate::detect::{measure_frame, FinderConfig};
+use crate::detect::{measure_frame, FinderConfig, Unmeasured};
 use crate::robot::{Params, Robot};
 use crate::sim::{SimPose, World};
 use rayon::prelude::*;
@@ -98,7 +98,7 @@ pub fn measure(
     })?;
     let n_arms = robot.rig.n_arms();
     let pose_opts = sc.file.world.poses.options();
-    type Measured = Result<Vec<Result<Observation, String>>, String>;
+    type Measured = Result<Vec<Result<Observation, Unmeasured>>, String>;
     let results: Vec<Measured> =
         data.frames
             .par_iter()
@@ -179,7 +179,7 @@ pub fn measure(
             summary.frames += 1;
             match one {
                 Ok(o) => obs.push(o),
-                Err(reason) => *summary.not_found.entry(reason).or_default() += 1,
+                Err(reason) => *summary.not_found.entry(reason.cause()).or_default() += 1,
             }
         }
     }

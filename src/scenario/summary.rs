@@ -2,6 +2,7 @@
 //! reports is a per-seed value, and its seeds give the median, the spread and the standard error
 //! of the mean that the expectations are judged by.
 
+use super::key::Subject;
 use super::record::{Evaluated, SeedReport};
 pub use super::stats::{quantile, spread_name, Stat, QUANTILE_SPREAD_FROM};
 use serde::Serialize;
@@ -56,7 +57,7 @@ pub struct FinderSummary {
     /// Fraction of frames with a ball found.
     pub found_fraction: Stat,
     /// Frames not found, by reason, summed over seeds.
-    pub not_found: BTreeMap<String, usize>,
+    pub not_found: BTreeMap<crate::detect::Missed, usize>,
     /// The truth: median distance from the ball the depth map shows, mm.
     pub median_mm: Stat,
     /// The truth: its 95th percentile, mm.
@@ -346,7 +347,7 @@ fn finder_summary(reports: &[SeedReport], k: &str) -> FinderSummary {
     for r in reports {
         if let Some(s) = r.detection.get(k) {
             for (why, n) in &s.not_found {
-                *not_found.entry(why.clone()).or_default() += n;
+                *not_found.entry(*why).or_default() += n;
             }
         }
     }
@@ -376,10 +377,12 @@ fn finder_summary(reports: &[SeedReport], k: &str) -> FinderSummary {
     }
 }
 
-/// `Exp. 1 / Full (Tbl. 3) / DS1`.
-pub fn row_subject(row: &RowSummary) -> String {
-    match &row.arm {
-        Some(a) => format!("{} / {} / {} / {a}", row.experiment, row.label, row.test),
-        None => format!("{} / {} / {}", row.experiment, row.label, row.test),
+/// The row's key (`Exp. 1 / Full (Tbl. 3) / DS1`).
+pub fn row_subject(row: &RowSummary) -> Subject {
+    Subject::Row {
+        experiment: row.experiment.clone(),
+        label: row.label.clone(),
+        test: row.test.clone(),
+        arm: row.arm.clone(),
     }
 }

@@ -2,6 +2,7 @@
 //! and rule it was judged by. Data only; the rules that make checks are in [`super::expect`],
 //! [`super::baseline`] and [`super::recorded`].
 
+use super::key::Subject;
 use serde::Serialize;
 
 /// The kind of an expectation.
@@ -94,8 +95,9 @@ impl Verdict {
 pub struct Check {
     /// Paper, theory or regression.
     pub kind: Kind,
-    /// What it is about: a row (`Exp. 1 / Full (Tbl. 3) / DS1`), a dataset, an experiment.
-    pub subject: String,
+    /// What it is about: a row (`Exp. 1 / Full (Tbl. 3) / DS1`), a dataset, an experiment
+    /// (serialised as its text).
+    pub subject: Subject,
     /// The metric.
     pub metric: String,
     /// The value judged (a mean over seeds, or the paper's value).
@@ -141,7 +143,7 @@ impl Check {
 }
 
 /// A check that could not be judged, and why.
-pub(crate) fn not_judged(kind: Kind, subject: String, metric: &str, why: &str) -> Check {
+pub(crate) fn not_judged(kind: Kind, subject: Subject, metric: &str, why: &str) -> Check {
     Check {
         kind,
         subject,
