@@ -81,35 +81,6 @@ pub struct SuiteArgs {
     quiet: bool,
 }
 
-/// The scenario files under `paths` (directories: their `*.json`, sorted).
-pub fn scenario_files(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
-    let mut found = Vec::new();
-    for p in paths {
-        if p.is_dir() {
-            let entries = std::fs::read_dir(p)
-                .map_err(|e| anyhow::Error::msg(format!("cannot list {}: {e}", p.display())))?;
-            let mut here: Vec<PathBuf> = entries
-                .flatten()
-                .map(|e| e.path())
-                .filter(|p| p.is_file() && p.extension().is_some_and(|x| x == "json"))
-                .collect();
-            here.sort();
-            found.extend(here);
-        } else if p.is_file() {
-            found.push(p.clone());
-        } else {
-            return Err(anyhow::Error::msg(format!(
-                "{} does not exist: give scenario files or directories",
-                p.display()
-            )));
-        }
-    }
-    if found.is_empty() {
-        return Err(anyhow::Error::msg("no scenario files (*.json) found"));
-    }
-    Ok(found)
-}
-
 /// The seeds of `--seeds SPEC` for a scenario ([`Scenario::seeds_of`]).
 pub fn parse_seeds(spec: Option<&str>, sc: &Scenario) -> anyhow::Result<Vec<u64>> {
     sc.seeds_of(spec)
@@ -139,7 +110,7 @@ pub fn run_suite(args: SuiteArgs) -> CliResult {
     } else {
         args.paths.clone()
     };
-    let files = scenario_files(&paths)?;
+    let files = handeye::scenario::suite::scenario_files(&paths)?;
     let (recorded_files, files): (Vec<PathBuf>, Vec<PathBuf>) =
         files.into_iter().partition(|f| is_recorded(f));
     // Load them all first: a typo in the last file should not cost the first one's run.

@@ -4,6 +4,55 @@
 use super::run::{self, RunData, RunOptions, SeedReport};
 use super::summary::{self, ScenarioSummary};
 use super::{baseline, expect, Scenario, ScenarioError};
+use crate::io::IoError;
+use std::path::{Path, PathBuf};
+
+/// The scenario files a suite runs: each of `paths` that is a file, and every `*.json` directly in
+/// each that is a directory (sorted by name), in the order given. An error names a path that does
+/// not exist or a directory that cannot be listed, or says that none was found.
+///
+/// ```
+/// # let dir = std::env::temp_dir().join(format!("handeye-doc-files-{}", std::process::id()));
+/// # std::fs::create_dir_all(&dir).unwrap();
+/// # for f in ["b.json", "a.json", "notes.md"] { std::fs::write(dir.join(f), "{}").unwrap(); }
+/// use handeye::scenario::suite::scenario_files;
+/// let files = scenario_files(&[dir.clone()]).unwrap();
+/// assert_eq!(files, [dir.join("a.json"), dir.join("b.json")]);
+/// let e = scenario_files(&[dir.join("missing.json")]).unwrap_err();
+/// assert!(e.to_string().contains("does not exist"));
+/// # std::fs::remove_dir_all(&dir).unwrap();
+/// ```
+pub fn scenario_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, IoError> {
+    let mut found = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            let entries = std::fs::read_dir(p)
+                .map_err(|e| IoError::new(p, format!("cannot list the directory: {e}")))?;
+            let mut here: Vec<PathBuf> = entries
+                .flatten()
+                .map(|e| e.path())
+                .filter(|p| p.is_file() && p.extension().is_some_and(|x| x == "json"))
+                .collect();
+            here.sort();
+            found.extend(here);
+        } else if p.is_file() {
+            found.push(p.clone());
+        } else {
+            return Err(IoError::new(
+                p,
+                "does not exist: give scenario files or directories".into(),
+            ));
+        }
+    }
+    if found.is_empty() {
+        let at = paths
+            .first()
+            .map(PathBuf::as_path)
+            .unwrap_or(Path::new("."));
+        return Err(IoError::new(at, "no scenario files (*.json) found".into()));
+    }
+    Ok(found)
+}
 
 /// Runs a scenario on each of `seeds` (one world each, in turn) and summarises them; the checks
 /// are judged against the scenario's baseline. With `keep_first`, also returns what the first
