@@ -2,7 +2,7 @@
 //! committed run, in `baselines/NAME.json` beside the scenario file. `handeye suite
 //! --update-baseline` rewrites it; its diff is reviewed like a snapshot's.
 
-use super::key::{Key, Subject};
+use super::key::{Key, Metric, Subject};
 use super::stats::t_quantile;
 use super::summary::{ScenarioSummary, Stat};
 use super::verdict::{Check, Kind, Verdict};
@@ -89,7 +89,7 @@ pub fn metrics_of(s: &ScenarioSummary) -> Vec<(Key, &Stat, Worse)> {
     fn add<'a>(
         out: &mut Vec<(Key, &'a Stat, Worse)>,
         subject: &Subject,
-        metrics: impl IntoIterator<Item = (&'static str, &'a Stat, Worse)>,
+        metrics: impl IntoIterator<Item = (Metric, &'a Stat, Worse)>,
     ) {
         out.extend(
             metrics
@@ -103,20 +103,20 @@ pub fn metrics_of(s: &ScenarioSummary) -> Vec<(Key, &Stat, Worse)> {
             &mut out,
             &subject,
             [
-                ("poses", &r.poses, Either),
-                ("mean_error_mm", &r.mean_error_mm, Higher),
-                ("floor_mm", &r.floor_mm, Higher),
-                ("workspace_mm", &r.workspace_mm, Higher),
-                ("workspace_floor_mm", &r.workspace_floor_mm, Higher),
-                ("workspace_body_mm", &r.workspace_body_mm, Higher),
-                ("length_error_mm", &r.length_error_mm, Higher),
+                (Metric::Poses, &r.poses, Either),
+                (Metric::MeanErrorMm, &r.mean_error_mm, Higher),
+                (Metric::FloorMm, &r.floor_mm, Higher),
+                (Metric::WorkspaceMm, &r.workspace_mm, Higher),
+                (Metric::WorkspaceFloorMm, &r.workspace_floor_mm, Higher),
+                (Metric::WorkspaceBodyMm, &r.workspace_body_mm, Higher),
+                (Metric::LengthErrorMm, &r.length_error_mm, Higher),
             ],
         );
         let estimates = [
-            ("stereo_baseline_error", &r.stereo_baseline_error),
-            ("head_sd_deg", &r.head_sd_deg),
-            ("floor_ratio", &r.floor_ratio),
-            ("model_error_mm", &r.model_error_mm),
+            (Metric::StereoBaselineError, &r.stereo_baseline_error),
+            (Metric::HeadSdDeg, &r.head_sd_deg),
+            (Metric::FloorRatio, &r.floor_ratio),
+            (Metric::ModelErrorMm, &r.model_error_mm),
         ];
         add(
             &mut out,
@@ -134,29 +134,29 @@ pub fn metrics_of(s: &ScenarioSummary) -> Vec<(Key, &Stat, Worse)> {
             &mut out,
             &subject,
             [
-                ("frames", &d.frames, Either),
-                ("found_fraction", &d.found_fraction, Lower),
-                ("median_mm", &d.median_mm, Higher),
-                ("p95_mm", &d.p95_mm, Higher),
-                ("bias_along_mm", &d.bias_along_mm, Away),
-                ("sd_along_mm", &d.sd_along_mm, Higher),
-                ("bias_across_mm", &d.bias_across_mm, Higher),
-                ("bound_ratio", &d.bound_ratio, Higher),
-                ("reported_ratio", &d.reported_ratio, Either),
-                ("gross_fraction", &d.gross_fraction, Higher),
-                ("median_total_mm", &d.median_total_mm, Higher),
-                ("second_order_mm", &d.second_order_mm, Either),
+                (Metric::Frames, &d.frames, Either),
+                (Metric::FoundFraction, &d.found_fraction, Lower),
+                (Metric::MedianMm, &d.median_mm, Higher),
+                (Metric::P95Mm, &d.p95_mm, Higher),
+                (Metric::BiasAlongMm, &d.bias_along_mm, Away),
+                (Metric::SdAlongMm, &d.sd_along_mm, Higher),
+                (Metric::BiasAcrossMm, &d.bias_across_mm, Higher),
+                (Metric::BoundRatio, &d.bound_ratio, Higher),
+                (Metric::ReportedRatio, &d.reported_ratio, Either),
+                (Metric::GrossFraction, &d.gross_fraction, Higher),
+                (Metric::MedianTotalMm, &d.median_total_mm, Higher),
+                (Metric::SecondOrderMm, &d.second_order_mm, Either),
             ],
         );
         if let Some(w) = &d.wrong_ball_fraction {
-            add(&mut out, &subject, [("wrong_ball_fraction", w, Higher)]);
+            add(&mut out, &subject, [(Metric::WrongBallFraction, w, Higher)]);
         }
     }
     for (name, n) in &s.nees {
         let subject = Subject::Nees {
             experiment: name.clone(),
         };
-        add(&mut out, &subject, [("nees", &n.value, Either)]);
+        add(&mut out, &subject, [(Metric::Nees, &n.value, Either)]);
     }
     if let Some(sw) = &s.sweep {
         add(
@@ -165,8 +165,8 @@ pub fn metrics_of(s: &ScenarioSummary) -> Vec<(Key, &Stat, Worse)> {
                 test: sw.test.clone(),
             },
             [
-                ("mean_error_mm", &sw.baseline_mean_error_mm, Higher),
-                ("workspace_mm", &sw.baseline_workspace_mm, Higher),
+                (Metric::MeanErrorMm, &sw.baseline_mean_error_mm, Higher),
+                (Metric::WorkspaceMm, &sw.baseline_workspace_mm, Higher),
             ],
         );
         let curves = std::iter::once((None, &sw.rows))
@@ -184,8 +184,8 @@ pub fn metrics_of(s: &ScenarioSummary) -> Vec<(Key, &Stat, Worse)> {
                     &mut out,
                     &subject,
                     [
-                        ("mean_error_mm", &r.mean_error_mm, Higher),
-                        ("workspace_mm", &r.workspace_mm, Higher),
+                        (Metric::MeanErrorMm, &r.mean_error_mm, Higher),
+                        (Metric::WorkspaceMm, &r.workspace_mm, Higher),
                     ],
                 );
             }
@@ -457,5 +457,85 @@ pub fn regression_check(
                 -delta
             )
         }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn finder(dataset: &str) -> Subject {
+        Subject::Finder {
+            dataset: dataset.into(),
+        }
+    }
+
+    #[test]
+    fn a_file_keyed_by_text_is_matched_by_the_typed_keys_and_what_either_lacks_fails() {
+        // A file as the baselines have always been written: keys are `subject :: metric` text.
+        let text = r#"{
+  "format": "handeye-baseline/1",
+  "scenario": "s",
+  "seeds": [1, 2, 3],
+  "written_by": "hand",
+  "metrics": {
+    "BallFinder on DS1 :: median_mm": {"mean":1.0,"sd":0.1,"n":3,"worse":"higher","values":[0.9,1.0,1.1]},
+    "BallFinder on DS2 :: median_mm": {"mean":1.0,"sd":0.1,"n":3,"worse":"higher","values":[0.9,1.0,1.1]}
+  }
+}"#;
+        let b: Baseline = serde_json::from_str(text).expect("an old file reads");
+        let same = Stat::of([0.9, 1.0, 1.1]);
+        // Three seeds: t(2, 1 - 0.005/2) = 14.1 sampling standard errors of slack (1.16 here).
+        let worse = Stat::of([2.9, 3.0, 3.1]);
+        let current = [
+            (
+                Key::new(finder("DS1"), Metric::MedianMm),
+                &same,
+                Worse::Higher,
+            ),
+            (Key::new(finder("DS1"), Metric::P95Mm), &same, Worse::Higher),
+        ];
+        let checks = b.compare_metrics(&current, "rewrite");
+        let got: Vec<(String, Verdict)> = checks
+            .iter()
+            .map(|c| (format!("{} :: {}", c.subject, c.metric), c.verdict))
+            .collect();
+        assert_eq!(
+            got,
+            [
+                ("BallFinder on DS1 :: median_mm".to_string(), Verdict::Pass),
+                ("BallFinder on DS1 :: p95_mm".to_string(), Verdict::Fail),
+                ("BallFinder on DS2 :: median_mm".to_string(), Verdict::Fail),
+            ]
+        );
+        assert!(checks[1].rule.contains("the baseline has no such metric"));
+        assert!(checks[2].rule.contains("the run gives no such metric"));
+        // The entry the run lacks reads back as a typed key.
+        assert_eq!(checks[2].subject, finder("DS2"));
+        assert_eq!(checks[2].metric, Metric::MedianMm);
+        let worse_run = [(
+            Key::new(finder("DS1"), Metric::MedianMm),
+            &worse,
+            Worse::Higher,
+        )];
+        assert_eq!(
+            b.compare_metrics(&worse_run, "rewrite")[0].verdict,
+            Verdict::Fail
+        );
+    }
+
+    #[test]
+    fn a_baseline_is_written_under_its_keys_text() {
+        let st = Stat::of([1.0, 2.0]);
+        let key = Key::new(
+            Subject::Sweep {
+                variant: None,
+                size: 20,
+            },
+            Metric::MeanErrorMm,
+        );
+        let b = Baseline::from_metrics("s", &[1, 2], &[(key, &st, Worse::Higher)], "hand");
+        let keys: Vec<&String> = b.metrics.keys().collect();
+        assert_eq!(keys, ["sweep: 20 training poses :: mean_error_mm"]);
     }
 }

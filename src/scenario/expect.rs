@@ -17,7 +17,7 @@
 
 pub use super::baseline::regression_check;
 use super::baseline::Baseline;
-pub use super::key::{Key, Subject};
+pub use super::key::{Key, Metric, Subject};
 pub use super::stats::{chi2_quantile, t_quantile};
 pub use super::summary::row_subject;
 use super::summary::{ScenarioSummary, Stat};
@@ -26,7 +26,7 @@ pub use super::verdict::{Check, Kind, Verdict};
 use super::{Expect, Scenario, TheoryCheck};
 
 /// The paper-plausibility check of a paper value against per-seed values.
-fn paper_check(subject: Subject, metric: &str, paper: f64, s: &Stat) -> Check {
+fn paper_check(subject: Subject, metric: Metric, paper: f64, s: &Stat) -> Check {
     paper_check_of(subject, metric, paper, s.mean, s.sd, s.n(), "")
 }
 
@@ -34,7 +34,7 @@ fn paper_check(subject: Subject, metric: &str, paper: f64, s: &Stat) -> Check {
 /// `mean` and standard deviation `sd`, estimated from `n` independent seeds.
 fn paper_check_of(
     subject: Subject,
-    metric: &str,
+    metric: Metric,
     paper: f64,
     mean: f64,
     sd: f64,
@@ -62,7 +62,7 @@ fn paper_check_of(
     Check {
         kind: Kind::Paper,
         subject,
-        metric: metric.into(),
+        metric,
         value: paper,
         lo,
         hi,
@@ -78,7 +78,7 @@ fn paper_check_of(
 /// A one-sided bound on a mean over seeds: `mean <= bound + t sd / sqrt(n)` (or `>=`).
 fn mean_bound(
     subject: Subject,
-    metric: &str,
+    metric: Metric,
     s: &Stat,
     bound: f64,
     upper: bool,
@@ -97,7 +97,7 @@ fn mean_bound(
     Check {
         kind: Kind::Theory,
         subject,
-        metric: metric.into(),
+        metric,
         value: s.mean,
         lo,
         hi,
@@ -141,7 +141,7 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
                     out.push(not_judged(
                         Kind::Theory,
                         Subject::Calibrations,
-                        "NEES",
+                        Metric::NeesTest,
                         "the truth is not in the model class here (unmodeled errors, or a prior)",
                     ));
                 }
@@ -154,7 +154,7 @@ pub fn judge(sc: &Scenario, s: &ScenarioSummary, baseline: Option<&Baseline>) ->
         None => out.push(not_judged(
             Kind::Regression,
             Subject::Scenario(s.name.clone()),
-            "baseline",
+            Metric::Baseline,
             &format!("no baseline file: write one with `{rewrite}`"),
         )),
     }
@@ -177,14 +177,14 @@ fn row_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) {
                 Expect::Paper => match row.paper_mm {
                     Some(p) => out.push(paper_check(
                         subject.clone(),
-                        "mean_error_mm",
+                        Metric::MeanErrorMm,
                         p,
                         &row.mean_error_mm,
                     )),
                     None => out.push(not_judged(
                         Kind::Paper,
                         subject.clone(),
-                        "mean_error_mm",
+                        Metric::MeanErrorMm,
                         "the row has no paper_mm to judge",
                     )),
                 },
@@ -199,7 +199,7 @@ fn row_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) {
                     match other {
                         Some(o) => out.push(ratio_no_worse(
                             subject.clone(),
-                            "workspace error / compared row's",
+                            Metric::WorkspaceOverCompared,
                             &row.workspace_mm,
                             &o.workspace_mm,
                             &format!("no worse than {} on the held-out workspace", o.experiment),
@@ -209,7 +209,7 @@ fn row_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) {
                             ..not_judged(
                                 Kind::Theory,
                                 subject.clone(),
-                                "workspace error / compared row's",
+                                Metric::WorkspaceOverCompared,
                                 "no row of `compare_with` with the same test set and arm",
                             )
                         }),
@@ -218,7 +218,7 @@ fn row_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) {
                 Expect::FloorBound => match (&row.floor_ratio, row.floor_ratio_expected) {
                     (Some(r), Some(e)) => out.push(mean_bound(
                         subject.clone(),
-                        "held-out whitened error / floor",
+                        Metric::HeldOutOverFloor,
                         r,
                         e,
                         true,
@@ -227,7 +227,7 @@ fn row_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) {
                     _ => out.push(not_judged(
                         Kind::Theory,
                         subject.clone(),
-                        "held-out whitened error / floor",
+                        Metric::HeldOutOverFloor,
                         "no ratio (too few training rows)",
                     )),
                 },
@@ -246,14 +246,14 @@ fn sweep_paper_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) 
             match sw.baseline_paper_mm {
                 Some(p) => out.push(paper_check(
                     subject,
-                    "mean_error_mm",
+                    Metric::MeanErrorMm,
                     p,
                     &sw.baseline_mean_error_mm,
                 )),
                 None => out.push(not_judged(
                     Kind::Paper,
                     subject,
-                    "mean_error_mm",
+                    Metric::MeanErrorMm,
                     "the sweep has no baseline_paper_mm to judge",
                 )),
             }
@@ -275,7 +275,7 @@ fn sweep_paper_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) 
                             variant: None,
                             size: r.train_size,
                         },
-                        "mean_error_mm",
+                        Metric::MeanErrorMm,
                         p,
                         r.mean_error_mm.mean,
                         sd,
@@ -299,7 +299,7 @@ fn finder_checks(s: &ScenarioSummary, out: &mut Vec<Check>) {
             out.push(not_judged(
                 Kind::Theory,
                 subject,
-                "error over the bound",
+                Metric::ErrorOverBound,
                 "no closed-form bound: the rendered head's depth noise is the matcher's, \
                  not a model's (stereo.model: matcher)",
             ));
@@ -307,7 +307,7 @@ fn finder_checks(s: &ScenarioSummary, out: &mut Vec<Check>) {
         }
         out.push(mean_bound(
             subject,
-            "error over the bound",
+            Metric::ErrorOverBound,
             &d.bound_ratio,
             1.0,
             false,
@@ -331,7 +331,7 @@ fn wrong_ball_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) {
                 Subject::Finder {
                     dataset: name.clone(),
                 },
-                "wrong ball",
+                Metric::WrongBall,
                 "no distractor in view to be wrong about",
             ));
             continue;
@@ -354,7 +354,7 @@ fn wrong_ball_checks(sc: &Scenario, s: &ScenarioSummary, out: &mut Vec<Check>) {
             subject: Subject::Finder {
                 dataset: name.clone(),
             },
-            metric: "wrong ball".into(),
+            metric: Metric::WrongBall,
             value: wrong.round(),
             lo: 0.0,
             hi: 0.0,
@@ -376,7 +376,7 @@ fn bias_check(subject: Subject, d: &super::summary::FinderSummary) -> Check {
     let s = &d.bias_along_mm;
     let n = s.n();
     if n < 2 {
-        return not_judged(Kind::Theory, subject, "bias along the ray, mm", "one seed");
+        return not_judged(Kind::Theory, subject, Metric::BiasAlongRay, "one seed");
     }
     let second = d.second_order_mm.mean;
     let slack = t_quantile(n - 1, 0.9995) * s.se();
@@ -384,7 +384,7 @@ fn bias_check(subject: Subject, d: &super::summary::FinderSummary) -> Check {
     Check {
         kind: Kind::Theory,
         subject,
-        metric: "bias along the ray, mm".into(),
+        metric: Metric::BiasAlongRay,
         value: s.mean,
         lo: -half,
         hi: half,
@@ -409,13 +409,18 @@ fn nees_check(subject: Subject, n: &super::summary::NeesSummary) -> Check {
         .map(|(_, d)| *d)
         .sum();
     if dof == 0 {
-        return not_judged(Kind::Theory, subject, "NEES", "no degrees of freedom");
+        return not_judged(
+            Kind::Theory,
+            subject,
+            Metric::NeesTest,
+            "no degrees of freedom",
+        );
     }
     let (lo, hi) = (chi2_quantile(dof, 0.0005), chi2_quantile(dof, 0.9995));
     Check {
         kind: Kind::Theory,
         subject,
-        metric: "NEES".into(),
+        metric: Metric::NeesTest,
         value: total,
         lo,
         hi,
@@ -450,7 +455,7 @@ fn paired(a: &Stat, b: &Stat, f: impl Fn(f64, f64) -> f64) -> Option<(f64, f64, 
 
 /// `a` no worse than `b`, paired over seeds: the mean of `a - b` at most `t(n-1, 0.99)` standard
 /// errors plus 1 % of `b`'s mean.
-fn paired_no_worse(subject: Subject, metric: &str, a: &Stat, b: &Stat, what: &str) -> Check {
+fn paired_no_worse(subject: Subject, metric: Metric, a: &Stat, b: &Stat, what: &str) -> Check {
     let Some((m, t_se, n)) = paired(a, b, |x, y| x - y) else {
         return not_judged(Kind::Theory, subject, metric, "one seed: no standard error");
     };
@@ -468,11 +473,11 @@ fn paired_no_worse(subject: Subject, metric: &str, a: &Stat, b: &Stat, what: &st
 }
 
 /// A theory check that `value` is at most `hi`, as `rule` says.
-fn theory_at_most(subject: Subject, metric: &str, value: f64, hi: f64, rule: String) -> Check {
+fn theory_at_most(subject: Subject, metric: Metric, value: f64, hi: f64, rule: String) -> Check {
     Check {
         kind: Kind::Theory,
         subject,
-        metric: metric.into(),
+        metric,
         value,
         lo: f64::NEG_INFINITY,
         hi,
@@ -486,7 +491,7 @@ fn theory_at_most(subject: Subject, metric: &str, value: f64, hi: f64, rule: Str
 /// `t(n-1, 0.99)` standard errors plus `ln(1.01)`. Scale-free: a seed whose world makes both
 /// errors large weighs no more than one whose world makes them small, so a change that worsens
 /// every seed by the same fraction stands out against the seeds' spread.
-fn ratio_no_worse(subject: Subject, metric: &str, a: &Stat, b: &Stat, what: &str) -> Check {
+fn ratio_no_worse(subject: Subject, metric: Metric, a: &Stat, b: &Stat, what: &str) -> Check {
     ratio_at_most(subject, metric, a, b, 1.01, |ratio, hi, n| {
         format!(
             "{what}: paired geometric mean ratio {ratio:.4} <= {hi:.4} (exp of t(n-1, 0.99) standard errors of {n} seeds' log ratios, plus 1 %)"
@@ -499,7 +504,7 @@ fn ratio_no_worse(subject: Subject, metric: &str, a: &Stat, b: &Stat, what: &str
 /// the bound its `exp`; `rule(ratio, bound, seeds)` words the check. Not judged with one seed.
 fn ratio_at_most(
     subject: Subject,
-    metric: &str,
+    metric: Metric,
     a: &Stat,
     b: &Stat,
     factor: f64,
@@ -513,7 +518,7 @@ fn ratio_at_most(
     Check {
         kind: Kind::Theory,
         subject,
-        metric: metric.into(),
+        metric,
         value: m.exp(),
         lo: 0.0,
         hi: slack.exp(),
@@ -542,7 +547,7 @@ fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) ->
                     variant: name.clone(),
                     size: r.train_size,
                 },
-                "planned - random mean error, mm",
+                Metric::PlannedMinusRandom,
                 &p.mean_error_mm,
                 &r.mean_error_mm,
                 "the planned set no worse than random draws",
@@ -558,7 +563,7 @@ fn planned_checks(sw: &super::summary::SweepSummary, spec: &super::SweepSpec) ->
             planned: 20,
             random: 60,
         };
-        let metric = "planned(20) / random(60)";
+        let metric = Metric::PlannedOverRandom;
         let (Some(p20), Some(r60)) = (at(rows, 20), at(&sw.rows, 60)) else {
             out.push(not_judged(
                 Kind::Theory,
@@ -599,7 +604,7 @@ mod tests {
         let worse: Vec<f64> = same.iter().map(|x| x * 1.05).collect();
         let c = ratio_no_worse(
             Subject::Other("s".into()),
-            "m",
+            Metric::Other("m".into()),
             &stat(&same),
             &stat(&b),
             "w",
@@ -607,7 +612,7 @@ mod tests {
         assert!(c.passed() && (c.value - 1.0).abs() < 0.01, "{c:?}");
         let c = ratio_no_worse(
             Subject::Other("s".into()),
-            "m",
+            Metric::Other("m".into()),
             &stat(&worse),
             &stat(&b),
             "w",
@@ -616,7 +621,7 @@ mod tests {
         // The same 5 % as millimetres, paired: the difference's spread hides it.
         let d = paired_no_worse(
             Subject::Other("s".into()),
-            "m",
+            Metric::Other("m".into()),
             &stat(&worse),
             &stat(&b),
             "w",
@@ -624,7 +629,7 @@ mod tests {
         assert!(d.passed(), "{d:?}");
         let c = ratio_no_worse(
             Subject::Other("s".into()),
-            "m",
+            Metric::Other("m".into()),
             &stat(&[1.0]),
             &stat(&[1.0]),
             "w",

@@ -1,6 +1,6 @@
-//! What a check or a baseline's metric is about, typed: a table row, a dataset's BallFinder, a
-//! calibration, a size of the sweep, a recorded session. Data only (it imports nothing of the
-//! scenario module).
+//! What a check or a baseline's metric is about, typed ([`Subject`]: a table row, a dataset's
+//! BallFinder, a calibration, a size of the sweep, a recorded session), and which metric of it
+//! ([`Metric`]). Data only (it imports nothing of the scenario module).
 //!
 //! Each key prints as the text the reports, the JSON and the JUnit have always shown
 //! (`Exp. 1 / Full (Tbl. 3) / DS1`, `BallFinder on DS1`, `sweep: 20 training poses`), and a
@@ -11,7 +11,7 @@
 //! back as the text it read.
 //!
 //! ```
-//! use handeye::scenario::key::{Key, Subject};
+//! use handeye::scenario::key::{Key, Metric, Subject};
 //! let row = Subject::Row {
 //!     experiment: "Exp. 1".into(),
 //!     label: "Full (Tbl. 3)".into(),
@@ -21,8 +21,9 @@
 //! assert_eq!(row.to_string(), "Exp. 1 / Full (Tbl. 3) / DS1");
 //! assert_eq!(Subject::parse("Exp. 1 / Full (Tbl. 3) / DS1"), row);
 //! let sweep = Subject::Sweep { variant: None, size: 20 };
-//! assert_eq!(Key::new(sweep, "mean_error_mm").to_string(), "sweep: 20 training poses :: mean_error_mm");
-//! assert_eq!(Key::parse("sweep: 20 training poses :: mean_error_mm").subject, Subject::Sweep { variant: None, size: 20 });
+//! let key = Key::new(sweep, Metric::MeanErrorMm);
+//! assert_eq!(key.to_string(), "sweep: 20 training poses :: mean_error_mm");
+//! assert_eq!(Key::parse("sweep: 20 training poses :: mean_error_mm"), key);
 //! ```
 
 use serde::{Serialize, Serializer};
@@ -264,29 +265,160 @@ impl Subject {
     }
 }
 
+/// Defines [`Metric`]: each named metric's variant, its text and what it is.
+macro_rules! metrics {
+    ($($(#[doc = $doc:literal])* $variant:ident => $text:literal,)*) => {
+        /// A metric: what a check judges of its subject, or a baseline holds of it. Printed (and
+        /// serialised) as its name, the text the files and reports have always used.
+        #[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+        pub enum Metric {
+            $($(#[doc = $doc])* $variant,)*
+            /// A name no metric has (a baseline's metric the run no longer gives), kept as read.
+            Other(String),
+        }
+
+        impl Metric {
+            /// Every named metric.
+            pub const NAMED: &'static [Metric] = &[$(Metric::$variant,)*];
+
+            /// Its name.
+            pub fn as_str(&self) -> &str {
+                match self {
+                    $(Metric::$variant => $text,)*
+                    Metric::Other(s) => s,
+                }
+            }
+        }
+    };
+}
+
+metrics! {
+    /// Poses the row is evaluated on (a recorded row: the session's).
+    Poses => "poses",
+    /// The paper's metric: the mean distance between the measured and the predicted ball, mm.
+    MeanErrorMm => "mean_error_mm",
+    /// The same error for the test day's true parameters (the floor), mm.
+    FloorMm => "floor_mm",
+    /// Predicted against the true ball on held-out poses, mm.
+    WorkspaceMm => "workspace_mm",
+    /// The same for the true parameters, mm.
+    WorkspaceFloorMm => "workspace_floor_mm",
+    /// Predicted against the true ball in the body frame, mm.
+    WorkspaceBodyMm => "workspace_body_mm",
+    /// RMS error of the DH lengths, mm.
+    LengthErrorMm => "length_error_mm",
+    /// The estimated stereo baseline error, for rows whose calibration freed it.
+    StereoBaselineError => "stereo_baseline_error",
+    /// The head's free angles' mean standard deviation, deg.
+    HeadSdDeg => "head_sd_deg",
+    /// The held-out whitened error over the floor's.
+    FloorRatio => "floor_ratio",
+    /// The model error the calibration estimated, mm per axis.
+    ModelErrorMm => "model_error_mm",
+    /// Balls looked for, per seed.
+    Frames => "frames",
+    /// The fraction of them found.
+    FoundFraction => "found_fraction",
+    /// The median distance of the found centres from the ball the depth map shows, mm.
+    MedianMm => "median_mm",
+    /// Its 95th percentile, mm.
+    P95Mm => "p95_mm",
+    /// The median error along the view ray, mm.
+    BiasAlongMm => "bias_along_mm",
+    /// The robust standard deviation of that error over frames, mm.
+    SdAlongMm => "sd_along_mm",
+    /// The median error across the ray, mm.
+    BiasAcrossMm => "bias_across_mm",
+    /// The error over the least-squares bound (1: at the bound).
+    BoundRatio => "bound_ratio",
+    /// The error over the finder's own reported covariance (1: honest).
+    ReportedRatio => "reported_ratio",
+    /// The fraction of found centres more than 10 bound standard deviations off.
+    GrossFraction => "gross_fraction",
+    /// The median distance from the true centre (the stereo head's calibration error included), mm.
+    MedianTotalMm => "median_total_mm",
+    /// The known-radius fit's second-order bias scale, `sigma_z^2 / r`, mm.
+    SecondOrderMm => "second_order_mm",
+    /// Where the world has a distractor, the fraction of found centres nearer it.
+    WrongBallFraction => "wrong_ball_fraction",
+    /// A calibration's normalised estimation error squared (as the baseline holds it).
+    Nees => "nees",
+    /// A recorded row's leave-one-out re-registered RMSE, the frames refitted on positions, mm.
+    LooMm => "loo_mm",
+    /// The peer's metric: the leave-one-out re-registration's position RMSE on the measured poses, mm.
+    LooPoseMm => "loo_pose_mm",
+    /// Its rotation RMS, mrad.
+    LooPoseMrad => "loo_pose_mrad",
+    /// The RMS of the frames refitted on every pose, mm.
+    RefitRmsMm => "refit_rms_mm",
+    /// For a calibrated set: the RMS with its own frames kept (nothing refitted), mm.
+    KeptFramesMm => "kept_frames_mm",
+    /// A training fit's RMS after, mm.
+    RmsMm => "rms_mm",
+    /// The finder's error over the least-squares bound (a theory check).
+    ErrorOverBound => "error over the bound",
+    /// The finder's bias along the ray (a theory check), mm.
+    BiasAlongRay => "bias along the ray, mm",
+    /// A calibration's NEES against its chi-square interval (a theory check).
+    NeesTest => "NEES",
+    /// Found centres nearer a distractor than the fixture (a theory check).
+    WrongBall => "wrong ball",
+    /// A row's workspace error over another row's (a theory check).
+    WorkspaceOverCompared => "workspace error / compared row's",
+    /// The held-out whitened error over its floor (a theory check).
+    HeldOutOverFloor => "held-out whitened error / floor",
+    /// A planned set's error less the random draws' (a theory check), mm.
+    PlannedMinusRandom => "planned - random mean error, mm",
+    /// 20 planned poses' error over 60 random ones' (a theory check).
+    PlannedOverRandom => "planned(20) / random(60)",
+    /// A training fit converged with every uncertainty finite (a theory check).
+    Converged => "converged",
+    /// The baseline file itself (a scenario without one).
+    Baseline => "baseline",
+}
+
+impl Metric {
+    /// The metric named `s` ([`Metric::Other`] when none is).
+    pub fn parse(s: &str) -> Metric {
+        let named = Metric::NAMED.iter().find(|m| m.as_str() == s);
+        named
+            .cloned()
+            .unwrap_or_else(|| Metric::Other(s.to_string()))
+    }
+}
+
+impl fmt::Display for Metric {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl Serialize for Metric {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.as_str())
+    }
+}
+
 /// A metric of a subject: what a baseline holds one entry for.
 #[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct Key {
     /// What it is about.
     pub subject: Subject,
-    /// The metric's name (`mean_error_mm`).
-    pub metric: String,
+    /// The metric.
+    pub metric: Metric,
 }
 
 impl Key {
     /// The metric `metric` of `subject`.
-    pub fn new(subject: Subject, metric: &str) -> Key {
-        Key {
-            subject,
-            metric: metric.into(),
-        }
+    pub fn new(subject: Subject, metric: Metric) -> Key {
+        Key { subject, metric }
     }
 
     /// The key a baseline file's `subject :: metric` text names (a text without ` :: ` is a
     /// subject with no metric name).
     pub fn parse(s: &str) -> Key {
         let (subject, metric) = s.rsplit_once(" :: ").unwrap_or((s, ""));
-        Key::new(Subject::parse(subject), metric)
+        Key::new(Subject::parse(subject), Metric::parse(metric))
     }
 }
 
@@ -357,7 +489,7 @@ mod tests {
     fn every_form_reads_back_as_itself() {
         for x in every_form() {
             assert_eq!(Subject::parse(&x.to_string()), x, "{x}");
-            let k = Key::new(x.clone(), "mean_error_mm");
+            let k = Key::new(x.clone(), Metric::MeanErrorMm);
             assert_eq!(Key::parse(&k.to_string()), k, "{k}");
         }
     }
@@ -398,7 +530,8 @@ mod tests {
                 for k in v["metrics"].as_object().expect("metrics").keys() {
                     let key = Key::parse(k);
                     assert!(
-                        !matches!(key.subject, Subject::Other(_)) && !key.metric.is_empty(),
+                        !matches!(key.subject, Subject::Other(_))
+                            && !matches!(key.metric, Metric::Other(_)),
                         "{}: `{k}` is no typed key",
                         path.display()
                     );
@@ -408,6 +541,18 @@ mod tests {
             }
         }
         assert!(n > 1000, "only {n} keys found");
+    }
+
+    #[test]
+    fn every_metric_has_its_own_name() {
+        let mut names: Vec<&str> = Metric::NAMED.iter().map(Metric::as_str).collect();
+        for m in Metric::NAMED {
+            assert_eq!(&Metric::parse(m.as_str()), m);
+        }
+        names.sort();
+        names.dedup();
+        assert_eq!(names.len(), Metric::NAMED.len(), "two metrics share a name");
+        assert_eq!(Metric::parse("typo_mm"), Metric::Other("typo_mm".into()));
     }
 
     #[test]

@@ -12,7 +12,7 @@
 //! committed baseline's tolerance (none: not judged).
 
 use super::baseline::{path_for, rewrite_command, Baseline, Worse};
-use super::key::{Key, Subject};
+use super::key::{Key, Metric, Subject};
 use super::summary::Stat;
 use super::verdict::{not_judged, Check, Kind, Verdict};
 use super::ScenarioError;
@@ -546,18 +546,18 @@ pub fn recorded_metrics(s: &RecordedSummary) -> Vec<(Key, Stat, Worse)> {
             set: r.set.clone(),
             session: r.session.clone(),
         };
-        let mut add = |metric: &str, value: f64, worse: Worse| {
+        let mut add = |metric: Metric, value: f64, worse: Worse| {
             out.push((Key::new(subject.clone(), metric), Stat::of([value]), worse));
         };
-        add("poses", r.poses as f64, Worse::Either);
-        add("loo_mm", r.loo_mm, Worse::Higher);
+        add(Metric::Poses, r.poses as f64, Worse::Either);
+        add(Metric::LooMm, r.loo_mm, Worse::Higher);
         if let (Some(p), Some(a)) = (r.loo_pose_mm, r.loo_pose_mrad) {
-            add("loo_pose_mm", p, Worse::Higher);
-            add("loo_pose_mrad", a, Worse::Higher);
+            add(Metric::LooPoseMm, p, Worse::Higher);
+            add(Metric::LooPoseMrad, a, Worse::Higher);
         }
-        add("refit_rms_mm", r.refit_rms_mm, Worse::Higher);
+        add(Metric::RefitRmsMm, r.refit_rms_mm, Worse::Higher);
         if let Some(k) = r.kept_frames_mm {
-            add("kept_frames_mm", k, Worse::Higher);
+            add(Metric::KeptFramesMm, k, Worse::Higher);
         }
     }
     for t in &s.training {
@@ -566,7 +566,7 @@ pub fn recorded_metrics(s: &RecordedSummary) -> Vec<(Key, Stat, Worse)> {
             session: t.session.clone(),
         };
         out.push((
-            Key::new(subject, "rms_mm"),
+            Key::new(subject, Metric::RmsMm),
             Stat::of([t.rms_mm]),
             Worse::Higher,
         ));
@@ -604,7 +604,7 @@ pub fn judge_recorded(
                 out.push(not_judged(
                     Kind::Peer,
                     subject,
-                    "loo_pose_mm",
+                    Metric::LooPoseMm,
                     "the session measures no target rotation: the peer's metric re-registers poses",
                 ));
                 continue;
@@ -613,7 +613,7 @@ pub fn judge_recorded(
             out.push(Check {
                 kind: Kind::Peer,
                 subject,
-                metric: "loo_pose_mm".into(),
+                metric: Metric::LooPoseMm,
                 value: v,
                 lo: 0.0,
                 hi: p,
@@ -639,7 +639,7 @@ pub fn judge_recorded(
                 set: t.set.clone(),
                 session: t.session.clone(),
             },
-            metric: "converged".into(),
+            metric: Metric::Converged,
             value: f64::from(u8::from(t.converged)),
             lo: 1.0,
             hi: 1.0,
@@ -660,7 +660,7 @@ pub fn judge_recorded(
         None => out.push(not_judged(
             Kind::Regression,
             Subject::Scenario(s.name.clone()),
-            "baseline",
+            Metric::Baseline,
             &format!(
                 "no baseline at {}: write it with `{}` and review it",
                 suite.baseline_path().display(),

@@ -2,7 +2,7 @@
 //! and rule it was judged by. Data only; the rules that make checks are in [`super::expect`],
 //! [`super::baseline`] and [`super::recorded`].
 
-use super::key::Subject;
+use super::key::{Metric, Subject};
 use serde::Serialize;
 
 /// The kind of an expectation.
@@ -98,8 +98,8 @@ pub struct Check {
     /// What it is about: a row (`Exp. 1 / Full (Tbl. 3) / DS1`), a dataset, an experiment
     /// (serialised as its text).
     pub subject: Subject,
-    /// The metric.
-    pub metric: String,
+    /// The metric (serialised as its name).
+    pub metric: Metric,
     /// The value judged (a mean over seeds, or the paper's value).
     pub value: f64,
     /// The accepted interval.
@@ -143,11 +143,11 @@ impl Check {
 }
 
 /// A check that could not be judged, and why.
-pub(crate) fn not_judged(kind: Kind, subject: Subject, metric: &str, why: &str) -> Check {
+pub(crate) fn not_judged(kind: Kind, subject: Subject, metric: Metric, why: &str) -> Check {
     Check {
         kind,
         subject,
-        metric: metric.into(),
+        metric,
         value: f64::NAN,
         lo: f64::NAN,
         hi: f64::NAN,
