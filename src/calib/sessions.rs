@@ -270,26 +270,10 @@ pub fn calibrate_sessions(
     let (r, j) = linearize(&rep.x, &mut buf);
 
     // Identifiability at the answer, and the uncertainties, from the stacked Jacobian.
-    let names: Vec<String> = var_of
-        .iter()
-        .map(|&(s, i)| match s {
-            None => free.params[i].name.clone(),
-            Some(s) => format!("{}/{}", sessions[s].name, free.params[i].name),
-        })
-        .collect();
     let dof = (n_rows - n_global).max(1) as f64;
     let variance_factor = r.norm_squared() / dof;
     let (std, unseen) = stds(&j, variance_factor);
-    if !unseen.is_empty() {
-        warnings.push(format!(
-            "at the answer the sessions cannot identify {}: they have no finite uncertainty",
-            unseen
-                .iter()
-                .map(|&c| names[c].clone())
-                .collect::<Vec<_>>()
-                .join(", ")
-        ));
-    }
+    warnings.extend(unseen_warning(&unseen, &var_of, &free, sessions));
     let estimate = |c: usize| Estimate {
         name: free.params[var_of[c].1].name.clone(),
         value: rep.x[c],
@@ -334,6 +318,32 @@ pub fn calibrate_sessions(
         variance_factor,
         warnings,
     })
+}
+
+/// The warning for the stacked columns `unseen` (no finite uncertainty at the answer), each named
+/// as its variable (`name`, or `session/name` for a session's own), or None when every column is
+/// determined.
+fn unseen_warning(
+    unseen: &[usize],
+    var_of: &[(Option<usize>, usize)],
+    free: &FreeSet,
+    sessions: &[Session],
+) -> Option<String> {
+    if unseen.is_empty() {
+        return None;
+    }
+    let name = |c: usize| match var_of[c] {
+        (None, i) => free.params[i].name.clone(),
+        (Some(s), i) => format!("{}/{}", sessions[s].name, free.params[i].name),
+    };
+    Some(format!(
+        "at the answer the sessions cannot identify {}: they have no finite uncertainty",
+        unseen
+            .iter()
+            .map(|&c| name(c))
+            .collect::<Vec<_>>()
+            .join(", ")
+    ))
 }
 
 /// The sessions' usable poses, after the checks a calibration over sessions needs: two sessions
