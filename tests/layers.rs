@@ -1,8 +1,9 @@
 //! The one-way house, checked: every top-level module of `src/` imports only the modules below
 //! it (ARCHITECTURE.md's table), the files of `src/scenario/` likewise among themselves, and only
-//! `sim` touches parry or rapier. The check reads the source: every `crate::NAME` outside comments
-//! counts as an import of `NAME`; in `scenario`, every `super::NAME` or `crate::scenario::NAME`
-//! (and each item of a `super::{...}` group) as an import of that file.
+//! `sim` touches parry or rapier; and no function of `src/` is over 150 lines. The check reads the
+//! source: every `crate::NAME` outside comments counts as an import of `NAME`; in `scenario`, every
+//! `super::NAME` or `crate::scenario::NAME` (and each item of a `super::{...}` group) as an import
+//! of that file.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -337,4 +338,71 @@ fn only_sim_touches_parry_or_rapier() {
             );
         }
     }
+}
+
+/// The longest a function of `src/` may be, in lines from its `fn` line to its closing brace.
+const MAX_FN_LINES: usize = 150;
+
+/// The functions of `text` longer than `max` lines, as `(name, first line, lines)`: a line
+/// `fn NAME` (after any indentation, `pub`/`pub(..)`, `const`, `unsafe`, `async`) that does not end
+/// in `;` opens one, and the next line holding only its indentation and `}` (rustfmt's layout)
+/// closes it.
+fn long_functions(text: &str, max: usize) -> Vec<(String, usize, usize)> {
+    let lines: Vec<&str> = text.lines().collect();
+    let mut out = Vec::new();
+    for (i, line) in lines.iter().enumerate() {
+        let body = line.trim_start();
+        let indent = &line[..line.len() - body.len()];
+        let mut rest = body;
+        for word in [
+            "pub(crate) ",
+            "pub(super) ",
+            "pub ",
+            "const ",
+            "unsafe ",
+            "async ",
+        ] {
+            rest = rest.strip_prefix(word).unwrap_or(rest);
+        }
+        let Some(name) = rest.strip_prefix("fn ").map(ident) else {
+            continue;
+        };
+        if name.is_empty() || line.trim_end().ends_with(';') {
+            continue;
+        }
+        let close = format!("{indent}}}");
+        if let Some(end) = lines[i..].iter().position(|l| *l == close) {
+            if end + 1 > max {
+                out.push((name, i + 1, end + 1));
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn no_function_in_src_is_over_150_lines() {
+    let (_, files) = source();
+    let mut long = Vec::new();
+    for f in &files {
+        let text = std::fs::read_to_string(f).expect("source");
+        for (name, line, n) in long_functions(&text, MAX_FN_LINES) {
+            long.push(format!("{}:{line} {name}: {n} lines", f.display()));
+        }
+    }
+    assert!(
+        long.is_empty(),
+        "functions over {MAX_FN_LINES} lines (split them into named steps):\n{}",
+        long.join("\n")
+    );
+}
+
+#[test]
+fn the_length_checker_measures_from_fn_to_its_brace() {
+    let body = "    let x = 1;\n".repeat(4);
+    let text = format!(
+        "/// doc\npub(crate) fn long() {{\n{body}}}\n\nfn declared();\n\nimpl A {{\n    pub fn short() {{\n    }}\n}}\n"
+    );
+    assert_eq!(long_functions(&text, 5), [("long".to_string(), 2, 6)]);
+    assert!(long_functions(&text, 6).is_empty());
 }
