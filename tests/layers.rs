@@ -344,9 +344,10 @@ fn only_sim_touches_parry_or_rapier() {
 const MAX_FN_LINES: usize = 150;
 
 /// The functions of `text` longer than `max` lines, as `(name, first line, lines)`: a line
-/// `fn NAME` (after any indentation, `pub`/`pub(..)`, `const`, `unsafe`, `async`) that does not end
-/// in `;` opens one, and the next line holding only its indentation and `}` (rustfmt's layout)
-/// closes it.
+/// `fn NAME` (after any indentation, `pub`/`pub(..)`, `const`, `unsafe`, `async`) opens one whose
+/// signature ends on the first line ending in `{` (a declaration's in `;`, skipped; a one-line
+/// function's in `}`, shorter than any limit), and the next line holding only the `fn` line's
+/// indentation and `}` (rustfmt's layout) closes it.
 fn long_functions(text: &str, max: usize) -> Vec<(String, usize, usize)> {
     let lines: Vec<&str> = text.lines().collect();
     let mut out = Vec::new();
@@ -367,7 +368,12 @@ fn long_functions(text: &str, max: usize) -> Vec<(String, usize, usize)> {
         let Some(name) = rest.strip_prefix("fn ").map(ident) else {
             continue;
         };
-        if name.is_empty() || line.trim_end().ends_with(';') {
+        let signature_end = lines[i..].iter().position(|l| {
+            let l = l.trim_end();
+            l.ends_with('{') || l.ends_with(';') || l.ends_with('}')
+        });
+        let Some(s) = signature_end else { continue };
+        if name.is_empty() || !lines[i + s].trim_end().ends_with('{') {
             continue;
         }
         let close = format!("{indent}}}");
@@ -405,4 +411,10 @@ fn the_length_checker_measures_from_fn_to_its_brace() {
     );
     assert_eq!(long_functions(&text, 5), [("long".to_string(), 2, 6)]);
     assert!(long_functions(&text, 6).is_empty());
+    // A declaration over several lines and a one-line function end at their own line, not at a
+    // later method's brace.
+    let text = format!(
+        "trait T {{\n    fn spread(\n        a: u8,\n    ) -> u8;\n    fn one() {{}}\n    fn two() {{\n{body}    }}\n}}\n"
+    );
+    assert_eq!(long_functions(&text, 5), [("two".to_string(), 6, 6)]);
 }

@@ -8,6 +8,7 @@ mod common;
 use common::{handeye, root, tempdir};
 use handeye::scenario::baseline::{path_for, Baseline};
 use handeye::scenario::expect::{Kind, Verdict};
+use handeye::scenario::key::Subject;
 use handeye::scenario::recorded::{run_recorded, RecordedSuite, Role};
 use serde_json::Value;
 
@@ -57,7 +58,10 @@ fn the_tiago_suite_beats_the_peer_on_every_held_out_session() {
         let check = r
             .checks
             .iter()
-            .find(|c| c.kind == Kind::Peer && c.subject.to_string().ends_with(session))
+            .find(|c| {
+                c.kind == Kind::Peer
+                    && matches!(&c.subject, Subject::Recorded { session: s, .. } if s == session)
+            })
             .unwrap();
         assert_eq!(check.verdict, Verdict::Pass);
         assert_eq!(check.hi, peer);

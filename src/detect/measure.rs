@@ -71,12 +71,12 @@ impl Missed {
     pub const ALL: [Missed; 9] = [
         Missed::NoPrediction,
         Missed::BehindCamera,
-        Missed::NotFound(NotFound::NothingNearSeed),
-        Missed::NotFound(NotFound::RegionTooSmall),
-        Missed::NotFound(NotFound::NoVotes),
-        Missed::NotFound(NotFound::AmbiguousPeak),
-        Missed::NotFound(NotFound::FitDiverged),
-        Missed::NotFound(NotFound::WrongRadius),
+        Missed::NotFound(NotFound::ALL[0]),
+        Missed::NotFound(NotFound::ALL[1]),
+        Missed::NotFound(NotFound::ALL[2]),
+        Missed::NotFound(NotFound::ALL[3]),
+        Missed::NotFound(NotFound::ALL[4]),
+        Missed::NotFound(NotFound::ALL[5]),
         Missed::CannotRun,
     ];
 
@@ -92,9 +92,27 @@ impl Missed {
         }
     }
 
-    /// The cause whose sentence is `s`.
+    /// The cause whose sentence is `s`, or whose detailed sentence ([`Unmeasured`]'s, which
+    /// summaries counted by before they counted by cause) it is.
     pub fn from_sentence(s: &str) -> Option<Missed> {
-        Missed::ALL.into_iter().find(|m| m.describe() == s)
+        if let Some(m) = Missed::ALL.into_iter().find(|m| m.describe() == s) {
+            return Some(m);
+        }
+        let detailed = [
+            (
+                "no prediction to seed the BallFinder from: ",
+                Missed::NoPrediction,
+            ),
+            (
+                "the predicted ball is not in front of the camera (z = ",
+                Missed::BehindCamera,
+            ),
+            ("the BallFinder cannot run: ", Missed::CannotRun),
+        ];
+        detailed
+            .into_iter()
+            .find(|(prefix, _)| s.starts_with(prefix))
+            .map(|(_, m)| m)
     }
 }
 
@@ -173,11 +191,25 @@ mod tests {
         let mut by_text = sentences.clone();
         by_text.sort();
         assert_eq!(sentences, by_text);
+        // A count written before causes were counted (a shard of an older binary) reads too.
+        let old = Unmeasured::BehindCamera(-0.25).to_string();
+        assert_eq!(Missed::from_sentence(&old), Some(Missed::BehindCamera));
+        let old = Unmeasured::CannotRun("empty map".into()).to_string();
+        assert_eq!(Missed::from_sentence(&old), Some(Missed::CannotRun));
+        let old = Unmeasured::NoPrediction("singular".into()).to_string();
+        assert_eq!(Missed::from_sentence(&old), Some(Missed::NoPrediction));
         let e = serde_json::from_str::<Missed>("\"a reason\"").expect_err("no such cause");
         assert!(
             e.to_string().contains("no reason a frame is not measured"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn every_finder_reason_is_listed_in_its_place() {
+        for (i, r) in NotFound::ALL.iter().enumerate() {
+            assert_eq!(r.index(), i, "{r:?}");
+        }
     }
 
     #[test]

@@ -363,6 +363,29 @@ pub enum NotFound {
 }
 
 impl NotFound {
+    /// Every reason, in the order of [`NotFound::index`].
+    pub const ALL: [NotFound; 6] = [
+        NotFound::NothingNearSeed,
+        NotFound::RegionTooSmall,
+        NotFound::NoVotes,
+        NotFound::AmbiguousPeak,
+        NotFound::FitDiverged,
+        NotFound::WrongRadius,
+    ];
+
+    /// Its place in [`NotFound::ALL`] (an exhaustive match: a new reason does not compile until
+    /// it has one, and a unit test holds `ALL` to it).
+    pub fn index(self) -> usize {
+        match self {
+            NotFound::NothingNearSeed => 0,
+            NotFound::RegionTooSmall => 1,
+            NotFound::NoVotes => 2,
+            NotFound::AmbiguousPeak => 3,
+            NotFound::FitDiverged => 4,
+            NotFound::WrongRadius => 5,
+        }
+    }
+
     /// A sentence for reports.
     pub fn describe(self) -> &'static str {
         match self {

@@ -3,6 +3,7 @@
 
 use crate::io::xml_escape;
 use crate::scenario::expect::{Check, Kind, Verdict};
+use crate::scenario::key::Subject;
 use crate::scenario::run::Evaluated;
 use crate::scenario::summary::{spread_name, ScenarioSummary, Stat, SweepSummary};
 use std::fmt::Write;
@@ -431,9 +432,11 @@ pub fn recorded_table(s: &crate::scenario::recorded::RecordedSummary) -> String 
     for t in &s.training {
         let _ = writeln!(
             out,
-            "\n{} trained on {}: {} poses, RMS {:.2} mm, {} free, fixed as gauges: {}{}",
-            t.set,
-            t.session,
+            "\n{}: {} poses, RMS {:.2} mm, {} free, fixed as gauges: {}{}",
+            Subject::Trained {
+                set: t.set.clone(),
+                session: t.session.clone(),
+            },
             t.poses,
             t.rms_mm,
             t.free.len(),
@@ -488,7 +491,7 @@ pub fn junit(reports: &[Judged]) -> String {
             r.wall_time_s
         );
         for c in r.checks {
-            let name = format!("{}: {} :: {}", c.kind.as_str(), c.subject, c.metric);
+            let name = format!("{}: {}", c.kind.as_str(), c.key());
             let _ = write!(
                 s,
                 "    <testcase classname=\"{}\" name=\"{}\"",
@@ -534,16 +537,10 @@ fn lines(reports: &[Judged], pick: fn(&Check) -> bool) -> Vec<String> {
     reports
         .iter()
         .flat_map(|r| {
-            r.checks.iter().filter(|c| pick(c)).map(move |c| {
-                format!(
-                    "{}: {} {} :: {} ({})",
-                    r.name,
-                    c.kind.as_str(),
-                    c.subject,
-                    c.metric,
-                    c.why()
-                )
-            })
+            r.checks
+                .iter()
+                .filter(|c| pick(c))
+                .map(move |c| format!("{}: {} {} ({})", r.name, c.kind.as_str(), c.key(), c.why()))
         })
         .collect()
 }

@@ -46,14 +46,19 @@ pub struct Fit {
 /// The row's median over seeds in a summary: a table row ([`Subject::Row`], `Exp. 1 / Full (Tbl. 3)
 /// / DS1`), a size of the sweep's own curve ([`Subject::Sweep`] without a variant, `sweep: N
 /// training poses`), or the sweep's baseline row ([`Subject::SweepBaseline`], `sweep baseline on
-/// TEST`); None for any other subject, or one the summary does not have.
+/// TEST`); None for any other subject, or one the summary does not have. A row is matched by its
+/// text, as a baseline matches it (a label holding ` / ` reads back as other parts, or as
+/// [`Subject::Other`], but prints the same).
 pub fn row_value(s: &ScenarioSummary, subject: &Subject) -> Option<f64> {
+    let text = subject.to_string();
+    if let Some(r) = s
+        .rows
+        .iter()
+        .find(|r| super::summary::row_subject(r).to_string() == text)
+    {
+        return Some(r.mean_error_mm.median);
+    }
     match subject {
-        Subject::Row { .. } => s
-            .rows
-            .iter()
-            .find(|r| super::summary::row_subject(r) == *subject)
-            .map(|r| r.mean_error_mm.median),
         Subject::SweepBaseline { test } => {
             let sw = s.sweep.as_ref().filter(|sw| sw.test == *test)?;
             Some(sw.baseline_mean_error_mm.median)
@@ -72,17 +77,21 @@ pub fn row_value(s: &ScenarioSummary, subject: &Subject) -> Option<f64> {
     }
 }
 
-/// `--row`'s subject: one [`row_value`] can read, or an error naming the forms.
+/// The forms `--row` takes, as its errors name them.
+pub const ROW_FORMS: &str =
+    "`experiment / label / test` (`/ arm` after it on a robot with several), \
+     `sweep: N training poses` or `sweep baseline on TEST`";
+
+/// `--row`'s subject: one [`row_value`] can read (any text of ` / `-separated parts counts as a
+/// row: it is matched by its text), or an error naming the forms.
 pub fn fit_subject(text: &str) -> Result<Subject, String> {
     let subject = Subject::parse(text);
     match subject {
         Subject::Row { .. }
         | Subject::SweepBaseline { .. }
         | Subject::Sweep { variant: None, .. } => Ok(subject),
-        _ => Err(format!(
-            "`{text}` is not a row: give one as `experiment / label / test` (`/ arm` after it on a \
-             robot with several), `sweep: N training poses` or `sweep baseline on TEST`"
-        )),
+        Subject::Other(_) if text.contains(" / ") => Ok(subject),
+        _ => Err(format!("`{text}` is not a row: give one as {ROW_FORMS}")),
     }
 }
 
@@ -115,8 +124,7 @@ pub fn fit_scale(
         let (summary, _) = run_seeds(&s, seeds, opts, false).map_err(|e| e.to_string())?;
         let value_mm = row_value(&summary, subject).ok_or_else(|| {
             format!(
-                "no row `{subject}`: give a row as `experiment / label / test`, \
-                 `sweep: N training poses` or `sweep baseline on TEST`; the rows are: {}",
+                "no row `{subject}`: give a row as {ROW_FORMS}; the rows are: {}",
                 summary
                     .rows
                     .iter()
@@ -197,6 +205,9 @@ mod tests {
                 test: "novel".into()
             })
         );
+        // A label holding ` / ` is a row too, matched by its text.
+        let five = fit_subject("Exp / a / b / DS1 / left").expect("a row by its text");
+        assert_eq!(five.to_string(), "Exp / a / b / DS1 / left");
         for not_a_row in [
             "BallFinder on DS1",
             "sweep planned: 20 training poses",

@@ -172,7 +172,8 @@ fn count(s: &str) -> Option<usize> {
 
 impl Subject {
     /// The subject whose text is `s`, tried against each form in turn (the fixed prefixes, a
-    /// row's ` / `-separated parts, ` trained on `, `: calibration`, ` on `); [`Subject::Other`] when none fits. Whatever it returns prints back as `s`. A
+    /// row's ` / `-separated parts, the last ` trained on `, `: calibration`, the last ` on `: a
+    /// session's name holds none); [`Subject::Other`] when none fits. Whatever it returns prints back as `s`. A
     /// scenario's name is not told from other text (it reads as `Other`), and text that several
     /// forms print (a recorded set named `BallFinder`) reads as the first form that fits: where
     /// it matters, compare the printed text, as the baseline does.
@@ -214,7 +215,7 @@ impl Subject {
                 });
             }
         }
-        if let Some((set, session)) = s.split_once(" trained on ") {
+        if let Some((set, session)) = s.rsplit_once(" trained on ") {
             return Some(Subject::Trained {
                 set: set.into(),
                 session: session.into(),
@@ -225,7 +226,7 @@ impl Subject {
                 experiment: experiment.into(),
             });
         }
-        s.split_once(" on ")
+        s.rsplit_once(" on ")
             .map(|(set, session)| Subject::Recorded {
                 set: set.into(),
                 session: session.into(),
@@ -295,11 +296,13 @@ macro_rules! metrics {
 metrics! {
     /// Poses the row is evaluated on (a recorded row: the session's).
     Poses => "poses",
-    /// The paper's metric: the mean distance between the measured and the predicted ball, mm.
+    /// The paper's metric: the mean distance between the measured and the predicted ball, mm (of
+    /// a sweep's size: the mean over its draws of that held-out error).
     MeanErrorMm => "mean_error_mm",
     /// The same error for the test day's true parameters (the floor), mm.
     FloorMm => "floor_mm",
-    /// Predicted against the true ball on held-out poses, mm.
+    /// Predicted against the true ball on held-out poses, mm (of a sweep's size: the mean over
+    /// its draws).
     WorkspaceMm => "workspace_mm",
     /// The same for the true parameters, mm.
     WorkspaceFloorMm => "workspace_floor_mm",
@@ -307,7 +310,8 @@ metrics! {
     WorkspaceBodyMm => "workspace_body_mm",
     /// RMS error of the DH lengths, mm.
     LengthErrorMm => "length_error_mm",
-    /// The estimated stereo baseline error, for rows whose calibration freed it.
+    /// The estimated stereo baseline error, relative (true over calibrated, minus 1), for rows
+    /// whose calibration freed it.
     StereoBaselineError => "stereo_baseline_error",
     /// The head's free angles' mean standard deviation, deg.
     HeadSdDeg => "head_sd_deg",
@@ -359,7 +363,8 @@ metrics! {
     ErrorOverBound => "error over the bound",
     /// The finder's bias along the ray (a theory check), mm.
     BiasAlongRay => "bias along the ray, mm",
-    /// A calibration's NEES against its chi-square interval (a theory check).
+    /// A calibration's NEES summed over the seeds, against its chi-square interval (a theory
+    /// check).
     NeesTest => "NEES",
     /// Found centres nearer a distractor than the fixture (a theory check).
     WrongBall => "wrong ball",
@@ -414,8 +419,9 @@ impl Key {
         Key { subject, metric }
     }
 
-    /// The key a baseline file's `subject :: metric` text names (a text without ` :: ` is a
-    /// subject with no metric name).
+    /// The key a baseline file's `subject :: metric` text names (split at its last ` :: `; a
+    /// text without one reads as a subject with the metric `Other("")`, and prints back with the
+    /// ` :: ` added: a baseline's keys always have it).
     pub fn parse(s: &str) -> Key {
         let (subject, metric) = s.rsplit_once(" :: ").unwrap_or((s, ""));
         Key::new(Subject::parse(subject), Metric::parse(metric))

@@ -2,7 +2,7 @@
 //! and rule it was judged by. Data only; the rules that make checks are in [`super::expect`],
 //! [`super::baseline`] and [`super::recorded`].
 
-use super::key::{Metric, Subject};
+use super::key::{Key, Metric, Subject};
 use serde::Serialize;
 
 /// The kind of an expectation.
@@ -129,6 +129,11 @@ impl Check {
     /// Not judged (the note says why).
     pub fn unjudged(&self) -> bool {
         self.verdict == Verdict::NotJudged
+    }
+
+    /// What it judges: its subject's metric (printed `subject :: metric`).
+    pub fn key(&self) -> Key {
+        Key::new(self.subject.clone(), self.metric.clone())
     }
 
     /// What a report says of it: the rule with its numbers, and for an improvement the note (by
