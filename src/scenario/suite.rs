@@ -49,34 +49,64 @@ pub fn scenario_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, IoError> {
             .first()
             .map(PathBuf::as_path)
             .unwrap_or(Path::new("."));
-        return Err(IoError::new(at, "no scenario files (*.json) found".into()));
+        let more = match paths {
+            [_, rest @ ..] if !rest.is_empty() => format!(
+                " (nor in {})",
+                rest.iter()
+                    .map(|p| p.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            _ => String::new(),
+        };
+        return Err(IoError::new(
+            at,
+            format!("no scenario files (*.json) found{more}"),
+        ));
     }
     Ok(found)
 }
 
-/// Runs a scenario on each of `seeds` (one world each, in turn) and summarises them; the checks
-/// are judged against the scenario's baseline. With `keep_first`, also returns what the first
-/// seed captured (for pictures).
+/// Runs a scenario on each of `seeds` (one world each) and summarises them; the checks are judged
+/// against the scenario's baseline. With `keep_first`, also returns what the first seed captured
+/// (for pictures).
+///
+/// As many seeds run at once as the thread pool has threads (each seed's own work is parallel
+/// too; side by side, one seed's serial steps, a Nelder-Mead search or a solve, overlap the
+/// other's): a seed's numbers do not depend on what runs beside it, so the summary is the same as
+/// one seed after another. The first seed's error, in seed order, is the one returned.
 pub fn run_seeds(
     sc: &Scenario,
     seeds: &[u64],
     opts: &RunOptions,
     keep_first: bool,
 ) -> Result<(ScenarioSummary, Option<RunData>), ScenarioError> {
+    use rayon::prelude::*;
     let t0 = std::time::Instant::now();
     let mut reports = Vec::new();
     let mut kept = None;
-    for (i, &seed) in seeds.iter().enumerate() {
-        let tag = if seeds.len() > 1 {
-            format!("seed {seed} ({}/{})", i + 1, seeds.len())
-        } else {
-            format!("seed {seed}")
-        };
-        let (r, data) = run_seed(sc, seed, &tag, opts)?;
-        if keep_first && i == 0 {
-            kept = Some(data);
+    // At most one seed per thread in flight: each holds its frames' depth maps.
+    let width = rayon::current_num_threads().max(1);
+    for (c, chunk) in seeds.chunks(width).enumerate() {
+        let done: Vec<_> = chunk
+            .par_iter()
+            .enumerate()
+            .map(|(j, &seed)| {
+                let i = c * width + j;
+                let tag = if seeds.len() > 1 {
+                    format!("seed {seed} ({}/{})", i + 1, seeds.len())
+                } else {
+                    format!("seed {seed}")
+                };
+                let (r, data) = run_seed(sc, seed, &tag, opts)?;
+                Ok::<_, ScenarioError>((r, (keep_first && i == 0).then_some(data)))
+            })
+            .collect();
+        for one in done {
+            let (r, data) = one?;
+            kept = kept.or(data);
+            reports.push(r);
         }
-        reports.push(r);
     }
     let summary = conclude(sc, reports, t0.elapsed().as_secs_f64())?;
     Ok((summary, kept))
