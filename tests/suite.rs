@@ -149,6 +149,8 @@ fn the_bundled_suite_passes_every_check_over_its_seeds() {
     assert!(xml.starts_with("<?xml"));
 }
 
+/// On two threads two seeds run side by side (`run_seeds`), on one thread one after the other:
+/// the same numbers.
 #[test]
 fn the_suite_gives_the_same_numbers_on_one_thread() {
     let dir = tempdir("threads");
@@ -159,7 +161,7 @@ fn the_suite_gives_the_same_numbers_on_one_thread() {
                 "suite",
                 "scenarios/jpl_table6.json",
                 "--seeds",
-                "2",
+                "2-3",
                 "-q",
                 "--json",
                 f.to_str().unwrap(),
@@ -168,7 +170,9 @@ fn the_suite_gives_the_same_numbers_on_one_thread() {
         );
         // Two seeds of eight: the regression may or may not hold; the numbers must be equal.
         assert!(out.status.code().is_some_and(|c| c <= 1));
-        without_times(serde_json::from_slice(&std::fs::read(&f).unwrap()).unwrap())
+        let v: Value = serde_json::from_slice(&std::fs::read(&f).unwrap()).unwrap();
+        assert_eq!(v["scenarios"][0]["seeds"], serde_json::json!([2, 3]));
+        without_times(v)
     };
     assert_eq!(run("1"), run("2"));
 }
