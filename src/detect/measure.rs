@@ -33,20 +33,21 @@ impl Unmeasured {
     }
 }
 
-/// The sentence a detections file and a report give for the frame.
+/// How the sentence of a frame behind the camera begins, its depth after it.
+const BEHIND_CAMERA_AT: &str = "the predicted ball is not in front of the camera (z = ";
+
+/// The sentence a detections file and a report give for the frame: its cause's, with the details
+/// after it.
 impl std::fmt::Display for Unmeasured {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Unmeasured::NoPrediction(e) => {
-                write!(f, "no prediction to seed the BallFinder from: {e}")
-            }
+            Unmeasured::NoPrediction(e) => write!(f, "{}: {e}", Missed::NoPrediction),
             Unmeasured::BehindCamera(z) => write!(
                 f,
-                "the predicted ball is not in front of the camera (z = {z:.3} m): nothing to seed \
-                 the BallFinder at"
+                "{BEHIND_CAMERA_AT}{z:.3} m): nothing to seed the BallFinder at"
             ),
             Unmeasured::NotFound(r) => f.write_str(r.describe()),
-            Unmeasured::CannotRun(e) => write!(f, "the BallFinder cannot run: {e}"),
+            Unmeasured::CannotRun(e) => write!(f, "{}: {e}", Missed::CannotRun),
         }
     }
 }
@@ -98,21 +99,17 @@ impl Missed {
         if let Some(m) = Missed::ALL.into_iter().find(|m| m.describe() == s) {
             return Some(m);
         }
-        let detailed = [
-            (
-                "no prediction to seed the BallFinder from: ",
-                Missed::NoPrediction,
-            ),
-            (
-                "the predicted ball is not in front of the camera (z = ",
-                Missed::BehindCamera,
-            ),
-            ("the BallFinder cannot run: ", Missed::CannotRun),
-        ];
-        detailed
+        let with_details = |m: Missed| {
+            s.strip_prefix(m.describe())
+                .is_some_and(|rest| rest.starts_with(": "))
+        };
+        [Missed::NoPrediction, Missed::CannotRun]
             .into_iter()
-            .find(|(prefix, _)| s.starts_with(prefix))
-            .map(|(_, m)| m)
+            .find(|&m| with_details(m))
+            .or_else(|| {
+                s.starts_with(BEHIND_CAMERA_AT)
+                    .then_some(Missed::BehindCamera)
+            })
     }
 }
 
@@ -191,6 +188,20 @@ mod tests {
         let mut by_text = sentences.clone();
         by_text.sort();
         assert_eq!(sentences, by_text);
+        // The sentences a detections file holds, as they have always read.
+        assert_eq!(
+            Unmeasured::BehindCamera(-0.25).to_string(),
+            "the predicted ball is not in front of the camera (z = -0.250 m): nothing to seed the \
+             BallFinder at"
+        );
+        assert_eq!(
+            Unmeasured::NoPrediction("singular".into()).to_string(),
+            "no prediction to seed the BallFinder from: singular"
+        );
+        assert_eq!(
+            Unmeasured::CannotRun("empty map".into()).to_string(),
+            "the BallFinder cannot run: empty map"
+        );
         // A count written before causes were counted (a shard of an older binary) reads too.
         let old = Unmeasured::BehindCamera(-0.25).to_string();
         assert_eq!(Missed::from_sentence(&old), Some(Missed::BehindCamera));

@@ -602,38 +602,15 @@ mod tests {
         let wobble = [1.002, 0.998, 1.001, 0.999, 1.003, 0.997, 1.0, 1.001];
         let same: Vec<f64> = b.iter().zip(&wobble).map(|(x, w)| x * w).collect();
         let worse: Vec<f64> = same.iter().map(|x| x * 1.05).collect();
-        let c = ratio_no_worse(
-            Subject::Other("s".into()),
-            Metric::Other("m".into()),
-            &stat(&same),
-            &stat(&b),
-            "w",
-        );
+        let (s, m) = (|| Subject::Other("s".into()), || Metric::Other("m".into()));
+        let c = ratio_no_worse(s(), m(), &stat(&same), &stat(&b), "w");
         assert!(c.passed() && (c.value - 1.0).abs() < 0.01, "{c:?}");
-        let c = ratio_no_worse(
-            Subject::Other("s".into()),
-            Metric::Other("m".into()),
-            &stat(&worse),
-            &stat(&b),
-            "w",
-        );
+        let c = ratio_no_worse(s(), m(), &stat(&worse), &stat(&b), "w");
         assert!(c.failed() && (c.value - 1.05).abs() < 0.01, "{c:?}");
         // The same 5 % as millimetres, paired: the difference's spread hides it.
-        let d = paired_no_worse(
-            Subject::Other("s".into()),
-            Metric::Other("m".into()),
-            &stat(&worse),
-            &stat(&b),
-            "w",
-        );
+        let d = paired_no_worse(s(), m(), &stat(&worse), &stat(&b), "w");
         assert!(d.passed(), "{d:?}");
-        let c = ratio_no_worse(
-            Subject::Other("s".into()),
-            Metric::Other("m".into()),
-            &stat(&[1.0]),
-            &stat(&[1.0]),
-            "w",
-        );
+        let c = ratio_no_worse(s(), m(), &stat(&[1.0]), &stat(&[1.0]), "w");
         assert!(c.unjudged() && !c.failed() && c.note.is_some());
     }
 }

@@ -173,10 +173,10 @@ fn count(s: &str) -> Option<usize> {
 impl Subject {
     /// The subject whose text is `s`, tried against each form in turn (the fixed prefixes, a
     /// row's ` / `-separated parts, the last ` trained on `, `: calibration`, the last ` on `: a
-    /// session's name holds none); [`Subject::Other`] when none fits. Whatever it returns prints back as `s`. A
-    /// scenario's name is not told from other text (it reads as `Other`), and text that several
-    /// forms print (a recorded set named `BallFinder`) reads as the first form that fits: where
-    /// it matters, compare the printed text, as the baseline does.
+    /// session's name holds none); [`Subject::Other`] when none fits. Whatever it returns prints
+    /// back as `s`. A scenario's name is not told from other text (it reads as `Other`), and text
+    /// that several forms print (a recorded set named `BallFinder`) reads as the first form that
+    /// fits: where it matters, compare the printed text, as the baseline does.
     pub fn parse(s: &str) -> Subject {
         let found = Self::parse_form(s).filter(|x| x.to_string() == s);
         found.unwrap_or_else(|| Subject::Other(s.to_string()))
