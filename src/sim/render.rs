@@ -733,17 +733,28 @@ impl<'s> View<'s> {
     fn normal(&self, i: usize, dc: &Vector3<f64>, t: f64) -> Option<Vector3<f64>> {
         let (m, o) = &self.local[i];
         let d = m * dc;
+        self.normal_at(i, &d, &(o + d * t), t)
+    }
+
+    /// [`View::normal`] from the ray's direction `d` in the collider frame and the point `p` it
+    /// hits there (`o + d t`), for a caller that has them already.
+    #[inline(always)]
+    fn normal_at(
+        &self,
+        i: usize,
+        d: &Vector3<f64>,
+        p: &Vector3<f64>,
+        t: f64,
+    ) -> Option<Vector3<f64>> {
         let n = match &self.normals[i] {
             NormalRule::Constant(n) => Some(*n),
-            NormalRule::Ball => Some((o + d * t).normalize()),
-            NormalRule::Ellipsoid(inv2) => Some((o + d * t).component_mul(inv2).normalize()),
+            NormalRule::Ball => Some(p.normalize()),
+            NormalRule::Ellipsoid(inv2) => Some(p.component_mul(inv2).normalize()),
             NormalRule::Capsule(a, ab, inv) => {
-                let p = o + d * t;
                 let s = ((p - a).dot(ab) * inv).clamp(0.0, 1.0);
                 Some((p - (a + ab * s)).normalize())
             }
             NormalRule::Cylinder(hh, r) => {
-                let p = o + d * t;
                 let radial = (p.x * p.x + p.z * p.z).sqrt();
                 Some(if (p.y.abs() - hh).abs() < (radial - r).abs() {
                     Vector3::new(0.0, p.y.signum(), 0.0)
@@ -752,7 +763,8 @@ impl<'s> View<'s> {
                 })
             }
             NormalRule::Parry => {
-                let ray = Ray::new(to_pvec(o), to_pvec(&d));
+                let o = &self.local[i].1;
+                let ray = Ray::new(to_pvec(o), to_pvec(d));
                 self.colliders[i]
                     .shape()
                     .cast_local_ray_and_get_normal(&ray, t * (1.0 + 1e-9) + 1e-12, true)
@@ -787,7 +799,8 @@ impl<'s> View<'s> {
         t: f64,
     ) -> (Vector3<f64>, Vector3<f64>) {
         let (m, o) = &self.local[i];
-        let p = o + (m * dc) * t;
+        let d = m * dc;
+        let p = o + d * t;
         // A ball's and a capsule's normal from the point on the surface over the radius (no
         // square root: the point is on the surface to rounding); others by their rule.
         // (The rules Ball and Capsule are given to balls and capsules only.)
@@ -797,7 +810,7 @@ impl<'s> View<'s> {
                 let s = ((p - a).dot(ab) * inv).clamp(0.0, 1.0);
                 Some((p - (a + ab * s)) / self.radius[i])
             }
-            _ => self.normal(i, dc, t),
+            _ => self.normal_at(i, &d, &p, t),
         };
         let n = n.map(|n| self.rot[i] * n).unwrap_or_else(Vector3::zeros);
         (p, n)
