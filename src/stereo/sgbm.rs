@@ -540,17 +540,34 @@ impl BlockSums {
                 }
             }
         } else {
-            let k = y + e.half;
-            if k < h {
-                self.add_row(left, right, k, e);
-            }
-            let add = (k.min(h - 1) % nrows) * n;
-            let sub = ((y as i64 - e.half as i64 - 1).max(0) as usize % nrows) * n;
+            let (add, sub) = self.next_rows(left, right, y, e);
             let (ra, rs) = (&self.ring[add..add + n], &self.ring[sub..sub + n]);
             for ((ci, &a), &b) in c.iter_mut().zip(ra).zip(rs) {
                 *ci = ci.wrapping_add(a).wrapping_sub(b);
             }
         }
+    }
+
+    /// For row `y > 0`: the block's next row's horizontal sums computed into the ring, and where
+    /// the ring holds that row and the one that left the block (C for `y` is C for `y - 1` plus
+    /// the first minus the second).
+    #[inline(always)]
+    fn next_rows(
+        &mut self,
+        left: &GrayImage,
+        right: &GrayImage,
+        y: usize,
+        e: &Effective,
+    ) -> (usize, usize) {
+        let h = left.height;
+        let (nrows, n) = (self.nrows, self.width1 * self.dn);
+        let k = y + e.half;
+        if k < h {
+            self.add_row(left, right, k, e);
+        }
+        let add = (k.min(h - 1) % nrows) * n;
+        let sub = ((y as i64 - e.half as i64 - 1).max(0) as usize % nrows) * n;
+        (add, sub)
     }
 }
 
@@ -690,7 +707,14 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
     let uniq = 100 - e.uniqueness;
 
     for y in 0..h {
-        sums.advance(&mut c, left, right, y, &e);
+        // C for this row: on row 0 in full; below, column by column in the forward pass (each
+        // column's sums updated just before its paths read them, one pass over C instead of two).
+        let rows = if y == 0 {
+            sums.advance(&mut c, left, right, y, &e);
+            None
+        } else {
+            Some(sums.next_rows(left, right, y, &e))
+        };
         // (forward4 writes every S of the row: no clearing.)
 
         // Forward: left to right, and the three paths from the row above.
@@ -712,8 +736,17 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
                 min_prev[2][slot + 1].saturating_add(p2),
             ];
             let interior = slot * stride + 1..(slot + 1) * stride - 1;
+            let cx = &mut c[x * dn..(x + 1) * dn];
+            if let Some((add, sub)) = rows {
+                let at = x * dn;
+                let ra = &sums.ring[add + at..add + at + dn];
+                let rs = &sums.ring[sub + at..sub + at + dn];
+                for ((ci, &a), &b) in cx.iter_mut().zip(ra).zip(rs) {
+                    *ci = ci.wrapping_add(a).wrapping_sub(b);
+                }
+            }
             let m = forward4(
-                &c[x * dn..(x + 1) * dn],
+                cx,
                 prev,
                 delta,
                 p1,
