@@ -515,35 +515,20 @@ impl BlockSums {
         horizontal_sums(&self.pix, slot, self.dn, e.half);
     }
 
-    /// C for row `y` from C for the row above (`c` at its start value on row 0): the block's
-    /// next row added, the row that left it subtracted, the borders replicated.
+    /// C for row 0 (`c` at its start value): the block's first rows added, the top border
+    /// replicated. Below row 0, [`BlockSums::next_rows`] and the forward pass update it.
     #[inline(always)]
-    fn advance(
-        &mut self,
-        c: &mut [i16],
-        left: &GrayImage,
-        right: &GrayImage,
-        y: usize,
-        e: &Effective,
-    ) {
+    fn first_row(&mut self, c: &mut [i16], left: &GrayImage, right: &GrayImage, e: &Effective) {
         let h = left.height;
         let (nrows, n) = (self.nrows, self.width1 * self.dn);
-        if y == 0 {
-            for k in 0..=e.half {
-                if k < h {
-                    self.add_row(left, right, k, e);
-                }
-                let src = (k.min(h - 1) % nrows) * n;
-                let scale = if k == 0 { e.half as i16 + 1 } else { 1 };
-                for (a, &b) in c.iter_mut().zip(&self.ring[src..src + n]) {
-                    *a = a.wrapping_add(b.wrapping_mul(scale));
-                }
+        for k in 0..=e.half {
+            if k < h {
+                self.add_row(left, right, k, e);
             }
-        } else {
-            let (add, sub) = self.next_rows(left, right, y, e);
-            let (ra, rs) = (&self.ring[add..add + n], &self.ring[sub..sub + n]);
-            for ((ci, &a), &b) in c.iter_mut().zip(ra).zip(rs) {
-                *ci = ci.wrapping_add(a).wrapping_sub(b);
+            let src = (k.min(h - 1) % nrows) * n;
+            let scale = if k == 0 { e.half as i16 + 1 } else { 1 };
+            for (a, &b) in c.iter_mut().zip(&self.ring[src..src + n]) {
+                *a = a.wrapping_add(b.wrapping_mul(scale));
             }
         }
     }
@@ -710,7 +695,7 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
         // C for this row: on row 0 in full; below, column by column in the forward pass (each
         // column's sums updated just before its paths read them, one pass over C instead of two).
         let rows = if y == 0 {
-            sums.advance(&mut c, left, right, y, &e);
+            sums.first_row(&mut c, left, right, &e);
             None
         } else {
             Some(sums.next_rows(left, right, y, &e))
