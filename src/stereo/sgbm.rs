@@ -533,6 +533,39 @@ impl BlockSums {
         }
     }
 
+    /// Row `y`'s start: on row 0, C in full ([`BlockSums::first_row`], None); below it, the
+    /// block's next row into the ring and where the ring holds the rows that C for `y` adds and
+    /// subtracts ([`BlockSums::next_rows`]), for the forward pass to update each column just
+    /// before its paths read it (one pass over C instead of two).
+    #[inline(always)]
+    fn start_row(
+        &mut self,
+        c: &mut [i16],
+        left: &GrayImage,
+        right: &GrayImage,
+        y: usize,
+        e: &Effective,
+    ) -> Option<(usize, usize)> {
+        if y == 0 {
+            self.first_row(c, left, right, e);
+            None
+        } else {
+            Some(self.next_rows(left, right, y, e))
+        }
+    }
+
+    /// Column `x` of C (`cx`) for the row whose [`BlockSums::start_row`] gave `(add, sub)`: C for
+    /// the row above plus the entering row's horizontal sums minus the leaving row's.
+    #[inline(always)]
+    fn update_column(&self, cx: &mut [i16], (add, sub): (usize, usize), x: usize) {
+        let (dn, at) = (self.dn, x * self.dn);
+        let ra = &self.ring[add + at..add + at + dn];
+        let rs = &self.ring[sub + at..sub + at + dn];
+        for ((ci, &a), &b) in cx.iter_mut().zip(ra).zip(rs) {
+            *ci = ci.wrapping_add(a).wrapping_sub(b);
+        }
+    }
+
     /// For row `y > 0`: the block's next row's horizontal sums computed into the ring, and where
     /// the ring holds that row and the one that left the block (C for `y` is C for `y - 1` plus
     /// the first minus the second).
@@ -692,14 +725,8 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
     let uniq = 100 - e.uniqueness;
 
     for y in 0..h {
-        // C for this row: on row 0 in full; below, column by column in the forward pass (each
-        // column's sums updated just before its paths read them, one pass over C instead of two).
-        let rows = if y == 0 {
-            sums.first_row(&mut c, left, right, &e);
-            None
-        } else {
-            Some(sums.next_rows(left, right, y, &e))
-        };
+        // C for this row: on row 0 in full; below, column by column in the forward pass.
+        let rows = sums.start_row(&mut c, left, right, y, &e);
         // (forward4 writes every S of the row: no clearing.)
 
         // Forward: left to right, and the three paths from the row above.
@@ -722,13 +749,8 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
             ];
             let interior = slot * stride + 1..(slot + 1) * stride - 1;
             let cx = &mut c[x * dn..(x + 1) * dn];
-            if let Some((add, sub)) = rows {
-                let at = x * dn;
-                let ra = &sums.ring[add + at..add + at + dn];
-                let rs = &sums.ring[sub + at..sub + at + dn];
-                for ((ci, &a), &b) in cx.iter_mut().zip(ra).zip(rs) {
-                    *ci = ci.wrapping_add(a).wrapping_sub(b);
-                }
+            if let Some(rows) = rows {
+                sums.update_column(cx, rows, x);
             }
             let m = forward4(
                 cx,
