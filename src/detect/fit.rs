@@ -154,6 +154,10 @@ pub(crate) struct RayDepth {
     pub aa: f64,
     pub inv_len: f64,
     pub z: f64,
+    /// `a' . a'` and `1 / |a'|` of the rays one pixel to each side (`a + ex`, `a - ex`, `a + ey`,
+    /// `a - ey`), which the flattening model meets at every evaluation: computed once by
+    /// [`Model::prepare`] where the model flattens (zeros before).
+    pub neighbours: [(f64, f64); 4],
     /// Its pixel (column, row) in the map.
     pub px: (u32, u32),
     /// On the coarser grid the fit uses while its centre is still moving: even rows and columns
@@ -248,19 +252,44 @@ impl Model {
     /// The depth the matcher reports along `rd` for the ball `(c, r)`, its gradient in `c` (the
     /// plain sphere's: the correction's own is of second order) and the cosine of incidence;
     /// None where the ray or one of its neighbours misses the ball.
+    ///
+    /// The rays must have been through [`Model::prepare`].
     #[inline]
     fn predict(&self, rd: &RayDepth, c: &Vector3<f64>, r: f64) -> Option<(f64, Vector3<f64>, f64)> {
         let (t, g, cos) = rd.sphere(c, r)?;
         if self.kappa == 0.0 {
             return Some((t, g, cos));
         }
-        let inv = |a: Vector3<f64>| ray_sphere(&a, c, r).map(|(t, _, _)| 1.0 / t);
-        let lap = inv(rd.a + self.ex)?
-            + inv(rd.a - self.ex)?
-            + inv(rd.a + self.ey)?
-            + inv(rd.a - self.ey)?
+        let inv = |a: Vector3<f64>, (aa, inv_len): (f64, f64)| {
+            ray_sphere_with(&a, aa, inv_len, c, r).map(|(t, _, _)| 1.0 / t)
+        };
+        let [px, mx, py, my] = rd.neighbours;
+        let lap = inv(rd.a + self.ex, px)?
+            + inv(rd.a - self.ex, mx)?
+            + inv(rd.a + self.ey, py)?
+            + inv(rd.a - self.ey, my)?
             - 4.0 / t;
         Some((1.0 / (1.0 / t + self.kappa * lap), g, cos))
+    }
+
+    /// `rays` with what [`Model::predict`] needs of each ray's neighbours (the same values
+    /// [`ray_sphere`] computes of them, once per ray instead of once per evaluation).
+    fn prepare(&self, mut rays: Vec<RayDepth>) -> Vec<RayDepth> {
+        if self.kappa != 0.0 {
+            for rd in &mut rays {
+                let norms = |a: Vector3<f64>| {
+                    let aa = a.dot(&a);
+                    (aa, 1.0 / aa.sqrt())
+                };
+                rd.neighbours = [
+                    norms(rd.a + self.ex),
+                    norms(rd.a - self.ex),
+                    norms(rd.a + self.ey),
+                    norms(rd.a - self.ey),
+                ];
+            }
+        }
+        rays
     }
 }
 
@@ -335,6 +364,7 @@ pub(crate) fn gather(
                     aa,
                     inv_len: 1.0 / aa.sqrt(),
                     z,
+                    neighbours: [(0.0, 0.0); 4],
                     px: (u, v),
                     coarse: u % (2 * step) == 0 && v % (2 * step) == 0,
                 });
@@ -394,9 +424,9 @@ fn refine_on(
     subsample: bool,
     checks: bool,
 ) -> Option<Fit> {
-    let rays = gather(map, k, c0, r, subsample, cfg.vertical_lag_px);
-    let density = if subsample { 0.25 } else { 1.0 };
     let model = Model::new(k, cfg);
+    let rays = model.prepare(gather(map, k, c0, r, subsample, cfg.vertical_lag_px));
+    let density = if subsample { 0.25 } else { 1.0 };
     let cos_min = model.cos_min(k, c0, r, cfg);
     let mut c = *c0;
     // Depth noise grows as z^2: weights 1 / (s z^2)^2 with s estimated robustly (or given).
