@@ -404,10 +404,45 @@ fn forward4(
     m
 }
 
-/// Slot `i` of a row of path costs.
+/// Where a path slot's costs start: 16 values into the slot, so that with slots of a multiple of
+/// 16 values in a buffer that starts on a 32-byte boundary ([`Aligned`]) every 16-cost chunk of
+/// them is one whole AVX2 vector, within one cache line. The slot's first border (`MAX_COST`) sits
+/// just before them; its second is the next slot's first value (`MAX_COST` too, never written).
+const LEAD: usize = 16;
+
+/// Slot `i` of a row of path costs, from its first border: the border, D costs, the border.
 #[inline(always)]
-fn slot_of(v: &[i16], i: usize, stride: usize) -> &[i16] {
-    &v[i * stride..(i + 1) * stride]
+fn slot_of(v: &[i16], i: usize, stride: usize, dn: usize) -> &[i16] {
+    &v[i * stride + LEAD - 1..i * stride + LEAD + dn + 1]
+}
+
+/// A zeroed buffer of `i16` whose first value lies on a 32-byte boundary (safe code: the vector
+/// is over-allocated by one AVX2 vector and the slice starts where the boundary falls).
+struct Aligned {
+    v: Vec<i16>,
+    off: usize,
+    n: usize,
+}
+
+impl Aligned {
+    fn new(n: usize, fill: i16) -> Aligned {
+        let v = vec![fill; n + 16];
+        let off = v.as_ptr().align_offset(32).min(16);
+        Aligned { v, off, n }
+    }
+}
+
+impl std::ops::Deref for Aligned {
+    type Target = [i16];
+    fn deref(&self) -> &[i16] {
+        &self.v[self.off..self.off + self.n]
+    }
+}
+
+impl std::ops::DerefMut for Aligned {
+    fn deref_mut(&mut self) -> &mut [i16] {
+        &mut self.v[self.off..self.off + self.n]
+    }
 }
 
 /// The right-to-left path at one pixel, added into `s`; returns the path's minimum and the
@@ -680,7 +715,9 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
     }
     let width1 = max_x1 - min_x1;
     let dn = (e.max_d - e.min_d) as usize;
-    let stride = dn + 2; // a path's slot: MAX_COST, D costs, MAX_COST
+    // A path's slot: padding, MAX_COST, D costs (from LEAD on); the next slot's first value is
+    // its second border.
+    let stride = dn + LEAD;
     let (p1, p2) = (e.p1, e.p2);
 
     // Block sums: horizontal sums of each row's pixel costs in a ring of 2 half + 2 rows, their
@@ -695,15 +732,14 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
         dn,
         xs: min_x1..max_x1,
     };
-    let mut c = vec![p2; width1 * dn];
+    let mut c = Aligned::new(width1 * dn, p2);
 
     // Paths: slots x + 1 for x in [0, width1), borders 0 and width1 + 1 (zero costs, zero minima).
     let slots = width1 + 2;
     let fresh = || {
-        let mut v = vec![0i16; slots * stride];
-        for s in v.chunks_exact_mut(stride) {
-            s[0] = MAX_COST;
-            s[stride - 1] = MAX_COST;
+        let mut v = Aligned::new(slots * stride + LEAD, 0);
+        for s in v.chunks_mut(stride) {
+            s[..LEAD].fill(MAX_COST);
         }
         v
     };
@@ -715,11 +751,14 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
     let mut min_prev = [vec![0i16; slots], vec![0i16; slots], vec![0i16; slots]];
     let mut min_cur = [vec![0i16; slots], vec![0i16; slots], vec![0i16; slots]];
     let mut min0 = vec![0i16; slots];
-    let mut r_prev = vec![0i16; stride];
-    r_prev[0] = MAX_COST;
-    r_prev[stride - 1] = MAX_COST;
-    let mut r_cur = r_prev.clone();
-    let mut s = vec![0i16; width1 * dn];
+    let r_slot = || {
+        let mut v = Aligned::new(stride + LEAD, 0);
+        v[..LEAD].fill(MAX_COST);
+        v[stride..].fill(MAX_COST);
+        v
+    };
+    let (mut r_prev, mut r_cur) = (r_slot(), r_slot());
+    let mut s = Aligned::new(width1 * dn, 0);
     let mut disp2 = vec![0i16; w];
     let mut disp2cost = vec![0i16; w];
     let uniq = 100 - e.uniqueness;
@@ -734,12 +773,14 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
         let [q1, q2, q3] = &prev123;
         for x in 0..width1 {
             let slot = x + 1;
-            let (before, after) = l0.split_at_mut(slot * stride);
+            // (The split leaves the previous slot's second border, this slot's first value,
+            // on its side.)
+            let (before, after) = l0.split_at_mut(slot * stride + 1);
             let prev = [
-                &before[(slot - 1) * stride..],
-                slot_of(q1, slot - 1, stride),
-                slot_of(q2, slot, stride),
-                slot_of(q3, slot + 1, stride),
+                slot_of(before, slot - 1, stride, dn),
+                slot_of(q1, slot - 1, stride, dn),
+                slot_of(q2, slot, stride, dn),
+                slot_of(q3, slot + 1, stride, dn),
             ];
             let delta = [
                 min0[slot - 1].saturating_add(p2),
@@ -747,7 +788,7 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
                 min_prev[1][slot].saturating_add(p2),
                 min_prev[2][slot + 1].saturating_add(p2),
             ];
-            let interior = slot * stride + 1..(slot + 1) * stride - 1;
+            let interior = slot * stride + LEAD..slot * stride + LEAD + dn;
             let cx = &mut c[x * dn..(x + 1) * dn];
             if let Some(rows) = rows {
                 sums.update_column(cx, rows, x);
@@ -758,7 +799,7 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
                 delta,
                 p1,
                 [
-                    &mut after[1..stride - 1],
+                    &mut after[LEAD - 1..LEAD - 1 + dn],
                     &mut c1[interior.clone()],
                     &mut c2[interior.clone()],
                     &mut c3[interior],
@@ -775,13 +816,20 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
         let row = &mut out.data[y * w..(y + 1) * w];
         disp2.fill(invalid);
         disp2cost.fill(MAX_COST);
-        r_prev[1..stride - 1].fill(0);
+        r_prev[LEAD..LEAD + dn].fill(0);
         let mut r_min = 0i16;
         for x in (0..width1).rev() {
             let cx = &c[x * dn..(x + 1) * dn];
             let delta = r_min.saturating_add(p2);
             let sx = &mut s[x * dn..(x + 1) * dn];
-            let (m, min_s) = backward(cx, &r_prev, delta, p1, &mut r_cur[1..stride - 1], sx);
+            let (m, min_s) = backward(
+                cx,
+                slot_of(&r_prev, 0, stride, dn),
+                delta,
+                p1,
+                &mut r_cur[LEAD..LEAD + dn],
+                sx,
+            );
             r_min = m;
             std::mem::swap(&mut r_prev, &mut r_cur);
             // The first smallest cost (none when every cost saturated, as in OpenCV), and the
