@@ -529,8 +529,8 @@ fn horizontal_sums(pix: &[i16], slot: &mut [i16], dn: usize, half: usize) {
 /// and their vertical running sum C (plus P2, which saves a subtraction per path).
 struct BlockSums {
     /// One row's pixel costs.
-    pix: Vec<i16>,
-    ring: Vec<i16>,
+    pix: Aligned,
+    ring: Aligned,
     cost_row: CostRow,
     nrows: usize,
     width1: usize,
@@ -724,8 +724,8 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
     // vertical running sum (plus P2, which saves a subtraction per path) is C.
     let nrows = 2 * e.half + 2;
     let mut sums = BlockSums {
-        pix: vec![0i16; width1 * dn],
-        ring: vec![0i16; nrows * width1 * dn],
+        pix: Aligned::new(width1 * dn, 0),
+        ring: Aligned::new(nrows * width1 * dn, 0),
         cost_row: CostRow::new(w),
         nrows,
         width1,
