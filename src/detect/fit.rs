@@ -730,3 +730,71 @@ fn free_radius_fit(
         None => (f64::NAN, f64::NAN),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The flattening model on rays through [`Model::prepare`] gives, bit for bit, what it gives
+    /// with each neighbour's ray met in full at every evaluation (as [`ray_sphere`] meets it); on
+    /// rays that skipped `prepare` it does not.
+    #[test]
+    fn the_flattening_model_on_prepared_rays_is_the_model_met_in_full() {
+        let k = Intrinsics {
+            width: 640,
+            height: 480,
+            fx: 525.0,
+            fy: 525.0,
+            cx: 319.5,
+            cy: 239.5,
+        };
+        let cfg = FinderConfig {
+            flattening: 1.0,
+            noise_correlation_px: 9.0,
+            ..FinderConfig::default()
+        };
+        let model = Model::new(&k, &cfg);
+        assert!(model.kappa > 0.0, "the model must flatten for this test");
+        let (c, r) = (Vector3::new(0.031, -0.017, 0.72), 0.019);
+        let full = |rd: &RayDepth| {
+            let (t, g, cos) = ray_sphere(&rd.a, &c, r)?;
+            let inv = |a: Vector3<f64>| ray_sphere(&a, &c, r).map(|(t, _, _)| 1.0 / t);
+            let lap = inv(rd.a + model.ex)?
+                + inv(rd.a - model.ex)?
+                + inv(rd.a + model.ey)?
+                + inv(rd.a - model.ey)?
+                - 4.0 / t;
+            Some((1.0 / (1.0 / t + model.kappa * lap), g, cos))
+        };
+        let (u0, v0) = k.project(&c).expect("in view");
+        let mut rays = Vec::new();
+        for dv in -16..=16 {
+            for du in -16..=16 {
+                let (u, v) = ((u0 as i64 + du) as u32, (v0 as i64 + dv) as u32);
+                let a = k.ray(u as f64, v as f64);
+                let aa = a.dot(&a);
+                rays.push(RayDepth {
+                    a,
+                    aa,
+                    inv_len: 1.0 / aa.sqrt(),
+                    z: 0.7,
+                    neighbours: [(0.0, 0.0); 4],
+                    px: (u, v),
+                    coarse: false,
+                });
+            }
+        }
+        let prepared = model.prepare(rays.clone());
+        let mut on_ball = 0;
+        for (raw, rd) in rays.iter().zip(&prepared) {
+            let want = full(rd);
+            assert_eq!(model.predict(rd, &c, r), want, "pixel {:?}", rd.px);
+            if let Some(w) = want {
+                on_ball += 1;
+                assert_ne!(model.predict(raw, &c, r), Some(w), "pixel {:?}", rd.px);
+            }
+        }
+        // The ball's silhouette is about 28 px across: most of the 33 x 33 pixels see it.
+        assert!(on_ball > 400, "{on_ball} pixels on the ball");
+    }
+}

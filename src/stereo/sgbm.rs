@@ -416,7 +416,16 @@ fn slot_of(v: &[i16], i: usize, stride: usize, dn: usize) -> &[i16] {
     &v[i * stride + LEAD - 1..i * stride + LEAD + dn + 1]
 }
 
-/// A zeroed buffer of `i16` whose first value lies on a 32-byte boundary (safe code: the vector
+/// A row of `slots` path slots of `stride` values (see [`LEAD`]): zero costs between borders.
+fn path_row(slots: usize, stride: usize) -> Aligned {
+    let mut v = Aligned::new(slots * stride + LEAD, 0);
+    for s in v.chunks_mut(stride) {
+        s[..LEAD].fill(MAX_COST);
+    }
+    v
+}
+
+/// A buffer of `n` values `fill` whose first lies on a 32-byte boundary (safe code: the vector
 /// is over-allocated by one AVX2 vector and the slice starts where the boundary falls).
 struct Aligned {
     v: Vec<i16>,
@@ -736,13 +745,7 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
 
     // Paths: slots x + 1 for x in [0, width1), borders 0 and width1 + 1 (zero costs, zero minima).
     let slots = width1 + 2;
-    let fresh = || {
-        let mut v = Aligned::new(slots * stride + LEAD, 0);
-        for s in v.chunks_mut(stride) {
-            s[..LEAD].fill(MAX_COST);
-        }
-        v
-    };
+    let fresh = || path_row(slots, stride);
     // Direction 0 (left to right in the row) and directions 1-3 (from the row above: up-left,
     // up, up-right), for the previous and the current row; right to left needs only x + 1.
     let mut l0 = fresh();
@@ -751,13 +754,7 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
     let mut min_prev = [vec![0i16; slots], vec![0i16; slots], vec![0i16; slots]];
     let mut min_cur = [vec![0i16; slots], vec![0i16; slots], vec![0i16; slots]];
     let mut min0 = vec![0i16; slots];
-    let r_slot = || {
-        let mut v = Aligned::new(stride + LEAD, 0);
-        v[..LEAD].fill(MAX_COST);
-        v[stride..].fill(MAX_COST);
-        v
-    };
-    let (mut r_prev, mut r_cur) = (r_slot(), r_slot());
+    let (mut r_prev, mut r_cur) = (path_row(1, stride), path_row(1, stride));
     let mut s = Aligned::new(width1 * dn, 0);
     let mut disp2 = vec![0i16; w];
     let mut disp2cost = vec![0i16; w];
@@ -912,6 +909,18 @@ mod tests {
         assert!(d.data.iter().all(|&v| v == 0 || v == d.invalid));
         let z = super::super::disparity_to_depth(&d, 500.0, 0.1);
         assert_eq!(z.valid_count(), 0);
+    }
+
+    #[test]
+    fn aligned_buffers_start_on_a_vector_boundary_and_hold_their_fill() {
+        for n in [1, 17, 130, 144 * 9 + 16, 1 << 16] {
+            let mut b = Aligned::new(n, 7);
+            assert_eq!(b.len(), n);
+            assert_eq!(b.as_ptr() as usize % 32, 0, "n = {n}");
+            assert!(b.iter().all(|&v| v == 7));
+            b[n - 1] = -3;
+            assert_eq!(b.last(), Some(&-3));
+        }
     }
 
     #[test]
