@@ -181,8 +181,15 @@ pub(crate) fn ray_sphere(
     c: &Vector3<f64>,
     r: f64,
 ) -> Option<(f64, Vector3<f64>, f64)> {
+    let (aa, inv_len) = norms(a);
+    ray_sphere_with(a, aa, inv_len, c, r)
+}
+
+/// `a . a` and `1 / |a|`: what [`ray_sphere_with`] needs of a ray besides its direction.
+#[inline]
+fn norms(a: &Vector3<f64>) -> (f64, f64) {
     let aa = a.dot(a);
-    ray_sphere_with(a, aa, 1.0 / aa.sqrt(), c, r)
+    (aa, 1.0 / aa.sqrt())
 }
 
 /// [`ray_sphere`] given `aa = a . a` and `inv_len = 1 / |a|`.
@@ -277,15 +284,11 @@ impl Model {
     fn prepare(&self, mut rays: Vec<RayDepth>) -> Vec<RayDepth> {
         if self.kappa != 0.0 {
             for rd in &mut rays {
-                let norms = |a: Vector3<f64>| {
-                    let aa = a.dot(&a);
-                    (aa, 1.0 / aa.sqrt())
-                };
                 rd.neighbours = [
-                    norms(rd.a + self.ex),
-                    norms(rd.a - self.ex),
-                    norms(rd.a + self.ey),
-                    norms(rd.a - self.ey),
+                    norms(&(rd.a + self.ex)),
+                    norms(&(rd.a - self.ex)),
+                    norms(&(rd.a + self.ey)),
+                    norms(&(rd.a - self.ey)),
                 ];
             }
         }
@@ -358,11 +361,11 @@ pub(crate) fn gather(
                 // The matcher reports at row v what it saw `lag` rows above (see
                 // `FinderConfig::vertical_lag_px`).
                 let a = k.ray(u as f64, v as f64 - lag);
-                let aa = a.dot(&a);
+                let (aa, inv_len) = norms(&a);
                 out.push(RayDepth {
                     a,
                     aa,
-                    inv_len: 1.0 / aa.sqrt(),
+                    inv_len,
                     z,
                     neighbours: [(0.0, 0.0); 4],
                     px: (u, v),
@@ -686,7 +689,7 @@ fn free_radius_fit(
         let mut jtr = nalgebra::Vector4::zeros();
         for &i in chosen {
             let rd = &rays[i];
-            let aa = rd.a.dot(&rd.a);
+            let aa = rd.aa;
             let b = rd.a.dot(&c);
             let disc = b * b - aa * (c.dot(&c) - r * r);
             if disc <= 0.0 {
@@ -772,11 +775,11 @@ mod tests {
             for du in -16..=16 {
                 let (u, v) = ((u0 as i64 + du) as u32, (v0 as i64 + dv) as u32);
                 let a = k.ray(u as f64, v as f64);
-                let aa = a.dot(&a);
+                let (aa, inv_len) = norms(&a);
                 rays.push(RayDepth {
                     a,
                     aa,
-                    inv_len: 1.0 / aa.sqrt(),
+                    inv_len,
                     z: 0.7,
                     neighbours: [(0.0, 0.0); 4],
                     px: (u, v),
