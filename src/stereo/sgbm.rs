@@ -416,6 +416,12 @@ fn slot_of(v: &[i16], i: usize, stride: usize, dn: usize) -> &[i16] {
     &v[i * stride + LEAD - 1..i * stride + LEAD + dn + 1]
 }
 
+/// Where slot `i`'s D costs lie in a row of path costs.
+#[inline(always)]
+fn costs_of(i: usize, stride: usize, dn: usize) -> std::ops::Range<usize> {
+    i * stride + LEAD..i * stride + LEAD + dn
+}
+
 /// A row of `slots` path slots of `stride` values (see [`LEAD`]): zero costs between borders.
 fn path_row(slots: usize, stride: usize) -> Aligned {
     let mut v = Aligned::new(slots * stride + LEAD, 0);
@@ -772,7 +778,8 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
             let slot = x + 1;
             // (The split leaves the previous slot's second border, this slot's first value,
             // on its side.)
-            let (before, after) = l0.split_at_mut(slot * stride + 1);
+            let split = slot * stride + 1;
+            let (before, after) = l0.split_at_mut(split);
             let prev = [
                 slot_of(before, slot - 1, stride, dn),
                 slot_of(q1, slot - 1, stride, dn),
@@ -785,7 +792,7 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
                 min_prev[1][slot].saturating_add(p2),
                 min_prev[2][slot + 1].saturating_add(p2),
             ];
-            let interior = slot * stride + LEAD..slot * stride + LEAD + dn;
+            let interior = costs_of(slot, stride, dn);
             let cx = &mut c[x * dn..(x + 1) * dn];
             if let Some(rows) = rows {
                 sums.update_column(cx, rows, x);
@@ -796,7 +803,7 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
                 delta,
                 p1,
                 [
-                    &mut after[LEAD - 1..LEAD - 1 + dn],
+                    &mut after[interior.start - split..interior.end - split],
                     &mut c1[interior.clone()],
                     &mut c2[interior.clone()],
                     &mut c3[interior],
@@ -813,7 +820,7 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
         let row = &mut out.data[y * w..(y + 1) * w];
         disp2.fill(invalid);
         disp2cost.fill(MAX_COST);
-        r_prev[LEAD..LEAD + dn].fill(0);
+        r_prev[costs_of(0, stride, dn)].fill(0);
         let mut r_min = 0i16;
         for x in (0..width1).rev() {
             let cx = &c[x * dn..(x + 1) * dn];
@@ -824,7 +831,7 @@ fn raw_impl(left: &GrayImage, right: &GrayImage, params: &SgbmParams) -> Dispari
                 slot_of(&r_prev, 0, stride, dn),
                 delta,
                 p1,
-                &mut r_cur[LEAD..LEAD + dn],
+                &mut r_cur[costs_of(0, stride, dn)],
                 sx,
             );
             r_min = m;
